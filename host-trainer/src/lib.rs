@@ -1,0 +1,1 @@
+//! host-trainer: the cloud of the paper.

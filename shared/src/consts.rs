@@ -1,0 +1,21 @@
+//! Dimensions fixed by the protocol. Numbers from the paper or from
+//! `reference-facts.md` carry their source.
+
+/// Lidar beams per scan (reference-facts: 24 beams, 15 degrees apart).
+pub const N_BEAMS: usize = 24;
+/// Discrete actions (paper Table I).
+pub const N_ACTIONS: usize = 5;
+/// Observation length: 24 beams + heading error + goal-distance ratio + min beam
+/// + nearest neighbour's predicted position (x, y) in the robot frame.
+/// See `docs/observation.md`.
+pub const OBS_DIM: usize = 29;
+/// Bytes of policy blob carried by one `PolicyChunk`.
+pub const CHUNK_BYTES: usize = 1024;
+/// Side of a square map tile in cells (64 x 64 cells of 0.075 m = 4.8 m).
+pub const TILE_CELLS: usize = 64;
+/// Packed bytes of a full tile: 2 bits per cell.
+pub const TILE_BYTES: usize = TILE_CELLS * TILE_CELLS / 4;
+/// Largest number of hidden+output layers a policy may have.
+pub const MAX_LAYERS: usize = 4;
+/// Protocol version written into every envelope.
+pub const PROTOCOL_VERSION: u8 = 1;

@@ -1,0 +1,44 @@
+//! Typed decode and encode errors. Every failure of [`crate::decode`] maps to one
+//! of these; none of them panics.
+
+/// Why a frame was rejected or could not be written.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WireError {
+    /// Fewer bytes than the fixed header plus tag.
+    Truncated,
+    /// The protocol version byte is not [`crate::PROTOCOL_VERSION`].
+    BadVersion(u8),
+    /// The kind byte names no message.
+    BadKind(u8),
+    /// The frame belongs to another run.
+    WrongRun,
+    /// The declared payload length disagrees with the frame length.
+    BadLength,
+    /// CRC-32 mismatch (unauthenticated kinds).
+    BadCrc,
+    /// HMAC-SHA256 mismatch, or an authenticated kind decoded without a key.
+    BadAuth,
+    /// The payload did not decode as the kind's struct (or had trailing bytes).
+    BadPayload,
+    /// A decoded value is outside its allowed range (e.g. action >= 5, NaN pose).
+    BadValue,
+    /// The output buffer is too small for the frame.
+    BufferTooSmall,
+}
+
+impl core::fmt::Display for WireError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            WireError::Truncated => write!(f, "frame shorter than header + tag"),
+            WireError::BadVersion(v) => write!(f, "protocol version {v} (expected {})", crate::PROTOCOL_VERSION),
+            WireError::BadKind(k) => write!(f, "unknown message kind {k}"),
+            WireError::WrongRun => write!(f, "frame belongs to another run"),
+            WireError::BadLength => write!(f, "payload length field disagrees with frame length"),
+            WireError::BadCrc => write!(f, "CRC-32 mismatch"),
+            WireError::BadAuth => write!(f, "HMAC-SHA256 tag mismatch or missing key"),
+            WireError::BadPayload => write!(f, "payload does not decode"),
+            WireError::BadValue => write!(f, "decoded value out of range"),
+            WireError::BufferTooSmall => write!(f, "output buffer too small"),
+        }
+    }
+}

@@ -1,0 +1,20 @@
+//! `shared`: the wire between robots (agent-core) and the cloud (host-trainer).
+//!
+//! `#![no_std]`, no allocation. Every message is a plain `Repr` struct in
+//! [`messages`]; [`envelope`] frames it with protocol version, run id, sequence
+//! number and an integrity tag (CRC-32, or HMAC-SHA256 for policy and map
+//! messages). Decoding any byte string returns a typed [`WireError`]; it never
+//! panics and never reads past the buffer.
+#![no_std]
+#![forbid(unsafe_code)]
+
+pub mod consts;
+pub mod envelope;
+pub mod error;
+pub mod messages;
+pub mod quant;
+
+pub use consts::*;
+pub use envelope::{decode, encode, AuthKey, Header, Kind, MAX_FRAME};
+pub use error::WireError;
+pub use messages::*;

@@ -1,0 +1,1 @@
+//! sim-host: the 2D multi-robot world.

@@ -19,3 +19,5 @@ pub const TILE_BYTES: usize = TILE_CELLS * TILE_CELLS / 4;
 pub const MAX_LAYERS: usize = 4;
 /// Protocol version written into every envelope.
 pub const PROTOCOL_VERSION: u8 = 1;
+/// `target` of a policy meant for every robot (the shared CMA-SA&CC / MADPG-TDEC policy).
+pub const ALL_ROBOTS: u16 = u16::MAX;

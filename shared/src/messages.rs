@@ -85,6 +85,8 @@ pub struct LayerShape {
 /// Announces a new policy: its version, shape, total blob length and SHA-256.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct PolicyHeader {
+    /// Robot this policy is for, or [`ALL_ROBOTS`] (STAPP sends one policy per robot).
+    pub target: u16,
     pub version: u32,
     pub layers: Vec<LayerShape, MAX_LAYERS>,
     /// Fixed-point scale of the input layer: obs value x maps to round(x * 2^input_shift).
@@ -97,6 +99,8 @@ pub struct PolicyHeader {
 /// One slice of a policy blob.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct PolicyChunk {
+    /// Robot this chunk is for, or [`ALL_ROBOTS`].
+    pub target: u16,
     pub version: u32,
     pub index: u16,
     pub count: u16,

@@ -1,0 +1,11 @@
+#!/usr/bin/env bash
+# The main job: a short CMA-SA&CC training run on Env1 (trainer and sim as two processes over iceoryx2),
+# then the paper's evaluation and a report under runs/<name>/. Extra arguments go to `host-trainer train`
+# (e.g. --budget-minutes 10, --config configs/env2.toml).
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+source scripts/setup.sh
+export IOX2_LOG_LEVEL="${IOX2_LOG_LEVEL:-Error}"
+cargo build --release -q -p host-trainer -p sim-host
+exec target/release/host-trainer train --config configs/env1.toml --budget-minutes 5 "$@"

@@ -5,8 +5,8 @@
 pub const N_BEAMS: usize = 24;
 /// Discrete actions (paper Table I).
 pub const N_ACTIONS: usize = 5;
-/// Observation length: 24 beams + heading error + goal-distance ratio + min beam
-/// + nearest neighbour's predicted position (x, y) in the robot frame.
+/// Observation length: 24 beams, heading error, goal-distance ratio, min beam,
+/// and the nearest neighbour's predicted position (x, y) in the robot frame.
 /// See `docs/observation.md`.
 pub const OBS_DIM: usize = 29;
 /// Bytes of policy blob carried by one `PolicyChunk`.

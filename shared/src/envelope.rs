@@ -14,7 +14,8 @@
 //!
 //! The tag is HMAC-SHA256 under the run's [`AuthKey`] for `PolicyHeader`,
 //! `PolicyChunk` and `MapTile` (so only the run's trainer can put a policy or a
-//! map into a robot), and CRC-32 (ISO-HDLC) for every other kind.
+//! map into a robot), and CRC-32 (ISO-HDLC, the zlib/Ethernet CRC) for every
+//! other kind. The full layout and every message's size are in `docs/wire.md`.
 
 use crate::error::WireError;
 use crate::messages::*;
@@ -24,7 +25,9 @@ use sha2::Sha256;
 
 /// Fixed header length in bytes.
 pub const HEADER_LEN: usize = 16;
-/// Largest frame any message produces (a full map tile or policy chunk plus HMAC).
+/// Buffer size enough for any frame. The largest frame a valid message makes
+/// is a full policy chunk, 1088 bytes (`docs/wire.md`, checked by a test); the
+/// rest is headroom.
 pub const MAX_FRAME: usize = 1152;
 const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 
@@ -52,6 +55,18 @@ pub enum Kind {
 }
 
 impl Kind {
+    /// Every kind, in kind-byte order.
+    pub const ALL: [Kind; 7] = [
+        Kind::Transition,
+        Kind::PolicyHeader,
+        Kind::PolicyChunk,
+        Kind::MapTile,
+        Kind::UpdateRequest,
+        Kind::PoseForecast,
+        Kind::Heartbeat,
+    ];
+
+    /// The kind named by a kind byte, or [`WireError::BadKind`].
     pub fn from_u8(b: u8) -> Result<Kind, WireError> {
         Ok(match b {
             1 => Kind::Transition,
@@ -68,6 +83,7 @@ impl Kind {
     pub fn authenticated(self) -> bool {
         matches!(self, Kind::PolicyHeader | Kind::PolicyChunk | Kind::MapTile)
     }
+    /// Bytes of the tag after the payload: 32 (HMAC-SHA256) or 4 (CRC-32).
     pub fn tag_len(self) -> usize {
         if self.authenticated() {
             32
@@ -75,6 +91,7 @@ impl Kind {
             4
         }
     }
+    /// The kind of a message.
     pub fn of(msg: &Message) -> Kind {
         match msg {
             Message::Transition(_) => Kind::Transition,
@@ -97,29 +114,97 @@ pub struct Header {
 }
 
 fn hmac_tag(key: &AuthKey, data: &[u8]) -> [u8; 32] {
-    // new_from_slice accepts any key length; a 32-byte key cannot fail.
-    let mut mac = match <Hmac<Sha256> as Mac>::new_from_slice(&key.0) {
-        Ok(m) => m,
-        Err(_) => return [0; 32],
-    };
+    let mut mac = new_mac(key);
     mac.update(data);
     mac.finalize().into_bytes().into()
 }
 
-fn verify_hmac(key: &AuthKey, data: &[u8], tag: &[u8]) -> bool {
+/// HMAC-SHA256 keyed with the run key. HMAC accepts keys of any length, so
+/// `new_from_slice` cannot fail for 32 bytes; the fallback (an all-zero key)
+/// is unreachable and still gives a valid, if useless, MAC rather than a panic.
+fn new_mac(key: &AuthKey) -> Hmac<Sha256> {
     match <Hmac<Sha256> as Mac>::new_from_slice(&key.0) {
-        Ok(mut m) => {
-            m.update(data);
-            m.verify_slice(tag).is_ok()
-        }
-        Err(_) => false,
+        Ok(m) => m,
+        Err(_) => <Hmac<Sha256> as Mac>::new(&Default::default()),
     }
+}
+
+/// Constant-time tag check (`Mac::verify_slice`), so a forger learns nothing
+/// from how long the comparison took.
+fn verify_hmac(key: &AuthKey, data: &[u8], tag: &[u8]) -> bool {
+    let mut mac = new_mac(key);
+    mac.update(data);
+    mac.verify_slice(tag).is_ok()
+}
+
+fn serialize(msg: &Message, buf: &mut [u8]) -> Result<usize, WireError> {
+    match msg {
+        Message::Transition(m) => postcard::to_slice(m, buf).map(|s| s.len()),
+        Message::PolicyHeader(m) => postcard::to_slice(m, buf).map(|s| s.len()),
+        Message::PolicyChunk(m) => postcard::to_slice(m, buf).map(|s| s.len()),
+        Message::MapTile(m) => postcard::to_slice(m, buf).map(|s| s.len()),
+        Message::UpdateRequest(m) => postcard::to_slice(m, buf).map(|s| s.len()),
+        Message::PoseForecast(m) => postcard::to_slice(m, buf).map(|s| s.len()),
+        Message::Heartbeat(m) => postcard::to_slice(m, buf).map(|s| s.len()),
+    }
+    .map_err(|_| WireError::BufferTooSmall)
+}
+
+/// Writes header and tag around the `n` payload bytes already at
+/// `out[HEADER_LEN..HEADER_LEN + n]`; returns the frame length.
+fn seal_in_place(
+    kind: Kind,
+    run_id: u64,
+    seq: u32,
+    n: usize,
+    key: Option<&AuthKey>,
+    out: &mut [u8],
+) -> Result<usize, WireError> {
+    let n16 = u16::try_from(n).map_err(|_| WireError::BufferTooSmall)?;
+    let body = HEADER_LEN + n;
+    let total = body + kind.tag_len();
+    let frame = out.get_mut(..total).ok_or(WireError::BufferTooSmall)?;
+    let (head_body, tag) = frame.split_at_mut(body);
+    let head = head_body
+        .first_chunk_mut::<HEADER_LEN>()
+        .ok_or(WireError::BufferTooSmall)?;
+    let run = run_id.to_le_bytes();
+    let sq = seq.to_le_bytes();
+    let len = n16.to_le_bytes();
+    *head = [
+        PROTOCOL_VERSION,
+        kind as u8,
+        run[0],
+        run[1],
+        run[2],
+        run[3],
+        run[4],
+        run[5],
+        run[6],
+        run[7],
+        sq[0],
+        sq[1],
+        sq[2],
+        sq[3],
+        len[0],
+        len[1],
+    ];
+    if kind.authenticated() {
+        let key = key.ok_or(WireError::BadAuth)?;
+        tag.copy_from_slice(&hmac_tag(key, head_body));
+    } else {
+        tag.copy_from_slice(&CRC32.checksum(head_body).to_le_bytes());
+    }
+    Ok(total)
 }
 
 /// Writes `msg` as one frame into `out`; returns the frame length.
 ///
+/// The message must pass [`Message::validate`] ([`WireError::BadValue`]
+/// otherwise), so every frame this writes is one [`decode`] accepts.
 /// `key` is needed only for authenticated kinds (policy and map messages);
-/// without one they fail with [`WireError::BadAuth`].
+/// without one they fail with [`WireError::BadAuth`]. A buffer of
+/// [`MAX_FRAME`] bytes always suffices.
 pub fn encode(
     msg: &Message,
     run_id: u64,
@@ -128,119 +213,470 @@ pub fn encode(
     out: &mut [u8],
 ) -> Result<usize, WireError> {
     let kind = Kind::of(msg);
-    if out.len() < HEADER_LEN + kind.tag_len() {
-        return Err(WireError::BufferTooSmall);
+    if !msg.validate() {
+        return Err(WireError::BadValue);
     }
-    let body_end = out.len() - kind.tag_len();
-    let payload_buf = &mut out[HEADER_LEN..body_end];
-    let n = match msg {
-        Message::Transition(m) => postcard::to_slice(m, payload_buf).map(|s| s.len()),
-        Message::PolicyHeader(m) => postcard::to_slice(m, payload_buf).map(|s| s.len()),
-        Message::PolicyChunk(m) => postcard::to_slice(m, payload_buf).map(|s| s.len()),
-        Message::MapTile(m) => postcard::to_slice(m, payload_buf).map(|s| s.len()),
-        Message::UpdateRequest(m) => postcard::to_slice(m, payload_buf).map(|s| s.len()),
-        Message::PoseForecast(m) => postcard::to_slice(m, payload_buf).map(|s| s.len()),
-        Message::Heartbeat(m) => postcard::to_slice(m, payload_buf).map(|s| s.len()),
+    if kind.authenticated() && key.is_none() {
+        return Err(WireError::BadAuth);
     }
-    .map_err(|_| WireError::BufferTooSmall)?;
-    if n > u16::MAX as usize {
-        return Err(WireError::BufferTooSmall);
-    }
-    out[0] = PROTOCOL_VERSION;
-    out[1] = kind as u8;
-    out[2..10].copy_from_slice(&run_id.to_le_bytes());
-    out[10..14].copy_from_slice(&seq.to_le_bytes());
-    out[14..16].copy_from_slice(&(n as u16).to_le_bytes());
-    let body = HEADER_LEN + n;
-    if kind.authenticated() {
-        let key = key.ok_or(WireError::BadAuth)?;
-        let tag = hmac_tag(key, &out[..body]);
-        out[body..body + 32].copy_from_slice(&tag);
-    } else {
-        let crc = CRC32.checksum(&out[..body]);
-        out[body..body + 4].copy_from_slice(&crc.to_le_bytes());
-    }
-    Ok(body + kind.tag_len())
+    let payload_end = out
+        .len()
+        .checked_sub(kind.tag_len())
+        .ok_or(WireError::BufferTooSmall)?;
+    let payload_buf = out
+        .get_mut(HEADER_LEN..payload_end)
+        .ok_or(WireError::BufferTooSmall)?;
+    let n = serialize(msg, payload_buf)?;
+    seal_in_place(kind, run_id, seq, n, key, out)
 }
 
+/// Frames raw, already-encoded `payload` bytes as a `kind` message without
+/// checking them; returns the frame length.
+///
+/// For tests, fuzzing and tools that must produce frames [`encode`] refuses
+/// (a receiver still validates everything). Authenticated kinds need `key`.
+pub fn seal(
+    kind: Kind,
+    run_id: u64,
+    seq: u32,
+    payload: &[u8],
+    key: Option<&AuthKey>,
+    out: &mut [u8],
+) -> Result<usize, WireError> {
+    if kind.authenticated() && key.is_none() {
+        return Err(WireError::BadAuth);
+    }
+    let end = HEADER_LEN
+        .checked_add(payload.len())
+        .ok_or(WireError::BufferTooSmall)?;
+    out.get_mut(HEADER_LEN..end)
+        .ok_or(WireError::BufferTooSmall)?
+        .copy_from_slice(payload);
+    seal_in_place(kind, run_id, seq, payload.len(), key, out)
+}
+
+/// Decodes a whole payload as `T`; trailing bytes are an error.
 fn payload<'de, T: serde::Deserialize<'de>>(bytes: &'de [u8]) -> Result<T, WireError> {
     match postcard::take_from_bytes::<T>(bytes) {
-        Ok((v, rest)) if rest.is_empty() => Ok(v),
+        Ok((v, [])) => Ok(v),
         _ => Err(WireError::BadPayload),
     }
 }
 
-/// Reads one frame. Checks version, kind, length, run id, then the tag, then the
-/// payload and its value ranges. Authenticated kinds need `key`.
+/// The fixed header's fields, parsed from its 16 bytes (version not yet checked).
+struct RawHeader {
+    version: u8,
+    kind: u8,
+    run_id: u64,
+    seq: u32,
+    len: u16,
+}
+
+impl RawHeader {
+    fn parse(h: &[u8; HEADER_LEN]) -> RawHeader {
+        let [v, k, r0, r1, r2, r3, r4, r5, r6, r7, s0, s1, s2, s3, l0, l1] = *h;
+        RawHeader {
+            version: v,
+            kind: k,
+            run_id: u64::from_le_bytes([r0, r1, r2, r3, r4, r5, r6, r7]),
+            seq: u32::from_le_bytes([s0, s1, s2, s3]),
+            len: u16::from_le_bytes([l0, l1]),
+        }
+    }
+}
+
+/// Reads one frame. Checks, in this order: length of the fixed header,
+/// version, kind, frame length against the length field and the kind's tag,
+/// run id, the tag (CRC-32, or HMAC-SHA256 under `key` for authenticated
+/// kinds), then the payload (postcard, no trailing bytes) and its value ranges
+/// ([`Message::validate`]). Never panics; every byte string gives a message or
+/// a [`WireError`]. Authenticated kinds without `key` are [`WireError::BadAuth`].
 pub fn decode(
     bytes: &[u8],
     expected_run: u64,
     key: Option<&AuthKey>,
 ) -> Result<(Header, Message), WireError> {
-    if bytes.len() < HEADER_LEN {
-        return Err(WireError::Truncated);
+    let head = bytes
+        .first_chunk::<HEADER_LEN>()
+        .ok_or(WireError::Truncated)?;
+    let h = RawHeader::parse(head);
+    if h.version != PROTOCOL_VERSION {
+        return Err(WireError::BadVersion(h.version));
     }
-    if bytes[0] != PROTOCOL_VERSION {
-        return Err(WireError::BadVersion(bytes[0]));
-    }
-    let kind = Kind::from_u8(bytes[1])?;
-    let mut run = [0u8; 8];
-    run.copy_from_slice(&bytes[2..10]);
-    let run_id = u64::from_le_bytes(run);
-    let seq = u32::from_le_bytes([bytes[10], bytes[11], bytes[12], bytes[13]]);
-    let n = u16::from_le_bytes([bytes[14], bytes[15]]) as usize;
-    let body = HEADER_LEN + n;
+    let kind = Kind::from_u8(h.kind)?;
     if bytes.len() < HEADER_LEN + kind.tag_len() {
         return Err(WireError::Truncated);
     }
-    if bytes.len() != body + kind.tag_len() {
+    let body_len = HEADER_LEN + h.len as usize;
+    if bytes.len() != body_len + kind.tag_len() {
         return Err(WireError::BadLength);
     }
-    let tag = &bytes[body..];
-    if kind.authenticated() {
-        let key = key.ok_or(WireError::BadAuth)?;
-        if !verify_hmac(key, &bytes[..body], tag) {
-            return Err(WireError::BadAuth);
-        }
-    } else if CRC32.checksum(&bytes[..body]).to_le_bytes() != tag {
-        return Err(WireError::BadCrc);
-    }
-    if run_id != expected_run {
+    if h.run_id != expected_run {
         return Err(WireError::WrongRun);
     }
-    let p = &bytes[HEADER_LEN..body];
+    let (body, tag) = bytes
+        .split_at_checked(body_len)
+        .ok_or(WireError::BadLength)?;
+    if kind.authenticated() {
+        let key = key.ok_or(WireError::BadAuth)?;
+        if !verify_hmac(key, body, tag) {
+            return Err(WireError::BadAuth);
+        }
+    } else if CRC32.checksum(body).to_le_bytes() != tag {
+        return Err(WireError::BadCrc);
+    }
+    let p = body.get(HEADER_LEN..).ok_or(WireError::BadLength)?;
     let msg = match kind {
-        Kind::Transition => {
-            let m: Transition = payload(p)?;
-            if !m.validate() {
-                return Err(WireError::BadValue);
-            }
-            Message::Transition(m)
-        }
+        Kind::Transition => Message::Transition(payload(p)?),
         Kind::PolicyHeader => Message::PolicyHeader(payload(p)?),
-        Kind::PolicyChunk => {
-            let m: PolicyChunk = payload(p)?;
-            if m.count == 0 || m.index >= m.count {
-                return Err(WireError::BadValue);
-            }
-            Message::PolicyChunk(m)
-        }
-        Kind::MapTile => {
-            let m: MapTile = payload(p)?;
-            if !m.validate() {
-                return Err(WireError::BadValue);
-            }
-            Message::MapTile(m)
-        }
+        Kind::PolicyChunk => Message::PolicyChunk(payload(p)?),
+        Kind::MapTile => Message::MapTile(payload(p)?),
         Kind::UpdateRequest => Message::UpdateRequest(payload(p)?),
-        Kind::PoseForecast => {
-            let m: PoseForecast = payload(p)?;
-            if !m.validate() {
-                return Err(WireError::BadValue);
-            }
-            Message::PoseForecast(m)
-        }
+        Kind::PoseForecast => Message::PoseForecast(payload(p)?),
         Kind::Heartbeat => Message::Heartbeat(payload(p)?),
     };
-    Ok((Header { run_id, seq, kind }, msg))
+    if !msg.validate() {
+        return Err(WireError::BadValue);
+    }
+    Ok((
+        Header {
+            run_id: h.run_id,
+            seq: h.seq,
+            kind,
+        },
+        msg,
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    //! Literal frames; the CRC-32 and HMAC bytes were computed independently
+    //! (Python `zlib.crc32`, `hmac.new(key, frame, sha256)`).
+    use super::*;
+
+    const RUN: u64 = 0x0102_0304_0506_0708;
+    const KEY: AuthKey = AuthKey([
+        0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24,
+        25, 26, 27, 28, 29, 30, 31,
+    ]);
+
+    /// Heartbeat { Trainer, step 7, time_ms 300 }, run RUN, seq 9.
+    const HEARTBEAT: [u8; 24] = [
+        0x01, 0x07, // version 1, kind Heartbeat
+        0x08, 0x07, 0x06, 0x05, 0x04, 0x03, 0x02, 0x01, // run id LE
+        0x09, 0x00, 0x00, 0x00, // seq 9
+        0x04, 0x00, // payload length 4
+        0x01, 0x07, 0xac, 0x02, // Trainer, 7, varint 300
+        0xd7, 0x06, 0x41, 0xc8, // CRC-32 LE
+    ];
+
+    /// PolicyChunk { target ALL_ROBOTS, version 2, index 0, count 1, [de ad] },
+    /// run RUN, seq 5, HMAC-SHA256 under KEY.
+    const CHUNK: [u8; 57] = [
+        0x01, 0x03, 0x08, 0x07, 0x06, 0x05, 0x04, 0x03, 0x02, 0x01, 0x05, 0x00, 0x00, 0x00, 0x09,
+        0x00, // header, payload length 9
+        0xff, 0xff, 0x03, 0x02, 0x00, 0x01, 0x02, 0xde, 0xad, // payload
+        0xa8, 0xb2, 0x71, 0x38, 0x25, 0x60, 0x5e, 0xdd, 0x54, 0xda, 0xed, 0x12, 0x97, 0x4f, 0xa6,
+        0xb8, 0x4b, 0x02, 0x04, 0xd2, 0xcd, 0x21, 0x44, 0x7d, 0x98, 0xd9, 0x78, 0x05, 0x55, 0x0e,
+        0x21, 0x49, // HMAC-SHA256
+    ];
+
+    /// UpdateRequest { robot 3, Collision, have_version 300 }, seq 1.
+    const UPDATE: [u8; 24] = [
+        0x01, 0x05, 0x08, 0x07, 0x06, 0x05, 0x04, 0x03, 0x02, 0x01, 0x01, 0x00, 0x00, 0x00, 0x04,
+        0x00, 0x03, 0x00, 0xac, 0x02, 0xdc, 0x9e, 0x64, 0x00,
+    ];
+
+    fn heartbeat() -> Message {
+        Message::Heartbeat(Heartbeat {
+            role: Role::Trainer,
+            step: 7,
+            time_ms: 300,
+        })
+    }
+
+    fn chunk() -> Message {
+        let mut bytes = heapless::Vec::new();
+        bytes.extend_from_slice(&[0xde, 0xad]).unwrap();
+        Message::PolicyChunk(PolicyChunk {
+            target: crate::ALL_ROBOTS,
+            version: 2,
+            index: 0,
+            count: 1,
+            bytes,
+        })
+    }
+
+    #[test]
+    fn heartbeat_encodes_to_known_bytes() {
+        let mut buf = [0u8; MAX_FRAME];
+        let n = encode(&heartbeat(), RUN, 9, None, &mut buf).unwrap();
+        assert_eq!(&buf[..n], &HEARTBEAT[..]);
+    }
+
+    #[test]
+    fn heartbeat_decodes_from_known_bytes() {
+        let (h, m) = decode(&HEARTBEAT, RUN, None).unwrap();
+        assert_eq!(
+            h,
+            Header {
+                run_id: RUN,
+                seq: 9,
+                kind: Kind::Heartbeat
+            }
+        );
+        assert_eq!(m, heartbeat());
+    }
+
+    #[test]
+    fn update_request_known_bytes_both_ways() {
+        let msg = Message::UpdateRequest(UpdateRequest {
+            robot: 3,
+            reason: UpdateReason::Collision,
+            have_version: 300,
+        });
+        let mut buf = [0u8; 64];
+        let n = encode(&msg, RUN, 1, None, &mut buf).unwrap();
+        assert_eq!(&buf[..n], &UPDATE[..]);
+        assert_eq!(decode(&UPDATE, RUN, None).unwrap().1, msg);
+    }
+
+    #[test]
+    fn policy_chunk_hmac_matches_reference() {
+        let mut buf = [0u8; MAX_FRAME];
+        let n = encode(&chunk(), RUN, 5, Some(&KEY), &mut buf).unwrap();
+        assert_eq!(&buf[..n], &CHUNK[..]);
+        let (h, m) = decode(&CHUNK, RUN, Some(&KEY)).unwrap();
+        assert_eq!(h.kind, Kind::PolicyChunk);
+        assert_eq!(m, chunk());
+    }
+
+    #[test]
+    fn crc_flip_rejected() {
+        let mut f = HEARTBEAT;
+        f[23] ^= 0x01;
+        assert_eq!(decode(&f, RUN, None), Err(WireError::BadCrc));
+        let mut f = HEARTBEAT;
+        f[18] ^= 0x80; // payload byte
+        assert_eq!(decode(&f, RUN, None), Err(WireError::BadCrc));
+    }
+
+    #[test]
+    fn wrong_run_rejected() {
+        assert_eq!(decode(&HEARTBEAT, RUN + 1, None), Err(WireError::WrongRun));
+        assert_eq!(decode(&CHUNK, 0, Some(&KEY)), Err(WireError::WrongRun));
+    }
+
+    #[test]
+    fn hmac_under_wrong_key_rejected() {
+        let mut other = KEY;
+        other.0[31] ^= 1;
+        assert_eq!(decode(&CHUNK, RUN, Some(&other)), Err(WireError::BadAuth));
+    }
+
+    #[test]
+    fn authenticated_kind_without_key_rejected() {
+        assert_eq!(decode(&CHUNK, RUN, None), Err(WireError::BadAuth));
+        let mut buf = [0u8; MAX_FRAME];
+        assert_eq!(
+            encode(&chunk(), RUN, 5, None, &mut buf),
+            Err(WireError::BadAuth)
+        );
+    }
+
+    #[test]
+    fn hmac_tag_or_payload_flip_rejected() {
+        for i in HEADER_LEN..CHUNK.len() {
+            let mut f = CHUNK;
+            f[i] ^= 0x10;
+            assert_eq!(
+                decode(&f, RUN, Some(&KEY)),
+                Err(WireError::BadAuth),
+                "byte {i}"
+            );
+        }
+    }
+
+    #[test]
+    fn crc_kind_decodes_with_a_key_too() {
+        assert_eq!(decode(&HEARTBEAT, RUN, Some(&KEY)).unwrap().1, heartbeat());
+    }
+
+    #[test]
+    fn header_errors() {
+        assert_eq!(decode(&[], RUN, None), Err(WireError::Truncated));
+        assert_eq!(
+            decode(&HEARTBEAT[..15], RUN, None),
+            Err(WireError::Truncated)
+        );
+        let mut f = HEARTBEAT;
+        f[0] = 2;
+        assert_eq!(decode(&f, RUN, None), Err(WireError::BadVersion(2)));
+        for k in [0u8, 8, 0xff] {
+            let mut f = HEARTBEAT;
+            f[1] = k;
+            assert_eq!(decode(&f, RUN, None), Err(WireError::BadKind(k)));
+        }
+        // Header complete but no room for the tag.
+        assert_eq!(
+            decode(&HEARTBEAT[..19], RUN, None),
+            Err(WireError::Truncated)
+        );
+        assert_eq!(
+            decode(&CHUNK[..40], RUN, Some(&KEY)),
+            Err(WireError::Truncated)
+        );
+    }
+
+    #[test]
+    fn length_mismatch_rejected() {
+        assert_eq!(
+            decode(&HEARTBEAT[..23], RUN, None),
+            Err(WireError::BadLength)
+        );
+        let mut long = [0u8; 25];
+        long[..24].copy_from_slice(&HEARTBEAT);
+        assert_eq!(decode(&long, RUN, None), Err(WireError::BadLength));
+        let mut f = HEARTBEAT;
+        f[14] = 0xff;
+        f[15] = 0xff; // claims a 65535-byte payload
+        assert_eq!(decode(&f, RUN, None), Err(WireError::BadLength));
+    }
+
+    #[test]
+    fn swapped_kind_rejected() {
+        // Same length class (CRC kinds): the CRC covers the kind byte.
+        let mut f = HEARTBEAT;
+        f[1] = Kind::UpdateRequest as u8;
+        assert_eq!(decode(&f, RUN, None), Err(WireError::BadCrc));
+        // To an authenticated kind: the tag length no longer fits.
+        let mut f = HEARTBEAT;
+        f[1] = Kind::MapTile as u8;
+        assert_eq!(decode(&f, RUN, Some(&KEY)), Err(WireError::Truncated));
+    }
+
+    #[test]
+    fn resealed_bad_payloads_rejected() {
+        let mut buf = [0u8; 64];
+        // Trailing byte after a valid Heartbeat payload.
+        let n = seal(Kind::Heartbeat, RUN, 0, &[1, 7, 0xac, 2, 0], None, &mut buf).unwrap();
+        assert_eq!(decode(&buf[..n], RUN, None), Err(WireError::BadPayload));
+        // Unknown Role variant 2.
+        let n = seal(Kind::Heartbeat, RUN, 0, &[2, 7, 0xac, 2], None, &mut buf).unwrap();
+        assert_eq!(decode(&buf[..n], RUN, None), Err(WireError::BadPayload));
+        // Truncated payload.
+        let n = seal(Kind::Heartbeat, RUN, 0, &[1, 7], None, &mut buf).unwrap();
+        assert_eq!(decode(&buf[..n], RUN, None), Err(WireError::BadPayload));
+        // Overlong varint for a u16 (robot id 0x1_0000).
+        let n = seal(
+            Kind::UpdateRequest,
+            RUN,
+            0,
+            &[0x80, 0x80, 0x04, 0, 0],
+            None,
+            &mut buf,
+        )
+        .unwrap();
+        assert_eq!(decode(&buf[..n], RUN, None), Err(WireError::BadPayload));
+        // PoseForecast with a non-bool priority byte.
+        let mut p = [0u8; 1 + 1 + 16 + 1];
+        p[18] = 2;
+        let n = seal(Kind::PoseForecast, RUN, 0, &p, None, &mut buf).unwrap();
+        assert_eq!(decode(&buf[..n], RUN, None), Err(WireError::BadPayload));
+        p[18] = 1;
+        let n = seal(Kind::PoseForecast, RUN, 0, &p, None, &mut buf).unwrap();
+        assert!(decode(&buf[..n], RUN, None).is_ok());
+    }
+
+    #[test]
+    fn resealed_out_of_range_values_rejected() {
+        let mut buf = [0u8; 64];
+        // PoseForecast with x = NaN (0x7fc00000 LE).
+        let mut p = [0u8; 19];
+        p[2..6].copy_from_slice(&f32::NAN.to_le_bytes());
+        let n = seal(Kind::PoseForecast, RUN, 0, &p, None, &mut buf).unwrap();
+        assert_eq!(decode(&buf[..n], RUN, None), Err(WireError::BadValue));
+        // PolicyChunk index 1 of count 1.
+        let mut buf = [0u8; 128];
+        let p = [0xff, 0xff, 0x03, 2, 1, 1, 1, 0xaa];
+        let n = seal(Kind::PolicyChunk, RUN, 0, &p, Some(&KEY), &mut buf).unwrap();
+        assert_eq!(decode(&buf[..n], RUN, Some(&KEY)), Err(WireError::BadValue));
+        // PolicyChunk with count 0.
+        let p = [0xff, 0xff, 0x03, 2, 0, 0, 1, 0xaa];
+        let n = seal(Kind::PolicyChunk, RUN, 0, &p, Some(&KEY), &mut buf).unwrap();
+        assert_eq!(decode(&buf[..n], RUN, Some(&KEY)), Err(WireError::BadValue));
+        // PolicyChunk claiming more than CHUNK_BYTES bytes (length varint 1025).
+        let p = [0xff, 0xff, 0x03, 2, 0, 1, 0x81, 0x08, 0xaa];
+        let n = seal(Kind::PolicyChunk, RUN, 0, &p, Some(&KEY), &mut buf).unwrap();
+        assert_eq!(
+            decode(&buf[..n], RUN, Some(&KEY)),
+            Err(WireError::BadPayload)
+        );
+        // MapTile 0 x 0.
+        let p = [1, 0, 0, 0, 0, 0];
+        let n = seal(Kind::MapTile, RUN, 0, &p, Some(&KEY), &mut buf).unwrap();
+        assert_eq!(decode(&buf[..n], RUN, Some(&KEY)), Err(WireError::BadValue));
+        // MapTile 65 x 1.
+        let mut p = [0u8; 6 + 17];
+        p[3] = 65;
+        p[4] = 1;
+        p[5] = 17;
+        let n = seal(Kind::MapTile, RUN, 0, &p, Some(&KEY), &mut buf).unwrap();
+        assert_eq!(decode(&buf[..n], RUN, Some(&KEY)), Err(WireError::BadValue));
+        // MapTile 2 x 2 with cell code 3, then with the right codes.
+        let p = [1, 0, 0, 2, 2, 1, 0b11_00_01_00];
+        let n = seal(Kind::MapTile, RUN, 0, &p, Some(&KEY), &mut buf).unwrap();
+        assert_eq!(decode(&buf[..n], RUN, Some(&KEY)), Err(WireError::BadValue));
+        let p = [1, 0, 0, 2, 2, 1, 0b10_00_01_00];
+        let n = seal(Kind::MapTile, RUN, 0, &p, Some(&KEY), &mut buf).unwrap();
+        let Ok((_, Message::MapTile(t))) = decode(&buf[..n], RUN, Some(&KEY)) else {
+            panic!("valid tile rejected");
+        };
+        assert_eq!(t.cell(1, 0), Some(crate::Cell::Free));
+        assert_eq!(t.cell(1, 1), Some(crate::Cell::Occupied));
+        // MapTile 1 x 1 with nonzero padding bits.
+        let p = [1, 0, 0, 1, 1, 1, 0b0100_0001];
+        let n = seal(Kind::MapTile, RUN, 0, &p, Some(&KEY), &mut buf).unwrap();
+        assert_eq!(decode(&buf[..n], RUN, Some(&KEY)), Err(WireError::BadValue));
+    }
+
+    #[test]
+    fn encode_refuses_invalid_and_small_buffers() {
+        let bad = Message::PoseForecast(PoseForecast {
+            robot: 0,
+            step: 0,
+            x: f32::INFINITY,
+            y: 0.0,
+            pred_x: 0.0,
+            pred_y: 0.0,
+            priority: false,
+        });
+        let mut buf = [0u8; MAX_FRAME];
+        assert_eq!(
+            encode(&bad, RUN, 0, None, &mut buf),
+            Err(WireError::BadValue)
+        );
+        for len in 0..HEARTBEAT.len() {
+            let mut small = [0u8; 24];
+            assert_eq!(
+                encode(&heartbeat(), RUN, 9, None, &mut small[..len]),
+                Err(WireError::BufferTooSmall),
+                "len {len}"
+            );
+        }
+        let mut exact = [0u8; 24];
+        assert_eq!(encode(&heartbeat(), RUN, 9, None, &mut exact), Ok(24));
+        assert_eq!(
+            seal(Kind::Heartbeat, RUN, 0, &[0; 2000], None, &mut buf),
+            Err(WireError::BufferTooSmall)
+        );
+    }
+
+    #[test]
+    fn kind_bytes_round_trip() {
+        for k in Kind::ALL {
+            assert_eq!(Kind::from_u8(k as u8), Ok(k));
+        }
+        assert_eq!(Kind::from_u8(0), Err(WireError::BadKind(0)));
+    }
 }

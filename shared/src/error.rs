@@ -30,7 +30,11 @@ impl core::fmt::Display for WireError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
             WireError::Truncated => write!(f, "frame shorter than header + tag"),
-            WireError::BadVersion(v) => write!(f, "protocol version {v} (expected {})", crate::PROTOCOL_VERSION),
+            WireError::BadVersion(v) => write!(
+                f,
+                "protocol version {v} (expected {})",
+                crate::PROTOCOL_VERSION
+            ),
             WireError::BadKind(k) => write!(f, "unknown message kind {k}"),
             WireError::WrongRun => write!(f, "frame belongs to another run"),
             WireError::BadLength => write!(f, "payload length field disagrees with frame length"),
@@ -40,5 +44,24 @@ impl core::fmt::Display for WireError {
             WireError::BadValue => write!(f, "decoded value out of range"),
             WireError::BufferTooSmall => write!(f, "output buffer too small"),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use std::string::ToString;
+
+    #[test]
+    fn messages_name_the_value() {
+        assert_eq!(
+            WireError::BadVersion(9).to_string(),
+            "protocol version 9 (expected 1)"
+        );
+        assert_eq!(
+            WireError::BadKind(200).to_string(),
+            "unknown message kind 200"
+        );
     }
 }

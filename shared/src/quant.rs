@@ -1,2 +1,889 @@
 //! The policy quantiser (float -> fixed point) and the policy blob layout.
 //! Owned by the agent-core work (issue 4); see `docs/quantisation.md`.
+//!
+//! Both the trainer (which builds a blob) and the robot (which runs it) use this
+//! module, so they agree bit for bit: [`forward_fixed`] is the reference and the
+//! robot's `agent_core::mlp` calls the same integer kernel ([`layer_forward`]).
+//!
+//! # Number format
+//! - weights: int8 per output row, `w_q = round(w / s_w[row])`, `s_w[row] = max|w_row| / 127`;
+//! - activations: signed 16-bit, at most [`ACT_MAX`] in magnitude; the input is
+//!   `x_q = round(x * 2^input_shift)`, a hidden layer's output has scale `s_l` chosen from calibration;
+//! - accumulation: int32 (`bias_q + sum w_q * x_q`), bias in the accumulator's scale, |bias_q| <= 2^30,
+//!   so with at most [`MAX_WIDTH`] inputs the sum cannot overflow;
+//! - requantisation per output row: `y = (acc * M + 2^(k-1)) >> k` in 64 bit, `M / 2^k ~ s_w s_in / s_out`,
+//!   then ReLU and saturation to [0, ACT_MAX] for hidden layers; the last layer keeps int32 logits.
+//!
+//! # Blob layout (little endian)
+//! | offset | size | field |
+//! |---|---|---|
+//! | 0 | 4 | magic `CMQ1` |
+//! | 4 | 1 | number of layers L (1..=[`MAX_LAYERS`]) |
+//! | 5 | 1 | input_shift |
+//! | 6 | 2 | zero |
+//! | 8 | 4 | output scale (f32 bits; informational: logit ~ out_q * scale) |
+//! | 12 | 4 L | shapes: inputs u16, outputs u16 |
+//! | .. | per layer | int8 weights `[out][in]`, then per row bias i32, multiplier i32, shift u32 |
+use crate::consts::{MAX_LAYERS, N_ACTIONS, OBS_DIM};
+use crate::messages::LayerShape;
+
+/// Blob magic (`CMQ1`).
+pub const MAGIC: [u8; 4] = *b"CMQ1";
+/// Fixed part of the blob header before the shape table.
+pub const HEADER_BYTES: usize = 12;
+/// Per-row requantisation record: bias i32, multiplier i32, shift u32.
+pub const ROW_BYTES: usize = 12;
+/// Largest activation magnitude (15 bit) so that 512 x 128 x ACT_MAX + 2^30 < 2^31.
+pub const ACT_MAX: i32 = 16383;
+/// Largest bias magnitude in the accumulator's scale.
+pub const BIAS_MAX: i32 = 1 << 30;
+/// Widest layer (the paper's hidden layers of 512, Sec. IV).
+pub const MAX_WIDTH: usize = 512;
+/// Input width accepted for the first layer (the observation is 29; 20..=64 allowed).
+pub const MIN_INPUTS: usize = 20;
+pub const MAX_INPUTS: usize = 64;
+/// Largest requantisation shift.
+pub const MAX_SHIFT: u32 = 62;
+/// Target magnitude of the largest calibrated logit in the output's fixed-point scale.
+const LOGIT_TARGET: f64 = (1u32 << 24) as f64;
+
+/// One float layer of the actor.
+#[derive(Debug, Clone, Copy)]
+pub struct FloatLayer<'a> {
+    pub inputs: usize,
+    pub outputs: usize,
+    /// Row-major `[out][in]`.
+    pub weights: &'a [f32],
+    pub bias: &'a [f32],
+}
+
+/// What [`quantize_into`] chose.
+#[derive(Debug, Clone, PartialEq)]
+pub struct QuantInfo {
+    pub input_shift: u8,
+    pub shapes: heapless::Vec<LayerShape, MAX_LAYERS>,
+    /// Float value of one LSB of each layer's output (hidden: activation scale; last: logit scale).
+    pub out_scales: heapless::Vec<f32, MAX_LAYERS>,
+    /// Bytes of the blob written.
+    pub blob_len: usize,
+}
+
+impl QuantInfo {
+    /// Float value of one LSB of the logits returned by [`forward_fixed`].
+    pub fn logit_scale(&self) -> f32 {
+        self.out_scales.last().copied().unwrap_or(0.0)
+    }
+}
+
+/// Why a network could not be quantised or a blob could not be run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum QuantError {
+    /// No layers, more than [`MAX_LAYERS`], or shapes that do not chain.
+    BadLayerCount(usize),
+    /// Layer `layer` has a width outside the accepted range or a last layer not of N_ACTIONS outputs.
+    BadShape { layer: usize },
+    /// `weights.len() != inputs * outputs` or `bias.len() != outputs`.
+    BadLength { layer: usize },
+    /// A weight or bias is NaN or infinite.
+    NonFinite { layer: usize },
+    /// The output buffer holds `have` bytes, the blob needs `need`.
+    BufferTooSmall { need: usize, have: usize },
+    /// Blob magic or reserved bytes wrong.
+    BadMagic,
+    /// The blob's length disagrees with its shape table.
+    BadBlobLength { need: usize, have: usize },
+    /// A requantisation record is out of range (bias, negative multiplier, shift).
+    BadRow { layer: usize, row: usize },
+    /// Scratch space too small: `need` values.
+    Scratch { need: usize },
+}
+
+impl core::fmt::Display for QuantError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            QuantError::BadLayerCount(n) => write!(f, "{n} layers (accepted 1..={MAX_LAYERS}, chained)"),
+            QuantError::BadShape { layer } => write!(
+                f,
+                "layer {layer}: width out of range (inputs {MIN_INPUTS}..={MAX_INPUTS}, hidden <= {MAX_WIDTH}, last = {N_ACTIONS})"
+            ),
+            QuantError::BadLength { layer } => write!(f, "layer {layer}: weights/bias length does not match shape"),
+            QuantError::NonFinite { layer } => write!(f, "layer {layer}: non-finite weight or bias"),
+            QuantError::BufferTooSmall { need, have } => write!(f, "blob needs {need} bytes, buffer has {have}"),
+            QuantError::BadMagic => write!(f, "blob magic is not CMQ1"),
+            QuantError::BadBlobLength { need, have } => write!(f, "blob is {have} bytes, its shapes need {need}"),
+            QuantError::BadRow { layer, row } => write!(f, "layer {layer} row {row}: requantisation record out of range"),
+            QuantError::Scratch { need } => write!(f, "scratch needs {need} values"),
+        }
+    }
+}
+
+/// Bytes of the blob for `shapes` (0 if the shapes are invalid).
+pub const fn blob_len(shapes: &[LayerShape]) -> usize {
+    let mut n = HEADER_BYTES + 4 * shapes.len();
+    let mut i = 0;
+    while i < shapes.len() {
+        let s = shapes[i];
+        n += s.inputs as usize * s.outputs as usize + ROW_BYTES * s.outputs as usize;
+        i += 1;
+    }
+    n
+}
+
+/// Checks the shape chain: 1..=MAX_LAYERS layers, first inputs in MIN_INPUTS..=MAX_INPUTS,
+/// hidden widths 1..=MAX_WIDTH, consecutive layers chain, last has N_ACTIONS outputs.
+pub fn check_shapes(shapes: &[LayerShape]) -> Result<(), QuantError> {
+    if shapes.is_empty() || shapes.len() > MAX_LAYERS {
+        return Err(QuantError::BadLayerCount(shapes.len()));
+    }
+    for (l, s) in shapes.iter().enumerate() {
+        let (i, o) = (s.inputs as usize, s.outputs as usize);
+        let in_ok = if l == 0 {
+            (MIN_INPUTS..=MAX_INPUTS).contains(&i)
+        } else {
+            i == shapes[l - 1].outputs as usize
+        };
+        let out_ok = if l + 1 == shapes.len() {
+            o == N_ACTIONS
+        } else {
+            (1..=MAX_WIDTH).contains(&o)
+        };
+        if !in_ok || !out_ok {
+            return Err(QuantError::BadShape { layer: l });
+        }
+    }
+    Ok(())
+}
+
+fn rd_u16(b: &[u8], at: usize) -> u16 {
+    match b.get(at..at + 2) {
+        Some(s) => u16::from_le_bytes([s[0], s[1]]),
+        None => 0,
+    }
+}
+
+fn rd_i32(b: &[u8], at: usize) -> i32 {
+    match b.get(at..at + 4) {
+        Some(s) => i32::from_le_bytes([s[0], s[1], s[2], s[3]]),
+        None => 0,
+    }
+}
+
+/// A validated view over a policy blob. Construction checks every record, so
+/// running it cannot fail or overflow.
+#[derive(Debug, Clone, Copy)]
+pub struct BlobView<'b> {
+    blob: &'b [u8],
+    n_layers: usize,
+    input_shift: u8,
+    shapes: [LayerShape; MAX_LAYERS],
+    offsets: [usize; MAX_LAYERS],
+}
+
+/// One layer of a validated blob.
+#[derive(Debug, Clone, Copy)]
+pub struct LayerView<'b> {
+    pub inputs: usize,
+    pub outputs: usize,
+    /// int8 weights `[out][in]`, as bytes.
+    pub weights: &'b [u8],
+    /// `outputs` records of [`ROW_BYTES`].
+    pub rows: &'b [u8],
+    /// ReLU + saturation (hidden) or int32 logits (last).
+    pub last: bool,
+}
+
+impl<'b> BlobView<'b> {
+    /// Validates `blob` (magic, shapes, exact length, every row record).
+    pub fn parse(blob: &'b [u8]) -> Result<Self, QuantError> {
+        if blob.len() < HEADER_BYTES || blob[0..4] != MAGIC || blob[6] != 0 || blob[7] != 0 {
+            return Err(QuantError::BadMagic);
+        }
+        let n_layers = blob[4] as usize;
+        if n_layers == 0 || n_layers > MAX_LAYERS {
+            return Err(QuantError::BadLayerCount(n_layers));
+        }
+        let input_shift = blob[5];
+        if input_shift > 15 {
+            return Err(QuantError::BadMagic);
+        }
+        let mut shapes = [LayerShape {
+            inputs: 0,
+            outputs: 0,
+        }; MAX_LAYERS];
+        for (l, s) in shapes.iter_mut().enumerate().take(n_layers) {
+            let at = HEADER_BYTES + 4 * l;
+            *s = LayerShape {
+                inputs: rd_u16(blob, at),
+                outputs: rd_u16(blob, at + 2),
+            };
+        }
+        check_shapes(&shapes[..n_layers])?;
+        let need = blob_len(&shapes[..n_layers]);
+        if need != blob.len() {
+            return Err(QuantError::BadBlobLength {
+                need,
+                have: blob.len(),
+            });
+        }
+        let mut offsets = [0usize; MAX_LAYERS];
+        let mut at = HEADER_BYTES + 4 * n_layers;
+        for l in 0..n_layers {
+            offsets[l] = at;
+            let (i, o) = (shapes[l].inputs as usize, shapes[l].outputs as usize);
+            let rows = at + i * o;
+            for r in 0..o {
+                let rec = rows + r * ROW_BYTES;
+                let bias = rd_i32(blob, rec);
+                let mult = rd_i32(blob, rec + 4);
+                let shift = rd_i32(blob, rec + 8);
+                if !(-BIAS_MAX..=BIAS_MAX).contains(&bias)
+                    || mult < 0
+                    || !(0..=MAX_SHIFT as i32).contains(&shift)
+                {
+                    return Err(QuantError::BadRow { layer: l, row: r });
+                }
+            }
+            at = rows + o * ROW_BYTES;
+        }
+        Ok(BlobView {
+            blob,
+            n_layers,
+            input_shift,
+            shapes,
+            offsets,
+        })
+    }
+
+    pub fn input_shift(&self) -> u8 {
+        self.input_shift
+    }
+    pub fn inputs(&self) -> usize {
+        self.shapes[0].inputs as usize
+    }
+    pub fn shapes(&self) -> &[LayerShape] {
+        &self.shapes[..self.n_layers]
+    }
+    /// Widest layer output (scratch needed per activation buffer).
+    pub fn max_width(&self) -> usize {
+        self.shapes()
+            .iter()
+            .map(|s| s.outputs as usize)
+            .max()
+            .unwrap_or(0)
+    }
+    /// Multiply-accumulates of one forward pass.
+    pub fn macs(&self) -> usize {
+        self.shapes()
+            .iter()
+            .map(|s| s.inputs as usize * s.outputs as usize)
+            .sum()
+    }
+    pub fn layer(&self, l: usize) -> Option<LayerView<'b>> {
+        if l >= self.n_layers {
+            return None;
+        }
+        let (i, o) = (
+            self.shapes[l].inputs as usize,
+            self.shapes[l].outputs as usize,
+        );
+        let at = self.offsets[l];
+        Some(LayerView {
+            inputs: i,
+            outputs: o,
+            weights: self.blob.get(at..at + i * o)?,
+            rows: self.blob.get(at + i * o..at + i * o + o * ROW_BYTES)?,
+            last: l + 1 == self.n_layers,
+        })
+    }
+}
+
+/// An activation type the integer kernel can read and write (i16 on the robot, i32 in the reference).
+pub trait Act: Copy + Default {
+    fn get(self) -> i32;
+    fn put(v: i32) -> Self;
+}
+impl Act for i16 {
+    #[inline(always)]
+    fn get(self) -> i32 {
+        self as i32
+    }
+    #[inline(always)]
+    fn put(v: i32) -> Self {
+        v.clamp(i16::MIN as i32, i16::MAX as i32) as i16
+    }
+}
+impl Act for i32 {
+    #[inline(always)]
+    fn get(self) -> i32 {
+        self
+    }
+    #[inline(always)]
+    fn put(v: i32) -> Self {
+        v
+    }
+}
+
+#[inline(always)]
+fn dot<A: Act>(w: &[u8], x: &[A]) -> i32 {
+    // Four independent accumulators let the compiler vectorise; the order of
+    // integer additions does not change the (exact, non-overflowing) result.
+    let mut acc = [0i32; 4];
+    let wc = w.chunks_exact(4);
+    let xc = x.chunks_exact(4);
+    let (wr, xr) = (wc.remainder(), xc.remainder());
+    for (wq, xq) in wc.zip(xc) {
+        for k in 0..4 {
+            acc[k] = acc[k].wrapping_add((wq[k] as i8 as i32).wrapping_mul(xq[k].get()));
+        }
+    }
+    let mut s = acc[0]
+        .wrapping_add(acc[1])
+        .wrapping_add(acc[2])
+        .wrapping_add(acc[3]);
+    for (a, b) in wr.iter().zip(xr.iter()) {
+        s = s.wrapping_add((*a as i8 as i32).wrapping_mul(b.get()));
+    }
+    s
+}
+
+/// Requantises one accumulator: `(acc * mult + 2^(shift-1)) >> shift` in 64 bit.
+#[inline(always)]
+pub fn requantize(acc: i32, mult: i32, shift: u32) -> i64 {
+    let p = (acc as i64).wrapping_mul(mult as i64);
+    let s = shift.min(MAX_SHIFT);
+    if s == 0 {
+        p
+    } else {
+        p.wrapping_add(1i64 << (s - 1)) >> s
+    }
+}
+
+/// The integer kernel of one layer: `out[r] = requant(bias_r + sum_c w[r][c] x[c])`, then ReLU and
+/// saturation to [0, ACT_MAX] (hidden) or saturation to i32 (last). Uses only integer arithmetic.
+/// `x` must hold `layer.inputs` values and `out` `layer.outputs`; shorter slices are zero-extended / cut.
+pub fn layer_forward<A: Act, B: Act>(layer: &LayerView<'_>, x: &[A], out: &mut [B]) {
+    let n_in = layer.inputs.min(x.len());
+    let x = &x[..n_in];
+    for (r, (o, rec)) in out
+        .iter_mut()
+        .zip(layer.rows.chunks_exact(ROW_BYTES))
+        .enumerate()
+    {
+        let w = match layer.weights.get(r * layer.inputs..r * layer.inputs + n_in) {
+            Some(w) => w,
+            None => break,
+        };
+        let bias = rd_i32(rec, 0);
+        let mult = rd_i32(rec, 4);
+        let shift = rd_i32(rec, 8).clamp(0, MAX_SHIFT as i32) as u32;
+        let acc = bias.wrapping_add(dot(w, x));
+        let y = requantize(acc, mult, shift);
+        *o = if layer.last {
+            B::put(y.clamp(i32::MIN as i64, i32::MAX as i64) as i32)
+        } else {
+            B::put(y.clamp(0, ACT_MAX as i64) as i32)
+        };
+    }
+}
+
+/// Converts one observation value to the input's fixed point: `round(x * 2^shift)` saturated to
+/// +-ACT_MAX; NaN maps to 0. This is the only float operation before the integer network.
+pub fn quantize_input(x: f32, shift: u8) -> i16 {
+    if x.is_nan() {
+        return 0;
+    }
+    let v = libm::roundf(x * (1u32 << shift.min(15)) as f32);
+    v.clamp(-(ACT_MAX as f32), ACT_MAX as f32) as i16
+}
+
+/// Runs the integer network on `x_q` (already in the input fixed point) using two activation
+/// buffers of at least `view.max_width()` values each; returns the int32 logits.
+pub fn forward_q<A: Act>(
+    view: &BlobView<'_>,
+    x_q: &[A],
+    buf_a: &mut [A],
+    buf_b: &mut [A],
+) -> Result<[i32; N_ACTIONS], QuantError> {
+    let need = view.max_width();
+    if buf_a.len() < need || buf_b.len() < need {
+        return Err(QuantError::Scratch { need: 2 * need });
+    }
+    let mut logits = [0i32; N_ACTIONS];
+    let n = view.n_layers;
+    let mut src_is_a = false; // layer 0 reads x_q
+    for l in 0..n {
+        let layer = match view.layer(l) {
+            Some(v) => v,
+            None => return Err(QuantError::BadMagic),
+        };
+        if layer.last {
+            let input: &[A] = if l == 0 {
+                x_q
+            } else if src_is_a {
+                &buf_a[..layer.inputs]
+            } else {
+                &buf_b[..layer.inputs]
+            };
+            layer_forward::<A, i32>(&layer, input, &mut logits);
+        } else if l == 0 {
+            layer_forward(&layer, x_q, &mut buf_a[..layer.outputs]);
+            src_is_a = true;
+        } else if src_is_a {
+            layer_forward(&layer, &buf_a[..layer.inputs], &mut buf_b[..layer.outputs]);
+            src_is_a = false;
+        } else {
+            layer_forward(&layer, &buf_b[..layer.inputs], &mut buf_a[..layer.outputs]);
+            src_is_a = true;
+        }
+    }
+    Ok(logits)
+}
+
+/// Bit-exact reference of the robot's integer forward pass. `scratch` needs `2 * max_width` values.
+/// Observations beyond the first layer's inputs are ignored; missing inputs read as 0.
+pub fn forward_fixed(
+    blob: &[u8],
+    obs: &[f32; OBS_DIM],
+    scratch: &mut [i32],
+) -> Result<[i32; N_ACTIONS], QuantError> {
+    let view = BlobView::parse(blob)?;
+    let w = view.max_width();
+    if scratch.len() < 2 * w + MAX_INPUTS {
+        return Err(QuantError::Scratch {
+            need: 2 * w + MAX_INPUTS,
+        });
+    }
+    let (x, rest) = scratch.split_at_mut(MAX_INPUTS);
+    let (a, b) = rest.split_at_mut(w);
+    for (i, xi) in x.iter_mut().enumerate().take(view.inputs()) {
+        *xi = obs
+            .get(i)
+            .map(|v| quantize_input(*v, view.input_shift()) as i32)
+            .unwrap_or(0);
+    }
+    forward_q(&view, &x[..view.inputs()], a, &mut b[..w])
+}
+
+/// Index of the largest logit (the first one on ties).
+pub fn argmax(logits: &[i32; N_ACTIONS]) -> u8 {
+    let mut best = 0usize;
+    for (i, v) in logits.iter().enumerate() {
+        if *v > logits[best] {
+            best = i;
+        }
+    }
+    best as u8
+}
+
+fn wr(out: &mut [u8], at: usize, bytes: &[u8]) {
+    if let Some(d) = out.get_mut(at..at + bytes.len()) {
+        d.copy_from_slice(bytes);
+    }
+}
+
+/// `M, k` with `M / 2^k ~ m`, M in [2^30, 2^31) where possible, 0 <= k <= MAX_SHIFT.
+fn multiplier(m: f64) -> (i32, u32) {
+    if m.is_nan() || m <= 0.0 || !m.is_finite() {
+        return (0, 0);
+    }
+    let mut k = 0u32;
+    let mut v = m;
+    while v < (1u64 << 30) as f64 && k < MAX_SHIFT {
+        v *= 2.0;
+        k += 1;
+    }
+    let mq = libm::round(v);
+    if mq >= i32::MAX as f64 {
+        (i32::MAX, k)
+    } else {
+        (mq as i32, k)
+    }
+}
+
+/// Float forward of one layer (calibration), `relu` on hidden layers.
+fn float_layer(layer: &FloatLayer<'_>, x: &[f32], out: &mut [f32], relu: bool) {
+    for (r, o) in out.iter_mut().enumerate().take(layer.outputs) {
+        let row = &layer.weights[r * layer.inputs..(r + 1) * layer.inputs];
+        let mut s = layer.bias[r] as f64;
+        for (w, xv) in row.iter().zip(x.iter()) {
+            s += *w as f64 * *xv as f64;
+        }
+        let s = s as f32;
+        *o = if relu { s.max(0.0) } else { s };
+    }
+}
+
+/// Quantises the actor (ReLU between layers, none after the last) into a policy blob; the same blob
+/// is what the robot runs. `calib` are example observations used to pick activation scales (an empty
+/// set falls back to worst-case bounds, which costs resolution).
+pub fn quantize_into(
+    layers: &[FloatLayer<'_>],
+    calib: &[[f32; OBS_DIM]],
+    out: &mut [u8],
+) -> Result<QuantInfo, QuantError> {
+    let mut shapes: heapless::Vec<LayerShape, MAX_LAYERS> = heapless::Vec::new();
+    for l in layers {
+        let s = LayerShape {
+            inputs: l.inputs.min(u16::MAX as usize) as u16,
+            outputs: l.outputs.min(u16::MAX as usize) as u16,
+        };
+        shapes
+            .push(s)
+            .map_err(|_| QuantError::BadLayerCount(layers.len()))?;
+    }
+    check_shapes(&shapes)?;
+    for (l, layer) in layers.iter().enumerate() {
+        if layer.weights.len() != layer.inputs * layer.outputs || layer.bias.len() != layer.outputs
+        {
+            return Err(QuantError::BadLength { layer: l });
+        }
+        if !layer
+            .weights
+            .iter()
+            .chain(layer.bias.iter())
+            .all(|v| v.is_finite())
+        {
+            return Err(QuantError::NonFinite { layer: l });
+        }
+    }
+    let need = blob_len(&shapes);
+    if out.len() < need {
+        return Err(QuantError::BufferTooSmall {
+            need,
+            have: out.len(),
+        });
+    }
+    let n = layers.len();
+    let n_in = layers[0].inputs;
+
+    // Input scale: the largest power of two keeping every calibration value within ACT_MAX.
+    let mut in_max = 0f32;
+    for obs in calib {
+        for v in obs.iter().take(n_in) {
+            if v.is_finite() {
+                in_max = in_max.max(v.abs());
+            }
+        }
+    }
+    if in_max == 0.0 {
+        in_max = 2.0; // the observation's documented range is [-1, 2]
+    }
+    let mut input_shift = 0u8;
+    while input_shift < 15 && in_max * (1u32 << (input_shift + 1)) as f32 <= ACT_MAX as f32 {
+        input_shift += 1;
+    }
+
+    // Calibration: largest float output of each layer over `calib`.
+    let mut act_max = [0f32; MAX_LAYERS];
+    let mut a = [0f32; MAX_WIDTH];
+    let mut b = [0f32; MAX_WIDTH];
+    for obs in calib {
+        let mut x = [0f32; MAX_INPUTS];
+        for (i, xv) in x.iter_mut().enumerate().take(n_in) {
+            let v = obs.get(i).copied().unwrap_or(0.0);
+            *xv = if v.is_finite() { v } else { 0.0 };
+        }
+        for (l, layer) in layers.iter().enumerate() {
+            let last = l + 1 == n;
+            if l == 0 {
+                float_layer(layer, &x[..n_in], &mut a[..layer.outputs], !last);
+            } else {
+                float_layer(layer, &b[..layer.inputs], &mut a[..layer.outputs], !last);
+            }
+            for v in &a[..layer.outputs] {
+                act_max[l] = act_max[l].max(v.abs());
+            }
+            b[..layer.outputs].copy_from_slice(&a[..layer.outputs]);
+        }
+    }
+
+    // Header.
+    out[..need].fill(0);
+    wr(out, 0, &MAGIC);
+    out[4] = n as u8;
+    out[5] = input_shift;
+    for (l, s) in shapes.iter().enumerate() {
+        wr(out, HEADER_BYTES + 4 * l, &s.inputs.to_le_bytes());
+        wr(out, HEADER_BYTES + 4 * l + 2, &s.outputs.to_le_bytes());
+    }
+
+    let mut out_scales: heapless::Vec<f32, MAX_LAYERS> = heapless::Vec::new();
+    let mut s_in = 1.0f64 / (1u32 << input_shift) as f64;
+    let mut bound_in = ACT_MAX as f64 * s_in; // largest float input magnitude representable
+    let mut at = HEADER_BYTES + 4 * n;
+    for (l, layer) in layers.iter().enumerate() {
+        let last = l + 1 == n;
+        let (ni, no) = (layer.inputs, layer.outputs);
+        // Output scale from calibration, or from the worst-case bound.
+        let mut amax = act_max[l] as f64;
+        if amax.is_nan() || amax <= 0.0 {
+            let mut worst = 0f64;
+            for r in 0..no {
+                let row = &layer.weights[r * ni..(r + 1) * ni];
+                let s: f64 = row.iter().map(|w| w.abs() as f64).sum::<f64>() * bound_in
+                    + layer.bias[r].abs() as f64;
+                worst = worst.max(s);
+            }
+            amax = if worst > 0.0 { worst } else { 1.0 };
+        }
+        let s_out = if last {
+            amax / LOGIT_TARGET
+        } else {
+            amax / ACT_MAX as f64
+        };
+        let rows_at = at + ni * no;
+        for r in 0..no {
+            let row = &layer.weights[r * ni..(r + 1) * ni];
+            let wmax = row.iter().fold(0f32, |m, w| m.max(w.abs())) as f64;
+            let s_w = if wmax > 0.0 { wmax / 127.0 } else { 1.0 };
+            for (c, w) in row.iter().enumerate() {
+                let q = libm::round(*w as f64 / s_w).clamp(-127.0, 127.0) as i8;
+                out[at + r * ni + c] = q as u8;
+            }
+            let bq = libm::round(layer.bias[r] as f64 / (s_w * s_in))
+                .clamp(-(BIAS_MAX as f64), BIAS_MAX as f64) as i32;
+            let (m, k) = multiplier(s_w * s_in / s_out);
+            let rec = rows_at + r * ROW_BYTES;
+            wr(out, rec, &bq.to_le_bytes());
+            wr(out, rec + 4, &m.to_le_bytes());
+            wr(out, rec + 8, &k.to_le_bytes());
+        }
+        at = rows_at + no * ROW_BYTES;
+        let _ = out_scales.push(s_out as f32);
+        s_in = s_out;
+        bound_in = ACT_MAX as f64 * s_out;
+    }
+    let logit_scale = out_scales.last().copied().unwrap_or(0.0);
+    wr(out, 8, &logit_scale.to_bits().to_le_bytes());
+    Ok(QuantInfo {
+        input_shift,
+        shapes,
+        out_scales,
+        blob_len: need,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Deterministic pseudo-random weights in [-a, a].
+    fn fill(seed: &mut u64, v: &mut [f32], a: f32) {
+        for x in v.iter_mut() {
+            *seed ^= *seed << 13;
+            *seed ^= *seed >> 7;
+            *seed ^= *seed << 17;
+            *x = ((*seed >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0) * a;
+        }
+    }
+
+    struct Net {
+        w: [[f32; 64 * 64]; 3],
+        b: [[f32; 64]; 3],
+    }
+
+    fn net(seed: u64) -> Net {
+        let mut s = seed | 1;
+        let mut n = Net {
+            w: [[0.0; 64 * 64]; 3],
+            b: [[0.0; 64]; 3],
+        };
+        for l in 0..3 {
+            fill(&mut s, &mut n.w[l], 0.2);
+            fill(&mut s, &mut n.b[l], 0.05);
+        }
+        n
+    }
+
+    fn layers(n: &Net) -> [FloatLayer<'_>; 3] {
+        [
+            FloatLayer {
+                inputs: OBS_DIM,
+                outputs: 64,
+                weights: &n.w[0][..OBS_DIM * 64],
+                bias: &n.b[0],
+            },
+            FloatLayer {
+                inputs: 64,
+                outputs: 64,
+                weights: &n.w[1][..],
+                bias: &n.b[1],
+            },
+            FloatLayer {
+                inputs: 64,
+                outputs: N_ACTIONS,
+                weights: &n.w[2][..64 * N_ACTIONS],
+                bias: &n.b[2][..N_ACTIONS],
+            },
+        ]
+    }
+
+    fn float_logits(ls: &[FloatLayer<'_>], obs: &[f32; OBS_DIM]) -> [f32; N_ACTIONS] {
+        let mut a = [0f32; MAX_WIDTH];
+        let mut b = [0f32; MAX_WIDTH];
+        b[..OBS_DIM].copy_from_slice(obs);
+        for (l, layer) in ls.iter().enumerate() {
+            float_layer(
+                layer,
+                &b[..layer.inputs],
+                &mut a[..layer.outputs],
+                l + 1 < ls.len(),
+            );
+            b[..layer.outputs].copy_from_slice(&a[..layer.outputs]);
+        }
+        let mut o = [0f32; N_ACTIONS];
+        o.copy_from_slice(&b[..N_ACTIONS]);
+        o
+    }
+
+    #[test]
+    fn blob_len_of_paper_profile() {
+        let s = [
+            LayerShape {
+                inputs: 29,
+                outputs: 512,
+            },
+            LayerShape {
+                inputs: 512,
+                outputs: 512,
+            },
+            LayerShape {
+                inputs: 512,
+                outputs: 5,
+            },
+        ];
+        assert_eq!(
+            blob_len(&s),
+            12 + 12 + 29 * 512 + 512 * 512 + 512 * 5 + 12 * (512 + 512 + 5)
+        );
+    }
+
+    #[test]
+    fn quantised_logits_track_float() {
+        let n = net(7);
+        let ls = layers(&n);
+        let mut calib = [[0f32; OBS_DIM]; 64];
+        let mut s = 99u64;
+        for c in calib.iter_mut() {
+            fill(&mut s, c, 1.0);
+        }
+        let mut blob = [0u8; 16384];
+        let info = quantize_into(&ls, &calib, &mut blob).unwrap();
+        let blob = &blob[..info.blob_len];
+        let mut scratch = [0i32; 2 * 64 + MAX_INPUTS];
+        let mut agree = 0;
+        for c in calib.iter() {
+            let q = forward_fixed(blob, c, &mut scratch).unwrap();
+            let f = float_logits(&ls, c);
+            let fmax = f.iter().fold(0f32, |m, v| m.max(v.abs()));
+            for k in 0..N_ACTIONS {
+                let err = (q[k] as f32 * info.logit_scale() - f[k]).abs();
+                assert!(
+                    err <= 0.02 * fmax + 1e-3,
+                    "logit {k}: {} vs {}",
+                    q[k] as f32 * info.logit_scale(),
+                    f[k]
+                );
+            }
+            let fa = (0..N_ACTIONS).fold(0, |b, k| if f[k] > f[b] { k } else { b });
+            agree += (argmax(&q) as usize == fa) as usize;
+        }
+        assert!(agree >= 62, "argmax agreement {agree}/64");
+    }
+
+    #[test]
+    fn parse_rejects_corrupt_blobs() {
+        let n = net(3);
+        let ls = layers(&n);
+        let mut blob = [0u8; 16384];
+        let info = quantize_into(&ls, &[], &mut blob).unwrap();
+        let len = info.blob_len;
+        assert!(BlobView::parse(&blob[..len]).is_ok());
+        assert_eq!(
+            BlobView::parse(&blob[..len - 1]).unwrap_err(),
+            QuantError::BadBlobLength {
+                need: len,
+                have: len - 1
+            }
+        );
+        let mut bad = blob;
+        bad[0] = b'X';
+        assert_eq!(
+            BlobView::parse(&bad[..len]).unwrap_err(),
+            QuantError::BadMagic
+        );
+        let mut bad = blob;
+        bad[HEADER_BYTES + 4 * 3 - 2] = 6; // last layer outputs 6
+        assert!(matches!(
+            BlobView::parse(&bad[..len]),
+            Err(QuantError::BadShape { layer: 2 }) | Err(QuantError::BadBlobLength { .. })
+        ));
+        let mut bad = blob;
+        let rec = HEADER_BYTES + 12 + OBS_DIM * 64; // first row record of layer 0
+        bad[rec + 8..rec + 12].copy_from_slice(&99u32.to_le_bytes());
+        assert_eq!(
+            BlobView::parse(&bad[..len]).unwrap_err(),
+            QuantError::BadRow { layer: 0, row: 0 }
+        );
+    }
+
+    #[test]
+    fn rejects_bad_float_input() {
+        let mut n = net(5);
+        n.w[1][3] = f32::NAN;
+        let ls = layers(&n);
+        let mut blob = [0u8; 16384];
+        assert_eq!(
+            quantize_into(&ls, &[], &mut blob).unwrap_err(),
+            QuantError::NonFinite { layer: 1 }
+        );
+        let n = net(5);
+        let ls = layers(&n);
+        let mut small = [0u8; 100];
+        assert!(matches!(
+            quantize_into(&ls, &[], &mut small),
+            Err(QuantError::BufferTooSmall { .. })
+        ));
+    }
+
+    #[test]
+    fn i16_and_i32_paths_agree() {
+        let n = net(11);
+        let ls = layers(&n);
+        let mut blob = [0u8; 16384];
+        let info = quantize_into(&ls, &[], &mut blob).unwrap();
+        let view = BlobView::parse(&blob[..info.blob_len]).unwrap();
+        let mut s = 5u64;
+        for _ in 0..32 {
+            let mut obs = [0f32; OBS_DIM];
+            fill(&mut s, &mut obs, 2.5);
+            let x: [i16; OBS_DIM] =
+                core::array::from_fn(|i| quantize_input(obs[i], view.input_shift()));
+            let (mut a, mut b) = ([0i16; 64], [0i16; 64]);
+            let q16 = forward_q(&view, &x, &mut a, &mut b).unwrap();
+            let mut scratch = [0i32; 2 * 64 + MAX_INPUTS];
+            assert_eq!(
+                q16,
+                forward_fixed(&blob[..info.blob_len], &obs, &mut scratch).unwrap()
+            );
+        }
+    }
+
+    #[test]
+    fn input_quantisation_saturates_and_maps_nan() {
+        assert_eq!(quantize_input(f32::NAN, 12), 0);
+        assert_eq!(quantize_input(f32::INFINITY, 12), ACT_MAX as i16);
+        assert_eq!(quantize_input(-1e9, 12), -ACT_MAX as i16);
+        assert_eq!(quantize_input(0.5, 12), 2048);
+    }
+
+    #[test]
+    fn multiplier_represents_ratio() {
+        for m in [1e-9, 0.001, 0.37, 1.0, 3.5] {
+            let (q, k) = multiplier(m);
+            let back = q as f64 / (1u64 << k) as f64;
+            assert!(((back - m) / m).abs() < 1e-8, "{m}: {q} >> {k}");
+        }
+        assert_eq!(multiplier(0.0), (0, 0));
+    }
+}

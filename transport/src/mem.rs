@@ -33,7 +33,9 @@ impl FrameRx for MemRx {
                 Err(TryRecvError::Empty) => return Ok(n),
                 Err(TryRecvError::Disconnected) if n > 0 => return Ok(n),
                 Err(TryRecvError::Disconnected) => {
-                    return Err(TransportError::Disconnected("in-process sender dropped".into()))
+                    return Err(TransportError::Disconnected(
+                        "in-process sender dropped".into(),
+                    ))
                 }
             }
         }

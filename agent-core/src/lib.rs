@@ -1,2 +1,32 @@
 //! agent-core: the robot's brain. `#![no_std]`, no heap, no panics on any input.
+//!
+//! One concept per file, named after the paper:
+//! - [`agent`]: the step of Algorithm 1 ([`Agent::step`]);
+//! - [`mlp`]: the fixed-point actor pi(s) (integer only); [`policy_update`]: the policy swap;
+//! - [`observation`], [`reward`], [`exploration`]: what is learned from;
+//! - [`self_advice`] (Phase 2) with [`map_patch`] and [`astar`];
+//! - [`collision_controller`] (Phase 3) with [`pose_prediction`] (Eq. 11-23) and [`neighbours`];
+//! - [`config`]: every constant with its source.
 #![no_std]
+#![forbid(unsafe_code)]
+
+pub mod agent;
+pub mod astar;
+pub mod collision_controller;
+pub mod config;
+pub mod exploration;
+pub mod map_patch;
+pub mod mlp;
+pub mod neighbours;
+pub mod observation;
+pub mod policy_update;
+pub mod pose_prediction;
+pub mod reward;
+pub mod self_advice;
+
+pub use agent::{
+    go_to_goal, ActionSource, Agent, DropCounters, Frame, Outbox, SensorFrame, StepResult,
+    PATCH_SIDE, PATCH_SIDE_SMALL,
+};
+pub use config::{AgentConfig, Driver, RewardConfig, ACTIONS};
+pub use policy_update::{PolicyEvent, PolicyStorage, POLICY_BLOB_MAX, POLICY_BLOB_SMALL};

@@ -1,0 +1,682 @@
+//! The robot's step (paper Algorithm 1): sensor frame and received frames in; action and frames out.
+//!
+//! Order within one step:
+//! 1. decode every inbox frame (bad ones are counted by reason and dropped); policy messages go to
+//!    the double-buffered [`PolicyStorage`], map tiles to the map patch, forecasts to the neighbour
+//!    table (and the priority tag);
+//! 2. build the observation s_t;
+//! 3. finish the previous step: reward r_{t-1} and the `Transition` (s_{t-1}, a_{t-1}, r_{t-1},
+//!    a^j_{t-1}, s_t) to the cloud (line 13-14);
+//! 4. actor pi(s_t) (line 5), self-advice a^j (line 6), the driver's choice, advice-guided
+//!    exploration, then the collision controller (lines 7-12);
+//! 5. this robot's `PoseForecast` to the radio (Phase 3, line 9), and an `UpdateRequest` after a
+//!    collision (line 15-16) or at start-up without a policy.
+
+use crate::collision_controller::{self, Decision, PriorityTag, Situation};
+use crate::config::{AgentConfig, Driver};
+use crate::exploration::Exploration;
+use crate::mlp::Mlp;
+use crate::neighbours::{Heard, Neighbours, MAX_NEIGHBOURS};
+use crate::observation::{self, goal_distance, heading_error, sanitize_range};
+use crate::policy_update::{PolicyEvent, PolicyStorage, POLICY_BLOB_MAX};
+use crate::pose_prediction::predict;
+use crate::reward::{reward, RewardInput};
+use crate::self_advice::{heading_action, SelfAdvice};
+use shared::messages::flags;
+use shared::quant::MAX_INPUTS;
+use shared::{
+    Message, Pose2, PoseForecast, Transition, UpdateReason, UpdateRequest, WireError, MAX_FRAME,
+    N_BEAMS, OBS_DIM,
+};
+
+/// Default side of the map patch in cells (64 x 0.075 m = 4.8 m, the paper-profile build).
+pub const PATCH_SIDE: usize = 64;
+/// Patch side of the small Cortex-M4 profile (32 x 0.075 m = 2.4 m).
+pub const PATCH_SIDE_SMALL: usize = 32;
+
+/// One encoded envelope frame.
+pub type Frame = heapless::Vec<u8, MAX_FRAME>;
+
+/// What the robot senses at one control step (docs/architecture.md).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorFrame {
+    /// Robot-local control step.
+    pub step: u32,
+    /// Odometry (world frame).
+    pub pose: Pose2,
+    /// Metres, beam k at k * 15 degrees CCW from the heading, max 3.5.
+    pub ranges: [f32; N_BEAMS],
+    /// Current goal, world frame.
+    pub goal: (f32, f32),
+    /// Bumper: set in the frame after a collision.
+    pub collided: bool,
+    /// Set in the frame right after reaching the goal (the goal is already the new one).
+    pub goal_reached: bool,
+    /// First frame of an episode (after reset).
+    pub episode_start: bool,
+}
+
+/// Frames the robot wants sent after a step.
+#[derive(Debug, Clone, Default)]
+pub struct Outbox {
+    /// To the cloud: the previous step's transition, an update request.
+    pub to_cloud: heapless::Vec<Frame, 2>,
+    /// To the neighbours over the radio: this robot's pose forecast.
+    pub to_radio: heapless::Vec<Frame, 1>,
+}
+
+impl Outbox {
+    pub const fn new() -> Self {
+        Outbox {
+            to_cloud: heapless::Vec::new(),
+            to_radio: heapless::Vec::new(),
+        }
+    }
+    pub fn clear(&mut self) {
+        self.to_cloud.clear();
+        self.to_radio.clear();
+    }
+}
+
+/// Who chose the executed action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ActionSource {
+    /// The actor pi(s_t).
+    Policy,
+    /// Driver `Policy` but no policy has arrived yet: the self-advice action.
+    NoPolicyAdvice,
+    /// Driver `Advice`.
+    Advice,
+    /// Driver `ScriptedGoToGoal`.
+    Scripted,
+    /// Advice-guided exploration executed a^j.
+    Exploration,
+    /// The Phase 3 collision controller replaced the action.
+    CollisionController,
+}
+
+/// Counters of dropped or ignored inbox frames, by reason.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct DropCounters {
+    pub truncated: u32,
+    pub bad_version: u32,
+    pub bad_kind: u32,
+    pub wrong_run: u32,
+    pub bad_length: u32,
+    pub bad_crc: u32,
+    pub bad_auth: u32,
+    pub bad_payload: u32,
+    pub bad_value: u32,
+    /// Decoded fine but a kind a robot does not take (transition, update request, heartbeat).
+    pub unexpected_kind: u32,
+    /// Policy for another robot's `target`.
+    pub other_target: u32,
+    /// Policy header/chunk not newer than the running or assembling one (replay, old).
+    pub stale_policy: u32,
+    /// Chunk without its header.
+    pub no_header: u32,
+    /// Inconsistent policy header or chunk.
+    pub malformed_policy: u32,
+    /// Complete policy whose hash or blob check failed.
+    pub bad_blob: u32,
+    /// Forecast older than the one held, or the table is full.
+    pub stale_forecast: u32,
+    /// Our own frames could not be encoded (should stay 0).
+    pub encode_failed: u32,
+}
+
+impl DropCounters {
+    fn wire(&mut self, e: WireError) {
+        let c = match e {
+            WireError::Truncated => &mut self.truncated,
+            WireError::BadVersion(_) => &mut self.bad_version,
+            WireError::BadKind(_) => &mut self.bad_kind,
+            WireError::WrongRun => &mut self.wrong_run,
+            WireError::BadLength => &mut self.bad_length,
+            WireError::BadCrc => &mut self.bad_crc,
+            WireError::BadAuth => &mut self.bad_auth,
+            WireError::BadPayload => &mut self.bad_payload,
+            WireError::BadValue => &mut self.bad_value,
+            WireError::BufferTooSmall => &mut self.encode_failed,
+        };
+        *c = c.saturating_add(1);
+    }
+
+    /// Total of all counters.
+    pub fn total(&self) -> u32 {
+        [
+            self.truncated,
+            self.bad_version,
+            self.bad_kind,
+            self.wrong_run,
+            self.bad_length,
+            self.bad_crc,
+            self.bad_auth,
+            self.bad_payload,
+            self.bad_value,
+            self.unexpected_kind,
+            self.other_target,
+            self.stale_policy,
+            self.no_header,
+            self.malformed_policy,
+            self.bad_blob,
+            self.stale_forecast,
+            self.encode_failed,
+        ]
+        .iter()
+        .fold(0u32, |a, b| a.saturating_add(*b))
+    }
+
+    fn add(&mut self, o: &DropCounters) {
+        macro_rules! acc { ($($f:ident),*) => { $( self.$f = self.$f.saturating_add(o.$f); )* } }
+        acc!(
+            truncated,
+            bad_version,
+            bad_kind,
+            wrong_run,
+            bad_length,
+            bad_crc,
+            bad_auth,
+            bad_payload,
+            bad_value,
+            unexpected_kind,
+            other_target,
+            stale_policy,
+            no_header,
+            malformed_policy,
+            bad_blob,
+            stale_forecast,
+            encode_failed
+        );
+    }
+}
+
+/// What one step decided.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepResult {
+    /// Action to execute (0..5) for one control period.
+    pub action: u8,
+    pub source: ActionSource,
+    /// pi(s_t) if a policy runs.
+    pub policy_action: Option<u8>,
+    /// The self-advice action a^j.
+    pub advised_action: u8,
+    /// The collision controller was triggered this step.
+    pub cc_triggered: bool,
+    /// Reward of the previous step (sent in the transition), if there was one.
+    pub prev_reward: Option<f32>,
+    /// Frames dropped this step, by reason.
+    pub dropped: DropCounters,
+    /// The policy version running after this step's updates (0 = none).
+    pub policy_version: u32,
+    /// A new policy was swapped in this step.
+    pub policy_swapped: bool,
+}
+
+/// The previous step, kept until the next frame completes its transition.
+#[derive(Debug, Clone, Copy)]
+struct Pending {
+    step: u32,
+    obs: [f32; OBS_DIM],
+    action: u8,
+    policy_action: u8,
+    advised: u8,
+    flags: u8,
+    pose: Pose2,
+    ranges_mm: [u16; N_BEAMS],
+    goal: (f32, f32),
+    goal_dist: f32,
+    goal_dist0: f32,
+    policy_version: u32,
+}
+
+/// The robot. `B`: bytes per policy buffer; `S`: map patch side in cells.
+pub struct Agent<'a, const B: usize = POLICY_BLOB_MAX, const S: usize = PATCH_SIDE> {
+    cfg: AgentConfig,
+    policy: &'a mut PolicyStorage<B>,
+    mlp: Mlp,
+    advice: SelfAdvice<S>,
+    neighbours: Neighbours,
+    tag: PriorityTag,
+    explore: Exploration,
+    pending: Option<Pending>,
+    prev_action: u8,
+    episode: u32,
+    episode_step: u32,
+    started: bool,
+    goal: (f32, f32),
+    goal_dist0: f32,
+    seq: u32,
+    asked_startup: bool,
+    totals: DropCounters,
+}
+
+fn ranges_mm(r: &[f32; N_BEAMS], max: f32) -> [u16; N_BEAMS] {
+    core::array::from_fn(|k| {
+        let v = libm::roundf(sanitize_range(r[k], max) * 1000.0);
+        v.clamp(0.0, u16::MAX as f32) as u16
+    })
+}
+
+/// The scripted go-to-goal controller (tests, benchmarks): turns toward the goal, ignores obstacles.
+pub fn go_to_goal(pose: &Pose2, goal: (f32, f32)) -> u8 {
+    let e = heading_error(pose, goal);
+    if !e.is_finite() {
+        2
+    } else if e > 0.4 {
+        0
+    } else if e > 0.1 {
+        1
+    } else if e < -0.4 {
+        4
+    } else if e < -0.1 {
+        3
+    } else {
+        2
+    }
+}
+
+impl<'a, const B: usize, const S: usize> Agent<'a, B, S> {
+    /// A robot with no policy yet; `storage` holds the double-buffered policy.
+    pub fn new(cfg: AgentConfig, storage: &'a mut PolicyStorage<B>) -> Self {
+        let explore = Exploration::new(
+            cfg.explore && !cfg.eval,
+            cfg.explore_eps0,
+            cfg.explore_decay,
+            cfg.explore_eps_min,
+            cfg.seed ^ ((cfg.robot_id as u64) << 32),
+        );
+        Agent {
+            cfg,
+            policy: storage,
+            mlp: Mlp::new(),
+            advice: SelfAdvice::new(),
+            neighbours: Neighbours::new(),
+            tag: PriorityTag::default(),
+            explore,
+            pending: None,
+            prev_action: 2,
+            episode: 0,
+            episode_step: 0,
+            started: false,
+            goal: (0.0, 0.0),
+            goal_dist0: 1.0,
+            seq: 0,
+            asked_startup: false,
+            totals: DropCounters::default(),
+        }
+    }
+
+    pub fn config(&self) -> &AgentConfig {
+        &self.cfg
+    }
+    /// Running policy version (0 = none).
+    pub fn policy_version(&self) -> u32 {
+        self.policy.version()
+    }
+    /// Installs a policy blob directly (local evaluation, tests).
+    pub fn install_policy(&mut self, blob: &[u8], version: u32) -> Result<(), PolicyEvent> {
+        self.policy.install(blob, version)
+    }
+    /// Cumulative drop counters.
+    pub fn dropped_total(&self) -> DropCounters {
+        self.totals
+    }
+    /// This robot's Phase 3 priority tag.
+    pub fn priority(&self) -> bool {
+        self.tag.0
+    }
+    /// Current exploration probability.
+    pub fn epsilon(&self) -> f32 {
+        self.explore.eps
+    }
+    pub fn episode(&self) -> u32 {
+        self.episode
+    }
+    pub fn neighbours(&self) -> &Neighbours {
+        &self.neighbours
+    }
+    pub fn self_advice(&self) -> &SelfAdvice<S> {
+        &self.advice
+    }
+
+    fn next_seq(&mut self) -> u32 {
+        self.seq = self.seq.wrapping_add(1);
+        self.seq
+    }
+
+    fn encode(&mut self, msg: &Message, dropped: &mut DropCounters) -> Option<Frame> {
+        let mut f = Frame::new();
+        if f.resize(MAX_FRAME, 0).is_err() {
+            return None;
+        }
+        let seq = self.next_seq();
+        match shared::encode(
+            msg,
+            self.cfg.run_id,
+            seq,
+            self.cfg.auth_key.as_ref(),
+            &mut f,
+        ) {
+            Ok(n) => {
+                f.truncate(n);
+                Some(f)
+            }
+            Err(_) => {
+                dropped.encode_failed = dropped.encode_failed.saturating_add(1);
+                None
+            }
+        }
+    }
+
+    fn handle_inbox(&mut self, step: u32, inbox: &[&[u8]], d: &mut DropCounters) -> bool {
+        let me = self.cfg.robot_id;
+        let mut swapped = false;
+        for bytes in inbox {
+            let msg = match shared::decode(bytes, self.cfg.run_id, self.cfg.auth_key.as_ref()) {
+                Ok((_, m)) => m,
+                Err(e) => {
+                    d.wire(e);
+                    continue;
+                }
+            };
+            let ev = match &msg {
+                Message::PolicyHeader(h) => Some(self.policy.on_header(h, me)),
+                Message::PolicyChunk(c) => Some(self.policy.on_chunk(c, me)),
+                Message::MapTile(t) => {
+                    self.advice.on_tile(t);
+                    None
+                }
+                Message::PoseForecast(f) => {
+                    match self.neighbours.hear(f, me, step) {
+                        Heard::Updated { flipped_off: true } => self.tag.on_neighbour_gave_up(),
+                        Heard::Updated { .. } => {}
+                        Heard::Ignored | Heard::Full => {
+                            d.stale_forecast = d.stale_forecast.saturating_add(1)
+                        }
+                    }
+                    None
+                }
+                Message::Transition(_) | Message::UpdateRequest(_) | Message::Heartbeat(_) => {
+                    d.unexpected_kind = d.unexpected_kind.saturating_add(1);
+                    None
+                }
+            };
+            match ev {
+                Some(PolicyEvent::Swapped(_)) => swapped = true,
+                Some(PolicyEvent::OtherTarget) => d.other_target = d.other_target.saturating_add(1),
+                Some(PolicyEvent::Stale) => d.stale_policy = d.stale_policy.saturating_add(1),
+                Some(PolicyEvent::NoHeader) => d.no_header = d.no_header.saturating_add(1),
+                Some(PolicyEvent::Malformed) => {
+                    d.malformed_policy = d.malformed_policy.saturating_add(1)
+                }
+                Some(PolicyEvent::BadBlob) => d.bad_blob = d.bad_blob.saturating_add(1),
+                _ => {}
+            }
+        }
+        swapped
+    }
+
+    /// One control step (Algorithm 1). Never panics, for any frame and any inbox bytes.
+    pub fn step(&mut self, frame: &SensorFrame, inbox: &[&[u8]], out: &mut Outbox) -> StepResult {
+        out.clear();
+        let cfg = self.cfg;
+        let mut dropped = DropCounters::default();
+        let swapped = self.handle_inbox(frame.step, inbox, &mut dropped);
+        self.neighbours
+            .expire(frame.step, cfg.neighbour_timeout_steps);
+
+        let pose = frame.pose;
+        // Episode and goal bookkeeping.
+        if frame.episode_start || !self.started {
+            if self.started {
+                self.explore.end_episode();
+                self.episode = self.episode.wrapping_add(1);
+            }
+            self.started = true;
+            self.episode_step = 0;
+            self.prev_action = 2;
+            self.advice.reset();
+        }
+        if frame.goal_reached {
+            self.tag.on_goal_reached();
+        }
+        let goal_changed = frame.goal != self.goal;
+        if frame.episode_start || frame.goal_reached || goal_changed || self.episode_step == 0 {
+            self.goal = frame.goal;
+            let d0 = goal_distance(&pose, frame.goal);
+            self.goal_dist0 = if d0.is_finite() && d0 > 1e-3 { d0 } else { 1.0 };
+        }
+
+        let mut own_pred_probe = (pose.x, pose.y);
+        if !own_pred_probe.0.is_finite() || !own_pred_probe.1.is_finite() {
+            own_pred_probe = (0.0, 0.0);
+        }
+        let nearest = self.neighbours.nearest_pred(own_pred_probe);
+        let obs = observation::build(
+            &pose,
+            &frame.ranges,
+            frame.goal,
+            self.goal_dist0,
+            nearest,
+            cfg.max_range,
+        );
+
+        // Finish the previous step (s_{t-1}, a_{t-1}, r_{t-1}, a^j_{t-1}, s_t).
+        let mut prev_reward = None;
+        if let Some(p) = self.pending.take() {
+            let timeout = self.episode_step >= cfg.episode_steps;
+            let reset_without_done = frame.episode_start;
+            let mut fl = p.flags;
+            if frame.collided {
+                fl |= flags::COLLISION | flags::DONE;
+            }
+            if frame.goal_reached {
+                fl |= flags::GOAL;
+            }
+            if timeout || (reset_without_done && !frame.collided) {
+                fl |= flags::TIMEOUT | flags::DONE;
+            }
+            let min_beam = frame.ranges.iter().fold(cfg.max_range, |m, r| {
+                m.min(sanitize_range(*r, cfg.max_range))
+            });
+            let r = reward(
+                &cfg.reward,
+                &RewardInput {
+                    d_prev: p.goal_dist,
+                    d: goal_distance(&pose, p.goal),
+                    d0: p.goal_dist0,
+                    heading_error: heading_error(&pose, p.goal),
+                    min_beam,
+                    collided: frame.collided,
+                    goal_reached: frame.goal_reached,
+                    episode_step: self.episode_step,
+                    episode_steps: cfg.episode_steps,
+                    action: p.action,
+                    advised: p.advised,
+                },
+            );
+            prev_reward = Some(r);
+            let t = Transition {
+                robot: cfg.robot_id,
+                step: p.step,
+                episode: self.episode.wrapping_sub(frame.episode_start as u32),
+                obs: p.obs,
+                next_obs: obs,
+                action: p.action,
+                policy_action: p.policy_action,
+                advised_action: p.advised,
+                reward: r,
+                flags: fl,
+                pose: p.pose,
+                ranges_mm: p.ranges_mm,
+                policy_version: p.policy_version,
+            };
+            if t.pose.is_finite() {
+                if let Some(f) = self.encode(&Message::Transition(t), &mut dropped) {
+                    let _ = out.to_cloud.push(f);
+                }
+            }
+        }
+
+        // Actor pi(s_t).
+        let policy_action = match self.policy.active() {
+            Some(view) => {
+                let mut x = [0i16; MAX_INPUTS];
+                let n = view.inputs().min(MAX_INPUTS);
+                observation::to_fixed(&obs, view.input_shift(), &mut x[..n]);
+                self.mlp.act(&view, &x[..n]).map(|(a, _)| a)
+            }
+            None => None,
+        };
+
+        // Self-advice a^j (Phase 2), with neighbours' predicted positions as temporary obstacles.
+        let mut preds = [(0f32, 0f32); MAX_NEIGHBOURS];
+        let mut np = 0;
+        for n in self.neighbours.iter() {
+            if np < MAX_NEIGHBOURS {
+                preds[np] = n.pred;
+                np += 1;
+            }
+        }
+        let scripted = go_to_goal(&pose, frame.goal);
+        let advised = if cfg.self_advice {
+            self.advice
+                .advise(&cfg, &pose, &frame.ranges, frame.goal, &preds[..np])
+        } else {
+            match cfg.driver {
+                Driver::ScriptedGoToGoal => scripted,
+                _ => policy_action.unwrap_or_else(|| {
+                    heading_action(
+                        heading_error(&pose, frame.goal),
+                        cfg.turn_threshold_rad,
+                        cfg.control_period_s,
+                    )
+                }),
+            }
+        };
+
+        let (mut action, mut source) = match cfg.driver {
+            Driver::Policy => match policy_action {
+                Some(a) => (a, ActionSource::Policy),
+                None => (advised, ActionSource::NoPolicyAdvice),
+            },
+            Driver::Advice => (advised, ActionSource::Advice),
+            Driver::ScriptedGoToGoal => (scripted, ActionSource::Scripted),
+        };
+        let chosen = action;
+        let mut fl = 0u8;
+        if cfg.driver == Driver::Policy
+            && policy_action.is_some()
+            && !cfg.eval
+            && self.explore.explore_now()
+        {
+            action = advised;
+            source = ActionSource::Exploration;
+            fl |= flags::EXPLORED;
+        }
+
+        // Phase 3 collision controller.
+        let mut cc_triggered = false;
+        if cfg.collision_controller {
+            let s = Situation {
+                pose,
+                prev_action: self.prev_action,
+                chosen: action,
+                ranges: &frame.ranges,
+                max_range: cfg.max_range,
+                t_a: cfg.t_a,
+                safe_distance: cfg.safe_distance,
+                me: cfg.robot_id,
+                tag: self.tag,
+                neighbours: &self.neighbours,
+            };
+            if let Decision::Override(a) = collision_controller::decide(&s) {
+                cc_triggered = true;
+                if a != action {
+                    fl |= flags::CC_OVERRIDE;
+                }
+                action = a;
+                source = ActionSource::CollisionController;
+            }
+        }
+        let action = if (action as usize) < shared::N_ACTIONS {
+            action
+        } else {
+            2
+        };
+
+        // Pose forecast to the neighbours (Phase 3, line 9).
+        let pred = predict(pose, self.prev_action, action, cfg.t_a);
+        if pose.is_finite() && pred.is_finite() {
+            let f = PoseForecast {
+                robot: cfg.robot_id,
+                step: frame.step,
+                x: pose.x,
+                y: pose.y,
+                pred_x: pred.x,
+                pred_y: pred.y,
+                priority: self.tag.0,
+            };
+            if let Some(fr) = self.encode(&Message::PoseForecast(f), &mut dropped) {
+                let _ = out.to_radio.push(fr);
+            }
+        }
+
+        // Update request after a collision (line 15-16), or once at start-up without a policy.
+        let reason = if frame.collided {
+            Some(UpdateReason::Collision)
+        } else if cfg.driver == Driver::Policy && self.policy.version() == 0 && !self.asked_startup
+        {
+            self.asked_startup = true;
+            Some(UpdateReason::Startup)
+        } else {
+            None
+        };
+        if let Some(reason) = reason {
+            let m = Message::UpdateRequest(UpdateRequest {
+                robot: cfg.robot_id,
+                reason,
+                have_version: self.policy.version(),
+            });
+            if let Some(fr) = self.encode(&m, &mut dropped) {
+                let _ = out.to_cloud.push(fr);
+            }
+        }
+
+        // Keep this step until s_{t+1} arrives. After a terminal transition the next one starts fresh.
+        let done = frame.collided;
+        self.pending = if done {
+            None
+        } else {
+            Some(Pending {
+                step: frame.step,
+                obs,
+                action,
+                policy_action: policy_action.unwrap_or(chosen),
+                advised,
+                flags: fl,
+                pose,
+                ranges_mm: ranges_mm(&frame.ranges, cfg.max_range),
+                goal: frame.goal,
+                goal_dist: goal_distance(&pose, frame.goal),
+                goal_dist0: self.goal_dist0,
+                policy_version: self.policy.version(),
+            })
+        };
+        self.prev_action = action;
+        self.episode_step = self.episode_step.saturating_add(1);
+        self.totals.add(&dropped);
+        StepResult {
+            action,
+            source,
+            policy_action,
+            advised_action: advised,
+            cc_triggered,
+            prev_reward,
+            dropped,
+            policy_version: self.policy.version(),
+            policy_swapped: swapped,
+        }
+    }
+}

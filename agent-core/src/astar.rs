@@ -1,0 +1,351 @@
+//! A* on the map patch (Phase 2, reference-facts): 8-connected, step costs 1 and sqrt 2 (as the
+//! integers [`STRAIGHT`] = 1000 and [`DIAGONAL`] = 1414), octile heuristic (admissible and
+//! consistent for these costs, so the first expansion of the goal is optimal). Fixed-size storage:
+//! an indexed binary heap with decrease-key, no allocation; `S * S` must be below 65535.
+
+/// Cost of a straight step.
+pub const STRAIGHT: u32 = 1000;
+/// Cost of a diagonal step (sqrt 2 rounded to 3 decimals).
+pub const DIAGONAL: u32 = 1414;
+/// Most path points kept for the lookahead.
+pub const MAX_LOOKAHEAD: usize = 16;
+const NONE: u16 = u16::MAX;
+
+/// Octile distance between two cells.
+pub fn octile(a: (usize, usize), b: (usize, usize)) -> u32 {
+    let dx = a.0.abs_diff(b.0) as u32;
+    let dy = a.1.abs_diff(b.1) as u32;
+    let (lo, hi) = if dx < dy { (dx, dy) } else { (dy, dx) };
+    DIAGONAL * lo + STRAIGHT * (hi - lo)
+}
+
+/// A found path.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Path {
+    /// Total cost (STRAIGHT per straight step, DIAGONAL per diagonal step).
+    pub cost: u32,
+    /// Number of steps (cells after the start).
+    pub steps: usize,
+    /// The cell `lookahead` steps after the start (the goal if the path is shorter).
+    pub lookahead: (usize, usize),
+}
+
+/// A* working storage for an `S x S` grid.
+pub struct Astar<const S: usize> {
+    g: [[u32; S]; S],
+    parent: [[u16; S]; S],
+    /// 0 new, 1 open, 2 closed.
+    state: [[u8; S]; S],
+    heap: [[u16; S]; S],
+    pos: [[u16; S]; S],
+    heap_len: usize,
+}
+
+impl<const S: usize> Default for Astar<S> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<const S: usize> Astar<S> {
+    pub const fn new() -> Self {
+        Astar {
+            g: [[0; S]; S],
+            parent: [[NONE; S]; S],
+            state: [[0; S]; S],
+            heap: [[0; S]; S],
+            pos: [[NONE; S]; S],
+            heap_len: 0,
+        }
+    }
+
+    fn f(&self, i: usize, goal: (usize, usize)) -> (u32, u32) {
+        let g = self.g.as_flattened()[i];
+        let h = octile((i % S, i / S), goal);
+        // Ties: prefer the larger g (deeper node), a common A* tie-break.
+        (g + h, u32::MAX - g)
+    }
+
+    fn swap(&mut self, a: usize, b: usize) {
+        let heap = self.heap.as_flattened_mut();
+        heap.swap(a, b);
+        let (na, nb) = (heap[a] as usize, heap[b] as usize);
+        let pos = self.pos.as_flattened_mut();
+        pos[na] = a as u16;
+        pos[nb] = b as u16;
+    }
+
+    fn up(&mut self, mut k: usize, goal: (usize, usize)) {
+        while k > 0 {
+            let p = (k - 1) / 2;
+            let (hk, hp) = (
+                self.heap.as_flattened()[k] as usize,
+                self.heap.as_flattened()[p] as usize,
+            );
+            if self.f(hk, goal) < self.f(hp, goal) {
+                self.swap(k, p);
+                k = p;
+            } else {
+                break;
+            }
+        }
+    }
+
+    fn down(&mut self, mut k: usize, goal: (usize, usize)) {
+        loop {
+            let (l, r) = (2 * k + 1, 2 * k + 2);
+            let mut m = k;
+            let heap = self.heap.as_flattened();
+            if l < self.heap_len && self.f(heap[l] as usize, goal) < self.f(heap[m] as usize, goal)
+            {
+                m = l;
+            }
+            if r < self.heap_len && self.f(heap[r] as usize, goal) < self.f(heap[m] as usize, goal)
+            {
+                m = r;
+            }
+            if m == k {
+                break;
+            }
+            self.swap(k, m);
+            k = m;
+        }
+    }
+
+    fn push_or_decrease(&mut self, i: usize, goal: (usize, usize)) {
+        let p = self.pos.as_flattened()[i];
+        if p == NONE {
+            let k = self.heap_len;
+            self.heap.as_flattened_mut()[k] = i as u16;
+            self.pos.as_flattened_mut()[i] = k as u16;
+            self.heap_len += 1;
+            self.up(k, goal);
+        } else {
+            self.up(p as usize, goal);
+        }
+    }
+
+    fn pop(&mut self, goal: (usize, usize)) -> Option<usize> {
+        if self.heap_len == 0 {
+            return None;
+        }
+        let top = self.heap.as_flattened()[0] as usize;
+        self.heap_len -= 1;
+        if self.heap_len > 0 {
+            self.swap(0, self.heap_len);
+            self.down(0, goal);
+        }
+        self.pos.as_flattened_mut()[top] = NONE;
+        Some(top)
+    }
+
+    /// Shortest path from `start` to `goal` over cells where `blocked[y][x] == 0`. `None` when there
+    /// is none, an endpoint is outside the grid or blocked, or the grid is too large to index.
+    /// Diagonal steps may cut corners only when both side cells are free.
+    pub fn plan(
+        &mut self,
+        blocked: &[[u8; S]; S],
+        start: (usize, usize),
+        goal: (usize, usize),
+        lookahead: usize,
+    ) -> Option<Path> {
+        if S == 0
+            || S * S >= NONE as usize
+            || start.0 >= S
+            || start.1 >= S
+            || goal.0 >= S
+            || goal.1 >= S
+        {
+            return None;
+        }
+        if blocked[start.1][start.0] != 0 || blocked[goal.1][goal.0] != 0 {
+            return None;
+        }
+        self.state = [[0; S]; S];
+        self.pos = [[NONE; S]; S];
+        self.heap_len = 0;
+        let si = start.1 * S + start.0;
+        let gi = goal.1 * S + goal.0;
+        self.g.as_flattened_mut()[si] = 0;
+        self.parent.as_flattened_mut()[si] = NONE;
+        self.state.as_flattened_mut()[si] = 1;
+        self.push_or_decrease(si, goal);
+        while let Some(i) = self.pop(goal) {
+            if i == gi {
+                return Some(self.trace(si, gi, lookahead));
+            }
+            self.state.as_flattened_mut()[i] = 2;
+            let (x, y) = ((i % S) as isize, (i / S) as isize);
+            let gcur = self.g.as_flattened()[i];
+            for (dx, dy) in [
+                (1, 0),
+                (-1, 0),
+                (0, 1),
+                (0, -1),
+                (1, 1),
+                (1, -1),
+                (-1, 1),
+                (-1, -1),
+            ] {
+                let (nx, ny) = (x + dx, y + dy);
+                if nx < 0 || ny < 0 || nx >= S as isize || ny >= S as isize {
+                    continue;
+                }
+                let (nxu, nyu) = (nx as usize, ny as usize);
+                if blocked[nyu][nxu] != 0 {
+                    continue;
+                }
+                let diag = dx != 0 && dy != 0;
+                if diag && (blocked[y as usize][nxu] != 0 || blocked[nyu][x as usize] != 0) {
+                    continue;
+                }
+                let ni = nyu * S + nxu;
+                let st = self.state.as_flattened()[ni];
+                if st == 2 {
+                    continue;
+                }
+                let ng = gcur + if diag { DIAGONAL } else { STRAIGHT };
+                if st == 0 || ng < self.g.as_flattened()[ni] {
+                    self.g.as_flattened_mut()[ni] = ng;
+                    self.parent.as_flattened_mut()[ni] = i as u16;
+                    self.state.as_flattened_mut()[ni] = 1;
+                    self.push_or_decrease(ni, goal);
+                }
+            }
+        }
+        None
+    }
+
+    fn trace(&self, si: usize, gi: usize, lookahead: usize) -> Path {
+        // Walk back from the goal keeping the last MAX_LOOKAHEAD + 1 cells in a ring.
+        let la = lookahead.clamp(1, MAX_LOOKAHEAD);
+        let mut ring = [0usize; MAX_LOOKAHEAD + 1];
+        let mut n = 0usize;
+        let mut i = gi;
+        let limit = S * S;
+        while n <= limit {
+            ring[n % (MAX_LOOKAHEAD + 1)] = i;
+            if i == si {
+                break;
+            }
+            let p = self.parent.as_flattened()[i];
+            if p == NONE {
+                break;
+            }
+            i = p as usize;
+            n += 1;
+        }
+        // ring[n] is the start; the cell k steps after the start is ring[n - k].
+        let steps = n;
+        let k = la.min(steps);
+        let cell = ring[(n - k) % (MAX_LOOKAHEAD + 1)];
+        Path {
+            cost: self.g.as_flattened()[gi],
+            steps,
+            lookahead: (cell % S, cell / S),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::exploration::XorShift;
+
+    const N: usize = 24;
+
+    fn reference(grid: &[[u8; N]; N], s: (usize, usize), g: (usize, usize)) -> Option<u32> {
+        let succ = |&(x, y): &(usize, usize)| {
+            let mut v = [((0usize, 0usize), 0u32); 8];
+            let mut n = 0;
+            for (dx, dy) in [
+                (1i32, 0i32),
+                (-1, 0),
+                (0, 1),
+                (0, -1),
+                (1, 1),
+                (1, -1),
+                (-1, 1),
+                (-1, -1),
+            ] {
+                let (nx, ny) = (x as i32 + dx, y as i32 + dy);
+                if nx < 0 || ny < 0 || nx >= N as i32 || ny >= N as i32 {
+                    continue;
+                }
+                let (nx, ny) = (nx as usize, ny as usize);
+                if grid[ny][nx] != 0 {
+                    continue;
+                }
+                let diag = dx != 0 && dy != 0;
+                if diag && (grid[y][nx] != 0 || grid[ny][x] != 0) {
+                    continue;
+                }
+                v[n] = ((nx, ny), if diag { DIAGONAL } else { STRAIGHT });
+                n += 1;
+            }
+            v.into_iter().take(n)
+        };
+        pathfinding::prelude::dijkstra(&s, succ, |p| *p == g).map(|(_, c)| c)
+    }
+
+    #[test]
+    fn equal_cost_to_pathfinding_on_1000_random_grids() {
+        let mut rng = XorShift::new(2024);
+        let mut astar = Astar::<N>::new();
+        let (mut found, mut none) = (0, 0);
+        for t in 0..1000 {
+            let density = (t % 5) as f32 * 0.1; // 0 .. 40 % blocked
+            let mut grid = [[0u8; N]; N];
+            for row in grid.iter_mut() {
+                for c in row.iter_mut() {
+                    *c = (rng.next_f32() < density) as u8;
+                }
+            }
+            let s = (
+                (rng.next_u64() % N as u64) as usize,
+                (rng.next_u64() % N as u64) as usize,
+            );
+            let g = (
+                (rng.next_u64() % N as u64) as usize,
+                (rng.next_u64() % N as u64) as usize,
+            );
+            grid[s.1][s.0] = 0;
+            grid[g.1][g.0] = 0;
+            let mine = astar.plan(&grid, s, g, 4).map(|p| p.cost);
+            let theirs = reference(&grid, s, g);
+            assert_eq!(mine, theirs, "grid {t}: start {s:?} goal {g:?}");
+            if mine.is_some() {
+                found += 1
+            } else {
+                none += 1
+            }
+        }
+        assert!(found > 700 && none > 10, "found {found}, none {none}");
+    }
+
+    #[test]
+    fn open_grid_cost_is_octile_and_lookahead_on_path() {
+        let grid = [[0u8; N]; N];
+        let mut a = Astar::<N>::new();
+        let p = a.plan(&grid, (0, 0), (10, 4), 3).unwrap();
+        assert_eq!(p.cost, octile((0, 0), (10, 4)));
+        assert_eq!(p.steps, 10);
+        assert_eq!(p.lookahead.0.max(p.lookahead.1), 3, "{:?}", p.lookahead);
+        let p = a.plan(&grid, (5, 5), (5, 5), 3).unwrap();
+        assert_eq!((p.cost, p.steps, p.lookahead), (0, 0, (5, 5)));
+    }
+
+    #[test]
+    fn wall_forces_detour_and_blocked_goal_fails() {
+        let mut grid = [[0u8; N]; N];
+        for row in grid.iter_mut().take(N - 1) {
+            row[10] = 1;
+        }
+        let mut a = Astar::<N>::new();
+        let p = a.plan(&grid, (5, 0), (15, 0), 4).unwrap();
+        assert!(p.cost > octile((5, 0), (15, 0)) + 20 * STRAIGHT);
+        grid[0][15] = 1;
+        assert!(a.plan(&grid, (5, 0), (15, 0), 4).is_none());
+        assert!(a.plan(&grid, (5, 0), (N, 0), 4).is_none());
+    }
+}

@@ -1,0 +1,256 @@
+//! Phase 3: the kNN collision controller with priority tags (paper Sec. III-D, Fig. 3).
+//!
+//! A robot that yields to some neighbour (see [`yields_to`]) and whose predicted position is within
+//! the safe distance of that neighbour's predicted position builds the point set (its lidar hit
+//! points, at the real beam angles, plus every heard neighbour's current and predicted position),
+//! predicts its pose for every action (Eq. 11-23), scores each by its distance to the nearest point
+//! (kNN with k = 1) and executes the action with the largest score.
+//!
+//! # Priority rule for N robots (deterministic; reference-facts give only the two-robot rule)
+//! - Every robot starts with its tag set. Reaching a goal clears it. A robot sets its tag again when
+//!   it hears a neighbour's tag go from set to clear (that neighbour reached a goal). For two robots
+//!   this is exactly the code's rule.
+//! - Pairwise, robot i yields to neighbour j when j's tag is set and i's is not, or when both tags
+//!   are equal and j has the lower robot id. So of any two robots exactly one yields, and the two
+//!   agree without talking further (both see the same tags and ids).
+
+use crate::config::ACTIONS;
+use crate::neighbours::Neighbours;
+use crate::observation::sanitize_range;
+use crate::pose_prediction::predict;
+use shared::{Pose2, N_ACTIONS, N_BEAMS};
+
+/// Angle between beams (reference-facts: 24 beams over 360 degrees, beam k at k * 15 degrees CCW).
+pub const BEAM_STEP_RAD: f32 = 2.0 * core::f32::consts::PI / N_BEAMS as f32;
+
+/// True when a robot (`my_tag`, `me`) must give way to a neighbour (`their_tag`, `them`).
+pub fn yields_to(my_tag: bool, me: u16, their_tag: bool, them: u16) -> bool {
+    (their_tag && !my_tag) || (their_tag == my_tag && them < me)
+}
+
+/// This robot's priority tag (see the module doc for the rule).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PriorityTag(pub bool);
+
+impl Default for PriorityTag {
+    fn default() -> Self {
+        PriorityTag(true)
+    }
+}
+
+impl PriorityTag {
+    pub fn on_goal_reached(&mut self) {
+        self.0 = false;
+    }
+    pub fn on_neighbour_gave_up(&mut self) {
+        self.0 = true;
+    }
+}
+
+/// Why the controller acted or not (for tests and counters).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Decision {
+    /// Nobody to yield to within the safe distance: keep the chosen action.
+    Keep,
+    /// Triggered: execute this action (may equal the chosen one).
+    Override(u8),
+}
+
+/// Inputs of one decision.
+pub struct Situation<'a> {
+    pub pose: Pose2,
+    pub prev_action: u8,
+    pub chosen: u8,
+    pub ranges: &'a [f32; N_BEAMS],
+    pub max_range: f32,
+    pub t_a: f32,
+    pub safe_distance: f32,
+    pub me: u16,
+    pub tag: PriorityTag,
+    pub neighbours: &'a Neighbours,
+}
+
+fn dist(a: (f32, f32), b: (f32, f32)) -> f32 {
+    libm::hypotf(a.0 - b.0, a.1 - b.1)
+}
+
+/// The Phase 3 decision.
+pub fn decide(s: &Situation<'_>) -> Decision {
+    if !s.pose.is_finite() {
+        return Decision::Keep;
+    }
+    let own = predict(s.pose, s.prev_action, s.chosen, s.t_a);
+    let triggered = s.neighbours.iter().any(|n| {
+        yields_to(s.tag.0, s.me, n.priority, n.robot)
+            && dist((own.x, own.y), n.pred) <= s.safe_distance
+    });
+    if !triggered {
+        return Decision::Keep;
+    }
+    Decision::Override(best_action(s))
+}
+
+/// kNN (k = 1) scoring of every action: distance from its predicted position to the nearest point of
+/// the point set; the largest wins (the lowest index on ties).
+pub fn best_action(s: &Situation<'_>) -> u8 {
+    let mut best = (s.chosen, f32::NEG_INFINITY);
+    for a in 0..N_ACTIONS as u8 {
+        let q = predict(s.pose, s.prev_action, a, s.t_a);
+        let score = nearest_point_distance(s, (q.x, q.y));
+        if score > best.1 {
+            best = (a, score);
+        }
+    }
+    best.0
+}
+
+/// Distance from `p` to the nearest lidar hit point or neighbour position (infinity if none).
+pub fn nearest_point_distance(s: &Situation<'_>, p: (f32, f32)) -> f32 {
+    let mut d = f32::INFINITY;
+    for (k, r) in s.ranges.iter().enumerate() {
+        let r = sanitize_range(*r, s.max_range);
+        if r >= s.max_range {
+            continue; // no return: no obstacle on this beam
+        }
+        let ang = s.pose.yaw + k as f32 * BEAM_STEP_RAD;
+        let hit = (
+            s.pose.x + r * libm::cosf(ang),
+            s.pose.y + r * libm::sinf(ang),
+        );
+        d = d.min(dist(p, hit));
+    }
+    for n in s.neighbours.iter() {
+        for q in [n.pos, n.pred] {
+            let dq = dist(p, q);
+            if dq.is_finite() {
+                d = d.min(dq);
+            }
+        }
+    }
+    d
+}
+
+/// Velocity of an action (Table I, reference-facts speeds); used in docs and tests.
+pub fn action_velocity(a: u8) -> (f32, f32) {
+    ACTIONS.get(a as usize).copied().unwrap_or(ACTIONS[2])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared::PoseForecast;
+
+    fn hear(n: &mut Neighbours, robot: u16, pos: (f32, f32), pred: (f32, f32), priority: bool) {
+        n.hear(
+            &PoseForecast {
+                robot,
+                step: 1,
+                x: pos.0,
+                y: pos.1,
+                pred_x: pred.0,
+                pred_y: pred.1,
+                priority,
+            },
+            99,
+            1,
+        );
+    }
+
+    fn sit<'a>(ranges: &'a [f32; N_BEAMS], n: &'a Neighbours, me: u16, tag: bool) -> Situation<'a> {
+        Situation {
+            pose: Pose2 {
+                x: 0.0,
+                y: 0.0,
+                yaw: 0.0,
+            },
+            prev_action: 2,
+            chosen: 2,
+            ranges,
+            max_range: 3.5,
+            t_a: 0.2,
+            safe_distance: 0.8,
+            me,
+            tag: PriorityTag(tag),
+            neighbours: n,
+        }
+    }
+
+    #[test]
+    fn exactly_one_of_two_yields() {
+        for (ta, tb) in [(true, true), (true, false), (false, true), (false, false)] {
+            let a = yields_to(ta, 1, tb, 2);
+            let b = yields_to(tb, 2, ta, 1);
+            assert!(a ^ b, "tags {ta} {tb}");
+        }
+        assert!(yields_to(false, 0, true, 5));
+        assert!(yields_to(true, 3, true, 1));
+    }
+
+    #[test]
+    fn head_on_neighbour_triggers_and_turns_away() {
+        let ranges = [3.5f32; N_BEAMS];
+        let mut n = Neighbours::new();
+        hear(&mut n, 0, (0.6, 0.0), (0.57, 0.0), true);
+        let s = sit(&ranges, &n, 1, true);
+        match decide(&s) {
+            Decision::Override(a) => assert_ne!(a, 2, "driving straight at the neighbour"),
+            Decision::Keep => panic!("should trigger"),
+        }
+        // The neighbour slightly to the left: turn right.
+        let mut n = Neighbours::new();
+        hear(&mut n, 0, (0.6, 0.1), (0.57, 0.1), true);
+        assert!(matches!(
+            decide(&sit(&ranges, &n, 1, true)),
+            Decision::Override(3 | 4)
+        ));
+    }
+
+    #[test]
+    fn priority_robot_and_far_neighbours_keep_their_action() {
+        let ranges = [3.5f32; N_BEAMS];
+        let mut n = Neighbours::new();
+        hear(&mut n, 5, (0.6, 0.0), (0.57, 0.0), true);
+        assert_eq!(decide(&sit(&ranges, &n, 1, true)), Decision::Keep); // lower id has priority
+        let mut n = Neighbours::new();
+        hear(&mut n, 0, (2.0, 0.0), (1.97, 0.0), true);
+        assert_eq!(decide(&sit(&ranges, &n, 1, true)), Decision::Keep); // beyond 0.8 m
+    }
+
+    #[test]
+    fn lidar_points_use_real_beam_angles() {
+        let mut ranges = [3.5f32; N_BEAMS];
+        ranges[6] = 0.5; // 90 degrees: a wall point at (0, 0.5)
+        let n = Neighbours::new();
+        let s = sit(&ranges, &n, 1, true);
+        assert!((nearest_point_distance(&s, (0.0, 0.0)) - 0.5).abs() < 1e-5);
+        assert!((nearest_point_distance(&s, (0.0, 0.3)) - 0.2).abs() < 1e-5);
+        // With a wall close on the left and a neighbour ahead, the best action turns right.
+        ranges[6] = 0.25;
+        let mut n = Neighbours::new();
+        hear(&mut n, 0, (0.5, 0.0), (0.47, 0.0), true);
+        let s = sit(&ranges, &n, 1, true);
+        assert!(matches!(decide(&s), Decision::Override(3 | 4)));
+    }
+
+    #[test]
+    fn n_neighbours_and_garbage() {
+        let mut ranges = [f32::NAN; N_BEAMS];
+        ranges[0] = -1.0;
+        let mut n = Neighbours::new();
+        for r in 0..8u16 {
+            let a = r as f32;
+            hear(
+                &mut n,
+                r,
+                (libm::cosf(a) * 0.5, libm::sinf(a) * 0.5),
+                (libm::cosf(a) * 0.5, libm::sinf(a) * 0.5),
+                true,
+            );
+        }
+        let s = sit(&ranges, &n, 10, true);
+        assert!(matches!(decide(&s), Decision::Override(a) if a < 5));
+        let mut s = sit(&ranges, &n, 10, true);
+        s.pose.x = f32::NAN;
+        assert_eq!(decide(&s), Decision::Keep);
+    }
+}

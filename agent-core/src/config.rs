@@ -1,0 +1,183 @@
+//! Every constant the robot uses, with its source (paper equation / section, or
+//! `reference-facts.md` where the paper is silent), and the switches for every
+//! deviation from the paper (listed in `docs/agent-core.md`, "Deviations").
+
+use shared::AuthKey;
+
+/// What chooses the action before the collision controller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Driver {
+    /// The actor pi(s_t) (Algorithm 1, line 5); falls back to the self-advice action until a policy
+    /// has arrived.
+    Policy,
+    /// The self-advice action a^j (Phase 2) drives the robot (the rule-based advisor on its own).
+    Advice,
+    /// A simple go-to-goal controller that ignores obstacles and the policy (tests, benchmarks).
+    ScriptedGoToGoal,
+}
+
+/// Linear and angular velocity of each action (Table I; reference-facts: 0.12 / 0.15 m/s, not
+/// Table I's 1.2 / 1.5 m/s, which do not fit a 4.7 m arena at 0.25 s steps).
+pub const ACTIONS: [(f32, f32); shared::N_ACTIONS] = [
+    (0.12, 1.5),
+    (0.12, 0.75),
+    (0.15, 0.0),
+    (0.12, -0.75),
+    (0.12, -1.5),
+];
+
+/// Reward constants (reference-facts "Reward (code)").
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RewardConfig {
+    /// Scale of the progress term (e^{-d_prev} - e^{-d}) / (e^{-(d0-0.3)} - 1) * 300.
+    pub progress_scale: f32,
+    /// Scale of the heading term (cos of the heading error, * 15).
+    pub heading_scale: f32,
+    /// Penalty when the minimum beam is below `near_obstacle_range` (-5).
+    pub near_obstacle_penalty: f32,
+    /// Range for the near-obstacle penalty, metres (0.25).
+    pub near_obstacle_range: f32,
+    /// Reward for reaching the goal (+1000).
+    pub goal_reward: f32,
+    /// Largest time bonus added to the goal reward (+100, decreasing linearly over the episode).
+    pub goal_time_bonus: f32,
+    /// Reward on collision (-1000).
+    pub collision_reward: f32,
+    /// Deviation switch: the code's advice bonus (not in the paper).
+    pub advice_bonus: bool,
+    /// Advice bonus when the executed action equals the advised straight action (+40).
+    pub advice_bonus_straight: f32,
+    /// Advice bonus when the executed action equals an advised turn (+10).
+    pub advice_bonus_turn: f32,
+    /// Advice penalty when the executed action differs from the advised one (-10).
+    pub advice_penalty: f32,
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        RewardConfig {
+            progress_scale: 300.0,
+            heading_scale: 15.0,
+            near_obstacle_penalty: -5.0,
+            near_obstacle_range: 0.25,
+            goal_reward: 1000.0,
+            goal_time_bonus: 100.0,
+            collision_reward: -1000.0,
+            advice_bonus: false,
+            advice_bonus_straight: 40.0,
+            advice_bonus_turn: 10.0,
+            advice_penalty: -10.0,
+        }
+    }
+}
+
+/// The robot's configuration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AgentConfig {
+    /// This robot's id (index in the team); also the `target` it accepts policies for.
+    pub robot_id: u16,
+    /// Run id expected in every envelope (frames of other runs are dropped).
+    pub run_id: u64,
+    /// The run's key for HMAC-SHA256 on policy and map frames; `None` drops all of them.
+    pub auth_key: Option<AuthKey>,
+    /// What picks the action before the collision controller.
+    pub driver: Driver,
+    /// Phase 3 collision controller on/off (paper: on).
+    pub collision_controller: bool,
+    /// Phase 2 self-advice on/off (paper: on). Off: a^j is the driver's own action and no map/A* runs.
+    pub self_advice: bool,
+    /// Advice-guided exploration on/off (reference-facts; off in evaluation).
+    pub explore: bool,
+    /// Evaluation mode: no exploration regardless of `explore`.
+    pub eval: bool,
+    /// Initial exploration probability eps (the advisor drives with probability eps).
+    pub explore_eps0: f32,
+    /// eps is multiplied by this after every finished episode (increase factor delta = 0.99,
+    /// reference-facts; the paper uses 0.97 for env1, Algorithm 2 "increase factor").
+    pub explore_decay: f32,
+    /// Lower bound of eps.
+    pub explore_eps_min: f32,
+    /// Seed of the exploration RNG (xorshift).
+    pub seed: u64,
+    /// Control period, s (reference-facts: 0.25 s).
+    pub control_period_s: f32,
+    /// Prediction horizon t_a, s (paper Eq. 16, 20; reference-facts 0.2 s).
+    pub t_a: f32,
+    /// Safe distance between predicted positions that triggers the controller, m (Phase 3, line 15;
+    /// reference-facts 0.8 m).
+    pub safe_distance: f32,
+    /// A neighbour not heard for this many steps is forgotten.
+    pub neighbour_timeout_steps: u32,
+    /// Lidar maximum range, m (reference-facts 3.5 m).
+    pub max_range: f32,
+    /// Goal reached distance, m (reference-facts 0.3 m).
+    pub goal_radius: f32,
+    /// Collision distance, m (reference-facts 0.18 m); used only for the reward's sanity.
+    pub collision_range: f32,
+    /// Episode length in steps (paper Sec. IV-A: 500).
+    pub episode_steps: u32,
+    /// Map cell size, m (reference-facts 0.075 m).
+    pub cell_m: f32,
+    /// Free counter increment per crossed cell (Phase 1, c_f = 1).
+    pub c_f: u16,
+    /// Occupied counter increment at the hit cell (Phase 1, c_o = 50).
+    pub c_o: u16,
+    /// Temporary counter increment at the hit cell, decays by 1 per update (Phase 1, c_t = 8).
+    pub c_t: u8,
+    /// A cell is occupied when occupied / free exceeds this (reference-facts: 7).
+    pub occ_ratio: u16,
+    /// Obstacle inflation radius in cells (reference-facts: 3 cells, 0.225 m).
+    pub inflate_cells: u8,
+    /// Radius (m) of the temporary obstacle painted at a neighbour's predicted position
+    /// (robot body 0.105 m, Sec. IV-A).
+    pub neighbour_radius_m: f32,
+    /// Self-advice: switch to driving_straight when the minimum beam exceeds this (0.20 m).
+    pub straight_min_beam: f32,
+    /// Self-advice: back to follow_the_path when the minimum beam is at most this (0.667 m).
+    pub follow_min_beam: f32,
+    /// Self-advice: headings errors of at least this pick the half-speed turn (10 degrees).
+    pub turn_threshold_rad: f32,
+    /// Self-advice: index of the path point to steer to (a little ahead of the robot).
+    pub lookahead_cells: u8,
+    /// Reward constants.
+    pub reward: RewardConfig,
+}
+
+impl Default for AgentConfig {
+    fn default() -> Self {
+        AgentConfig {
+            robot_id: 0,
+            run_id: 0,
+            auth_key: None,
+            driver: Driver::Policy,
+            collision_controller: true,
+            self_advice: true,
+            explore: true,
+            eval: false,
+            explore_eps0: 1.0,
+            explore_decay: 0.99,
+            explore_eps_min: 0.05,
+            seed: 1,
+            control_period_s: 0.25,
+            t_a: 0.2,
+            safe_distance: 0.8,
+            neighbour_timeout_steps: 4,
+            max_range: 3.5,
+            goal_radius: 0.3,
+            collision_range: 0.18,
+            episode_steps: 500,
+            cell_m: 0.075,
+            c_f: 1,
+            c_o: 50,
+            c_t: 8,
+            occ_ratio: 7,
+            inflate_cells: 3,
+            neighbour_radius_m: 0.105,
+            straight_min_beam: 0.20,
+            follow_min_beam: 0.667,
+            turn_threshold_rad: 10.0 * core::f32::consts::PI / 180.0,
+            lookahead_cells: 4,
+            reward: RewardConfig::default(),
+        }
+    }
+}

@@ -1,0 +1,88 @@
+//! The fixed-point actor pi(s): int8 weights, per-output-row integer multiplier and shift, int32
+//! accumulation, ReLU, argmax over the 5 actions. Integer-only: it runs on cores without an FPU.
+//! Shapes are data (inputs 20..=64, hidden <= 512) read from the policy blob in caller-provided
+//! storage; the kernel is `shared::quant::layer_forward`, the same code the trainer's reference
+//! `forward_fixed` runs, so both agree bit for bit.
+
+use shared::quant::{forward_q, BlobView, MAX_INPUTS, MAX_WIDTH};
+use shared::N_ACTIONS;
+
+/// Activation scratch for one forward pass (two ping-pong buffers of the widest layer).
+pub struct Mlp {
+    a: [i16; MAX_WIDTH],
+    b: [i16; MAX_WIDTH],
+}
+
+impl Default for Mlp {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Mlp {
+    pub const fn new() -> Self {
+        Mlp {
+            a: [0; MAX_WIDTH],
+            b: [0; MAX_WIDTH],
+        }
+    }
+
+    /// Logits and argmax for the fixed-point input `x_q` (see `observation::to_fixed`). `None` only
+    /// if the blob view is inconsistent with the scratch (cannot happen for a parsed view).
+    pub fn act(&mut self, view: &BlobView<'_>, x_q: &[i16]) -> Option<(u8, [i32; N_ACTIONS])> {
+        let n = view.inputs().min(MAX_INPUTS).min(x_q.len());
+        let logits = forward_q(view, &x_q[..n], &mut self.a, &mut self.b).ok()?;
+        Some((shared::quant::argmax(&logits), logits))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared::quant::{forward_fixed, quantize_into, FloatLayer};
+    use shared::OBS_DIM;
+
+    #[test]
+    fn matches_the_shared_reference_bit_for_bit() {
+        let mut w0 = [0f32; OBS_DIM * 32];
+        let mut w1 = [0f32; 32 * N_ACTIONS];
+        for (i, w) in w0.iter_mut().enumerate() {
+            *w = ((i * 37 % 101) as f32 - 50.0) / 200.0;
+        }
+        for (i, w) in w1.iter_mut().enumerate() {
+            *w = ((i * 53 % 97) as f32 - 48.0) / 150.0;
+        }
+        let b0 = [0.01f32; 32];
+        let b1 = [0.0f32, 0.1, -0.1, 0.2, 0.0];
+        let layers = [
+            FloatLayer {
+                inputs: OBS_DIM,
+                outputs: 32,
+                weights: &w0,
+                bias: &b0,
+            },
+            FloatLayer {
+                inputs: 32,
+                outputs: N_ACTIONS,
+                weights: &w1,
+                bias: &b1,
+            },
+        ];
+        let mut blob = [0u8; 4096];
+        let info = quantize_into(&layers, &[], &mut blob).unwrap();
+        let blob = &blob[..info.blob_len];
+        let view = BlobView::parse(blob).unwrap();
+        let mut mlp = Mlp::new();
+        for k in 0..50 {
+            let obs: [f32; OBS_DIM] =
+                core::array::from_fn(|i| ((i * 7 + k * 13) % 23) as f32 / 11.0 - 0.5);
+            let mut x = [0i16; OBS_DIM];
+            crate::observation::to_fixed(&obs, view.input_shift(), &mut x);
+            let (a, logits) = mlp.act(&view, &x).unwrap();
+            let mut scratch = [0i32; 2 * 32 + MAX_INPUTS];
+            let r = forward_fixed(blob, &obs, &mut scratch).unwrap();
+            assert_eq!(logits, r);
+            assert_eq!(a, shared::quant::argmax(&r));
+        }
+    }
+}

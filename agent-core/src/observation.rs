@@ -1,0 +1,218 @@
+//! The 29-value observation (docs/architecture.md, "The observation"), built from the robot's own
+//! sensor frame and the nearest heard neighbour's forecast. Floats are fine here; the conversion to
+//! the actor's fixed point ([`to_fixed`]) is the boundary to the integer-only MLP.
+
+use shared::{Pose2, N_BEAMS, OBS_DIM};
+
+/// Index of the heading-error entry.
+pub const IDX_HEADING: usize = 24;
+/// Index of the goal-distance ratio entry.
+pub const IDX_GOAL_RATIO: usize = 25;
+/// Index of the minimum-beam entry.
+pub const IDX_MIN_BEAM: usize = 26;
+/// Index of the neighbour's x (robot frame); y follows.
+pub const IDX_NEIGHBOUR: usize = 27;
+
+/// Wraps an angle to [-pi, pi]; NaN stays NaN.
+pub fn wrap_angle(a: f32) -> f32 {
+    use core::f32::consts::PI;
+    if !a.is_finite() {
+        return a;
+    }
+    let mut r = libm::fmodf(a + PI, 2.0 * PI);
+    if r < 0.0 {
+        r += 2.0 * PI;
+    }
+    r - PI
+}
+
+/// A lidar reading usable by every consumer: NaN, negative or beyond `max` read as `max`
+/// ("no return"), which is what a lidar reports for an invalid beam.
+pub fn sanitize_range(r: f32, max: f32) -> f32 {
+    if r.is_nan() || r > max {
+        max
+    } else if r < 0.0 {
+        0.0
+    } else {
+        r
+    }
+}
+
+/// Bearing to the goal minus yaw, wrapped to [-pi, pi].
+pub fn heading_error(pose: &Pose2, goal: (f32, f32)) -> f32 {
+    wrap_angle(libm::atan2f(goal.1 - pose.y, goal.0 - pose.x) - pose.yaw)
+}
+
+/// Euclidean distance from the pose to the goal.
+pub fn goal_distance(pose: &Pose2, goal: (f32, f32)) -> f32 {
+    libm::hypotf(goal.0 - pose.x, goal.1 - pose.y)
+}
+
+/// A world point in the robot frame (x ahead, y to the left).
+pub fn to_robot_frame(pose: &Pose2, p: (f32, f32)) -> (f32, f32) {
+    let (dx, dy) = (p.0 - pose.x, p.1 - pose.y);
+    let (s, c) = (libm::sinf(pose.yaw), libm::cosf(pose.yaw));
+    (c * dx + s * dy, -s * dx + c * dy)
+}
+
+fn clamp_or(v: f32, lo: f32, hi: f32, nan: f32) -> f32 {
+    if v.is_nan() {
+        nan
+    } else {
+        v.clamp(lo, hi)
+    }
+}
+
+/// Builds the observation. `goal_dist0` is the distance when the goal was set; `neighbour_pred` is
+/// the nearest heard neighbour's predicted position (world frame). Every entry is finite and in its
+/// documented range for any input (NaN inputs map to the "far / neutral" value).
+pub fn build(
+    pose: &Pose2,
+    ranges: &[f32; N_BEAMS],
+    goal: (f32, f32),
+    goal_dist0: f32,
+    neighbour_pred: Option<(f32, f32)>,
+    max_range: f32,
+) -> [f32; OBS_DIM] {
+    let mut o = [0f32; OBS_DIM];
+    let mut min_r = max_range;
+    for (k, r) in ranges.iter().enumerate() {
+        let r = sanitize_range(*r, max_range);
+        min_r = min_r.min(r);
+        o[k] = clamp_or(r / max_range, 0.0, 1.0, 1.0);
+    }
+    o[IDX_HEADING] = clamp_or(
+        heading_error(pose, goal) / core::f32::consts::PI,
+        -1.0,
+        1.0,
+        0.0,
+    );
+    let d0 = if goal_dist0.is_finite() && goal_dist0 > 1e-3 {
+        goal_dist0
+    } else {
+        1e-3
+    };
+    o[IDX_GOAL_RATIO] = clamp_or(goal_distance(pose, goal) / d0, 0.0, 2.0, 2.0);
+    o[IDX_MIN_BEAM] = clamp_or(min_r / max_range, 0.0, 1.0, 1.0);
+    let (nx, ny) = match neighbour_pred {
+        Some(p) => {
+            let (x, y) = to_robot_frame(pose, p);
+            (
+                clamp_or(x / max_range, -1.0, 1.0, 1.0),
+                clamp_or(y / max_range, -1.0, 1.0, 0.0),
+            )
+        }
+        None => (1.0, 0.0),
+    };
+    o[IDX_NEIGHBOUR] = nx;
+    o[IDX_NEIGHBOUR + 1] = ny;
+    o
+}
+
+/// Converts the observation to the actor's input fixed point (`round(x * 2^shift)`), see
+/// `shared::quant::quantize_input`. Entries beyond `out.len()` are dropped; missing ones are 0.
+pub fn to_fixed(obs: &[f32; OBS_DIM], shift: u8, out: &mut [i16]) {
+    for (i, o) in out.iter_mut().enumerate() {
+        *o = obs
+            .get(i)
+            .map(|v| shared::quant::quantize_input(*v, shift))
+            .unwrap_or(0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use core::f32::consts::PI;
+
+    #[test]
+    fn layout_matches_the_table() {
+        let mut ranges = [3.5f32; N_BEAMS];
+        ranges[6] = 0.7; // beam at 90 degrees
+        let pose = Pose2 {
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+        };
+        let o = build(&pose, &ranges, (0.0, 2.0), 4.0, Some((0.0, -1.75)), 3.5);
+        assert!((o[6] - 0.2).abs() < 1e-6);
+        assert_eq!(o[0], 1.0);
+        assert!((o[IDX_HEADING] - 0.5).abs() < 1e-6); // goal straight left: +pi/2
+        assert!((o[IDX_GOAL_RATIO] - 0.5).abs() < 1e-6);
+        assert!((o[IDX_MIN_BEAM] - 0.2).abs() < 1e-6);
+        assert!(o[IDX_NEIGHBOUR].abs() < 1e-6 && (o[IDX_NEIGHBOUR + 1] + 0.5).abs() < 1e-6);
+        let o = build(&pose, &ranges, (0.0, 2.0), 4.0, None, 3.5);
+        assert_eq!((o[27], o[28]), (1.0, 0.0));
+    }
+
+    #[test]
+    fn wrap_is_in_range() {
+        for a in [-10.0f32, -PI, -0.1, 0.0, 3.0, PI + 0.2, 100.0] {
+            let w = wrap_angle(a);
+            assert!((-PI..=PI).contains(&w));
+            assert!(
+                (libm::sinf(w) - libm::sinf(a)).abs() < 1e-4
+                    && (libm::cosf(w) - libm::cosf(a)).abs() < 1e-4
+            );
+        }
+    }
+
+    #[test]
+    fn garbage_in_gives_bounded_out() {
+        let ranges = [
+            f32::NAN,
+            -1.0,
+            f32::INFINITY,
+            1e30,
+            0.0,
+            2.0,
+            1.0,
+            1.0,
+            1.0,
+            1.0,
+            1.0,
+            1.0,
+            1.0,
+            1.0,
+            1.0,
+            1.0,
+            1.0,
+            1.0,
+            1.0,
+            1.0,
+            1.0,
+            1.0,
+            1.0,
+            1.0,
+        ];
+        let pose = Pose2 {
+            x: f32::NAN,
+            y: 1e38,
+            yaw: f32::INFINITY,
+        };
+        let o = build(
+            &pose,
+            &ranges,
+            (f32::NAN, 0.0),
+            f32::NAN,
+            Some((f32::NAN, f32::INFINITY)),
+            3.5,
+        );
+        for (i, v) in o.iter().enumerate() {
+            assert!(v.is_finite() && (-1.0..=2.0).contains(v), "entry {i} = {v}");
+        }
+    }
+
+    #[test]
+    fn robot_frame_rotation() {
+        let pose = Pose2 {
+            x: 1.0,
+            y: 1.0,
+            yaw: PI / 2.0,
+        };
+        let (x, y) = to_robot_frame(&pose, (1.0, 2.0));
+        assert!((x - 1.0).abs() < 1e-6 && y.abs() < 1e-6);
+        let (x, y) = to_robot_frame(&pose, (0.0, 1.0));
+        assert!(x.abs() < 1e-6 && (y - 1.0).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,354 @@
+//! Agent::step end to end within agent-core: frames in, frames out, policy over the wire, and
+//! "never panics" on arbitrary inbox bytes and sensor values.
+
+use agent_core::{
+    ActionSource, Agent, AgentConfig, Driver, Outbox, PolicyStorage, SensorFrame, POLICY_BLOB_SMALL,
+};
+use proptest::prelude::*;
+use sha2::{Digest, Sha256};
+use shared::messages::flags;
+use shared::quant::{quantize_into, BlobView, FloatLayer};
+use shared::{
+    AuthKey, Message, PolicyChunk, PolicyHeader, Pose2, PoseForecast, ALL_ROBOTS, CHUNK_BYTES,
+    MAX_FRAME, N_ACTIONS, N_BEAMS, OBS_DIM,
+};
+
+const RUN: u64 = 77;
+const KEY: AuthKey = AuthKey([9; 32]);
+type SmallAgent<'a> = Agent<'a, POLICY_BLOB_SMALL, 32>;
+
+fn cfg(driver: Driver) -> AgentConfig {
+    AgentConfig {
+        run_id: RUN,
+        auth_key: Some(KEY),
+        driver,
+        robot_id: 1,
+        ..AgentConfig::default()
+    }
+}
+
+fn frame(step: u32, x: f32, y: f32, yaw: f32) -> SensorFrame {
+    SensorFrame {
+        step,
+        pose: Pose2 { x, y, yaw },
+        ranges: [3.5; N_BEAMS],
+        goal: (2.0, 0.0),
+        collided: false,
+        goal_reached: false,
+        episode_start: step == 0,
+    }
+}
+
+fn enc(m: &Message, key: Option<&AuthKey>) -> Vec<u8> {
+    let mut b = vec![0u8; MAX_FRAME];
+    let n = shared::encode(m, RUN, 1, key, &mut b).unwrap();
+    b.truncate(n);
+    b
+}
+
+fn decode_all(out: &Outbox) -> Vec<Message> {
+    out.to_cloud
+        .iter()
+        .chain(out.to_radio.iter())
+        .map(|f| shared::decode(f, RUN, Some(&KEY)).unwrap().1)
+        .collect()
+}
+
+/// A 29-48-5 policy that always prefers `favourite` (bias), as wire frames.
+fn policy_frames(version: u32, favourite: usize, target: u16) -> Vec<Vec<u8>> {
+    let w0: Vec<f32> = (0..OBS_DIM * 48)
+        .map(|i| ((i * 31 % 61) as f32 - 30.0) / 1000.0)
+        .collect();
+    let w1: Vec<f32> = (0..48 * N_ACTIONS)
+        .map(|i| ((i * 7 % 41) as f32 - 20.0) / 1000.0)
+        .collect();
+    let mut b1 = [0f32; N_ACTIONS];
+    b1[favourite] = 5.0;
+    let layers = [
+        FloatLayer {
+            inputs: OBS_DIM,
+            outputs: 48,
+            weights: &w0,
+            bias: &[0.0; 48],
+        },
+        FloatLayer {
+            inputs: 48,
+            outputs: N_ACTIONS,
+            weights: &w1,
+            bias: &b1,
+        },
+    ];
+    let mut blob = vec![0u8; POLICY_BLOB_SMALL];
+    let info = quantize_into(&layers, &[], &mut blob).unwrap();
+    blob.truncate(info.blob_len);
+    let view = BlobView::parse(&blob).unwrap();
+    let count = blob.len().div_ceil(CHUNK_BYTES);
+    let mut v = vec![enc(
+        &Message::PolicyHeader(PolicyHeader {
+            target,
+            version,
+            layers: heapless::Vec::from_slice(view.shapes()).unwrap(),
+            input_shift: view.input_shift(),
+            blob_len: blob.len() as u32,
+            chunk_count: count as u16,
+            blob_sha256: Sha256::digest(&blob).into(),
+        }),
+        Some(&KEY),
+    )];
+    for i in 0..count {
+        let s = i * CHUNK_BYTES;
+        v.push(enc(
+            &Message::PolicyChunk(PolicyChunk {
+                target,
+                version,
+                index: i as u16,
+                count: count as u16,
+                bytes: heapless::Vec::from_slice(&blob[s..(s + CHUNK_BYTES).min(blob.len())])
+                    .unwrap(),
+            }),
+            Some(&KEY),
+        ));
+    }
+    v
+}
+
+#[test]
+fn first_step_sends_forecast_second_sends_transition() {
+    let mut st = PolicyStorage::<POLICY_BLOB_SMALL>::new();
+    let mut a: SmallAgent = Agent::new(cfg(Driver::ScriptedGoToGoal), &mut st);
+    let mut out = Outbox::new();
+    let r = a.step(&frame(0, 0.0, 0.0, 0.0), &[], &mut out);
+    assert_eq!(r.source, ActionSource::Scripted);
+    assert_eq!(r.action, 2, "goal straight ahead");
+    let msgs = decode_all(&out);
+    assert!(msgs
+        .iter()
+        .any(|m| matches!(m, Message::PoseForecast(f) if f.robot == 1 && f.pred_x > 0.0)));
+    assert!(!msgs.iter().any(|m| matches!(m, Message::Transition(_))));
+    a.step(&frame(1, 0.0375, 0.0, 0.0), &[], &mut out);
+    let t = decode_all(&out)
+        .into_iter()
+        .find_map(|m| {
+            if let Message::Transition(t) = m {
+                Some(t)
+            } else {
+                None
+            }
+        })
+        .expect("transition of step 0");
+    assert_eq!((t.step, t.action, t.robot), (0, 2, 1));
+    assert!(t.reward > 0.0, "moved toward the goal: {}", t.reward);
+    assert!(t.next_obs[25] < t.obs[25]);
+}
+
+#[test]
+fn collision_marks_done_and_requests_update() {
+    let mut st = PolicyStorage::<POLICY_BLOB_SMALL>::new();
+    let mut a: SmallAgent = Agent::new(cfg(Driver::Advice), &mut st);
+    let mut out = Outbox::new();
+    a.step(&frame(0, 0.0, 0.0, 0.0), &[], &mut out);
+    let mut f = frame(1, 0.03, 0.0, 0.0);
+    f.collided = true;
+    a.step(&f, &[], &mut out);
+    let msgs = decode_all(&out);
+    let t = msgs
+        .iter()
+        .find_map(|m| {
+            if let Message::Transition(t) = m {
+                Some(t.clone())
+            } else {
+                None
+            }
+        })
+        .unwrap();
+    assert_eq!(
+        t.flags & (flags::DONE | flags::COLLISION),
+        flags::DONE | flags::COLLISION
+    );
+    assert_eq!(t.reward, -1000.0);
+    assert!(msgs.iter().any(
+        |m| matches!(m, Message::UpdateRequest(u) if u.reason == shared::UpdateReason::Collision)
+    ));
+}
+
+#[test]
+fn policy_over_the_wire_drives_the_robot() {
+    let mut st = PolicyStorage::<POLICY_BLOB_SMALL>::new();
+    let mut c = cfg(Driver::Policy);
+    c.explore = false;
+    c.collision_controller = false;
+    let mut a: SmallAgent = Agent::new(c, &mut st);
+    let mut out = Outbox::new();
+    let r = a.step(&frame(0, 0.0, 0.0, 0.0), &[], &mut out);
+    assert_eq!(r.source, ActionSource::NoPolicyAdvice);
+    assert!(decode_all(&out).iter().any(
+        |m| matches!(m, Message::UpdateRequest(u) if u.reason == shared::UpdateReason::Startup)
+    ));
+    // Policy for another robot: ignored.
+    let other = policy_frames(1, 4, 3);
+    let refs: Vec<&[u8]> = other.iter().map(|v| v.as_slice()).collect();
+    let r = a.step(&frame(1, 0.0, 0.0, 0.0), &refs, &mut out);
+    assert_eq!(r.policy_version, 0);
+    assert_eq!(r.dropped.other_target as usize, other.len());
+    // All chunks but one: still no policy.
+    let mine = policy_frames(2, 4, ALL_ROBOTS);
+    let partial: Vec<&[u8]> = mine[..mine.len() - 1]
+        .iter()
+        .map(|v| v.as_slice())
+        .collect();
+    assert_eq!(
+        a.step(&frame(2, 0.0, 0.0, 0.0), &partial, &mut out)
+            .policy_version,
+        0
+    );
+    let last: Vec<&[u8]> = vec![mine.last().unwrap().as_slice()];
+    let r = a.step(&frame(3, 0.0, 0.0, 0.0), &last, &mut out);
+    assert!(r.policy_swapped);
+    assert_eq!(
+        (r.policy_version, r.source, r.action),
+        (2, ActionSource::Policy, 4)
+    );
+    // An older policy favouring action 0 afterwards: stale, action stays 4.
+    let old = policy_frames(1, 0, ALL_ROBOTS);
+    let refs: Vec<&[u8]> = old.iter().map(|v| v.as_slice()).collect();
+    let r = a.step(&frame(4, 0.0, 0.0, 0.0), &refs, &mut out);
+    assert_eq!((r.policy_version, r.action), (2, 4));
+    assert_eq!(r.dropped.stale_policy as usize, old.len());
+    // A forged policy (wrong key) is dropped as bad auth.
+    let mut forged = policy_frames(3, 0, ALL_ROBOTS);
+    let last = forged[0].len() - 1;
+    forged[0][last] ^= 1;
+    let refs: Vec<&[u8]> = forged.iter().map(|v| v.as_slice()).collect();
+    let r = a.step(&frame(5, 0.0, 0.0, 0.0), &refs, &mut out);
+    assert_eq!(r.dropped.bad_auth, 1);
+    assert_eq!(r.dropped.no_header as usize, forged.len() - 1);
+    assert_eq!(r.policy_version, 2);
+}
+
+#[test]
+fn neighbour_forecast_triggers_the_controller_for_the_yielding_robot() {
+    let mut st = PolicyStorage::<POLICY_BLOB_SMALL>::new();
+    let mut a: SmallAgent = Agent::new(cfg(Driver::ScriptedGoToGoal), &mut st);
+    let mut out = Outbox::new();
+    // Robot 0 (lower id, same tag) right ahead: robot 1 yields.
+    let f0 = enc(
+        &Message::PoseForecast(PoseForecast {
+            robot: 0,
+            step: 0,
+            x: 0.5,
+            y: 0.0,
+            pred_x: 0.47,
+            pred_y: 0.0,
+            priority: true,
+        }),
+        None,
+    );
+    let r = a.step(&frame(0, 0.0, 0.0, 0.0), &[&f0], &mut out);
+    assert!(r.cc_triggered);
+    assert_eq!(r.source, ActionSource::CollisionController);
+    assert_ne!(r.action, 2);
+    assert_eq!(a.neighbours().len(), 1);
+}
+
+#[test]
+fn garbage_frames_are_counted_by_reason() {
+    let mut st = PolicyStorage::<POLICY_BLOB_SMALL>::new();
+    let mut a: SmallAgent = Agent::new(cfg(Driver::Advice), &mut st);
+    let mut out = Outbox::new();
+    let good = enc(
+        &Message::PoseForecast(PoseForecast {
+            robot: 0,
+            step: 0,
+            x: 3.0,
+            y: 3.0,
+            pred_x: 3.0,
+            pred_y: 3.0,
+            priority: true,
+        }),
+        None,
+    );
+    let mut bad_crc = good.clone();
+    bad_crc[20] ^= 0xFF;
+    let mut other_run = vec![0u8; MAX_FRAME];
+    let n = shared::encode(
+        &Message::PoseForecast(PoseForecast {
+            robot: 0,
+            step: 0,
+            x: 0.0,
+            y: 0.0,
+            pred_x: 0.0,
+            pred_y: 0.0,
+            priority: true,
+        }),
+        RUN + 1,
+        1,
+        None,
+        &mut other_run,
+    )
+    .unwrap();
+    other_run.truncate(n);
+    let inbox: Vec<&[u8]> = vec![&[], &[1, 2, 3], &bad_crc, &other_run, &good];
+    let r = a.step(&frame(0, 0.0, 0.0, 0.0), &inbox, &mut out);
+    assert_eq!(r.dropped.truncated, 2);
+    assert_eq!(r.dropped.bad_crc, 1);
+    assert_eq!(r.dropped.wrong_run, 1);
+    assert_eq!(r.dropped.total(), 4);
+    assert_eq!(a.neighbours().len(), 1);
+}
+
+fn any_f32() -> impl Strategy<Value = f32> {
+    prop_oneof![
+        Just(f32::NAN),
+        Just(f32::INFINITY),
+        Just(f32::NEG_INFINITY),
+        Just(0.0f32),
+        -10.0f32..10.0,
+        any::<f32>(),
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
+    #[test]
+    fn step_never_panics(
+        inbox in proptest::collection::vec(proptest::collection::vec(any::<u8>(), 0..200), 0..6),
+        mutate in proptest::collection::vec((0usize..2000, any::<u8>()), 0..4),
+        vals in proptest::collection::vec(any_f32(), 30),
+        bools in proptest::collection::vec(any::<bool>(), 3),
+        step in any::<u32>(),
+        driver in 0u8..3,
+    ) {
+        let d = [Driver::Policy, Driver::Advice, Driver::ScriptedGoToGoal][driver as usize];
+        let mut st = PolicyStorage::<POLICY_BLOB_SMALL>::new();
+        let mut a: SmallAgent = Agent::new(cfg(d), &mut st);
+        let mut out = Outbox::new();
+        // A valid policy so the actor path runs too, then corrupted valid frames and random bytes.
+        let pol = policy_frames(1, 2, ALL_ROBOTS);
+        let refs: Vec<&[u8]> = pol.iter().map(|v| v.as_slice()).collect();
+        a.step(&frame(0, 0.0, 0.0, 0.0), &refs, &mut out);
+        let mut frames: Vec<Vec<u8>> = inbox.clone();
+        let mut f = enc(&Message::PoseForecast(PoseForecast { robot: 2, step: 1, x: 0.2, y: 0.0, pred_x: 0.2, pred_y: 0.0, priority: false }), None);
+        for (i, b) in &mutate {
+            let n = f.len();
+            f[i % n] = *b;
+        }
+        frames.push(f);
+        let refs: Vec<&[u8]> = frames.iter().map(|v| v.as_slice()).collect();
+        let mut ranges = [0f32; N_BEAMS];
+        ranges.copy_from_slice(&vals[..N_BEAMS]);
+        let sf = SensorFrame {
+            step,
+            pose: Pose2 { x: vals[24], y: vals[25], yaw: vals[26] },
+            ranges,
+            goal: (vals[27], vals[28]),
+            collided: bools[0],
+            goal_reached: bools[1],
+            episode_start: bools[2],
+        };
+        for _ in 0..3 {
+            let r = a.step(&sf, &refs, &mut out);
+            prop_assert!((r.action as usize) < N_ACTIONS);
+            prop_assert!(r.prev_reward.is_none_or(|v| v.is_finite()));
+        }
+    }
+}

@@ -22,6 +22,7 @@ use crate::policy_update::{PolicyEvent, PolicyStorage, POLICY_BLOB_MAX};
 use crate::pose_prediction::predict;
 use crate::reward::{reward, RewardInput};
 use crate::self_advice::{heading_action, SelfAdvice};
+use core::borrow::{Borrow, BorrowMut};
 use shared::messages::flags;
 use shared::quant::MAX_INPUTS;
 use shared::{
@@ -230,10 +231,15 @@ struct Pending {
     policy_version: u32,
 }
 
-/// The robot. `B`: bytes per policy buffer; `S`: map patch side in cells.
-pub struct Agent<'a, const B: usize = POLICY_BLOB_MAX, const S: usize = PATCH_SIDE> {
+/// The robot. `P`: how the policy storage is held (`&'static mut PolicyStorage<B>` on the MCU,
+/// `Box<PolicyStorage<B>>` on a host; anything that `BorrowMut`s it); `B`: bytes per policy buffer;
+/// `S`: map patch side in cells.
+pub struct Agent<P, const B: usize = POLICY_BLOB_MAX, const S: usize = PATCH_SIDE>
+where
+    P: BorrowMut<PolicyStorage<B>>,
+{
     cfg: AgentConfig,
-    policy: &'a mut PolicyStorage<B>,
+    policy: P,
     mlp: Mlp,
     advice: SelfAdvice<S>,
     neighbours: Neighbours,
@@ -276,9 +282,9 @@ pub fn go_to_goal(pose: &Pose2, goal: (f32, f32)) -> u8 {
     }
 }
 
-impl<'a, const B: usize, const S: usize> Agent<'a, B, S> {
-    /// A robot with no policy yet; `storage` holds the double-buffered policy.
-    pub fn new(cfg: AgentConfig, storage: &'a mut PolicyStorage<B>) -> Self {
+impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B, S> {
+    /// A robot with the policy `storage` (normally empty: no policy yet).
+    pub fn new(cfg: AgentConfig, storage: P) -> Self {
         let explore = Exploration::new(
             cfg.explore && !cfg.eval,
             cfg.explore_eps0,
@@ -312,11 +318,11 @@ impl<'a, const B: usize, const S: usize> Agent<'a, B, S> {
     }
     /// Running policy version (0 = none).
     pub fn policy_version(&self) -> u32 {
-        self.policy.version()
+        Borrow::<PolicyStorage<B>>::borrow(&self.policy).version()
     }
     /// Installs a policy blob directly (local evaluation, tests).
     pub fn install_policy(&mut self, blob: &[u8], version: u32) -> Result<(), PolicyEvent> {
-        self.policy.install(blob, version)
+        self.policy.borrow_mut().install(blob, version)
     }
     /// Cumulative drop counters.
     pub fn dropped_total(&self) -> DropCounters {
@@ -381,8 +387,8 @@ impl<'a, const B: usize, const S: usize> Agent<'a, B, S> {
                 }
             };
             let ev = match &msg {
-                Message::PolicyHeader(h) => Some(self.policy.on_header(h, me)),
-                Message::PolicyChunk(c) => Some(self.policy.on_chunk(c, me)),
+                Message::PolicyHeader(h) => Some(self.policy.borrow_mut().on_header(h, me)),
+                Message::PolicyChunk(c) => Some(self.policy.borrow_mut().on_chunk(c, me)),
                 Message::MapTile(t) => {
                     self.advice.on_tile(t);
                     None
@@ -484,7 +490,12 @@ impl<'a, const B: usize, const S: usize> Agent<'a, B, S> {
                 &cfg.reward,
                 &RewardInput {
                     d_prev: p.goal_dist,
-                    d: goal_distance(&pose, p.goal),
+                    // After a reset the pose jumped: no progress term.
+                    d: if frame.episode_start {
+                        p.goal_dist
+                    } else {
+                        goal_distance(&pose, p.goal)
+                    },
                     d0: p.goal_dist0,
                     heading_error: heading_error(&pose, p.goal),
                     min_beam,
@@ -520,7 +531,7 @@ impl<'a, const B: usize, const S: usize> Agent<'a, B, S> {
         }
 
         // Actor pi(s_t).
-        let policy_action = match self.policy.active() {
+        let policy_action = match Borrow::<PolicyStorage<B>>::borrow(&self.policy).active() {
             Some(view) => {
                 let mut x = [0i16; MAX_INPUTS];
                 let n = view.inputs().min(MAX_INPUTS);
@@ -626,7 +637,9 @@ impl<'a, const B: usize, const S: usize> Agent<'a, B, S> {
         // Update request after a collision (line 15-16), or once at start-up without a policy.
         let reason = if frame.collided {
             Some(UpdateReason::Collision)
-        } else if cfg.driver == Driver::Policy && self.policy.version() == 0 && !self.asked_startup
+        } else if cfg.driver == Driver::Policy
+            && Borrow::<PolicyStorage<B>>::borrow(&self.policy).version() == 0
+            && !self.asked_startup
         {
             self.asked_startup = true;
             Some(UpdateReason::Startup)
@@ -637,18 +650,16 @@ impl<'a, const B: usize, const S: usize> Agent<'a, B, S> {
             let m = Message::UpdateRequest(UpdateRequest {
                 robot: cfg.robot_id,
                 reason,
-                have_version: self.policy.version(),
+                have_version: Borrow::<PolicyStorage<B>>::borrow(&self.policy).version(),
             });
             if let Some(fr) = self.encode(&m, &mut dropped) {
                 let _ = out.to_cloud.push(fr);
             }
         }
 
-        // Keep this step until s_{t+1} arrives. After a terminal transition the next one starts fresh.
-        let done = frame.collided;
-        self.pending = if done {
-            None
-        } else {
+        // Keep this step until s_{t+1} arrives. (A terminal step's frame is already the first of the
+        // next episode, so there is always a pending step.)
+        self.pending = {
             Some(Pending {
                 step: frame.step,
                 obs,
@@ -661,7 +672,7 @@ impl<'a, const B: usize, const S: usize> Agent<'a, B, S> {
                 goal: frame.goal,
                 goal_dist: goal_distance(&pose, frame.goal),
                 goal_dist0: self.goal_dist0,
-                policy_version: self.policy.version(),
+                policy_version: Borrow::<PolicyStorage<B>>::borrow(&self.policy).version(),
             })
         };
         self.prev_action = action;
@@ -675,7 +686,7 @@ impl<'a, const B: usize, const S: usize> Agent<'a, B, S> {
             cc_triggered,
             prev_reward,
             dropped,
-            policy_version: self.policy.version(),
+            policy_version: Borrow::<PolicyStorage<B>>::borrow(&self.policy).version(),
             policy_swapped: swapped,
         }
     }

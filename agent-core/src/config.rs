@@ -2,10 +2,11 @@
 //! `reference-facts.md` where the paper is silent), and the switches for every
 //! deviation from the paper (listed in `docs/agent-core.md`, "Deviations").
 
+use serde::{Deserialize, Serialize};
 use shared::AuthKey;
 
 /// What chooses the action before the collision controller.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Driver {
     /// The actor pi(s_t) (Algorithm 1, line 5); falls back to the self-advice action until a policy
     /// has arrived.
@@ -27,7 +28,8 @@ pub const ACTIONS: [(f32, f32); shared::N_ACTIONS] = [
 ];
 
 /// Reward constants (reference-facts "Reward (code)").
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct RewardConfig {
     /// Scale of the progress term (e^{-d_prev} - e^{-d}) / (e^{-(d0-0.3)} - 1) * 300.
     pub progress_scale: f32,
@@ -72,13 +74,17 @@ impl Default for RewardConfig {
 }
 
 /// The robot's configuration.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Serde: TOML/JSON embed it (e.g. the `[agent]` section of an experiment file); every field has
+/// a default; the auth key is never (de)serialised (it is set by the process that owns the run).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct AgentConfig {
     /// This robot's id (index in the team); also the `target` it accepts policies for.
     pub robot_id: u16,
     /// Run id expected in every envelope (frames of other runs are dropped).
     pub run_id: u64,
     /// The run's key for HMAC-SHA256 on policy and map frames; `None` drops all of them.
+    #[serde(skip)]
     pub auth_key: Option<AuthKey>,
     /// What picks the action before the collision controller.
     pub driver: Driver,

@@ -15,7 +15,7 @@ use shared::{
 
 const RUN: u64 = 77;
 const KEY: AuthKey = AuthKey([9; 32]);
-type SmallAgent<'a> = Agent<'a, POLICY_BLOB_SMALL, 32>;
+type SmallAgent<'a> = Agent<&'a mut PolicyStorage<POLICY_BLOB_SMALL>, POLICY_BLOB_SMALL, 32>;
 
 fn cfg(driver: Driver) -> AgentConfig {
     AgentConfig {
@@ -351,4 +351,26 @@ proptest! {
             prop_assert!(r.prev_reward.is_none_or(|v| v.is_finite()));
         }
     }
+}
+
+#[test]
+fn owning_storage_works_and_config_round_trips_through_serde() {
+    let storage: Box<PolicyStorage> = Box::default();
+    let mut a: Agent<Box<PolicyStorage>> = Agent::new(cfg(Driver::ScriptedGoToGoal), storage);
+    let mut out = Outbox::new();
+    assert!((a.step(&frame(0, 0.0, 0.0, 0.0), &[], &mut out).action as usize) < N_ACTIONS);
+    let agents: Vec<Agent<Box<PolicyStorage>>> = (0..2)
+        .map(|_| Agent::new(AgentConfig::default(), Box::default()))
+        .collect();
+    assert_eq!(agents.len(), 2);
+}
+
+#[test]
+fn config_serde_defaults_and_rejects_unknown_fields() {
+    let c: AgentConfig = serde_json::from_str(r#"{"robot_id": 3, "driver": "Advice", "reward": {"advice_bonus": true}}"#).unwrap();
+    assert_eq!((c.robot_id, c.driver, c.reward.advice_bonus), (3, Driver::Advice, true));
+    assert_eq!(c.safe_distance, 0.8);
+    assert!(serde_json::from_str::<AgentConfig>(r#"{"robot_idd": 3}"#).is_err());
+    let back: AgentConfig = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
+    assert_eq!(back, c);
 }

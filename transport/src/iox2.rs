@@ -144,6 +144,24 @@ pub fn cleanup_stale() -> Result<CleanupReport, TransportError> {
     Ok(report)
 }
 
+/// Whether a live process has `side` of run `run_id` open (its node is alive).
+/// A restarted trainer uses it to attach to a sim that survived the old trainer.
+pub fn side_running(run_id: &str, side: Side) -> bool {
+    quiet_logs();
+    let name = node_name(run_id, side);
+    let mut alive = false;
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        if let NodeState::Alive(view) = state {
+            if is_named(view.details(), &name) {
+                alive = true;
+                return CallbackProgression::Stop;
+            }
+        }
+        CallbackProgression::Continue
+    });
+    alive
+}
+
 /// State of the peer process as far as iceoryx2 can tell.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PeerState {
@@ -633,9 +651,12 @@ mod tests {
         let sim = open_sim_side(&id).unwrap();
         thread::sleep(Duration::from_millis(120));
         assert_eq!(trx.peer_state(), PeerState::Alive);
+        assert!(side_running(&id, Side::Sim));
+        assert!(!side_running(&format!("{id}-other"), Side::Sim));
         drop(sim);
         thread::sleep(Duration::from_millis(120));
         assert_eq!(trx.peer_state(), PeerState::Gone);
+        assert!(!side_running(&id, Side::Sim));
         assert!(ttx.wait_for_peer(Duration::from_millis(50)).is_err());
     }
 

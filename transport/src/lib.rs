@@ -4,8 +4,10 @@
 //! The traits are deliberately tiny so the sim and the trainer do not know
 //! whether they talk in-process ([`mem_pair`]) or across processes (iceoryx2).
 
+pub mod bench;
 pub mod iox2;
 pub mod mem;
+pub mod process;
 
 pub use iox2::{open_sim_side, open_trainer_side, Iox2Rx, Iox2Tx};
 pub use mem::{mem_pair, MemRx, MemTx};

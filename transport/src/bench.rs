@@ -1,0 +1,694 @@
+//! The shared-memory benchmark (issue 6, item 5): transition envelopes between a
+//! sim process and a trainer process over iceoryx2, against a Unix domain socket
+//! and against raw iceoryx2 without encoding.
+//!
+//! Method. Latency is a round-trip echo halved, timed with one monotonic clock
+//! (`Instant`) in the measuring (trainer) process, so no clock is shared across
+//! processes. Per hop, the envelope variants include everything a real frame
+//! costs: `shared::encode` of a real `Transition` (CRC-32 included), the transfer,
+//! and `shared::decode` (CRC check, postcard, range checks) on the other side; the
+//! echo side decodes and re-encodes. Both sides busy-poll (no sleeping), as a
+//! latency-critical loop would. `p50_ns_raw` is the same round trip of the same
+//! number of bytes through plain iceoryx2 publish-subscribe, no encoding, no
+//! transport-crate header. Throughput (`samples_per_s`) is the sim process
+//! encoding transitions and the trainer process draining and decoding them,
+//! packed [`BATCH`] per loan with [`crate::iox2::Iox2Tx::send_batch`] and
+//! credit-based flow control so no sample is dropped; only decoded-valid samples count.
+//!
+//! The second process is the `transport-bench-child` binary when it sits next to
+//! the running executable (or at `$TRANSPORT_BENCH_CHILD`); otherwise the running
+//! executable itself with the hidden first argument [`CHILD_ARG`], which its `main`
+//! must hand to [`maybe_run_child`] first thing.
+
+use crate::iox2::{open_side, Iox2Config, Iox2Rx, Side};
+use crate::process::ChildGuard;
+use crate::{FrameRx, FrameTx};
+use anyhow::{anyhow, bail, Context};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use serde_json::json;
+use shared::{Message, Pose2, Transition, N_BEAMS, OBS_DIM};
+use std::io::{Read, Write};
+use std::os::unix::net::{UnixListener, UnixStream};
+use std::path::PathBuf;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+/// First argument that turns an executable into the benchmark's second process.
+pub const CHILD_ARG: &str = "__transport-bench-child";
+/// Envelope run id used by the benchmark.
+const RUN: u64 = 0xBE7C_4000_0000_0001;
+/// Round trips measured per variant (after [`WARMUP`]).
+pub const ROUND_TRIPS: usize = 20_000;
+const WARMUP: usize = 2_000;
+
+/// Warm-up round trips before `frames` measured ones.
+fn warmup(frames: usize) -> usize {
+    WARMUP.min(frames)
+}
+
+/// How much the benchmark measures.
+#[derive(Debug, Clone, Copy)]
+pub struct BenchSizes {
+    /// Round trips per latency variant (after 2000 warm-up ones).
+    pub round_trips: usize,
+    /// Transitions in the throughput run.
+    pub throughput_samples: u64,
+}
+
+impl Default for BenchSizes {
+    fn default() -> Self {
+        BenchSizes {
+            round_trips: ROUND_TRIPS,
+            throughput_samples: THROUGHPUT_SAMPLES,
+        }
+    }
+}
+/// Transitions per loan in the throughput run.
+pub const BATCH: usize = 100;
+/// Transitions in the throughput run.
+pub const THROUGHPUT_SAMPLES: u64 = 2_000_000;
+/// Most transitions in flight (sent, not yet acknowledged) in the throughput run.
+const WINDOW: u64 = 64 * BATCH as u64;
+
+/// A realistic transition: every field populated, lidar near the middle of its range.
+pub fn sample_transition(i: u32) -> Transition {
+    let mut obs = [0f32; OBS_DIM];
+    let mut next_obs = [0f32; OBS_DIM];
+    for k in 0..OBS_DIM {
+        obs[k] = ((i as usize + k) % 97) as f32 / 97.0;
+        next_obs[k] = ((i as usize + k + 1) % 97) as f32 / 97.0;
+    }
+    let mut ranges_mm = [0u16; N_BEAMS];
+    for (k, r) in ranges_mm.iter_mut().enumerate() {
+        *r = 500 + ((i as usize * 7 + k * 131) % 3000) as u16;
+    }
+    Transition {
+        robot: (i % 8) as u16,
+        step: i,
+        episode: i / 500,
+        obs,
+        next_obs,
+        action: (i % 5) as u8,
+        policy_action: ((i + 1) % 5) as u8,
+        advised_action: ((i + 2) % 5) as u8,
+        reward: -0.01 * (i % 13) as f32,
+        flags: 0,
+        pose: Pose2 {
+            x: 1.5,
+            y: -0.25,
+            yaw: 0.75,
+        },
+        ranges_mm,
+        policy_version: 3,
+    }
+}
+
+fn encode_message(m: &Message, seq: u32, buf: &mut [u8]) -> anyhow::Result<usize> {
+    shared::encode(m, RUN, seq, None, buf).map_err(|e| anyhow!("encode failed: {e:?}"))
+}
+
+/// Decodes and checks a transition frame; returns its step.
+fn decode_transition(frame: &[u8]) -> Option<u32> {
+    match shared::decode(frame, RUN, None) {
+        Ok((_, Message::Transition(t))) if t.validate() => Some(t.step),
+        _ => None,
+    }
+}
+
+fn percentile(sorted: &[u64], p: f64) -> u64 {
+    if sorted.is_empty() {
+        return 0;
+    }
+    let idx = ((sorted.len() - 1) as f64 * p).round() as usize;
+    sorted[idx.min(sorted.len() - 1)]
+}
+
+/// One-way latencies (round trip / 2) in ns, sorted.
+fn halve_sorted(mut rtts: Vec<u64>) -> Vec<u64> {
+    for r in rtts.iter_mut() {
+        *r /= 2;
+    }
+    rtts.sort_unstable();
+    rtts
+}
+
+fn child_command(mode: &str, arg: &str) -> anyhow::Result<Command> {
+    let exe = std::env::current_exe().context("locating the running executable")?;
+    let mut candidates: Vec<PathBuf> = Vec::new();
+    if let Ok(p) = std::env::var("TRANSPORT_BENCH_CHILD") {
+        candidates.push(p.into());
+    }
+    if let Some(dir) = exe.parent() {
+        candidates.push(dir.join("transport-bench-child"));
+        // Test executables live in target/<profile>/deps.
+        if let Some(up) = dir.parent() {
+            candidates.push(up.join("transport-bench-child"));
+        }
+    }
+    let mut cmd = match candidates.into_iter().find(|p| p.is_file()) {
+        Some(bin) => Command::new(bin),
+        None => {
+            let mut c = Command::new(exe);
+            c.arg(CHILD_ARG);
+            c
+        }
+    };
+    cmd.arg(mode).arg(arg);
+    Ok(cmd)
+}
+
+fn spawn_child(mode: &str, arg: &str) -> anyhow::Result<ChildGuard> {
+    let child = child_command(mode, arg)?
+        .spawn()
+        .context("starting the benchmark's second process")?;
+    Ok(ChildGuard::new(child).with_grace(Duration::from_secs(2)))
+}
+
+fn unique(tag: &str) -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.subsec_nanos())
+        .unwrap_or(0);
+    format!("bench{}-{nanos:x}-{tag}", std::process::id())
+}
+
+/// Spins on `rx` until one frame arrives; returns whether it decoded as a transition.
+fn spin_one(rx: &mut Iox2Rx, deadline: Instant, mut on: impl FnMut(&[u8])) -> anyhow::Result<()> {
+    let mut spins = 0u32;
+    loop {
+        let n = rx.drain(&mut |f| on(f))?;
+        if n > 0 {
+            return Ok(());
+        }
+        spins = spins.wrapping_add(1);
+        if spins & 4095 == 0 && Instant::now() > deadline {
+            bail!("the benchmark's second process stopped answering");
+        }
+        std::hint::spin_loop();
+    }
+}
+
+fn iox2_latency(frames: usize) -> anyhow::Result<(Vec<u64>, usize)> {
+    let id = unique("env");
+    let (mut tx, mut rx) = open_side(&id, Side::Trainer, &Iox2Config::default())?;
+    let mut child = spawn_child("iox2-echo", &id)?;
+    tx.wait_for_peer(Duration::from_secs(20))?;
+    let mut buf = [0u8; shared::MAX_FRAME];
+    let mut rtts = Vec::with_capacity(frames);
+    let mut frame_len = 0;
+    for i in 0..(warmup(frames) + frames) as u32 {
+        let m = Message::Transition(sample_transition(i));
+        let start = Instant::now();
+        let n = encode_message(&m, i, &mut buf)?;
+        tx.send(&buf[..n])?;
+        let mut ok = false;
+        spin_one(&mut rx, start + Duration::from_secs(5), |f| {
+            ok = decode_transition(f) == Some(i)
+        })?;
+        let rtt = start.elapsed().as_nanos() as u64;
+        if !ok {
+            bail!("echoed transition {i} did not decode");
+        }
+        if i as usize >= warmup(frames) {
+            rtts.push(rtt);
+        }
+        frame_len = n;
+    }
+    tx.send(&[])?; // quit
+    let _ = child.wait();
+    Ok((halve_sorted(rtts), frame_len))
+}
+
+type RawPub = Publisher<ipc::Service, [u8], ()>;
+type RawSub = Subscriber<ipc::Service, [u8], ()>;
+
+/// Plain iceoryx2 ports on `bench/<id>/ping` and `bench/<id>/pong`: no user header,
+/// no encoding, static allocation of `len` bytes.
+fn raw_ports(
+    node: &Node<ipc::Service>,
+    id: &str,
+    child: bool,
+    len: usize,
+) -> anyhow::Result<(RawPub, RawSub, impl Fn() -> usize)> {
+    let open = |n: &str| {
+        let name = ServiceName::new(&format!("bench/{id}/{n}"))
+            .map_err(|e| anyhow!("service name: {e:?}"))?;
+        node.service_builder(&name)
+            .publish_subscribe::<[u8]>()
+            .subscriber_max_buffer_size(16)
+            .history_size(0)
+            .open_or_create()
+            .map_err(|e| anyhow!("opening raw service {n}: {e:?}"))
+    };
+    let ping = open("ping")?;
+    let pong = open("pong")?;
+    let (out_s, in_s) = if child { (pong, ping) } else { (ping, pong) };
+    let sub = in_s
+        .subscriber_builder()
+        .buffer_size(16)
+        .create()
+        .map_err(|e| anyhow!("raw subscriber: {e:?}"))?;
+    let publisher = out_s
+        .publisher_builder()
+        .initial_max_slice_len(len.max(1))
+        .allocation_strategy(AllocationStrategy::PowerOfTwo)
+        .create()
+        .map_err(|e| anyhow!("raw publisher: {e:?}"))?;
+    let subscribers = move || out_s.dynamic_config().number_of_subscribers();
+    Ok((publisher, sub, subscribers))
+}
+
+fn raw_node() -> anyhow::Result<Node<ipc::Service>> {
+    crate::iox2::quiet_logs();
+    NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow!("creating iceoryx2 node: {e:?}"))
+}
+
+fn raw_send(p: &RawPub, bytes: &[u8]) -> anyhow::Result<()> {
+    let s = p
+        .loan_slice_uninit(bytes.len())
+        .map_err(|e| anyhow!("raw loan: {e:?}"))?;
+    s.write_from_slice(bytes)
+        .send()
+        .map_err(|e| anyhow!("raw send: {e:?}"))?;
+    Ok(())
+}
+
+fn raw_latency(frames: usize, len: usize) -> anyhow::Result<Vec<u64>> {
+    let id = unique("raw");
+    let node = raw_node()?;
+    let (publisher, sub, subscribers) = raw_ports(&node, &id, false, len)?;
+    let mut child = spawn_child("raw-echo", &format!("{id}:{len}"))?;
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while subscribers() == 0 {
+        if Instant::now() > deadline {
+            bail!("raw echo process did not subscribe");
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let payload: Vec<u8> = (0..len).map(|i| i as u8).collect();
+    let mut rtts = Vec::with_capacity(frames);
+    for i in 0..warmup(frames) + frames {
+        let start = Instant::now();
+        raw_send(&publisher, &payload)?;
+        let limit = start + Duration::from_secs(5);
+        let mut spins = 0u32;
+        loop {
+            match sub.receive() {
+                Ok(Some(s)) => {
+                    if s.payload().len() != len {
+                        bail!("raw echo returned {} bytes", s.payload().len());
+                    }
+                    break;
+                }
+                Ok(None) => {}
+                Err(e) => bail!("raw receive: {e:?}"),
+            }
+            spins = spins.wrapping_add(1);
+            if spins & 4095 == 0 && Instant::now() > limit {
+                bail!("raw echo process stopped answering");
+            }
+            std::hint::spin_loop();
+        }
+        let rtt = start.elapsed().as_nanos() as u64;
+        if i >= warmup(frames) {
+            rtts.push(rtt);
+        }
+    }
+    raw_send(&publisher, &[])?; // quit
+    let _ = child.wait();
+    Ok(halve_sorted(rtts))
+}
+
+fn write_frame(s: &mut UnixStream, out: &mut Vec<u8>, frame: &[u8]) -> std::io::Result<()> {
+    out.clear();
+    out.extend_from_slice(&(frame.len() as u16).to_le_bytes());
+    out.extend_from_slice(frame);
+    s.write_all(out)
+}
+
+fn read_frame(s: &mut UnixStream, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut len = [0u8; 2];
+    s.read_exact(&mut len)?;
+    let n = u16::from_le_bytes(len) as usize;
+    if n > buf.len() {
+        return Err(std::io::Error::other("frame too large"));
+    }
+    s.read_exact(&mut buf[..n])?;
+    Ok(n)
+}
+
+fn uds_latency(frames: usize) -> anyhow::Result<Vec<u64>> {
+    let path = std::env::temp_dir().join(format!("{}.sock", unique("uds")));
+    let _ = std::fs::remove_file(&path);
+    let listener = UnixListener::bind(&path).context("binding the benchmark socket")?;
+    let mut child = spawn_child("uds-echo", &path.to_string_lossy())?;
+    let (mut s, _) = listener.accept().context("accepting the echo process")?;
+    let _ = std::fs::remove_file(&path);
+    s.set_read_timeout(Some(Duration::from_secs(5)))?;
+    let mut buf = [0u8; shared::MAX_FRAME];
+    let mut inbuf = [0u8; shared::MAX_FRAME];
+    let mut out = Vec::with_capacity(shared::MAX_FRAME + 2);
+    let mut rtts = Vec::with_capacity(frames);
+    for i in 0..(warmup(frames) + frames) as u32 {
+        let m = Message::Transition(sample_transition(i));
+        let start = Instant::now();
+        let n = encode_message(&m, i, &mut buf)?;
+        write_frame(&mut s, &mut out, &buf[..n])?;
+        let m = read_frame(&mut s, &mut inbuf)?;
+        if decode_transition(&inbuf[..m]) != Some(i) {
+            bail!("echoed transition {i} did not decode (uds)");
+        }
+        let rtt = start.elapsed().as_nanos() as u64;
+        if i as usize >= warmup(frames) {
+            rtts.push(rtt);
+        }
+    }
+    write_frame(&mut s, &mut out, &[])?;
+    let _ = child.wait();
+    Ok(halve_sorted(rtts))
+}
+
+/// Config of the throughput run: samples large enough for [`BATCH`] transitions.
+fn throughput_config() -> Iox2Config {
+    Iox2Config {
+        max_frame: BATCH * (shared::MAX_FRAME / 2),
+        buffer_size: 256,
+        ..Iox2Config::default()
+    }
+}
+
+/// Returns (decoded samples per second, samples the queue lost, bad frames).
+fn throughput(total: u64) -> anyhow::Result<(f64, u64, u64)> {
+    let id = unique("tput");
+    let (mut tx, mut rx) = open_side(&id, Side::Trainer, &throughput_config())?;
+    let mut child = spawn_child("iox2-flood", &format!("{id}:{total}"))?;
+    tx.wait_for_peer(Duration::from_secs(20))?;
+    // Start signal: the flood begins when the sim sees our subscriber and this frame.
+    tx.send(&0u64.to_le_bytes())?;
+    let mut got = 0u64;
+    let mut bad = 0u64;
+    let mut acked = 0u64;
+    let mut first: Option<Instant> = None;
+    let mut last_rx = Instant::now();
+    while got + bad < total {
+        let n = rx.drain(&mut |f| match decode_transition(f) {
+            Some(_) => got += 1,
+            None => bad += 1,
+        })?;
+        if n > 0 {
+            first.get_or_insert_with(Instant::now);
+            last_rx = Instant::now();
+        } else if last_rx.elapsed() > Duration::from_secs(5) {
+            bail!("flood stalled after {got} samples");
+        }
+        if got + bad >= acked + WINDOW / 4 {
+            acked = got + bad;
+            tx.send(&acked.to_le_bytes())?;
+        }
+    }
+    let elapsed = first.map(|t| t.elapsed()).unwrap_or_default();
+    tx.send(&[])?; // quit
+    let _ = child.wait();
+    let rate = if elapsed.is_zero() {
+        0.0
+    } else {
+        got as f64 / elapsed.as_secs_f64()
+    };
+    Ok((rate, rx.lost(), bad))
+}
+
+/// Runs all variants and returns (and, with `json`, prints as one JSON line; else as text)
+/// `p50_ns`, `p99_ns`, `samples_per_s`, `p50_ns_uds`, `p50_ns_raw` and details.
+pub fn run_bench_transport(json: bool) -> anyhow::Result<serde_json::Value> {
+    run_bench_with(BenchSizes::default(), json)
+}
+
+/// [`run_bench_transport`] with explicit sizes (tests use small ones).
+pub fn run_bench_with(sizes: BenchSizes, json: bool) -> anyhow::Result<serde_json::Value> {
+    let (env, frame_len) = iox2_latency(sizes.round_trips)?;
+    let raw = raw_latency(sizes.round_trips, frame_len)?;
+    let uds = uds_latency(sizes.round_trips)?;
+    let (rate, lost, bad) = throughput(sizes.throughput_samples)?;
+    let p50 = percentile(&env, 0.5);
+    let p50_raw = percentile(&raw, 0.5);
+    let p50_uds = percentile(&uds, 0.5);
+    let v = json!({
+        "p50_ns": p50,
+        "p99_ns": percentile(&env, 0.99),
+        "samples_per_s": rate.round() as u64,
+        "p50_ns_uds": p50_uds,
+        "p99_ns_uds": percentile(&uds, 0.99),
+        "p50_ns_raw": p50_raw,
+        "p99_ns_raw": percentile(&raw, 0.99),
+        "frame_bytes": frame_len,
+        "round_trips": sizes.round_trips,
+        "latency_method": "round-trip echo halved, one monotonic clock, busy-poll; envelope hops include encode + decode",
+        "throughput_batch_per_loan": BATCH,
+        "throughput_samples": sizes.throughput_samples,
+        "throughput_lost": lost,
+        "throughput_bad_frames": bad,
+        "goal_p50_vs_raw": p50 as f64 <= 1.5 * p50_raw as f64,
+        "goal_5x_below_uds": 5 * p50 <= p50_uds,
+        "goal_1m_samples_per_s": rate >= 1_000_000.0,
+    });
+    if json {
+        println!("{v}");
+    } else {
+        println!(
+            "iceoryx2 envelope: p50 {} ns, p99 {} ns ({} B frames)\nraw iceoryx2:      p50 {} ns\nunix socket:       p50 {} ns\nthroughput:        {:.0} samples/s ({} per loan, {} lost)",
+            p50,
+            percentile(&env, 0.99),
+            frame_len,
+            p50_raw,
+            p50_uds,
+            rate,
+            BATCH,
+            lost
+        );
+    }
+    Ok(v)
+}
+
+/// If this process was started as the benchmark's second process (first argument
+/// [`CHILD_ARG`]), runs it and exits; otherwise returns at once. Call it first in `main`.
+pub fn maybe_run_child() {
+    let args: Vec<String> = std::env::args().collect();
+    if args.get(1).map(String::as_str) == Some(CHILD_ARG) {
+        std::process::exit(child_main(&args[2..]));
+    }
+}
+
+/// Entry of the second process: `MODE ARG` (see the `transport-bench-child` binary).
+/// Returns the exit status.
+pub fn child_main(args: &[String]) -> i32 {
+    let (mode, arg) = match args {
+        [m, a, ..] => (m.as_str(), a.as_str()),
+        _ => {
+            eprintln!(
+                "usage: transport-bench-child iox2-echo|raw-echo|uds-echo|iox2-flood|sim-peer|hold ARG"
+            );
+            return 2;
+        }
+    };
+    let r = match mode {
+        "iox2-echo" => child_iox2_echo(arg),
+        "raw-echo" => child_raw_echo(arg),
+        "uds-echo" => child_uds_echo(arg),
+        "iox2-flood" => child_flood(arg),
+        "sim-peer" => child_sim_peer(arg),
+        "hold" => child_hold(arg),
+        other => Err(anyhow!(
+            "unknown mode {other:?}; accepted: iox2-echo, raw-echo, uds-echo, iox2-flood, sim-peer, hold"
+        )),
+    };
+    match r {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("transport-bench-child {mode}: {e:#}");
+            1
+        }
+    }
+}
+
+fn child_iox2_echo(id: &str) -> anyhow::Result<()> {
+    let (mut tx, mut rx) = open_side(id, Side::Sim, &Iox2Config::default())?;
+    tx.wait_for_peer(Duration::from_secs(20))?;
+    let mut buf = [0u8; shared::MAX_FRAME];
+    let mut quit = false;
+    let mut seq = 0u32;
+    let mut pending: Option<Message> = None;
+    let mut spins = 0u32;
+    while !quit {
+        rx.drain(&mut |f| {
+            if f.is_empty() {
+                quit = true;
+            } else if let Ok((_, m @ Message::Transition(_))) = shared::decode(f, RUN, None) {
+                pending = Some(m);
+            }
+        })?;
+        if let Some(m) = pending.take() {
+            seq += 1;
+            let n = encode_message(&m, seq, &mut buf)?;
+            tx.send(&buf[..n])?;
+        }
+        spins = spins.wrapping_add(1);
+        if spins & 0xFFFF == 0 && rx.peer_state() == crate::iox2::PeerState::Gone {
+            bail!("the measuring process is gone");
+        }
+        std::hint::spin_loop();
+    }
+    Ok(())
+}
+
+fn child_flood(arg: &str) -> anyhow::Result<()> {
+    let (id, total) = arg
+        .rsplit_once(':')
+        .ok_or_else(|| anyhow!("iox2-flood wants ID:COUNT, got {arg:?}"))?;
+    let total: u64 = total.parse().context("iox2-flood COUNT")?;
+    let (mut tx, mut rx) = open_side(id, Side::Sim, &throughput_config())?;
+    tx.wait_for_peer(Duration::from_secs(20))?;
+    let mut acked: Option<u64> = None;
+    let mut sent = 0u64;
+    let mut frames = vec![[0u8; shared::MAX_FRAME]; BATCH];
+    let mut lens = [0usize; BATCH];
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while sent < total {
+        rx.drain(&mut |f| {
+            if let Ok(b) = <[u8; 8]>::try_from(f) {
+                let a = u64::from_le_bytes(b);
+                acked = Some(acked.map_or(a, |x| x.max(a)));
+            }
+        })?;
+        let Some(a) = acked else {
+            std::hint::spin_loop();
+            continue;
+        };
+        if sent - a.min(sent) + BATCH as u64 > WINDOW {
+            if Instant::now() > deadline || rx.peer_state() == crate::iox2::PeerState::Gone {
+                bail!("the measuring process stopped acknowledging");
+            }
+            std::hint::spin_loop();
+            continue;
+        }
+        let k = (total - sent).min(BATCH as u64) as usize;
+        for j in 0..k {
+            let m = Message::Transition(sample_transition((sent + j as u64) as u32));
+            lens[j] = encode_message(&m, (sent + j as u64) as u32, &mut frames[j])?;
+        }
+        let refs: Vec<&[u8]> = (0..k).map(|j| &frames[j][..lens[j]]).collect();
+        tx.send_batch(&refs)?;
+        sent += k as u64;
+    }
+    // Stay until the parent has drained everything and says quit (or is gone).
+    let limit = Instant::now() + Duration::from_secs(30);
+    let mut quit = false;
+    while !quit && rx.peer_state() == crate::iox2::PeerState::Alive && Instant::now() < limit {
+        rx.drain(&mut |f| quit |= f.is_empty())?;
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    Ok(())
+}
+
+fn child_raw_echo(arg: &str) -> anyhow::Result<()> {
+    let (id, len) = arg
+        .rsplit_once(':')
+        .ok_or_else(|| anyhow!("raw-echo wants ID:LEN, got {arg:?}"))?;
+    let len: usize = len.parse().context("raw-echo LEN")?;
+    let node = raw_node()?;
+    let (publisher, sub, subscribers) = raw_ports(&node, id, true, len)?;
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while subscribers() == 0 {
+        if Instant::now() > deadline {
+            bail!("the measuring process did not subscribe");
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let mut buf = vec![0u8; len];
+    let mut idle = 0u64;
+    loop {
+        match sub.receive() {
+            Ok(Some(s)) => {
+                idle = 0;
+                let p = s.payload();
+                if p.is_empty() {
+                    return Ok(());
+                }
+                let n = p.len().min(buf.len());
+                buf[..n].copy_from_slice(&p[..n]);
+                drop(s);
+                raw_send(&publisher, &buf[..n])?;
+            }
+            Ok(None) => {
+                idle += 1;
+                if idle > 2_000_000_000 {
+                    bail!("no ping for a long time");
+                }
+                std::hint::spin_loop();
+            }
+            Err(e) => bail!("raw receive: {e:?}"),
+        }
+    }
+}
+
+fn child_uds_echo(path: &str) -> anyhow::Result<()> {
+    let mut s = UnixStream::connect(path).with_context(|| format!("connecting to {path}"))?;
+    s.set_read_timeout(Some(Duration::from_secs(30)))?;
+    let mut buf = [0u8; shared::MAX_FRAME];
+    let mut enc = [0u8; shared::MAX_FRAME];
+    let mut out = Vec::with_capacity(shared::MAX_FRAME + 2);
+    let mut seq = 0u32;
+    loop {
+        let n = read_frame(&mut s, &mut buf)?;
+        if n == 0 {
+            return Ok(());
+        }
+        if let Ok((_, m @ Message::Transition(_))) = shared::decode(&buf[..n], RUN, None) {
+            seq += 1;
+            let m = encode_message(&m, seq, &mut enc)?;
+            write_frame(&mut s, &mut out, &enc[..m])?;
+        }
+    }
+}
+
+/// Test peer: opens the sim side of `id`, says `ready` on stdout once the trainer
+/// is subscribed, then echoes every frame back unchanged; an empty frame ends it.
+fn child_sim_peer(id: &str) -> anyhow::Result<()> {
+    let (mut tx, mut rx) = open_side(id, Side::Sim, &Iox2Config::default())?;
+    tx.wait_for_peer(Duration::from_secs(20))?;
+    println!("ready");
+    let mut out: Vec<Vec<u8>> = Vec::new();
+    loop {
+        let mut quit = false;
+        rx.drain(&mut |f| {
+            if f.is_empty() {
+                quit = true;
+            } else {
+                out.push(f.to_vec());
+            }
+        })?;
+        for f in out.drain(..) {
+            tx.send(&f)?;
+        }
+        if quit {
+            return Ok(());
+        }
+        if rx.peer_state() == crate::iox2::PeerState::Gone {
+            bail!("the trainer side is gone");
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    }
+}
+
+/// Test peer: opens the sim side of `id`, says `ready` on stdout, and waits to be killed.
+fn child_hold(id: &str) -> anyhow::Result<()> {
+    let _side = open_side(id, Side::Sim, &Iox2Config::default())?;
+    println!("ready");
+    loop {
+        std::thread::sleep(Duration::from_secs(1));
+    }
+}

@@ -1,0 +1,31 @@
+//! The benchmark runs end to end (small sizes; the real figures come from the
+//! release build, see docs/transport.md).
+use transport::bench::{run_bench_with, BenchSizes};
+
+#[test]
+fn bench_reports_every_figure_and_loses_nothing() {
+    let v = run_bench_with(
+        BenchSizes {
+            round_trips: 300,
+            throughput_samples: 20_000,
+        },
+        true,
+    )
+    .unwrap();
+    for key in [
+        "p50_ns",
+        "p99_ns",
+        "samples_per_s",
+        "p50_ns_uds",
+        "p50_ns_raw",
+    ] {
+        assert!(
+            v[key].as_u64().unwrap_or(0) > 0,
+            "{key} missing or zero in {v}"
+        );
+    }
+    assert!(v["p99_ns"].as_u64() >= v["p50_ns"].as_u64());
+    assert_eq!(v["throughput_lost"].as_u64(), Some(0), "{v}");
+    assert_eq!(v["throughput_bad_frames"].as_u64(), Some(0), "{v}");
+    assert!(v["frame_bytes"].as_u64().unwrap() >= 250, "{v}");
+}

@@ -29,7 +29,14 @@ pub const HEADER_LEN: usize = 16;
 /// is a full policy chunk, 1088 bytes (`docs/wire.md`, checked by a test); the
 /// rest is headroom.
 pub const MAX_FRAME: usize = 1152;
-const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+/// CRC-32 lookup strategy: slice-by-16 with the `fast-crc` feature (hosts),
+/// a bytewise 256-entry table otherwise (MCU flash). Same checksums.
+#[cfg(feature = "fast-crc")]
+type CrcTable = crc::Table<16>;
+#[cfg(not(feature = "fast-crc"))]
+type CrcTable = crc::Table<1>;
+/// A `static`, not a `const`: the table must exist once, not be copied per use.
+static CRC32: crc::Crc<u32, CrcTable> = crc::Crc::<u32, CrcTable>::new(&crc::CRC_32_ISO_HDLC);
 
 /// The per-run 256-bit key for HMAC-SHA256 on policy and map messages.
 #[derive(Clone, Copy, PartialEq, Eq)]

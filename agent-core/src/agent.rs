@@ -127,6 +127,27 @@ pub struct DropCounters {
 }
 
 impl DropCounters {
+    /// All zero (`const`).
+    pub const ZERO: DropCounters = DropCounters {
+        truncated: 0,
+        bad_version: 0,
+        bad_kind: 0,
+        wrong_run: 0,
+        bad_length: 0,
+        bad_crc: 0,
+        bad_auth: 0,
+        bad_payload: 0,
+        bad_value: 0,
+        unexpected_kind: 0,
+        other_target: 0,
+        stale_policy: 0,
+        no_header: 0,
+        malformed_policy: 0,
+        bad_blob: 0,
+        stale_forecast: 0,
+        encode_failed: 0,
+    };
+
     fn wire(&mut self, e: WireError) {
         let c = match e {
             WireError::Truncated => &mut self.truncated,
@@ -283,8 +304,9 @@ pub fn go_to_goal(pose: &Pose2, goal: (f32, f32)) -> u8 {
 }
 
 impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B, S> {
-    /// A robot with the policy `storage` (normally empty: no policy yet).
-    pub fn new(cfg: AgentConfig, storage: P) -> Self {
+    /// A robot with the policy `storage` (normally empty: no policy yet). `const`, so a firmware
+    /// image can place the whole agent in a `static` (no stack copy of its ~20-70 KB at start-up).
+    pub const fn new(cfg: AgentConfig, storage: P) -> Self {
         let explore = Exploration::new(
             cfg.explore && !cfg.eval,
             cfg.explore_eps0,
@@ -298,7 +320,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B,
             mlp: Mlp::new(),
             advice: SelfAdvice::new(),
             neighbours: Neighbours::new(),
-            tag: PriorityTag::default(),
+            tag: PriorityTag(true),
             explore,
             pending: None,
             prev_action: 2,
@@ -309,7 +331,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B,
             goal_dist0: 1.0,
             seq: 0,
             asked_startup: false,
-            totals: DropCounters::default(),
+            totals: DropCounters::ZERO,
         }
     }
 

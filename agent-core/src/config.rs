@@ -57,20 +57,25 @@ pub struct RewardConfig {
 
 impl Default for RewardConfig {
     fn default() -> Self {
-        RewardConfig {
-            progress_scale: 300.0,
-            heading_scale: 15.0,
-            near_obstacle_penalty: -5.0,
-            near_obstacle_range: 0.25,
-            goal_reward: 1000.0,
-            goal_time_bonus: 100.0,
-            collision_reward: -1000.0,
-            advice_bonus: false,
-            advice_bonus_straight: 40.0,
-            advice_bonus_turn: 10.0,
-            advice_penalty: -10.0,
-        }
+        Self::DEFAULT
     }
+}
+
+impl RewardConfig {
+    /// The defaults (reference-facts), usable in `const` context.
+    pub const DEFAULT: RewardConfig = RewardConfig {
+        progress_scale: 300.0,
+        heading_scale: 15.0,
+        near_obstacle_penalty: -5.0,
+        near_obstacle_range: 0.25,
+        goal_reward: 1000.0,
+        goal_time_bonus: 100.0,
+        collision_reward: -1000.0,
+        advice_bonus: false,
+        advice_bonus_straight: 40.0,
+        advice_bonus_turn: 10.0,
+        advice_penalty: -10.0,
+    };
 }
 
 /// The robot's configuration.
@@ -151,39 +156,44 @@ pub struct AgentConfig {
 
 impl Default for AgentConfig {
     fn default() -> Self {
-        AgentConfig {
-            robot_id: 0,
-            run_id: 0,
-            auth_key: None,
-            driver: Driver::Policy,
-            collision_controller: true,
-            self_advice: true,
-            explore: true,
-            eval: false,
-            explore_eps0: 1.0,
-            explore_decay: 0.99,
-            explore_eps_min: 0.05,
-            seed: 1,
-            control_period_s: 0.25,
-            t_a: 0.2,
-            safe_distance: 0.8,
-            neighbour_timeout_steps: 4,
-            max_range: 3.5,
-            goal_radius: 0.3,
-            collision_range: 0.18,
-            episode_steps: 500,
-            cell_m: 0.075,
-            c_f: 1,
-            c_o: 50,
-            c_t: 8,
-            occ_ratio: 7,
-            inflate_cells: 3,
-            neighbour_radius_m: 0.105,
-            straight_min_beam: 0.20,
-            follow_min_beam: 0.667,
-            turn_threshold_rad: 10.0 * core::f32::consts::PI / 180.0,
-            lookahead_cells: 4,
-            reward: RewardConfig::default(),
-        }
+        Self::DEFAULT
     }
+}
+
+impl AgentConfig {
+    /// The defaults (paper and reference-facts), usable in `const` context (firmware statics).
+    pub const DEFAULT: AgentConfig = AgentConfig {
+        robot_id: 0,
+        run_id: 0,
+        auth_key: None,
+        driver: Driver::Policy,
+        collision_controller: true,
+        self_advice: true,
+        explore: true,
+        eval: false,
+        explore_eps0: 1.0,
+        explore_decay: 0.99,
+        explore_eps_min: 0.05,
+        seed: 1,
+        control_period_s: 0.25,
+        t_a: 0.2,
+        safe_distance: 0.8,
+        neighbour_timeout_steps: 4,
+        max_range: 3.5,
+        goal_radius: 0.3,
+        collision_range: 0.18,
+        episode_steps: 500,
+        cell_m: 0.075,
+        c_f: 1,
+        c_o: 50,
+        c_t: 8,
+        occ_ratio: 7,
+        inflate_cells: 3,
+        neighbour_radius_m: 0.105,
+        straight_min_beam: 0.20,
+        follow_min_beam: 0.667,
+        turn_threshold_rad: 10.0 * core::f32::consts::PI / 180.0,
+        lookahead_cells: 4,
+        reward: RewardConfig::DEFAULT,
+    };
 }

@@ -7,7 +7,7 @@
 pub struct XorShift(u64);
 
 impl XorShift {
-    pub fn new(seed: u64) -> Self {
+    pub const fn new(seed: u64) -> Self {
         XorShift(seed ^ 0x9E37_79B9_7F4A_7C15 | 1)
     }
     pub fn next_u64(&mut self) -> u64 {
@@ -24,6 +24,19 @@ impl XorShift {
     }
 }
 
+/// `v` clamped to [0, 1], or `d` when `v` is not finite.
+const fn unit_or(v: f32, d: f32) -> f32 {
+    if !v.is_finite() {
+        d
+    } else if v < 0.0 {
+        0.0
+    } else if v > 1.0 {
+        1.0
+    } else {
+        v
+    }
+}
+
 /// The exploration schedule.
 #[derive(Debug, Clone, Copy)]
 pub struct Exploration {
@@ -35,12 +48,11 @@ pub struct Exploration {
 }
 
 impl Exploration {
-    pub fn new(enabled: bool, eps0: f32, decay: f32, floor: f32, seed: u64) -> Self {
-        let fin = |v: f32, d: f32| if v.is_finite() { v.clamp(0.0, 1.0) } else { d };
+    pub const fn new(enabled: bool, eps0: f32, decay: f32, floor: f32, seed: u64) -> Self {
         Exploration {
-            eps: fin(eps0, 0.0),
-            decay: fin(decay, 1.0),
-            floor: fin(floor, 0.0),
+            eps: unit_or(eps0, 0.0),
+            decay: unit_or(decay, 1.0),
+            floor: unit_or(floor, 0.0),
             enabled,
             rng: XorShift::new(seed),
         }

@@ -367,8 +367,14 @@ fn owning_storage_works_and_config_round_trips_through_serde() {
 
 #[test]
 fn config_serde_defaults_and_rejects_unknown_fields() {
-    let c: AgentConfig = serde_json::from_str(r#"{"robot_id": 3, "driver": "Advice", "reward": {"advice_bonus": true}}"#).unwrap();
-    assert_eq!((c.robot_id, c.driver, c.reward.advice_bonus), (3, Driver::Advice, true));
+    let c: AgentConfig = serde_json::from_str(
+        r#"{"robot_id": 3, "driver": "Advice", "reward": {"advice_bonus": true}}"#,
+    )
+    .unwrap();
+    assert_eq!(
+        (c.robot_id, c.driver, c.reward.advice_bonus),
+        (3, Driver::Advice, true)
+    );
     assert_eq!(c.safe_distance, 0.8);
     assert!(serde_json::from_str::<AgentConfig>(r#"{"robot_idd": 3}"#).is_err());
     let back: AgentConfig = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();

@@ -325,23 +325,12 @@ impl Act for i32 {
 
 #[inline(always)]
 fn dot<A: Act>(w: &[u8], x: &[A]) -> i32 {
-    // Four independent accumulators let the compiler vectorise; the order of
-    // integer additions does not change the (exact, non-overflowing) result.
-    let mut acc = [0i32; 4];
-    let wc = w.chunks_exact(4);
-    let xc = x.chunks_exact(4);
-    let (wr, xr) = (wc.remainder(), xc.remainder());
-    for (wq, xq) in wc.zip(xc) {
-        for k in 0..4 {
-            acc[k] = acc[k].wrapping_add((wq[k] as i8 as i32).wrapping_mul(xq[k].get()));
-        }
-    }
-    let mut s = acc[0]
-        .wrapping_add(acc[1])
-        .wrapping_add(acc[2])
-        .wrapping_add(acc[3]);
-    for (a, b) in wr.iter().zip(xr.iter()) {
-        s = s.wrapping_add((*a as i8 as i32).wrapping_mul(b.get()));
+    // A plain loop of i16 x i16 -> i32 products: LLVM turns it into pmaddwd / vpmaddwd on x86
+    // and SMLAD on a Cortex-M4 with DSP. |w| <= 128 and |x| <= 2^15, so no product overflows; the
+    // (exact) sum cannot overflow either for validated blobs, and wraps rather than panics otherwise.
+    let mut s = 0i32;
+    for (a, b) in w.iter().zip(x.iter()) {
+        s = s.wrapping_add((*a as i8 as i16 as i32).wrapping_mul(b.get()));
     }
     s
 }

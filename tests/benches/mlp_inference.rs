@@ -1,0 +1,91 @@
+//! ns per inference and per MAC of the fixed-point actor (agent-core's integer path) for the
+//! paper's 29-512-512-5, beside the same network's f32 forward in tch at batch 1 (issue 4, item 1).
+//!
+//! LIBTORCH=/work/main/.venv/lib/python3.11/site-packages/torch cargo bench -p e2e-tests --bench mlp_inference
+
+use agent_core::mlp::Mlp;
+use agent_core::observation::to_fixed;
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use e2e_tests::actor::{float_layers, random_actor};
+use shared::quant::{blob_len, quantize_into, BlobView};
+use shared::{LayerShape, OBS_DIM};
+use std::hint::black_box;
+use tch::{Kind, Tensor};
+
+fn obs(k: usize) -> [f32; OBS_DIM] {
+    core::array::from_fn(|i| (((i * 7919 + k * 104_729) % 1000) as f32 / 1000.0) * if i == 25 { 2.0 } else { 1.0 } - if i >= 27 { 0.5 } else { 0.0 })
+}
+
+fn bench(c: &mut Criterion) {
+    let dims = [OBS_DIM, 512, 512, 5];
+    let actor = random_actor(&dims, 1);
+    let layers = float_layers(&actor);
+    let shapes: Vec<LayerShape> = dims.windows(2).map(|d| LayerShape { inputs: d[0] as u16, outputs: d[1] as u16 }).collect();
+    let mut blob = vec![0u8; blob_len(&shapes)];
+    let calib: Vec<[f32; OBS_DIM]> = (0..256).map(obs).collect();
+    quantize_into(&layers, &calib, &mut blob).expect("quantise");
+    let view = BlobView::parse(&blob).expect("blob");
+    let macs = view.macs() as u64;
+    let mut mlp = Mlp::new();
+    let inputs: Vec<[i16; OBS_DIM]> = (0..64)
+        .map(|k| {
+            let mut x = [0i16; OBS_DIM];
+            to_fixed(&obs(k), view.input_shift(), &mut x);
+            x
+        })
+        .collect();
+
+    let mut g = c.benchmark_group("actor_29_512_512_5");
+    g.throughput(Throughput::Elements(macs));
+    let mut k = 0usize;
+    g.bench_function("fixed_point_agent_core", |b| {
+        b.iter(|| {
+            k = (k + 1) % inputs.len();
+            black_box(mlp.act(&view, black_box(&inputs[k])))
+        })
+    });
+
+    let _guard = tch::no_grad_guard();
+    let ws: Vec<(Tensor, Tensor)> = actor
+        .iter()
+        .map(|l| {
+            (
+                Tensor::from_slice(&l.w).view([l.outputs as i64, l.inputs as i64]),
+                Tensor::from_slice(&l.b),
+            )
+        })
+        .collect();
+    let xs: Vec<Tensor> = (0..64).map(|k| Tensor::from_slice(&obs(k)).view([1, OBS_DIM as i64])).collect();
+    let fwd = |x: &Tensor| {
+        let mut a = x.shallow_clone();
+        for (i, (w, b)) in ws.iter().enumerate() {
+            a = a.linear(w, Some(b));
+            if i + 1 < ws.len() {
+                a = a.relu();
+            }
+        }
+        a
+    };
+    for threads in [1, 0] {
+        if threads == 1 {
+            tch::set_num_threads(1);
+        } else {
+            tch::set_num_threads(std::thread::available_parallelism().map(|n| n.get() as i32).unwrap_or(1));
+        }
+        let name = if threads == 1 { "tch_f32_batch1_1thread".to_string() } else { format!("tch_f32_batch1_{}threads", tch::get_num_threads()) };
+        let mut k = 0usize;
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                k = (k + 1) % xs.len();
+                let y = fwd(black_box(&xs[k]));
+                black_box(y.argmax(-1, false).int64_value(&[0]))
+            })
+        });
+    }
+    let _ = Kind::Float;
+    g.finish();
+    println!("MACs per inference: {macs}");
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -1,0 +1,59 @@
+//! A float actor (the paper's 29-512-512-5, ReLU between layers) with PyTorch's default
+//! initialisation, shared by the quantisation accuracy test and the inference benchmark.
+
+use shared::quant::FloatLayer;
+
+/// Row-major `[out][in]` weights and biases of one layer.
+pub struct Layer {
+    pub inputs: usize,
+    pub outputs: usize,
+    pub w: Vec<f32>,
+    pub b: Vec<f32>,
+}
+
+/// Deterministic xorshift in [-1, 1).
+fn uniform(s: &mut u64) -> f32 {
+    *s ^= *s << 13;
+    *s ^= *s >> 7;
+    *s ^= *s << 17;
+    ((*s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+}
+
+/// `dims = [29, 512, 512, 5]`: weights and biases U(-1/sqrt(in), 1/sqrt(in)) (torch.nn.Linear's
+/// default), seeded.
+pub fn random_actor(dims: &[usize], seed: u64) -> Vec<Layer> {
+    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    dims.windows(2)
+        .map(|d| {
+            let k = 1.0 / (d[0] as f32).sqrt();
+            Layer {
+                inputs: d[0],
+                outputs: d[1],
+                w: (0..d[0] * d[1]).map(|_| uniform(&mut s) * k).collect(),
+                b: (0..d[1]).map(|_| uniform(&mut s) * k).collect(),
+            }
+        })
+        .collect()
+}
+
+pub fn float_layers(layers: &[Layer]) -> Vec<FloatLayer<'_>> {
+    layers
+        .iter()
+        .map(|l| FloatLayer { inputs: l.inputs, outputs: l.outputs, weights: &l.w, bias: &l.b })
+        .collect()
+}
+
+/// Plain f32 forward (f64 accumulation), the float reference without tch.
+pub fn forward_f32(layers: &[Layer], x: &[f32]) -> Vec<f32> {
+    let mut a: Vec<f32> = x.to_vec();
+    for (i, l) in layers.iter().enumerate() {
+        let mut o = vec![0f32; l.outputs];
+        for (r, out) in o.iter_mut().enumerate() {
+            let row = &l.w[r * l.inputs..(r + 1) * l.inputs];
+            let s: f64 = l.b[r] as f64 + row.iter().zip(&a).map(|(w, v)| *w as f64 * *v as f64).sum::<f64>();
+            *out = if i + 1 < layers.len() { (s as f32).max(0.0) } else { s as f32 };
+        }
+        a = o;
+    }
+    a
+}

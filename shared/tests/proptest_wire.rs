@@ -222,7 +222,7 @@ fn check_decode(bytes: &[u8], run: u64, key: Option<&AuthKey>) -> Option<(Header
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 512, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 1024, ..ProptestConfig::default() })]
 
     #[test]
     fn every_kind_round_trips(m in arb_message(), run in any::<u64>(), seq in any::<u32>()) {

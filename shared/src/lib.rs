@@ -5,6 +5,10 @@
 //! number and an integrity tag (CRC-32, or HMAC-SHA256 for policy and map
 //! messages). Decoding any byte string returns a typed [`WireError`]; it never
 //! panics and never reads past the buffer.
+//!
+//! The layout, every message's fields and valid ranges, and a size table that
+//! a test checks against real encodes are in `docs/wire.md`. Feature
+//! `fast-crc`: slice-by-16 CRC-32 for hosts (same checksums).
 #![no_std]
 #![forbid(unsafe_code)]
 

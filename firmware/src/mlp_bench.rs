@@ -1,0 +1,83 @@
+//! `mlp` mode: instructions per MAC of the actor's forward pass.
+//!
+//! Reads a policy blob (built on the host with `shared::quant::quantize_into`),
+//! runs [`REPS`] forward passes on pseudo-random observations through
+//! `agent_core`'s MLP (what the image's control step runs) and through the
+//! SMLAD proposal ([`crate::smlad`]), checks that both give the same logits,
+//! and writes the instruction counts to the stats file.
+use crate::icount::{self, Scale};
+use crate::out::{error, Error, StatsFile};
+use crate::semihosting::File;
+use crate::smlad;
+use shared::quant::{quantize_input, BlobView, MAX_WIDTH};
+use shared::OBS_DIM;
+
+/// Forward passes per figure.
+pub const REPS: u32 = 16;
+
+/// Largest blob the bench reads.
+pub const BLOB_CAP: usize = 300 * 1024;
+
+static mut BLOB: [u8; BLOB_CAP] = [0; BLOB_CAP];
+static mut SCRATCH: smlad::Scratch = smlad::Scratch::new();
+static mut ACT: [[i16; MAX_WIDTH]; 2] = [[0; MAX_WIDTH]; 2];
+
+/// xorshift32: deterministic observations in [-1.5, 1.5).
+fn next_obs(seed: &mut u32) -> f32 {
+    *seed ^= *seed << 13;
+    *seed ^= *seed >> 17;
+    *seed ^= *seed << 5;
+    ((*seed >> 8) as f32 / (1u32 << 24) as f32 * 2.0 - 1.0) * 1.5
+}
+
+pub fn run(input: File, stats: &mut StatsFile, scale: &Scale) -> Result<(), Error> {
+    // SAFETY: `run` is called once, from `main`; nothing else touches these statics.
+    let (blob, scratch, act) = unsafe {
+        (
+            &mut *core::ptr::addr_of_mut!(BLOB),
+            &mut *core::ptr::addr_of_mut!(SCRATCH),
+            &mut *core::ptr::addr_of_mut!(ACT),
+        )
+    };
+    let n = input.read(blob);
+    if n == BLOB_CAP {
+        return Err(error(format_args!("mlp: blob larger than {BLOB_CAP} bytes")));
+    }
+    let view = BlobView::parse(&blob[..n]).map_err(|e| error(format_args!("mlp: blob of {n} bytes rejected: {e}")))?;
+    let mut seed = 0x1234_5678u32;
+    let (mut t_core, mut t_smlad, mut t_hidden, mut hidden_macs) = (0u64, 0u64, 0u64, 0u64);
+    let [a, b] = act;
+    for rep in 0..REPS {
+        let mut x = [0i16; OBS_DIM];
+        for v in x.iter_mut() {
+            *v = quantize_input(next_obs(&mut seed), view.input_shift());
+        }
+        let x = &x[..view.inputs().min(OBS_DIM)];
+        let t0 = icount::now();
+        let reference = crate::agent_mlp(&view, x, a, b);
+        let t1 = icount::now();
+        let fast = smlad::forward(&view, x, scratch);
+        let t2 = icount::now();
+        t_core += icount::ticks_between(t0, t1) as u64;
+        t_smlad += icount::ticks_between(t1, t2) as u64;
+        if reference.is_none() || reference != fast.ok() {
+            return Err(error(format_args!("mlp: SMLAD logits differ from agent-core's on pass {rep}")));
+        }
+        // The widest hidden x hidden layer alone: the inner loop's figure.
+        if let (Some(l), true) = (view.layer(1), view.shapes().len() > 2) {
+            let t3 = icount::now();
+            smlad::layer_only(&l, scratch);
+            t_hidden += icount::ticks_between(t3, icount::now()) as u64;
+            hidden_macs += (l.inputs * l.outputs) as u64;
+        }
+    }
+    let macs = view.macs() as u64 * REPS as u64;
+    stats.put("mlp_macs_per_forward", view.macs() as u64);
+    stats.put("mlp_reps", REPS as u64);
+    stats.put("mlp_core_instr_total", scale.instr(t_core));
+    stats.put("mlp_smlad_instr_total", scale.instr(t_smlad));
+    stats.put("mlp_smlad_hidden_layer_instr_total", scale.instr(t_hidden));
+    stats.put("mlp_smlad_hidden_layer_macs_total", hidden_macs);
+    stats.put("mlp_macs_total", macs);
+    Ok(())
+}

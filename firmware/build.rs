@@ -7,7 +7,11 @@ fn main() {
     let out = PathBuf::from(env::var_os("OUT_DIR").expect("OUT_DIR"));
     let target = env::var("TARGET").unwrap_or_default();
     let manifest = PathBuf::from(env::var_os("CARGO_MANIFEST_DIR").expect("CARGO_MANIFEST_DIR"));
-    let memory = if target.starts_with("riscv32") { "memory-riscv.x" } else { "memory.x" };
+    let memory = if target.starts_with("riscv32") {
+        "memory-riscv.x"
+    } else {
+        "memory.x"
+    };
     fs::copy(manifest.join(memory), out.join("memory.x")).expect("copy memory.x");
     println!("cargo:rustc-link-search={}", out.display());
     println!("cargo:rerun-if-changed={memory}");

@@ -105,7 +105,9 @@ pub struct Scale {
 
 impl Scale {
     pub fn calibrate() -> Scale {
-        Scale { cal_ticks: time_known_loop(CAL_INSTR / 2).max(1) }
+        Scale {
+            cal_ticks: time_known_loop(CAL_INSTR / 2).max(1),
+        }
     }
     /// Instructions for `ticks` (rounded to nearest).
     pub fn instr(&self, ticks: u64) -> u64 {

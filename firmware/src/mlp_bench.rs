@@ -9,7 +9,8 @@ use crate::icount::{self, Scale};
 use crate::out::{error, Error, StatsFile};
 use crate::semihosting::File;
 use crate::smlad;
-use shared::quant::{quantize_input, BlobView, MAX_WIDTH};
+use agent_core::mlp::Mlp;
+use shared::quant::{quantize_input, BlobView};
 use shared::OBS_DIM;
 
 /// Forward passes per figure.
@@ -20,7 +21,12 @@ pub const BLOB_CAP: usize = 300 * 1024;
 
 static mut BLOB: [u8; BLOB_CAP] = [0; BLOB_CAP];
 static mut SCRATCH: smlad::Scratch = smlad::Scratch::new();
-static mut ACT: [[i16; MAX_WIDTH]; 2] = [[0; MAX_WIDTH]; 2];
+static mut MLP: Mlp = Mlp::new();
+
+/// agent-core's MLP, as the control step runs it.
+fn agent_mlp(view: &BlobView<'_>, x: &[i16], mlp: &mut Mlp) -> Option<[i32; shared::N_ACTIONS]> {
+    mlp.act(view, x).map(|(_, logits)| logits)
+}
 
 /// xorshift32: deterministic observations in [-1.5, 1.5).
 fn next_obs(seed: &mut u32) -> f32 {
@@ -32,21 +38,23 @@ fn next_obs(seed: &mut u32) -> f32 {
 
 pub fn run(input: File, stats: &mut StatsFile, scale: &Scale) -> Result<(), Error> {
     // SAFETY: `run` is called once, from `main`; nothing else touches these statics.
-    let (blob, scratch, act) = unsafe {
+    let (blob, scratch, mlp) = unsafe {
         (
             &mut *core::ptr::addr_of_mut!(BLOB),
             &mut *core::ptr::addr_of_mut!(SCRATCH),
-            &mut *core::ptr::addr_of_mut!(ACT),
+            &mut *core::ptr::addr_of_mut!(MLP),
         )
     };
     let n = input.read(blob);
     if n == BLOB_CAP {
-        return Err(error(format_args!("mlp: blob larger than {BLOB_CAP} bytes")));
+        return Err(error(format_args!(
+            "mlp: blob larger than {BLOB_CAP} bytes"
+        )));
     }
-    let view = BlobView::parse(&blob[..n]).map_err(|e| error(format_args!("mlp: blob of {n} bytes rejected: {e}")))?;
+    let view = BlobView::parse(&blob[..n])
+        .map_err(|e| error(format_args!("mlp: blob of {n} bytes rejected: {e}")))?;
     let mut seed = 0x1234_5678u32;
     let (mut t_core, mut t_smlad, mut t_hidden, mut hidden_macs) = (0u64, 0u64, 0u64, 0u64);
-    let [a, b] = act;
     for rep in 0..REPS {
         let mut x = [0i16; OBS_DIM];
         for v in x.iter_mut() {
@@ -54,14 +62,16 @@ pub fn run(input: File, stats: &mut StatsFile, scale: &Scale) -> Result<(), Erro
         }
         let x = &x[..view.inputs().min(OBS_DIM)];
         let t0 = icount::now();
-        let reference = crate::agent_mlp(&view, x, a, b);
+        let reference = agent_mlp(&view, x, mlp);
         let t1 = icount::now();
         let fast = smlad::forward(&view, x, scratch);
         let t2 = icount::now();
         t_core += icount::ticks_between(t0, t1) as u64;
         t_smlad += icount::ticks_between(t1, t2) as u64;
         if reference.is_none() || reference != fast.ok() {
-            return Err(error(format_args!("mlp: SMLAD logits differ from agent-core's on pass {rep}")));
+            return Err(error(format_args!(
+                "mlp: SMLAD logits differ from agent-core's on pass {rep}"
+            )));
         }
         // The widest hidden x hidden layer alone: the inner loop's figure.
         if let (Some(l), true) = (view.layer(1), view.shapes().len() > 2) {

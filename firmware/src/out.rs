@@ -11,10 +11,19 @@ pub struct Text<const N: usize> {
 
 impl<const N: usize> Text<N> {
     pub const fn new() -> Self {
-        Text { buf: [0; N], len: 0 }
+        Text {
+            buf: [0; N],
+            len: 0,
+        }
     }
     pub fn as_str(&self) -> &str {
         core::str::from_utf8(&self.buf[..self.len]).unwrap_or("<non-utf8>")
+    }
+}
+
+impl<const N: usize> Default for Text<N> {
+    fn default() -> Self {
+        Self::new()
     }
 }
 
@@ -28,7 +37,7 @@ impl<const N: usize> Write for Text<N> {
 }
 
 /// An error message for the console.
-pub type Error = Text<192>;
+pub type Error = Text<112>;
 
 /// Builds an [`Error`] from format arguments.
 pub fn error(args: core::fmt::Arguments<'_>) -> Error {

@@ -168,7 +168,11 @@ pub fn exit(code: u32) -> ! {
         #[cfg(target_arch = "arm")]
         call(
             op::SYS_EXIT,
-            if code == 0 { ADP_STOPPED_APPLICATION_EXIT } else { 0x20023 },
+            if code == 0 {
+                ADP_STOPPED_APPLICATION_EXIT
+            } else {
+                0x20023
+            },
         );
         #[cfg(target_arch = "riscv32")]
         call(op::SYS_EXIT, block.as_ptr() as usize);

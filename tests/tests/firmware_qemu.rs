@@ -1,7 +1,16 @@
-//! The firmware check (issue 8): agent-core on the Cortex-M4 image in QEMU gives
-//! the same output bytes as the host build for a recorded trace.
+//! The firmware check (issue 8): agent-core built into the Cortex-M4 image and
+//! run in QEMU (mps2-an386) gives byte-identical output to the host build for
+//! a recorded trace of >= 500 steps that includes collision-controller
+//! interventions and a policy swap. Needs `qemu-system-arm` (fails without it;
+//! scripts/setup.sh installs it) and the thumbv7em-none-eabihf target.
+//!
+//! The image is built here with cargo (firmware/ is its own workspace) into
+//! `<target>/firmware-qemu/`.
 use firmware_trace::host::*;
 use std::path::PathBuf;
+
+/// Steps recorded (the issue asks for at least 500).
+const STEPS: u32 = 600;
 
 fn work_dir(name: &str) -> PathBuf {
     let target = std::env::var_os("CARGO_TARGET_DIR")
@@ -10,13 +19,90 @@ fn work_dir(name: &str) -> PathBuf {
     target.join("firmware-qemu").join(name)
 }
 
+/// Index of the first differing byte, if any.
+fn first_difference(a: &[u8], b: &[u8]) -> Option<usize> {
+    a.iter()
+        .zip(b)
+        .position(|(x, y)| x != y)
+        .or((a.len() != b.len()).then_some(a.len().min(b.len())))
+}
+
+fn same_bytes(profile: Profile) {
+    let qemu = check_qemu().unwrap_or_else(|e| panic!("{e}"));
+    let elf =
+        build_image(profile, ARM_TARGET, &work_dir("build")).unwrap_or_else(|e| panic!("{e}"));
+    let trace = record_crossing(profile, STEPS).unwrap_or_else(|e| panic!("{e}"));
+    let (host_out, summary) = replay_on_host(profile, &trace).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(summary.steps, STEPS);
+    assert!(
+        summary.cc_overrides >= 1,
+        "trace has no collision-controller intervention: {summary:?}"
+    );
+    assert!(
+        summary.swaps >= 2,
+        "trace has no policy swap (v1 then v2): {summary:?}"
+    );
+    assert_eq!(summary.last_version, 2, "{summary:?}");
+    assert!(
+        summary.policy_steps >= 1,
+        "the policy never chose the action: {summary:?}"
+    );
+
+    let run = run_qemu(&elf, &trace, &work_dir(profile.name()), 300)
+        .unwrap_or_else(|e| panic!("{qemu}: {e}"));
+    if let Some(at) = first_difference(&host_out, &run.output) {
+        panic!(
+            "{} profile: QEMU output differs from the host at byte {at} (host {} bytes, QEMU {} bytes); console:\n{}",
+            profile.name(),
+            host_out.len(),
+            run.output.len(),
+            run.console
+        );
+    }
+    println!(
+        "{} profile: {summary:?}; {} output bytes identical",
+        profile.name(),
+        host_out.len()
+    );
+    assert_eq!(run.stats.one("steps").unwrap(), STEPS as u64);
+    assert_eq!(run.stats.all("step_instr").len(), STEPS as usize);
+    assert_eq!(
+        run.stats.one("cc_overrides").unwrap(),
+        summary.cc_overrides as u64
+    );
+    assert_eq!(run.stats.one("policy_swaps").unwrap(), summary.swaps as u64);
+}
+
 #[test]
-fn mlp_smlad_matches_agent_core_in_qemu() {
-    check_qemu().unwrap();
-    let elf = build_image(Profile::Small, ARM_TARGET, &work_dir("build")).unwrap();
-    for profile in [Profile::Small] {
-        let blob = random_policy_blob(profile.hidden(), 7).unwrap();
-        let run = run_qemu(&elf, "mlp", &blob, &work_dir(profile.name()), 120).unwrap();
-        println!("{:?}", run.stats);
+fn small_profile_same_bytes_in_qemu() {
+    same_bytes(Profile::Small);
+}
+
+/// The SMLAD forward pass proposed for agent-core's MLP (firmware/src/smlad.rs)
+/// gives agent-core's logits bit for bit on the Cortex-M4, for both profiles.
+#[test]
+fn smlad_forward_matches_agent_core_in_qemu() {
+    check_qemu().unwrap_or_else(|e| panic!("{e}"));
+    let dir = work_dir("build");
+    build_image(Profile::Small, ARM_TARGET, &dir).unwrap_or_else(|e| panic!("{e}"));
+    let bench = dir
+        .join("small")
+        .join(ARM_TARGET)
+        .join("release")
+        .join("mlp-bench");
+    for profile in [Profile::Small, Profile::Paper] {
+        let blob = random_policy_blob(profile.hidden(), 7).unwrap_or_else(|e| panic!("{e}"));
+        let run = run_qemu(
+            &bench,
+            &blob,
+            &work_dir(&format!("mlp-{}", profile.name())),
+            120,
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
+        let macs = run.stats.one("mlp_macs_per_forward").unwrap();
+        let expect =
+            29 * profile.hidden() + profile.hidden() * profile.hidden() + profile.hidden() * 5;
+        assert_eq!(macs, expect as u64);
+        println!("{}: {:?}", profile.name(), run.stats);
     }
 }

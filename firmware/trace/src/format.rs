@@ -77,7 +77,13 @@ pub enum TraceError {
     /// The file ended inside a record.
     Truncated { at: u64 },
     /// A step carries more than [`MAX_INBOX_FRAMES`] frames or [`MAX_INBOX_BYTES`] bytes.
-    InboxTooLarge { step_index: u32, frames: usize, bytes: usize },
+    InboxTooLarge {
+        step_index: u32,
+        frames: usize,
+        bytes: usize,
+    },
+    /// The AgentConfig block after the header is too long or does not decode.
+    BadConfig { at: u64 },
     /// Writing the output failed.
     Write,
 }
@@ -91,6 +97,9 @@ impl core::fmt::Display for TraceError {
                 f,
                 "step record {step_index}: {frames} frames / {bytes} bytes (at most {MAX_INBOX_FRAMES} frames, {MAX_INBOX_BYTES} bytes)"
             ),
+            TraceError::BadConfig { at } => {
+                write!(f, "the AgentConfig block at byte {at} is too long or not a postcard AgentConfig")
+            }
             TraceError::Write => write!(f, "writing the output failed"),
         }
     }
@@ -146,7 +155,12 @@ impl SensorRecord {
             at += bytes.len();
         };
         put(&self.step.to_le_bytes());
-        for v in self.pose.iter().chain(self.ranges.iter()).chain(self.goal.iter()) {
+        for v in self
+            .pose
+            .iter()
+            .chain(self.ranges.iter())
+            .chain(self.goal.iter())
+        {
             put(&v.to_bits().to_le_bytes());
         }
         put(&[self.flags]);
@@ -158,7 +172,10 @@ impl SensorRecord {
     pub fn from_bytes(b: &[u8; STEP_FIXED_BYTES]) -> (Self, u16) {
         let u32_at = |at: usize| u32::from_le_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]]);
         let f32_at = |at: usize| f32::from_bits(u32_at(at));
-        let mut r = SensorRecord { step: u32_at(0), ..Default::default() };
+        let mut r = SensorRecord {
+            step: u32_at(0),
+            ..Default::default()
+        };
         for (k, v) in r.pose.iter_mut().enumerate() {
             *v = f32_at(4 + 4 * k);
         }
@@ -234,7 +251,11 @@ pub struct Inbox {
 
 impl Inbox {
     pub const fn new() -> Self {
-        Inbox { bytes: [0; MAX_INBOX_BYTES], spans: [(0, 0); MAX_INBOX_FRAMES], n: 0 }
+        Inbox {
+            bytes: [0; MAX_INBOX_BYTES],
+            spans: [(0, 0); MAX_INBOX_FRAMES],
+            n: 0,
+        }
     }
     /// Frame `i` (empty if out of range).
     pub fn frame(&self, i: usize) -> &[u8] {
@@ -262,7 +283,11 @@ pub fn read_step<I: Input>(
     let (rec, n) = SensorRecord::from_bytes(&fixed);
     let n = n as usize;
     if n > MAX_INBOX_FRAMES {
-        return Err(TraceError::InboxTooLarge { step_index, frames: n, bytes: 0 });
+        return Err(TraceError::InboxTooLarge {
+            step_index,
+            frames: n,
+            bytes: 0,
+        });
     }
     let mut used = 0usize;
     inbox.n = 0;
@@ -271,7 +296,11 @@ pub fn read_step<I: Input>(
         input.read(&mut len)?;
         let len = u16::from_le_bytes(len) as usize;
         if used + len > MAX_INBOX_BYTES {
-            return Err(TraceError::InboxTooLarge { step_index, frames: n, bytes: used + len });
+            return Err(TraceError::InboxTooLarge {
+                step_index,
+                frames: n,
+                bytes: used + len,
+            });
         }
         input.read(&mut inbox.bytes[used..used + len])?;
         inbox.spans[i] = (used as u32, (used + len) as u32);

@@ -18,23 +18,35 @@ pub struct TraceWriter {
 }
 
 impl TraceWriter {
-    pub fn new(header: &TraceHeader) -> Self {
-        TraceWriter { bytes: header.to_bytes().to_vec(), steps: 0 }
+    /// A trace of robot `header.robot` running with `cfg` (its auth key is not
+    /// written: the header carries the run's key).
+    pub fn new(header: &TraceHeader, cfg: &agent_core::AgentConfig) -> Result<Self, String> {
+        let mut bytes = header.to_bytes().to_vec();
+        let mut c = [0u8; crate::replay::MAX_CONFIG_BYTES + 2];
+        let n = crate::replay::encode_config(cfg, &mut c)
+            .map_err(|e| format!("encoding the AgentConfig: {e}"))?;
+        bytes.extend_from_slice(&c[..n]);
+        Ok(TraceWriter { bytes, steps: 0 })
     }
 
     /// Appends one step. Fails if the inbox exceeds what the image can buffer.
     pub fn push(&mut self, rec: &SensorRecord, inbox: &[&[u8]]) -> Result<(), String> {
         let total: usize = inbox.iter().map(|f| f.len()).sum();
-        if inbox.len() > MAX_INBOX_FRAMES || total > MAX_INBOX_BYTES || inbox.iter().any(|f| f.len() > u16::MAX as usize) {
+        if inbox.len() > MAX_INBOX_FRAMES
+            || total > MAX_INBOX_BYTES
+            || inbox.iter().any(|f| f.len() > u16::MAX as usize)
+        {
             return Err(format!(
                 "step {}: inbox of {} frames / {total} bytes exceeds the image's {MAX_INBOX_FRAMES} frames / {MAX_INBOX_BYTES} bytes",
                 rec.step,
                 inbox.len()
             ));
         }
-        self.bytes.extend_from_slice(&rec.to_bytes(inbox.len() as u16));
+        self.bytes
+            .extend_from_slice(&rec.to_bytes(inbox.len() as u16));
         for f in inbox {
-            self.bytes.extend_from_slice(&(f.len() as u16).to_le_bytes());
+            self.bytes
+                .extend_from_slice(&(f.len() as u16).to_le_bytes());
             self.bytes.extend_from_slice(f);
         }
         self.steps += 1;
@@ -57,7 +69,12 @@ pub fn read_header(bytes: &[u8]) -> Result<TraceHeader, String> {
     let h: &[u8; HEADER_BYTES] = bytes
         .get(..HEADER_BYTES)
         .and_then(|s| s.try_into().ok())
-        .ok_or_else(|| format!("trace is {} bytes, shorter than its {HEADER_BYTES}-byte header", bytes.len()))?;
+        .ok_or_else(|| {
+            format!(
+                "trace is {} bytes, shorter than its {HEADER_BYTES}-byte header",
+                bytes.len()
+            )
+        })?;
     TraceHeader::from_bytes(h).map_err(|e| e.to_string())
 }
 
@@ -107,16 +124,30 @@ pub fn build_image(profile: Profile, target: &str, target_dir: &Path) -> Result<
     let dir = firmware_dir();
     let mut cmd = Command::new(&cargo);
     cmd.current_dir(&dir)
-        .args(["build", "--release", "--locked", "--target", target, "--target-dir"])
+        .args([
+            "build",
+            "--release",
+            "--locked",
+            "--target",
+            target,
+            "--target-dir",
+        ])
         .arg(target_dir.join(profile.name()));
     if !profile.features().is_empty() {
         cmd.args(["--features", profile.features()]);
     }
     // Do not inherit the host test build's flags (coverage, sanitizers, ...).
-    for v in ["RUSTFLAGS", "CARGO_ENCODED_RUSTFLAGS", "CARGO_BUILD_TARGET", "CARGO_TARGET_DIR"] {
+    for v in [
+        "RUSTFLAGS",
+        "CARGO_ENCODED_RUSTFLAGS",
+        "CARGO_BUILD_TARGET",
+        "CARGO_TARGET_DIR",
+    ] {
         cmd.env_remove(v);
     }
-    let out = cmd.output().map_err(|e| format!("running {cargo} in {}: {e}", dir.display()))?;
+    let out = cmd
+        .output()
+        .map_err(|e| format!("running {cargo} in {}: {e}", dir.display()))?;
     if !out.status.success() {
         return Err(format!(
             "building the firmware ({} profile, {target}) failed:\n{}",
@@ -124,7 +155,11 @@ pub fn build_image(profile: Profile, target: &str, target_dir: &Path) -> Result<
             String::from_utf8_lossy(&out.stderr)
         ));
     }
-    Ok(target_dir.join(profile.name()).join(target).join("release").join("firmware"))
+    Ok(target_dir
+        .join(profile.name())
+        .join(target)
+        .join("release")
+        .join("firmware"))
 }
 
 /// QEMU's program for the Cortex-M4 image.
@@ -133,7 +168,11 @@ pub const QEMU_ARM: &str = "qemu-system-arm";
 /// Fails with an install hint when `qemu-system-arm` is missing.
 pub fn check_qemu() -> Result<String, String> {
     match Command::new(QEMU_ARM).arg("--version").output() {
-        Ok(o) if o.status.success() => Ok(String::from_utf8_lossy(&o.stdout).lines().next().unwrap_or("").to_string()),
+        Ok(o) if o.status.success() => Ok(String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .next()
+            .unwrap_or("")
+            .to_string()),
         _ => Err(format!(
             "{QEMU_ARM} not found: the firmware check runs the Cortex-M4 image in QEMU. Install it \
              (Debian/Ubuntu: `apt-get install qemu-system-arm`; scripts/setup.sh does this)"
@@ -148,9 +187,15 @@ pub struct QemuRun {
     pub console: String,
 }
 
-/// Runs `elf` on QEMU mps2-an386 with `-icount shift=0`, mode `replay` (trace in,
-/// output + stats out) or `mlp` (policy blob in, stats out), in `work_dir`.
-pub fn run_qemu(elf: &Path, mode: &str, input: &[u8], work_dir: &Path, timeout_s: u64) -> Result<QemuRun, String> {
+/// Runs `elf` (the `firmware` replay image: trace in, output and stats out; or
+/// `mlp-bench`: policy blob in, stats out) on QEMU mps2-an386 with
+/// `-icount shift=0`, in `work_dir`.
+pub fn run_qemu(
+    elf: &Path,
+    input: &[u8],
+    work_dir: &Path,
+    timeout_s: u64,
+) -> Result<QemuRun, String> {
     fs::create_dir_all(work_dir).map_err(|e| format!("{}: {e}", work_dir.display()))?;
     let inp = work_dir.join("in.bin");
     let out = work_dir.join("out.bin");
@@ -160,23 +205,45 @@ pub fn run_qemu(elf: &Path, mode: &str, input: &[u8], work_dir: &Path, timeout_s
     fs::write(&inp, input).map_err(|e| format!("{}: {e}", inp.display()))?;
     // The image reads its arguments over semihosting (SYS_GET_CMDLINE); paths
     // are relative to QEMU's working directory, so they have no spaces.
-    let sh = format!("enable=on,target=native,arg=firmware,arg={mode},arg=in.bin,arg=out.bin,arg=stats.txt");
+    let sh = "enable=on,target=native,arg=firmware,arg=in.bin,arg=out.bin,arg=stats.txt";
     let o = Command::new("timeout")
         .arg(timeout_s.to_string())
         .arg(QEMU_ARM)
-        .args(["-machine", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none", "-serial", "none"])
-        .args(["-icount", "shift=0", "-semihosting-config", &sh, "-kernel"])
+        .args([
+            "-machine",
+            "mps2-an386",
+            "-cpu",
+            "cortex-m4",
+            "-nographic",
+            "-monitor",
+            "none",
+            "-serial",
+            "none",
+        ])
+        .args(["-icount", "shift=0", "-semihosting-config", sh, "-kernel"])
         .arg(elf)
         .current_dir(work_dir)
         .output()
         .map_err(|e| format!("running {QEMU_ARM}: {e}"))?;
-    let console = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    let console = format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
     if !o.status.success() {
-        return Err(format!("QEMU exited with {} (124 = timeout after {timeout_s} s); console:\n{console}", o.status));
+        return Err(format!(
+            "QEMU exited with {} (124 = timeout after {timeout_s} s); console:\n{console}",
+            o.status
+        ));
     }
     let output = fs::read(&out).unwrap_or_default();
-    let text = fs::read_to_string(&stats).map_err(|e| format!("{}: {e}; console:\n{console}", stats.display()))?;
-    Ok(QemuRun { output, stats: Stats::parse(&text)?, console })
+    let text = fs::read_to_string(&stats)
+        .map_err(|e| format!("{}: {e}; console:\n{console}", stats.display()))?;
+    Ok(QemuRun {
+        output,
+        stats: Stats::parse(&text)?,
+        console,
+    })
 }
 
 /// The image's stats file: `key value` lines; a key may repeat (per-step values).
@@ -191,7 +258,9 @@ impl Stats {
             let (Some(k), Some(v), None) = (it.next(), it.next(), it.next()) else {
                 return Err(format!("stats line {}: {line:?} is not `key value`", i + 1));
             };
-            let v: u64 = v.parse().map_err(|_| format!("stats line {}: {v:?} is not an unsigned integer", i + 1))?;
+            let v: u64 = v
+                .parse()
+                .map_err(|_| format!("stats line {}: {v:?} is not an unsigned integer", i + 1))?;
             m.entry(k.to_string()).or_default().push(v);
         }
         Ok(Stats(m))
@@ -220,12 +289,23 @@ pub struct ImageSizes {
 /// Reads the section headers of a 32-bit little-endian ELF.
 pub fn elf_sizes(path: &Path) -> Result<ImageSizes, String> {
     let b = fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let bad = |what: &str| format!("{}: not a 32-bit little-endian ELF ({what})", path.display());
+    let bad = |what: &str| {
+        format!(
+            "{}: not a 32-bit little-endian ELF ({what})",
+            path.display()
+        )
+    };
     if b.len() < 52 || &b[0..4] != b"\x7fELF" || b[4] != 1 || b[5] != 1 {
         return Err(bad("header"));
     }
-    let u16_at = |o: usize| b.get(o..o + 2).map(|s| u16::from_le_bytes([s[0], s[1]]) as usize);
-    let u32_at = |o: usize| b.get(o..o + 4).map(|s| u32::from_le_bytes([s[0], s[1], s[2], s[3]]) as u64);
+    let u16_at = |o: usize| {
+        b.get(o..o + 2)
+            .map(|s| u16::from_le_bytes([s[0], s[1]]) as usize)
+    };
+    let u32_at = |o: usize| {
+        b.get(o..o + 4)
+            .map(|s| u32::from_le_bytes([s[0], s[1], s[2], s[3]]) as u64)
+    };
     let shoff = u32_at(32).ok_or_else(|| bad("e_shoff"))? as usize;
     let shentsize = u16_at(46).ok_or_else(|| bad("e_shentsize"))?;
     let shnum = u16_at(48).ok_or_else(|| bad("e_shnum"))?;
@@ -236,9 +316,17 @@ pub fn elf_sizes(path: &Path) -> Result<ImageSizes, String> {
     for i in 0..shnum {
         let name_off = sh(i, 0).ok_or_else(|| bad("section name"))? as usize;
         let size = sh(i, 20).ok_or_else(|| bad("section size"))?;
-        let name: Vec<u8> = b.get(strtab + name_off..).unwrap_or(&[]).iter().take_while(|c| **c != 0).copied().collect();
+        let name: Vec<u8> = b
+            .get(strtab + name_off..)
+            .unwrap_or(&[])
+            .iter()
+            .take_while(|c| **c != 0)
+            .copied()
+            .collect();
         match name.as_slice() {
-            b".vector_table" | b".text" | b".rodata" | b".init" | b".trap" | b".srodata" => sizes.flash += size,
+            b".vector_table" | b".text" | b".rodata" | b".init" | b".trap" | b".srodata" => {
+                sizes.flash += size
+            }
             b".data" | b".bss" | b".uninit" | b".sdata" | b".sbss" => sizes.ram += size,
             _ => {}
         }
@@ -270,15 +358,35 @@ pub fn random_policy_blob(hidden: usize, seed: u64) -> Result<Vec<u8>, String> {
     let layers: Vec<FloatLayer<'_>> = dims
         .iter()
         .enumerate()
-        .map(|(l, &(i, o))| FloatLayer { inputs: i, outputs: o, weights: &ws[l], bias: &bs[l] })
+        .map(|(l, &(i, o))| FloatLayer {
+            inputs: i,
+            outputs: o,
+            weights: &ws[l],
+            bias: &bs[l],
+        })
         .collect();
     // Calibration observations in the observation's documented ranges.
     let calib: Vec<[f32; OBS_DIM]> = (0..64)
-        .map(|_| core::array::from_fn(|k| if k < 24 || k == 26 { 0.5 + 0.5 * rnd() } else { rnd() }))
+        .map(|_| {
+            core::array::from_fn(|k| {
+                if k < 24 || k == 26 {
+                    0.5 + 0.5 * rnd()
+                } else {
+                    rnd()
+                }
+            })
+        })
         .collect();
-    let shapes: Vec<LayerShape> = dims.iter().map(|&(i, o)| LayerShape { inputs: i as u16, outputs: o as u16 }).collect();
+    let shapes: Vec<LayerShape> = dims
+        .iter()
+        .map(|&(i, o)| LayerShape {
+            inputs: i as u16,
+            outputs: o as u16,
+        })
+        .collect();
     let mut blob = std::vec![0u8; blob_len(&shapes)];
-    let info = quantize_into(&layers, &calib, &mut blob).map_err(|e| format!("quantising the random actor: {e}"))?;
+    let info = quantize_into(&layers, &calib, &mut blob)
+        .map_err(|e| format!("quantising the random actor: {e}"))?;
     blob.truncate(info.blob_len);
     Ok(blob)
 }
@@ -297,7 +405,8 @@ pub fn policy_frames(
     use shared::quant::BlobView;
     use shared::{encode, Message, PolicyChunk, PolicyHeader, CHUNK_BYTES, MAX_FRAME};
     let view = BlobView::parse(blob).map_err(|e| format!("policy blob: {e}"))?;
-    let count = shared::messages::chunk_count_for(blob.len() as u32).ok_or("policy blob too large")?;
+    let count =
+        shared::messages::chunk_count_for(blob.len() as u32).ok_or("policy blob too large")?;
     let mut layers = heapless::Vec::new();
     for s in view.shapes() {
         layers.push(*s).map_err(|_| "too many layers")?;
@@ -314,16 +423,83 @@ pub fn policy_frames(
     let mut frames = Vec::new();
     let mut buf = [0u8; MAX_FRAME];
     let mut put = |m: &Message, seq: u32| -> Result<(), String> {
-        let n = encode(m, run_id, seq, Some(key), &mut buf).map_err(|e| format!("encoding a policy frame: {e}"))?;
+        let n = encode(m, run_id, seq, Some(key), &mut buf)
+            .map_err(|e| format!("encoding a policy frame: {e}"))?;
         frames.push(buf[..n].to_vec());
         Ok(())
     };
     put(&Message::PolicyHeader(header), seq)?;
     for (i, part) in blob.chunks(CHUNK_BYTES).enumerate() {
         let mut bytes = heapless::Vec::new();
-        bytes.extend_from_slice(part).map_err(|_| "chunk too large")?;
-        let chunk = PolicyChunk { target, version, index: i as u16, count, bytes };
+        bytes
+            .extend_from_slice(part)
+            .map_err(|_| "chunk too large")?;
+        let chunk = PolicyChunk {
+            target,
+            version,
+            index: i as u16,
+            count,
+            bytes,
+        };
         put(&Message::PolicyChunk(chunk), seq + 1 + i as u32)?;
     }
     Ok(frames)
+}
+
+/// Replays `trace` through the host build of agent-core with the profile's
+/// `B`/`S`; returns the output file's bytes and the summary.
+pub fn replay_on_host(
+    profile: Profile,
+    trace: &[u8],
+) -> Result<(Vec<u8>, crate::replay::Summary), String> {
+    use crate::replay::profile::*;
+    match profile {
+        Profile::Small => replay_with::<SMALL_B, SMALL_S>(trace),
+        Profile::Paper => replay_with::<PAPER_B, PAPER_S>(trace),
+    }
+}
+
+fn replay_with<const B: usize, const S: usize>(
+    trace: &[u8],
+) -> Result<(Vec<u8>, crate::replay::Summary), String> {
+    use agent_core::{Agent, Outbox, PolicyStorage};
+    use std::boxed::Box;
+    struct VecOut(Vec<u8>);
+    impl crate::format::Output for VecOut {
+        fn write_all(&mut self, d: &[u8]) -> bool {
+            self.0.extend_from_slice(d);
+            true
+        }
+    }
+    let mut input = crate::format::Counted::new(crate::format::SliceInput {
+        data: trace,
+        pos: 0,
+    });
+    let (header, cfg) = crate::replay::read_start(&mut input).map_err(|e| format!("trace: {e}"))?;
+    let mut agent: Box<Agent<Box<PolicyStorage<B>>, B, S>> =
+        Box::new(Agent::new(cfg, Box::new(PolicyStorage::new())));
+    let mut inbox = Box::new(crate::format::Inbox::new());
+    let mut outbox = Outbox::new();
+    let mut out = VecOut(Vec::new());
+    let s = crate::replay::replay(
+        &mut input,
+        &header,
+        &mut agent,
+        &mut inbox,
+        &mut outbox,
+        &mut out,
+        &mut crate::replay::NoMeter,
+    )
+    .map_err(|e| format!("host replay: {e}"))?;
+    Ok((out.0, s))
+}
+
+/// Records the crossing scenario ([`crate::world::Scenario::crossing`]) for `profile`.
+pub fn record_crossing(profile: Profile, steps: u32) -> Result<Vec<u8>, String> {
+    use crate::replay::profile::*;
+    let sc = crate::world::Scenario::crossing(steps, profile.hidden());
+    match profile {
+        Profile::Small => crate::world::record::<SMALL_B, SMALL_S>(&sc),
+        Profile::Paper => crate::world::record::<PAPER_B, PAPER_S>(&sc),
+    }
 }

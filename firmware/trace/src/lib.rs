@@ -9,6 +9,9 @@
 pub mod format;
 #[cfg(feature = "std")]
 pub mod host;
+pub mod replay;
 pub mod stats;
+#[cfg(feature = "std")]
+pub mod world;
 
 pub use format::*;

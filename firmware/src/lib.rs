@@ -8,6 +8,8 @@
 pub mod icount;
 pub mod mlp_bench;
 pub mod out;
+#[cfg(all(feature = "pc-sample", target_arch = "arm"))]
+pub mod pc_sample;
 pub mod replay;
 pub mod semihosting;
 pub mod smlad;
@@ -110,8 +112,14 @@ fn run(
     let mut stats = StatsFile::new(open(args.get(3), Mode::WriteBinary, "stats")?);
     stats.put("cal_instr", icount::CAL_INSTR as u64);
     stats.put("cal_ticks", scale.cal_ticks as u64);
+    #[cfg(all(feature = "pc-sample", target_arch = "arm"))]
+    pc_sample::start();
     body(input, args.get(2), &mut stats, &scale)?;
-    stats.put("stack_bytes", stack::high_water_bytes() as u64);
+    #[cfg(all(feature = "pc-sample", target_arch = "arm"))]
+    pc_sample::dump(&mut stats);
+    // Worst case over the run: the replay image repaints after set-up and
+    // reports both parts; the maximum of what it saw and what is left now.
+    stats.put("stack_bytes", stack::worst_bytes() as u64);
     stats.put("stack_region_bytes", stack::region_bytes() as u64);
     if !stats.close() {
         return Err(error(format_args!("writing the stats file failed")));

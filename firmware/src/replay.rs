@@ -134,6 +134,10 @@ pub fn run(input: File, output: File, stats: &mut StatsFile, scale: &Scale) -> R
     let (header, cfg) =
         replay::read_start(&mut input).map_err(|e| error(format_args!("trace: {e}")))?;
     let agent = agent_slot.write(Agent::new(cfg, storage));
+    // The whole-run high-water mark so far (boot, Agent::new's temporary), then
+    // paint again so `stack_step_bytes` covers the control steps only.
+    let boot_stack = crate::stack::high_water_bytes();
+    crate::stack::paint();
     let mut out = Writer {
         file: output,
         buf: wbuf,
@@ -162,6 +166,9 @@ pub fn run(input: File, output: File, stats: &mut StatsFile, scale: &Scale) -> R
     stats.put("cc_overrides", summary.cc_overrides as u64);
     stats.put("policy_swaps", summary.swaps as u64);
     stats.put("policy_steps", summary.policy_steps as u64);
+    let step_stack = crate::stack::high_water_bytes();
+    stats.put("stack_init_bytes", boot_stack as u64);
+    stats.put("stack_step_bytes", step_stack as u64);
     stats.put("agent_bytes", core::mem::size_of::<RobotAgent>() as u64);
     stats.put(
         "policy_storage_bytes",

@@ -66,8 +66,29 @@ pub fn paint() {
     }
 }
 
+/// Deepest mark seen by [`high_water_bytes`] before the last repaint.
+static mut WORST: usize = 0;
+
+/// The worst case over the whole run: the deepest of every [`high_water_bytes`]
+/// reading and the current mark.
+pub fn worst_bytes() -> usize {
+    let now = high_water_bytes();
+    // SAFETY: single-threaded image; no interrupt handler touches WORST.
+    unsafe { *core::ptr::addr_of!(WORST) }.max(now)
+}
+
 /// Bytes of stack used at the deepest point since [`paint`].
 pub fn high_water_bytes() -> usize {
+    let used = high_water_scan();
+    // SAFETY: as in `worst_bytes`.
+    unsafe {
+        let w = &mut *core::ptr::addr_of_mut!(WORST);
+        *w = (*w).max(used);
+    }
+    used
+}
+
+fn high_water_scan() -> usize {
     let lo = (bottom() + 3) & !3;
     let mut p = lo;
     let t = top();

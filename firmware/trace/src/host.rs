@@ -120,6 +120,16 @@ pub fn firmware_dir() -> PathBuf {
 
 /// Builds the image (release) for `target` into `target_dir`; returns the ELF path.
 pub fn build_image(profile: Profile, target: &str, target_dir: &Path) -> Result<PathBuf, String> {
+    build_image_with(profile, target, target_dir, &[])
+}
+
+/// [`build_image`] with extra cargo features of the firmware crate (e.g. `pc-sample`).
+pub fn build_image_with(
+    profile: Profile,
+    target: &str,
+    target_dir: &Path,
+    extra: &[&str],
+) -> Result<PathBuf, String> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let dir = firmware_dir();
     let mut cmd = Command::new(&cargo);
@@ -133,8 +143,12 @@ pub fn build_image(profile: Profile, target: &str, target_dir: &Path) -> Result<
             "--target-dir",
         ])
         .arg(target_dir.join(profile.name()));
-    if !profile.features().is_empty() {
-        cmd.args(["--features", profile.features()]);
+    let features: Vec<&str> = core::iter::once(profile.features())
+        .chain(extra.iter().copied())
+        .filter(|f| !f.is_empty())
+        .collect();
+    if !features.is_empty() {
+        cmd.args(["--features", &features.join(",")]);
     }
     // Do not inherit the host test build's flags (coverage, sanitizers, ...).
     for v in [
@@ -502,4 +516,121 @@ pub fn record_crossing(profile: Profile, steps: u32) -> Result<Vec<u8>, String> 
         Profile::Small => crate::world::record::<SMALL_B, SMALL_S>(&sc),
         Profile::Paper => crate::world::record::<PAPER_B, PAPER_S>(&sc),
     }
+}
+
+/// Splits an output file (see `replay.rs`) into its step records.
+pub fn output_records(out: &[u8]) -> Result<Vec<&[u8]>, String> {
+    use crate::replay::DROP_FIELDS;
+    if out.get(..8) != Some(&crate::format::OUT_MAGIC[..]) {
+        return Err("output does not start with CMAOUT01".into());
+    }
+    let fixed = 17 + 4 * DROP_FIELDS + 2;
+    let mut recs = Vec::new();
+    let mut at = 8;
+    while at < out.len() {
+        let start = at;
+        let head = out
+            .get(at..at + fixed)
+            .ok_or_else(|| format!("output record at byte {at} is truncated"))?;
+        let frames = head[fixed - 2] as usize + head[fixed - 1] as usize;
+        at += fixed;
+        for _ in 0..frames {
+            let len = out
+                .get(at..at + 2)
+                .ok_or_else(|| format!("frame length at byte {at} is truncated"))?;
+            at += 2 + u16::from_le_bytes([len[0], len[1]]) as usize;
+        }
+        if at > out.len() {
+            return Err(format!("output record at byte {start} is truncated"));
+        }
+        recs.push(&out[start..at]);
+    }
+    Ok(recs)
+}
+
+/// Steps whose output records are byte-identical in `a` and `b`, counted from the
+/// start up to the first difference (a divergence makes every later step suspect).
+pub fn identical_steps(a: &[u8], b: &[u8]) -> Result<usize, String> {
+    let (ra, rb) = (output_records(a)?, output_records(b)?);
+    Ok(ra.iter().zip(rb.iter()).take_while(|(x, y)| x == y).count())
+}
+
+/// Aggregates the PC samples of a `pc-sample` run by function with
+/// `llvm-symbolizer`: (innermost inlined function, samples) and (agent-core
+/// module of the innermost agent-core frame in the inline chain, or the
+/// library the sample fell in, samples), both sorted by samples.
+pub fn profile_by_function(
+    elf: &Path,
+    stats: &Stats,
+) -> Result<(Vec<(String, u64)>, Vec<(String, u64)>), String> {
+    use std::io::Write;
+    let pcs = stats.all("pc");
+    let counts = stats.all("pc_count");
+    if pcs.len() != counts.len() {
+        return Err("stats: pc and pc_count lines do not pair up".into());
+    }
+    let mut child = Command::new("llvm-symbolizer")
+        .arg(format!("--obj={}", elf.display()))
+        .args(["--inlines", "--demangle"])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .map_err(|e| format!("running llvm-symbolizer (apt-get install llvm): {e}"))?;
+    {
+        let mut stdin = child.stdin.take().ok_or("llvm-symbolizer stdin")?;
+        for pc in pcs {
+            writeln!(stdin, "0x{pc:x}").map_err(|e| e.to_string())?;
+        }
+    }
+    let out = child.wait_with_output().map_err(|e| e.to_string())?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    let mut inner: BTreeMap<String, u64> = BTreeMap::new();
+    let mut agent: BTreeMap<String, u64> = BTreeMap::new();
+    for (block, count) in text.split("\n\n").zip(counts) {
+        let funcs: Vec<String> = block
+            .lines()
+            .step_by(2)
+            .map(|f| {
+                // Strip the legacy mangling hash `::h0123...`.
+                match f.rfind("::h") {
+                    Some(i) if f.len() - i == 19 => f[..i].to_string(),
+                    _ => f.to_string(),
+                }
+            })
+            .collect();
+        let first = funcs.first().cloned().unwrap_or_else(|| "?".into());
+        *inner.entry(first.clone()).or_default() += count;
+        let module = |f: &str| -> Option<String> {
+            let m = f.strip_prefix("agent_core::")?;
+            Some(format!("agent_core::{}", m.split("::").next().unwrap_or(m)))
+        };
+        let group = funcs.iter().find_map(|f| module(f)).unwrap_or_else(|| {
+            if first.starts_with("shared::quant") {
+                "shared::quant (MLP kernel)".into()
+            } else if first.starts_with("sha2") || first.contains("hmac") {
+                "sha2 / hmac (policy authentication)".into()
+            } else if first.contains("compiler_builtins::float") || first.contains("__aeabi_d") {
+                "soft-float f64 (compiler_builtins)".into()
+            } else if first.contains("memcpy")
+                || first.contains("memset")
+                || first.contains("memclr")
+            {
+                "memcpy / memset".into()
+            } else if first.starts_with("shared::")
+                || first.starts_with("postcard")
+                || first.starts_with("crc")
+            {
+                "shared (wire encode/decode)".into()
+            } else {
+                format!("other ({first})")
+            }
+        });
+        *agent.entry(group).or_default() += count;
+    }
+    let sorted = |m: BTreeMap<String, u64>| {
+        let mut v: Vec<(String, u64)> = m.into_iter().collect();
+        v.sort_by(|a, b| b.1.cmp(&a.1));
+        v
+    };
+    Ok((sorted(inner), sorted(agent)))
 }

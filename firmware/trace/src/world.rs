@@ -65,7 +65,7 @@ impl Scenario {
     pub fn crossing(steps: u32, hidden: usize) -> Scenario {
         let p = |x: f32, y: f32, yaw: f32| Pose2 { x, y, yaw };
         let config = AgentConfig {
-            explore_eps0: 0.5,
+            explore_eps0: 0.8,
             ..AgentConfig::default()
         };
         Scenario {

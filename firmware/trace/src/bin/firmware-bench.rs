@@ -1,0 +1,213 @@
+//! `firmware-bench [--json] [--steps N]`: the firmware figures of issue 8 for both
+//! profiles. Builds the Cortex-M4 images, records the crossing scenario, replays
+//! it on the host and in QEMU (`-icount shift=0`), runs the MLP bench image, and
+//! prints per profile: `identical_steps`, `instr_per_step`, `instr_per_mac`,
+//! `flash_bytes`, `ram_bytes`, `stack_bytes` (and more; see docs/firmware.md).
+//! Run through `scripts/firmware-bench.sh`.
+use firmware_trace::host::*;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+struct Figures {
+    profile: Profile,
+    steps: u32,
+    identical_steps: usize,
+    instr_per_step: f64,
+    instr_per_step_max: u64,
+    instr_per_mac: f64,
+    instr_per_mac_smlad: f64,
+    inner_loop_instr_per_mac_smlad: f64,
+    forward_instr: f64,
+    forward_instr_smlad: f64,
+    flash_bytes: u64,
+    ram_bytes: u64,
+    stack_bytes: u64,
+    stack_step_bytes: u64,
+    agent_bytes: u64,
+    policy_storage_bytes: u64,
+    cc_overrides: u64,
+    policy_swaps: u64,
+}
+
+fn measure(profile: Profile, steps: u32, dir: &std::path::Path) -> Result<Figures, String> {
+    let elf = build_image(profile, ARM_TARGET, &dir.join("build"))?;
+    let bench = elf.with_file_name("mlp-bench");
+    let trace = record_crossing(profile, steps)?;
+    let (host_out, _) = replay_on_host(profile, &trace)?;
+    let run = run_qemu(&elf, &trace, &dir.join(profile.name()), 600)?;
+    let identical = identical_steps(&host_out, &run.output)?;
+    let per_step = run.stats.all("step_instr");
+    let blob = random_policy_blob(profile.hidden(), 7)?;
+    let mlp = run_qemu(
+        &bench,
+        &blob,
+        &dir.join(format!("mlp-{}", profile.name())),
+        600,
+    )?;
+    let macs = mlp.stats.one("mlp_macs_total")? as f64;
+    let reps = mlp.stats.one("mlp_reps")? as f64;
+    let hidden_macs = mlp.stats.one("mlp_smlad_hidden_layer_macs_total")? as f64;
+    let sizes = elf_sizes(&elf)?;
+    Ok(Figures {
+        profile,
+        steps,
+        identical_steps: identical,
+        instr_per_step: per_step.iter().sum::<u64>() as f64 / per_step.len().max(1) as f64,
+        instr_per_step_max: per_step.iter().copied().max().unwrap_or(0),
+        instr_per_mac: mlp.stats.one("mlp_core_instr_total")? as f64 / macs,
+        instr_per_mac_smlad: mlp.stats.one("mlp_smlad_instr_total")? as f64 / macs,
+        inner_loop_instr_per_mac_smlad: mlp.stats.one("mlp_smlad_hidden_layer_instr_total")? as f64
+            / hidden_macs,
+        forward_instr: mlp.stats.one("mlp_core_instr_total")? as f64 / reps,
+        forward_instr_smlad: mlp.stats.one("mlp_smlad_instr_total")? as f64 / reps,
+        flash_bytes: sizes.flash,
+        ram_bytes: sizes.ram,
+        stack_bytes: run.stats.one("stack_bytes")?,
+        stack_step_bytes: run.stats.one("stack_step_bytes")?,
+        agent_bytes: run.stats.one("agent_bytes")?,
+        policy_storage_bytes: run.stats.one("policy_storage_bytes")?,
+        cc_overrides: run.stats.one("cc_overrides")?,
+        policy_swaps: run.stats.one("policy_swaps")?,
+    })
+}
+
+fn json(fs: &[Figures], qemu: &str) -> String {
+    let mut s =
+        format!("{{\n  \"qemu\": {qemu:?},\n  \"icount\": \"shift=0\",\n  \"profiles\": {{\n");
+    for (i, f) in fs.iter().enumerate() {
+        s += &format!(
+            "    \"{}\": {{\"steps\": {}, \"identical_steps\": {}, \"instr_per_step\": {:.0}, \"instr_per_step_max\": {}, \
+             \"instr_per_mac\": {:.3}, \"instr_per_mac_smlad\": {:.3}, \"inner_loop_instr_per_mac_smlad\": {:.3}, \
+             \"forward_instr\": {:.0}, \"forward_instr_smlad\": {:.0}, \"flash_bytes\": {}, \"ram_bytes\": {}, \
+             \"stack_bytes\": {}, \"stack_step_bytes\": {}, \"agent_bytes\": {}, \"policy_storage_bytes\": {}, \"cc_overrides\": {}, \"policy_swaps\": {}}}{}\n",
+            f.profile.name(),
+            f.steps,
+            f.identical_steps,
+            f.instr_per_step,
+            f.instr_per_step_max,
+            f.instr_per_mac,
+            f.instr_per_mac_smlad,
+            f.inner_loop_instr_per_mac_smlad,
+            f.forward_instr,
+            f.forward_instr_smlad,
+            f.flash_bytes,
+            f.ram_bytes,
+            f.stack_bytes,
+            f.stack_step_bytes,
+            f.agent_bytes,
+            f.policy_storage_bytes,
+            f.cc_overrides,
+            f.policy_swaps,
+            if i + 1 < fs.len() { "," } else { "" }
+        );
+    }
+    s + "  }\n}"
+}
+
+/// `--profile`: where the control step's instructions go (PC sampling).
+fn profile_run(steps: u32, dir: &std::path::Path) -> Result<(), String> {
+    for p in [Profile::Small, Profile::Paper] {
+        let elf = build_image_with(p, ARM_TARGET, &dir.join("build-pc-sample"), &["pc-sample"])?;
+        let trace = record_crossing(p, steps)?;
+        let run = run_qemu(&elf, &trace, &dir.join(format!("pc-{}", p.name())), 600)?;
+        let (inner, agent) = profile_by_function(&elf, &run.stats)?;
+        let total: u64 = inner.iter().map(|x| x.1).sum();
+        println!(
+            "{} profile: {total} samples (one per 4000 instructions)",
+            p.name()
+        );
+        println!("  innermost function:");
+        for (f, c) in inner.iter().take(20) {
+            println!("    {:5.1}%  {f}", 100.0 * *c as f64 / total.max(1) as f64);
+        }
+        println!(
+            "  by agent-core module (innermost agent-core frame of the inline chain) or library:"
+        );
+        for (f, c) in agent.iter().take(15) {
+            println!("    {:5.1}%  {f}", 100.0 * *c as f64 / total.max(1) as f64);
+        }
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let mut as_json = false;
+    let mut profile = false;
+    let mut steps = 600u32;
+    let mut args = std::env::args().skip(1);
+    while let Some(a) = args.next() {
+        match a.as_str() {
+            "--json" => as_json = true,
+            "--profile" => profile = true,
+            "--steps" => match args.next().and_then(|v| v.parse().ok()) {
+                Some(n) if n > 0 => steps = n,
+                _ => {
+                    eprintln!("firmware-bench: --steps needs a positive integer");
+                    return ExitCode::from(2);
+                }
+            },
+            other => {
+                eprintln!("firmware-bench: unknown argument {other:?}; usage: firmware-bench [--json | --profile] [--steps N]");
+                return ExitCode::from(2);
+            }
+        }
+    }
+    let qemu = match check_qemu() {
+        Ok(v) => v,
+        Err(e) => {
+            eprintln!("firmware-bench: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let dir = std::env::var_os("FIRMWARE_BENCH_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| firmware_dir().join("target").join("bench"));
+    if profile {
+        return match profile_run(steps, &dir) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("firmware-bench: {e}");
+                ExitCode::FAILURE
+            }
+        };
+    }
+    let mut figs = Vec::new();
+    for p in [Profile::Small, Profile::Paper] {
+        match measure(p, steps, &dir) {
+            Ok(f) => figs.push(f),
+            Err(e) => {
+                eprintln!("firmware-bench: {} profile: {e}", p.name());
+                return ExitCode::FAILURE;
+            }
+        }
+    }
+    if as_json {
+        println!("{}", json(&figs, &qemu));
+    } else {
+        println!("{qemu}, -icount shift=0, {steps} steps");
+        for f in &figs {
+            println!(
+                "{:>6}: identical {}/{} steps, {:.0} instr/step (max {}), {:.2} instr/MAC (SMLAD {:.2}, inner loop {:.3}), \
+                 flash {} B, RAM {} B, stack {} B",
+                f.profile.name(),
+                f.identical_steps,
+                f.steps,
+                f.instr_per_step,
+                f.instr_per_step_max,
+                f.instr_per_mac,
+                f.instr_per_mac_smlad,
+                f.inner_loop_instr_per_mac_smlad,
+                f.flash_bytes,
+                f.ram_bytes,
+                f.stack_bytes
+            );
+        }
+    }
+    let all_same = figs.iter().all(|f| f.identical_steps == f.steps as usize);
+    if all_same {
+        ExitCode::SUCCESS
+    } else {
+        eprintln!("firmware-bench: host and QEMU outputs differ");
+        ExitCode::FAILURE
+    }
+}

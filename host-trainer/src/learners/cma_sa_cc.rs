@@ -1,0 +1,193 @@
+//! CMA-SA&CC, the paper's learner (Sec. III-B, Eq. 6-10; Algorithm 2).
+//!
+//! One global policy and one replay memory for all robots: every robot's samples go to the same
+//! memory "treating them as if they came from the same agent" (Sec. III-B), so nothing grows with
+//! the robot count. The critic is the JAL variation of Eq. 6: instead of the other agents'
+//! actions it takes the action a^j advised by the robot's self-advice module,
+//!
+//!   Q(s_t, a_t, a^j_t)                                         (Eq. 6, one term per sample)
+//!   y_t = r_t + gamma (1 - terminal) Q'(s_{t+1}, pi'(s_{t+1}), a^j_{t+1})        (Eq. 7, 10)
+//!   L   = E[(Q(s_t, a_t, a^j_t) - y_t)^2]                                        (Eq. 9)
+//!   actor: maximise E[Q(s_t, relax(pi(s_t)), a^j_t)]                              (DDPG, Sec. II-D)
+//!
+//! with target networks moved by tau every kappa updates (Algorithm 2, lines 9-14). Actions enter
+//! the critic one-hot; a^j_{t+1} is the advised action of the same robot's next transition (see
+//! `NextAdvice` and docs/learners.md).
+
+use crate::learner::{
+    ActorLayer, Diverged, Learner, LearnerConfig, LearnerStats, Losses, NextAdvice,
+};
+use crate::learners::ddpg_core::{one_hot, Core, Which};
+use crate::replay::Sample;
+use shared::{flags, Transition, N_ACTIONS, OBS_DIM};
+use std::path::Path;
+use tch::{Kind, Tensor};
+
+/// A robot's last sample, held until its next transition brings a^j_{t+1}.
+#[derive(Debug, Clone, Copy)]
+struct Pending {
+    sample: Sample,
+    step: u32,
+    episode: u32,
+}
+
+pub struct CmaSaCc {
+    core: Core,
+    pending: Vec<Option<Pending>>,
+}
+
+impl CmaSaCc {
+    /// Critic input: observation, one-hot executed action, one-hot advised action.
+    const CRITIC_INPUTS: usize = OBS_DIM + 2 * N_ACTIONS;
+
+    pub fn new(cfg: &LearnerConfig, n_robots: usize, seed: u64) -> anyhow::Result<Self> {
+        let core = Core::new(
+            "cma-sa-cc",
+            cfg,
+            n_robots,
+            seed,
+            1,
+            1,
+            Self::CRITIC_INPUTS,
+            1,
+        )?;
+        Ok(Self {
+            core,
+            pending: vec![None; n_robots],
+        })
+    }
+
+    /// Q(s, a, a^j) for `[1, B, ...]` inputs -> `[1, B]`.
+    fn q(critic: &crate::nets::Mlp, obs: &Tensor, action: &Tensor, advised: &Tensor) -> Tensor {
+        critic
+            .forward(&Tensor::cat(&[obs, action, advised], -1))
+            .squeeze_dim(-1)
+    }
+}
+
+impl Learner for CmaSaCc {
+    fn name(&self) -> &'static str {
+        self.core.name
+    }
+
+    /// Algorithm 2, lines 4-5: every robot's sample into the one memory. A sample waits for the
+    /// same robot's next transition (which carries a^j_{t+1}) unless its episode ended or
+    /// `next_advice = "max"`.
+    fn observe(&mut self, step: &[Transition]) {
+        for t in step {
+            let r = t.robot as usize;
+            if r >= self.pending.len() {
+                self.core.stats.skipped_incomplete += 1;
+                continue;
+            }
+            let sample = self.core.to_sample(t);
+            if let Some(mut p) = self.pending[r].take() {
+                if sample.is_some() && p.step.wrapping_add(1) == t.step && p.episode == t.episode {
+                    p.sample.next_advised = t.advised_action;
+                }
+                self.core.store(&[p.sample]);
+            }
+            let Some(sample) = sample else { continue };
+            let episode_ended = t.flags & flags::DONE != 0;
+            if episode_ended || self.core.cfg.next_advice == NextAdvice::Max {
+                self.core.store(&[sample]);
+            } else {
+                self.pending[r] = Some(Pending {
+                    sample,
+                    step: t.step,
+                    episode: t.episode,
+                });
+            }
+        }
+    }
+
+    /// Algorithm 2, lines 7-14.
+    fn train_step(&mut self) -> Result<Option<Losses>, Diverged> {
+        let Some(b) = self.core.sample() else {
+            return Ok(None);
+        };
+        let gamma = self.core.cfg.gamma;
+        let batch = self.core.cfg.batch as i64;
+
+        // TD target, Eq. 10: Q' at s' for the target actor's action and every candidate a^j';
+        // take the stored a^j_{t+1} where known, else the max over a^j' (Eq. 8).
+        let y = tch::no_grad(|| {
+            let a_next = self
+                .core
+                .target_action(&self.core.actor.target.forward(&b.next_obs));
+            let k = N_ACTIONS as i64;
+            let advice_all = one_hot(
+                &Tensor::arange(k, (Kind::Int64, self.core.device))
+                    .repeat_interleave_self_int(batch, None, None),
+            )
+            .unsqueeze(0); // [1, 5B, 5], candidate-major
+            let q_all = Self::q(
+                &self.core.critic.target,
+                &b.next_obs.repeat([1, k, 1]),
+                &a_next.repeat([1, k, 1]),
+                &advice_all,
+            )
+            .view([k, batch])
+            .transpose(0, 1)
+            .unsqueeze(0); // [1, B, 5]
+            let q_stored = q_all
+                .gather(-1, &b.next_advised.unsqueeze(-1), false)
+                .squeeze_dim(-1);
+            let q_max = q_all.amax([-1i64].as_slice(), false);
+            let q_next = &b.next_advised_known * q_stored + (1.0 - &b.next_advised_known) * q_max;
+            &b.reward + gamma * (1.0 - &b.terminal) * q_next
+        });
+
+        // Critic, Eq. 9.
+        let q = Self::q(
+            &self.core.critic.online,
+            &b.obs,
+            &one_hot(&b.action),
+            &one_hot(&b.advised),
+        );
+        let critic_loss = (&q - &y).square().mean(Kind::Float);
+        if !self.core.minimise(Which::Critic, &critic_loss)? {
+            return Ok(None);
+        }
+
+        // Actor: ascend Q(s, relax(pi(s)), a^j) with the updated critic.
+        let logits = self.core.actor.online.forward(&b.obs);
+        let relaxed = self.core.relax(&logits);
+        let q_pi = Self::q(
+            &self.core.critic.online,
+            &b.obs,
+            &relaxed,
+            &one_hot(&b.advised),
+        );
+        let actor_loss = -q_pi.mean(Kind::Float);
+        if !self.core.minimise(Which::Actor, &actor_loss)? {
+            return Ok(None);
+        }
+
+        Ok(Some(self.core.finish_update(Losses {
+            critic: critic_loss.double_value(&[]) as f32,
+            actor: actor_loss.double_value(&[]) as f32,
+            q_mean: q.mean(Kind::Float).double_value(&[]) as f32,
+        })))
+    }
+
+    fn actor_layers(&self, _robot: usize) -> Vec<ActorLayer> {
+        self.core.actor_layers(0)
+    }
+
+    fn act(&self, _robot: usize, obs: &[[f32; OBS_DIM]]) -> Vec<u8> {
+        self.core.act(0, obs)
+    }
+
+    fn save(&self, dir: &Path) -> anyhow::Result<()> {
+        self.core.save(dir)
+    }
+
+    fn load(&mut self, dir: &Path) -> anyhow::Result<()> {
+        self.core.load(dir)
+    }
+
+    fn stats(&self) -> LearnerStats {
+        self.core.stats
+    }
+}

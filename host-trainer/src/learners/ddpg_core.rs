@@ -1,0 +1,448 @@
+//! The DDPG machinery the three learners share (paper Sec. II-D and Algorithm 2), so each
+//! algorithm file holds only its own maths: how it builds critic inputs, targets and losses.
+//!
+//! Here: online/target network pairs with their Adam optimisers, the soft target update every
+//! kappa updates (Algorithm 2, lines 9-14), the relaxation of the actor's discrete action, the
+//! guards against non-finite data (issue 5 item 8) and atomic checkpoints.
+
+use crate::learner::{
+    ActorLayer, ActorRelaxation, Diverged, LearnerConfig, LearnerStats, Losses, TargetAction,
+};
+use crate::learners::adam::Adam;
+use crate::learners::rng::Rng;
+use crate::nets::Mlp;
+use crate::replay::{Batch, Replay, Sample, UNKNOWN_ACTION};
+use anyhow::{bail, Context};
+use serde::{Deserialize, Serialize};
+use shared::{flags, Transition, N_ACTIONS, OBS_DIM};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use tch::{Device, Kind, Tensor};
+
+/// A trained network, its target copy and its optimiser.
+#[derive(Debug)]
+pub struct Net {
+    pub online: Mlp,
+    pub target: Mlp,
+    pub adam: Adam,
+}
+
+impl Net {
+    pub fn new(
+        heads: usize,
+        sizes: &[usize],
+        cfg: &LearnerConfig,
+        rng: &mut Rng,
+        dev: Device,
+    ) -> Self {
+        let online = Mlp::new(heads, sizes, rng, dev);
+        let target = online.frozen_copy();
+        let adam = Adam::new(
+            &online.params(),
+            cfg.lr,
+            cfg.adam_betas,
+            cfg.adam_eps,
+            cfg.max_grad_norm,
+        );
+        Self {
+            online,
+            target,
+            adam,
+        }
+    }
+
+    /// One optimiser step on `loss`. `false` (nothing changed) when the loss or a gradient is
+    /// not finite.
+    fn minimise(&mut self, loss: &Tensor) -> bool {
+        if !loss.double_value(&[]).is_finite() {
+            return false;
+        }
+        let mut params = self.online.params();
+        Adam::zero_grad(&mut params);
+        loss.backward();
+        self.adam.step(&mut params).is_ok()
+    }
+}
+
+/// Which network an optimiser step is for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Which {
+    Actor,
+    Critic,
+}
+
+/// Counters and RNG state saved with a checkpoint.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct Meta {
+    learner: String,
+    n_robots: usize,
+    actor_sizes: Vec<usize>,
+    actor_heads: usize,
+    critic_sizes: Vec<usize>,
+    critic_heads: usize,
+    stats: LearnerStats,
+    consecutive_bad: u32,
+    rng_state: u64,
+    adam_actor_t: u64,
+    adam_critic_t: u64,
+    config: LearnerConfig,
+}
+
+/// Everything a learner owns besides its algorithm.
+#[derive(Debug)]
+pub struct Core {
+    pub name: &'static str,
+    pub cfg: LearnerConfig,
+    pub device: Device,
+    pub n_robots: usize,
+    pub rng: Rng,
+    pub replay: Replay,
+    pub actor: Net,
+    pub critic: Net,
+    pub stats: LearnerStats,
+    /// Consecutive non-finite updates (reset by a good one).
+    consecutive_bad: u32,
+}
+
+impl Core {
+    /// `actor_heads`/`critic_heads`: 1 for a shared network, n for one per agent.
+    /// `replay_width`: samples per replay slot (1, or n for joint steps).
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        name: &'static str,
+        cfg: &LearnerConfig,
+        n_robots: usize,
+        seed: u64,
+        actor_heads: usize,
+        critic_heads: usize,
+        critic_inputs: usize,
+        replay_width: usize,
+    ) -> anyhow::Result<Self> {
+        cfg.validate()?;
+        let device = cfg.tch_device()?;
+        let mut rng = Rng::new(seed);
+        let sizes = |i: usize, o: usize| {
+            let mut v = vec![i];
+            v.extend(&cfg.hidden);
+            v.push(o);
+            v
+        };
+        let actor = Net::new(
+            actor_heads,
+            &sizes(OBS_DIM, N_ACTIONS),
+            cfg,
+            &mut rng,
+            device,
+        );
+        let critic = Net::new(
+            critic_heads,
+            &sizes(critic_inputs, 1),
+            cfg,
+            &mut rng,
+            device,
+        );
+        Ok(Self {
+            name,
+            cfg: cfg.clone(),
+            device,
+            n_robots,
+            rng,
+            replay: Replay::new(cfg.memory, replay_width),
+            actor,
+            critic,
+            stats: LearnerStats::default(),
+            consecutive_bad: 0,
+        })
+    }
+
+    /// Converts a robot's transition into a replay sample, or `None` (counted) when a float in it
+    /// is NaN or infinite (issue 5 item 8: never trained on).
+    pub fn to_sample(&mut self, t: &Transition) -> Option<Sample> {
+        let finite = t.obs.iter().chain(&t.next_obs).all(|v| v.is_finite()) && t.reward.is_finite();
+        let reward = (t.reward as f64 * self.cfg.reward_scale) as f32;
+        if !finite || !reward.is_finite() || (t.action as usize) >= N_ACTIONS {
+            self.stats.skipped_nonfinite += 1;
+            return None;
+        }
+        let done = t.flags & flags::DONE != 0;
+        let timeout_only = t.flags & flags::TIMEOUT != 0 && t.flags & flags::COLLISION == 0;
+        let terminal = done && !(self.cfg.bootstrap_timeouts && timeout_only);
+        let advised = if (t.advised_action as usize) < N_ACTIONS {
+            t.advised_action
+        } else {
+            0
+        };
+        Some(Sample {
+            obs: t.obs,
+            next_obs: t.next_obs,
+            action: t.action,
+            advised,
+            next_advised: UNKNOWN_ACTION,
+            reward,
+            terminal: terminal as u8 as f32,
+            collided: (t.flags & flags::COLLISION != 0) as u8 as f32,
+        })
+    }
+
+    /// Stores one slot and updates `replay_len`.
+    pub fn store(&mut self, joint: &[Sample]) {
+        self.replay.push(joint);
+        self.stats.replay_len = self.replay.len() as u64;
+    }
+
+    /// A minibatch (Algorithm 2, line 7), or `None` while the memory is below a batch.
+    pub fn sample(&mut self) -> Option<Batch> {
+        self.replay
+            .sample(&mut self.rng, self.cfg.batch, self.device)
+    }
+
+    /// One optimiser step of `which` on `loss`. `Ok(false)`: the loss or a gradient was not
+    /// finite, the update is skipped and counted; `Err` once `divergence_limit` updates in a row
+    /// were skipped.
+    pub fn minimise(&mut self, which: Which, loss: &Tensor) -> Result<bool, Diverged> {
+        let ok = match which {
+            Which::Actor => self.actor.minimise(loss),
+            Which::Critic => self.critic.minimise(loss),
+        };
+        if ok {
+            return Ok(true);
+        }
+        self.stats.skipped_nonfinite_loss += 1;
+        self.consecutive_bad += 1;
+        if self.consecutive_bad >= self.cfg.divergence_limit {
+            return Err(Diverged {
+                learner: self.name,
+                consecutive: self.consecutive_bad,
+                limit: self.cfg.divergence_limit,
+                updates: self.stats.updates,
+            });
+        }
+        Ok(false)
+    }
+
+    /// Ends a good update: counts it and, every kappa updates, moves the targets toward the
+    /// online networks (Algorithm 2, lines 9-14).
+    pub fn finish_update(&mut self, losses: Losses) -> Losses {
+        self.consecutive_bad = 0;
+        self.stats.updates += 1;
+        if self.stats.updates % self.cfg.kappa == 0 {
+            self.critic
+                .target
+                .soft_update_from(&self.critic.online, self.cfg.tau);
+            self.actor
+                .target
+                .soft_update_from(&self.actor.online, self.cfg.tau);
+            self.stats.target_updates += 1;
+        }
+        losses
+    }
+
+    /// The actor's action as the critic sees it in the actor loss: softmax(logits), or a
+    /// Gumbel-softmax sample (noise from the learner's own RNG).
+    pub fn relax(&mut self, logits: &Tensor) -> Tensor {
+        match self.cfg.actor_relaxation {
+            ActorRelaxation::Softmax => logits.softmax(-1, Kind::Float),
+            ActorRelaxation::GumbelSoftmax => {
+                let n = logits.numel();
+                let g: Vec<f32> = (0..n).map(|_| self.rng.gumbel()).collect();
+                let g = Tensor::from_slice(&g)
+                    .view(logits.size().as_slice())
+                    .to_device(self.device);
+                ((logits + g) / self.cfg.gumbel_temperature).softmax(-1, Kind::Float)
+            }
+        }
+    }
+
+    /// The next action the target critic scores in a TD target.
+    pub fn target_action(&self, logits: &Tensor) -> Tensor {
+        match self.cfg.target_action {
+            TargetAction::Argmax => one_hot(&logits.argmax(-1, false)),
+            TargetAction::Softmax => logits.softmax(-1, Kind::Float),
+        }
+    }
+
+    pub fn actor_layers(&self, head: usize) -> Vec<ActorLayer> {
+        self.actor
+            .online
+            .layers(head.min(self.actor.online.heads - 1))
+    }
+
+    /// Greedy actions of actor head `head`.
+    pub fn act(&self, head: usize, obs: &[[f32; OBS_DIM]]) -> Vec<u8> {
+        if obs.is_empty() {
+            return Vec::new();
+        }
+        let heads = self.actor.online.heads;
+        let head = head.min(heads - 1);
+        let flat: Vec<f32> = obs.iter().flatten().copied().collect();
+        let x = Tensor::from_slice(&flat)
+            .view([1, obs.len() as i64, OBS_DIM as i64])
+            .to_device(self.device);
+        let x = if heads == 1 {
+            x
+        } else {
+            x.expand([heads as i64, obs.len() as i64, OBS_DIM as i64], false)
+        };
+        let a = tch::no_grad(|| {
+            self.actor
+                .online
+                .forward(&x)
+                .get(head as i64)
+                .argmax(-1, false)
+        });
+        Vec::<i64>::try_from(&a.to_device(Device::Cpu))
+            .unwrap_or_default()
+            .into_iter()
+            .map(|v| v as u8)
+            .collect()
+    }
+
+    /// Writes the checkpoint into `dir` atomically: everything goes into a sibling temporary
+    /// directory first, which is then renamed to `dir` (the previous checkpoint, if any, is moved
+    /// aside first and deleted last, so a crash leaves either the old or the new one whole).
+    pub fn save(&self, dir: &Path) -> anyhow::Result<()> {
+        let parent = dir
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        let base = dir
+            .file_name()
+            .with_context(|| format!("checkpoint path {} has no name", dir.display()))?;
+        std::fs::create_dir_all(parent)
+            .with_context(|| format!("creating {}", parent.display()))?;
+        let sib = |tag: &str| -> PathBuf {
+            parent.join(format!(
+                ".{}.{tag}-{}",
+                base.to_string_lossy(),
+                std::process::id()
+            ))
+        };
+        let tmp = sib("tmp");
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp)
+                .with_context(|| format!("removing stale {}", tmp.display()))?;
+        }
+        std::fs::create_dir(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+        let mut tensors = Vec::new();
+        tensors.extend(self.actor.online.named("actor"));
+        tensors.extend(self.actor.target.named("actor_target"));
+        tensors.extend(self.actor.adam.named("adam_actor"));
+        tensors.extend(self.critic.online.named("critic"));
+        tensors.extend(self.critic.target.named("critic_target"));
+        tensors.extend(self.critic.adam.named("adam_critic"));
+        let tensors: Vec<(String, Tensor)> = tensors
+            .into_iter()
+            .map(|(n, t)| (n, t.to_device(Device::Cpu).contiguous()))
+            .collect();
+        Tensor::write_safetensors(&tensors, tmp.join("tensors.safetensors"))
+            .with_context(|| format!("writing tensors into {}", tmp.display()))?;
+        let meta = Meta {
+            learner: self.name.into(),
+            n_robots: self.n_robots,
+            actor_sizes: self.actor.online.sizes.clone(),
+            actor_heads: self.actor.online.heads,
+            critic_sizes: self.critic.online.sizes.clone(),
+            critic_heads: self.critic.online.heads,
+            stats: self.stats,
+            consecutive_bad: self.consecutive_bad,
+            rng_state: self.rng.state,
+            adam_actor_t: self.actor.adam.t,
+            adam_critic_t: self.critic.adam.t,
+            config: self.cfg.clone(),
+        };
+        std::fs::write(tmp.join("learner.json"), serde_json::to_vec_pretty(&meta)?)
+            .with_context(|| format!("writing {}", tmp.join("learner.json").display()))?;
+        let old = sib("old");
+        if dir.exists() {
+            if old.exists() {
+                std::fs::remove_dir_all(&old)?;
+            }
+            std::fs::rename(dir, &old)
+                .with_context(|| format!("moving aside {}", dir.display()))?;
+        }
+        std::fs::rename(&tmp, dir)
+            .with_context(|| format!("renaming {} to {}", tmp.display(), dir.display()))?;
+        if old.exists() {
+            let _ = std::fs::remove_dir_all(&old);
+        }
+        Ok(())
+    }
+
+    /// Reads a checkpoint written by [`Core::save`]. Everything is checked before anything is
+    /// replaced, so a failed load leaves the learner as it was.
+    pub fn load(&mut self, dir: &Path) -> anyhow::Result<()> {
+        let meta_path = dir.join("learner.json");
+        let meta: Meta = serde_json::from_slice(
+            &std::fs::read(&meta_path)
+                .with_context(|| format!("reading {}", meta_path.display()))?,
+        )
+        .with_context(|| format!("parsing {}", meta_path.display()))?;
+        if meta.learner != self.name || meta.n_robots != self.n_robots {
+            bail!(
+                "{}: checkpoint of learner {} for {} robots; this run is {} for {} robots",
+                dir.display(),
+                meta.learner,
+                meta.n_robots,
+                self.name,
+                self.n_robots
+            );
+        }
+        if meta.actor_sizes != self.actor.online.sizes
+            || meta.critic_sizes != self.critic.online.sizes
+        {
+            bail!(
+                "{}: checkpoint networks {:?} / {:?}; this run's learner.hidden gives {:?} / {:?}",
+                dir.display(),
+                meta.actor_sizes,
+                meta.critic_sizes,
+                self.actor.online.sizes,
+                self.critic.online.sizes
+            );
+        }
+        let tpath = dir.join("tensors.safetensors");
+        let map: HashMap<String, Tensor> = Tensor::read_safetensors(&tpath)
+            .with_context(|| format!("reading {}", tpath.display()))?
+            .into_iter()
+            .map(|(n, t)| (n, t.to_device(self.device)))
+            .collect();
+        let load = |net: &Net, p: &str, t: u64| -> anyhow::Result<Net> {
+            let mut online = net.online.frozen_copy();
+            online.load_named(&map, p)?;
+            let online = online.trainable();
+            let mut target = net.target.frozen_copy();
+            target.load_named(&map, &format!("{p}_target"))?;
+            let mut adam = Adam::new(
+                &online.params(),
+                self.cfg.lr,
+                self.cfg.adam_betas,
+                self.cfg.adam_eps,
+                self.cfg.max_grad_norm,
+            );
+            adam.load_named(&map, &format!("adam_{p}"), t)?;
+            Ok(Net {
+                online,
+                target,
+                adam,
+            })
+        };
+        let actor = load(&self.actor, "actor", meta.adam_actor_t)
+            .with_context(|| format!("loading {}", tpath.display()))?;
+        let critic = load(&self.critic, "critic", meta.adam_critic_t)
+            .with_context(|| format!("loading {}", tpath.display()))?;
+        self.actor = actor;
+        self.critic = critic;
+        self.rng.state = meta.rng_state;
+        self.consecutive_bad = meta.consecutive_bad;
+        let replay_len = self.stats.replay_len;
+        self.stats = LearnerStats {
+            replay_len,
+            ..meta.stats
+        };
+        Ok(())
+    }
+}
+
+/// one_hot(index) as float, `[..., N_ACTIONS]`.
+pub fn one_hot(index: &Tensor) -> Tensor {
+    index.one_hot(N_ACTIONS as i64).to_kind(Kind::Float)
+}

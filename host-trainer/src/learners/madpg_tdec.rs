@@ -1,0 +1,152 @@
+//! MADPG-TDEC, the value-decomposition baseline (Sun et al. [25], as described in the paper and
+//! reference-facts): DDPG where the team reward is decomposed into per-agent values that are
+//! summed to fit it,
+//!
+//!   r_team = sum_i r_i + w * sum_i collision_i * penalty       (reference-facts: w = 0.5)
+//!   Q_team(s, a) = sum_i Q(s_i, a_i)
+//!   y = r_team + gamma * sum_i (1 - terminal_i) Q'(s'_i, pi'(s'_i))
+//!   L = E[(Q_team(s, a) - y)^2]
+//!   actor: maximise E[sum_i Q(s_i, relax(pi(s_i)))]
+//!
+//! Actor and per-agent value function share their parameters across agents (one network each,
+//! applied to every agent's own observation), so the policy the robots run is one shared policy
+//! like CMA-SA&CC's and the networks are the same size. The critic sees no advised action: this
+//! baseline uses neither self-advice nor the collision controller (the robots' config turns them
+//! off; the learner ignores `advised_action`). One replay slot holds one joint step of all robots.
+
+use crate::learner::{ActorLayer, Diverged, Learner, LearnerConfig, LearnerStats, Losses};
+use crate::learners::ddpg_core::{one_hot, Core, Which};
+use crate::nets::Mlp;
+use shared::{Transition, N_ACTIONS, OBS_DIM};
+use std::path::Path;
+use tch::{Kind, Tensor};
+
+pub struct MadpgTdec {
+    core: Core,
+}
+
+impl MadpgTdec {
+    /// Per-agent value input: own observation and own one-hot action.
+    const CRITIC_INPUTS: usize = OBS_DIM + N_ACTIONS;
+
+    pub fn new(cfg: &LearnerConfig, n_robots: usize, seed: u64) -> anyhow::Result<Self> {
+        let core = Core::new(
+            "madpg-tdec",
+            cfg,
+            n_robots,
+            seed,
+            1,
+            1,
+            Self::CRITIC_INPUTS,
+            n_robots,
+        )?;
+        Ok(Self { core })
+    }
+
+    /// The shared network applied to every agent: `[n, B, in]` -> `[n, B, out]`.
+    fn shared(net: &Mlp, x: &Tensor) -> Tensor {
+        let s = x.size();
+        net.forward(&x.reshape([1, s[0] * s[1], s[2]]))
+            .reshape([s[0], s[1], -1])
+    }
+
+    /// Per-agent values Q(s_i, a_i): `[n, B]`.
+    fn q_i(critic: &Mlp, obs: &Tensor, action: &Tensor) -> Tensor {
+        Self::shared(critic, &Tensor::cat(&[obs, action], -1)).squeeze_dim(-1)
+    }
+}
+
+impl Learner for MadpgTdec {
+    fn name(&self) -> &'static str {
+        self.core.name
+    }
+
+    /// Stores one joint step; a step missing a robot is dropped (`skipped_incomplete`), one with a
+    /// non-finite sample is dropped whole (each bad sample counted in `skipped_nonfinite`).
+    fn observe(&mut self, step: &[Transition]) {
+        let n = self.core.n_robots;
+        let mut by_robot: Vec<Option<&Transition>> = vec![None; n];
+        for t in step {
+            if let Some(slot) = by_robot.get_mut(t.robot as usize) {
+                *slot = Some(t);
+            }
+        }
+        if step.len() != n || by_robot.iter().any(Option::is_none) {
+            self.core.stats.skipped_incomplete += 1;
+            return;
+        }
+        let samples: Vec<_> = by_robot
+            .into_iter()
+            .flatten()
+            .map(|t| self.core.to_sample(t))
+            .collect();
+        if let Some(joint) = samples.into_iter().collect::<Option<Vec<_>>>() {
+            self.core.store(&joint);
+        }
+    }
+
+    fn train_step(&mut self) -> Result<Option<Losses>, Diverged> {
+        let Some(b) = self.core.sample() else {
+            return Ok(None);
+        };
+        let cfg = &self.core.cfg;
+        let gamma = cfg.gamma;
+        // Team reward (reference-facts); the penalty is scaled like the rewards are.
+        let penalty = cfg.team_collision_weight * cfg.collision_penalty * cfg.reward_scale;
+        let r_team = b.reward.sum_dim_intlist(0, false, Kind::Float)
+            + b.collided.sum_dim_intlist(0, false, Kind::Float) * penalty; // [B]
+
+        let y = tch::no_grad(|| {
+            let a_next = self
+                .core
+                .target_action(&Self::shared(&self.core.actor.target, &b.next_obs));
+            let q_next = Self::q_i(&self.core.critic.target, &b.next_obs, &a_next); // [n, B]
+            let alive: Tensor = 1.0 - &b.terminal;
+            &r_team + gamma * (alive * q_next).sum_dim_intlist(0, false, Kind::Float)
+        });
+
+        // Summed per-agent values fit the team return.
+        let q = Self::q_i(&self.core.critic.online, &b.obs, &one_hot(&b.action));
+        let q_team = q.sum_dim_intlist(0, false, Kind::Float);
+        let critic_loss = (&q_team - &y).square().mean(Kind::Float);
+        if !self.core.minimise(Which::Critic, &critic_loss)? {
+            return Ok(None);
+        }
+
+        let logits = Self::shared(&self.core.actor.online, &b.obs);
+        let relaxed = self.core.relax(&logits);
+        let q_pi = Self::q_i(&self.core.critic.online, &b.obs, &relaxed);
+        let actor_loss = -q_pi
+            .sum_dim_intlist(0, false, Kind::Float)
+            .mean(Kind::Float);
+        if !self.core.minimise(Which::Actor, &actor_loss)? {
+            return Ok(None);
+        }
+
+        Ok(Some(self.core.finish_update(Losses {
+            critic: critic_loss.double_value(&[]) as f32,
+            actor: actor_loss.double_value(&[]) as f32,
+            q_mean: q.mean(Kind::Float).double_value(&[]) as f32,
+        })))
+    }
+
+    fn actor_layers(&self, _robot: usize) -> Vec<ActorLayer> {
+        self.core.actor_layers(0)
+    }
+
+    fn act(&self, _robot: usize, obs: &[[f32; OBS_DIM]]) -> Vec<u8> {
+        self.core.act(0, obs)
+    }
+
+    fn save(&self, dir: &Path) -> anyhow::Result<()> {
+        self.core.save(dir)
+    }
+
+    fn load(&mut self, dir: &Path) -> anyhow::Result<()> {
+        self.core.load(dir)
+    }
+
+    fn stats(&self) -> LearnerStats {
+        self.core.stats
+    }
+}

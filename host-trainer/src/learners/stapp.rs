@@ -1,0 +1,140 @@
+//! STAPP, the MADDPG-style baseline (Qie et al. [24], as described in the paper and
+//! reference-facts): every agent i has its own actor pi_i and its own critic, and the critic also
+//! sees the other agents' actions (joint action learning, paper Sec. II-C, Eq. 2):
+//!
+//!   Q_i(s_i, a_i, a_{-i})      input: own observation + one-hot actions of all n agents
+//!   y_i = r_i + gamma (1 - terminal_i) Q'_i(s'_i, pi'_1(s'_1), ..., pi'_n(s'_n))
+//!   L   = mean_i E[(Q_i(s_i, a_1..a_n) - y_i)^2]
+//!   actor i: maximise E[Q_i(s_i, a_1, .., relax(pi_i(s_i)), .., a_n)]   (others from memory)
+//!
+//! The critic input grows with the robot count (29 + 5 n), which is the cost CMA-SA&CC avoids
+//! (paper Sec. III-B). The n actors and n critics are stacked heads of one [`Mlp`], so an update
+//! costs one batched matmul per layer. Each robot gets its own policy (`PolicyHeader.target`).
+//! No self-advice and no collision controller: `advised_action` is ignored.
+
+use crate::learner::{ActorLayer, Diverged, Learner, LearnerConfig, LearnerStats, Losses};
+use crate::learners::ddpg_core::{one_hot, Core, Which};
+use crate::nets::Mlp;
+use shared::{Transition, N_ACTIONS, OBS_DIM};
+use std::path::Path;
+use tch::{Kind, Tensor};
+
+pub struct Stapp {
+    core: Core,
+}
+
+impl Stapp {
+    pub fn new(cfg: &LearnerConfig, n_robots: usize, seed: u64) -> anyhow::Result<Self> {
+        let inputs = OBS_DIM + N_ACTIONS * n_robots;
+        let core = Core::new(
+            "stapp", cfg, n_robots, seed, n_robots, n_robots, inputs, n_robots,
+        )?;
+        Ok(Self { core })
+    }
+
+    /// Every head i sees the same joint action: `[n, B, 5]` -> `[n, B, 5n]`.
+    fn joint(actions: &Tensor) -> Tensor {
+        let s = actions.size(); // [n, B, 5]
+        let flat = actions.permute([1, 0, 2]).reshape([s[1], s[0] * s[2]]); // [B, 5n]
+        flat.unsqueeze(0).expand([s[0], s[1], s[0] * s[2]], false)
+    }
+
+    /// Q_i(s_i, joint_i): `[n, B]`.
+    fn q(critic: &Mlp, obs: &Tensor, joint: &Tensor) -> Tensor {
+        critic
+            .forward(&Tensor::cat(&[obs, joint], -1))
+            .squeeze_dim(-1)
+    }
+}
+
+impl Learner for Stapp {
+    fn name(&self) -> &'static str {
+        self.core.name
+    }
+
+    /// Stores one joint step; a step missing a robot is dropped (`skipped_incomplete`), one with a
+    /// non-finite sample is dropped whole (each bad sample counted in `skipped_nonfinite`).
+    fn observe(&mut self, step: &[Transition]) {
+        let n = self.core.n_robots;
+        let mut by_robot: Vec<Option<&Transition>> = vec![None; n];
+        for t in step {
+            if let Some(slot) = by_robot.get_mut(t.robot as usize) {
+                *slot = Some(t);
+            }
+        }
+        if step.len() != n || by_robot.iter().any(Option::is_none) {
+            self.core.stats.skipped_incomplete += 1;
+            return;
+        }
+        let samples: Vec<_> = by_robot
+            .into_iter()
+            .flatten()
+            .map(|t| self.core.to_sample(t))
+            .collect();
+        if let Some(joint) = samples.into_iter().collect::<Option<Vec<_>>>() {
+            self.core.store(&joint);
+        }
+    }
+
+    fn train_step(&mut self) -> Result<Option<Losses>, Diverged> {
+        let Some(b) = self.core.sample() else {
+            return Ok(None);
+        };
+        let gamma = self.core.cfg.gamma;
+        let n = self.core.n_robots as i64;
+
+        let y = tch::no_grad(|| {
+            let a_next = self
+                .core
+                .target_action(&self.core.actor.target.forward(&b.next_obs)); // [n, B, 5]
+            let q_next = Self::q(&self.core.critic.target, &b.next_obs, &Self::joint(&a_next));
+            &b.reward + gamma * (1.0 - &b.terminal) * q_next
+        });
+
+        let actions = one_hot(&b.action); // [n, B, 5]
+        let q = Self::q(&self.core.critic.online, &b.obs, &Self::joint(&actions));
+        let critic_loss = (&q - &y).square().mean(Kind::Float);
+        if !self.core.minimise(Which::Critic, &critic_loss)? {
+            return Ok(None);
+        }
+
+        // Actor i: its own slot of the joint action replaced by its relaxed policy output.
+        let relaxed = self.core.relax(&self.core.actor.online.forward(&b.obs)); // [n, B, 5]
+        let bsz = relaxed.size()[1];
+        let eye = Tensor::eye(n, (Kind::Float, self.core.device)).view([n, 1, n, 1]);
+        let stored = actions.permute([1, 0, 2]).unsqueeze(0); // [1, B, n, 5]
+        let own = relaxed.unsqueeze(2); // [n, B, 1, 5]
+        let others: Tensor = 1.0 - &eye;
+        let joint_pi = (stored * others + own * &eye).reshape([n, bsz, n * N_ACTIONS as i64]);
+        let actor_loss = -Self::q(&self.core.critic.online, &b.obs, &joint_pi).mean(Kind::Float);
+        if !self.core.minimise(Which::Actor, &actor_loss)? {
+            return Ok(None);
+        }
+
+        Ok(Some(self.core.finish_update(Losses {
+            critic: critic_loss.double_value(&[]) as f32,
+            actor: actor_loss.double_value(&[]) as f32,
+            q_mean: q.mean(Kind::Float).double_value(&[]) as f32,
+        })))
+    }
+
+    fn actor_layers(&self, robot: usize) -> Vec<ActorLayer> {
+        self.core.actor_layers(robot)
+    }
+
+    fn act(&self, robot: usize, obs: &[[f32; OBS_DIM]]) -> Vec<u8> {
+        self.core.act(robot, obs)
+    }
+
+    fn save(&self, dir: &Path) -> anyhow::Result<()> {
+        self.core.save(dir)
+    }
+
+    fn load(&mut self, dir: &Path) -> anyhow::Result<()> {
+        self.core.load(dir)
+    }
+
+    fn stats(&self) -> LearnerStats {
+        self.core.stats
+    }
+}

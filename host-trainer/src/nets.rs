@@ -1,0 +1,192 @@
+//! Actor and critic MLPs on tch (paper Sec. V: two hidden layers of 512, ReLU).
+//!
+//! One [`Mlp`] can hold `heads` independent networks of the same shape stacked along a leading
+//! dimension (weights `[heads, out, in]`), evaluated together with one batched matmul. The shared
+//! policy of CMA-SA&CC and MADPG-TDEC is `heads = 1`; STAPP's per-agent actors and critics are
+//! `heads = n_robots`, so its per-agent networks cost one kernel launch per layer, not n.
+//!
+//! Parameters are plain tensors (not `nn::VarStore`) so the learner controls their initialisation
+//! (its own seeded RNG, reproducible under parallel tests), the soft target update, the optimiser
+//! ([`crate::learners::adam`]) and the checkpoint names.
+
+use crate::learner::ActorLayer;
+use crate::learners::rng::Rng;
+use anyhow::{bail, Context};
+use std::collections::HashMap;
+use tch::{Device, Kind, Tensor};
+
+/// A ReLU multilayer perceptron (no activation after the last layer), possibly `heads` of them.
+#[derive(Debug)]
+pub struct Mlp {
+    pub heads: usize,
+    /// Layer widths, input first: e.g. `[29, 512, 512, 5]`.
+    pub sizes: Vec<usize>,
+    /// `ws[l]`: `[heads, sizes[l+1], sizes[l]]`.
+    ws: Vec<Tensor>,
+    /// `bs[l]`: `[heads, sizes[l+1]]`.
+    bs: Vec<Tensor>,
+}
+
+impl Mlp {
+    /// PyTorch's `nn.Linear` initialisation (what the authors' code used): weights and biases
+    /// uniform in `[-1/sqrt(in), 1/sqrt(in)]`, drawn from `rng` so a seed fixes them.
+    pub fn new(heads: usize, sizes: &[usize], rng: &mut Rng, device: Device) -> Self {
+        let mut ws = Vec::new();
+        let mut bs = Vec::new();
+        for l in 0..sizes.len() - 1 {
+            let (i, o) = (sizes[l], sizes[l + 1]);
+            let bound = 1.0 / (i as f32).sqrt();
+            let w: Vec<f32> = (0..heads * o * i).map(|_| rng.uniform_sym(bound)).collect();
+            let b: Vec<f32> = (0..heads * o).map(|_| rng.uniform_sym(bound)).collect();
+            let w = Tensor::from_slice(&w)
+                .view([heads as i64, o as i64, i as i64])
+                .to_device(device);
+            let b = Tensor::from_slice(&b)
+                .view([heads as i64, o as i64])
+                .to_device(device);
+            ws.push(w.set_requires_grad(true));
+            bs.push(b.set_requires_grad(true));
+        }
+        Self {
+            heads,
+            sizes: sizes.to_vec(),
+            ws,
+            bs,
+        }
+    }
+
+    /// A copy with the same values that tracks no gradient (a target network, Algorithm 2 line 2:
+    /// "initialize the actor and critic networks with the same weights").
+    pub fn frozen_copy(&self) -> Self {
+        let c = |t: &Tensor| t.detach().copy().set_requires_grad(false);
+        Self {
+            heads: self.heads,
+            sizes: self.sizes.clone(),
+            ws: self.ws.iter().map(c).collect(),
+            bs: self.bs.iter().map(c).collect(),
+        }
+    }
+
+    /// Makes a (frozen) copy trainable again: its tensors become gradient-tracking leaves.
+    pub fn trainable(self) -> Self {
+        let t = |v: Vec<Tensor>| v.into_iter().map(|t| t.set_requires_grad(true)).collect();
+        Self {
+            heads: self.heads,
+            sizes: self.sizes,
+            ws: t(self.ws),
+            bs: t(self.bs),
+        }
+    }
+
+    /// `x`: `[heads, batch, in]` -> `[heads, batch, out]`.
+    pub fn forward(&self, x: &Tensor) -> Tensor {
+        let last = self.ws.len() - 1;
+        let mut h = x.shallow_clone();
+        for (l, (w, b)) in self.ws.iter().zip(&self.bs).enumerate() {
+            h = if self.heads == 1 {
+                h.linear(&w.get(0), Some(b.get(0)))
+            } else {
+                h.matmul(&w.transpose(1, 2)) + b.unsqueeze(1)
+            };
+            if l < last {
+                h = h.relu();
+            }
+        }
+        h
+    }
+
+    /// The trainable tensors, in a fixed order (w0, b0, w1, b1, ...). Shallow clones: they share
+    /// storage and gradients with the network.
+    pub fn params(&self) -> Vec<Tensor> {
+        self.ws
+            .iter()
+            .zip(&self.bs)
+            .flat_map(|(w, b)| [w.shallow_clone(), b.shallow_clone()])
+            .collect()
+    }
+
+    /// theta' <- tau theta + (1 - tau) theta' (Algorithm 2, lines 11 and 13).
+    pub fn soft_update_from(&mut self, online: &Mlp, tau: f64) {
+        tch::no_grad(|| {
+            for (t, o) in self.params().iter_mut().zip(online.params()) {
+                let new = &o * tau + &*t * (1.0 - tau);
+                t.copy_(&new);
+            }
+        });
+    }
+
+    /// Named tensors for a checkpoint: `{prefix}.w{l}`, `{prefix}.b{l}`.
+    pub fn named(&self, prefix: &str) -> Vec<(String, Tensor)> {
+        let mut v = Vec::new();
+        for (l, (w, b)) in self.ws.iter().zip(&self.bs).enumerate() {
+            v.push((format!("{prefix}.w{l}"), w.detach()));
+            v.push((format!("{prefix}.b{l}"), b.detach()));
+        }
+        v
+    }
+
+    /// Copies the values saved by [`Mlp::named`] into this network; shapes must match.
+    pub fn load_named(
+        &mut self,
+        map: &HashMap<String, Tensor>,
+        prefix: &str,
+    ) -> anyhow::Result<()> {
+        let names: Vec<String> = (0..self.ws.len())
+            .flat_map(|l| [format!("{prefix}.w{l}"), format!("{prefix}.b{l}")])
+            .collect();
+        // Check everything first so a bad checkpoint changes nothing.
+        for (name, p) in names.iter().zip(self.params()) {
+            let t = map
+                .get(name)
+                .with_context(|| format!("checkpoint lacks tensor {name}"))?;
+            if t.size() != p.size() {
+                bail!(
+                    "checkpoint tensor {name} has shape {:?}; this network needs {:?}",
+                    t.size(),
+                    p.size()
+                );
+            }
+        }
+        tch::no_grad(|| {
+            for (name, mut p) in names.iter().zip(self.params()) {
+                p.copy_(&map[name]);
+            }
+        });
+        Ok(())
+    }
+
+    /// The float layers of head `head`, weights row-major `[out][in]`.
+    pub fn layers(&self, head: usize) -> Vec<ActorLayer> {
+        self.ws
+            .iter()
+            .zip(&self.bs)
+            .map(|(w, b)| {
+                let w = w
+                    .get(head as i64)
+                    .detach()
+                    .to_device(Device::Cpu)
+                    .to_kind(Kind::Float)
+                    .contiguous();
+                let b = b
+                    .get(head as i64)
+                    .detach()
+                    .to_device(Device::Cpu)
+                    .to_kind(Kind::Float)
+                    .contiguous();
+                let (o, i) = (w.size()[0] as usize, w.size()[1] as usize);
+                ActorLayer {
+                    inputs: i,
+                    outputs: o,
+                    weights: to_vec(&w.flatten(0, -1)),
+                    bias: to_vec(&b),
+                }
+            })
+            .collect()
+    }
+}
+
+/// A 1-D float tensor's values (empty on a conversion failure, which cannot happen for the
+/// contiguous CPU float tensors this module builds).
+pub fn to_vec(t: &Tensor) -> Vec<f32> {
+    Vec::<f32>::try_from(t).unwrap_or_default()
+}

@@ -1,0 +1,155 @@
+//! Issue 5 item 8: NaN/Inf never reaches training; non-finite updates are skipped and counted;
+//! a learner whose updates stay non-finite reports divergence.
+
+mod common;
+use common::*;
+use host_trainer::learner::{make_learner, Algorithm, LearnerConfig};
+
+const ALL: [Algorithm; 3] = [Algorithm::CmaSaCc, Algorithm::MadpgTdec, Algorithm::Stapp];
+
+#[test]
+fn nonfinite_samples_are_counted_and_not_stored() {
+    for alg in ALL {
+        let cfg = LearnerConfig {
+            next_advice: host_trainer::learner::NextAdvice::Max,
+            ..small(alg)
+        };
+        let mut l = make_learner(&cfg, 2, 1).unwrap();
+        let mut walk = Walk::new(2, 3);
+        for i in 0..30 {
+            let mut step = walk.step();
+            match i % 3 {
+                0 => step[0].obs[3] = f32::NAN,
+                1 => step[1].next_obs[0] = f32::INFINITY,
+                _ => step[0].reward = f32::NEG_INFINITY,
+            }
+            l.observe(&step);
+        }
+        let s = l.stats();
+        assert_eq!(s.skipped_nonfinite, 30, "{alg:?} {s:?}");
+        // Joint learners drop the whole step; CMA-SA&CC keeps the good robot's sample.
+        let expect = if alg == Algorithm::CmaSaCc { 30 } else { 0 };
+        assert_eq!(s.replay_len, expect, "{alg:?} {s:?}");
+        // A reward finite in f32 but not after scaling is refused too.
+        let cfg = LearnerConfig {
+            reward_scale: 1e30,
+            ..cfg
+        };
+        let mut l = make_learner(&cfg, 2, 1).unwrap();
+        let mut step = walk.step();
+        step[0].reward = 1e20;
+        l.observe(&step);
+        assert_eq!(l.stats().skipped_nonfinite, 1, "{alg:?}");
+    }
+}
+
+#[test]
+fn nonfinite_losses_are_skipped_then_divergence_is_reported() {
+    for alg in ALL {
+        // A learning rate of 1e30 blows the weights up after the first step.
+        let cfg = LearnerConfig {
+            lr: 1e30,
+            divergence_limit: 7,
+            hidden: vec![16, 16],
+            ..small(alg)
+        };
+        let mut l = make_learner(&cfg, 2, 1).unwrap();
+        let mut walk = Walk::new(2, 3);
+        for _ in 0..100 {
+            l.observe(&walk.step());
+        }
+        let mut err = None;
+        for _ in 0..50 {
+            match l.train_step() {
+                Ok(_) => {}
+                Err(e) => {
+                    err = Some(e);
+                    break;
+                }
+            }
+        }
+        let e = err.unwrap_or_else(|| panic!("{alg:?}: no divergence reported: {:?}", l.stats()));
+        let s = l.stats();
+        assert_eq!(e.consecutive, 7);
+        assert_eq!(s.skipped_nonfinite_loss, 7, "{alg:?} {s:?}");
+        assert!(s.updates <= 3, "{alg:?} {s:?}");
+        let msg = e.to_string();
+        assert!(
+            msg.contains("diverged") && msg.contains("divergence_limit"),
+            "{msg}"
+        );
+    }
+}
+
+#[test]
+fn incomplete_joint_steps_are_counted() {
+    for alg in [Algorithm::MadpgTdec, Algorithm::Stapp] {
+        let mut l = make_learner(&small(alg), 2, 1).unwrap();
+        let mut walk = Walk::new(2, 3);
+        let step = walk.step();
+        l.observe(&step[..1]);
+        let mut dup = step.clone();
+        dup[1].robot = 0;
+        l.observe(&dup);
+        assert_eq!(l.stats().skipped_incomplete, 2, "{alg:?}");
+        assert_eq!(l.stats().replay_len, 0);
+        l.observe(&step);
+        assert_eq!(l.stats().replay_len, 1);
+    }
+}
+
+#[test]
+fn bad_configs_are_refused_with_the_field_named() {
+    let bad = [
+        (
+            LearnerConfig {
+                lr: f64::NAN,
+                ..Default::default()
+            },
+            "learner.lr",
+        ),
+        (
+            LearnerConfig {
+                gamma: 1.0,
+                ..Default::default()
+            },
+            "learner.gamma",
+        ),
+        (
+            LearnerConfig {
+                batch: 0,
+                ..Default::default()
+            },
+            "learner.batch",
+        ),
+        (
+            LearnerConfig {
+                hidden: vec![],
+                ..Default::default()
+            },
+            "learner.hidden",
+        ),
+        (
+            LearnerConfig {
+                device: "tpu".into(),
+                ..Default::default()
+            },
+            "learner.device",
+        ),
+        (
+            LearnerConfig {
+                kappa: 0,
+                ..Default::default()
+            },
+            "learner.kappa",
+        ),
+    ];
+    for (cfg, field) in bad {
+        let e = make_learner(&cfg, 2, 1)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(e.contains(field), "{field}: {e:?}");
+    }
+    assert!(make_learner(&LearnerConfig::default(), 0, 1).is_err());
+}

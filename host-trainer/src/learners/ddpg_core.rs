@@ -225,7 +225,7 @@ impl Core {
     pub fn finish_update(&mut self, losses: Losses) -> Losses {
         self.consecutive_bad = 0;
         self.stats.updates += 1;
-        if self.stats.updates % self.cfg.kappa == 0 {
+        if self.stats.updates.is_multiple_of(self.cfg.kappa) {
             self.critic
                 .target
                 .soft_update_from(&self.critic.online, self.cfg.tau);

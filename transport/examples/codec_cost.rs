@@ -31,5 +31,24 @@ fn main() {
         std::hint::black_box(crc16.checksum(std::hint::black_box(&buf[..n])));
     }
     let c16 = t.elapsed().as_nanos() as f64 / n_iter as f64;
+    let t0 = transport::bench::sample_transition(5);
+    let t = Instant::now();
+    for _ in 0..n_iter {
+        std::hint::black_box(
+            postcard::to_slice(std::hint::black_box(&t0), &mut buf)
+                .unwrap()
+                .len(),
+        );
+    }
+    let pc = t.elapsed().as_nanos() as f64 / n_iter as f64;
+    let len = postcard::to_slice(&t0, &mut buf).unwrap().len();
+    let t = Instant::now();
+    for _ in 0..n_iter {
+        std::hint::black_box(
+            postcard::from_bytes::<shared::Transition>(std::hint::black_box(&buf[..len])).unwrap(),
+        );
+    }
+    let pd = t.elapsed().as_nanos() as f64 / n_iter as f64;
+    println!("postcard alone: serialize {pc:.0} ns, deserialize {pd:.0} ns");
     println!("frame {n} B: encode {enc:.0} ns, decode {dec:.0} ns, crc32 table1 {c:.0} ns, table16 {c16:.0} ns ({total})");
 }

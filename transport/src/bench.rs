@@ -174,7 +174,7 @@ fn unique(tag: &str) -> String {
     format!("bench{}-{nanos:x}-{tag}", std::process::id())
 }
 
-/// Spins on `rx` until one frame arrives; returns whether it decoded as a transition.
+/// Spins on `rx` until one frame arrives.
 fn spin_one(rx: &mut Iox2Rx, deadline: Instant, mut on: impl FnMut(&[u8])) -> anyhow::Result<()> {
     let mut spins = 0u32;
     loop {
@@ -190,42 +190,87 @@ fn spin_one(rx: &mut Iox2Rx, deadline: Instant, mut on: impl FnMut(&[u8])) -> an
     }
 }
 
-fn iox2_latency(frames: usize) -> anyhow::Result<(Vec<u64>, usize)> {
-    let id = unique("env");
-    let (mut tx, mut rx) = open_side(&id, Side::Trainer, &Iox2Config::default())?;
-    let mut child = spawn_child("iox2-echo", &id)?;
-    tx.wait_for_peer(Duration::from_secs(20))?;
-    let mut buf = [0u8; shared::MAX_FRAME];
-    let mut rtts = Vec::with_capacity(frames);
-    let mut frame_len = 0;
-    for i in 0..(warmup(frames) + frames) as u32 {
+/// A child's poll loop: busy while messages come, sleeping between polls after
+/// [`IDLE_AFTER`] without one, so idle echo processes leave the CPU to the one
+/// being measured (each block of round trips starts with warm-up ones).
+struct Idle {
+    last: Instant,
+    spins: u32,
+}
+const IDLE_AFTER: Duration = Duration::from_millis(2);
+
+impl Idle {
+    fn new() -> Self {
+        Idle {
+            last: Instant::now(),
+            spins: 0,
+        }
+    }
+    fn busy(&mut self) {
+        self.last = Instant::now();
+        self.spins = 0;
+    }
+    fn wait(&mut self) {
+        self.spins = self.spins.wrapping_add(1);
+        if self.spins & 1023 == 0 && self.last.elapsed() > IDLE_AFTER {
+            std::thread::sleep(Duration::from_micros(50));
+        } else {
+            std::hint::spin_loop();
+        }
+    }
+}
+
+/// Envelope frames over the transport's iceoryx2 sides.
+struct EnvLink {
+    tx: crate::iox2::Iox2Tx,
+    rx: Iox2Rx,
+    child: ChildGuard,
+    buf: [u8; shared::MAX_FRAME],
+    frame_len: usize,
+}
+
+impl EnvLink {
+    fn open() -> anyhow::Result<Self> {
+        let id = unique("env");
+        let (tx, rx) = open_side(&id, Side::Trainer, &Iox2Config::default())?;
+        let child = spawn_child("iox2-echo", &id)?;
+        tx.wait_for_peer(Duration::from_secs(20))?;
+        Ok(EnvLink {
+            tx,
+            rx,
+            child,
+            buf: [0; shared::MAX_FRAME],
+            frame_len: 0,
+        })
+    }
+    fn round_trip(&mut self, i: u32) -> anyhow::Result<u64> {
         let m = Message::Transition(sample_transition(i));
         let start = Instant::now();
-        let n = encode_message(&m, i, &mut buf)?;
-        tx.send(&buf[..n])?;
+        let n = encode_message(&m, i, &mut self.buf)?;
+        self.tx.send(&self.buf[..n])?;
         let mut ok = false;
-        spin_one(&mut rx, start + Duration::from_secs(5), |f| {
+        spin_one(&mut self.rx, start + Duration::from_secs(5), |f| {
             ok = decode_transition(f) == Some(i)
         })?;
         let rtt = start.elapsed().as_nanos() as u64;
         if !ok {
             bail!("echoed transition {i} did not decode");
         }
-        if i as usize >= warmup(frames) {
-            rtts.push(rtt);
-        }
-        frame_len = n;
+        self.frame_len = n;
+        Ok(rtt)
     }
-    tx.send(&[])?; // quit
-    let _ = child.wait();
-    Ok((halve_sorted(rtts), frame_len))
+    fn close(mut self) -> anyhow::Result<()> {
+        self.tx.send(&[])?;
+        let _ = self.child.wait();
+        Ok(())
+    }
 }
 
 type RawPub = Publisher<ipc::Service, [u8], ()>;
 type RawSub = Subscriber<ipc::Service, [u8], ()>;
 
 /// Plain iceoryx2 ports on `bench/<id>/ping` and `bench/<id>/pong`: no user header,
-/// no encoding, static allocation of `len` bytes.
+/// no encoding.
 fn raw_ports(
     node: &Node<ipc::Service>,
     id: &str,
@@ -278,29 +323,45 @@ fn raw_send(p: &RawPub, bytes: &[u8]) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn raw_latency(frames: usize, len: usize) -> anyhow::Result<Vec<u64>> {
-    let id = unique("raw");
-    let node = raw_node()?;
-    let (publisher, sub, subscribers) = raw_ports(&node, &id, false, len)?;
-    let mut child = spawn_child("raw-echo", &format!("{id}:{len}"))?;
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while subscribers() == 0 {
-        if Instant::now() > deadline {
-            bail!("raw echo process did not subscribe");
+/// The same number of bytes through plain iceoryx2.
+struct RawLink {
+    publisher: RawPub,
+    sub: RawSub,
+    child: ChildGuard,
+    payload: Vec<u8>,
+    _node: Node<ipc::Service>,
+}
+
+impl RawLink {
+    fn open(len: usize) -> anyhow::Result<Self> {
+        let id = unique("raw");
+        let node = raw_node()?;
+        let (publisher, sub, subscribers) = raw_ports(&node, &id, false, len)?;
+        let child = spawn_child("raw-echo", &format!("{id}:{len}"))?;
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while subscribers() == 0 {
+            if Instant::now() > deadline {
+                bail!("raw echo process did not subscribe");
+            }
+            std::thread::sleep(Duration::from_millis(2));
         }
-        std::thread::sleep(Duration::from_millis(2));
+        Ok(RawLink {
+            publisher,
+            sub,
+            child,
+            payload: (0..len).map(|i| i as u8).collect(),
+            _node: node,
+        })
     }
-    let payload: Vec<u8> = (0..len).map(|i| i as u8).collect();
-    let mut rtts = Vec::with_capacity(frames);
-    for i in 0..warmup(frames) + frames {
+    fn round_trip(&mut self) -> anyhow::Result<u64> {
         let start = Instant::now();
-        raw_send(&publisher, &payload)?;
+        raw_send(&self.publisher, &self.payload)?;
         let limit = start + Duration::from_secs(5);
         let mut spins = 0u32;
         loop {
-            match sub.receive() {
+            match self.sub.receive() {
                 Ok(Some(s)) => {
-                    if s.payload().len() != len {
+                    if s.payload().len() != self.payload.len() {
                         bail!("raw echo returned {} bytes", s.payload().len());
                     }
                     break;
@@ -314,14 +375,13 @@ fn raw_latency(frames: usize, len: usize) -> anyhow::Result<Vec<u64>> {
             }
             std::hint::spin_loop();
         }
-        let rtt = start.elapsed().as_nanos() as u64;
-        if i >= warmup(frames) {
-            rtts.push(rtt);
-        }
+        Ok(start.elapsed().as_nanos() as u64)
     }
-    raw_send(&publisher, &[])?; // quit
-    let _ = child.wait();
-    Ok(halve_sorted(rtts))
+    fn close(mut self) -> anyhow::Result<()> {
+        raw_send(&self.publisher, &[])?;
+        let _ = self.child.wait();
+        Ok(())
+    }
 }
 
 fn write_frame(s: &mut UnixStream, out: &mut Vec<u8>, frame: &[u8]) -> std::io::Result<()> {
@@ -342,36 +402,99 @@ fn read_frame(s: &mut UnixStream, buf: &mut [u8]) -> std::io::Result<usize> {
     Ok(n)
 }
 
-fn uds_latency(frames: usize) -> anyhow::Result<Vec<u64>> {
-    let path = std::env::temp_dir().join(format!("{}.sock", unique("uds")));
-    let _ = std::fs::remove_file(&path);
-    let listener = UnixListener::bind(&path).context("binding the benchmark socket")?;
-    let mut child = spawn_child("uds-echo", &path.to_string_lossy())?;
-    let (mut s, _) = listener.accept().context("accepting the echo process")?;
-    let _ = std::fs::remove_file(&path);
-    s.set_read_timeout(Some(Duration::from_secs(5)))?;
-    let mut buf = [0u8; shared::MAX_FRAME];
-    let mut inbuf = [0u8; shared::MAX_FRAME];
-    let mut out = Vec::with_capacity(shared::MAX_FRAME + 2);
-    let mut rtts = Vec::with_capacity(frames);
-    for i in 0..(warmup(frames) + frames) as u32 {
+/// Envelope frames over a Unix domain stream socket (u16 length prefix, blocking reads).
+struct UdsLink {
+    s: UnixStream,
+    child: ChildGuard,
+    buf: [u8; shared::MAX_FRAME],
+    inbuf: [u8; shared::MAX_FRAME],
+    out: Vec<u8>,
+}
+
+impl UdsLink {
+    fn open() -> anyhow::Result<Self> {
+        let path = std::env::temp_dir().join(format!("{}.sock", unique("uds")));
+        let _ = std::fs::remove_file(&path);
+        let listener = UnixListener::bind(&path).context("binding the benchmark socket")?;
+        let child = spawn_child("uds-echo", &path.to_string_lossy())?;
+        let (s, _) = listener.accept().context("accepting the echo process")?;
+        let _ = std::fs::remove_file(&path);
+        s.set_read_timeout(Some(Duration::from_secs(5)))?;
+        Ok(UdsLink {
+            s,
+            child,
+            buf: [0; shared::MAX_FRAME],
+            inbuf: [0; shared::MAX_FRAME],
+            out: Vec::with_capacity(shared::MAX_FRAME + 2),
+        })
+    }
+    fn round_trip(&mut self, i: u32) -> anyhow::Result<u64> {
         let m = Message::Transition(sample_transition(i));
         let start = Instant::now();
-        let n = encode_message(&m, i, &mut buf)?;
-        write_frame(&mut s, &mut out, &buf[..n])?;
-        let m = read_frame(&mut s, &mut inbuf)?;
-        if decode_transition(&inbuf[..m]) != Some(i) {
+        let n = encode_message(&m, i, &mut self.buf)?;
+        write_frame(&mut self.s, &mut self.out, &self.buf[..n])?;
+        let k = read_frame(&mut self.s, &mut self.inbuf)?;
+        if decode_transition(&self.inbuf[..k]) != Some(i) {
             bail!("echoed transition {i} did not decode (uds)");
         }
-        let rtt = start.elapsed().as_nanos() as u64;
-        if i as usize >= warmup(frames) {
-            rtts.push(rtt);
+        Ok(start.elapsed().as_nanos() as u64)
+    }
+    fn close(mut self) -> anyhow::Result<()> {
+        write_frame(&mut self.s, &mut self.out, &[])?;
+        let _ = self.child.wait();
+        Ok(())
+    }
+}
+
+/// Sorted one-way latencies in ns: (envelope over iceoryx2, raw iceoryx2, envelope over UDS, envelope bytes).
+type Latencies = (Vec<u64>, Vec<u64>, Vec<u64>, usize);
+
+/// Round trips of all three variants, interleaved in blocks so that the load of
+/// the machine (other processes) hits all three alike. Returns sorted one-way
+/// latencies (env, raw, uds) and the envelope length.
+fn latencies(frames: usize) -> anyhow::Result<Latencies> {
+    let mut env = EnvLink::open()?;
+    env.round_trip(0)?;
+    let frame_len = env.frame_len;
+    let mut raw = RawLink::open(frame_len)?;
+    let mut uds = UdsLink::open()?;
+    let (mut e, mut r, mut u) = (Vec::new(), Vec::new(), Vec::new());
+    let blocks = frames.div_ceil(BLOCK).max(1);
+    let per_block = frames.div_ceil(blocks);
+    let warm = warmup(per_block).min(BLOCK_WARMUP);
+    let mut i = 1u32;
+    for _ in 0..blocks {
+        for k in 0..warm + per_block {
+            let rtt = env.round_trip(i)?;
+            i = i.wrapping_add(1);
+            if k >= warm {
+                e.push(rtt);
+            }
+        }
+        for k in 0..warm + per_block {
+            let rtt = raw.round_trip()?;
+            if k >= warm {
+                r.push(rtt);
+            }
+        }
+        for k in 0..warm + per_block {
+            let rtt = uds.round_trip(i)?;
+            i = i.wrapping_add(1);
+            if k >= warm {
+                u.push(rtt);
+            }
         }
     }
-    write_frame(&mut s, &mut out, &[])?;
-    let _ = child.wait();
-    Ok(halve_sorted(rtts))
+    env.close()?;
+    raw.close()?;
+    uds.close()?;
+    Ok((halve_sorted(e), halve_sorted(r), halve_sorted(u), frame_len))
 }
+
+/// Round trips per block of one variant in [`latencies`].
+const BLOCK: usize = 1_000;
+/// Warm-up round trips (discarded) at the start of every block.
+const BLOCK_WARMUP: usize = 100;
 
 /// Config of the throughput run: samples large enough for [`BATCH`] transitions.
 fn throughput_config() -> Iox2Config {
@@ -382,8 +505,36 @@ fn throughput_config() -> Iox2Config {
     }
 }
 
-/// Returns (decoded samples per second, samples the queue lost, bad frames).
-fn throughput(total: u64) -> anyhow::Result<(f64, u64, u64)> {
+/// CPU time this thread has used.
+fn thread_cpu() -> Duration {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes into the timespec we own.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
+}
+
+/// The 1-minute load average, to read the figures against.
+fn load_average() -> f64 {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().and_then(|v| v.parse().ok()))
+        .unwrap_or(-1.0)
+}
+
+struct Throughput {
+    /// Decoded-valid samples per wall-clock second.
+    rate: f64,
+    /// Decoded-valid samples per CPU second of the receiving thread.
+    rate_cpu: f64,
+    lost: u64,
+    bad: u64,
+}
+
+/// The flood: the sim process encodes and sends, this process drains and decodes.
+fn throughput(total: u64) -> anyhow::Result<Throughput> {
     let id = unique("tput");
     let (mut tx, mut rx) = open_side(&id, Side::Trainer, &throughput_config())?;
     let mut child = spawn_child("iox2-flood", &format!("{id}:{total}"))?;
@@ -393,7 +544,7 @@ fn throughput(total: u64) -> anyhow::Result<(f64, u64, u64)> {
     let mut got = 0u64;
     let mut bad = 0u64;
     let mut acked = 0u64;
-    let mut first: Option<Instant> = None;
+    let mut first: Option<(Instant, Duration)> = None;
     let mut last_rx = Instant::now();
     while got + bad < total {
         let n = rx.drain(&mut |f| match decode_transition(f) {
@@ -401,7 +552,7 @@ fn throughput(total: u64) -> anyhow::Result<(f64, u64, u64)> {
             None => bad += 1,
         })?;
         if n > 0 {
-            first.get_or_insert_with(Instant::now);
+            first.get_or_insert_with(|| (Instant::now(), thread_cpu()));
             last_rx = Instant::now();
         } else if last_rx.elapsed() > Duration::from_secs(5) {
             bail!("flood stalled after {got} samples");
@@ -411,15 +562,24 @@ fn throughput(total: u64) -> anyhow::Result<(f64, u64, u64)> {
             tx.send(&acked.to_le_bytes())?;
         }
     }
-    let elapsed = first.map(|t| t.elapsed()).unwrap_or_default();
+    let (elapsed, cpu) = first
+        .map(|(t, c)| (t.elapsed(), thread_cpu().saturating_sub(c)))
+        .unwrap_or_default();
     tx.send(&[])?; // quit
     let _ = child.wait();
-    let rate = if elapsed.is_zero() {
-        0.0
-    } else {
-        got as f64 / elapsed.as_secs_f64()
+    let per = |d: Duration| {
+        if d.is_zero() {
+            0.0
+        } else {
+            got as f64 / d.as_secs_f64()
+        }
     };
-    Ok((rate, rx.lost(), bad))
+    Ok(Throughput {
+        rate: per(elapsed),
+        rate_cpu: per(cpu),
+        lost: rx.lost(),
+        bad,
+    })
 }
 
 /// Runs all variants and returns (and, with `json`, prints as one JSON line; else as text)
@@ -430,10 +590,10 @@ pub fn run_bench_transport(json: bool) -> anyhow::Result<serde_json::Value> {
 
 /// [`run_bench_transport`] with explicit sizes (tests use small ones).
 pub fn run_bench_with(sizes: BenchSizes, json: bool) -> anyhow::Result<serde_json::Value> {
-    let (env, frame_len) = iox2_latency(sizes.round_trips)?;
-    let raw = raw_latency(sizes.round_trips, frame_len)?;
-    let uds = uds_latency(sizes.round_trips)?;
-    let (rate, lost, bad) = throughput(sizes.throughput_samples)?;
+    let (env, raw, uds, frame_len) = latencies(sizes.round_trips)?;
+    let load_before = load_average();
+    let tp = throughput(sizes.throughput_samples)?;
+    let (rate, lost, bad) = (tp.rate, tp.lost, tp.bad);
     let p50 = percentile(&env, 0.5);
     let p50_raw = percentile(&raw, 0.5);
     let p50_uds = percentile(&uds, 0.5);
@@ -452,6 +612,9 @@ pub fn run_bench_with(sizes: BenchSizes, json: bool) -> anyhow::Result<serde_jso
         "throughput_samples": sizes.throughput_samples,
         "throughput_lost": lost,
         "throughput_bad_frames": bad,
+        "samples_per_cpu_s_trainer": tp.rate_cpu.round() as u64,
+        "load_average_1m": load_before,
+        "cpus": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0),
         "goal_p50_vs_raw": p50 as f64 <= 1.5 * p50_raw as f64,
         "goal_5x_below_uds": 5 * p50 <= p50_uds,
         "goal_1m_samples_per_s": rate >= 1_000_000.0,
@@ -523,6 +686,7 @@ fn child_iox2_echo(id: &str) -> anyhow::Result<()> {
     let mut seq = 0u32;
     let mut pending: Option<Message> = None;
     let mut spins = 0u32;
+    let mut idle = Idle::new();
     while !quit {
         rx.drain(&mut |f| {
             if f.is_empty() {
@@ -535,12 +699,13 @@ fn child_iox2_echo(id: &str) -> anyhow::Result<()> {
             seq += 1;
             let n = encode_message(&m, seq, &mut buf)?;
             tx.send(&buf[..n])?;
+            idle.busy();
         }
         spins = spins.wrapping_add(1);
         if spins & 0xFFFF == 0 && rx.peer_state() == crate::iox2::PeerState::Gone {
             bail!("the measuring process is gone");
         }
-        std::hint::spin_loop();
+        idle.wait();
     }
     Ok(())
 }
@@ -609,11 +774,12 @@ fn child_raw_echo(arg: &str) -> anyhow::Result<()> {
         std::thread::sleep(Duration::from_millis(2));
     }
     let mut buf = vec![0u8; len];
-    let mut idle = 0u64;
+    let mut idle = Idle::new();
+    let started = Instant::now();
     loop {
         match sub.receive() {
             Ok(Some(s)) => {
-                idle = 0;
+                idle.busy();
                 let p = s.payload();
                 if p.is_empty() {
                     return Ok(());
@@ -624,11 +790,11 @@ fn child_raw_echo(arg: &str) -> anyhow::Result<()> {
                 raw_send(&publisher, &buf[..n])?;
             }
             Ok(None) => {
-                idle += 1;
-                if idle > 2_000_000_000 {
-                    bail!("no ping for a long time");
+                if idle.last.elapsed() > Duration::from_secs(60) && started.elapsed().as_secs() > 60
+                {
+                    bail!("no ping for a minute");
                 }
-                std::hint::spin_loop();
+                idle.wait();
             }
             Err(e) => bail!("raw receive: {e:?}"),
         }

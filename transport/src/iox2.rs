@@ -321,6 +321,62 @@ pub fn open_side(
     ))
 }
 
+/// One of the two services of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Direction {
+    /// `cma/<run_id>/up`, sim -> trainer.
+    Up,
+    /// `cma/<run_id>/down`, trainer -> sim.
+    Down,
+}
+
+/// A publisher on one service of run `run_id` from a node named `node_label`
+/// (not a side's name): tools, and tests that play a foreign process
+/// publishing on a run's services. Its `peer_alive` watches the side that
+/// subscribes to `dir`.
+pub fn open_tx(
+    run_id: &str,
+    dir: Direction,
+    node_label: &str,
+    cfg: &Iox2Config,
+) -> Result<Iox2Tx, TransportError> {
+    quiet_logs();
+    cleanup_stale()?;
+    let name =
+        NodeName::new(node_label).map_err(|e| setup(&format!("node name {node_label:?}"), e))?;
+    let node = NodeBuilder::new()
+        .name(&name)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| setup("creating the iceoryx2 node", e))?;
+    let (up, down) = service_names(run_id);
+    let (svc, reader) = match dir {
+        Direction::Up => (up, Side::Trainer),
+        Direction::Down => (down, Side::Sim),
+    };
+    let service = pubsub(&node, &svc, cfg)?;
+    let publisher = service
+        .publisher_builder()
+        .initial_max_slice_len(cfg.max_frame)
+        .allocation_strategy(AllocationStrategy::Static)
+        .backpressure_strategy(BackpressureStrategy::DiscardData)
+        .create()
+        .map_err(|e| setup(&format!("publisher on {svc}"), e))?;
+    Ok(Iox2Tx {
+        link: Rc::new(Link {
+            node,
+            peer_name: node_name(run_id, reader),
+            poll: cfg.liveness_poll,
+            last_poll: Cell::new(None),
+            state: Cell::new(PeerState::NotSeen),
+        }),
+        service,
+        publisher,
+        max_frame: cfg.max_frame,
+        seq: 0,
+    })
+}
+
 fn pubsub(
     node: &Node<ipc::Service>,
     name: &str,

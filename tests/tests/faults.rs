@@ -1,0 +1,293 @@
+//! Fault tests of the two-process system (issue 6, item 4).
+//!
+//! Processes here are real: a foreign process is this test executable started
+//! again with `--ignored --exact <entry>` and an environment variable saying
+//! what to do.
+
+use agent_core::{ActionSource, Agent, AgentConfig, Driver, Outbox, PolicyStorage, SensorFrame};
+use sha2::{Digest, Sha256};
+use shared::quant::{quantize_into, BlobView, FloatLayer};
+use shared::{
+    AuthKey, Heartbeat, Message, PolicyChunk, PolicyHeader, Pose2, Role, ALL_ROBOTS, CHUNK_BYTES,
+    MAX_FRAME, N_ACTIONS, N_BEAMS, OBS_DIM,
+};
+use std::io::{BufRead, BufReader, Write};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+use transport::iox2::{open_sim_side, open_trainer_side, open_tx, Direction, Iox2Config};
+use transport::process::ChildGuard;
+use transport::{FrameRx, FrameTx};
+
+/// The run's real key (the trainer and the robots share it).
+const KEY: AuthKey = AuthKey([0x5A; 32]);
+/// What a foreign process might sign with: not the run's key.
+const FOREIGN_KEY: AuthKey = AuthKey([0xA5; 32]);
+
+fn run_u64(run: &str) -> u64 {
+    run.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x100_0000_01b3)
+    })
+}
+
+fn enc(m: &Message, run: u64, key: Option<&AuthKey>) -> Vec<u8> {
+    let mut b = vec![0u8; MAX_FRAME];
+    let n = shared::encode(m, run, 1, key, &mut b).unwrap();
+    b.truncate(n);
+    b
+}
+
+/// A 29-48-5 policy that always prefers action `favourite`, as signed wire frames.
+fn policy_frames(run: u64, version: u32, favourite: usize, key: &AuthKey) -> Vec<Vec<u8>> {
+    let w0: Vec<f32> = (0..OBS_DIM * 48)
+        .map(|i| ((i * 31 % 61) as f32 - 30.0) / 1000.0)
+        .collect();
+    let w1: Vec<f32> = (0..48 * N_ACTIONS)
+        .map(|i| ((i * 7 % 41) as f32 - 20.0) / 1000.0)
+        .collect();
+    let mut b1 = [0f32; N_ACTIONS];
+    b1[favourite] = 5.0;
+    let layers = [
+        FloatLayer {
+            inputs: OBS_DIM,
+            outputs: 48,
+            weights: &w0,
+            bias: &[0.0; 48],
+        },
+        FloatLayer {
+            inputs: 48,
+            outputs: N_ACTIONS,
+            weights: &w1,
+            bias: &b1,
+        },
+    ];
+    let mut blob = vec![0u8; agent_core::POLICY_BLOB_MAX];
+    let info = quantize_into(&layers, &[], &mut blob).unwrap();
+    blob.truncate(info.blob_len);
+    let view = BlobView::parse(&blob).unwrap();
+    let count = blob.len().div_ceil(CHUNK_BYTES);
+    let mut v = vec![enc(
+        &Message::PolicyHeader(PolicyHeader {
+            target: ALL_ROBOTS,
+            version,
+            layers: heapless::Vec::from_slice(view.shapes()).unwrap(),
+            input_shift: view.input_shift(),
+            blob_len: blob.len() as u32,
+            chunk_count: count as u16,
+            blob_sha256: Sha256::digest(&blob).into(),
+        }),
+        run,
+        Some(key),
+    )];
+    for i in 0..count {
+        let s = i * CHUNK_BYTES;
+        v.push(enc(
+            &Message::PolicyChunk(PolicyChunk {
+                target: ALL_ROBOTS,
+                version,
+                index: i as u16,
+                count: count as u16,
+                bytes: heapless::Vec::from_slice(&blob[s..(s + CHUNK_BYTES).min(blob.len())])
+                    .unwrap(),
+            }),
+            run,
+            Some(key),
+        ));
+    }
+    v
+}
+
+fn sensor(step: u32) -> SensorFrame {
+    SensorFrame {
+        step,
+        pose: Pose2 {
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+        },
+        ranges: [3.5; N_BEAMS],
+        goal: (2.0, 0.0),
+        collided: false,
+        goal_reached: false,
+        episode_start: step == 0,
+    }
+}
+
+/// Every kind of junk a foreign process can put on a run's `down` service.
+fn foreign_frames(run: u64) -> Vec<Vec<u8>> {
+    let mut v = Vec::new();
+    // Random bytes of random lengths (a fixed LCG: reproducible).
+    let mut x = 0x1234_5678_9abc_def0u64;
+    for _ in 0..200 {
+        x = x
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let len = (x >> 54) as usize % MAX_FRAME;
+        let f: Vec<u8> = (0..len)
+            .map(|i| (x.rotate_left(i as u32 % 64) >> 13) as u8)
+            .collect();
+        v.push(f);
+    }
+    // Garbage that starts like a real envelope: right version and kind byte, right run id.
+    for kind in 1u8..=7 {
+        let mut f = vec![shared::PROTOCOL_VERSION, kind];
+        f.extend_from_slice(&run.to_le_bytes());
+        f.extend_from_slice(&[0; 40]);
+        v.push(f);
+    }
+    // A complete, well-formed policy that favours action 0, signed with the wrong key.
+    v.extend(policy_frames(run, 9, 0, &FOREIGN_KEY));
+    // The same policy for another run, signed with the right key (a replay across runs).
+    v.extend(policy_frames(run ^ 1, 10, 0, &KEY));
+    // A well-formed policy whose tag bytes were flipped.
+    let mut flipped = policy_frames(run, 11, 0, &KEY);
+    for f in flipped.iter_mut() {
+        let last = f.len() - 1;
+        f[last] ^= 0x80;
+    }
+    v.extend(flipped);
+    // A valid trainer heartbeat of another run (CRC fine, run id wrong).
+    v.push(enc(
+        &Message::Heartbeat(Heartbeat {
+            role: Role::Trainer,
+            step: 3,
+            time_ms: 0,
+        }),
+        run ^ 2,
+        None,
+    ));
+    v
+}
+
+/// Entry of the foreign process (started by `a_foreign_publisher_changes_nothing`).
+#[test]
+#[ignore = "child process of a_foreign_publisher_changes_nothing"]
+fn foreign_publisher_process() {
+    let Ok(run) = std::env::var("FAULTS_FOREIGN_RUN") else {
+        return;
+    };
+    let run_id = run_u64(&run);
+    let mut tx = open_tx(&run, Direction::Down, "foreign", &Iox2Config::default()).unwrap();
+    tx.wait_for_peer(Duration::from_secs(20)).unwrap();
+    let frames = foreign_frames(run_id);
+    let (single, batched) = frames.split_at(frames.len() - 40);
+    for f in single {
+        tx.send(f).unwrap();
+    }
+    // Some of it batched several per sample, as the real transport can.
+    let refs: Vec<&[u8]> = batched.iter().map(|f| f.as_slice()).collect();
+    tx.send_batch(&refs).unwrap();
+    println!("SENT {}", frames.len());
+    std::io::stdout().flush().unwrap();
+    // Stay until the robots have read everything (the parent closes our stdin).
+    let mut line = String::new();
+    let _ = std::io::stdin().read_line(&mut line);
+}
+
+/// Drains `rx` until `n` frames arrived (or 20 s passed).
+fn drain_n(rx: &mut transport::Iox2Rx, n: usize) -> Vec<Vec<u8>> {
+    let start = Instant::now();
+    let mut got = Vec::new();
+    while got.len() < n && start.elapsed() < Duration::from_secs(20) {
+        rx.drain(&mut |f| got.push(f.to_vec())).unwrap();
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    got
+}
+
+/// A foreign process publishing garbage and unauthenticated policies on the run's
+/// `down` service changes nothing: the robot counts and drops every one of those
+/// frames and keeps driving with the policy the real trainer sent.
+#[test]
+fn a_foreign_publisher_changes_nothing() {
+    let run = format!("faults-foreign-{}", std::process::id());
+    let run_id = run_u64(&run);
+    let (_sim_tx, mut sim_rx) = open_sim_side(&run).unwrap();
+    let (mut trainer_tx, _trainer_rx) = open_trainer_side(&run).unwrap();
+    trainer_tx.wait_for_peer(Duration::from_secs(10)).unwrap();
+
+    let mut storage = Box::new(PolicyStorage::new());
+    let cfg = AgentConfig {
+        run_id,
+        auth_key: Some(KEY),
+        driver: Driver::Policy,
+        explore: false,
+        collision_controller: false,
+        robot_id: 0,
+        ..AgentConfig::default()
+    };
+    let mut robot: Agent<&mut PolicyStorage> = Agent::new(cfg, &mut storage);
+    let mut out = Outbox::new();
+
+    // The real trainer's policy (version 2, favours action 4) arrives and is installed.
+    let real = policy_frames(run_id, 2, 4, &KEY);
+    for f in &real {
+        trainer_tx.send(f).unwrap();
+    }
+    let got = drain_n(&mut sim_rx, real.len());
+    assert_eq!(got.len(), real.len());
+    let inbox: Vec<&[u8]> = got.iter().map(|f| f.as_slice()).collect();
+    let r = robot.step(&sensor(0), &inbox, &mut out);
+    assert!(r.policy_swapped);
+    assert_eq!(r.dropped.total(), 0);
+    let r = robot.step(&sensor(1), &[], &mut out);
+    assert_eq!(
+        (r.policy_version, r.source, r.action),
+        (2, ActionSource::Policy, 4)
+    );
+
+    // The foreign process.
+    let mut child = Command::new(std::env::current_exe().unwrap())
+        .args([
+            "--ignored",
+            "--exact",
+            "foreign_publisher_process",
+            "--nocapture",
+        ])
+        .env("FAULTS_FOREIGN_RUN", &run)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stdin = child.stdin.take();
+    let stdout = child.stdout.take().unwrap();
+    let mut guard = ChildGuard::new(child).with_grace(Duration::from_secs(2));
+    let mut lines = BufReader::new(stdout).lines();
+    let sent = lines
+        .by_ref()
+        .map_while(Result::ok)
+        .find_map(|l| {
+            l.strip_prefix("SENT ")
+                .and_then(|n| n.trim().parse::<usize>().ok())
+        })
+        .expect("the foreign process reports what it sent");
+    assert_eq!(sent, foreign_frames(run_id).len());
+    let junk = drain_n(&mut sim_rx, sent);
+    assert_eq!(
+        junk.len(),
+        sent,
+        "the transport delivers every foreign frame"
+    );
+    drop(stdin);
+    // Read the child's remaining output so it never writes into a closed pipe.
+    lines.for_each(drop);
+    assert!(guard.wait().unwrap().success());
+
+    // Feed the junk to the robot over several steps, as a sim would.
+    let mut dropped = 0u32;
+    let mut bad_auth = 0u32;
+    for (k, chunk) in junk.chunks(16).enumerate() {
+        let inbox: Vec<&[u8]> = chunk.iter().map(|f| f.as_slice()).collect();
+        let r = robot.step(&sensor(2 + k as u32), &inbox, &mut out);
+        dropped += r.dropped.total();
+        bad_auth += r.dropped.bad_auth;
+        assert!(!r.policy_swapped, "a foreign frame swapped the policy");
+        assert_eq!((r.policy_version, r.action), (2, 4));
+    }
+    assert_eq!(
+        dropped as usize, sent,
+        "every foreign frame is counted as dropped"
+    );
+    // Every forged/flipped policy header fails authentication.
+    assert!(bad_auth >= 2, "bad_auth = {bad_auth}");
+    assert_eq!(sim_rx.lost(), 0);
+}

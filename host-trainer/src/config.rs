@@ -1,0 +1,489 @@
+//! The experiment config: one TOML file per experiment (`configs/env1.toml`, `configs/env2.toml`).
+//!
+//! Sections: `[run]`, `[map]` (with `[map.phase1]`), `[robots]`, `[sim]` (sim-host's `SimConfig`),
+//! `[agent]` (agent-core's `AgentConfig` values), `[learner]` (the learners' `LearnerConfig`) and
+//! `[broadcast]`. Every key is optional and has the default documented here (and in
+//! `docs/trainer.md`); unknown keys are errors. CLI flags and `--set section.key=value` override the
+//! file; the resolved config is written to `runs/<name>/config.toml`.
+//!
+//! A bad file is reported as `FILE line L, field SECTION.KEY: what was wrong (what is accepted)`.
+
+use crate::global_map::MapConfig;
+use crate::learner::LearnerConfig;
+use serde::{Deserialize, Serialize};
+use sim_host::SimConfig;
+use std::path::{Path, PathBuf};
+
+/// Lockstep or free-running (docs/architecture.md, "Lockstep").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Mode {
+    /// The sim waits for the trainer's heartbeat after every step: bit-reproducible runs.
+    #[default]
+    Lockstep,
+    /// Sim and trainer each at their own pace, like the paper's cloud.
+    FreeRunning,
+}
+
+/// Where the sim runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Process {
+    /// `sim-host serve` as a child process, frames over iceoryx2 (issue 6: the default).
+    #[default]
+    Separate,
+    /// The sim on a thread of this process, frames over `transport::mem_pair()`.
+    InProcess,
+}
+
+/// `[run]`: what, how long, and where.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RunConfig {
+    /// Run name: the directory `runs_dir/<name>/`.
+    pub name: String,
+    /// Seed of everything (sim, robots' exploration, learner).
+    pub seed: u64,
+    /// Wall-clock training budget in minutes (the main job's default: a few minutes).
+    pub budget_minutes: f64,
+    /// Stop after this many environment steps as well (0: no step limit).
+    pub budget_steps: u64,
+    pub mode: Mode,
+    pub process: Process,
+    /// Parent directory of run directories.
+    pub runs_dir: PathBuf,
+    /// Checkpoint every this many environment steps (and at the end, and on Ctrl-C).
+    pub checkpoint_every_steps: u64,
+    /// Evaluate at the end of training (paper protocol, see `[run] eval_*`).
+    pub eval_at_end: bool,
+    /// Evaluation runs (paper Sec. V-B: 5).
+    pub eval_runs: u32,
+    /// Minutes of simulated time per evaluation run (paper: 5 min = 1200 steps of 0.25 s).
+    pub eval_minutes: f64,
+    /// Write plots at the end.
+    pub plots: bool,
+    /// Seconds between rows of progress.csv.
+    pub progress_every_s: f64,
+    /// In free-running mode: the trainer stops when the sim has not been heard of for this many
+    /// seconds (the sim was killed).
+    pub peer_timeout_s: f64,
+    /// When the sim process dies: `true` waits for it to come back, `false` saves and exits.
+    pub wait_for_sim: bool,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        RunConfig {
+            name: "run".into(),
+            seed: 1,
+            budget_minutes: 3.0,
+            budget_steps: 0,
+            mode: Mode::Lockstep,
+            process: Process::Separate,
+            runs_dir: PathBuf::from("runs"),
+            checkpoint_every_steps: 5000,
+            eval_at_end: true,
+            eval_runs: 5,
+            eval_minutes: 5.0,
+            plots: true,
+            progress_every_s: 5.0,
+            peer_timeout_s: 1.0,
+            wait_for_sim: false,
+        }
+    }
+}
+
+/// `[map]`: the environment and the cloud's Phase 1 map.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MapSection {
+    /// Map file: TOML map or ROS map_server YAML (relative paths: from the config file's directory,
+    /// then from the working directory).
+    pub path: PathBuf,
+    /// Phase 1 parameters.
+    pub phase1: MapConfig,
+}
+
+impl Default for MapSection {
+    fn default() -> Self {
+        MapSection { path: PathBuf::from("maps/env1.toml"), phase1: MapConfig::default() }
+    }
+}
+
+/// `[robots]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RobotsConfig {
+    /// Number of robots (paper: 2).
+    pub count: usize,
+}
+
+impl Default for RobotsConfig {
+    fn default() -> Self {
+        RobotsConfig { count: 2 }
+    }
+}
+
+/// `[broadcast]`: what the cloud sends down (Algorithm 2, lines 15-19; Algorithm 1, line 16).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BroadcastConfig {
+    /// Send the actor every this many trainer steps (Algorithm 2, line 17: 20).
+    pub policy_every_steps: u64,
+    /// Send the 2D map every this many trainer steps (Algorithm 2, line 15: 200).
+    pub map_every_steps: u64,
+    /// Answer a robot's update request (after a collision, Algorithm 1 line 16) at once.
+    pub on_request: bool,
+    /// Observations kept to calibrate the quantiser's activation scales.
+    pub calib_samples: usize,
+}
+
+impl Default for BroadcastConfig {
+    fn default() -> Self {
+        BroadcastConfig { policy_every_steps: 20, map_every_steps: 200, on_request: true, calib_samples: 256 }
+    }
+}
+
+/// `[agent]`: agent-core's `AgentConfig` values a run may set. The robot id, run id and key are
+/// the run's own; everything else defaults to `AgentConfig::default()`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AgentSection {
+    /// Phase 3 collision controller (paper: on; the baselines: off).
+    pub collision_controller: bool,
+    /// Phase 2 self-advice (paper: on; the baselines: off).
+    pub self_advice: bool,
+    /// Advice-guided exploration during training (reference-facts).
+    pub explore: bool,
+    /// Initial exploration probability.
+    pub explore_eps0: f32,
+    /// Increase factor delta per finished episode (reference-facts 0.99; paper 0.97 for env1).
+    pub explore_decay: f32,
+    pub explore_eps_min: f32,
+    /// Prediction horizon t_a, s (paper Eq. 16, 20).
+    pub t_a: f32,
+    /// Safe distance of the collision controller, m (Phase 3).
+    pub safe_distance: f32,
+    /// Obstacle inflation of the self-advice planner, cells.
+    pub inflate_cells: u8,
+    /// The code's advice bonus in the reward (not in the paper; off).
+    pub advice_bonus: bool,
+    /// Reward on reaching the goal (+1000).
+    pub goal_reward: f32,
+    /// Reward on collision (-1000).
+    pub collision_reward: f32,
+}
+
+impl Default for AgentSection {
+    fn default() -> Self {
+        let a = agent_core::AgentConfig::default();
+        AgentSection {
+            collision_controller: a.collision_controller,
+            self_advice: a.self_advice,
+            explore: a.explore,
+            explore_eps0: a.explore_eps0,
+            explore_decay: a.explore_decay,
+            explore_eps_min: a.explore_eps_min,
+            t_a: a.t_a,
+            safe_distance: a.safe_distance,
+            inflate_cells: a.inflate_cells,
+            advice_bonus: a.reward.advice_bonus,
+            goal_reward: a.reward.goal_reward,
+            collision_reward: a.reward.collision_reward,
+        }
+    }
+}
+
+impl AgentSection {
+    /// The full `AgentConfig` for robot `robot_id` of run `run_id`.
+    pub fn to_agent_config(
+        &self,
+        robot_id: u16,
+        run_id: u64,
+        key: Option<shared::AuthKey>,
+        seed: u64,
+    ) -> agent_core::AgentConfig {
+        let mut a = agent_core::AgentConfig::default();
+        a.robot_id = robot_id;
+        a.run_id = run_id;
+        a.auth_key = key;
+        a.seed = seed;
+        a.collision_controller = self.collision_controller;
+        a.self_advice = self.self_advice;
+        a.explore = self.explore;
+        a.explore_eps0 = self.explore_eps0;
+        a.explore_decay = self.explore_decay;
+        a.explore_eps_min = self.explore_eps_min;
+        a.t_a = self.t_a;
+        a.safe_distance = self.safe_distance;
+        a.inflate_cells = self.inflate_cells;
+        a.reward.advice_bonus = self.advice_bonus;
+        a.reward.goal_reward = self.goal_reward;
+        a.reward.collision_reward = self.collision_reward;
+        a
+    }
+}
+
+/// One experiment.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ExperimentConfig {
+    pub run: RunConfig,
+    pub map: MapSection,
+    pub robots: RobotsConfig,
+    pub sim: SimConfig,
+    pub agent: AgentSection,
+    pub learner: LearnerConfig,
+    pub broadcast: BroadcastConfig,
+}
+
+/// A config error that names the file, line and field.
+#[derive(Debug, thiserror::Error)]
+#[error("{file} line {line}, field {field}: {message}")]
+pub struct ConfigError {
+    pub file: String,
+    pub line: usize,
+    pub field: String,
+    pub message: String,
+}
+
+impl ExperimentConfig {
+    /// Reads `path`, applies `overrides` (`section.key=value`, value in TOML syntax; a bare word
+    /// is taken as a string), checks ranges, and resolves the map path.
+    pub fn load(path: &Path, overrides: &[String]) -> anyhow::Result<ExperimentConfig> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| anyhow::anyhow!("{}: cannot read the config: {e}", path.display()))?;
+        let mut cfg = Self::parse(&path.display().to_string(), &text, overrides)?;
+        cfg.map.path = resolve_relative(path, &cfg.map.path);
+        Ok(cfg)
+    }
+
+    /// Parses TOML text (`file` names it in errors).
+    pub fn parse(file: &str, text: &str, overrides: &[String]) -> anyhow::Result<ExperimentConfig> {
+        let mut value: toml::Table = text.parse::<toml::Table>().map_err(|e| located(file, text, &e))?;
+        for o in overrides {
+            apply_override(&mut value, o)
+                .map_err(|m| ConfigError { file: "--set".into(), line: 0, field: o.clone(), message: m })?;
+        }
+        // Re-serialise so every error (also an override's) has a line in one text.
+        let merged = toml::to_string(&value)?;
+        let from_file = overrides.is_empty();
+        let cfg: ExperimentConfig = toml::from_str(&merged).map_err(|e| {
+            if from_file {
+                located(file, text, &e)
+            } else {
+                located(&format!("{file} with --set overrides (resolved)"), &merged, &e)
+            }
+        })?;
+        cfg.validate().map_err(|(field, message)| ConfigError {
+            file: file.into(),
+            line: find_key_line(text, &field).unwrap_or(0),
+            field,
+            message,
+        })?;
+        Ok(cfg)
+    }
+
+    /// Range checks serde cannot do. Returns (field, message).
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let e = |f: &str, m: &str| Err((f.to_string(), m.to_string()));
+        if self.robots.count == 0 || self.robots.count > 64 {
+            return e("robots.count", "must be between 1 and 64");
+        }
+        if !(self.run.budget_minutes.is_finite() && self.run.budget_minutes > 0.0) {
+            return e("run.budget_minutes", "must be a positive number of minutes");
+        }
+        if self.broadcast.policy_every_steps == 0 {
+            return e("broadcast.policy_every_steps", "must be at least 1");
+        }
+        if self.broadcast.map_every_steps == 0 {
+            return e("broadcast.map_every_steps", "must be at least 1");
+        }
+        if self.run.eval_runs == 0 {
+            return e("run.eval_runs", "must be at least 1");
+        }
+        if !(self.run.eval_minutes.is_finite() && self.run.eval_minutes > 0.0) {
+            return e("run.eval_minutes", "must be a positive number of minutes");
+        }
+        if self.run.checkpoint_every_steps == 0 {
+            return e("run.checkpoint_every_steps", "must be at least 1");
+        }
+        let p = &self.map.phase1;
+        if !(p.cell_m.is_finite() && p.cell_m > 0.0) {
+            return e("map.phase1.cell_m", "must be a positive number of metres");
+        }
+        if !(self.agent.explore_decay > 0.0 && self.agent.explore_decay <= 1.0) {
+            return e("agent.explore_decay", "must be in (0, 1]");
+        }
+        if !(0.0..=1.0).contains(&self.agent.explore_eps0) {
+            return e("agent.explore_eps0", "must be a probability in [0, 1]");
+        }
+        self.sim.validate().map_err(|m| {
+            let field = m.split(':').next().unwrap_or("sim").to_string();
+            (field, m)
+        })?;
+        Ok(())
+    }
+
+    /// The resolved config as TOML (saved as `runs/<name>/config.toml`).
+    pub fn to_toml(&self) -> anyhow::Result<String> {
+        Ok(format!(
+            "# Resolved experiment config (file + CLI overrides), written by host-trainer.\n{}",
+            toml::to_string(self)?
+        ))
+    }
+
+    /// Simulated steps of one evaluation run (0.25 s control period: 5 min = 1200 steps).
+    pub fn eval_steps(&self) -> u32 {
+        (self.run.eval_minutes * 60.0 / 0.25).round() as u32
+    }
+}
+
+/// A map path relative to the config: tried next to the config file (and its parent, for
+/// `configs/../maps`), then as given (relative to the working directory).
+fn resolve_relative(config: &Path, p: &Path) -> PathBuf {
+    if p.is_absolute() || p.exists() {
+        return p.to_path_buf();
+    }
+    let dir = config.parent().unwrap_or(Path::new("."));
+    for base in [dir.to_path_buf(), dir.join("..")] {
+        let c = base.join(p);
+        if c.exists() {
+            return c;
+        }
+    }
+    p.to_path_buf()
+}
+
+/// Turns a toml error into "file line L, field F: message".
+fn located(file: &str, text: &str, e: &toml::de::Error) -> anyhow::Error {
+    let (line, field) = match e.span() {
+        Some(span) => {
+            let line = text[..span.start.min(text.len())].matches('\n').count() + 1;
+            (line, field_at(text, line))
+        }
+        None => (0, String::from("?")),
+    };
+    ConfigError { file: file.into(), line, field, message: e.message().trim().to_string() }.into()
+}
+
+/// The dotted name of the key on line `line` (1-based): the last `[table]` above it plus the key.
+fn field_at(text: &str, line: usize) -> String {
+    let mut table = String::new();
+    let mut key = String::new();
+    for (i, l) in text.lines().enumerate() {
+        let t = l.trim();
+        if t.starts_with('[') {
+            table = t.trim_matches(|c| c == '[' || c == ']').trim().to_string();
+        }
+        if i + 1 == line {
+            if let Some((k, _)) = t.split_once('=') {
+                key = k.trim().trim_matches('"').to_string();
+            }
+            break;
+        }
+    }
+    match (table.is_empty(), key.is_empty()) {
+        (true, _) => key,
+        (false, true) => table,
+        (false, false) => format!("{table}.{key}"),
+    }
+}
+
+/// Line of `section.key` in the text, if written there.
+fn find_key_line(text: &str, field: &str) -> Option<usize> {
+    let (table, key) = field.rsplit_once('.')?;
+    let mut cur = String::new();
+    for (i, l) in text.lines().enumerate() {
+        let t = l.trim();
+        if t.starts_with('[') {
+            cur = t.trim_matches(|c| c == '[' || c == ']').trim().to_string();
+        } else if cur == table && t.split_once('=').map(|(k, _)| k.trim()) == Some(key) {
+            return Some(i + 1);
+        }
+    }
+    None
+}
+
+/// `a.b.c=value`: sets a nested key. The value is parsed as TOML (`3`, `true`, `"x"`, `[1, 2]`);
+/// anything that does not parse is taken as a string.
+pub fn apply_override(root: &mut toml::Table, o: &str) -> Result<(), String> {
+    let (path, raw) =
+        o.split_once('=').ok_or_else(|| "expected section.key=value (e.g. learner.batch=64)".to_string())?;
+    let value: toml::Value = format!("v = {}", raw.trim())
+        .parse::<toml::Table>()
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(raw.trim().to_string()));
+    let keys: Vec<&str> = path.trim().split('.').collect();
+    if keys.iter().any(|k| k.is_empty()) {
+        return Err("empty key in the dotted path".into());
+    }
+    let mut t = root;
+    for k in &keys[..keys.len() - 1] {
+        let entry = t.entry(k.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        t = entry.as_table_mut().ok_or_else(|| format!("{k} is not a table"))?;
+    }
+    t.insert(keys[keys.len() - 1].to_string(), value);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn empty_file_gives_the_defaults_and_round_trips() {
+        let c = ExperimentConfig::parse("x.toml", "", &[]).unwrap();
+        assert_eq!(c, ExperimentConfig::default());
+        assert_eq!(c.broadcast.policy_every_steps, 20);
+        assert_eq!(c.broadcast.map_every_steps, 200);
+        assert_eq!(c.eval_steps(), 1200);
+        let s = c.to_toml().unwrap();
+        assert_eq!(ExperimentConfig::parse("y.toml", &s, &[]).unwrap(), c);
+    }
+
+    #[test]
+    fn unknown_keys_name_file_line_and_field() {
+        let text = "[run]\nseed = 3\n\n[robots]\ncont = 2\n";
+        let e = ExperimentConfig::parse("env.toml", text, &[]).unwrap_err().to_string();
+        assert!(e.starts_with("env.toml line 5, field robots.cont:"), "{e}");
+        assert!(e.contains("count"), "lists what is accepted: {e}");
+    }
+
+    #[test]
+    fn wrong_types_and_enum_values_are_located() {
+        let e = ExperimentConfig::parse("a.toml", "[run]\nname = \"a\"\nseed = \"one\"\n", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("a.toml line 3, field run.seed:"), "{e}");
+        let e = ExperimentConfig::parse("a.toml", "[run]\nmode = \"fast\"\n", &[]).unwrap_err().to_string();
+        assert!(e.contains("line 2, field run.mode") && e.contains("lockstep"), "{e}");
+    }
+
+    #[test]
+    fn range_errors_name_the_field() {
+        let e = ExperimentConfig::parse("b.toml", "[robots]\ncount = 0\n", &[]).unwrap_err().to_string();
+        assert!(e.starts_with("b.toml line 2, field robots.count: must be"), "{e}");
+    }
+
+    #[test]
+    fn overrides_win_over_the_file() {
+        let sets = vec!["run.seed=9".to_string(), "run.name=abc".into(), "broadcast.on_request=false".into()];
+        let c = ExperimentConfig::parse("c.toml", "[run]\nseed = 3\n", &sets).unwrap();
+        assert_eq!((c.run.seed, c.run.name.as_str(), c.broadcast.on_request), (9, "abc", false));
+        assert!(ExperimentConfig::parse("c.toml", "", &["run.seed".into()]).is_err());
+        let e = ExperimentConfig::parse("c.toml", "", &["run.sed=1".into()]).unwrap_err().to_string();
+        assert!(e.contains("run.sed"), "{e}");
+    }
+
+    #[test]
+    fn shipped_configs_parse() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
+        for f in ["env1.toml", "env2.toml"] {
+            let c = ExperimentConfig::load(&dir.join(f), &[]).unwrap();
+            assert_eq!(c.robots.count, 2);
+            assert!(c.map.path.exists(), "{f}: map {} exists", c.map.path.display());
+        }
+    }
+}

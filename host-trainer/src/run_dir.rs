@@ -1,0 +1,220 @@
+//! The layout of one run, `runs/<name>/`:
+//!
+//! | path | what |
+//! |---|---|
+//! | `config.toml` | the resolved experiment config (file + CLI overrides) |
+//! | `metrics.csv` | one row per goal attempt (see [`crate::metrics`]) |
+//! | `progress.csv` | wall-clock progress every few seconds (kept out of `metrics.csv` so lockstep runs give identical metrics) |
+//! | `summary.json` | totals and the evaluation, written atomically at the end (and at every checkpoint) |
+//! | `checkpoint/` | `state.json` (trainer counters, metrics position), `learner/` (Learner::save), `map.bin`, `footprint.json` |
+//! | `plots/` | PNG figures |
+//! | `map.yaml`, `map.pgm` | the Phase 1 map, ROS map_server format |
+//! | `auth.key` | the run's 32-byte HMAC key (hex), so a resumed trainer signs policies the robots accept |
+//!
+//! A checkpoint is written into `checkpoint.tmp/` and swapped in by renames, so a crash leaves
+//! either the old or the new checkpoint, never a mix.
+
+use anyhow::Context;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Writes `bytes` to `path` via a temporary file in the same directory and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    use std::io::Write;
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
+    {
+        let mut f = std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+        f.write_all(bytes).with_context(|| format!("writing {}", tmp.display()))?;
+        f.sync_all().ok();
+    }
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming into {}", path.display()))?;
+    Ok(())
+}
+
+/// Trainer counters saved with every checkpoint (`checkpoint/state.json`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrainerState {
+    /// Environment steps seen (one per group of all robots' transitions).
+    pub env_step: u64,
+    /// Trainer iterations of Algorithm 2 (the loop counter that drives the 20 / 200 schedule).
+    pub trainer_step: u64,
+    /// Gradient updates done.
+    pub updates: u64,
+    /// Last policy version broadcast.
+    pub policy_version: u32,
+    /// Rows in metrics.csv (without the header) when the checkpoint was taken.
+    pub metrics_rows: u64,
+    /// Byte length of metrics.csv when the checkpoint was taken.
+    pub metrics_bytes: u64,
+    /// Wall-clock seconds of training before this checkpoint (summed over resumes).
+    pub wall_s: f64,
+    /// Transitions dropped because they failed to decode or validate.
+    pub dropped_frames: u64,
+}
+
+/// Paths of one run directory.
+#[derive(Debug, Clone)]
+pub struct RunDir {
+    pub root: PathBuf,
+}
+
+impl RunDir {
+    /// `base/<name>`, created if missing.
+    pub fn create(base: &Path, name: &str) -> anyhow::Result<RunDir> {
+        anyhow::ensure!(
+            !name.is_empty()
+                && name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+                && name != "."
+                && name != "..",
+            "run name {name:?}: only letters, digits, '-', '_' and '.' are accepted"
+        );
+        let root = base.join(name);
+        std::fs::create_dir_all(root.join("plots"))
+            .with_context(|| format!("creating {}", root.display()))?;
+        Ok(RunDir { root })
+    }
+
+    pub fn open(root: &Path) -> RunDir {
+        RunDir { root: root.to_path_buf() }
+    }
+
+    pub fn config(&self) -> PathBuf {
+        self.root.join("config.toml")
+    }
+    pub fn metrics(&self) -> PathBuf {
+        self.root.join("metrics.csv")
+    }
+    pub fn progress(&self) -> PathBuf {
+        self.root.join("progress.csv")
+    }
+    pub fn summary(&self) -> PathBuf {
+        self.root.join("summary.json")
+    }
+    pub fn plots(&self) -> PathBuf {
+        self.root.join("plots")
+    }
+    pub fn auth_key(&self) -> PathBuf {
+        self.root.join("auth.key")
+    }
+    pub fn checkpoint(&self) -> PathBuf {
+        self.root.join("checkpoint")
+    }
+
+    /// Whether a complete checkpoint exists.
+    pub fn has_checkpoint(&self) -> bool {
+        self.checkpoint().join("state.json").is_file()
+            || self.root.join("checkpoint.old").join("state.json").is_file()
+    }
+
+    /// Writes a checkpoint: `fill` writes its files into the given (temporary) directory, then
+    /// the directory replaces `checkpoint/`.
+    pub fn write_checkpoint(
+        &self,
+        state: &TrainerState,
+        fill: impl FnOnce(&Path) -> anyhow::Result<()>,
+    ) -> anyhow::Result<()> {
+        let tmp = self.root.join("checkpoint.tmp");
+        let old = self.root.join("checkpoint.old");
+        let cur = self.checkpoint();
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp)?;
+        }
+        std::fs::create_dir_all(&tmp)?;
+        fill(&tmp)?;
+        write_atomic(&tmp.join("state.json"), serde_json::to_string_pretty(state)?.as_bytes())?;
+        if old.exists() {
+            std::fs::remove_dir_all(&old)?;
+        }
+        if cur.exists() {
+            std::fs::rename(&cur, &old)?;
+        }
+        std::fs::rename(&tmp, &cur)?;
+        if old.exists() {
+            std::fs::remove_dir_all(&old)?;
+        }
+        Ok(())
+    }
+
+    /// The checkpoint directory to resume from (the current one, or the previous one if a crash
+    /// happened between the two renames) and its state.
+    pub fn read_checkpoint(&self) -> anyhow::Result<(PathBuf, TrainerState)> {
+        for dir in [self.checkpoint(), self.root.join("checkpoint.old")] {
+            let p = dir.join("state.json");
+            if p.is_file() {
+                let s = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+                let st: TrainerState =
+                    serde_json::from_str(&s).with_context(|| format!("{}: not a trainer state", p.display()))?;
+                return Ok((dir, st));
+            }
+        }
+        anyhow::bail!("{}: no checkpoint to resume from", self.root.display())
+    }
+
+    /// The run's HMAC key: read from `auth.key`, or created from the OS's random source.
+    pub fn auth_key_or_create(&self) -> anyhow::Result<shared::AuthKey> {
+        let p = self.auth_key();
+        if let Ok(s) = std::fs::read_to_string(&p) {
+            return parse_key(s.trim()).with_context(|| format!("{}: expected 64 hex digits", p.display()));
+        }
+        let mut key = [0u8; 32];
+        use std::io::Read;
+        std::fs::File::open("/dev/urandom")
+            .and_then(|mut f| f.read_exact(&mut key))
+            .context("reading /dev/urandom for the run's key")?;
+        let hex: String = key.iter().map(|b| format!("{b:02x}")).collect();
+        write_atomic(&p, format!("{hex}\n").as_bytes())?;
+        Ok(shared::AuthKey(key))
+    }
+}
+
+/// Parses 64 hex digits into a key.
+pub fn parse_key(s: &str) -> anyhow::Result<shared::AuthKey> {
+    anyhow::ensure!(s.len() == 64 && s.is_ascii(), "key must be 64 hex digits");
+    let mut key = [0u8; 32];
+    for (i, b) in key.iter_mut().enumerate() {
+        *b = u8::from_str_radix(&s[2 * i..2 * i + 2], 16)?;
+    }
+    Ok(shared::AuthKey(key))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn checkpoint_swaps_whole_directories() {
+        let base = tempfile::tempdir().unwrap();
+        let run = RunDir::create(base.path(), "r1").unwrap();
+        assert!(!run.has_checkpoint());
+        let mut st = TrainerState { env_step: 10, ..Default::default() };
+        run.write_checkpoint(&st, |d| write_atomic(&d.join("a"), b"1")).unwrap();
+        st.env_step = 20;
+        run.write_checkpoint(&st, |d| write_atomic(&d.join("b"), b"2")).unwrap();
+        let (dir, got) = run.read_checkpoint().unwrap();
+        assert_eq!(got.env_step, 20);
+        assert!(dir.join("b").exists() && !dir.join("a").exists());
+        // A failing fill leaves the previous checkpoint in place.
+        assert!(run.write_checkpoint(&st, |_| anyhow::bail!("disk full")).is_err());
+        assert_eq!(run.read_checkpoint().unwrap().1.env_step, 20);
+    }
+
+    #[test]
+    fn key_is_created_once_and_reread() {
+        let base = tempfile::tempdir().unwrap();
+        let run = RunDir::create(base.path(), "k").unwrap();
+        let a = run.auth_key_or_create().unwrap();
+        let b = run.auth_key_or_create().unwrap();
+        assert_eq!(a, b);
+        assert!(parse_key("zz").is_err());
+    }
+
+    #[test]
+    fn bad_run_names_are_refused() {
+        let base = tempfile::tempdir().unwrap();
+        assert!(RunDir::create(base.path(), "../x").is_err());
+        assert!(RunDir::create(base.path(), "").is_err());
+    }
+}

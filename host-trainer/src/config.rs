@@ -1,7 +1,7 @@
 //! The experiment config: one TOML file per experiment (`configs/env1.toml`, `configs/env2.toml`).
 //!
 //! Sections: `[run]`, `[map]` (with `[map.phase1]`), `[robots]`, `[sim]` (sim-host's `SimConfig`),
-//! `[agent]` (agent-core's `AgentConfig` values), `[learner]` (the learners' `LearnerConfig`) and
+//! `[agent]` (agent-core's `AgentConfig`), `[learner]` (the learners' `LearnerConfig`) and
 //! `[broadcast]`. Every key is optional and has the default documented here (and in
 //! `docs/trainer.md`); unknown keys are errors. CLI flags and `--set section.key=value` override the
 //! file; the resolved config is written to `runs/<name>/config.toml`.
@@ -144,86 +144,6 @@ impl Default for BroadcastConfig {
     }
 }
 
-/// `[agent]`: agent-core's `AgentConfig` values a run may set. The robot id, run id and key are
-/// the run's own; everything else defaults to `AgentConfig::default()`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct AgentSection {
-    /// Phase 3 collision controller (paper: on; the baselines: off).
-    pub collision_controller: bool,
-    /// Phase 2 self-advice (paper: on; the baselines: off).
-    pub self_advice: bool,
-    /// Advice-guided exploration during training (reference-facts).
-    pub explore: bool,
-    /// Initial exploration probability.
-    pub explore_eps0: f32,
-    /// Increase factor delta per finished episode (reference-facts 0.99; paper 0.97 for env1).
-    pub explore_decay: f32,
-    pub explore_eps_min: f32,
-    /// Prediction horizon t_a, s (paper Eq. 16, 20).
-    pub t_a: f32,
-    /// Safe distance of the collision controller, m (Phase 3).
-    pub safe_distance: f32,
-    /// Obstacle inflation of the self-advice planner, cells.
-    pub inflate_cells: u8,
-    /// The code's advice bonus in the reward (not in the paper; off).
-    pub advice_bonus: bool,
-    /// Reward on reaching the goal (+1000).
-    pub goal_reward: f32,
-    /// Reward on collision (-1000).
-    pub collision_reward: f32,
-}
-
-impl Default for AgentSection {
-    fn default() -> Self {
-        let a = agent_core::AgentConfig::default();
-        AgentSection {
-            collision_controller: a.collision_controller,
-            self_advice: a.self_advice,
-            explore: a.explore,
-            explore_eps0: a.explore_eps0,
-            explore_decay: a.explore_decay,
-            explore_eps_min: a.explore_eps_min,
-            t_a: a.t_a,
-            safe_distance: a.safe_distance,
-            inflate_cells: a.inflate_cells,
-            advice_bonus: a.reward.advice_bonus,
-            goal_reward: a.reward.goal_reward,
-            collision_reward: a.reward.collision_reward,
-        }
-    }
-}
-
-impl AgentSection {
-    /// The full `AgentConfig` for robot `robot_id` of run `run_id`.
-    pub fn to_agent_config(
-        &self,
-        robot_id: u16,
-        run_id: u64,
-        key: Option<shared::AuthKey>,
-        seed: u64,
-    ) -> agent_core::AgentConfig {
-        let mut a = agent_core::AgentConfig::default();
-        a.robot_id = robot_id;
-        a.run_id = run_id;
-        a.auth_key = key;
-        a.seed = seed;
-        a.collision_controller = self.collision_controller;
-        a.self_advice = self.self_advice;
-        a.explore = self.explore;
-        a.explore_eps0 = self.explore_eps0;
-        a.explore_decay = self.explore_decay;
-        a.explore_eps_min = self.explore_eps_min;
-        a.t_a = self.t_a;
-        a.safe_distance = self.safe_distance;
-        a.inflate_cells = self.inflate_cells;
-        a.reward.advice_bonus = self.advice_bonus;
-        a.reward.goal_reward = self.goal_reward;
-        a.reward.collision_reward = self.collision_reward;
-        a
-    }
-}
-
 /// One experiment.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -232,7 +152,8 @@ pub struct ExperimentConfig {
     pub map: MapSection,
     pub robots: RobotsConfig,
     pub sim: SimConfig,
-    pub agent: AgentSection,
+    /// agent-core's `AgentConfig`; `robot_id`, `run_id` and the key are set per robot by the run.
+    pub agent: agent_core::AgentConfig,
     pub learner: LearnerConfig,
     pub broadcast: BroadcastConfig,
 }

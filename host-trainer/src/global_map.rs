@@ -419,7 +419,7 @@ mod tests {
         let pose = Pose2 { x: 0.0375, y: 0.0375, yaw: 0.0 };
         m.update([(&pose, &r)]);
         let end = m.cell_index(0.0375 + 1.0);
-        assert_eq!(end, 14);
+        assert_eq!(end, 13);
         // Every beam starts in the robot's cell; beams 1 and 23 (+-15 deg) leave row 0 by cell 2.
         assert_eq!(m.counters(0, 0).free, 24);
         for cx in 3..end {

@@ -5,3 +5,4 @@
 pub mod global_map;
 pub mod metrics;
 pub mod run_dir;
+pub mod plots;

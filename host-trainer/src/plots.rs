@@ -19,16 +19,6 @@ pub struct MapOutline {
     pub max: (f32, f32),
 }
 
-impl MapOutline {
-    pub fn from_map(m: &sim_host::map::Map) -> MapOutline {
-        MapOutline {
-            solids: m.solids.iter().map(|p| p.iter().map(|v| (v.x, v.y)).collect()).collect(),
-            min: (m.bounds.0.x, m.bounds.0.y),
-            max: (m.bounds.1.x, m.bounds.1.y),
-        }
-    }
-}
-
 const ROBOT_COLORS: [RGBColor; 6] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
@@ -110,12 +100,13 @@ pub fn success_ratio(path: &Path, rows: &[Attempt], n_robots: usize, title: &str
     Ok(())
 }
 
-fn map_chart<'a>(
-    root: &'a DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>,
+type MapCoords = Cartesian2d<plotters::coord::types::RangedCoordf32, plotters::coord::types::RangedCoordf32>;
+
+fn map_chart<'a, 'b>(
+    root: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
     map: &MapOutline,
     caption: &str,
-) -> anyhow::Result<ChartContext<'a, BitMapBackend<'a>, Cartesian2d<plotters::coord::types::RangedCoordf32, plotters::coord::types::RangedCoordf32>>>
-{
+) -> anyhow::Result<ChartContext<'a, BitMapBackend<'b>, MapCoords>> {
     let pad = 0.2;
     let mut chart = ChartBuilder::on(root)
         .caption(caption, ("sans-serif", 22))

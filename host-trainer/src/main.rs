@@ -1,1 +1,141 @@
-fn main() {}
+//! `host-trainer`: the cloud's command line. See `docs/trainer.md`.
+//!
+//! - `train --config PATH [--budget-minutes M] [--resume] [--name N]`: trains, evaluates, writes the report;
+//! - `eval --checkpoint DIR --map PATH [--start-set K] --runs 5 --minutes 5 [--json]`: the paper's test protocol;
+//! - `bench [--json]`: learner update throughput;
+//! - `bench-transport [--json]`: shared-memory transport latency and throughput;
+//! - `export-map --run DIR [--out DIR]`: the Phase 1 map as ROS map_server YAML + PGM.
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "host-trainer", version, about = "The cloud of CMA-SA&CC: train, evaluate, benchmark")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Train on a map (Algorithm 2), then evaluate and write plots and summary into runs/<name>/.
+    Train {
+        /// Experiment TOML (configs/env1.toml, configs/env2.toml).
+        #[arg(long)]
+        config: PathBuf,
+        /// Wall-clock training budget in minutes (overrides run.budget_minutes).
+        #[arg(long)]
+        budget_minutes: Option<f64>,
+        /// Stop after this many environment steps (overrides run.budget_steps).
+        #[arg(long)]
+        steps: Option<u64>,
+        /// Run name (overrides run.name): the directory runs/<name>/.
+        #[arg(long)]
+        name: Option<String>,
+        /// Seed (overrides run.seed).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Continue runs/<name>/ from its checkpoint (learner with optimiser state, map, metrics position).
+        #[arg(long)]
+        resume: bool,
+        /// Run the sim on a thread of this process instead of a `sim-host serve` child process.
+        #[arg(long)]
+        in_process: bool,
+        /// Skip the evaluation at the end.
+        #[arg(long)]
+        no_eval: bool,
+        /// Any config value, `section.key=value` (repeatable), e.g. `--set learner.algorithm=stapp`.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+    },
+    /// Evaluate a checkpoint with the paper's protocol (frozen quantised policy, no exploration,
+    /// random goals, runs of 1200 steps of 0.25 s); prints the results.
+    Eval {
+        /// A checkpoint directory (runs/<name>/checkpoint) or a run directory.
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// Map to evaluate on (any map; also one the policy was not trained on).
+        #[arg(long)]
+        map: PathBuf,
+        /// Start set of the map: name or index (default: the run's).
+        #[arg(long)]
+        start_set: Option<String>,
+        #[arg(long, default_value_t = 5)]
+        runs: u32,
+        #[arg(long, default_value_t = 5.0)]
+        minutes: f64,
+        /// Seed of the goal draws (default: the run's seed + 1000).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+        /// Also write the box plot here (PNG).
+        #[arg(long)]
+        plot: Option<PathBuf>,
+    },
+    /// Learner throughput: updates_per_s for each learner at the default batch.
+    Bench {
+        #[arg(long)]
+        json: bool,
+    },
+    /// Transport benchmark: p50/p99 latency and samples/s over iceoryx2, vs UDS and raw.
+    BenchTransport {
+        #[arg(long)]
+        json: bool,
+    },
+    /// Writes a run's Phase 1 map as ROS map_server YAML + PGM.
+    ExportMap {
+        /// Run directory (runs/<name>) or checkpoint directory.
+        #[arg(long)]
+        run: PathBuf,
+        /// Output directory (default: the run directory); files map.yaml + map.pgm.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
+
+fn main() -> ExitCode {
+    // The transport benchmark re-runs this executable as its second process.
+    transport::bench::maybe_run_child();
+    let cli = Cli::parse();
+    let r = match cli.cmd {
+        Cmd::Train { config, budget_minutes, steps, name, seed, resume, in_process, no_eval, sets } => {
+            let mut sets = sets;
+            if let Some(m) = budget_minutes {
+                sets.push(format!("run.budget_minutes={m}"));
+            }
+            if let Some(s) = steps {
+                sets.push(format!("run.budget_steps={s}"));
+            }
+            if let Some(n) = name {
+                sets.push(format!("run.name=\"{n}\""));
+            }
+            if let Some(s) = seed {
+                sets.push(format!("run.seed={s}"));
+            }
+            if in_process {
+                sets.push("run.process=\"in-process\"".into());
+            }
+            if no_eval {
+                sets.push("run.eval_at_end=false".into());
+            }
+            host_trainer::launch::train_command(&config, &sets, resume).map(|_| ())
+        }
+        Cmd::Eval { checkpoint, map, start_set, runs, minutes, seed, json, plot } => {
+            let opts = host_trainer::eval::EvalOptions { map, start_set, runs, minutes, seed };
+            host_trainer::eval::eval_command(&checkpoint, &opts, json, plot.as_deref()).map(|_| ())
+        }
+        Cmd::Bench { json } => host_trainer::bench::run_bench(json).map(|_| ()),
+        Cmd::BenchTransport { json } => transport::bench::run_bench_transport(json).map(|_| ()),
+        Cmd::ExportMap { run, out } => host_trainer::launch::export_map_command(&run, out.as_deref()),
+    };
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -42,12 +42,40 @@ pub enum StopReason {
     Diverged(String),
 }
 
+/// The receiving half from the sim, plus whether the sim is still alive (iceoryx2 node
+/// liveness; in-process: the sim thread is running).
+pub trait SimRx: FrameRx {
+    fn sim_alive(&self) -> bool;
+}
+
+impl SimRx for transport::iox2::Iox2Rx {
+    fn sim_alive(&self) -> bool {
+        self.peer_alive()
+    }
+}
+
+/// An in-process receiver with the sim thread's running flag.
+pub struct ThreadRx {
+    pub rx: transport::MemRx,
+    pub running: std::sync::Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl FrameRx for ThreadRx {
+    fn drain(&mut self, f: &mut dyn FnMut(&[u8])) -> Result<usize, transport::TransportError> {
+        self.rx.drain(f)
+    }
+}
+
+impl SimRx for ThreadRx {
+    fn sim_alive(&self) -> bool {
+        self.running.load(std::sync::atomic::Ordering::SeqCst)
+    }
+}
+
 /// How the trainer talks to the sim.
 pub struct Link<'a> {
     pub tx: &'a mut dyn FrameTx,
-    pub rx: &'a mut dyn FrameRx,
-    /// Is the sim still alive? (iceoryx2 node liveness; in-process: the thread is running.)
-    pub sim_alive: Box<dyn FnMut() -> bool + 'a>,
+    pub rx: &'a mut dyn SimRx,
 }
 
 /// Counters for progress and the summary.
@@ -378,6 +406,8 @@ impl Trainer {
         // The first policy, so robots do not wait 20 steps for one.
         self.send_policies(None, link.tx)?;
         self.send_map(link.tx)?;
+        // Releases the sim's first step (lockstep) or a sim that waited for a restarted trainer.
+        self.bc.send_heartbeat(0, 0, link.tx)?;
         let reason = loop {
             if stop() {
                 break StopReason::Interrupted;
@@ -415,7 +445,7 @@ impl Trainer {
                 last_row = Instant::now();
             }
             if self.counters.frames == before {
-                if last_heard.elapsed().as_secs_f64() > self.cfg.run.peer_timeout_s && !(link.sim_alive)() {
+                if last_heard.elapsed().as_secs_f64() > self.cfg.run.peer_timeout_s && !link.rx.sim_alive() {
                     if self.cfg.run.wait_for_sim {
                         last_heard = Instant::now();
                     } else {
@@ -550,5 +580,196 @@ impl ProgressLog {
         )?;
         self.file.flush()?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::ExperimentConfig;
+    use shared::{encode, flags, Heartbeat, Pose2, UpdateReason, MAX_FRAME, N_BEAMS};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::{Arc, Mutex};
+
+    const RUN_ID: u64 = 77;
+    const KEY: AuthKey = AuthKey([4; 32]);
+
+    /// What the scripted robots saw from the trainer.
+    #[derive(Default, Debug, PartialEq)]
+    struct Seen {
+        /// (sim step, policy version) of every policy header.
+        policies: Vec<(u64, u32)>,
+        tiles: usize,
+        bad: usize,
+    }
+
+    /// A scripted two-robot "sim" in lockstep: robot 0 reaches a goal every 7 steps and times out
+    /// every 50, robot 1 collides every 11 and then asks for an update.
+    fn fake_sim(mut up: transport::MemTx, mut down: transport::MemRx, stop: Arc<AtomicBool>, seen: Arc<Mutex<Seen>>) {
+        let mut buf = vec![0u8; MAX_FRAME];
+        let mut queue: std::collections::VecDeque<Option<Vec<u8>>> = Default::default();
+        let mut t: u64 = 0;
+        let mut send = |m: Message, up: &mut transport::MemTx| {
+            let n = encode(&m, RUN_ID, 0, None, &mut buf).unwrap();
+            up.send(&buf[..n]).is_ok()
+        };
+        while !stop.load(Ordering::SeqCst) {
+            if down
+                .drain(&mut |f| match decode(f, RUN_ID, Some(&KEY)) {
+                    Ok((_, Message::Heartbeat(_))) => queue.push_back(None),
+                    Ok(_) => queue.push_back(Some(f.to_vec())),
+                    Err(_) => seen.lock().unwrap().bad += 1,
+                })
+                .is_err()
+            {
+                return;
+            }
+            let Some(hb) = queue.iter().position(|f| f.is_none()) else {
+                std::thread::sleep(Duration::from_micros(20));
+                continue;
+            };
+            for f in queue.drain(..hb).flatten() {
+                match decode(&f, RUN_ID, Some(&KEY)) {
+                    Ok((_, Message::PolicyHeader(h))) => seen.lock().unwrap().policies.push((t, h.version)),
+                    Ok((_, Message::MapTile(_))) => seen.lock().unwrap().tiles += 1,
+                    _ => {}
+                }
+            }
+            queue.pop_front();
+            if t > 0 {
+                for r in 0..2u16 {
+                    let s = t as u32 - 1;
+                    let mut fl = 0;
+                    if r == 0 && t % 7 == 0 {
+                        fl |= flags::GOAL;
+                    }
+                    if r == 0 && t % 50 == 0 {
+                        fl |= flags::TIMEOUT | flags::DONE;
+                    }
+                    if r == 1 && t % 11 == 0 {
+                        fl |= flags::COLLISION | flags::DONE;
+                    }
+                    let v = |k: usize| ((s as usize * 7 + k * 13 + r as usize * 5) % 100) as f32 / 100.0;
+                    let tr = Transition {
+                        robot: r,
+                        step: s,
+                        episode: 0,
+                        obs: core::array::from_fn(v),
+                        next_obs: core::array::from_fn(|k| v(k + 1)),
+                        action: (s % 5) as u8,
+                        policy_action: (s % 5) as u8,
+                        advised_action: ((s + 1) % 5) as u8,
+                        reward: if fl & flags::GOAL != 0 { 100.0 } else { -1.0 },
+                        flags: fl,
+                        pose: Pose2 { x: 0.1 * r as f32 + 0.01 * (s % 20) as f32, y: 0.5, yaw: 0.0 },
+                        ranges_mm: [1000; N_BEAMS],
+                        policy_version: 0,
+                    };
+                    if !send(Message::Transition(tr), &mut up) {
+                        return;
+                    }
+                    if fl & flags::COLLISION != 0 {
+                        let q = UpdateRequest { robot: r, reason: UpdateReason::Collision, have_version: 0 };
+                        send(Message::UpdateRequest(q), &mut up);
+                    }
+                }
+                // Garbage on the wire is counted and dropped.
+                if t % 13 == 0 {
+                    let _ = up.send(&[1, 2, 3, 4, 5]);
+                }
+            }
+            t += 1;
+            let hb = Heartbeat { role: Role::Sim, step: t, time_ms: 0 };
+            if !send(Message::Heartbeat(hb), &mut up) {
+                return;
+            }
+        }
+    }
+
+    fn small_cfg(dir: &std::path::Path, steps: u64) -> ExperimentConfig {
+        let text = format!(
+            "[run]\nname = \"t\"\nbudget_steps = {steps}\nbudget_minutes = 5.0\nprocess = \"in-process\"\n\
+             runs_dir = \"{}\"\ncheckpoint_every_steps = 40\n\
+             [learner]\nhidden = [32]\nbatch = 16\nmemory = 500\n\
+             [broadcast]\nmap_every_steps = 50\n",
+            dir.display()
+        );
+        ExperimentConfig::parse("test.toml", &text, &[]).unwrap()
+    }
+
+    fn train_once(base: &std::path::Path, steps: u64, resume: bool) -> (Trainer, StopReason, Seen) {
+        let cfg = small_cfg(base, steps);
+        let run = RunDir::create(base, "t").unwrap();
+        let mut trainer = Trainer::new(cfg, run, RUN_ID, KEY, resume, true).unwrap();
+        let (mut down_tx, down_rx) = transport::mem_pair();
+        let (up_tx, up_rx) = transport::mem_pair();
+        let stop = Arc::new(AtomicBool::new(false));
+        let running = Arc::new(AtomicBool::new(true));
+        let seen = Arc::new(Mutex::new(Seen::default()));
+        let h = {
+            let (stop, seen) = (stop.clone(), seen.clone());
+            std::thread::spawn(move || fake_sim(up_tx, down_rx, stop, seen))
+        };
+        let mut rx = ThreadRx { rx: up_rx, running };
+        let reason = trainer
+            .run(&mut Link { tx: &mut down_tx, rx: &mut rx }, &|| false, &mut |_| {})
+            .unwrap();
+        stop.store(true, Ordering::SeqCst);
+        drop(down_tx);
+        h.join().unwrap();
+        let seen = std::mem::take(&mut *seen.lock().unwrap());
+        (trainer, reason, seen)
+    }
+
+    #[test]
+    fn algorithm2_schedule_metrics_and_lockstep_determinism() {
+        let a = tempfile::tempdir().unwrap();
+        let (tr, reason, seen) = train_once(a.path(), 120, false);
+        assert_eq!(reason, StopReason::Budget);
+        assert_eq!(tr.state.env_step, 120);
+        assert_eq!(tr.counters.incomplete_groups, 0);
+        assert!(tr.counters.dropped_frames >= 9, "garbage counted: {:?}", tr.counters);
+        assert_eq!(seen.bad, 0, "every down-frame verifies under the run's key");
+        // Policies: the first one, every 20 trainer steps, and one per collision request.
+        let collisions = (1..=120u64).filter(|t| t % 11 == 0).count();
+        let periodic = 120 / 20;
+        assert_eq!(seen.policies.len(), 1 + periodic + collisions, "{:?}", seen.policies);
+        let versions: Vec<u32> = seen.policies.iter().map(|p| p.1).collect();
+        assert!(versions.windows(2).all(|w| w[1] == w[0] + 1), "versions increase: {versions:?}");
+        assert!(seen.tiles >= 2, "map at start and every 50 steps");
+        // Metrics: one row per goal, collision and timeout.
+        let rows = crate::metrics::read_metrics(&tr.run.metrics()).unwrap();
+        let goals = (1..=120u64).filter(|t| t % 7 == 0).count();
+        let timeouts = (1..=120u64).filter(|t| t % 50 == 0 && t % 7 != 0).count();
+        assert_eq!(rows.len(), goals + timeouts + collisions);
+        assert_eq!(tr.team.successes as usize, goals);
+        assert!(tr.learner.stats().updates > 50);
+        assert!(tr.run.summary().is_file());
+        // The same config and seed give the same metrics.csv.
+        let b = tempfile::tempdir().unwrap();
+        let (tr2, _, seen2) = train_once(b.path(), 120, false);
+        let m1 = std::fs::read(tr.run.metrics()).unwrap();
+        let m2 = std::fs::read(tr2.run.metrics()).unwrap();
+        assert_eq!(m1, m2);
+        assert_eq!(seen.policies, seen2.policies);
+    }
+
+    #[test]
+    fn resume_continues_counters_and_rows() {
+        let a = tempfile::tempdir().unwrap();
+        let (tr, _, _) = train_once(a.path(), 60, false);
+        let rows1 = crate::metrics::read_metrics(&tr.run.metrics()).unwrap();
+        let (updates, version) = (tr.learner.stats().updates, tr.state.policy_version);
+        drop(tr);
+        let (tr, reason, seen) = train_once(a.path(), 30, true);
+        assert_eq!(reason, StopReason::Budget);
+        assert_eq!(tr.state.env_step, 90);
+        assert!(tr.learner.stats().updates > updates, "the learner's counters continue");
+        assert!(seen.policies[0].1 > version, "new versions continue above the old ones");
+        let rows2 = crate::metrics::read_metrics(&tr.run.metrics()).unwrap();
+        assert_eq!(&rows2[..rows1.len()], &rows1[..]);
+        let ids: Vec<u64> = rows2.iter().map(|r| r.attempt).collect();
+        assert!(ids.windows(2).all(|w| w[1] == w[0] + 1), "no row lost or doubled: {ids:?}");
+        assert!(rows2.len() > rows1.len());
     }
 }

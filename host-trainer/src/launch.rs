@@ -1,0 +1,377 @@
+//! `host-trainer train`: sets up the run directory, starts the sim (a `sim-host serve` child
+//! process over iceoryx2, or a thread over `transport::mem_pair()`), runs the [`Trainer`], and at
+//! the end evaluates and writes plots and `summary.json`. Also `export-map`.
+
+use crate::config::{ExperimentConfig, Mode, Process};
+use crate::eval::EvalOptions;
+use crate::plots::{self, MapOutline};
+use crate::run_dir::{write_atomic, RunDir};
+use crate::trainer::{Link, StopReason, ThreadRx, Trainer};
+use anyhow::Context;
+use shared::{decode, encode, AuthKey, Heartbeat, Message, Role, MAX_FRAME};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+use transport::{FrameRx, FrameTx};
+
+/// What `train` returns (also written to summary.json).
+#[derive(Debug)]
+pub struct TrainOutcome {
+    pub run: RunDir,
+    pub stop: StopReason,
+    pub summary: serde_json::Value,
+}
+
+/// The run id: a random u64 kept in `runs/<name>/run_id`, so a resumed trainer talks to the same
+/// services and signs with the same key.
+fn run_id_or_create(run: &RunDir) -> anyhow::Result<u64> {
+    let p = run.root.join("run_id");
+    if let Ok(s) = std::fs::read_to_string(&p) {
+        return u64::from_str_radix(s.trim(), 16).with_context(|| format!("{}: expected a hex u64", p.display()));
+    }
+    let mut b = [0u8; 8];
+    use std::io::Read;
+    std::fs::File::open("/dev/urandom").and_then(|mut f| f.read_exact(&mut b))?;
+    let id = u64::from_le_bytes(b) | 1;
+    write_atomic(&p, format!("{id:016x}\n").as_bytes())?;
+    Ok(id)
+}
+
+/// Resolves the config: the file with the CLI overrides; on `--resume`, the run's saved config
+/// with the same overrides (so a resumed run keeps its hyperparameters).
+pub fn resolve_config(config: &Path, sets: &[String], resume: bool) -> anyhow::Result<(ExperimentConfig, RunDir)> {
+    let cfg = ExperimentConfig::load(config, sets)?;
+    let run = RunDir::create(&cfg.run.runs_dir, &cfg.run.name)?;
+    if resume {
+        anyhow::ensure!(
+            run.has_checkpoint(),
+            "--resume: {} has no checkpoint (train without --resume first)",
+            run.root.display()
+        );
+        let mut saved = ExperimentConfig::load(&run.config(), sets)?;
+        // The saved map path is already resolved.
+        saved.run.runs_dir = cfg.run.runs_dir.clone();
+        return Ok((saved, run));
+    }
+    if run.metrics().exists() {
+        anyhow::bail!(
+            "{} exists already: pass --resume to continue it, or --name NEW for a new run",
+            run.root.display()
+        );
+    }
+    Ok((cfg, run))
+}
+
+/// `host-trainer train`.
+pub fn train_command(config: &Path, sets: &[String], resume: bool) -> anyhow::Result<TrainOutcome> {
+    let (cfg, run) = resolve_config(config, sets, resume)?;
+    let stop = transport::process::stop_flag().map_err(|e| anyhow::anyhow!(e))?;
+    let out = train(cfg, run, resume, &move || stop.is_set(), true)?;
+    eprintln!(
+        "run {}: {:?}; summary {}",
+        out.run.root.display(),
+        out.stop,
+        out.run.summary().display()
+    );
+    Ok(out)
+}
+
+/// Trains one run to its end (budget, stop, sim gone, divergence), then evaluates and reports.
+pub fn train(
+    cfg: ExperimentConfig,
+    run: RunDir,
+    resume: bool,
+    stop: &dyn Fn() -> bool,
+    show_progress: bool,
+) -> anyhow::Result<TrainOutcome> {
+    write_atomic(&run.config(), cfg.to_toml()?.as_bytes())?;
+    let key = run.auth_key_or_create()?;
+    let run_id = run_id_or_create(&run)?;
+    let map = sim_host::map::load(&cfg.map.path).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let outline = MapOutline {
+        solids: map.solids.iter().map(|p| p.iter().map(|v| (v.x, v.y)).collect()).collect(),
+        min: (map.bounds.0.x, map.bounds.0.y),
+        max: (map.bounds.1.x, map.bounds.1.y),
+    };
+
+    let bar = progress_bar(&cfg, show_progress);
+    let mut on_progress = |t: &Trainer| {
+        if let Some(b) = &bar {
+            let wall = t.wall_s().max(1e-6);
+            b.set_position(t.state.env_step);
+            b.set_message(format!(
+                "ep.attempts {}  success {:.1}% (recent {:.1}%)  updates {} ({:.0}/s)  policy v{}",
+                t.team.attempts,
+                100.0 * t.team.success_rate(),
+                100.0 * t.recent_success(),
+                t.state.updates,
+                t.state.updates as f64 / wall,
+                t.state.policy_version
+            ));
+        }
+    };
+
+    let (stop_reason, trainer) = match cfg.run.process {
+        Process::InProcess => {
+            let mut trainer = Trainer::new(cfg.clone(), run.clone(), run_id, key, resume, true)?;
+            let (mut down_tx, down_rx) = transport::mem_pair();
+            let (up_tx, up_rx) = transport::mem_pair();
+            let sim_stop = Arc::new(AtomicBool::new(false));
+            let running = Arc::new(AtomicBool::new(true));
+            let handle = {
+                let (cfg, map, sim_stop, running) = (cfg.clone(), map.clone(), sim_stop.clone(), running.clone());
+                std::thread::Builder::new().name("sim".into()).spawn(move || {
+                    let r = sim_thread(&cfg, &map, run_id, key, up_tx, down_rx, &sim_stop);
+                    running.store(false, Ordering::SeqCst);
+                    r
+                })?
+            };
+            let r = {
+                let mut rx = ThreadRx { rx: up_rx, running: running.clone() };
+                let mut link = Link { tx: &mut down_tx, rx: &mut rx };
+                trainer.run(&mut link, stop, &mut on_progress)
+            };
+            sim_stop.store(true, Ordering::SeqCst);
+            drop(down_tx);
+            match handle.join() {
+                Ok(Err(e)) if r.is_ok() => eprintln!("sim thread: {e:#}"),
+                Err(_) => eprintln!("sim thread panicked"),
+                _ => {}
+            }
+            (r?, trainer)
+        }
+        Process::Separate => {
+            let service = format!("{run_id:016x}");
+            let attach = resume && transport::iox2::side_running(&service, transport::iox2::Side::Sim);
+            let mut trainer = Trainer::new(cfg.clone(), run.clone(), run_id, key, resume, !attach)?;
+            let (mut tx, mut rx) = transport::iox2::open_trainer_side(&service)?;
+            let mut child = if attach {
+                eprintln!("attaching to the running sim of {}", run.root.display());
+                None
+            } else {
+                Some(spawn_sim(&cfg, &run, run_id, &service)?)
+            };
+            tx.wait_for_peer(Duration::from_secs(30))
+                .context("the sim process did not connect within 30 s")?;
+            let r = {
+                let mut link = Link { tx: &mut tx, rx: &mut rx };
+                trainer.run(&mut link, stop, &mut on_progress)
+            };
+            if let Some(c) = child.as_mut() {
+                let _ = c.terminate();
+            }
+            (r?, trainer)
+        }
+    };
+    if let Some(b) = &bar {
+        b.finish();
+    }
+
+    // Report: evaluation, plots, summary.
+    let mut eval_json = None;
+    let mut eval_runs = Vec::new();
+    if cfg.run.eval_at_end && matches!(stop_reason, StopReason::Budget) {
+        let opts = EvalOptions {
+            map: cfg.map.path.clone(),
+            start_set: None,
+            runs: cfg.run.eval_runs,
+            minutes: cfg.run.eval_minutes,
+            seed: None,
+        };
+        eprintln!("evaluating: {} runs of {} steps ...", opts.runs, cfg.eval_steps());
+        match crate::eval::evaluate(trainer.learner.as_ref(), &cfg, &opts) {
+            Ok(r) => {
+                eval_runs = r.per_run.iter().map(|x| (x.per_agent_success.clone(), x.team_success)).collect();
+                crate::eval::print_result(&r, false)?;
+                let mut v = serde_json::to_value(&r)?;
+                if let Some(o) = v.as_object_mut() {
+                    o.remove("per_run");
+                }
+                eval_json = Some(v);
+            }
+            Err(e) => eprintln!("evaluation failed: {e:#}"),
+        }
+    }
+    trainer.map.export_ros(&run.root, "map")?;
+    if cfg.run.plots {
+        write_plots(&run, &cfg, &trainer, &outline, &eval_runs)?;
+    }
+    let summary = trainer.write_summary(Some(&stop_reason), eval_json.as_ref())?;
+    if let StopReason::Diverged(m) = &stop_reason {
+        anyhow::bail!("{m} (the last good checkpoint is in {})", run.checkpoint().display());
+    }
+    Ok(TrainOutcome { run, stop: stop_reason, summary })
+}
+
+fn write_plots(
+    run: &RunDir,
+    cfg: &ExperimentConfig,
+    trainer: &Trainer,
+    outline: &MapOutline,
+    eval_runs: &[(Vec<f64>, f64)],
+) -> anyhow::Result<()> {
+    let rows = crate::metrics::read_metrics(&run.metrics())?;
+    let title = format!("{} ({})", cfg.run.name, trainer.learner.name());
+    let dir = run.plots();
+    std::fs::create_dir_all(&dir)?;
+    plots::success_ratio(&dir.join("success_ratio.png"), &rows, cfg.robots.count, &title)?;
+    plots::heatmap(&dir.join("heatmap.png"), outline, &trainer.tracker.footprint, &title)?;
+    plots::trajectories(&dir.join("trajectories.png"), outline, &trainer.tracker.footprint, &title)?;
+    if !eval_runs.is_empty() {
+        plots::eval_box(&dir.join("eval_box.png"), eval_runs, &title)?;
+    }
+    Ok(())
+}
+
+fn progress_bar(cfg: &ExperimentConfig, show: bool) -> Option<indicatif::ProgressBar> {
+    if !show {
+        return None;
+    }
+    let b = if cfg.run.budget_steps > 0 {
+        indicatif::ProgressBar::new(cfg.run.budget_steps)
+    } else {
+        indicatif::ProgressBar::new_spinner()
+    };
+    let style = indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] steps {pos} ({per_sec}) {msg}")
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner());
+    b.set_style(style);
+    Some(b)
+}
+
+/// Writes `runs/<name>/sim.toml` and starts `sim-host serve` next to this executable.
+fn spawn_sim(
+    cfg: &ExperimentConfig,
+    run: &RunDir,
+    run_id: u64,
+    service: &str,
+) -> anyhow::Result<transport::process::ChildGuard> {
+    let sim_toml = run.root.join("sim.toml");
+    let mut t = toml::Table::new();
+    t.insert("map".into(), toml::Value::String(cfg.map.path.display().to_string()));
+    t.insert("robots".into(), toml::Value::Integer(cfg.robots.count as i64));
+    t.insert("seed".into(), toml::Value::Integer(cfg.run.seed as i64));
+    t.insert("run_id".into(), toml::Value::String(format!("{run_id:016x}")));
+    t.insert("service".into(), toml::Value::String(service.to_string()));
+    t.insert(
+        "mode".into(),
+        toml::Value::String(match cfg.run.mode {
+            Mode::Lockstep => "lockstep".into(),
+            Mode::FreeRunning => "free-running".into(),
+        }),
+    );
+    t.insert("sim".into(), toml::Value::try_from(&cfg.sim)?);
+    t.insert("agent".into(), toml::Value::try_from(cfg.agent)?);
+    write_atomic(&sim_toml, toml::to_string(&t)?.as_bytes())?;
+    let bin = sim_host_binary()?;
+    let args = vec![
+        "serve".to_string(),
+        "--config".into(),
+        sim_toml.display().to_string(),
+        "--key-file".into(),
+        run.auth_key().display().to_string(),
+    ];
+    transport::process::spawn_sim(&bin, &args).with_context(|| format!("starting {}", bin.display()))
+}
+
+/// `sim-host` beside this executable (cargo puts both in the same target directory).
+fn sim_host_binary() -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe()?;
+    let dir = exe.parent().unwrap_or(Path::new("."));
+    for cand in [dir.join("sim-host"), dir.join("../sim-host")] {
+        if cand.is_file() {
+            return Ok(cand);
+        }
+    }
+    anyhow::bail!(
+        "sim-host binary not found next to {} (build it: cargo build -p sim-host), or train with --in-process",
+        exe.display()
+    )
+}
+
+/// The in-process sim: steps the world, sends the robots' frames up, in lockstep waits for the
+/// trainer's heartbeat before each step (frames that arrived before it are the robots' inbox).
+fn sim_thread(
+    cfg: &ExperimentConfig,
+    map: &sim_host::map::Map,
+    run_id: u64,
+    key: AuthKey,
+    mut up: transport::MemTx,
+    mut down: transport::MemRx,
+    stop: &AtomicBool,
+) -> anyhow::Result<()> {
+    let mut agent = cfg.agent;
+    agent.run_id = run_id;
+    agent.auth_key = Some(key);
+    let mut sim = sim_host::sim::Sim::new(map, &cfg.sim, &agent, cfg.robots.count, cfg.run.seed)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let lockstep = cfg.run.mode == Mode::Lockstep;
+    // Frames from the trainer in arrival order; `None` marks a trainer heartbeat.
+    let mut queue: std::collections::VecDeque<Option<Vec<u8>>> = Default::default();
+    let mut inbox: Vec<Vec<u8>> = Vec::new();
+    let mut buf = vec![0u8; MAX_FRAME];
+    let mut seq = 0u32;
+    let mut acked = 0u64;
+    let mut done = 0u64;
+    loop {
+        if stop.load(Ordering::SeqCst) {
+            return Ok(());
+        }
+        let r = down.drain(&mut |f| match decode(f, run_id, None) {
+            Ok((_, Message::Heartbeat(h))) if h.role == Role::Trainer => {
+                acked = acked.max(h.step);
+                queue.push_back(None)
+            }
+            _ => queue.push_back(Some(f.to_vec())),
+        });
+        if r.is_err() {
+            return Ok(()); // the trainer is gone
+        }
+        if lockstep {
+            // A step runs once its heartbeat is here; the frames before it are its inbox.
+            let Some(hb) = queue.iter().position(|f| f.is_none()) else {
+                std::thread::sleep(Duration::from_micros(50));
+                continue;
+            };
+            inbox.extend(queue.drain(..hb).flatten());
+            queue.pop_front();
+        } else {
+            // Free-running: at most FREE_RUN_LAG steps ahead of what the trainer has seen,
+            // so a slow trainer cannot make the queue grow without bound.
+            if done > acked + FREE_RUN_LAG {
+                std::thread::sleep(Duration::from_micros(50));
+                continue;
+            }
+            inbox.extend(queue.drain(..).flatten());
+        }
+        let out = sim.step(&inbox);
+        done = out.step;
+        inbox.clear();
+        for f in out.to_cloud.iter() {
+            if up.send(f).is_err() {
+                return Ok(());
+            }
+        }
+        let hb = Message::Heartbeat(Heartbeat { role: Role::Sim, step: out.step, time_ms: 0 });
+        if let Ok(n) = encode(&hb, run_id, seq, None, &mut buf) {
+            seq = seq.wrapping_add(1);
+            if up.send(&buf[..n]).is_err() {
+                return Ok(());
+            }
+        }
+    }
+}
+
+/// Free-running in-process sim: steps it may run ahead of the trainer's last heartbeat.
+const FREE_RUN_LAG: u64 = 50;
+
+/// `host-trainer export-map`.
+pub fn export_map_command(run_or_ckpt: &Path, out: Option<&Path>) -> anyhow::Result<()> {
+    let (run, dir) = crate::eval::locate_checkpoint(run_or_ckpt)?;
+    let cfg = ExperimentConfig::load(&run.config(), &[])?;
+    let map = crate::global_map::GlobalMap::load(cfg.map.phase1.clone(), &dir.join("map.bin"))?;
+    let out = out.unwrap_or(&run.root);
+    map.export_ros(out, "map")?;
+    println!("{}", out.join("map.yaml").display());
+    Ok(())
+}

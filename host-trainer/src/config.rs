@@ -187,16 +187,15 @@ impl ExperimentConfig {
             apply_override(&mut value, o)
                 .map_err(|m| ConfigError { file: "--set".into(), line: 0, field: o.clone(), message: m })?;
         }
-        // Re-serialise so every error (also an override's) has a line in one text.
-        let merged = toml::to_string(&value)?;
-        let from_file = overrides.is_empty();
-        let cfg: ExperimentConfig = toml::from_str(&merged).map_err(|e| {
-            if from_file {
-                located(file, text, &e)
-            } else {
-                located(&format!("{file} with --set overrides (resolved)"), &merged, &e)
-            }
-        })?;
+        // Without overrides, deserialise the file itself so spans point into it; with them, the
+        // re-serialised merged table (errors then name that resolved text's lines).
+        let cfg: ExperimentConfig = if overrides.is_empty() {
+            toml::from_str(text).map_err(|e| located(file, text, &e))?
+        } else {
+            let merged = toml::to_string(&value)?;
+            toml::from_str(&merged)
+                .map_err(|e| located(&format!("{file} with --set overrides (resolved)"), &merged, &e))?
+        };
         cfg.validate().map_err(|(field, message)| ConfigError {
             file: file.into(),
             line: find_key_line(text, &field).unwrap_or(0),

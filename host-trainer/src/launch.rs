@@ -122,7 +122,9 @@ pub fn train(
             let handle = {
                 let (cfg, map, sim_stop, running) = (cfg.clone(), map.clone(), sim_stop.clone(), running.clone());
                 std::thread::Builder::new().name("sim".into()).spawn(move || {
-                    let r = sim_thread(&cfg, &map, run_id, key, up_tx, down_rx, &sim_stop);
+                    let (mut up_tx, mut down_rx) = (up_tx, down_rx);
+                    let stop = || sim_stop.load(Ordering::SeqCst);
+                    let r = sim_loop(&cfg, &map, run_id, key, &mut up_tx, &mut down_rx, &stop);
                     running.store(false, Ordering::SeqCst);
                     r
                 })?
@@ -150,7 +152,7 @@ pub fn train(
                 eprintln!("attaching to the running sim of {}", run.root.display());
                 None
             } else {
-                Some(spawn_sim(&cfg, &run, run_id, &service)?)
+                Some(spawn_sim(&run)?)
             };
             tx.wait_for_peer(Duration::from_secs(30))
                 .context("the sim process did not connect within 30 s")?;
@@ -239,66 +241,39 @@ fn progress_bar(cfg: &ExperimentConfig, show: bool) -> Option<indicatif::Progres
     Some(b)
 }
 
-/// Writes `runs/<name>/sim.toml` and starts `sim-host serve` next to this executable.
-fn spawn_sim(
-    cfg: &ExperimentConfig,
-    run: &RunDir,
-    run_id: u64,
-    service: &str,
-) -> anyhow::Result<transport::process::ChildGuard> {
-    let sim_toml = run.root.join("sim.toml");
-    let mut t = toml::Table::new();
-    t.insert("map".into(), toml::Value::String(cfg.map.path.display().to_string()));
-    t.insert("robots".into(), toml::Value::Integer(cfg.robots.count as i64));
-    t.insert("seed".into(), toml::Value::Integer(cfg.run.seed as i64));
-    t.insert("run_id".into(), toml::Value::String(format!("{run_id:016x}")));
-    t.insert("service".into(), toml::Value::String(service.to_string()));
-    t.insert(
-        "mode".into(),
-        toml::Value::String(match cfg.run.mode {
-            Mode::Lockstep => "lockstep".into(),
-            Mode::FreeRunning => "free-running".into(),
-        }),
-    );
-    t.insert("sim".into(), toml::Value::try_from(&cfg.sim)?);
-    t.insert("agent".into(), toml::Value::try_from(cfg.agent)?);
-    write_atomic(&sim_toml, toml::to_string(&t)?.as_bytes())?;
-    let bin = sim_host_binary()?;
-    let args = vec![
-        "serve".to_string(),
-        "--config".into(),
-        sim_toml.display().to_string(),
-        "--key-file".into(),
-        run.auth_key().display().to_string(),
-    ];
-    transport::process::spawn_sim(&bin, &args).with_context(|| format!("starting {}", bin.display()))
-}
-
-/// `sim-host` beside this executable (cargo puts both in the same target directory).
-fn sim_host_binary() -> anyhow::Result<PathBuf> {
+/// Starts the robots' process: this executable's hidden `sim-serve --run DIR` subcommand, which
+/// reads the run's resolved config, run id and key and runs [`sim_loop`] over iceoryx2.
+fn spawn_sim(run: &RunDir) -> anyhow::Result<transport::process::ChildGuard> {
     let exe = std::env::current_exe()?;
-    let dir = exe.parent().unwrap_or(Path::new("."));
-    for cand in [dir.join("sim-host"), dir.join("../sim-host")] {
-        if cand.is_file() {
-            return Ok(cand);
-        }
-    }
-    anyhow::bail!(
-        "sim-host binary not found next to {} (build it: cargo build -p sim-host), or train with --in-process",
-        exe.display()
-    )
+    let args = vec!["sim-serve".to_string(), "--run".into(), run.root.display().to_string()];
+    transport::process::spawn_sim(&exe, &args).with_context(|| format!("starting {} sim-serve", exe.display()))
 }
 
-/// The in-process sim: steps the world, sends the robots' frames up, in lockstep waits for the
-/// trainer's heartbeat before each step (frames that arrived before it are the robots' inbox).
-fn sim_thread(
+/// `host-trainer sim-serve --run DIR`: the sim process of a two-process run.
+pub fn sim_serve_command(run_dir: &Path) -> anyhow::Result<()> {
+    let run = RunDir::open(run_dir);
+    let cfg = ExperimentConfig::load(&run.config(), &[])?;
+    let key = crate::run_dir::parse_key(std::fs::read_to_string(run.auth_key())?.trim())?;
+    let run_id = run_id_or_create(&run)?;
+    let map = sim_host::map::load(&cfg.map.path).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let stop = transport::process::stop_flag().map_err(|e| anyhow::anyhow!(e))?;
+    let (mut tx, mut rx) = transport::iox2::open_sim_side(&format!("{run_id:016x}"))?;
+    tx.wait_for_peer(Duration::from_secs(30)).context("the trainer did not connect within 30 s")?;
+    sim_loop(&cfg, &map, run_id, key, &mut tx, &mut rx, &move || stop.is_set())
+}
+
+/// The robots' side of a run: steps the world (sim-host lib, agent-core in every robot), sends
+/// the robots' frames up followed by `Heartbeat{Sim, step}`; in lockstep it waits for the
+/// trainer's heartbeat before each step (the trainer frames that arrived before it are the
+/// robots' inbox for that step). Used on a thread (in-process) and in the `sim-serve` child.
+pub fn sim_loop(
     cfg: &ExperimentConfig,
     map: &sim_host::map::Map,
     run_id: u64,
     key: AuthKey,
-    mut up: transport::MemTx,
-    mut down: transport::MemRx,
-    stop: &AtomicBool,
+    up: &mut dyn FrameTx,
+    down: &mut dyn FrameRx,
+    stop: &dyn Fn() -> bool,
 ) -> anyhow::Result<()> {
     let mut agent = cfg.agent;
     agent.run_id = run_id;
@@ -314,7 +289,7 @@ fn sim_thread(
     let mut acked = 0u64;
     let mut done = 0u64;
     loop {
-        if stop.load(Ordering::SeqCst) {
+        if stop() {
             return Ok(());
         }
         let r = down.drain(&mut |f| match decode(f, run_id, None) {

@@ -85,6 +85,12 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// The robots' process of a two-process run (started by `train`; not for direct use).
+    #[command(hide = true)]
+    SimServe {
+        #[arg(long)]
+        run: PathBuf,
+    },
     /// Writes a run's Phase 1 map as ROS map_server YAML + PGM.
     ExportMap {
         /// Run directory (runs/<name>) or checkpoint directory.
@@ -129,6 +135,7 @@ fn main() -> ExitCode {
         }
         Cmd::Bench { json } => host_trainer::bench::run_bench(json).map(|_| ()),
         Cmd::BenchTransport { json } => transport::bench::run_bench_transport(json).map(|_| ()),
+        Cmd::SimServe { run } => host_trainer::launch::sim_serve_command(&run),
         Cmd::ExportMap { run, out } => host_trainer::launch::export_map_command(&run, out.as_deref()),
     };
     match r {

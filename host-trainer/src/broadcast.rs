@@ -10,8 +10,8 @@ use crate::learner::ActorLayer;
 use sha2::{Digest, Sha256};
 use shared::quant::{quantize_into, FloatLayer};
 use shared::{
-    encode, AuthKey, Heartbeat, MapTile, Message, PolicyChunk, PolicyHeader, Role, CHUNK_BYTES, MAX_FRAME,
-    OBS_DIM,
+    encode, AuthKey, Heartbeat, MapTile, Message, PolicyChunk, PolicyHeader, Role, CHUNK_BYTES,
+    MAX_FRAME, OBS_DIM,
 };
 use transport::FrameTx;
 
@@ -25,7 +25,11 @@ pub struct Calibration {
 
 impl Calibration {
     pub fn new(cap: usize) -> Calibration {
-        Calibration { obs: Vec::with_capacity(cap.max(1)), cap: cap.max(1), next: 0 }
+        Calibration {
+            obs: Vec::with_capacity(cap.max(1)),
+            cap: cap.max(1),
+            next: 0,
+        }
     }
     /// Keeps `o` if all its values are finite.
     pub fn push(&mut self, o: &[f32; OBS_DIM]) {
@@ -114,22 +118,38 @@ impl Broadcaster {
     ) -> anyhow::Result<(PolicyHeader, Vec<PolicyChunk>)> {
         let float: Vec<FloatLayer> = layers
             .iter()
-            .map(|l| FloatLayer { inputs: l.inputs, outputs: l.outputs, weights: &l.weights, bias: &l.bias })
+            .map(|l| FloatLayer {
+                inputs: l.inputs,
+                outputs: l.outputs,
+                weights: &l.weights,
+                bias: &l.bias,
+            })
             .collect();
         let shapes: Vec<shared::LayerShape> = layers
             .iter()
-            .map(|l| shared::LayerShape { inputs: l.inputs as u16, outputs: l.outputs as u16 })
+            .map(|l| shared::LayerShape {
+                inputs: l.inputs as u16,
+                outputs: l.outputs as u16,
+            })
             .collect();
         let len = shared::quant::blob_len(&shapes);
         self.blob.resize(len, 0);
         // A neutral calibration point when no observation has arrived yet.
         let fallback = [[0.5f32; OBS_DIM]];
-        let calib = if calib.is_empty() { &fallback[..] } else { calib };
+        let calib = if calib.is_empty() {
+            &fallback[..]
+        } else {
+            calib
+        };
         let info = quantize_into(&float, calib, &mut self.blob)
             .map_err(|e| anyhow::anyhow!("quantising the actor: {e}"))?;
         let blob = &self.blob[..info.blob_len];
         let count = blob.len().div_ceil(CHUNK_BYTES);
-        anyhow::ensure!(count <= u16::MAX as usize, "policy blob of {} bytes needs too many chunks", blob.len());
+        anyhow::ensure!(
+            count <= u16::MAX as usize,
+            "policy blob of {} bytes needs too many chunks",
+            blob.len()
+        );
         let header = PolicyHeader {
             target,
             version,
@@ -164,8 +184,20 @@ impl Broadcaster {
     }
 
     /// The trainer's heartbeat for `step`: in lockstep the sim steps again only after it.
-    pub fn send_heartbeat(&mut self, step: u64, time_ms: u64, tx: &mut dyn FrameTx) -> anyhow::Result<()> {
-        self.send(&Message::Heartbeat(Heartbeat { role: Role::Trainer, step, time_ms }), tx)
+    pub fn send_heartbeat(
+        &mut self,
+        step: u64,
+        time_ms: u64,
+        tx: &mut dyn FrameTx,
+    ) -> anyhow::Result<()> {
+        self.send(
+            &Message::Heartbeat(Heartbeat {
+                role: Role::Trainer,
+                step,
+                time_ms,
+            }),
+            tx,
+        )
     }
 }
 
@@ -200,9 +232,14 @@ mod tests {
         for o in &obs {
             calib.push(o);
         }
-        let (h, chunks) = b.build_policy(&ls, shared::ALL_ROBOTS, 1, calib.samples()).unwrap();
+        let (h, chunks) = b
+            .build_policy(&ls, shared::ALL_ROBOTS, 1, calib.samples())
+            .unwrap();
         assert_eq!(h.chunk_count as usize, chunks.len());
-        let blob: Vec<u8> = chunks.iter().flat_map(|c| c.bytes.iter().copied()).collect();
+        let blob: Vec<u8> = chunks
+            .iter()
+            .flat_map(|c| c.bytes.iter().copied())
+            .collect();
         assert_eq!(blob.len(), h.blob_len as usize);
         assert_eq!(<[u8; 32]>::from(Sha256::digest(&blob)), h.blob_sha256);
         // The fixed-point actor agrees with the float actor's argmax on most observations.
@@ -215,14 +252,19 @@ mod tests {
             for (li, l) in ls.iter().enumerate() {
                 let mut y = l.bias.clone();
                 for (r, yv) in y.iter_mut().enumerate() {
-                    *yv += (0..l.inputs).map(|c| l.weights[r * l.inputs + c] * x[c]).sum::<f32>();
+                    *yv += (0..l.inputs)
+                        .map(|c| l.weights[r * l.inputs + c] * x[c])
+                        .sum::<f32>();
                     if li + 1 < ls.len() {
                         *yv = yv.max(0.0);
                     }
                 }
                 x = y;
             }
-            let fa = x.iter().enumerate().fold(0, |b, (i, v)| if *v > x[b] { i } else { b });
+            let fa = x
+                .iter()
+                .enumerate()
+                .fold(0, |b, (i, v)| if *v > x[b] { i } else { b });
             agree += (qa as usize == fa) as usize;
         }
         assert!(agree >= 60, "quantised argmax agrees on {agree}/64");
@@ -256,7 +298,14 @@ mod tests {
         }
         b.send_heartbeat(3, 0, &mut sink).unwrap();
         let (_, m) = shared::decode(sink.0.last().unwrap(), 5, Some(&key)).unwrap();
-        assert_eq!(m, Message::Heartbeat(Heartbeat { role: Role::Trainer, step: 3, time_ms: 0 }));
+        assert_eq!(
+            m,
+            Message::Heartbeat(Heartbeat {
+                role: Role::Trainer,
+                step: 3,
+                time_ms: 0
+            })
+        );
     }
 
     #[test]

@@ -107,7 +107,10 @@ pub struct MapSection {
 
 impl Default for MapSection {
     fn default() -> Self {
-        MapSection { path: PathBuf::from("maps/env1.toml"), phase1: MapConfig::default() }
+        MapSection {
+            path: PathBuf::from("maps/env1.toml"),
+            phase1: MapConfig::default(),
+        }
     }
 }
 
@@ -141,7 +144,12 @@ pub struct BroadcastConfig {
 
 impl Default for BroadcastConfig {
     fn default() -> Self {
-        BroadcastConfig { policy_every_steps: 20, map_every_steps: 200, on_request: true, calib_samples: 256 }
+        BroadcastConfig {
+            policy_every_steps: 20,
+            map_every_steps: 200,
+            on_request: true,
+            calib_samples: 256,
+        }
     }
 }
 
@@ -182,10 +190,16 @@ impl ExperimentConfig {
 
     /// Parses TOML text (`file` names it in errors).
     pub fn parse(file: &str, text: &str, overrides: &[String]) -> anyhow::Result<ExperimentConfig> {
-        let mut value: toml::Table = text.parse::<toml::Table>().map_err(|e| located(file, text, &e))?;
+        let mut value: toml::Table = text
+            .parse::<toml::Table>()
+            .map_err(|e| located(file, text, &e))?;
         for o in overrides {
-            apply_override(&mut value, o)
-                .map_err(|m| ConfigError { file: "--set".into(), line: 0, field: o.clone(), message: m })?;
+            apply_override(&mut value, o).map_err(|m| ConfigError {
+                file: "--set".into(),
+                line: 0,
+                field: o.clone(),
+                message: m,
+            })?;
         }
         // Without overrides, deserialise the file itself so spans point into it; with them, the
         // re-serialised merged table (errors then name that resolved text's lines).
@@ -193,8 +207,13 @@ impl ExperimentConfig {
             toml::from_str(text).map_err(|e| located(file, text, &e))?
         } else {
             let merged = toml::to_string(&value)?;
-            toml::from_str(&merged)
-                .map_err(|e| located(&format!("{file} with --set overrides (resolved)"), &merged, &e))?
+            toml::from_str(&merged).map_err(|e| {
+                located(
+                    &format!("{file} with --set overrides (resolved)"),
+                    &merged,
+                    &e,
+                )
+            })?
         };
         cfg.validate().map_err(|(field, message)| ConfigError {
             file: file.into(),
@@ -286,7 +305,13 @@ fn located(file: &str, text: &str, e: &toml::de::Error) -> anyhow::Error {
         }
         None => (0, String::from("?")),
     };
-    ConfigError { file: file.into(), line, field, message: e.message().trim().to_string() }.into()
+    ConfigError {
+        file: file.into(),
+        line,
+        field,
+        message: e.message().trim().to_string(),
+    }
+    .into()
 }
 
 /// The dotted name of the key on line `line` (1-based): the last `[table]` above it plus the key.
@@ -330,8 +355,9 @@ fn find_key_line(text: &str, field: &str) -> Option<usize> {
 /// `a.b.c=value`: sets a nested key. The value is parsed as TOML (`3`, `true`, `"x"`, `[1, 2]`);
 /// anything that does not parse is taken as a string.
 pub fn apply_override(root: &mut toml::Table, o: &str) -> Result<(), String> {
-    let (path, raw) =
-        o.split_once('=').ok_or_else(|| "expected section.key=value (e.g. learner.batch=64)".to_string())?;
+    let (path, raw) = o
+        .split_once('=')
+        .ok_or_else(|| "expected section.key=value (e.g. learner.batch=64)".to_string())?;
     let value: toml::Value = format!("v = {}", raw.trim())
         .parse::<toml::Table>()
         .ok()
@@ -343,8 +369,12 @@ pub fn apply_override(root: &mut toml::Table, o: &str) -> Result<(), String> {
     }
     let mut t = root;
     for k in &keys[..keys.len() - 1] {
-        let entry = t.entry(k.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
-        t = entry.as_table_mut().ok_or_else(|| format!("{k} is not a table"))?;
+        let entry = t
+            .entry(k.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        t = entry
+            .as_table_mut()
+            .ok_or_else(|| format!("{k} is not a table"))?;
     }
     t.insert(keys[keys.len() - 1].to_string(), value);
     Ok(())
@@ -368,7 +398,9 @@ mod tests {
     #[test]
     fn unknown_keys_name_file_line_and_field() {
         let text = "[run]\nseed = 3\n\n[robots]\ncont = 2\n";
-        let e = ExperimentConfig::parse("env.toml", text, &[]).unwrap_err().to_string();
+        let e = ExperimentConfig::parse("env.toml", text, &[])
+            .unwrap_err()
+            .to_string();
         assert!(e.starts_with("env.toml line 5, field robots.cont:"), "{e}");
         assert!(e.contains("count"), "lists what is accepted: {e}");
     }
@@ -379,23 +411,42 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.starts_with("a.toml line 3, field run.seed:"), "{e}");
-        let e = ExperimentConfig::parse("a.toml", "[run]\nmode = \"fast\"\n", &[]).unwrap_err().to_string();
-        assert!(e.contains("line 2, field run.mode") && e.contains("lockstep"), "{e}");
+        let e = ExperimentConfig::parse("a.toml", "[run]\nmode = \"fast\"\n", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("line 2, field run.mode") && e.contains("lockstep"),
+            "{e}"
+        );
     }
 
     #[test]
     fn range_errors_name_the_field() {
-        let e = ExperimentConfig::parse("b.toml", "[robots]\ncount = 0\n", &[]).unwrap_err().to_string();
-        assert!(e.starts_with("b.toml line 2, field robots.count: must be"), "{e}");
+        let e = ExperimentConfig::parse("b.toml", "[robots]\ncount = 0\n", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("b.toml line 2, field robots.count: must be"),
+            "{e}"
+        );
     }
 
     #[test]
     fn overrides_win_over_the_file() {
-        let sets = vec!["run.seed=9".to_string(), "run.name=abc".into(), "broadcast.on_request=false".into()];
+        let sets = vec![
+            "run.seed=9".to_string(),
+            "run.name=abc".into(),
+            "broadcast.on_request=false".into(),
+        ];
         let c = ExperimentConfig::parse("c.toml", "[run]\nseed = 3\n", &sets).unwrap();
-        assert_eq!((c.run.seed, c.run.name.as_str(), c.broadcast.on_request), (9, "abc", false));
+        assert_eq!(
+            (c.run.seed, c.run.name.as_str(), c.broadcast.on_request),
+            (9, "abc", false)
+        );
         assert!(ExperimentConfig::parse("c.toml", "", &["run.seed".into()]).is_err());
-        let e = ExperimentConfig::parse("c.toml", "", &["run.sed=1".into()]).unwrap_err().to_string();
+        let e = ExperimentConfig::parse("c.toml", "", &["run.sed=1".into()])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("run.sed"), "{e}");
     }
 
@@ -405,7 +456,11 @@ mod tests {
         for f in ["env1.toml", "env2.toml"] {
             let c = ExperimentConfig::load(&dir.join(f), &[]).unwrap();
             assert_eq!(c.robots.count, 2);
-            assert!(c.map.path.exists(), "{f}: map {} exists", c.map.path.display());
+            assert!(
+                c.map.path.exists(),
+                "{f}: map {} exists",
+                c.map.path.display()
+            );
         }
     }
 }

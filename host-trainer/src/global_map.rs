@@ -69,7 +69,11 @@ struct Tile {
 impl Tile {
     fn new() -> Tile {
         let n = TILE_CELLS * TILE_CELLS;
-        Tile { free: vec![0; n], occ: vec![0; n], temp: vec![0; n] }
+        Tile {
+            free: vec![0; n],
+            occ: vec![0; n],
+            temp: vec![0; n],
+        }
     }
 }
 
@@ -98,7 +102,12 @@ fn tile_of(c: i32) -> (i32, usize) {
 
 impl GlobalMap {
     pub fn new(cfg: MapConfig) -> GlobalMap {
-        GlobalMap { cfg, tiles: BTreeMap::new(), version: 0, temp_cells: Vec::new() }
+        GlobalMap {
+            cfg,
+            tiles: BTreeMap::new(),
+            version: 0,
+            temp_cells: Vec::new(),
+        }
     }
 
     pub fn config(&self) -> &MapConfig {
@@ -131,9 +140,17 @@ impl GlobalMap {
         match self.tiles.get(&(tx, ty)) {
             Some(t) => {
                 let i = ly * TILE_CELLS + lx;
-                Counters { free: t.free[i], occupied: t.occ[i], temporary: t.temp[i] }
+                Counters {
+                    free: t.free[i],
+                    occupied: t.occ[i],
+                    temporary: t.temp[i],
+                }
             }
-            None => Counters { free: 0, occupied: 0, temporary: 0 },
+            None => Counters {
+                free: 0,
+                occupied: 0,
+                temporary: 0,
+            },
         }
     }
 
@@ -190,12 +207,26 @@ impl GlobalMap {
         let step_x: i32 = if dx > 0.0 { 1 } else { -1 };
         let step_y: i32 = if dy > 0.0 { 1 } else { -1 };
         let next_boundary = |c: i32, step: i32| (c + (step > 0) as i32) as f32 * cell;
-        let mut t_max_x =
-            if dx.abs() < 1e-9 { f32::INFINITY } else { (next_boundary(cx, step_x) - x0) / dx };
-        let mut t_max_y =
-            if dy.abs() < 1e-9 { f32::INFINITY } else { (next_boundary(cy, step_y) - y0) / dy };
-        let t_dx = if dx.abs() < 1e-9 { f32::INFINITY } else { cell / dx.abs() };
-        let t_dy = if dy.abs() < 1e-9 { f32::INFINITY } else { cell / dy.abs() };
+        let mut t_max_x = if dx.abs() < 1e-9 {
+            f32::INFINITY
+        } else {
+            (next_boundary(cx, step_x) - x0) / dx
+        };
+        let mut t_max_y = if dy.abs() < 1e-9 {
+            f32::INFINITY
+        } else {
+            (next_boundary(cy, step_y) - y0) / dy
+        };
+        let t_dx = if dx.abs() < 1e-9 {
+            f32::INFINITY
+        } else {
+            cell / dx.abs()
+        };
+        let t_dy = if dy.abs() < 1e-9 {
+            f32::INFINITY
+        } else {
+            cell / dy.abs()
+        };
         // A beam of 3.5 m crosses at most ~2 * 3.5 / 0.075 + 2 cells; bound the loop regardless.
         let max_cells = (2.0 * range / cell) as usize + 4;
         let (c_f, c_o, c_t) = (self.cfg.c_f, self.cfg.c_o, self.cfg.c_t.min(255) as u8);
@@ -241,7 +272,11 @@ impl GlobalMap {
                 let mut cells: heapless::Vec<u8, TILE_BYTES> = heapless::Vec::new();
                 let mut byte = 0u8;
                 for i in 0..TILE_CELLS * TILE_CELLS {
-                    let c = Counters { free: t.free[i], occupied: t.occ[i], temporary: t.temp[i] };
+                    let c = Counters {
+                        free: t.free[i],
+                        occupied: t.occ[i],
+                        temporary: t.temp[i],
+                    };
                     byte |= (classify(&self.cfg, c) as u8) << ((i % 4) * 2);
                     if i % 4 == 3 {
                         // TILE_BYTES = TILE_CELLS^2 / 4, so this never overflows.
@@ -333,8 +368,15 @@ impl GlobalMap {
     /// Loads counters written by [`GlobalMap::save`].
     pub fn load(cfg: MapConfig, path: &Path) -> anyhow::Result<GlobalMap> {
         let data = std::fs::read(path)?;
-        let mut r = Reader { data: &data, pos: 0 };
-        anyhow::ensure!(r.take(8)? == b"CMAMAP1\n", "{}: not a global map file", path.display());
+        let mut r = Reader {
+            data: &data,
+            pos: 0,
+        };
+        anyhow::ensure!(
+            r.take(8)? == b"CMAMAP1\n",
+            "{}: not a global map file",
+            path.display()
+        );
         let version = r.u32()?;
         let n = r.u32()? as usize;
         let mut map = GlobalMap::new(cfg);
@@ -416,7 +458,11 @@ mod tests {
         // Robot at the centre of cell (0,0) facing +x; only beam 0 hits at 1.0 m, others max.
         let mut r = scan_all(3500);
         r[0] = 1000;
-        let pose = Pose2 { x: 0.0375, y: 0.0375, yaw: 0.0 };
+        let pose = Pose2 {
+            x: 0.0375,
+            y: 0.0375,
+            yaw: 0.0,
+        };
         m.update([(&pose, &r)]);
         let end = m.cell_index(0.0375 + 1.0);
         assert_eq!(end, 13);
@@ -436,10 +482,50 @@ mod tests {
     fn occupied_needs_ratio_above_seven() {
         let cfg = MapConfig::default();
         // 50 / 7 = 7.14: seven free marks keep it occupied, eight flip it to free.
-        assert_eq!(classify(&cfg, Counters { free: 7, occupied: 50, temporary: 0 }), Cell::Occupied);
-        assert_eq!(classify(&cfg, Counters { free: 8, occupied: 50, temporary: 0 }), Cell::Free);
-        assert_eq!(classify(&cfg, Counters { free: 0, occupied: 0, temporary: 0 }), Cell::Unknown);
-        assert_eq!(classify(&cfg, Counters { free: 1, occupied: 0, temporary: 0 }), Cell::Free);
+        assert_eq!(
+            classify(
+                &cfg,
+                Counters {
+                    free: 7,
+                    occupied: 50,
+                    temporary: 0
+                }
+            ),
+            Cell::Occupied
+        );
+        assert_eq!(
+            classify(
+                &cfg,
+                Counters {
+                    free: 8,
+                    occupied: 50,
+                    temporary: 0
+                }
+            ),
+            Cell::Free
+        );
+        assert_eq!(
+            classify(
+                &cfg,
+                Counters {
+                    free: 0,
+                    occupied: 0,
+                    temporary: 0
+                }
+            ),
+            Cell::Unknown
+        );
+        assert_eq!(
+            classify(
+                &cfg,
+                Counters {
+                    free: 1,
+                    occupied: 0,
+                    temporary: 0
+                }
+            ),
+            Cell::Free
+        );
     }
 
     #[test]
@@ -447,7 +533,11 @@ mod tests {
         let mut m = GlobalMap::new(MapConfig::default());
         let mut r = scan_all(3500);
         r[0] = 500;
-        let pose = Pose2 { x: 0.01, y: 0.01, yaw: 0.0 };
+        let pose = Pose2 {
+            x: 0.01,
+            y: 0.01,
+            yaw: 0.0,
+        };
         m.update([(&pose, &r)]);
         let e = m.cell_index(0.51);
         assert_eq!(m.counters(e, 0).temporary, 8);
@@ -465,10 +555,17 @@ mod tests {
         let mut m = GlobalMap::new(MapConfig::default());
         let mut r = scan_all(3500);
         r[9] = 1500; // 135 degrees
-        let pose = Pose2 { x: -0.3, y: -0.2, yaw: 0.0 };
+        let pose = Pose2 {
+            x: -0.3,
+            y: -0.2,
+            yaw: 0.0,
+        };
         m.update([(&pose, &r)]);
         let a = 135f32.to_radians();
-        let (ex, ey) = (m.cell_index(-0.3 + 1.5 * a.cos()), m.cell_index(-0.2 + 1.5 * a.sin()));
+        let (ex, ey) = (
+            m.cell_index(-0.3 + 1.5 * a.cos()),
+            m.cell_index(-0.2 + 1.5 * a.sin()),
+        );
         assert_eq!(m.cell(ex, ey), Cell::Occupied);
         assert_eq!(m.cell(m.cell_index(-0.3), m.cell_index(-0.2)), Cell::Free);
         assert!(m.tiles.len() >= 2, "beams cross into negative tiles");
@@ -481,7 +578,11 @@ mod tests {
         for (k, v) in r.iter_mut().enumerate() {
             *v = 600 + 37 * k as u16;
         }
-        let pose = Pose2 { x: 0.4, y: -0.1, yaw: 0.3 };
+        let pose = Pose2 {
+            x: 0.4,
+            y: -0.1,
+            yaw: 0.3,
+        };
         m.update([(&pose, &r)]);
         let tiles = m.tiles();
         assert!(!tiles.is_empty());
@@ -509,7 +610,11 @@ mod tests {
     #[test]
     fn export_writes_ros_map_server_files() {
         let mut m = GlobalMap::new(MapConfig::default());
-        let pose = Pose2 { x: 0.0, y: 0.0, yaw: 0.0 };
+        let pose = Pose2 {
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+        };
         m.update([(&pose, &scan_all(1000))]);
         let dir = tempfile::tempdir().unwrap();
         m.export_ros(dir.path(), "map").unwrap();
@@ -531,7 +636,11 @@ mod tests {
     #[test]
     fn save_and_load_round_trip() {
         let mut m = GlobalMap::new(MapConfig::default());
-        let pose = Pose2 { x: 1.0, y: -2.0, yaw: 1.0 };
+        let pose = Pose2 {
+            x: 1.0,
+            y: -2.0,
+            yaw: 1.0,
+        };
         m.update([(&pose, &scan_all(800))]);
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("map.bin");

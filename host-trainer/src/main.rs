@@ -11,7 +11,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "host-trainer", version, about = "The cloud of CMA-SA&CC: train, evaluate, benchmark")]
+#[command(
+    name = "host-trainer",
+    version,
+    about = "The cloud of CMA-SA&CC: train, evaluate, benchmark"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -107,7 +111,17 @@ fn main() -> ExitCode {
     transport::bench::maybe_run_child();
     let cli = Cli::parse();
     let r = match cli.cmd {
-        Cmd::Train { config, budget_minutes, steps, name, seed, resume, in_process, no_eval, sets } => {
+        Cmd::Train {
+            config,
+            budget_minutes,
+            steps,
+            name,
+            seed,
+            resume,
+            in_process,
+            no_eval,
+            sets,
+        } => {
             let mut sets = sets;
             if let Some(m) = budget_minutes {
                 sets.push(format!("run.budget_minutes={m}"));
@@ -129,14 +143,31 @@ fn main() -> ExitCode {
             }
             host_trainer::launch::train_command(&config, &sets, resume).map(|_| ())
         }
-        Cmd::Eval { checkpoint, map, start_set, runs, minutes, seed, json, plot } => {
-            let opts = host_trainer::eval::EvalOptions { map, start_set, runs, minutes, seed };
+        Cmd::Eval {
+            checkpoint,
+            map,
+            start_set,
+            runs,
+            minutes,
+            seed,
+            json,
+            plot,
+        } => {
+            let opts = host_trainer::eval::EvalOptions {
+                map,
+                start_set,
+                runs,
+                minutes,
+                seed,
+            };
             host_trainer::eval::eval_command(&checkpoint, &opts, json, plot.as_deref()).map(|_| ())
         }
         Cmd::Bench { json } => host_trainer::bench::run_bench(json).map(|_| ()),
         Cmd::BenchTransport { json } => transport::bench::run_bench_transport(json).map(|_| ()),
         Cmd::SimServe { run } => host_trainer::launch::sim_serve_command(&run),
-        Cmd::ExportMap { run, out } => host_trainer::launch::export_map_command(&run, out.as_deref()),
+        Cmd::ExportMap { run, out } => {
+            host_trainer::launch::export_map_command(&run, out.as_deref())
+        }
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

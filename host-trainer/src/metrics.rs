@@ -127,10 +127,17 @@ pub struct Footprint {
 
 impl Footprint {
     pub fn new(bin_m: f32) -> Footprint {
-        Footprint { bin_m, ..Default::default() }
+        Footprint {
+            bin_m,
+            ..Default::default()
+        }
     }
     fn visit(&mut self, x: f32, y: f32) {
-        let k = format!("{},{}", (x / self.bin_m).floor() as i64, (y / self.bin_m).floor() as i64);
+        let k = format!(
+            "{},{}",
+            (x / self.bin_m).floor() as i64,
+            (y / self.bin_m).floor() as i64
+        );
         *self.visits.entry(k).or_insert(0) += 1;
     }
     /// Bins as (ix, iy, count).
@@ -150,7 +157,12 @@ const MAX_COLLISION_POINTS: usize = 20_000;
 
 impl AttemptTracker {
     pub fn new(n_robots: usize, next_attempt: u64, footprint: Footprint) -> AttemptTracker {
-        AttemptTracker { open: vec![Open::default(); n_robots], next_attempt, footprint, keep_paths: true }
+        AttemptTracker {
+            open: vec![Open::default(); n_robots],
+            next_attempt,
+            footprint,
+            keep_paths: true,
+        }
     }
 
     pub fn next_attempt(&self) -> u64 {
@@ -232,15 +244,24 @@ impl MetricsWriter {
         let h = format!("{HEADER}\n");
         file.write_all(h.as_bytes())?;
         file.flush()?;
-        Ok(MetricsWriter { file, rows: 0, bytes: h.len() as u64 })
+        Ok(MetricsWriter {
+            file,
+            rows: 0,
+            bytes: h.len() as u64,
+        })
     }
 
     /// Opens an existing file for appending after cutting it to `keep_bytes` (the checkpoint's
     /// position: rows after it belong to steps that will be run again) or, with `None`, after
     /// dropping only a partly written last line. Returns the writer and the rows kept.
-    pub fn resume(path: &Path, keep_bytes: Option<u64>) -> anyhow::Result<(MetricsWriter, Vec<Attempt>)> {
+    pub fn resume(
+        path: &Path,
+        keep_bytes: Option<u64>,
+    ) -> anyhow::Result<(MetricsWriter, Vec<Attempt>)> {
         let data = std::fs::read(path)?;
-        let mut end = keep_bytes.map(|b| b.min(data.len() as u64) as usize).unwrap_or(data.len());
+        let mut end = keep_bytes
+            .map(|b| b.min(data.len() as u64) as usize)
+            .unwrap_or(data.len());
         // Drop a partial line.
         while end > 0 && data[end - 1] != b'\n' {
             end -= 1;
@@ -256,7 +277,14 @@ impl MetricsWriter {
         file.set_len(end as u64)?;
         let mut file = OpenOptions::new().append(true).open(path)?;
         file.flush()?;
-        Ok((MetricsWriter { file, rows: rows.len() as u64, bytes: end as u64 }, rows))
+        Ok((
+            MetricsWriter {
+                file,
+                rows: rows.len() as u64,
+                bytes: end as u64,
+            },
+            rows,
+        ))
     }
 
     pub fn append(&mut self, a: &Attempt) -> anyhow::Result<()> {
@@ -346,7 +374,11 @@ mod tests {
             advised_action: 2,
             reward,
             flags: fl,
-            pose: Pose2 { x, y: 0.0, yaw: 0.0 },
+            pose: Pose2 {
+                x,
+                y: 0.0,
+                yaw: 0.0,
+            },
             ranges_mm: [3500; N_BEAMS],
             policy_version: 0,
         }
@@ -358,14 +390,28 @@ mod tests {
         assert!(t.observe(&tr(0, 0.0, 0, 1.0), 1).is_none());
         assert!(t.observe(&tr(0, 0.1, 0, 1.0), 2).is_none());
         let a = t.observe(&tr(0, 0.2, flags::GOAL, 10.0), 3).unwrap();
-        assert_eq!((a.outcome, a.steps, a.reward, a.attempt, a.env_step), (Outcome::Success, 3, 12.0, 0, 3));
+        assert_eq!(
+            (a.outcome, a.steps, a.reward, a.attempt, a.env_step),
+            (Outcome::Success, 3, 12.0, 0, 3)
+        );
         assert!((a.path_m - 0.2).abs() < 1e-5);
-        let b = t.observe(&tr(1, 1.0, flags::COLLISION | flags::DONE, -5.0), 3).unwrap();
-        assert_eq!((b.outcome, b.robot, b.steps, b.attempt), (Outcome::Collision, 1, 1, 1));
+        let b = t
+            .observe(&tr(1, 1.0, flags::COLLISION | flags::DONE, -5.0), 3)
+            .unwrap();
+        assert_eq!(
+            (b.outcome, b.robot, b.steps, b.attempt),
+            (Outcome::Collision, 1, 1, 1)
+        );
         assert!(t.observe(&tr(0, 0.3, 0, 0.0), 4).is_none());
-        let c = t.observe(&tr(0, 0.4, flags::TIMEOUT | flags::DONE, 0.0), 5).unwrap();
+        let c = t
+            .observe(&tr(0, 0.4, flags::TIMEOUT | flags::DONE, 0.0), 5)
+            .unwrap();
         assert_eq!((c.outcome, c.steps), (Outcome::Timeout, 2));
-        assert!((c.path_m - 0.2).abs() < 1e-5, "the path continues from the goal: {}", c.path_m);
+        assert!(
+            (c.path_m - 0.2).abs() < 1e-5,
+            "the path continues from the goal: {}",
+            c.path_m
+        );
         assert_eq!(t.footprint.collisions, vec![(1, 1.0, 0.0)]);
         assert_eq!(t.footprint.last_success_path[&0].len(), 3);
         assert_eq!(t.footprint.bins().iter().map(|b| b.2).sum::<u64>(), 6);
@@ -398,7 +444,13 @@ mod tests {
         drop(f);
         let (mut w, rows) = MetricsWriter::resume(&p, None).unwrap();
         assert_eq!(rows.len(), 2);
-        assert_eq!(rows[0], Attempt { attempt: 0, ..a.clone() });
+        assert_eq!(
+            rows[0],
+            Attempt {
+                attempt: 0,
+                ..a.clone()
+            }
+        );
         a.attempt = 2;
         w.append(&a).unwrap();
         assert_eq!(read_metrics(&p).unwrap().len(), 3);
@@ -422,7 +474,11 @@ mod tests {
             reward: 0.0,
             path_m: 0.0,
         };
-        let rows = vec![mk(0, Outcome::Success), mk(0, Outcome::Collision), mk(1, Outcome::Success)];
+        let rows = vec![
+            mk(0, Outcome::Success),
+            mk(0, Outcome::Collision),
+            mk(1, Outcome::Success),
+        ];
         let (per, team) = tally(&rows, 2);
         assert_eq!(per[0].success_rate(), 0.5);
         assert_eq!(per[1].success_rate(), 1.0);

@@ -62,7 +62,10 @@ pub fn success_ratio(path: &Path, rows: &[Attempt], n_robots: usize, title: &str
     let max_step = rows.iter().map(|a| a.env_step).max().unwrap_or(1).max(1) as f64;
     let window = (rows.len() / (10 * n_robots.max(1))).clamp(10, 200);
     let mut chart = ChartBuilder::on(&root)
-        .caption(format!("{title}: success ratio (window {window} attempts)"), ("sans-serif", 24))
+        .caption(
+            format!("{title}: success ratio (window {window} attempts)"),
+            ("sans-serif", 24),
+        )
         .margin(15)
         .x_label_area_size(45)
         .y_label_area_size(55)
@@ -78,14 +81,20 @@ pub fn success_ratio(path: &Path, rows: &[Attempt], n_robots: usize, title: &str
         let series: Vec<&Attempt> = rows.iter().filter(|a| a.robot as usize == r).collect();
         let c = robot_color(r);
         chart
-            .draw_series(LineSeries::new(moving_success(&series, window), c.stroke_width(2)))
+            .draw_series(LineSeries::new(
+                moving_success(&series, window),
+                c.stroke_width(2),
+            ))
             .map_err(err)?
             .label(format!("robot {r}"))
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
     }
     let all: Vec<&Attempt> = rows.iter().collect();
     chart
-        .draw_series(LineSeries::new(moving_success(&all, window * n_robots.max(1)), BLACK.stroke_width(3)))
+        .draw_series(LineSeries::new(
+            moving_success(&all, window * n_robots.max(1)),
+            BLACK.stroke_width(3),
+        ))
         .map_err(err)?
         .label("team")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(3)));
@@ -100,7 +109,8 @@ pub fn success_ratio(path: &Path, rows: &[Attempt], n_robots: usize, title: &str
     Ok(())
 }
 
-type MapCoords = Cartesian2d<plotters::coord::types::RangedCoordf32, plotters::coord::types::RangedCoordf32>;
+type MapCoords =
+    Cartesian2d<plotters::coord::types::RangedCoordf32, plotters::coord::types::RangedCoordf32>;
 
 fn map_chart<'a, 'b>(
     root: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
@@ -113,11 +123,24 @@ fn map_chart<'a, 'b>(
         .margin(10)
         .x_label_area_size(35)
         .y_label_area_size(45)
-        .build_cartesian_2d(map.min.0 - pad..map.max.0 + pad, map.min.1 - pad..map.max.1 + pad)
+        .build_cartesian_2d(
+            map.min.0 - pad..map.max.0 + pad,
+            map.min.1 - pad..map.max.1 + pad,
+        )
         .map_err(err)?;
-    chart.configure_mesh().disable_mesh().x_desc("x (m)").y_desc("y (m)").draw().map_err(err)?;
     chart
-        .draw_series(map.solids.iter().map(|p| Polygon::new(p.clone(), RGBColor(90, 90, 90).filled())))
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc("x (m)")
+        .y_desc("y (m)")
+        .draw()
+        .map_err(err)?;
+    chart
+        .draw_series(
+            map.solids
+                .iter()
+                .map(|p| Polygon::new(p.clone(), RGBColor(90, 90, 90).filled())),
+        )
         .map_err(err)?;
     Ok(chart)
 }
@@ -134,7 +157,11 @@ fn map_size(map: &MapOutline) -> (u32, u32) {
 pub fn heatmap(path: &Path, map: &MapOutline, fp: &Footprint, title: &str) -> PlotResult {
     let root = BitMapBackend::new(path, map_size(map)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
-    let mut chart = map_chart(&root, map, &format!("{title}: visited positions and collisions (x)"))?;
+    let mut chart = map_chart(
+        &root,
+        map,
+        &format!("{title}: visited positions and collisions (x)"),
+    )?;
     let bins = fp.bins();
     let max = bins.iter().map(|b| b.2).max().unwrap_or(1).max(1) as f64;
     let b = fp.bin_m.max(1e-3);
@@ -146,10 +173,18 @@ pub fn heatmap(path: &Path, map: &MapOutline, fp: &Footprint, title: &str) -> Pl
         }))
         .map_err(err)?;
     chart
-        .draw_series(map.solids.iter().map(|p| Polygon::new(p.clone(), RGBColor(90, 90, 90).filled())))
+        .draw_series(
+            map.solids
+                .iter()
+                .map(|p| Polygon::new(p.clone(), RGBColor(90, 90, 90).filled())),
+        )
         .map_err(err)?;
     chart
-        .draw_series(fp.collisions.iter().map(|&(_, x, y)| Cross::new((x, y), 4, RED.stroke_width(2))))
+        .draw_series(
+            fp.collisions
+                .iter()
+                .map(|&(_, x, y)| Cross::new((x, y), 4, RED.stroke_width(2))),
+        )
         .map_err(err)?;
     root.present().map_err(err)?;
     Ok(())
@@ -172,7 +207,11 @@ fn heat(v: f64) -> RGBColor {
 pub fn trajectories(path: &Path, map: &MapOutline, fp: &Footprint, title: &str) -> PlotResult {
     let root = BitMapBackend::new(path, map_size(map)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
-    let mut chart = map_chart(&root, map, &format!("{title}: last path to a goal per robot"))?;
+    let mut chart = map_chart(
+        &root,
+        map,
+        &format!("{title}: last path to a goal per robot"),
+    )?;
     for (&r, pts) in &fp.last_success_path {
         let c = robot_color(r as usize);
         chart
@@ -181,8 +220,12 @@ pub fn trajectories(path: &Path, map: &MapOutline, fp: &Footprint, title: &str) 
             .label(format!("robot {r} ({} steps)", pts.len()))
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
         if let (Some(&s), Some(&g)) = (pts.first(), pts.last()) {
-            chart.draw_series([Circle::new(s, 6, c.filled())]).map_err(err)?;
-            chart.draw_series([TriangleMarker::new(g, 9, BLACK.filled())]).map_err(err)?;
+            chart
+                .draw_series([Circle::new(s, 6, c.filled())])
+                .map_err(err)?;
+            chart
+                .draw_series([TriangleMarker::new(g, 9, BLACK.filled())])
+                .map_err(err)?;
         }
     }
     if !fp.last_success_path.is_empty() {
@@ -202,20 +245,32 @@ pub fn trajectories(path: &Path, map: &MapOutline, fp: &Footprint, title: &str) 
 pub fn eval_box(path: &Path, per_run: &[(Vec<f64>, f64)], title: &str) -> PlotResult {
     let n_robots = per_run.iter().map(|r| r.0.len()).max().unwrap_or(0);
     let mut groups: Vec<(String, Vec<f64>)> = (0..n_robots)
-        .map(|r| (format!("robot {r}"), per_run.iter().filter_map(|p| p.0.get(r).copied()).collect()))
+        .map(|r| {
+            (
+                format!("robot {r}"),
+                per_run.iter().filter_map(|p| p.0.get(r).copied()).collect(),
+            )
+        })
         .collect();
     groups.push(("team".into(), per_run.iter().map(|p| p.1).collect()));
     let root = BitMapBackend::new(path, (800, 600)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let labels: Vec<String> = groups.iter().map(|g| g.0.clone()).collect();
     let mut chart = ChartBuilder::on(&root)
-        .caption(format!("{title}: evaluation success rate ({} runs)", per_run.len()), ("sans-serif", 22))
+        .caption(
+            format!("{title}: evaluation success rate ({} runs)", per_run.len()),
+            ("sans-serif", 22),
+        )
         .margin(15)
         .x_label_area_size(40)
         .y_label_area_size(55)
         .build_cartesian_2d(labels.as_slice().into_segmented(), 0f32..1.05f32)
         .map_err(err)?;
-    chart.configure_mesh().y_desc("success rate").draw().map_err(err)?;
+    chart
+        .configure_mesh()
+        .y_desc("success rate")
+        .draw()
+        .map_err(err)?;
     for (i, (label, vals)) in groups.iter().enumerate() {
         if vals.is_empty() {
             continue;
@@ -229,7 +284,11 @@ pub fn eval_box(path: &Path, per_run: &[(Vec<f64>, f64)], title: &str) -> PlotRe
                 .style(c.stroke_width(2))])
             .map_err(err)?;
         chart
-            .draw_series(vals.iter().map(|&v| Circle::new((SegmentValue::CenterOf(label), v as f32), 4, c.filled())))
+            .draw_series(
+                vals.iter().map(|&v| {
+                    Circle::new((SegmentValue::CenterOf(label), v as f32), 4, c.filled())
+                }),
+            )
             .map_err(err)?;
     }
     root.present().map_err(err)?;
@@ -246,7 +305,11 @@ mod tests {
             env_step: i * 10,
             robot,
             episode: 0,
-            outcome: if ok { Outcome::Success } else { Outcome::Collision },
+            outcome: if ok {
+                Outcome::Success
+            } else {
+                Outcome::Collision
+            },
             steps: 10,
             reward: 0.0,
             path_m: 1.0,
@@ -272,7 +335,9 @@ mod tests {
     #[test]
     fn all_plots_render() {
         let dir = tempfile::tempdir().unwrap();
-        let rows: Vec<Attempt> = (0..300).map(|i| att(i, (i % 2) as u16, (i * 7) % 10 < (i / 40) as u64)).collect();
+        let rows: Vec<Attempt> = (0..300)
+            .map(|i| att(i, (i % 2) as u16, (i * 7) % 10 < (i / 40)))
+            .collect();
         success_ratio(&dir.path().join("s.png"), &rows, 2, "test").unwrap();
         let map = MapOutline {
             solids: vec![vec![(-1.0, -1.0), (1.0, -1.0), (1.0, -0.9), (-1.0, -0.9)]],
@@ -283,10 +348,15 @@ mod tests {
         fp.visits.insert("0,0".into(), 50);
         fp.visits.insert("-3,2".into(), 3);
         fp.collisions.push((0, 0.5, 0.5));
-        fp.last_success_path.insert(0, vec![(0.0, 0.0), (0.3, 0.2), (0.5, 0.6)]);
+        fp.last_success_path
+            .insert(0, vec![(0.0, 0.0), (0.3, 0.2), (0.5, 0.6)]);
         heatmap(&dir.path().join("h.png"), &map, &fp, "test").unwrap();
         trajectories(&dir.path().join("t.png"), &map, &fp, "test").unwrap();
-        let runs = vec![(vec![0.5, 0.7], 0.6), (vec![0.4, 0.9], 0.65), (vec![0.2, 0.8], 0.5)];
+        let runs = vec![
+            (vec![0.5, 0.7], 0.6),
+            (vec![0.4, 0.9], 0.65),
+            (vec![0.2, 0.8], 0.5),
+        ];
         eval_box(&dir.path().join("e.png"), &runs, "test").unwrap();
         for f in ["s.png", "h.png", "t.png", "e.png"] {
             png_ok(&dir.path().join(f));

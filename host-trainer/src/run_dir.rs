@@ -21,13 +21,21 @@ use std::path::{Path, PathBuf};
 /// Writes `bytes` to `path` via a temporary file in the same directory and a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
     use std::io::Write;
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
     {
-        let mut f = std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-        f.write_all(bytes).with_context(|| format!("writing {}", tmp.display()))?;
+        let mut f =
+            std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+        f.write_all(bytes)
+            .with_context(|| format!("writing {}", tmp.display()))?;
         f.sync_all().ok();
     }
     std::fs::rename(&tmp, path).with_context(|| format!("renaming into {}", path.display()))?;
@@ -66,7 +74,9 @@ impl RunDir {
     pub fn create(base: &Path, name: &str) -> anyhow::Result<RunDir> {
         anyhow::ensure!(
             !name.is_empty()
-                && name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+                && name
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
                 && name != "."
                 && name != "..",
             "run name {name:?}: only letters, digits, '-', '_' and '.' are accepted"
@@ -78,7 +88,9 @@ impl RunDir {
     }
 
     pub fn open(root: &Path) -> RunDir {
-        RunDir { root: root.to_path_buf() }
+        RunDir {
+            root: root.to_path_buf(),
+        }
     }
 
     pub fn config(&self) -> PathBuf {
@@ -106,7 +118,11 @@ impl RunDir {
     /// Whether a complete checkpoint exists.
     pub fn has_checkpoint(&self) -> bool {
         self.checkpoint().join("state.json").is_file()
-            || self.root.join("checkpoint.old").join("state.json").is_file()
+            || self
+                .root
+                .join("checkpoint.old")
+                .join("state.json")
+                .is_file()
     }
 
     /// Writes a checkpoint: `fill` writes its files into the given (temporary) directory, then
@@ -124,7 +140,10 @@ impl RunDir {
         }
         std::fs::create_dir_all(&tmp)?;
         fill(&tmp)?;
-        write_atomic(&tmp.join("state.json"), serde_json::to_string_pretty(state)?.as_bytes())?;
+        write_atomic(
+            &tmp.join("state.json"),
+            serde_json::to_string_pretty(state)?.as_bytes(),
+        )?;
         if old.exists() {
             std::fs::remove_dir_all(&old)?;
         }
@@ -144,9 +163,10 @@ impl RunDir {
         for dir in [self.checkpoint(), self.root.join("checkpoint.old")] {
             let p = dir.join("state.json");
             if p.is_file() {
-                let s = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
-                let st: TrainerState =
-                    serde_json::from_str(&s).with_context(|| format!("{}: not a trainer state", p.display()))?;
+                let s = std::fs::read_to_string(&p)
+                    .with_context(|| format!("reading {}", p.display()))?;
+                let st: TrainerState = serde_json::from_str(&s)
+                    .with_context(|| format!("{}: not a trainer state", p.display()))?;
                 return Ok((dir, st));
             }
         }
@@ -157,7 +177,8 @@ impl RunDir {
     pub fn auth_key_or_create(&self) -> anyhow::Result<shared::AuthKey> {
         let p = self.auth_key();
         if let Ok(s) = std::fs::read_to_string(&p) {
-            return parse_key(s.trim()).with_context(|| format!("{}: expected 64 hex digits", p.display()));
+            return parse_key(s.trim())
+                .with_context(|| format!("{}: expected 64 hex digits", p.display()));
         }
         let mut key = [0u8; 32];
         use std::io::Read;
@@ -189,15 +210,22 @@ mod tests {
         let base = tempfile::tempdir().unwrap();
         let run = RunDir::create(base.path(), "r1").unwrap();
         assert!(!run.has_checkpoint());
-        let mut st = TrainerState { env_step: 10, ..Default::default() };
-        run.write_checkpoint(&st, |d| write_atomic(&d.join("a"), b"1")).unwrap();
+        let mut st = TrainerState {
+            env_step: 10,
+            ..Default::default()
+        };
+        run.write_checkpoint(&st, |d| write_atomic(&d.join("a"), b"1"))
+            .unwrap();
         st.env_step = 20;
-        run.write_checkpoint(&st, |d| write_atomic(&d.join("b"), b"2")).unwrap();
+        run.write_checkpoint(&st, |d| write_atomic(&d.join("b"), b"2"))
+            .unwrap();
         let (dir, got) = run.read_checkpoint().unwrap();
         assert_eq!(got.env_step, 20);
         assert!(dir.join("b").exists() && !dir.join("a").exists());
         // A failing fill leaves the previous checkpoint in place.
-        assert!(run.write_checkpoint(&st, |_| anyhow::bail!("disk full")).is_err());
+        assert!(run
+            .write_checkpoint(&st, |_| anyhow::bail!("disk full"))
+            .is_err());
         assert_eq!(run.read_checkpoint().unwrap().1.env_step, 20);
     }
 

@@ -147,7 +147,11 @@ impl Trainer {
             if let Ok(s) = std::fs::read_to_string(dir.join("footprint.json")) {
                 footprint = serde_json::from_str(&s)?;
             }
-            let keep = if fresh_sim { Some(st.metrics_bytes) } else { None };
+            let keep = if fresh_sim {
+                Some(st.metrics_bytes)
+            } else {
+                None
+            };
             state = st;
             MetricsWriter::resume(&run.metrics(), keep)?
         } else {
@@ -237,7 +241,11 @@ impl Trainer {
     }
 
     /// One trainer step of Algorithm 2 on a complete group (sorted by robot id).
-    fn process_group(&mut self, mut group: Vec<Transition>, tx: &mut dyn FrameTx) -> anyhow::Result<()> {
+    fn process_group(
+        &mut self,
+        mut group: Vec<Transition>,
+        tx: &mut dyn FrameTx,
+    ) -> anyhow::Result<()> {
         group.sort_by_key(|t| t.robot);
         group.dedup_by_key(|t| t.robot);
         if group.len() < self.cfg.robots.count {
@@ -255,7 +263,8 @@ impl Trainer {
         // Lines 4-5.
         self.learner.observe(&group);
         // Line 6: Phase 1.
-        self.map.update(group.iter().map(|t| (&t.pose, &t.ranges_mm)));
+        self.map
+            .update(group.iter().map(|t| (&t.pose, &t.ranges_mm)));
         // Lines 7-14.
         for _ in 0..self.cfg.learner.updates_per_step {
             match self.learner.train_step() {
@@ -268,11 +277,11 @@ impl Trainer {
         self.state.trainer_step += 1;
         let step = self.state.trainer_step;
         // Lines 15-16.
-        if step % self.cfg.broadcast.map_every_steps == 0 {
+        if step.is_multiple_of(self.cfg.broadcast.map_every_steps) {
             self.send_map(tx)?;
         }
         // Lines 17-18.
-        if step % self.cfg.broadcast.policy_every_steps == 0 {
+        if step.is_multiple_of(self.cfg.broadcast.policy_every_steps) {
             self.send_policies(None, tx)?;
         }
         Ok(())
@@ -309,7 +318,8 @@ impl Trainer {
             }
         } else {
             let layers = self.learner.actor_layers(0);
-            self.bc.send_policy(&layers, ALL_ROBOTS, self.calib.samples(), tx)?;
+            self.bc
+                .send_policy(&layers, ALL_ROBOTS, self.calib.samples(), tx)?;
         }
         self.counters.policies_sent = self.bc.policies_sent;
         self.state.policy_version = self.bc.version();
@@ -445,7 +455,9 @@ impl Trainer {
                 last_row = Instant::now();
             }
             if self.counters.frames == before {
-                if last_heard.elapsed().as_secs_f64() > self.cfg.run.peer_timeout_s && !link.rx.sim_alive() {
+                if last_heard.elapsed().as_secs_f64() > self.cfg.run.peer_timeout_s
+                    && !link.rx.sim_alive()
+                {
                     if self.cfg.run.wait_for_sim {
                         last_heard = Instant::now();
                     } else {
@@ -476,7 +488,10 @@ impl Trainer {
         self.run.write_checkpoint(&self.state, |dir| {
             learner.save(&dir.join("learner"))?;
             map.save(&dir.join("map.bin"))?;
-            write_atomic(&dir.join("footprint.json"), serde_json::to_string(fp)?.as_bytes())?;
+            write_atomic(
+                &dir.join("footprint.json"),
+                serde_json::to_string(fp)?.as_bytes(),
+            )?;
             Ok(())
         })?;
         self.last_ckpt_step = self.state.env_step;
@@ -522,7 +537,10 @@ impl Trainer {
             "metrics_rows": self.metrics.rows(),
             "eval": eval,
         });
-        write_atomic(&self.run.summary(), serde_json::to_string_pretty(&v)?.as_bytes())?;
+        write_atomic(
+            &self.run.summary(),
+            serde_json::to_string_pretty(&v)?.as_bytes(),
+        )?;
         Ok(v)
     }
 }
@@ -555,7 +573,10 @@ impl ProgressLog {
     fn open(path: &std::path::Path) -> anyhow::Result<ProgressLog> {
         use std::io::Write;
         let new = !path.exists();
-        let mut file = std::fs::OpenOptions::new().create(true).append(true).open(path)?;
+        let mut file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)?;
         if new {
             writeln!(file, "{PROGRESS_HEADER}")?;
         }
@@ -605,7 +626,12 @@ mod tests {
 
     /// A scripted two-robot "sim" in lockstep: robot 0 reaches a goal every 7 steps and times out
     /// every 50, robot 1 collides every 11 and then asks for an update.
-    fn fake_sim(mut up: transport::MemTx, mut down: transport::MemRx, stop: Arc<AtomicBool>, seen: Arc<Mutex<Seen>>) {
+    fn fake_sim(
+        mut up: transport::MemTx,
+        mut down: transport::MemRx,
+        stop: Arc<AtomicBool>,
+        seen: Arc<Mutex<Seen>>,
+    ) {
         let mut buf = vec![0u8; MAX_FRAME];
         let mut queue: std::collections::VecDeque<Option<Vec<u8>>> = Default::default();
         let mut t: u64 = 0;
@@ -630,7 +656,9 @@ mod tests {
             };
             for f in queue.drain(..hb).flatten() {
                 match decode(&f, RUN_ID, Some(&KEY)) {
-                    Ok((_, Message::PolicyHeader(h))) => seen.lock().unwrap().policies.push((t, h.version)),
+                    Ok((_, Message::PolicyHeader(h))) => {
+                        seen.lock().unwrap().policies.push((t, h.version))
+                    }
                     Ok((_, Message::MapTile(_))) => seen.lock().unwrap().tiles += 1,
                     _ => {}
                 }
@@ -640,16 +668,18 @@ mod tests {
                 for r in 0..2u16 {
                     let s = t as u32 - 1;
                     let mut fl = 0;
-                    if r == 0 && t % 7 == 0 {
+                    if r == 0 && t.is_multiple_of(7) {
                         fl |= flags::GOAL;
                     }
-                    if r == 0 && t % 50 == 0 {
+                    if r == 0 && t.is_multiple_of(50) {
                         fl |= flags::TIMEOUT | flags::DONE;
                     }
-                    if r == 1 && t % 11 == 0 {
+                    if r == 1 && t.is_multiple_of(11) {
                         fl |= flags::COLLISION | flags::DONE;
                     }
-                    let v = |k: usize| ((s as usize * 7 + k * 13 + r as usize * 5) % 100) as f32 / 100.0;
+                    let v = |k: usize| {
+                        ((s as usize * 7 + k * 13 + r as usize * 5) % 100) as f32 / 100.0
+                    };
                     let tr = Transition {
                         robot: r,
                         step: s,
@@ -661,7 +691,11 @@ mod tests {
                         advised_action: ((s + 1) % 5) as u8,
                         reward: if fl & flags::GOAL != 0 { 100.0 } else { -1.0 },
                         flags: fl,
-                        pose: Pose2 { x: 0.1 * r as f32 + 0.01 * (s % 20) as f32, y: 0.5, yaw: 0.0 },
+                        pose: Pose2 {
+                            x: 0.1 * r as f32 + 0.01 * (s % 20) as f32,
+                            y: 0.5,
+                            yaw: 0.0,
+                        },
                         ranges_mm: [1000; N_BEAMS],
                         policy_version: 0,
                     };
@@ -669,17 +703,25 @@ mod tests {
                         return;
                     }
                     if fl & flags::COLLISION != 0 {
-                        let q = UpdateRequest { robot: r, reason: UpdateReason::Collision, have_version: 0 };
+                        let q = UpdateRequest {
+                            robot: r,
+                            reason: UpdateReason::Collision,
+                            have_version: 0,
+                        };
                         send(Message::UpdateRequest(q), &mut up);
                     }
                 }
                 // Garbage on the wire is counted and dropped.
-                if t % 13 == 0 {
+                if t.is_multiple_of(13) {
                     let _ = up.send(&[1, 2, 3, 4, 5]);
                 }
             }
             t += 1;
-            let hb = Heartbeat { role: Role::Sim, step: t, time_ms: 0 };
+            let hb = Heartbeat {
+                role: Role::Sim,
+                step: t,
+                time_ms: 0,
+            };
             if !send(Message::Heartbeat(hb), &mut up) {
                 return;
             }
@@ -712,7 +754,14 @@ mod tests {
         };
         let mut rx = ThreadRx { rx: up_rx, running };
         let reason = trainer
-            .run(&mut Link { tx: &mut down_tx, rx: &mut rx }, &|| false, &mut |_| {})
+            .run(
+                &mut Link {
+                    tx: &mut down_tx,
+                    rx: &mut rx,
+                },
+                &|| false,
+                &mut |_| {},
+            )
             .unwrap();
         stop.store(true, Ordering::SeqCst);
         drop(down_tx);
@@ -728,19 +777,31 @@ mod tests {
         assert_eq!(reason, StopReason::Budget);
         assert_eq!(tr.state.env_step, 120);
         assert_eq!(tr.counters.incomplete_groups, 0);
-        assert!(tr.counters.dropped_frames >= 9, "garbage counted: {:?}", tr.counters);
+        assert!(
+            tr.counters.dropped_frames >= 9,
+            "garbage counted: {:?}",
+            tr.counters
+        );
         assert_eq!(seen.bad, 0, "every down-frame verifies under the run's key");
         // Policies: the first one, every 20 trainer steps, and one per collision request.
-        let collisions = (1..=120u64).filter(|t| t % 11 == 0).count();
+        let collisions = (1..=120u64).filter(|t| t.is_multiple_of(11)).count();
         let periodic = 120 / 20;
-        assert_eq!(seen.policies.len(), 1 + periodic + collisions, "{:?}", seen.policies);
+        assert_eq!(
+            seen.policies.len(),
+            1 + periodic + collisions,
+            "{:?}",
+            seen.policies
+        );
         let versions: Vec<u32> = seen.policies.iter().map(|p| p.1).collect();
-        assert!(versions.windows(2).all(|w| w[1] == w[0] + 1), "versions increase: {versions:?}");
+        assert!(
+            versions.windows(2).all(|w| w[1] == w[0] + 1),
+            "versions increase: {versions:?}"
+        );
         assert!(seen.tiles >= 2, "map at start and every 50 steps");
         // Metrics: one row per goal, collision and timeout.
         let rows = crate::metrics::read_metrics(&tr.run.metrics()).unwrap();
-        let goals = (1..=120u64).filter(|t| t % 7 == 0).count();
-        let timeouts = (1..=120u64).filter(|t| t % 50 == 0 && t % 7 != 0).count();
+        let goals = (1..=120u64).filter(|t| t.is_multiple_of(7)).count();
+        let timeouts = (1..=120u64).filter(|t| t.is_multiple_of(50) && !t.is_multiple_of(7)).count();
         assert_eq!(rows.len(), goals + timeouts + collisions);
         assert_eq!(tr.team.successes as usize, goals);
         assert!(tr.learner.stats().updates > 50);
@@ -764,12 +825,21 @@ mod tests {
         let (tr, reason, seen) = train_once(a.path(), 30, true);
         assert_eq!(reason, StopReason::Budget);
         assert_eq!(tr.state.env_step, 90);
-        assert!(tr.learner.stats().updates > updates, "the learner's counters continue");
-        assert!(seen.policies[0].1 > version, "new versions continue above the old ones");
+        assert!(
+            tr.learner.stats().updates > updates,
+            "the learner's counters continue"
+        );
+        assert!(
+            seen.policies[0].1 > version,
+            "new versions continue above the old ones"
+        );
         let rows2 = crate::metrics::read_metrics(&tr.run.metrics()).unwrap();
         assert_eq!(&rows2[..rows1.len()], &rows1[..]);
         let ids: Vec<u64> = rows2.iter().map(|r| r.attempt).collect();
-        assert!(ids.windows(2).all(|w| w[1] == w[0] + 1), "no row lost or doubled: {ids:?}");
+        assert!(
+            ids.windows(2).all(|w| w[1] == w[0] + 1),
+            "no row lost or doubled: {ids:?}"
+        );
         assert!(rows2.len() > rows1.len());
     }
 }

@@ -185,6 +185,9 @@ pub struct LearnerConfig {
     pub collision_penalty: f64,
     /// Stop with [`Diverged`] after this many consecutive non-finite updates.
     pub divergence_limit: u32,
+    /// Save the replay memory with each checkpoint (about 25 MB at 100000 samples), so a resumed
+    /// run trains on the same memory instead of refilling it.
+    pub checkpoint_replay: bool,
     /// libtorch intra-op threads (1 keeps runs bit-reproducible and leaves cores to the sim).
     pub threads: usize,
     /// `"cpu"` or `"cuda"` (`"cuda:N"`).
@@ -215,6 +218,7 @@ impl Default for LearnerConfig {
             team_collision_weight: 0.5,
             collision_penalty: -1000.0,
             divergence_limit: 100,
+            checkpoint_replay: true,
             threads: 1,
             device: "cpu".into(),
         }

@@ -67,6 +67,19 @@ impl Mlp {
         }
     }
 
+    /// A view of the same weights as constants: gradients flow to the input, not to the weights.
+    /// The actor loss uses the critic this way, so its backward pass skips the critic's weight
+    /// gradients (which the actor step would discard anyway).
+    pub fn detached(&self) -> Self {
+        let d = |v: &Vec<Tensor>| v.iter().map(|t| t.detach()).collect();
+        Self {
+            heads: self.heads,
+            sizes: self.sizes.clone(),
+            ws: d(&self.ws),
+            bs: d(&self.bs),
+        }
+    }
+
     /// Makes a (frozen) copy trainable again: its tensors become gradient-tracking leaves.
     pub fn trainable(self) -> Self {
         let t = |v: Vec<Tensor>| v.into_iter().map(|t| t.set_requires_grad(true)).collect();

@@ -164,6 +164,117 @@ impl Replay {
     }
 }
 
+/// File magic of a saved memory ("CMARPL" + format version 1).
+const MAGIC: &[u8; 8] = b"CMARPL\0\x01";
+/// Bytes of one saved sample: 2 x OBS_DIM f32, 4 action bytes (a, a^j, a^j', pad), 3 f32.
+const SAMPLE_BYTES: usize = 2 * OBS_DIM * 4 + 4 + 3 * 4;
+
+impl Replay {
+    /// The memory as bytes (for checkpoints): header (magic, width, capacity, head, len as u64
+    /// little-endian), then every stored sample in slot order.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut out = Vec::with_capacity(40 + self.slots.len() * SAMPLE_BYTES);
+        out.extend_from_slice(MAGIC);
+        for v in [self.width, self.capacity, self.head, self.len()] {
+            out.extend_from_slice(&(v as u64).to_le_bytes());
+        }
+        for s in &self.slots {
+            for v in s.obs.iter().chain(&s.next_obs) {
+                out.extend_from_slice(&v.to_le_bytes());
+            }
+            out.extend_from_slice(&[s.action, s.advised, s.next_advised, 0]);
+            for v in [s.reward, s.terminal, s.collided] {
+                out.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+        out
+    }
+
+    /// Parses [`Replay::to_bytes`]; the width must match this memory's. The capacity is this
+    /// memory's (a larger saved memory keeps its newest samples).
+    pub fn from_bytes(&self, b: &[u8]) -> Result<Replay, String> {
+        if b.len() < 40 || &b[..8] != MAGIC {
+            return Err("not a replay memory file (bad magic or too short)".into());
+        }
+        let u = |i: usize| {
+            let mut w = [0u8; 8];
+            w.copy_from_slice(&b[8 + 8 * i..16 + 8 * i]);
+            u64::from_le_bytes(w) as usize
+        };
+        let (width, capacity, head, len) = (u(0), u(1), u(2), u(3));
+        if width != self.width {
+            return Err(format!(
+                "memory holds {width} samples per slot; this learner needs {}",
+                self.width
+            ));
+        }
+        let n = len
+            .checked_mul(width)
+            .filter(|&n| Some(40 + n * SAMPLE_BYTES) == Some(b.len()));
+        let Some(n) = n else {
+            return Err(format!(
+                "length {} does not match {len} slots of {width} samples",
+                b.len()
+            ));
+        };
+        if len > capacity || head >= capacity.max(1) || (len < capacity && head != 0) {
+            return Err(format!(
+                "inconsistent header: len {len}, capacity {capacity}, head {head}"
+            ));
+        }
+        let f = |o: usize| {
+            let mut w = [0u8; 4];
+            w.copy_from_slice(&b[o..o + 4]);
+            f32::from_le_bytes(w)
+        };
+        let mut saved = Replay {
+            width,
+            capacity,
+            head,
+            slots: Vec::with_capacity(n),
+        };
+        for k in 0..n {
+            let o = 40 + k * SAMPLE_BYTES;
+            let mut s = Sample {
+                obs: [0.0; OBS_DIM],
+                next_obs: [0.0; OBS_DIM],
+                action: b[o + 8 * OBS_DIM],
+                advised: b[o + 8 * OBS_DIM + 1],
+                next_advised: b[o + 8 * OBS_DIM + 2],
+                reward: f(o + 8 * OBS_DIM + 4),
+                terminal: f(o + 8 * OBS_DIM + 8),
+                collided: f(o + 8 * OBS_DIM + 12),
+            };
+            for i in 0..OBS_DIM {
+                s.obs[i] = f(o + 4 * i);
+                s.next_obs[i] = f(o + 4 * (OBS_DIM + i));
+            }
+            let floats_ok = s
+                .obs
+                .iter()
+                .chain(&s.next_obs)
+                .chain(&[s.reward, s.terminal, s.collided])
+                .all(|v| v.is_finite());
+            let actions_ok = (s.action as usize) < shared::N_ACTIONS
+                && (s.advised as usize) < shared::N_ACTIONS
+                && ((s.next_advised as usize) < shared::N_ACTIONS
+                    || s.next_advised == UNKNOWN_ACTION);
+            if !(floats_ok && actions_ok) {
+                return Err(format!(
+                    "sample {k} holds a non-finite value or an action out of range"
+                ));
+            }
+            saved.slots.push(s);
+        }
+        // Re-insert oldest first into a memory of this learner's capacity.
+        let mut out = Replay::new(self.capacity, self.width);
+        for i in 0..saved.len() {
+            out.push(saved.get(i));
+        }
+        Ok(out)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -191,6 +302,32 @@ mod tests {
         let kept: Vec<f32> = (0..3).map(|i| r.get(i)[0].reward).collect();
         assert_eq!(kept, vec![4.0, 5.0, 6.0]);
         assert!(r.slots.capacity() < 16);
+    }
+
+    #[test]
+    fn bytes_round_trip_keeps_order_and_refuses_garbage() {
+        let mut r = Replay::new(4, 2);
+        for k in 0..6 {
+            r.push(&[s(k as f32), s(k as f32 + 100.0)]);
+        }
+        let bytes = r.to_bytes();
+        let back = r.from_bytes(&bytes).unwrap();
+        assert_eq!(back.len(), 4);
+        for i in 0..4 {
+            assert_eq!(back.get(i), r.get(i));
+        }
+        // A smaller memory keeps the newest samples.
+        let small = Replay::new(2, 2).from_bytes(&bytes).unwrap();
+        assert_eq!(small.get(0), r.get(2));
+        assert!(Replay::new(4, 1).from_bytes(&bytes).is_err());
+        assert!(r.from_bytes(&bytes[..bytes.len() - 1]).is_err());
+        assert!(r.from_bytes(b"garbage").is_err());
+        let mut bad = bytes.clone();
+        bad[40] = 0xff;
+        bad[41] = 0xff;
+        bad[42] = 0xff;
+        bad[43] = 0x7f; // obs[0] = NaN
+        assert!(r.from_bytes(&bad).is_err());
     }
 
     #[test]

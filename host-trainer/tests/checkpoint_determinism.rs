@@ -3,7 +3,7 @@
 
 mod common;
 use common::*;
-use host_trainer::learner::{make_learner, Algorithm, Learner, Losses};
+use host_trainer::learner::{make_learner, Algorithm, Learner, LearnerConfig, Losses};
 
 const ALL: [Algorithm; 3] = [Algorithm::CmaSaCc, Algorithm::MadpgTdec, Algorithm::Stapp];
 
@@ -53,8 +53,8 @@ fn save_load_gives_identical_outputs_and_next_updates() {
             .collect();
         assert!(siblings.is_empty(), "{alg:?}: leftovers {siblings:?}");
 
-        // A fresh learner (other seed) with the same memory contents.
-        let mut b = fed(alg, 99, 200);
+        // A fresh learner of another seed and an empty memory: the checkpoint restores the memory.
+        let mut b = fed(alg, 99, 0);
         assert_ne!(a.actor_layers(1), b.actor_layers(1));
         b.load(&dir).unwrap();
         assert_eq!(a.actor_layers(0), b.actor_layers(0), "{alg:?}");
@@ -64,6 +64,7 @@ fn save_load_gives_identical_outputs_and_next_updates() {
         assert_eq!(la.len(), 20);
         assert_eq!(la, lb, "{alg:?}: next updates differ after load");
         assert_eq!(a.actor_layers(1), b.actor_layers(1), "{alg:?}");
+        assert!(dir.join("replay.bin").exists());
 
         // A checkpoint of another learner or robot count is refused, and changes nothing.
         let other = if alg == Algorithm::Stapp {
@@ -123,5 +124,34 @@ fn actor_layers_have_the_quantiser_shape() {
             })
             .collect();
         assert_eq!(mine, l.act(1, &obs), "{alg:?}");
+    }
+}
+
+#[test]
+fn without_the_memory_a_refed_learner_still_continues_identically() {
+    for alg in ALL {
+        let dir =
+            std::env::temp_dir().join(format!("ht-ckpt-norpl-{}-{alg:?}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let cfg = LearnerConfig {
+            checkpoint_replay: false,
+            ..small(alg)
+        };
+        let feed = |seed: u64| {
+            let mut l = make_learner(&cfg, 2, seed).unwrap();
+            let mut walk = Walk::new(2, 4);
+            for _ in 0..200 {
+                l.observe(&walk.step());
+            }
+            l
+        };
+        let mut a = feed(3);
+        losses(a.as_mut(), 30);
+        a.save(&dir).unwrap();
+        assert!(!dir.join("replay.bin").exists());
+        let mut b = feed(42);
+        b.load(&dir).unwrap();
+        assert_eq!(losses(a.as_mut(), 10), losses(b.as_mut(), 10), "{alg:?}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

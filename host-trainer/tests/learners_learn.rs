@@ -4,11 +4,12 @@
 
 mod common;
 use common::*;
-use host_trainer::learner::{make_learner, Algorithm, Learner};
+use host_trainer::learner::{
+    make_learner, ActorRelaxation, Algorithm, Learner, LearnerConfig, NextAdvice,
+};
 
-fn train(alg: Algorithm, n: usize, updates: usize) -> (Box<dyn Learner>, usize) {
-    let cfg = small(alg);
-    let mut l = make_learner(&cfg, n, 5).unwrap();
+fn train(cfg: &LearnerConfig, n: usize, updates: usize) -> (Box<dyn Learner>, usize) {
+    let mut l = make_learner(cfg, n, 5).unwrap();
     let before: usize = (0..n).map(|r| forward_cells(l.as_ref(), r)).sum();
     let mut walk = Walk::new(n, 9);
     for _ in 0..600 {
@@ -22,7 +23,12 @@ fn train(alg: Algorithm, n: usize, updates: usize) -> (Box<dyn Learner>, usize) 
 }
 
 fn check(alg: Algorithm, n: usize) {
-    let (l, before) = train(alg, n, 1500);
+    check_cfg(&small(alg), n)
+}
+
+fn check_cfg(cfg: &LearnerConfig, n: usize) {
+    let alg = cfg.algorithm;
+    let (l, before) = train(cfg, n, 1500);
     let after: Vec<usize> = (0..n).map(|r| forward_cells(l.as_ref(), r)).collect();
     assert!(
         after.iter().all(|&c| c == LEN),
@@ -49,4 +55,21 @@ fn madpg_tdec_learns_the_corridor() {
 #[test]
 fn stapp_learns_the_corridor() {
     check(Algorithm::Stapp, 2);
+}
+
+#[test]
+fn cma_sa_cc_learns_the_corridor_with_gumbel_softmax_and_max_advice() {
+    let cfg = LearnerConfig {
+        actor_relaxation: ActorRelaxation::GumbelSoftmax,
+        next_advice: NextAdvice::Max,
+        ..small(Algorithm::CmaSaCc)
+    };
+    check_cfg(&cfg, 2);
+}
+
+#[test]
+fn the_joint_baselines_work_with_a_single_robot() {
+    for alg in [Algorithm::MadpgTdec, Algorithm::Stapp] {
+        check(alg, 1);
+    }
 }

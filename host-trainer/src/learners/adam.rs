@@ -21,6 +21,8 @@ pub struct Adam {
     pub t: u64,
     m: Vec<Tensor>,
     v: Vec<Tensor>,
+    /// One work buffer per parameter (not saved).
+    scratch: Vec<Tensor>,
 }
 
 /// Why a step was refused.
@@ -48,6 +50,7 @@ impl Adam {
             t: 0,
             m: params.iter().map(z).collect(),
             v: params.iter().map(z).collect(),
+            scratch: params.iter().map(z).collect(),
         }
     }
 
@@ -59,7 +62,9 @@ impl Adam {
     }
 
     /// One Adam step from the gradients `backward` left on `params`. Refuses (and changes nothing)
-    /// when a gradient is not finite.
+    /// when a gradient is not finite. Every operation is in place on preallocated buffers: with
+    /// fresh temporaries per operation the step cost as much as the critic's forward and backward
+    /// pass (allocation of 1 MB tensors dominated).
     pub fn step(&mut self, params: &mut [Tensor]) -> Result<(), StepError> {
         tch::no_grad(|| {
             let grads: Vec<Option<Tensor>> = params
@@ -72,7 +77,7 @@ impl Adam {
             let sq: f64 = grads
                 .iter()
                 .flatten()
-                .map(|g| g.square().sum(tch::Kind::Double).double_value(&[]))
+                .map(|g| g.norm().double_value(&[]).powi(2))
                 .sum();
             if !sq.is_finite() {
                 return Err(StepError::NonFiniteGradient);
@@ -83,27 +88,37 @@ impl Adam {
             } else {
                 1.0
             };
+            if self.scratch.len() != self.m.len() {
+                self.scratch = self.m.iter().map(|m| m.zeros_like()).collect();
+            }
             self.t += 1;
             let bc1 = 1.0 - self.beta1.powi(self.t as i32);
             let bc2 = 1.0 - self.beta2.powi(self.t as i32);
             let step = self.lr / bc1;
-            for ((p, g), (m, v)) in params
+            for (((p, g), (m, v)), s) in params
                 .iter_mut()
                 .zip(grads)
                 .zip(self.m.iter_mut().zip(self.v.iter_mut()))
+                .zip(self.scratch.iter_mut())
             {
                 let Some(g) = g else { continue };
-                let g = if clip < 1.0 { g * clip } else { g };
-                // m <- b1 m + (1 - b1) g ; v <- b2 v + (1 - b2) g^2
-                let _ = m
-                    .g_mul_scalar_(self.beta1)
-                    .g_add_(&(&g * (1.0 - self.beta1)));
-                let _ = v
-                    .g_mul_scalar_(self.beta2)
-                    .g_add_(&(g.square() * (1.0 - self.beta2)));
-                // p <- p - lr / bc1 * m / (sqrt(v / bc2) + eps)
-                let denom = (&*v / bc2).sqrt() + self.eps;
-                let _ = p.g_sub_(&(&*m / denom * step));
+                // m <- b1 m + (1 - b1) c g   (c: the clip factor)
+                let _ = s.copy_(&g);
+                if clip < 1.0 {
+                    let _ = s.g_mul_scalar_(clip);
+                }
+                let _ = m.lerp_(s, 1.0 - self.beta1);
+                // v <- b2 v + (1 - b2) (c g)^2
+                let _ = s.g_mul_scalar_((1.0 - self.beta2).sqrt());
+                let _ = v.g_mul_scalar_(self.beta2).addcmul_(s, s);
+                // p <- p - lr / bc1 * m / (sqrt(v) / sqrt(bc2) + eps)
+                s.copy_(v);
+                let _ = s
+                    .sqrt_()
+                    .g_mul_scalar_(1.0 / bc2.sqrt())
+                    .g_add_scalar_(self.eps)
+                    .g_mul_scalar_(-1.0 / step);
+                let _ = p.addcdiv_(m, s);
             }
             Ok(())
         })

@@ -115,27 +115,42 @@ impl Learner for CmaSaCc {
             let a_next = self
                 .core
                 .target_action(&self.core.actor.target.forward(&b.next_obs));
-            let k = N_ACTIONS as i64;
-            let advice_all = one_hot(
-                &Tensor::arange(k, (Kind::Int64, self.core.device))
-                    .repeat_interleave_self_int(batch, None, None),
-            )
-            .unsqueeze(0); // [1, 5B, 5], candidate-major
-            let q_all = Self::q(
-                &self.core.critic.target,
-                &b.next_obs.repeat([1, k, 1]),
-                &a_next.repeat([1, k, 1]),
-                &advice_all,
-            )
-            .view([k, batch])
-            .transpose(0, 1)
-            .unsqueeze(0); // [1, B, 5]
-            let q_stored = q_all
-                .gather(-1, &b.next_advised.unsqueeze(-1), false)
-                .squeeze_dim(-1);
-            let q_max = q_all.amax([-1i64].as_slice(), false);
-            let q_next = &b.next_advised_known * q_stored + (1.0 - &b.next_advised_known) * q_max;
-            &b.reward + gamma * (1.0 - &b.terminal) * q_next
+            let alive: Tensor = 1.0 - &b.terminal;
+            let unknown: Tensor = 1.0 - &b.next_advised_known;
+            // Terminal rows need no a^j' (their bootstrap is masked out).
+            let needs_max = (&alive * unknown).sum(Kind::Float);
+            let q_next = if needs_max.double_value(&[]) == 0.0 {
+                // Fast path (most batches): every a^j_{t+1} is known.
+                Self::q(
+                    &self.core.critic.target,
+                    &b.next_obs,
+                    &a_next,
+                    &one_hot(&b.next_advised),
+                )
+            } else {
+                let k = N_ACTIONS as i64;
+                let advice_all = one_hot(
+                    &Tensor::arange(k, (Kind::Int64, self.core.device))
+                        .repeat_interleave_self_int(batch, None, None),
+                )
+                .unsqueeze(0); // [1, 5B, 5], candidate-major
+                let q_all = Self::q(
+                    &self.core.critic.target,
+                    &b.next_obs.repeat([1, k, 1]),
+                    &a_next.repeat([1, k, 1]),
+                    &advice_all,
+                )
+                .view([k, batch])
+                .transpose(0, 1)
+                .unsqueeze(0); // [1, B, 5]
+                let q_stored = q_all
+                    .gather(-1, &b.next_advised.unsqueeze(-1), false)
+                    .squeeze_dim(-1);
+                let q_max = q_all.amax([-1i64].as_slice(), false);
+                let unknown: Tensor = 1.0 - &b.next_advised_known;
+                &b.next_advised_known * q_stored + unknown * q_max
+            };
+            &b.reward + gamma * alive * q_next
         });
 
         // Critic, Eq. 9.
@@ -154,7 +169,7 @@ impl Learner for CmaSaCc {
         let logits = self.core.actor.online.forward(&b.obs);
         let relaxed = self.core.relax(&logits);
         let q_pi = Self::q(
-            &self.core.critic.online,
+            &self.core.critic.online.detached(),
             &b.obs,
             &relaxed,
             &one_hot(&b.advised),
@@ -189,5 +204,76 @@ impl Learner for CmaSaCc {
 
     fn stats(&self) -> LearnerStats {
         self.core.stats
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::replay::UNKNOWN_ACTION;
+    use shared::{Pose2, N_BEAMS};
+
+    fn t(robot: u16, step: u32, episode: u32, advised: u8, flags: u8) -> Transition {
+        Transition {
+            robot,
+            step,
+            episode,
+            obs: [0.1; OBS_DIM],
+            next_obs: [0.2; OBS_DIM],
+            action: 2,
+            policy_action: 2,
+            advised_action: advised,
+            reward: step as f32,
+            flags,
+            pose: Pose2::default(),
+            ranges_mm: [3500; N_BEAMS],
+            policy_version: 0,
+        }
+    }
+
+    fn next_advice(l: &CmaSaCc) -> Vec<(f32, u8)> {
+        let r = &l.core.replay;
+        (0..r.len())
+            .map(|i| (r.get(i)[0].reward, r.get(i)[0].next_advised))
+            .collect()
+    }
+
+    #[test]
+    fn next_advised_action_comes_from_the_same_robots_next_step() {
+        let cfg = LearnerConfig {
+            hidden: vec![8],
+            reward_scale: 1.0,
+            ..Default::default()
+        };
+        let mut l = CmaSaCc::new(&cfg, 2, 1).unwrap();
+        // Robot 1 interleaved with robot 0 must not disturb robot 0's pairing.
+        l.observe(&[t(0, 0, 0, 1, 0), t(1, 0, 0, 4, 0)]);
+        l.observe(&[t(0, 1, 0, 3, 0), t(1, 1, 0, 0, 0)]);
+        assert_eq!(next_advice(&l), vec![(0.0, 3), (0.0, 0)]);
+        // A gap (step 2 lost) leaves a^j' unknown; a done sample is stored at once.
+        l.observe(&[t(0, 3, 0, 2, flags::DONE | flags::COLLISION)]);
+        assert_eq!(
+            next_advice(&l)[2..],
+            [(1.0, UNKNOWN_ACTION), (3.0, UNKNOWN_ACTION)]
+        );
+        // A new episode does not pair with the last one; a non-finite sample flushes the pending one.
+        l.observe(&[t(0, 4, 1, 2, 0)]);
+        let mut bad = t(0, 5, 1, 1, 0);
+        bad.obs[0] = f32::NAN;
+        l.observe(&[bad]);
+        assert_eq!(next_advice(&l)[4..], [(4.0, UNKNOWN_ACTION)]);
+        assert_eq!(l.stats().skipped_nonfinite, 1);
+
+        let cfg = LearnerConfig {
+            next_advice: NextAdvice::Max,
+            ..cfg
+        };
+        let mut l = CmaSaCc::new(&cfg, 1, 1).unwrap();
+        l.observe(&[t(0, 0, 0, 1, 0)]);
+        l.observe(&[t(0, 1, 0, 3, 0)]);
+        assert_eq!(
+            next_advice(&l),
+            vec![(0.0, UNKNOWN_ACTION), (1.0, UNKNOWN_ACTION)]
+        );
     }
 }

@@ -352,6 +352,10 @@ impl Core {
         };
         std::fs::write(tmp.join("learner.json"), serde_json::to_vec_pretty(&meta)?)
             .with_context(|| format!("writing {}", tmp.join("learner.json").display()))?;
+        if self.cfg.checkpoint_replay {
+            std::fs::write(tmp.join("replay.bin"), self.replay.to_bytes())
+                .with_context(|| format!("writing {}", tmp.join("replay.bin").display()))?;
+        }
         let old = sib("old");
         if dir.exists() {
             if old.exists() {
@@ -429,13 +433,27 @@ impl Core {
             .with_context(|| format!("loading {}", tpath.display()))?;
         let critic = load(&self.critic, "critic", meta.adam_critic_t)
             .with_context(|| format!("loading {}", tpath.display()))?;
+        let rpath = dir.join("replay.bin");
+        let replay = if self.cfg.checkpoint_replay && rpath.exists() {
+            let bytes =
+                std::fs::read(&rpath).with_context(|| format!("reading {}", rpath.display()))?;
+            let r = self
+                .replay
+                .from_bytes(&bytes)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", rpath.display()))?;
+            Some(r)
+        } else {
+            None
+        };
+        if let Some(r) = replay {
+            self.replay = r;
+        }
         self.actor = actor;
         self.critic = critic;
         self.rng.state = meta.rng_state;
         self.consecutive_bad = meta.consecutive_bad;
-        let replay_len = self.stats.replay_len;
         self.stats = LearnerStats {
-            replay_len,
+            replay_len: self.replay.len() as u64,
             ..meta.stats
         };
         Ok(())

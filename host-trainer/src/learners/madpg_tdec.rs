@@ -115,7 +115,7 @@ impl Learner for MadpgTdec {
 
         let logits = Self::shared(&self.core.actor.online, &b.obs);
         let relaxed = self.core.relax(&logits);
-        let q_pi = Self::q_i(&self.core.critic.online, &b.obs, &relaxed);
+        let q_pi = Self::q_i(&self.core.critic.online.detached(), &b.obs, &relaxed);
         let actor_loss = -q_pi
             .sum_dim_intlist(0, false, Kind::Float)
             .mean(Kind::Float);

@@ -106,7 +106,8 @@ impl Learner for Stapp {
         let own = relaxed.unsqueeze(2); // [n, B, 1, 5]
         let others: Tensor = 1.0 - &eye;
         let joint_pi = (stored * others + own * &eye).reshape([n, bsz, n * N_ACTIONS as i64]);
-        let actor_loss = -Self::q(&self.core.critic.online, &b.obs, &joint_pi).mean(Kind::Float);
+        let actor_loss =
+            -Self::q(&self.core.critic.online.detached(), &b.obs, &joint_pi).mean(Kind::Float);
         if !self.core.minimise(Which::Actor, &actor_loss)? {
             return Ok(None);
         }

@@ -1,0 +1,30 @@
+//! The throughput bench (issue 5 item 9) runs and reports every learner. The measurement itself is
+//! `host-trainer bench --json` or, here, the ignored test:
+//! `cargo test --release -p host-trainer --test bench -- --ignored --nocapture`.
+
+use host_trainer::bench::measure;
+use host_trainer::learner::LearnerConfig;
+use std::time::Duration;
+
+#[test]
+fn bench_reports_every_learner() {
+    let cfg = LearnerConfig {
+        hidden: vec![32, 32],
+        batch: 16,
+        ..Default::default()
+    };
+    let v = measure(&cfg, Duration::from_millis(20)).unwrap();
+    for name in ["cma-sa-cc", "madpg-tdec", "stapp"] {
+        let r = &v["learners"][name];
+        let ups = r["updates_per_s"].as_f64().unwrap_or(0.0);
+        assert!(ups.is_finite() && ups > 0.0, "{name}: {r}");
+        assert!(r["updates"].as_u64().unwrap_or(0) >= 3, "{name}: {r}");
+    }
+    assert_eq!(v["batch"], 16);
+}
+
+#[test]
+#[ignore = "measurement (seconds per learner); run with --release -- --ignored --nocapture"]
+fn bench_default_config() {
+    host_trainer::bench::run_bench(true).unwrap();
+}

@@ -103,7 +103,7 @@ impl Adam {
             {
                 let Some(g) = g else { continue };
                 // m <- b1 m + (1 - b1) c g   (c: the clip factor)
-                let _ = s.copy_(&g);
+                s.copy_(&g);
                 if clip < 1.0 {
                     let _ = s.g_mul_scalar_(clip);
                 }

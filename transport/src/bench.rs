@@ -227,13 +227,16 @@ struct EnvLink {
     child: ChildGuard,
     buf: [u8; shared::MAX_FRAME],
     frame_len: usize,
+    /// false: the frame is encoded once up front and bounced back unchanged,
+    /// which isolates the transport's own cost (no encode, no decode).
+    codec: bool,
 }
 
 impl EnvLink {
-    fn open() -> anyhow::Result<Self> {
-        let id = unique("env");
+    fn open(codec: bool) -> anyhow::Result<Self> {
+        let id = unique(if codec { "env" } else { "bounce" });
         let (tx, rx) = open_side(&id, Side::Trainer, &Iox2Config::default())?;
-        let child = spawn_child("iox2-echo", &id)?;
+        let child = spawn_child(if codec { "iox2-echo" } else { "iox2-bounce" }, &id)?;
         tx.wait_for_peer(Duration::from_secs(20))?;
         Ok(EnvLink {
             tx,
@@ -241,9 +244,13 @@ impl EnvLink {
             child,
             buf: [0; shared::MAX_FRAME],
             frame_len: 0,
+            codec,
         })
     }
     fn round_trip(&mut self, i: u32) -> anyhow::Result<u64> {
+        if !self.codec {
+            return self.bounce(i);
+        }
         let m = Message::Transition(sample_transition(i));
         let start = Instant::now();
         let n = encode_message(&m, i, &mut self.buf)?;
@@ -257,6 +264,24 @@ impl EnvLink {
             bail!("echoed transition {i} did not decode");
         }
         self.frame_len = n;
+        Ok(rtt)
+    }
+    fn bounce(&mut self, i: u32) -> anyhow::Result<u64> {
+        if self.frame_len == 0 {
+            let m = Message::Transition(sample_transition(i));
+            self.frame_len = encode_message(&m, i, &mut self.buf)?;
+        }
+        let n = self.frame_len;
+        let start = Instant::now();
+        self.tx.send(&self.buf[..n])?;
+        let mut len = 0;
+        spin_one(&mut self.rx, start + Duration::from_secs(5), |f| {
+            len = f.len()
+        })?;
+        let rtt = start.elapsed().as_nanos() as u64;
+        if len != n {
+            bail!("bounced frame came back with {len} bytes instead of {n}");
+        }
         Ok(rtt)
     }
     fn close(mut self) -> anyhow::Result<()> {
@@ -446,49 +471,62 @@ impl UdsLink {
     }
 }
 
-/// Sorted one-way latencies in ns: (envelope over iceoryx2, raw iceoryx2, envelope over UDS, envelope bytes).
-type Latencies = (Vec<u64>, Vec<u64>, Vec<u64>, usize);
+/// Sorted one-way latencies in ns of every variant, and the envelope's length.
+struct Latencies {
+    /// Envelope over the transport (encode + iceoryx2 + decode per hop).
+    env: Vec<u64>,
+    /// The same envelope bytes over the transport, no encode or decode.
+    bounce: Vec<u64>,
+    /// The same number of bytes over plain iceoryx2.
+    raw: Vec<u64>,
+    /// Envelope over a Unix domain socket (encode + socket + decode per hop).
+    uds: Vec<u64>,
+    frame_len: usize,
+}
 
 /// Round trips of all three variants, interleaved in blocks so that the load of
 /// the machine (other processes) hits all three alike. Returns sorted one-way
 /// latencies (env, raw, uds) and the envelope length.
 fn latencies(frames: usize) -> anyhow::Result<Latencies> {
-    let mut env = EnvLink::open()?;
+    let mut env = EnvLink::open(true)?;
     env.round_trip(0)?;
     let frame_len = env.frame_len;
+    let mut bounce = EnvLink::open(false)?;
     let mut raw = RawLink::open(frame_len)?;
     let mut uds = UdsLink::open()?;
-    let (mut e, mut r, mut u) = (Vec::new(), Vec::new(), Vec::new());
+    let mut out: [Vec<u64>; 4] = Default::default();
     let blocks = frames.div_ceil(BLOCK).max(1);
     let per_block = frames.div_ceil(blocks);
     let warm = warmup(per_block).min(BLOCK_WARMUP);
     let mut i = 1u32;
     for _ in 0..blocks {
-        for k in 0..warm + per_block {
-            let rtt = env.round_trip(i)?;
-            i = i.wrapping_add(1);
-            if k >= warm {
-                e.push(rtt);
-            }
-        }
-        for k in 0..warm + per_block {
-            let rtt = raw.round_trip()?;
-            if k >= warm {
-                r.push(rtt);
-            }
-        }
-        for k in 0..warm + per_block {
-            let rtt = uds.round_trip(i)?;
-            i = i.wrapping_add(1);
-            if k >= warm {
-                u.push(rtt);
+        for (v, times) in out.iter_mut().enumerate() {
+            for k in 0..warm + per_block {
+                let rtt = match v {
+                    0 => env.round_trip(i)?,
+                    1 => bounce.round_trip(i)?,
+                    2 => raw.round_trip()?,
+                    _ => uds.round_trip(i)?,
+                };
+                i = i.wrapping_add(1);
+                if k >= warm {
+                    times.push(rtt);
+                }
             }
         }
     }
     env.close()?;
+    bounce.close()?;
     raw.close()?;
     uds.close()?;
-    Ok((halve_sorted(e), halve_sorted(r), halve_sorted(u), frame_len))
+    let [e, b, r, u] = out;
+    Ok(Latencies {
+        env: halve_sorted(e),
+        bounce: halve_sorted(b),
+        raw: halve_sorted(r),
+        uds: halve_sorted(u),
+        frame_len,
+    })
 }
 
 /// Round trips per block of one variant in [`latencies`].
@@ -590,21 +628,24 @@ pub fn run_bench_transport(json: bool) -> anyhow::Result<serde_json::Value> {
 
 /// [`run_bench_transport`] with explicit sizes (tests use small ones).
 pub fn run_bench_with(sizes: BenchSizes, json: bool) -> anyhow::Result<serde_json::Value> {
-    let (env, raw, uds, frame_len) = latencies(sizes.round_trips)?;
+    let lat = latencies(sizes.round_trips)?;
+    let (env, raw, uds, frame_len) = (&lat.env, &lat.raw, &lat.uds, lat.frame_len);
     let load_before = load_average();
     let tp = throughput(sizes.throughput_samples)?;
     let (rate, lost, bad) = (tp.rate, tp.lost, tp.bad);
-    let p50 = percentile(&env, 0.5);
-    let p50_raw = percentile(&raw, 0.5);
-    let p50_uds = percentile(&uds, 0.5);
+    let p50 = percentile(env, 0.5);
+    let p50_raw = percentile(raw, 0.5);
+    let p50_uds = percentile(uds, 0.5);
     let v = json!({
         "p50_ns": p50,
-        "p99_ns": percentile(&env, 0.99),
+        "p99_ns": percentile(env, 0.99),
         "samples_per_s": rate.round() as u64,
         "p50_ns_uds": p50_uds,
-        "p99_ns_uds": percentile(&uds, 0.99),
+        "p99_ns_uds": percentile(uds, 0.99),
         "p50_ns_raw": p50_raw,
-        "p99_ns_raw": percentile(&raw, 0.99),
+        "p99_ns_raw": percentile(raw, 0.99),
+        "p50_ns_transport_only": percentile(&lat.bounce, 0.5),
+        "p99_ns_transport_only": percentile(&lat.bounce, 0.99),
         "frame_bytes": frame_len,
         "round_trips": sizes.round_trips,
         "latency_method": "round-trip echo halved, one monotonic clock, busy-poll; envelope hops include encode + decode",
@@ -625,7 +666,7 @@ pub fn run_bench_with(sizes: BenchSizes, json: bool) -> anyhow::Result<serde_jso
         println!(
             "iceoryx2 envelope: p50 {} ns, p99 {} ns ({} B frames)\nraw iceoryx2:      p50 {} ns\nunix socket:       p50 {} ns\nthroughput:        {:.0} samples/s ({} per loan, {} lost)",
             p50,
-            percentile(&env, 0.99),
+            percentile(env, 0.99),
             frame_len,
             p50_raw,
             p50_uds,
@@ -653,20 +694,21 @@ pub fn child_main(args: &[String]) -> i32 {
         [m, a, ..] => (m.as_str(), a.as_str()),
         _ => {
             eprintln!(
-                "usage: transport-bench-child iox2-echo|raw-echo|uds-echo|iox2-flood|sim-peer|hold ARG"
+                "usage: transport-bench-child iox2-echo|iox2-bounce|raw-echo|uds-echo|iox2-flood|sim-peer|hold ARG"
             );
             return 2;
         }
     };
     let r = match mode {
         "iox2-echo" => child_iox2_echo(arg),
+        "iox2-bounce" => child_iox2_bounce(arg),
         "raw-echo" => child_raw_echo(arg),
         "uds-echo" => child_uds_echo(arg),
         "iox2-flood" => child_flood(arg),
         "sim-peer" => child_sim_peer(arg),
         "hold" => child_hold(arg),
         other => Err(anyhow!(
-            "unknown mode {other:?}; accepted: iox2-echo, raw-echo, uds-echo, iox2-flood, sim-peer, hold"
+            "unknown mode {other:?}; accepted: iox2-echo, iox2-bounce, raw-echo, uds-echo, iox2-flood, sim-peer, hold"
         )),
     };
     match r {
@@ -708,6 +750,36 @@ fn child_iox2_echo(id: &str) -> anyhow::Result<()> {
         idle.wait();
     }
     Ok(())
+}
+
+/// Echoes every frame back unchanged (no decode, no encode).
+fn child_iox2_bounce(id: &str) -> anyhow::Result<()> {
+    let (mut tx, mut rx) = open_side(id, Side::Sim, &Iox2Config::default())?;
+    tx.wait_for_peer(Duration::from_secs(20))?;
+    let mut buf = [0u8; shared::MAX_FRAME];
+    let mut idle = Idle::new();
+    let mut spins = 0u32;
+    loop {
+        let mut len = None;
+        rx.drain(&mut |f| {
+            let n = f.len().min(buf.len());
+            buf[..n].copy_from_slice(&f[..n]);
+            len = Some(n);
+        })?;
+        match len {
+            Some(0) => return Ok(()),
+            Some(n) => {
+                tx.send(&buf[..n])?;
+                idle.busy();
+            }
+            None => {}
+        }
+        spins = spins.wrapping_add(1);
+        if spins & 0xFFFF == 0 && rx.peer_state() == crate::iox2::PeerState::Gone {
+            bail!("the measuring process is gone");
+        }
+        idle.wait();
+    }
 }
 
 fn child_flood(arg: &str) -> anyhow::Result<()> {

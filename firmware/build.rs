@@ -10,7 +10,7 @@ fn main() {
     let memory = if target.starts_with("riscv32") {
         "memory-riscv.x"
     } else {
-        "memory.x"
+        "memory-cortex-m4.x"
     };
     fs::copy(manifest.join(memory), out.join("memory.x")).expect("copy memory.x");
     println!("cargo:rustc-link-search={}", out.display());

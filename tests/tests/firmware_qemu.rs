@@ -106,3 +106,38 @@ fn smlad_forward_matches_agent_core_in_qemu() {
         println!("{}: {:?}", profile.name(), run.stats);
     }
 }
+
+/// The same image builds for RISC-V (running it there is optional).
+#[test]
+fn firmware_builds_for_riscv32imac() {
+    let elf = build_image(Profile::Small, RISCV_TARGET, &work_dir("build-riscv"))
+        .unwrap_or_else(|e| panic!("{e}"));
+    let sizes = elf_sizes(&elf).unwrap_or_else(|e| panic!("{e}"));
+    assert!(sizes.flash > 10_000 && sizes.ram > 10_000, "{sizes:?}");
+}
+
+/// A broken trace is rejected with what and where, not replayed.
+#[test]
+fn bad_traces_are_rejected_with_the_byte_offset() {
+    let trace = record_crossing(Profile::Small, 20).unwrap_or_else(|e| panic!("{e}"));
+    let cut = &trace[..trace.len() - 7];
+    let err = replay_on_host(Profile::Small, cut).unwrap_err();
+    assert!(err.contains("ends inside a record at byte"), "{err}");
+    let mut bad = trace.clone();
+    bad[0] = b'X';
+    let err = replay_on_host(Profile::Small, &bad).unwrap_err();
+    assert!(err.contains("not a trace file"), "{err}");
+}
+
+/// `identical_steps` counts up to the first differing record.
+#[test]
+fn identical_steps_stops_at_the_first_difference() {
+    let trace = record_crossing(Profile::Small, 40).unwrap_or_else(|e| panic!("{e}"));
+    let (out, _) = replay_on_host(Profile::Small, &trace).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(identical_steps(&out, &out).unwrap(), 40);
+    let recs = output_records(&out).unwrap();
+    let at = recs[..25].iter().map(|r| r.len()).sum::<usize>() + 8 + 4; // step 25's action byte
+    let mut other = out.clone();
+    other[at] ^= 1;
+    assert_eq!(identical_steps(&out, &other).unwrap(), 25);
+}

@@ -555,14 +555,14 @@ pub fn identical_steps(a: &[u8], b: &[u8]) -> Result<usize, String> {
     Ok(ra.iter().zip(rb.iter()).take_while(|(x, y)| x == y).count())
 }
 
+/// Names with sample counts, largest first.
+pub type Ranked = Vec<(String, u64)>;
+
 /// Aggregates the PC samples of a `pc-sample` run by function with
 /// `llvm-symbolizer`: (innermost inlined function, samples) and (agent-core
 /// module of the innermost agent-core frame in the inline chain, or the
 /// library the sample fell in, samples), both sorted by samples.
-pub fn profile_by_function(
-    elf: &Path,
-    stats: &Stats,
-) -> Result<(Vec<(String, u64)>, Vec<(String, u64)>), String> {
+pub fn profile_by_function(elf: &Path, stats: &Stats) -> Result<(Ranked, Ranked), String> {
     use std::io::Write;
     let pcs = stats.all("pc");
     let counts = stats.all("pc_count");
@@ -629,7 +629,7 @@ pub fn profile_by_function(
     }
     let sorted = |m: BTreeMap<String, u64>| {
         let mut v: Vec<(String, u64)> = m.into_iter().collect();
-        v.sort_by(|a, b| b.1.cmp(&a.1));
+        v.sort_by_key(|x| core::cmp::Reverse(x.1));
         v
     };
     Ok((sorted(inner), sorted(agent)))

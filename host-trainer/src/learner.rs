@@ -76,7 +76,8 @@ pub trait Learner {
     /// because its loss was not finite (counted in [`LearnerStats::skipped_nonfinite_loss`]);
     /// `Err(Diverged)` once `divergence_limit` consecutive updates were non-finite: stop the run.
     fn train_step(&mut self) -> Result<Option<Losses>, Diverged>;
-    /// Float actor weights of robot `robot` (shared policy: the same for all robots, except STAPP).
+    /// Float actor weights of robot `robot` (shared policy: the same for all robots, except STAPP,
+    /// where a `robot` beyond the last gets the last robot's actor).
     /// Weights row-major `[out][in]`; ReLU between layers, none after the last (5 logits).
     fn actor_layers(&self, robot: usize) -> Vec<ActorLayer>;
     /// Greedy actions (argmax of the float actor) of robot `robot` for a few observations

@@ -153,3 +153,51 @@ fn bad_configs_are_refused_with_the_field_named() {
     }
     assert!(make_learner(&LearnerConfig::default(), 0, 1).is_err());
 }
+
+/// Whatever arrives (robot ids out of range, duplicated or missing robots, step gaps, any flags,
+/// NaN anywhere), `observe` and `train_step` neither panic nor store a non-finite sample.
+#[test]
+fn arbitrary_traffic_never_panics_or_poisons_training() {
+    let mut x = 0x9E37_79B9_7F4A_7C15u64;
+    let mut rnd = move |n: u64| {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        x % n
+    };
+    for alg in ALL {
+        let cfg = LearnerConfig {
+            batch: 8,
+            ..small(alg)
+        };
+        let mut l = make_learner(&cfg, 3, 1).unwrap();
+        let mut walk = Walk::new(3, 5);
+        for _ in 0..400 {
+            let mut step = walk.step();
+            for t in step.iter_mut() {
+                match rnd(12) {
+                    0 => t.robot = rnd(70) as u16,
+                    1 => {
+                        t.obs[rnd(29) as usize] =
+                            [f32::NAN, f32::INFINITY, -f32::INFINITY][rnd(3) as usize]
+                    }
+                    2 => t.step = rnd(1000) as u32,
+                    3 => t.flags = rnd(64) as u8,
+                    4 => t.episode = rnd(3) as u32,
+                    5 => t.reward = f32::MAX,
+                    _ => {}
+                }
+            }
+            let keep = 1 + rnd(3) as usize;
+            l.observe(&step[..keep]);
+            if let Ok(Some(losses)) = l.train_step() {
+                assert!(
+                    losses.critic.is_finite() && losses.actor.is_finite(),
+                    "{alg:?} {losses:?}"
+                );
+            }
+        }
+        let s = l.stats();
+        assert!(s.skipped_nonfinite > 0 && s.updates > 0, "{alg:?} {s:?}");
+    }
+}

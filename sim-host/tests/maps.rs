@@ -19,7 +19,7 @@ fn env1_matches_reference_facts() {
     assert_eq!(m.start_set("centre").unwrap().poses.len(), 2);
     // Free interior x in [-2.42, 2.28], y in [-2.37, 2.33].
     assert!((m.clearance(v2(-2.42 + 0.5, -1.5)) - 0.5).abs() < 1e-4);
-    assert!((m.clearance(v2(-0.5, 2.33 - 0.4)) - 0.4).abs() < 1e-4);
+    assert!((m.clearance(v2(-1.5, 2.33 - 0.4)) - 0.4).abs() < 1e-4);
     assert!(!m.is_solid(v2(2.27, -2.36)));
     assert!(m.is_solid(v2(2.30, 0.5)));
     assert!(m.is_solid(v2(1.026, 0.873)));

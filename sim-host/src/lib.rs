@@ -1,5 +1,17 @@
 //! sim-host: the 2D multi-robot world. See `docs/sim.md`.
 pub mod body;
+pub mod collision;
+pub mod config;
+pub mod episode;
+pub mod free_space;
 pub mod geometry;
+pub mod lidar;
 pub mod map;
+pub mod radio;
 pub mod rng;
+pub mod spatial_index;
+pub mod wall_index;
+pub mod world;
+
+pub use config::SimConfig;
+pub use world::{Event, EventKind, World};

@@ -1,0 +1,108 @@
+//! `SimConfig`: every number of the world, with its source. Embedded as the
+//! `[sim]` section of an experiment TOML (unknown keys are errors).
+
+use crate::episode::ResetRule;
+use crate::lidar::LidarConfig;
+use crate::radio::RadioConfig;
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimConfig {
+    /// Steps per episode (paper Sec. IV-A: 500).
+    pub episode_steps: u32,
+    /// A goal is reached when the robot's centre is closer than this (reference-facts: 0.3 m).
+    pub goal_radius: f32,
+    /// Collision when a wall or another robot's body is within this of the centre
+    /// (reference-facts: 0.18 m).
+    pub collision_distance: f32,
+    /// Which start set of the map to use (name, or index as a string). Empty: the first.
+    pub start_set: String,
+    /// Robots beyond the map's starts, and robots whose start is taken at a reset,
+    /// are placed at sampled poses this far from any wall (m).
+    pub spawn_clearance: f32,
+    /// ... and this far from any other robot's centre (m).
+    pub spawn_separation: f32,
+    /// Which robots a finished episode resets (see `episode.rs`).
+    pub reset: ResetRule,
+    /// Draw a new goal when a robot is reset (the code keeps the goal: false).
+    pub new_goal_on_reset: bool,
+    pub lidar: LidarConfig,
+    pub radio: RadioConfig,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            episode_steps: 500,
+            goal_radius: 0.3,
+            collision_distance: 0.18,
+            start_set: String::new(),
+            spawn_clearance: 0.3,
+            spawn_separation: 0.6,
+            reset: ResetRule::PerRobot,
+            new_goal_on_reset: false,
+            lidar: LidarConfig::default(),
+            radio: RadioConfig::default(),
+        }
+    }
+}
+
+impl SimConfig {
+    /// Checks ranges serde cannot; the message names the field and what is accepted.
+    pub fn validate(&self) -> Result<(), String> {
+        let pos = |v: f32, f: &str| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("sim.{f}: must be a positive number, got {v}"))
+            }
+        };
+        let prob = |v: f32, f: &str| {
+            if (0.0..=1.0).contains(&v) {
+                Ok(())
+            } else {
+                Err(format!("sim.{f}: must be a probability in [0, 1], got {v}"))
+            }
+        };
+        if self.episode_steps == 0 {
+            return Err("sim.episode_steps: must be at least 1".into());
+        }
+        pos(self.goal_radius, "goal_radius")?;
+        pos(self.collision_distance, "collision_distance")?;
+        pos(self.spawn_clearance, "spawn_clearance")?;
+        pos(self.spawn_separation, "spawn_separation")?;
+        pos(self.lidar.range, "lidar.range")?;
+        if !(self.lidar.noise_std.is_finite() && self.lidar.noise_std >= 0.0) {
+            return Err("sim.lidar.noise_std: must be >= 0".into());
+        }
+        prob(self.lidar.dropout, "lidar.dropout")?;
+        if !(self.radio.range.is_finite() && self.radio.range >= 0.0) {
+            return Err("sim.radio.range: must be >= 0 (metres)".into());
+        }
+        prob(self.radio.loss, "radio.loss")?;
+        if self.radio.delay_steps > 1000 {
+            return Err("sim.radio.delay_steps: at most 1000".into());
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn toml_round_trip_defaults_and_unknown_keys() {
+        let c: SimConfig = toml::from_str("goal_radius = 0.4\n[lidar]\nnoise_std = 0.01\n").unwrap();
+        assert_eq!(c.goal_radius, 0.4);
+        assert_eq!(c.lidar.noise_std, 0.01);
+        assert_eq!(c.episode_steps, 500);
+        assert!(toml::from_str::<SimConfig>("goal_radiu = 0.4\n").is_err());
+        let s = toml::to_string(&SimConfig::default()).unwrap();
+        assert_eq!(toml::from_str::<SimConfig>(&s).unwrap(), SimConfig::default());
+        let bad = SimConfig { goal_radius: -1.0, ..SimConfig::default() };
+        assert!(bad.validate().unwrap_err().contains("goal_radius"));
+        assert!(SimConfig::default().validate().is_ok());
+    }
+}

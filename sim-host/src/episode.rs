@@ -1,0 +1,103 @@
+//! Episodes and goals (paper Sec. IV-A; reference-facts).
+//!
+//! An episode ends after 500 steps or on a collision; reaching a goal (closer
+//! than 0.3 m) draws a new goal and the episode goes on. Goals are drawn
+//! uniformly from the map's list, never the same twice in a row, after the
+//! map's first goal (Env1: (0, 0)). Each robot draws from the goals inside its
+//! own free region, from its own RNG stream.
+//!
+//! Multi-robot reset rule ([`ResetRule`]): by default a robot whose episode
+//! ends is reset alone (back to its start pose, or to a sampled free pose when
+//! another robot is standing there), so one robot's crash does not cut short the
+//! other robots' episodes — with 256 robots a team reset would fire almost every
+//! step. `Team` resets every robot when any one's episode ends (the two-robot
+//! Gazebo setting of the authors' code).
+
+use crate::geometry::Vec2;
+use crate::rng::Rng;
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ResetRule {
+    /// Only the robot whose episode ended is reset.
+    #[default]
+    PerRobot,
+    /// All robots are reset when any robot's episode ends.
+    Team,
+}
+
+/// Where a robot's goals come from.
+#[derive(Debug, Clone)]
+pub struct GoalPicker {
+    /// The map's goals in this robot's region; empty: sample in free space.
+    list: Vec<Vec2>,
+    first: Option<Vec2>,
+    last: Option<usize>,
+}
+
+impl GoalPicker {
+    pub fn new(list: Vec<Vec2>, first: Option<Vec2>) -> GoalPicker {
+        GoalPicker {
+            list,
+            first,
+            last: None,
+        }
+    }
+
+    pub fn uses_list(&self) -> bool {
+        !self.list.is_empty()
+    }
+
+    /// The next goal from the list; `None` when the list is empty (caller samples).
+    pub fn next(&mut self, rng: &mut Rng) -> Option<Vec2> {
+        if let Some(f) = self.first.take() {
+            self.last = self.list.iter().position(|g| *g == f);
+            return Some(f);
+        }
+        let n = self.list.len();
+        match (n, self.last) {
+            (0, _) => None,
+            (1, _) => Some(self.list[0]),
+            (_, Some(last)) => {
+                // Uniform over the other n - 1 goals.
+                let mut k = rng.below(n - 1);
+                if k >= last {
+                    k += 1;
+                }
+                self.last = Some(k);
+                Some(self.list[k])
+            }
+            (_, None) => {
+                let k = rng.below(n);
+                self.last = Some(k);
+                Some(self.list[k])
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::v2;
+
+    #[test]
+    fn first_goal_then_uniform_never_twice_in_a_row() {
+        let list: Vec<Vec2> = (0..18).map(|i| v2(i as f32, 0.0)).collect();
+        let mut g = GoalPicker::new(list.clone(), Some(v2(1.0, 0.0)));
+        let mut rng = Rng::new(5);
+        assert_eq!(g.next(&mut rng), Some(v2(1.0, 0.0)));
+        let mut prev = v2(1.0, 0.0);
+        let mut counts = [0usize; 18];
+        for _ in 0..18000 {
+            let n = g.next(&mut rng).unwrap();
+            assert_ne!(n, prev);
+            counts[n.x as usize] += 1;
+            prev = n;
+        }
+        // Roughly uniform: each goal about 1000 times.
+        assert!(counts.iter().all(|&c| (800..1200).contains(&c)), "{counts:?}");
+        assert_eq!(GoalPicker::new(vec![], None).next(&mut rng), None);
+    }
+}

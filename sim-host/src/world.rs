@@ -1,0 +1,421 @@
+//! The world without brains: bodies on a map, moved by given actions, with
+//! collisions, goals, episodes and lidar. [`crate::Sim`] puts agent-core in
+//! front of it; the physics-only benchmark drives it directly.
+//!
+//! One step (all robots together):
+//! 1. every robot executes its action for 0.25 s (exact arc);
+//! 2. collision test against walls and other bodies (after all moved);
+//! 3. goal test (a colliding robot does not score); a reached goal is replaced;
+//! 4. episode end (collision, or `episode_steps` actions) resets per [`ResetRule`];
+//! 5. lidar scan of every robot at its new pose.
+
+use crate::body::{self, Pose, CONTROL_PERIOD};
+use crate::collision::collides;
+use crate::config::SimConfig;
+use crate::episode::{GoalPicker, ResetRule};
+use crate::free_space::FreeSpace;
+use crate::geometry::{v2, Vec2};
+use crate::lidar;
+use crate::map::Map;
+use crate::rng::Rng;
+use crate::spatial_index::{RobotIndex, ROBOT_CELL};
+use crate::wall_index::{WallIndex, WALL_CELL};
+use shared::N_BEAMS;
+
+/// Why the world cannot be built.
+#[derive(Debug, thiserror::Error)]
+pub enum WorldError {
+    #[error("sim config: {0}")]
+    Config(String),
+    #[error("map '{map}': cannot place robot {robot} of {n}: no free pose {clear} m from walls and {sep} m from other robots")]
+    NoRoom {
+        map: String,
+        robot: usize,
+        n: usize,
+        clear: f32,
+        sep: f32,
+    },
+    #[error("map '{0}': no start set called '{1}' (it has: {2})")]
+    NoStartSet(String, String, String),
+    #[error("at least one robot is needed")]
+    NoRobots,
+}
+
+/// RNG stream kinds (see [`Rng::stream`]).
+pub mod stream {
+    pub const SPAWN: u64 = 1;
+    pub const GOALS: u64 = 2;
+    pub const LIDAR: u64 = 3;
+    pub const RADIO: u64 = 4;
+}
+
+/// What happened to a robot in a step (for tests, metrics and the CLI).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EventKind {
+    Goal,
+    Collision,
+    Timeout,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Event {
+    pub robot: u16,
+    /// World step in which it happened (1 = the first step).
+    pub step: u64,
+    pub kind: EventKind,
+}
+
+/// A robot's body and episode state (what the world knows; the agent sees only [`Sensed`]).
+#[derive(Debug, Clone)]
+pub struct Robot {
+    pub pose: Pose,
+    /// Where it starts each episode (if free).
+    pub home: Pose,
+    pub region: Option<u32>,
+    pub goal: Vec2,
+    picker: GoalPicker,
+    goal_rng: Rng,
+    lidar_rng: Rng,
+    /// Actions executed in the current episode.
+    pub ep_steps: u32,
+    /// Robot-local control step (monotonic over episodes).
+    pub local_step: u32,
+    pub episode: u32,
+    pub ranges: [f32; N_BEAMS],
+    pub collided: bool,
+    pub goal_reached: bool,
+    pub episode_start: bool,
+}
+
+/// Everything a robot can sense this step (the fields of agent-core's SensorFrame).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sensed {
+    pub step: u32,
+    pub pose: shared::Pose2,
+    pub ranges: [f32; N_BEAMS],
+    pub goal: (f32, f32),
+    pub collided: bool,
+    pub goal_reached: bool,
+    pub episode_start: bool,
+}
+
+pub struct World {
+    cfg: SimConfig,
+    name: String,
+    walls: WallIndex,
+    free: FreeSpace,
+    index: RobotIndex,
+    robots: Vec<Robot>,
+    allowed: Vec<u32>,
+    spawn_rng: Rng,
+    offsets: [(f32, f32); N_BEAMS],
+    terminal: Vec<bool>,
+    t: u64,
+}
+
+impl World {
+    pub fn new(map: &Map, cfg: &SimConfig, n: usize, seed: u64) -> Result<World, WorldError> {
+        cfg.validate().map_err(WorldError::Config)?;
+        if n == 0 {
+            return Err(WorldError::NoRobots);
+        }
+        let walls = WallIndex::new(&map.walls, map.bounds, WALL_CELL);
+        let free = FreeSpace::new(map, &walls, cfg.collision_distance, cfg.spawn_clearance);
+        let starts: Vec<Pose> = if map.start_sets.is_empty() {
+            Vec::new()
+        } else if cfg.start_set.is_empty() {
+            map.start_sets[0].poses.clone()
+        } else {
+            map.start_set(&cfg.start_set)
+                .ok_or_else(|| {
+                    WorldError::NoStartSet(
+                        map.name.clone(),
+                        cfg.start_set.clone(),
+                        map.start_sets.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", "),
+                    )
+                })?
+                .poses
+                .clone()
+        };
+        // Regions robots may be placed in: those holding a start or goal, else the
+        // largest region that is not inside a solid.
+        let mut allowed: Vec<u32> = starts
+            .iter()
+            .map(|p| v2(p.x, p.y))
+            .chain(map.goals.iter().copied())
+            .filter_map(|p| free.region(p))
+            .collect();
+        allowed.sort_unstable();
+        allowed.dedup();
+        if allowed.is_empty() {
+            allowed = free
+                .regions_by_size()
+                .into_iter()
+                .filter(|&r| {
+                    free.sample(&mut Rng::new(0), &[r])
+                        .is_some_and(|p| !map.is_solid(p))
+                })
+                .take(1)
+                .collect();
+        }
+        let mut w = World {
+            cfg: cfg.clone(),
+            name: map.name.clone(),
+            walls,
+            free,
+            index: RobotIndex::new(map.bounds, ROBOT_CELL),
+            robots: Vec::with_capacity(n),
+            allowed,
+            spawn_rng: Rng::stream(seed, stream::SPAWN, 0),
+            offsets: lidar::beam_offsets(),
+            terminal: vec![false; n],
+            t: 0,
+        };
+        for i in 0..n {
+            let home = match starts.get(i) {
+                Some(p) => *p,
+                None => {
+                    let p = w.sample_pose(None, i).ok_or(WorldError::NoRoom {
+                        map: w.name.clone(),
+                        robot: i,
+                        n,
+                        clear: cfg.spawn_clearance,
+                        sep: cfg.spawn_separation,
+                    })?;
+                    p
+                }
+            };
+            let region = w.free.region(v2(home.x, home.y));
+            let mine = |g: &Vec2| region.is_none() || w.free.region(*g) == region;
+            let list: Vec<Vec2> = map.goals.iter().copied().filter(mine).collect();
+            let first = map.first_goals.iter().copied().find(mine);
+            let mut r = Robot {
+                pose: home,
+                home,
+                region,
+                goal: v2(home.x, home.y),
+                picker: GoalPicker::new(list, first),
+                goal_rng: Rng::stream(seed, stream::GOALS, i as u64),
+                lidar_rng: Rng::stream(seed, stream::LIDAR, i as u64),
+                ep_steps: 0,
+                local_step: 0,
+                episode: 0,
+                ranges: [cfg.lidar.range; N_BEAMS],
+                collided: false,
+                goal_reached: false,
+                episode_start: true,
+            };
+            r.goal = w.draw_goal(&mut r);
+            w.robots.push(r);
+        }
+        w.reindex();
+        w.scan_all();
+        Ok(w)
+    }
+
+    /// A free pose in `region` (or the allowed regions), clear of robots `0..upto`
+    /// and of robot positions already placed.
+    fn sample_pose(&mut self, region: Option<u32>, skip: usize) -> Option<Pose> {
+        let regions: Vec<u32> = region.map_or_else(|| self.allowed.clone(), |r| vec![r]);
+        let sep2 = self.cfg.spawn_separation * self.cfg.spawn_separation;
+        for _ in 0..2000 {
+            let p = self.free.sample(&mut self.spawn_rng, &regions)?;
+            let clear = self
+                .robots
+                .iter()
+                .enumerate()
+                .all(|(k, r)| k == skip || (v2(r.pose.x, r.pose.y) - p).len2() >= sep2);
+            let yaw = self.spawn_rng.range_f32(-std::f32::consts::PI, std::f32::consts::PI);
+            if clear {
+                return Some(Pose::new(p.x, p.y, yaw));
+            }
+        }
+        None
+    }
+
+    fn draw_goal(&self, r: &mut Robot) -> Vec2 {
+        if let Some(g) = r.picker.next(&mut r.goal_rng) {
+            return g;
+        }
+        // No goal list: a roomy point of the robot's region, not where it stands.
+        let regions: Vec<u32> = r.region.map_or_else(|| self.allowed.clone(), |x| vec![x]);
+        let here = v2(r.pose.x, r.pose.y);
+        let mut g = here;
+        for _ in 0..20 {
+            match self.free.sample(&mut r.goal_rng, &regions) {
+                Some(p) => {
+                    g = p;
+                    if p.dist(here) > 2.0 * self.cfg.goal_radius {
+                        break;
+                    }
+                }
+                None => break,
+            }
+        }
+        g
+    }
+
+    fn reindex(&mut self) {
+        self.index
+            .rebuild(self.robots.iter().map(|r| v2(r.pose.x, r.pose.y)));
+    }
+
+    fn scan_all(&mut self) {
+        for (i, r) in self.robots.iter_mut().enumerate() {
+            lidar::scan(
+                r.pose,
+                i,
+                &self.walls,
+                &self.index,
+                &self.offsets,
+                &self.cfg.lidar,
+                &mut r.lidar_rng,
+                &mut r.ranges,
+            );
+        }
+    }
+
+    fn reset(&mut self, i: usize) {
+        let home = self.robots[i].home;
+        let sep2 = self.cfg.spawn_separation * self.cfg.spawn_separation;
+        let home_free = self
+            .robots
+            .iter()
+            .enumerate()
+            .all(|(k, r)| k == i || (v2(r.pose.x, r.pose.y) - v2(home.x, home.y)).len2() >= sep2);
+        let region = self.robots[i].region;
+        let pose = if home_free {
+            home
+        } else {
+            // Someone stands on the start: a sampled free pose (else the start anyway).
+            self.sample_pose(region, i).unwrap_or(home)
+        };
+        let mut r = self.robots[i].clone();
+        r.pose = pose;
+        r.ep_steps = 0;
+        r.episode += 1;
+        r.episode_start = true;
+        if self.cfg.new_goal_on_reset {
+            r.goal = self.draw_goal(&mut r);
+        }
+        self.robots[i] = r;
+    }
+
+    /// Advances every robot by one control period; `actions[i]` is robot i's
+    /// action (missing or invalid: drive straight). Appends what happened to `events`.
+    pub fn step(&mut self, actions: &[u8], events: &mut Vec<Event>) {
+        self.t += 1;
+        for (i, r) in self.robots.iter_mut().enumerate() {
+            let (v, w) = body::action_velocity(actions.get(i).copied().unwrap_or(2));
+            r.pose = body::integrate(r.pose, v, w, CONTROL_PERIOD);
+            r.ep_steps += 1;
+            r.local_step = r.local_step.wrapping_add(1);
+            r.collided = false;
+            r.goal_reached = false;
+            r.episode_start = false;
+        }
+        self.reindex();
+        let mut any_end = false;
+        for i in 0..self.robots.len() {
+            let p = v2(self.robots[i].pose.x, self.robots[i].pose.y);
+            let hit = collides(p, i, self.cfg.collision_distance, &self.walls, &self.index);
+            let ev = |kind| Event {
+                robot: i as u16,
+                step: self.t,
+                kind,
+            };
+            let mut end = false;
+            if hit {
+                self.robots[i].collided = true;
+                events.push(ev(EventKind::Collision));
+                end = true;
+            } else if p.dist(self.robots[i].goal) < self.cfg.goal_radius {
+                let mut r = self.robots[i].clone();
+                r.goal_reached = true;
+                r.goal = self.draw_goal(&mut r);
+                self.robots[i] = r;
+                events.push(ev(EventKind::Goal));
+            }
+            if !hit && self.robots[i].ep_steps >= self.cfg.episode_steps {
+                events.push(ev(EventKind::Timeout));
+                end = true;
+            }
+            self.terminal[i] = end;
+            any_end |= end;
+        }
+        if any_end {
+            let team = self.cfg.reset == ResetRule::Team;
+            for i in 0..self.robots.len() {
+                if team || self.terminal[i] {
+                    self.reset(i);
+                }
+            }
+            self.reindex();
+        }
+        self.scan_all();
+    }
+
+    pub fn robots(&self) -> &[Robot] {
+        &self.robots
+    }
+
+    pub fn index(&self) -> &RobotIndex {
+        &self.index
+    }
+
+    pub fn walls(&self) -> &WallIndex {
+        &self.walls
+    }
+
+    pub fn config(&self) -> &SimConfig {
+        &self.cfg
+    }
+
+    /// World steps done.
+    pub fn time(&self) -> u64 {
+        self.t
+    }
+
+    /// What robot `i` senses now.
+    pub fn sensed(&self, i: usize) -> Sensed {
+        let r = &self.robots[i];
+        Sensed {
+            step: r.local_step,
+            pose: r.pose.to_shared(),
+            ranges: r.ranges,
+            goal: (r.goal.x, r.goal.y),
+            collided: r.collided,
+            goal_reached: r.goal_reached,
+            episode_start: r.episode_start,
+        }
+    }
+
+    /// FNV-1a over every robot's pose, goal and ranges (bit patterns): equal
+    /// hashes mean equal worlds.
+    pub fn state_hash(&self) -> u64 {
+        let mut h = 0xcbf2_9ce4_8422_2325u64;
+        let mut eat = |x: u32| {
+            for b in x.to_le_bytes() {
+                h ^= b as u64;
+                h = h.wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        };
+        for r in &self.robots {
+            for v in [r.pose.x, r.pose.y, r.pose.yaw, r.goal.x, r.goal.y] {
+                eat(v.to_bits());
+            }
+            for v in r.ranges {
+                eat(v.to_bits());
+            }
+            eat(r.episode);
+        }
+        h
+    }
+}
+
+/// The fixed action pattern of the physics benchmark and tests: mostly straight
+/// with turns both ways, offset per robot.
+pub fn pattern_action(t: u64, robot: usize) -> u8 {
+    const P: [u8; 12] = [2, 2, 2, 1, 2, 2, 3, 2, 0, 2, 4, 2];
+    P[((t + 5 * robot as u64) % P.len() as u64) as usize]
+}

@@ -1,0 +1,180 @@
+//! The world without agents: determinism, episodes, placement of many robots.
+use sim_host::episode::ResetRule;
+use sim_host::geometry::v2;
+use sim_host::world::{pattern_action, EventKind, World};
+use sim_host::{map, SimConfig};
+
+fn env(name: &str) -> map::Map {
+    map::load(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../maps").join(name)).unwrap()
+}
+
+fn run_hash(m: &map::Map, cfg: &SimConfig, n: usize, seed: u64, steps: u64) -> (u64, usize) {
+    let mut w = World::new(m, cfg, n, seed).unwrap();
+    let mut ev = Vec::new();
+    let mut h = 0u64;
+    for t in 0..steps {
+        let a: Vec<u8> = (0..n).map(|i| pattern_action(t * 7 / 5 + seed, i)).collect();
+        w.step(&a, &mut ev);
+        h = h.rotate_left(5) ^ w.state_hash();
+    }
+    (h, ev.len())
+}
+
+#[test]
+fn same_seed_same_trajectory_different_seed_differs() {
+    let m = env("env1.toml");
+    let cfg = SimConfig {
+        lidar: sim_host::lidar::LidarConfig { noise_std: 0.01, dropout: 0.01, ..Default::default() },
+        ..SimConfig::default()
+    };
+    let a = run_hash(&m, &cfg, 6, 11, 600);
+    let b = run_hash(&m, &cfg, 6, 11, 600);
+    let c = run_hash(&m, &cfg, 6, 12, 600);
+    assert_eq!(a, b);
+    assert_ne!(a.0, c.0);
+    assert!(a.1 > 0, "something happened in 600 steps");
+}
+
+#[test]
+fn first_frames_start_episodes_at_the_start_poses_with_goal_0_0() {
+    let m = env("env1.toml");
+    let w = World::new(&m, &SimConfig::default(), 2, 1).unwrap();
+    let s0 = w.sensed(0);
+    assert!(s0.episode_start && !s0.collided && !s0.goal_reached);
+    assert_eq!((s0.pose.x, s0.pose.y), (2.0, 1.8));
+    assert_eq!(s0.goal, (0.0, 0.0));
+    assert_eq!(w.sensed(1).goal, (0.0, 0.0));
+    // Robot 0 at (2, 1.8) facing -x: beam 6 (90 deg CCW = -y)... beam 18 (= +y) sees the top wall 0.53 m away.
+    assert!((s0.ranges[18] - 0.53).abs() < 1e-4, "{:?}", s0.ranges);
+    let w2 = World::new(&m, &SimConfig { start_set: "centre".into(), ..SimConfig::default() }, 2, 1).unwrap();
+    assert_eq!((w2.sensed(1).pose.x, w2.sensed(1).pose.y), (0.0, -1.5));
+}
+
+#[test]
+fn timeout_after_episode_steps() {
+    let m = env("env1.toml");
+    let mut w = World::new(&m, &SimConfig { episode_steps: 40, ..SimConfig::default() }, 2, 3).unwrap();
+    let mut ev = Vec::new();
+    for _ in 0..40 {
+        w.step(&[0, 4], &mut ev); // tight circles (radius 0.08 m), no wall near
+    }
+    let timeouts: Vec<_> = ev.iter().filter(|e| e.kind == EventKind::Timeout).collect();
+    assert_eq!(timeouts.len(), 2, "{ev:?}");
+    assert!(timeouts.iter().all(|e| e.step == 40));
+    assert!(w.sensed(0).episode_start && !w.sensed(0).collided);
+    assert_eq!(w.robots()[0].episode, 1);
+    assert_eq!(w.robots()[0].ep_steps, 0);
+}
+
+#[test]
+fn wall_collision_is_geometric_and_resets_at_once() {
+    let m = env("env1.toml");
+    let mut ev = Vec::new();
+    let mut w = World::new(&m, &SimConfig::default(), 2, 3).unwrap();
+    // Robot 0 starts at (2, 1.8) facing -x; 4 steps of action 4 (-1.5 rad/s) turn it
+    // to yaw pi - 1.5 (facing +y), then it drives straight at the top wall (y = 2.33).
+    for _ in 0..4 {
+        w.step(&[4, 2], &mut ev);
+    }
+    let y0 = w.sensed(0).pose.y;
+    let mut steps = 0;
+    while !w.sensed(0).collided && steps < 100 {
+        w.step(&[2, 0], &mut ev);
+        steps += 1;
+    }
+    let s = w.sensed(0);
+    assert!(s.collided && s.episode_start, "collision frame starts the next episode");
+    assert_eq!((s.pose.x, s.pose.y), (2.0, 1.8), "reset to the start");
+    assert_eq!(s.goal, (0.0, 0.0), "goal kept over the reset");
+    assert!(ev.iter().any(|e| e.robot == 0 && e.kind == EventKind::Collision));
+    // Collision when the centre is 0.18 m from the wall face.
+    let per_step = 0.15 * 0.25 * (std::f32::consts::PI - 1.5).sin();
+    let expected = ((2.33 - 0.18 - y0) / per_step).ceil() as i64;
+    assert!((steps as i64 - expected).abs() <= 1, "steps {steps} expected {expected}");
+    w.step(&[2, 0], &mut ev);
+    assert!(!w.sensed(0).collided && !w.sensed(0).episode_start, "flags last one frame");
+}
+
+#[test]
+fn many_robots_are_placed_without_overlap_in_reachable_space() {
+    let m = env("env2.toml");
+    let cfg = SimConfig::default();
+    let w = World::new(&m, &cfg, 40, 5).unwrap();
+    let r = w.robots();
+    assert_eq!((r[0].pose.x, r[0].pose.y), (-1.0, 2.0));
+    for i in 0..r.len() {
+        let p = v2(r[i].pose.x, r[i].pose.y);
+        assert!(!m.is_solid(p));
+        assert!(m.clearance(p) >= cfg.spawn_clearance - 0.08, "{p:?}");
+        for j in 0..i {
+            assert!(p.dist(v2(r[j].pose.x, r[j].pose.y)) >= cfg.spawn_separation - 1e-4);
+        }
+        assert_eq!(r[i].region, r[0].region, "inside the boundary polygon");
+    }
+}
+
+#[test]
+fn tiled_map_keeps_goals_in_the_robots_own_tile() {
+    let m = env("env1.toml").tiled(3);
+    let mut w = World::new(&m, &SimConfig::default(), 18, 2).unwrap();
+    let tile = |x: f32, y: f32| (((x + 2.57) / 5.0).floor() as i32, ((y + 2.52) / 5.0).floor() as i32);
+    let mut ev = Vec::new();
+    for t in 0..300 {
+        let a: Vec<u8> = (0..18).map(|i| pattern_action(t, i)).collect();
+        w.step(&a, &mut ev);
+        for r in w.robots() {
+            assert_eq!(tile(r.pose.x, r.pose.y), tile(r.goal.x, r.goal.y));
+            assert_eq!(tile(r.pose.x, r.pose.y), tile(r.home.x, r.home.y));
+        }
+    }
+}
+
+#[test]
+fn team_reset_resets_everyone() {
+    let m = env("env1.toml");
+    let mut w = World::new(&m, &SimConfig { reset: ResetRule::Team, ..SimConfig::default() }, 2, 3).unwrap();
+    let mut ev = Vec::new();
+    for _ in 0..4 {
+        w.step(&[4, 0], &mut ev);
+    }
+    for _ in 0..100 {
+        w.step(&[2, 1], &mut ev);
+        if w.sensed(0).collided {
+            assert!(w.sensed(1).episode_start && !w.sensed(1).collided);
+            assert_eq!(w.robots()[1].episode, 1);
+            return;
+        }
+    }
+    panic!("robot 0 never hit the wall: {ev:?}");
+}
+
+#[test]
+fn bare_ros_map_samples_starts_and_goals() {
+    let dir = std::env::temp_dir().join(format!("simhost-bare-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // 40 x 30 cells of 0.1 m: black border, white inside.
+    let (wd, ht) = (40, 30);
+    let mut pgm = format!("P5 {wd} {ht} 255\n").into_bytes();
+    for j in 0..ht {
+        for i in 0..wd {
+            pgm.push(if i == 0 || j == 0 || i == wd - 1 || j == ht - 1 { 0 } else { 254 });
+        }
+    }
+    std::fs::write(dir.join("room.pgm"), pgm).unwrap();
+    std::fs::write(
+        dir.join("room.yaml"),
+        "image: room.pgm\nresolution: 0.1\norigin: [0.0, 0.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n",
+    )
+    .unwrap();
+    let m = map::load(dir.join("room.yaml")).unwrap();
+    let mut w = World::new(&m, &SimConfig::default(), 3, 1).unwrap();
+    let mut ev = Vec::new();
+    for t in 0..50 {
+        w.step(&[pattern_action(t, 0), 1, 3], &mut ev);
+    }
+    for r in w.robots() {
+        assert!(r.goal.x > 0.3 && r.goal.x < 3.7 && r.goal.y > 0.3 && r.goal.y < 2.7, "{:?}", r.goal);
+        assert!(r.home.x > 0.3 && r.home.x < 3.7);
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

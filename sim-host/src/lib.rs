@@ -1,4 +1,5 @@
 //! sim-host: the 2D multi-robot world. See `docs/sim.md`.
+pub mod bench;
 pub mod body;
 pub mod collision;
 pub mod config;
@@ -8,6 +9,7 @@ pub mod geometry;
 pub mod lidar;
 pub mod map;
 pub mod radio;
+pub mod ray_candidates;
 pub mod rng;
 pub mod spatial_index;
 pub mod wall_index;

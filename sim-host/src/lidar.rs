@@ -5,6 +5,7 @@
 
 use crate::body::{Pose, ROBOT_RADIUS};
 use crate::geometry::{v2, Vec2};
+use crate::ray_candidates::{Prepared, RayCandidates};
 use crate::rng::Rng;
 use crate::spatial_index::RobotIndex;
 use crate::wall_index::WallIndex;
@@ -44,13 +45,20 @@ pub fn beam_offsets() -> [(f32, f32); N_BEAMS] {
     o
 }
 
+/// The static part of the lidar: walls as a grid and as per-cell candidate lists.
+pub struct StaticScene {
+    pub walls: WallIndex,
+    pub candidates: RayCandidates,
+}
+
 /// Casts all beams of robot `me` at `pose`. `robots` holds every robot's
-/// current position (including `me`, which is skipped).
+/// current position (including `me`, which is skipped). `prep` is scratch.
 #[allow(clippy::too_many_arguments)]
 pub fn scan(
     pose: Pose,
     me: usize,
-    walls: &WallIndex,
+    scene: &StaticScene,
+    prep: &mut Prepared,
     robots: &RobotIndex,
     offsets: &[(f32, f32); N_BEAMS],
     cfg: &LidarConfig,
@@ -59,53 +67,46 @@ pub fn scan(
 ) {
     let o = v2(pose.x, pose.y);
     let max = cfg.range;
-    // Other bodies that any beam could reach, gathered once per scan.
-    let mut near = [Vec2::default(); 16];
-    let mut n_near = 0;
-    let mut overflow = false;
-    robots.for_each_within(o, max + ROBOT_RADIUS, |k, q| {
-        if k != me {
-            if n_near < near.len() {
-                near[n_near] = q;
-                n_near += 1;
-            } else {
-                overflow = true;
+    let (s, c) = pose.yaw.sin_cos();
+    let mut dx = [0.0f32; N_BEAMS];
+    let mut dy = [0.0f32; N_BEAMS];
+    for (k, &(bc, bs)) in offsets.iter().enumerate() {
+        dx[k] = c * bc - s * bs;
+        dy[k] = s * bc + c * bs;
+    }
+    // Walls: the cell's candidate list when it has one, else the grid walk.
+    match scene.candidates.at(o) {
+        Some(cand) => {
+            prep.load(&cand, o);
+            for k in 0..N_BEAMS {
+                out[k] = prep.cast(v2(dx[k], dy[k]), max);
             }
+        }
+        None => {
+            for k in 0..N_BEAMS {
+                out[k] = scene.walls.cast(o, v2(dx[k], dy[k]), max);
+            }
+        }
+    }
+    // Other bodies: each neighbour against all beams at once (branch-free, so
+    // the compiler vectorises it over the beams).
+    let r2 = ROBOT_RADIUS * ROBOT_RADIUS;
+    robots.for_each_within(o, max + ROBOT_RADIUS, |j, q| {
+        if j == me {
+            return;
+        }
+        let (ox, oy) = (o.x - q.x, o.y - q.y);
+        let cc = ox * ox + oy * oy - r2;
+        for k in 0..N_BEAMS {
+            let b = ox * dx[k] + oy * dy[k];
+            let disc = b * b - cc;
+            let t = -b - disc.max(0.0).sqrt();
+            // b < 0: the body is ahead; cc <= 0 would mean overlap (reads 0).
+            let t = if cc <= 0.0 { 0.0 } else { t };
+            let hit = (b < 0.0 && disc >= 0.0) || cc <= 0.0;
+            out[k] = if hit && t < out[k] { t } else { out[k] };
         }
     });
-    let (s, c) = pose.yaw.sin_cos();
-    let r2 = ROBOT_RADIUS * ROBOT_RADIUS;
-    for (k, &(bc, bs)) in offsets.iter().enumerate() {
-        let d = v2(c * bc - s * bs, s * bc + c * bs);
-        let mut best = walls.cast(o, d, max);
-        let mut hit_circle = |q: Vec2, best: &mut f32| {
-            let oc = o - q;
-            let b = oc.dot(d);
-            if b >= 0.0 {
-                return; // body behind the beam (or us inside it: impossible after collision checks)
-            }
-            let cc = oc.len2() - r2;
-            let disc = b * b - cc;
-            if disc >= 0.0 {
-                let t = (-b - disc.sqrt()).max(0.0);
-                if t < *best {
-                    *best = t;
-                }
-            }
-        };
-        for &q in &near[..n_near] {
-            hit_circle(q, &mut best);
-        }
-        if overflow {
-            // Dense crowd: fall back to the full query (rare; keeps results exact).
-            robots.for_each_within(o, max + ROBOT_RADIUS, |j, q| {
-                if j != me {
-                    hit_circle(q, &mut best);
-                }
-            });
-        }
-        out[k] = best;
-    }
     if cfg.noise_std > 0.0 || cfg.dropout > 0.0 {
         for r in out.iter_mut() {
             if cfg.dropout > 0.0 && rng.f32() < cfg.dropout {
@@ -122,10 +123,15 @@ mod tests {
     use super::*;
     use crate::geometry::Segment;
 
-    fn square_room() -> WallIndex {
-        let c = [v2(-2.0, -2.0), v2(2.0, -2.0), v2(2.0, 2.0), v2(-2.0, 2.0)];
+    fn square_room() -> StaticScene {
+        // Inner faces of a room, free side (inside) on the right: clockwise.
+        let c = [v2(-2.0, -2.0), v2(-2.0, 2.0), v2(2.0, 2.0), v2(2.0, -2.0)];
         let walls: Vec<Segment> = (0..4).map(|i| Segment::new(c[i], c[(i + 1) % 4])).collect();
-        WallIndex::new(&walls, (v2(-2.0, -2.0), v2(2.0, 2.0)), 0.25)
+        let b = (v2(-2.0, -2.0), v2(2.0, 2.0));
+        StaticScene {
+            walls: WallIndex::new(&walls, b, 0.25),
+            candidates: RayCandidates::new(&walls, b, 3.5, 0.5),
+        }
     }
 
     #[test]
@@ -136,7 +142,7 @@ mod tests {
         let mut out = [0.0; N_BEAMS];
         let cfg = LidarConfig::default();
         let pose = Pose::new(0.0, 0.0, std::f32::consts::FRAC_PI_2);
-        scan(pose, 0, &walls, &robots, &beam_offsets(), &cfg, &mut Rng::new(0), &mut out);
+        scan(pose, 0, &walls, &mut Prepared::default(), &robots, &beam_offsets(), &cfg, &mut Rng::new(0), &mut out);
         // Heading +y: beam 0 hits the top wall at 2 m; beam 18 (270 deg CCW = -x... ) etc.
         assert!((out[0] - 2.0).abs() < 1e-5, "{:?}", out);
         assert!((out[6] - 2.0).abs() < 1e-5); // 90 deg CCW from +y is -x
@@ -145,7 +151,7 @@ mod tests {
         // Beam 3 (45 deg): corner at 2 sqrt 2 = 2.83 m < 3.5.
         assert!((out[3] - 2.0 * 2f32.sqrt()).abs() < 1e-4);
         // The robot at (1, 0) sees robot 0 behind it at beam 6 (heading +y, 90 CCW = -x).
-        scan(Pose::new(1.0, 0.0, std::f32::consts::FRAC_PI_2), 1, &walls, &robots, &beam_offsets(), &cfg, &mut Rng::new(0), &mut out);
+        scan(Pose::new(1.0, 0.0, std::f32::consts::FRAC_PI_2), 1, &walls, &mut Prepared::default(), &robots, &beam_offsets(), &cfg, &mut Rng::new(0), &mut out);
         assert!((out[6] - (1.0 - ROBOT_RADIUS)).abs() < 1e-5);
     }
 
@@ -161,7 +167,7 @@ mod tests {
         };
         let run = |seed| {
             let mut out = [0.0; N_BEAMS];
-            scan(Pose::default(), 0, &walls, &robots, &beam_offsets(), &cfg, &mut Rng::new(seed), &mut out);
+            scan(Pose::default(), 0, &walls, &mut Prepared::default(), &robots, &beam_offsets(), &cfg, &mut Rng::new(seed), &mut out);
             out
         };
         let (a, b, c) = (run(1), run(1), run(2));

@@ -12,6 +12,7 @@ pub struct RobotIndex {
     starts: Vec<u32>,
     items: Vec<u32>,
     cell_of: Vec<u32>,
+    fill: Vec<u32>,
     pos: Vec<Vec2>,
 }
 
@@ -31,6 +32,7 @@ impl RobotIndex {
             starts: vec![0; (nx * ny + 1) as usize],
             items: Vec::new(),
             cell_of: Vec::new(),
+            fill: Vec::new(),
             pos: Vec::new(),
         }
     }
@@ -60,10 +62,11 @@ impl RobotIndex {
             self.starts[c] += self.starts[c - 1];
         }
         self.items.resize(self.pos.len(), 0);
-        let mut fill = self.starts.clone();
+        self.fill.clear();
+        self.fill.extend_from_slice(&self.starts);
         for (k, &c) in self.cell_of.iter().enumerate() {
-            self.items[fill[c as usize] as usize] = k as u32;
-            fill[c as usize] += 1;
+            self.items[self.fill[c as usize] as usize] = k as u32;
+            self.fill[c as usize] += 1;
         }
     }
 

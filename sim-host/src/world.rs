@@ -15,7 +15,8 @@ use crate::config::SimConfig;
 use crate::episode::{GoalPicker, ResetRule};
 use crate::free_space::FreeSpace;
 use crate::geometry::{v2, Vec2};
-use crate::lidar;
+use crate::lidar::{self, StaticScene};
+use crate::ray_candidates::{Prepared, RayCandidates, CAND_CELL};
 use crate::map::Map;
 use crate::rng::Rng;
 use crate::spatial_index::{RobotIndex, ROBOT_CELL};
@@ -102,7 +103,8 @@ pub struct Sensed {
 pub struct World {
     cfg: SimConfig,
     name: String,
-    walls: WallIndex,
+    scene: StaticScene,
+    prep: Box<Prepared>,
     free: FreeSpace,
     index: RobotIndex,
     robots: Vec<Robot>,
@@ -120,6 +122,7 @@ impl World {
             return Err(WorldError::NoRobots);
         }
         let walls = WallIndex::new(&map.walls, map.bounds, WALL_CELL);
+        let candidates = RayCandidates::new(&map.walls, map.bounds, cfg.lidar.range, CAND_CELL);
         let free = FreeSpace::new(map, &walls, cfg.collision_distance, cfg.spawn_clearance);
         let starts: Vec<Pose> = if map.start_sets.is_empty() {
             Vec::new()
@@ -161,7 +164,8 @@ impl World {
         let mut w = World {
             cfg: cfg.clone(),
             name: map.name.clone(),
-            walls,
+            scene: StaticScene { walls, candidates },
+            prep: Box::default(),
             free,
             index: RobotIndex::new(map.bounds, ROBOT_CELL),
             robots: Vec::with_capacity(n),
@@ -205,7 +209,7 @@ impl World {
                 goal_reached: false,
                 episode_start: true,
             };
-            r.goal = w.draw_goal(&mut r);
+            r.goal = draw_goal(&w.free, &w.allowed, cfg.goal_radius, &mut r);
             w.robots.push(r);
         }
         w.reindex();
@@ -216,10 +220,14 @@ impl World {
     /// A free pose in `region` (or the allowed regions), clear of robots `0..upto`
     /// and of robot positions already placed.
     fn sample_pose(&mut self, region: Option<u32>, skip: usize) -> Option<Pose> {
-        let regions: Vec<u32> = region.map_or_else(|| self.allowed.clone(), |r| vec![r]);
+        let own = region.map(|x| [x]);
+        let regions: &[u32] = match &own {
+            Some(x) => x,
+            None => &self.allowed,
+        };
         let sep2 = self.cfg.spawn_separation * self.cfg.spawn_separation;
         for _ in 0..2000 {
-            let p = self.free.sample(&mut self.spawn_rng, &regions)?;
+            let p = self.free.sample(&mut self.spawn_rng, regions)?;
             let clear = self
                 .robots
                 .iter()
@@ -233,28 +241,6 @@ impl World {
         None
     }
 
-    fn draw_goal(&self, r: &mut Robot) -> Vec2 {
-        if let Some(g) = r.picker.next(&mut r.goal_rng) {
-            return g;
-        }
-        // No goal list: a roomy point of the robot's region, not where it stands.
-        let regions: Vec<u32> = r.region.map_or_else(|| self.allowed.clone(), |x| vec![x]);
-        let here = v2(r.pose.x, r.pose.y);
-        let mut g = here;
-        for _ in 0..20 {
-            match self.free.sample(&mut r.goal_rng, &regions) {
-                Some(p) => {
-                    g = p;
-                    if p.dist(here) > 2.0 * self.cfg.goal_radius {
-                        break;
-                    }
-                }
-                None => break,
-            }
-        }
-        g
-    }
-
     fn reindex(&mut self) {
         self.index
             .rebuild(self.robots.iter().map(|r| v2(r.pose.x, r.pose.y)));
@@ -265,7 +251,8 @@ impl World {
             lidar::scan(
                 r.pose,
                 i,
-                &self.walls,
+                &self.scene,
+                &mut self.prep,
                 &self.index,
                 &self.offsets,
                 &self.cfg.lidar,
@@ -290,15 +277,14 @@ impl World {
             // Someone stands on the start: a sampled free pose (else the start anyway).
             self.sample_pose(region, i).unwrap_or(home)
         };
-        let mut r = self.robots[i].clone();
+        let r = &mut self.robots[i];
         r.pose = pose;
         r.ep_steps = 0;
         r.episode += 1;
         r.episode_start = true;
         if self.cfg.new_goal_on_reset {
-            r.goal = self.draw_goal(&mut r);
+            r.goal = draw_goal(&self.free, &self.allowed, self.cfg.goal_radius, r);
         }
-        self.robots[i] = r;
     }
 
     /// Advances every robot by one control period; `actions[i]` is robot i's
@@ -318,7 +304,7 @@ impl World {
         let mut any_end = false;
         for i in 0..self.robots.len() {
             let p = v2(self.robots[i].pose.x, self.robots[i].pose.y);
-            let hit = collides(p, i, self.cfg.collision_distance, &self.walls, &self.index);
+            let hit = collides(p, i, self.cfg.collision_distance, &self.scene.walls, &self.index);
             let ev = |kind| Event {
                 robot: i as u16,
                 step: self.t,
@@ -330,10 +316,9 @@ impl World {
                 events.push(ev(EventKind::Collision));
                 end = true;
             } else if p.dist(self.robots[i].goal) < self.cfg.goal_radius {
-                let mut r = self.robots[i].clone();
+                let r = &mut self.robots[i];
                 r.goal_reached = true;
-                r.goal = self.draw_goal(&mut r);
-                self.robots[i] = r;
+                r.goal = draw_goal(&self.free, &self.allowed, self.cfg.goal_radius, r);
                 events.push(ev(EventKind::Goal));
             }
             if !hit && self.robots[i].ep_steps >= self.cfg.episode_steps {
@@ -364,7 +349,7 @@ impl World {
     }
 
     pub fn walls(&self) -> &WallIndex {
-        &self.walls
+        &self.scene.walls
     }
 
     pub fn config(&self) -> &SimConfig {
@@ -411,6 +396,33 @@ impl World {
         }
         h
     }
+}
+
+/// The robot's next goal: from its list, or (no list) a roomy point of its region
+/// that is not where it stands.
+fn draw_goal(free: &FreeSpace, allowed: &[u32], goal_radius: f32, r: &mut Robot) -> Vec2 {
+    if let Some(g) = r.picker.next(&mut r.goal_rng) {
+        return g;
+    }
+    let own = r.region.map(|x| [x]);
+    let regions: &[u32] = match &own {
+        Some(x) => x,
+        None => allowed,
+    };
+    let here = v2(r.pose.x, r.pose.y);
+    let mut g = here;
+    for _ in 0..20 {
+        match free.sample(&mut r.goal_rng, regions) {
+            Some(p) => {
+                g = p;
+                if p.dist(here) > 2.0 * goal_radius {
+                    break;
+                }
+            }
+            None => break,
+        }
+    }
+    g
 }
 
 /// The fixed action pattern of the physics benchmark and tests: mostly straight

@@ -32,7 +32,7 @@ pub fn load(path: &Path) -> Result<GreyImage, MapError> {
 pub fn parse_pgm(path: &Path, b: &[u8]) -> Result<GreyImage, MapError> {
     let bad = |m: &str| MapError::new(path, "PGM header", m.to_string());
     let mut pos = 2;
-    let mut next_token = |pos: &mut usize| -> Option<String> {
+    let next_token = |pos: &mut usize| -> Option<String> {
         loop {
             while *pos < b.len() && b[*pos].is_ascii_whitespace() {
                 *pos += 1;
@@ -51,7 +51,7 @@ pub fn parse_pgm(path: &Path, b: &[u8]) -> Result<GreyImage, MapError> {
         }
         (start < *pos).then(|| String::from_utf8_lossy(&b[start..*pos]).into_owned())
     };
-    let mut num = |pos: &mut usize, what: &str| -> Result<usize, MapError> {
+    let num = |pos: &mut usize, what: &str| -> Result<usize, MapError> {
         next_token(pos)
             .and_then(|t| t.parse::<usize>().ok())
             .ok_or_else(|| bad(&format!("expected {what} (a positive integer)")))

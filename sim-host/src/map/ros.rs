@@ -166,7 +166,8 @@ pub fn load_grid(path: &Path) -> Result<OccGrid, MapError> {
 }
 
 /// Outline edges between solid and free cells (outside the grid is solid),
-/// collinear neighbours merged into one segment.
+/// collinear neighbours merged into one segment. Each edge runs with the free
+/// side on its right (as the edges of the TOML solids, which are CCW).
 pub fn grid_edges(g: &OccGrid) -> Vec<Segment> {
     let s = |i: isize, j: isize| -> bool {
         i < 0
@@ -176,33 +177,35 @@ pub fn grid_edges(g: &OccGrid) -> Vec<Segment> {
             || g.solid[j as usize * g.width + i as usize]
     };
     let mut out = Vec::new();
-    // Horizontal grid lines y = j, between rows j-1 and j.
-    for j in 0..=g.height as isize {
-        let mut run: Option<usize> = None;
-        for i in 0..=g.width as isize {
-            let edge = i < g.width as isize && s(i, j - 1) != s(i, j);
-            match (edge, run) {
-                (true, None) => run = Some(i as usize),
-                (false, Some(i0)) => {
-                    out.push(Segment::new(g.corner(i0, j as usize), g.corner(i as usize, j as usize)));
-                    run = None;
+    let (w, h) = (g.width as isize, g.height as isize);
+    // Horizontal grid lines y = j, between rows j-1 (below) and j (above).
+    for j in 0..=h {
+        // Run start and whether the solid side is below.
+        let mut run: Option<(usize, bool)> = None;
+        for i in 0..=w {
+            let here = (i < w && s(i, j - 1) != s(i, j)).then(|| s(i, j - 1));
+            if run.map(|r| r.1) != here {
+                if let Some((i0, solid_below)) = run {
+                    let (a, b) = (g.corner(i0, j as usize), g.corner(i as usize, j as usize));
+                    // Free above: walk right-to-left to keep it on the right.
+                    out.push(if solid_below { Segment::new(b, a) } else { Segment::new(a, b) });
                 }
-                _ => {}
+                run = here.map(|o| (i as usize, o));
             }
         }
     }
-    // Vertical grid lines x = i, between columns i-1 and i.
-    for i in 0..=g.width as isize {
-        let mut run: Option<usize> = None;
-        for j in 0..=g.height as isize {
-            let edge = j < g.height as isize && s(i - 1, j) != s(i, j);
-            match (edge, run) {
-                (true, None) => run = Some(j as usize),
-                (false, Some(j0)) => {
-                    out.push(Segment::new(g.corner(i as usize, j0), g.corner(i as usize, j as usize)));
-                    run = None;
+    // Vertical grid lines x = i, between columns i-1 (left) and i (right).
+    for i in 0..=w {
+        let mut run: Option<(usize, bool)> = None;
+        for j in 0..=h {
+            let here = (j < h && s(i - 1, j) != s(i, j)).then(|| s(i - 1, j));
+            if run.map(|r| r.1) != here {
+                if let Some((j0, solid_left)) = run {
+                    let (a, b) = (g.corner(i as usize, j0), g.corner(i as usize, j as usize));
+                    // Free to the right when walking up.
+                    out.push(if solid_left { Segment::new(a, b) } else { Segment::new(b, a) });
                 }
-                _ => {}
+                run = here.map(|o| (j as usize, o));
             }
         }
     }
@@ -298,6 +301,14 @@ mod tests {
         // Outline: the free cells are bounded; clearance of a free cell centre is 0.25.
         assert!((m.clearance(v2(-1.0 + 0.75, -2.0 + 0.25)) - 0.25).abs() < 1e-5);
         assert!((m.bounds.0.x + 1.0).abs() < 1e-6 && (m.bounds.1.y - (-0.5)).abs() < 1e-6);
+        // Every edge has free space on its right.
+        for e in &m.walls {
+            let mid = (e.a + e.b) * 0.5;
+            let d = e.b - e.a;
+            let right = mid + v2(d.y, -d.x) * (0.1 / d.len());
+            let left = mid + v2(-d.y, d.x) * (0.1 / d.len());
+            assert!(!m.is_solid(right) && m.is_solid(left), "{e:?}");
+        }
         std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -41,7 +41,13 @@ pub struct BenchReport {
 }
 
 /// Times `steps` world steps of `n` robots driven by [`pattern_action`].
-pub fn physics(map: &Map, cfg: &SimConfig, n: usize, steps: u64, seed: u64) -> Result<BenchReport, WorldError> {
+pub fn physics(
+    map: &Map,
+    cfg: &SimConfig,
+    n: usize,
+    steps: u64,
+    seed: u64,
+) -> Result<BenchReport, WorldError> {
     let mut w = World::new(map, cfg, n, seed)?;
     let mut actions = vec![2u8; n];
     let mut ev = Vec::with_capacity(1024);
@@ -77,7 +83,13 @@ pub fn physics(map: &Map, cfg: &SimConfig, n: usize, steps: u64, seed: u64) -> R
         ns_per_agent_step: cpu * 1e9 / agent_steps,
         agent_steps_per_s_full: None,
         ns_per_agent_step_full: None,
-        collisions: ev.iter().filter(|e| e.kind == crate::EventKind::Collision).count(),
-        goals: ev.iter().filter(|e| e.kind == crate::EventKind::Goal).count(),
+        collisions: ev
+            .iter()
+            .filter(|e| e.kind == crate::EventKind::Collision)
+            .count(),
+        goals: ev
+            .iter()
+            .filter(|e| e.kind == crate::EventKind::Goal)
+            .count(),
     })
 }

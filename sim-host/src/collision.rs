@@ -26,7 +26,11 @@ mod tests {
 
     #[test]
     fn wall_and_robot_thresholds() {
-        let walls = WallIndex::new(&[Segment::new(v2(1.0, -1.0), v2(1.0, 1.0))], (v2(-2.0, -2.0), v2(2.0, 2.0)), 0.25);
+        let walls = WallIndex::new(
+            &[Segment::new(v2(1.0, -1.0), v2(1.0, 1.0))],
+            (v2(-2.0, -2.0), v2(2.0, 2.0)),
+            0.25,
+        );
         let mut robots = RobotIndex::new((v2(-2.0, -2.0), v2(2.0, 2.0)), 2.0);
         robots.rebuild([v2(0.0, 0.0), v2(-0.3, 0.0), v2(0.83, 0.5)].into_iter());
         assert!(!collides(v2(0.0, 0.0), 0, 0.18, &walls, &robots)); // robot 1 at 0.30 > 0.285

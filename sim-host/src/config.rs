@@ -94,14 +94,21 @@ mod tests {
 
     #[test]
     fn toml_round_trip_defaults_and_unknown_keys() {
-        let c: SimConfig = toml::from_str("goal_radius = 0.4\n[lidar]\nnoise_std = 0.01\n").unwrap();
+        let c: SimConfig =
+            toml::from_str("goal_radius = 0.4\n[lidar]\nnoise_std = 0.01\n").unwrap();
         assert_eq!(c.goal_radius, 0.4);
         assert_eq!(c.lidar.noise_std, 0.01);
         assert_eq!(c.episode_steps, 500);
         assert!(toml::from_str::<SimConfig>("goal_radiu = 0.4\n").is_err());
         let s = toml::to_string(&SimConfig::default()).unwrap();
-        assert_eq!(toml::from_str::<SimConfig>(&s).unwrap(), SimConfig::default());
-        let bad = SimConfig { goal_radius: -1.0, ..SimConfig::default() };
+        assert_eq!(
+            toml::from_str::<SimConfig>(&s).unwrap(),
+            SimConfig::default()
+        );
+        let bad = SimConfig {
+            goal_radius: -1.0,
+            ..SimConfig::default()
+        };
         assert!(bad.validate().unwrap_err().contains("goal_radius"));
         assert!(SimConfig::default().validate().is_ok());
     }

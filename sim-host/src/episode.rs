@@ -97,7 +97,10 @@ mod tests {
             prev = n;
         }
         // Roughly uniform: each goal about 1000 times.
-        assert!(counts.iter().all(|&c| (800..1200).contains(&c)), "{counts:?}");
+        assert!(
+            counts.iter().all(|&c| (800..1200).contains(&c)),
+            "{counts:?}"
+        );
         assert_eq!(GoalPicker::new(vec![], None).next(&mut rng), None);
     }
 }

@@ -33,7 +33,12 @@ impl FreeSpace {
         let cell = FREE_CELL;
         let nx = (((hi.x - lo.x) / cell).ceil() as usize).max(1);
         let ny = (((hi.y - lo.y) / cell).ceil() as usize).max(1);
-        let centre = |i: usize, j: usize| v2(lo.x + (i as f32 + 0.5) * cell, lo.y + (j as f32 + 0.5) * cell);
+        let centre = |i: usize, j: usize| {
+            v2(
+                lo.x + (i as f32 + 0.5) * cell,
+                lo.y + (j as f32 + 0.5) * cell,
+            )
+        };
         let mut pass = vec![false; nx * ny];
         let mut room = vec![false; nx * ny];
         for j in 0..ny {

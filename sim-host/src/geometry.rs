@@ -178,9 +178,18 @@ mod tests {
     fn ray_hits_circle_front_not_back() {
         let t = ray_circle(v2(0.0, 0.0), v2(1.0, 0.0), v2(3.0, 0.0), 0.5).unwrap();
         assert!((t - 2.5).abs() < 1e-6);
-        assert_eq!(ray_circle(v2(0.0, 0.0), v2(-1.0, 0.0), v2(3.0, 0.0), 0.5), None);
-        assert_eq!(ray_circle(v2(0.0, 0.0), v2(0.0, 1.0), v2(3.0, 0.0), 0.5), None);
-        assert_eq!(ray_circle(v2(3.1, 0.0), v2(0.0, 1.0), v2(3.0, 0.0), 0.5), Some(0.0));
+        assert_eq!(
+            ray_circle(v2(0.0, 0.0), v2(-1.0, 0.0), v2(3.0, 0.0), 0.5),
+            None
+        );
+        assert_eq!(
+            ray_circle(v2(0.0, 0.0), v2(0.0, 1.0), v2(3.0, 0.0), 0.5),
+            None
+        );
+        assert_eq!(
+            ray_circle(v2(3.1, 0.0), v2(0.0, 1.0), v2(3.0, 0.0), 0.5),
+            Some(0.0)
+        );
     }
 
     #[test]

@@ -4,7 +4,7 @@
 //! range noise and beam dropout, drawn from the robot's own RNG stream.
 
 use crate::body::{Pose, ROBOT_RADIUS};
-use crate::geometry::{v2, Vec2};
+use crate::geometry::v2;
 use crate::ray_candidates::{Prepared, RayCandidates};
 use crate::rng::Rng;
 use crate::spatial_index::RobotIndex;
@@ -142,16 +142,36 @@ mod tests {
         let mut out = [0.0; N_BEAMS];
         let cfg = LidarConfig::default();
         let pose = Pose::new(0.0, 0.0, std::f32::consts::FRAC_PI_2);
-        scan(pose, 0, &walls, &mut Prepared::default(), &robots, &beam_offsets(), &cfg, &mut Rng::new(0), &mut out);
+        scan(
+            pose,
+            0,
+            &walls,
+            &mut Prepared::default(),
+            &robots,
+            &beam_offsets(),
+            &cfg,
+            &mut Rng::new(0),
+            &mut out,
+        );
         // Heading +y: beam 0 hits the top wall at 2 m; beam 18 (270 deg CCW = -x... ) etc.
         assert!((out[0] - 2.0).abs() < 1e-5, "{:?}", out);
         assert!((out[6] - 2.0).abs() < 1e-5); // 90 deg CCW from +y is -x
-        // 270 deg CCW from +y is +x: the other robot at 1 m, surface at 0.895 m.
+                                              // 270 deg CCW from +y is +x: the other robot at 1 m, surface at 0.895 m.
         assert!((out[18] - (1.0 - ROBOT_RADIUS)).abs() < 1e-5, "{}", out[18]);
         // Beam 3 (45 deg): corner at 2 sqrt 2 = 2.83 m < 3.5.
         assert!((out[3] - 2.0 * 2f32.sqrt()).abs() < 1e-4);
         // The robot at (1, 0) sees robot 0 behind it at beam 6 (heading +y, 90 CCW = -x).
-        scan(Pose::new(1.0, 0.0, std::f32::consts::FRAC_PI_2), 1, &walls, &mut Prepared::default(), &robots, &beam_offsets(), &cfg, &mut Rng::new(0), &mut out);
+        scan(
+            Pose::new(1.0, 0.0, std::f32::consts::FRAC_PI_2),
+            1,
+            &walls,
+            &mut Prepared::default(),
+            &robots,
+            &beam_offsets(),
+            &cfg,
+            &mut Rng::new(0),
+            &mut out,
+        );
         assert!((out[6] - (1.0 - ROBOT_RADIUS)).abs() < 1e-5);
     }
 
@@ -167,14 +187,27 @@ mod tests {
         };
         let run = |seed| {
             let mut out = [0.0; N_BEAMS];
-            scan(Pose::default(), 0, &walls, &mut Prepared::default(), &robots, &beam_offsets(), &cfg, &mut Rng::new(seed), &mut out);
+            scan(
+                Pose::default(),
+                0,
+                &walls,
+                &mut Prepared::default(),
+                &robots,
+                &beam_offsets(),
+                &cfg,
+                &mut Rng::new(seed),
+                &mut out,
+            );
             out
         };
         let (a, b, c) = (run(1), run(1), run(2));
         assert_eq!(a, b);
         assert_ne!(a, c);
-        assert!(a.iter().any(|&r| r == 3.5), "some beam dropped");
-        assert!(a.iter().any(|&r| r < 3.5 && (r - 2.0).abs() > 1e-4), "noise applied");
+        assert!(a.contains(&3.5), "some beam dropped");
+        assert!(
+            a.iter().any(|&r| r < 3.5 && (r - 2.0).abs() > 1e-4),
+            "noise applied"
+        );
         assert!(a.iter().all(|&r| (0.0..=3.5).contains(&r)));
     }
 }

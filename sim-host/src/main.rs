@@ -30,7 +30,8 @@ impl MapArgs {
         let m = if self.tile > 1 { m.tiled(self.tile) } else { m };
         let cfg = match &self.sim_config {
             Some(p) => {
-                let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+                let text = std::fs::read_to_string(p)
+                    .with_context(|| format!("{}: cannot read", p.display()))?;
                 toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
             }
             None => SimConfig::default(),
@@ -66,7 +67,13 @@ fn main() {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.cmd {
-        Cmd::Bench { map, agents, steps, seed, json } => {
+        Cmd::Bench {
+            map,
+            agents,
+            steps,
+            seed,
+            json,
+        } => {
             let (m, cfg) = map.load()?;
             let r = bench::physics(&m, &cfg, agents, steps, seed)?;
             if json {

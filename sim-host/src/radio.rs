@@ -4,6 +4,7 @@
 //! (0: in the receiver's next step). Decisions come from the radio's own RNG
 //! stream, in robot order, so they are deterministic.
 
+use crate::frames::FrameBatch;
 use crate::geometry::Vec2;
 use crate::rng::Rng;
 use crate::spatial_index::RobotIndex;
@@ -31,47 +32,40 @@ impl Default for RadioConfig {
     }
 }
 
-/// Frames waiting for one robot, stored flat (no allocation per frame once warm).
-#[derive(Debug, Clone, Default)]
-pub struct Inbox {
+/// Frames waiting for delivery: `slots[s][robot]` are delivered at steps s, s + len, ...
+pub struct Slots(Vec<Vec<FrameBatch>>);
+
+impl Slots {
+    /// Frames for `robot` at step `t`.
+    pub fn inbox(&self, t: u64, robot: usize) -> &FrameBatch {
+        &self.0[(t % self.0.len() as u64) as usize][robot]
+    }
+}
+
+/// Frames sent during the current step (sender, position, byte range).
+#[derive(Default)]
+pub struct Outgoing {
+    sent: Vec<(u32, Vec2, u32, u32)>,
     bytes: Vec<u8>,
-    ends: Vec<u32>,
 }
 
-impl Inbox {
-    pub fn push(&mut self, frame: &[u8]) {
+impl Outgoing {
+    /// Robot `from` at `pos` broadcasts `frame`.
+    pub fn send(&mut self, from: usize, pos: Vec2, frame: &[u8]) {
+        let a = self.bytes.len() as u32;
         self.bytes.extend_from_slice(frame);
-        self.ends.push(self.bytes.len() as u32);
-    }
-    pub fn clear(&mut self) {
-        self.bytes.clear();
-        self.ends.clear();
-    }
-    pub fn len(&self) -> usize {
-        self.ends.len()
-    }
-    pub fn is_empty(&self) -> bool {
-        self.ends.is_empty()
-    }
-    pub fn iter(&self) -> impl Iterator<Item = &[u8]> {
-        let mut start = 0usize;
-        self.ends.iter().map(move |&e| {
-            let s = &self.bytes[start..e as usize];
-            start = e as usize;
-            s
-        })
+        self.sent
+            .push((from as u32, pos, a, self.bytes.len() as u32));
     }
 }
 
+/// The radio. `slots` (read during a step) and `outgoing` (written during a
+/// step) are separate fields so a caller can hold both borrows at once.
 pub struct Radio {
     cfg: RadioConfig,
     rng: Rng,
-    /// `slots[s][robot]`: frames to deliver at steps s, s + slots.len(), ...
-    slots: Vec<Vec<Inbox>>,
-    /// Frames sent this step (sender, position, byte range in `sent_bytes`),
-    /// delivered by [`Radio::end_step`].
-    sent: Vec<(u32, Vec2, u32, u32)>,
-    sent_bytes: Vec<u8>,
+    pub slots: Slots,
+    pub outgoing: Outgoing,
     receivers: Vec<usize>,
     pub delivered: u64,
     pub lost: u64,
@@ -79,13 +73,14 @@ pub struct Radio {
 
 impl Radio {
     pub fn new(cfg: &RadioConfig, n: usize, rng: Rng) -> Radio {
-        let slots = (0..=cfg.delay_steps).map(|_| vec![Inbox::default(); n]).collect();
+        let slots = (0..=cfg.delay_steps)
+            .map(|_| vec![FrameBatch::default(); n])
+            .collect();
         Radio {
             cfg: cfg.clone(),
             rng,
-            slots,
-            sent: Vec::new(),
-            sent_bytes: Vec::new(),
+            slots: Slots(slots),
+            outgoing: Outgoing::default(),
             receivers: Vec::new(),
             delivered: 0,
             lost: 0,
@@ -93,27 +88,25 @@ impl Radio {
     }
 
     /// Frames for `robot` at step `t`.
-    pub fn inbox(&self, t: u64, robot: usize) -> &Inbox {
-        &self.slots[(t % self.slots.len() as u64) as usize][robot]
+    pub fn inbox(&self, t: u64, robot: usize) -> &FrameBatch {
+        self.slots.inbox(t, robot)
     }
 
-    /// Robot `from` at `pos` broadcasts `frame` during step `t`.
+    /// Robot `from` at `pos` broadcasts `frame` during the current step.
     pub fn send(&mut self, from: usize, pos: Vec2, frame: &[u8]) {
-        let a = self.sent_bytes.len() as u32;
-        self.sent_bytes.extend_from_slice(frame);
-        self.sent.push((from as u32, pos, a, self.sent_bytes.len() as u32));
+        self.outgoing.send(from, pos, frame);
     }
 
     /// Closes step `t`: clears its inboxes and routes this step's broadcasts to
     /// robots (positions in `robots`) within range, for step t + 1 + delay.
     pub fn end_step(&mut self, t: u64, robots: &RobotIndex) {
-        let n = self.slots.len() as u64;
-        for ib in &mut self.slots[(t % n) as usize] {
+        let n = self.slots.0.len() as u64;
+        for ib in &mut self.slots.0[(t % n) as usize] {
             ib.clear();
         }
         let target = ((t + 1 + self.cfg.delay_steps as u64) % n) as usize;
         let (range, loss) = (self.cfg.range, self.cfg.loss);
-        for &(from, pos, a, b) in &self.sent {
+        for &(from, pos, a, b) in &self.outgoing.sent {
             let to = &mut self.receivers;
             to.clear();
             robots.for_each_within(pos, range, |k, _| {
@@ -122,18 +115,18 @@ impl Radio {
                 }
             });
             to.sort_unstable(); // order of receivers must not depend on the grid
-            let frame = &self.sent_bytes[a as usize..b as usize];
+            let frame = &self.outgoing.bytes[a as usize..b as usize];
             for &k in to.iter() {
                 if loss > 0.0 && self.rng.f32() < loss {
                     self.lost += 1;
                 } else {
-                    self.slots[target][k].push(frame);
+                    self.slots.0[target][k].push(frame);
                     self.delivered += 1;
                 }
             }
         }
-        self.sent.clear();
-        self.sent_bytes.clear();
+        self.outgoing.sent.clear();
+        self.outgoing.bytes.clear();
     }
 }
 
@@ -152,20 +145,31 @@ mod tests {
     fn range_delay_and_loss() {
         let pos = [v2(1.0, 1.0), v2(3.0, 1.0), v2(15.0, 1.0)];
         let idx = index(&pos);
-        let cfg = RadioConfig { range: 5.0, loss: 0.0, delay_steps: 2 };
+        let cfg = RadioConfig {
+            range: 5.0,
+            loss: 0.0,
+            delay_steps: 2,
+        };
         let mut r = Radio::new(&cfg, 3, Rng::new(1));
         r.send(0, pos[0], b"hello");
         r.end_step(0, &idx);
         assert!(r.inbox(1, 1).is_empty() && r.inbox(2, 1).is_empty());
         r.end_step(1, &idx);
         r.end_step(2, &idx);
-        assert_eq!(r.inbox(3, 1).iter().collect::<Vec<_>>(), vec![&b"hello"[..]]);
+        assert_eq!(
+            r.inbox(3, 1).iter().collect::<Vec<_>>(),
+            vec![&b"hello"[..]]
+        );
         assert!(r.inbox(3, 0).is_empty(), "no echo to the sender");
         assert!(r.inbox(3, 2).is_empty(), "out of range");
         r.end_step(3, &idx);
         assert!(r.inbox(6, 1).is_empty(), "slot cleared after its step");
 
-        let cfg = RadioConfig { range: 5.0, loss: 0.5, delay_steps: 0 };
+        let cfg = RadioConfig {
+            range: 5.0,
+            loss: 0.5,
+            delay_steps: 0,
+        };
         let mut r = Radio::new(&cfg, 3, Rng::new(1));
         for t in 0..1000 {
             r.send(0, pos[0], b"x");

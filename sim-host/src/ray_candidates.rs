@@ -53,7 +53,12 @@ impl RayCandidates {
         for j in 0..ny {
             for i in 0..nx {
                 let lo = v2(origin.x + i as f32 * cell, origin.y + j as f32 * cell);
-                let corners = [lo, lo + v2(cell, 0.0), lo + v2(0.0, cell), lo + v2(cell, cell)];
+                let corners = [
+                    lo,
+                    lo + v2(cell, 0.0),
+                    lo + v2(0.0, cell),
+                    lo + v2(cell, cell),
+                ];
                 let c = lo + v2(cell * 0.5, cell * 0.5);
                 list.clear();
                 list.extend(walls.iter().filter(|s| {
@@ -169,7 +174,9 @@ impl Prepared {
     }
 
     /// Distance along unit direction `d` to the nearest candidate edge, or `max`.
+    /// Indexed lanes on purpose: this shape is what the compiler vectorises.
     #[inline]
+    #[allow(clippy::needless_range_loop)]
     pub fn cast(&self, d: Vec2, max: f32) -> f32 {
         let mut acc = [max; LANES];
         let n = self.n;
@@ -181,7 +188,7 @@ impl Prepared {
                 let inv = 1.0 / den;
                 let t = self.tnum[k] * inv;
                 let u = unum * inv;
-                let hit = t >= 0.0 && u >= 0.0 && u <= 1.0 && t < acc[l];
+                let hit = t >= 0.0 && (0.0..=1.0).contains(&u) && t < acc[l];
                 acc[l] = if hit { t } else { acc[l] };
             }
         }
@@ -221,7 +228,10 @@ mod tests {
         let mut prep = Box::<Prepared>::default();
         for _ in 0..3000 {
             let o = v2(r.range_f32(-6.5, 6.5), r.range_f32(-6.5, 6.5));
-            if solids.iter().any(|p| crate::geometry::point_in_polygon(o, p)) {
+            if solids
+                .iter()
+                .any(|p| crate::geometry::point_in_polygon(o, p))
+            {
                 continue; // lidar origins are always in free space
             }
             let Some(c) = cand.at(o) else { continue };
@@ -230,7 +240,10 @@ mod tests {
                 let d = Vec2::from_angle(r.range_f32(-4.0, 4.0));
                 let a = prep.cast(d, 3.5);
                 let b = idx.cast_all(o, d, 3.5);
-                assert!((a - b).abs() < 1e-4, "{o:?} {d:?}: candidates {a} brute {b}");
+                assert!(
+                    (a - b).abs() < 1e-4,
+                    "{o:?} {d:?}: candidates {a} brute {b}"
+                );
                 tested += 1;
             }
         }

@@ -115,7 +115,9 @@ mod tests {
             let mut got = Vec::new();
             idx.for_each_within(p, rr, |k, _| got.push(k));
             got.sort();
-            let want: Vec<usize> = (0..pts.len()).filter(|&k| (pts[k] - p).len2() <= rr * rr).collect();
+            let want: Vec<usize> = (0..pts.len())
+                .filter(|&k| (pts[k] - p).len2() <= rr * rr)
+                .collect();
             assert_eq!(got, want);
         }
     }

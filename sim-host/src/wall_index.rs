@@ -57,7 +57,10 @@ impl WallIndex {
                         y: origin.y + (j as f32 + 0.5) * cell,
                     };
                     if point_segment_dist2(c, s) <= half_diag2 * 1.0001 {
-                        lists[(j * nx + i) as usize].push(Edge { a: s.a, e: s.b - s.a });
+                        lists[(j * nx + i) as usize].push(Edge {
+                            a: s.a,
+                            e: s.b - s.a,
+                        });
                     }
                 }
             }
@@ -216,7 +219,10 @@ mod tests {
             assert!((a - b).abs() < 1e-4, "{o:?} {d:?}: grid {a} brute {b}");
             let rr = r.range_f32(0.05, 0.6);
             let n = idx.nearest_within2(o, rr);
-            let bn = walls.iter().map(|s| point_segment_dist2(o, s)).fold(f32::INFINITY, f32::min);
+            let bn = walls
+                .iter()
+                .map(|s| point_segment_dist2(o, s))
+                .fold(f32::INFINITY, f32::min);
             if bn <= rr * rr {
                 assert!((n - bn).abs() < 1e-5, "{n} {bn}");
             } else {

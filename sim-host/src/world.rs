@@ -16,8 +16,8 @@ use crate::episode::{GoalPicker, ResetRule};
 use crate::free_space::FreeSpace;
 use crate::geometry::{v2, Vec2};
 use crate::lidar::{self, StaticScene};
-use crate::ray_candidates::{Prepared, RayCandidates, CAND_CELL};
 use crate::map::Map;
+use crate::ray_candidates::{Prepared, RayCandidates, CAND_CELL};
 use crate::rng::Rng;
 use crate::spatial_index::{RobotIndex, ROBOT_CELL};
 use crate::wall_index::{WallIndex, WALL_CELL};
@@ -48,6 +48,7 @@ pub mod stream {
     pub const GOALS: u64 = 2;
     pub const LIDAR: u64 = 3;
     pub const RADIO: u64 = 4;
+    pub const AGENT: u64 = 5;
 }
 
 /// What happened to a robot in a step (for tests, metrics and the CLI).
@@ -134,7 +135,11 @@ impl World {
                     WorldError::NoStartSet(
                         map.name.clone(),
                         cfg.start_set.clone(),
-                        map.start_sets.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", "),
+                        map.start_sets
+                            .iter()
+                            .map(|s| s.name.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", "),
                     )
                 })?
                 .poses
@@ -178,16 +183,13 @@ impl World {
         for i in 0..n {
             let home = match starts.get(i) {
                 Some(p) => *p,
-                None => {
-                    let p = w.sample_pose(None, i).ok_or(WorldError::NoRoom {
-                        map: w.name.clone(),
-                        robot: i,
-                        n,
-                        clear: cfg.spawn_clearance,
-                        sep: cfg.spawn_separation,
-                    })?;
-                    p
-                }
+                None => w.sample_pose(None, i).ok_or(WorldError::NoRoom {
+                    map: w.name.clone(),
+                    robot: i,
+                    n,
+                    clear: cfg.spawn_clearance,
+                    sep: cfg.spawn_separation,
+                })?,
             };
             let region = w.free.region(v2(home.x, home.y));
             let mine = |g: &Vec2| region.is_none() || w.free.region(*g) == region;
@@ -233,7 +235,9 @@ impl World {
                 .iter()
                 .enumerate()
                 .all(|(k, r)| k == skip || (v2(r.pose.x, r.pose.y) - p).len2() >= sep2);
-            let yaw = self.spawn_rng.range_f32(-std::f32::consts::PI, std::f32::consts::PI);
+            let yaw = self
+                .spawn_rng
+                .range_f32(-std::f32::consts::PI, std::f32::consts::PI);
             if clear {
                 return Some(Pose::new(p.x, p.y, yaw));
             }
@@ -265,11 +269,10 @@ impl World {
     fn reset(&mut self, i: usize) {
         let home = self.robots[i].home;
         let sep2 = self.cfg.spawn_separation * self.cfg.spawn_separation;
-        let home_free = self
-            .robots
-            .iter()
-            .enumerate()
-            .all(|(k, r)| k == i || (v2(r.pose.x, r.pose.y) - v2(home.x, home.y)).len2() >= sep2);
+        let home_free =
+            self.robots.iter().enumerate().all(|(k, r)| {
+                k == i || (v2(r.pose.x, r.pose.y) - v2(home.x, home.y)).len2() >= sep2
+            });
         let region = self.robots[i].region;
         let pose = if home_free {
             home
@@ -304,7 +307,13 @@ impl World {
         let mut any_end = false;
         for i in 0..self.robots.len() {
             let p = v2(self.robots[i].pose.x, self.robots[i].pose.y);
-            let hit = collides(p, i, self.cfg.collision_distance, &self.scene.walls, &self.index);
+            let hit = collides(
+                p,
+                i,
+                self.cfg.collision_distance,
+                &self.scene.walls,
+                &self.index,
+            );
             let ev = |kind| Event {
                 robot: i as u16,
                 step: self.t,

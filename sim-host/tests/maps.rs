@@ -3,7 +3,9 @@ use sim_host::geometry::v2;
 use sim_host::map;
 
 fn path(name: &str) -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../maps").join(name)
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../maps")
+        .join(name)
 }
 
 /// Clearance from the wall surface to a start or goal centre (m).
@@ -29,7 +31,11 @@ fn env1_matches_reference_facts() {
 fn env1_goals_and_centre_starts_are_clear_and_training_starts_are_0_28_m() {
     let m = map::load(path("env1.toml")).unwrap();
     for g in m.goals.iter().chain(&m.first_goals) {
-        assert!(m.clearance(*g) >= MIN_CLEARANCE, "goal {g:?}: {}", m.clearance(*g));
+        assert!(
+            m.clearance(*g) >= MIN_CLEARANCE,
+            "goal {g:?}: {}",
+            m.clearance(*g)
+        );
         assert!(!m.is_solid(*g));
     }
     for p in &m.start_set("centre").unwrap().poses {
@@ -52,7 +58,11 @@ fn env2_matches_reference_facts_and_is_clear() {
     assert_eq!(m.goals.len(), 16);
     assert!(m.first_goals.is_empty());
     for g in &m.goals {
-        assert!(m.clearance(*g) >= MIN_CLEARANCE, "goal {g:?}: {}", m.clearance(*g));
+        assert!(
+            m.clearance(*g) >= MIN_CLEARANCE,
+            "goal {g:?}: {}",
+            m.clearance(*g)
+        );
     }
     for p in &m.start_set("training").unwrap().poses {
         assert!(m.clearance(v2(p.x, p.y)) >= MIN_CLEARANCE, "{p:?}");

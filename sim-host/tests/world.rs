@@ -5,7 +5,12 @@ use sim_host::world::{pattern_action, EventKind, World};
 use sim_host::{map, SimConfig};
 
 fn env(name: &str) -> map::Map {
-    map::load(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../maps").join(name)).unwrap()
+    map::load(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../maps")
+            .join(name),
+    )
+    .unwrap()
 }
 
 fn run_hash(m: &map::Map, cfg: &SimConfig, n: usize, seed: u64, steps: u64) -> (u64, usize) {
@@ -13,7 +18,9 @@ fn run_hash(m: &map::Map, cfg: &SimConfig, n: usize, seed: u64, steps: u64) -> (
     let mut ev = Vec::new();
     let mut h = 0u64;
     for t in 0..steps {
-        let a: Vec<u8> = (0..n).map(|i| pattern_action(t * 7 / 5 + seed, i)).collect();
+        let a: Vec<u8> = (0..n)
+            .map(|i| pattern_action(t * 7 / 5 + seed, i))
+            .collect();
         w.step(&a, &mut ev);
         h = h.rotate_left(5) ^ w.state_hash();
     }
@@ -24,7 +31,11 @@ fn run_hash(m: &map::Map, cfg: &SimConfig, n: usize, seed: u64, steps: u64) -> (
 fn same_seed_same_trajectory_different_seed_differs() {
     let m = env("env1.toml");
     let cfg = SimConfig {
-        lidar: sim_host::lidar::LidarConfig { noise_std: 0.01, dropout: 0.01, ..Default::default() },
+        lidar: sim_host::lidar::LidarConfig {
+            noise_std: 0.01,
+            dropout: 0.01,
+            ..Default::default()
+        },
         ..SimConfig::default()
     };
     let a = run_hash(&m, &cfg, 6, 11, 600);
@@ -46,14 +57,32 @@ fn first_frames_start_episodes_at_the_start_poses_with_goal_0_0() {
     assert_eq!(w.sensed(1).goal, (0.0, 0.0));
     // Robot 0 at (2, 1.8) facing -x: beam 6 (90 deg CCW = -y)... beam 18 (= +y) sees the top wall 0.53 m away.
     assert!((s0.ranges[18] - 0.53).abs() < 1e-4, "{:?}", s0.ranges);
-    let w2 = World::new(&m, &SimConfig { start_set: "centre".into(), ..SimConfig::default() }, 2, 1).unwrap();
+    let w2 = World::new(
+        &m,
+        &SimConfig {
+            start_set: "centre".into(),
+            ..SimConfig::default()
+        },
+        2,
+        1,
+    )
+    .unwrap();
     assert_eq!((w2.sensed(1).pose.x, w2.sensed(1).pose.y), (0.0, -1.5));
 }
 
 #[test]
 fn timeout_after_episode_steps() {
     let m = env("env1.toml");
-    let mut w = World::new(&m, &SimConfig { episode_steps: 40, ..SimConfig::default() }, 2, 3).unwrap();
+    let mut w = World::new(
+        &m,
+        &SimConfig {
+            episode_steps: 40,
+            ..SimConfig::default()
+        },
+        2,
+        3,
+    )
+    .unwrap();
     let mut ev = Vec::new();
     for _ in 0..40 {
         w.step(&[0, 4], &mut ev); // tight circles (radius 0.08 m), no wall near
@@ -83,16 +112,27 @@ fn wall_collision_is_geometric_and_resets_at_once() {
         steps += 1;
     }
     let s = w.sensed(0);
-    assert!(s.collided && s.episode_start, "collision frame starts the next episode");
+    assert!(
+        s.collided && s.episode_start,
+        "collision frame starts the next episode"
+    );
     assert_eq!((s.pose.x, s.pose.y), (2.0, 1.8), "reset to the start");
     assert_eq!(s.goal, (0.0, 0.0), "goal kept over the reset");
-    assert!(ev.iter().any(|e| e.robot == 0 && e.kind == EventKind::Collision));
+    assert!(ev
+        .iter()
+        .any(|e| e.robot == 0 && e.kind == EventKind::Collision));
     // Collision when the centre is 0.18 m from the wall face.
     let per_step = 0.15 * 0.25 * (std::f32::consts::PI - 1.5).sin();
     let expected = ((2.33 - 0.18 - y0) / per_step).ceil() as i64;
-    assert!((steps as i64 - expected).abs() <= 1, "steps {steps} expected {expected}");
+    assert!(
+        (steps as i64 - expected).abs() <= 1,
+        "steps {steps} expected {expected}"
+    );
     w.step(&[2, 0], &mut ev);
-    assert!(!w.sensed(0).collided && !w.sensed(0).episode_start, "flags last one frame");
+    assert!(
+        !w.sensed(0).collided && !w.sensed(0).episode_start,
+        "flags last one frame"
+    );
 }
 
 #[test]
@@ -106,8 +146,8 @@ fn many_robots_are_placed_without_overlap_in_reachable_space() {
         let p = v2(r[i].pose.x, r[i].pose.y);
         assert!(!m.is_solid(p));
         assert!(m.clearance(p) >= cfg.spawn_clearance - 0.08, "{p:?}");
-        for j in 0..i {
-            assert!(p.dist(v2(r[j].pose.x, r[j].pose.y)) >= cfg.spawn_separation - 1e-4);
+        for q in &r[..i] {
+            assert!(p.dist(v2(q.pose.x, q.pose.y)) >= cfg.spawn_separation - 1e-4);
         }
         assert_eq!(r[i].region, r[0].region, "inside the boundary polygon");
     }
@@ -117,7 +157,12 @@ fn many_robots_are_placed_without_overlap_in_reachable_space() {
 fn tiled_map_keeps_goals_in_the_robots_own_tile() {
     let m = env("env1.toml").tiled(3);
     let mut w = World::new(&m, &SimConfig::default(), 18, 2).unwrap();
-    let tile = |x: f32, y: f32| (((x + 2.57) / 5.0).floor() as i32, ((y + 2.52) / 5.0).floor() as i32);
+    let tile = |x: f32, y: f32| {
+        (
+            ((x + 2.57) / 5.0).floor() as i32,
+            ((y + 2.52) / 5.0).floor() as i32,
+        )
+    };
     let mut ev = Vec::new();
     for t in 0..300 {
         let a: Vec<u8> = (0..18).map(|i| pattern_action(t, i)).collect();
@@ -132,7 +177,16 @@ fn tiled_map_keeps_goals_in_the_robots_own_tile() {
 #[test]
 fn team_reset_resets_everyone() {
     let m = env("env1.toml");
-    let mut w = World::new(&m, &SimConfig { reset: ResetRule::Team, ..SimConfig::default() }, 2, 3).unwrap();
+    let mut w = World::new(
+        &m,
+        &SimConfig {
+            reset: ResetRule::Team,
+            ..SimConfig::default()
+        },
+        2,
+        3,
+    )
+    .unwrap();
     let mut ev = Vec::new();
     for _ in 0..4 {
         w.step(&[4, 0], &mut ev);
@@ -157,7 +211,11 @@ fn bare_ros_map_samples_starts_and_goals() {
     let mut pgm = format!("P5 {wd} {ht} 255\n").into_bytes();
     for j in 0..ht {
         for i in 0..wd {
-            pgm.push(if i == 0 || j == 0 || i == wd - 1 || j == ht - 1 { 0 } else { 254 });
+            pgm.push(if i == 0 || j == 0 || i == wd - 1 || j == ht - 1 {
+                0
+            } else {
+                254
+            });
         }
     }
     std::fs::write(dir.join("room.pgm"), pgm).unwrap();
@@ -173,8 +231,55 @@ fn bare_ros_map_samples_starts_and_goals() {
         w.step(&[pattern_action(t, 0), 1, 3], &mut ev);
     }
     for r in w.robots() {
-        assert!(r.goal.x > 0.3 && r.goal.x < 3.7 && r.goal.y > 0.3 && r.goal.y < 2.7, "{:?}", r.goal);
+        assert!(
+            r.goal.x > 0.3 && r.goal.x < 3.7 && r.goal.y > 0.3 && r.goal.y < 2.7,
+            "{:?}",
+            r.goal
+        );
         assert!(r.home.x > 0.3 && r.home.x < 3.7);
     }
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn lidar_equals_brute_force_ray_casting_on_both_maps_and_tiles() {
+    use sim_host::geometry::{ray_circle, ray_segment, Vec2};
+    for (m, n) in [
+        (env("env1.toml"), 2),
+        (env("env2.toml"), 12),
+        (env("env1.toml").tiled(3), 30),
+    ] {
+        let mut w = World::new(&m, &SimConfig::default(), n, 9).unwrap();
+        let mut ev = Vec::new();
+        for t in 0..120 {
+            let a: Vec<u8> = (0..n).map(|i| pattern_action(t, i)).collect();
+            w.step(&a, &mut ev);
+            let robots = w.robots();
+            for (i, r) in robots.iter().enumerate() {
+                let o = v2(r.pose.x, r.pose.y);
+                for k in 0..24 {
+                    let d = Vec2::from_angle(r.pose.yaw + k as f32 * std::f32::consts::TAU / 24.0);
+                    let mut best = 3.5f32;
+                    for s in &m.walls {
+                        if let Some(t) = ray_segment(o, d, s) {
+                            best = best.min(t);
+                        }
+                    }
+                    for (j, q) in robots.iter().enumerate() {
+                        if j != i {
+                            if let Some(t) = ray_circle(o, d, v2(q.pose.x, q.pose.y), 0.105) {
+                                best = best.min(t);
+                            }
+                        }
+                    }
+                    assert!(
+                        (r.ranges[k] - best).abs() < 2e-4,
+                        "{} robot {i} beam {k}: {} vs {best}",
+                        m.name,
+                        r.ranges[k]
+                    );
+                }
+            }
+        }
+    }
 }

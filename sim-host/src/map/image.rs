@@ -71,9 +71,13 @@ pub fn parse_pgm(path: &Path, b: &[u8]) -> Result<GreyImage, MapError> {
     if b.starts_with(b"P5") {
         pos += 1; // the single whitespace after maxval
         let bpp = if maxval < 256 { 1 } else { 2 };
-        let data = b
-            .get(pos..pos + n * bpp)
-            .ok_or_else(|| MapError::new(path, "PGM data", format!("expected {} bytes of pixels", n * bpp)))?;
+        let data = b.get(pos..pos + n * bpp).ok_or_else(|| {
+            MapError::new(
+                path,
+                "PGM data",
+                format!("expected {} bytes of pixels", n * bpp),
+            )
+        })?;
         for k in 0..n {
             let v = if bpp == 1 {
                 data[k] as usize

@@ -131,7 +131,12 @@ impl Map {
         self.start_sets
             .iter()
             .find(|s| s.name == which)
-            .or_else(|| which.parse::<usize>().ok().and_then(|i| self.start_sets.get(i)))
+            .or_else(|| {
+                which
+                    .parse::<usize>()
+                    .ok()
+                    .and_then(|i| self.start_sets.get(i))
+            })
     }
 
     /// This map repeated `k` x `k` times side by side (one bounds-width apart), with

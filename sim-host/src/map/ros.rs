@@ -23,8 +23,7 @@ pub struct RosYaml {
     pub free_thresh: f32,
 }
 
-const ACCEPTED: &str =
-    "image, resolution, origin, negate, occupied_thresh, free_thresh, mode";
+const ACCEPTED: &str = "image, resolution, origin, negate, occupied_thresh, free_thresh, mode";
 
 fn parse_list(v: &str) -> Option<Vec<f32>> {
     let v = v.trim().strip_prefix('[')?.strip_suffix(']')?;
@@ -52,7 +51,12 @@ pub fn parse_yaml(path: &Path, text: &str) -> Result<RosYaml, MapError> {
             .split_once(':')
             .ok_or_else(|| MapError::new(path, format!("line {ln}"), "expected `key: value`"))?;
         let (k, v) = (k.trim(), v.trim());
-        let float = |msg: &str| v.parse::<f32>().ok().filter(|x| x.is_finite()).ok_or_else(|| err(k, msg));
+        let float = |msg: &str| {
+            v.parse::<f32>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| err(k, msg))
+        };
         match k {
             "image" => {
                 let s = v.trim_matches(|c| c == '"' || c == '\'');
@@ -94,7 +98,10 @@ pub fn parse_yaml(path: &Path, text: &str) -> Result<RosYaml, MapError> {
             }
             "mode" => {
                 if !matches!(v, "trinary" | "scale") {
-                    return Err(err(k, "accepted modes are trinary and scale (raw is not supported)"));
+                    return Err(err(
+                        k,
+                        "accepted modes are trinary and scale (raw is not supported)",
+                    ));
                 }
             }
             _ => {
@@ -103,7 +110,10 @@ pub fn parse_yaml(path: &Path, text: &str) -> Result<RosYaml, MapError> {
         }
     }
     let missing = |k: &str| MapError::new(path, format!("field {k}"), "missing (required)");
-    let (occupied_thresh, free_thresh) = (occ.ok_or_else(|| missing("occupied_thresh"))?, free.ok_or_else(|| missing("free_thresh"))?);
+    let (occupied_thresh, free_thresh) = (
+        occ.ok_or_else(|| missing("occupied_thresh"))?,
+        free.ok_or_else(|| missing("free_thresh"))?,
+    );
     if free_thresh > occupied_thresh {
         return Err(MapError::new(
             path,
@@ -188,7 +198,11 @@ pub fn grid_edges(g: &OccGrid) -> Vec<Segment> {
                 if let Some((i0, solid_below)) = run {
                     let (a, b) = (g.corner(i0, j as usize), g.corner(i as usize, j as usize));
                     // Free above: walk right-to-left to keep it on the right.
-                    out.push(if solid_below { Segment::new(b, a) } else { Segment::new(a, b) });
+                    out.push(if solid_below {
+                        Segment::new(b, a)
+                    } else {
+                        Segment::new(a, b)
+                    });
                 }
                 run = here.map(|o| (i as usize, o));
             }
@@ -203,7 +217,11 @@ pub fn grid_edges(g: &OccGrid) -> Vec<Segment> {
                 if let Some((j0, solid_left)) = run {
                     let (a, b) = (g.corner(i as usize, j0), g.corner(i as usize, j as usize));
                     // Free to the right when walking up.
-                    out.push(if solid_left { Segment::new(a, b) } else { Segment::new(b, a) });
+                    out.push(if solid_left {
+                        Segment::new(a, b)
+                    } else {
+                        Segment::new(b, a)
+                    });
                 }
                 run = here.map(|o| (j as usize, o));
             }
@@ -259,7 +277,10 @@ mod tests {
         assert_eq!(classify(0.0, &y), CellClass::Occupied); // black
         assert_eq!(classify(1.0, &y), CellClass::Free); // white
         assert_eq!(classify(205.0 / 255.0, &y), CellClass::Unknown); // map_saver grey
-        let n = RosYaml { negate: true, ..y.clone() };
+        let n = RosYaml {
+            negate: true,
+            ..y.clone()
+        };
         assert_eq!(classify(0.0, &n), CellClass::Free);
         assert_eq!(classify(1.0, &n), CellClass::Occupied);
         // Thresholds are strict: p == occupied_thresh is not occupied.

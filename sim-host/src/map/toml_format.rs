@@ -151,7 +151,11 @@ pub fn parse(path: &Path, text: &str) -> Result<Map, MapError> {
     for (i, r) in f.rect.iter().enumerate() {
         let d = r.get_ref();
         if !finite(&d.center) || !finite(&[d.yaw]) {
-            return Err(err(r.span(), format!("rect[{i}]"), "numbers must be finite"));
+            return Err(err(
+                r.span(),
+                format!("rect[{i}]"),
+                "numbers must be finite",
+            ));
         }
         if !(finite(&d.size) && d.size[0] > 0.0 && d.size[1] > 0.0) {
             return Err(err(
@@ -243,8 +247,13 @@ pub fn parse(path: &Path, text: &str) -> Result<Map, MapError> {
         }
         None => {
             let g = grid.as_ref().map(ros::grid_bounds);
-            bbox(walls.iter().flat_map(|s| [s.a, s.b]).chain(g.into_iter().flat_map(|(a, b)| [a, b])))
-                .unwrap_or_default()
+            bbox(
+                walls
+                    .iter()
+                    .flat_map(|s| [s.a, s.b])
+                    .chain(g.into_iter().flat_map(|(a, b)| [a, b])),
+            )
+            .unwrap_or_default()
         }
     };
 
@@ -267,14 +276,22 @@ pub fn parse(path: &Path, text: &str) -> Result<Map, MapError> {
         }
         start_sets.push(StartSet {
             name: d.name.clone(),
-            poses: d.poses.iter().map(|p| Pose::new(p[0], p[1], p[2])).collect(),
+            poses: d
+                .poses
+                .iter()
+                .map(|p| Pose::new(p[0], p[1], p[2]))
+                .collect(),
         });
     }
     let (mut goals, mut first_goals) = (Vec::new(), Vec::new());
     if let Some(g) = &f.goals {
         let d = g.get_ref();
         if d.list.iter().chain(d.first.iter()).any(|p| !finite(p)) {
-            return Err(err(g.span(), "goals".into(), "goal points must be finite [x, y]"));
+            return Err(err(
+                g.span(),
+                "goals".into(),
+                "goal points must be finite [x, y]",
+            ));
         }
         goals = d.list.iter().map(|p| v2(p[0], p[1])).collect();
         first_goals = d.first.iter().map(|p| v2(p[0], p[1])).collect();
@@ -370,8 +387,11 @@ list = [[2.0, -2.0], [-2.0, 2.0]]
         let e = parse(p(), "[[rect]]\ncenter = [0.0, 0.0]\nsize = [1.0, -2.0]\n").unwrap_err();
         assert!(e.location.contains("rect[0].size"), "{e}");
         assert!(e.location.contains("line 1"), "{e}");
-        let e = parse(p(), "[[rect]]\ncenter = [0.0, 0.0]\nsize = [1.0, 2.0]\ncolour = 3\n")
-            .unwrap_err();
+        let e = parse(
+            p(),
+            "[[rect]]\ncenter = [0.0, 0.0]\nsize = [1.0, 2.0]\ncolour = 3\n",
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("colour"), "{e}");
         assert!(e.location.starts_with("line 4"), "{e}");
         let e = parse(p(), "[[segment]]\nfrom = [0.0, 0.0]\nto = [1.0]\n").unwrap_err();

@@ -1,0 +1,200 @@
+//! `Sim`: the world with an agent-core [`Agent`] in every robot
+//! (docs/architecture.md, "Sim API").
+//!
+//! Each step, for every robot in id order: build its [`SensorFrame`] from the
+//! world (only what it could sense: odometry, lidar, its goal, bump and goal
+//! events), hand it its inbox (the trainer's frames of this step, then the
+//! neighbours' pose forecasts the radio delivered), run `Agent::step`, route the
+//! outbox (`to_cloud` frames into [`StepOutput::to_cloud`], `to_radio` frames to
+//! the radio, delivered to neighbours in range from the next step on); then the
+//! world executes all actions at once.
+//!
+//! A recorder ([`Sim::set_recorder`]) sees every robot's step: robot id, the
+//! frame, the inbox, the result and the outbox (the firmware's replay tests feed
+//! the same bytes to the Cortex-M4 image).
+
+use crate::config::SimConfig;
+use crate::frames::FrameBatch;
+use crate::geometry::v2;
+use crate::map::Map;
+use crate::radio::Radio;
+use crate::rng::Rng;
+use crate::world::{stream, Event, World, WorldError};
+use agent_core::{Agent, AgentConfig, Outbox, PolicyStorage, SensorFrame, StepResult};
+
+/// The agent as the host runs it: policy storage on the heap.
+pub type HostAgent = Agent<Box<PolicyStorage>>;
+
+/// What one step produced.
+#[derive(Debug, Default, Clone)]
+pub struct StepOutput {
+    /// World steps done after this step.
+    pub step: u64,
+    /// Frames the robots sent to the cloud (transitions, update requests), in robot order.
+    pub to_cloud: FrameBatch,
+    /// Goals, collisions and timeouts of this step.
+    pub events: Vec<Event>,
+}
+
+/// One robot's step, as the recorder sees it.
+pub struct StepRecord<'a> {
+    /// World step before this one executed (0 = the first).
+    pub step: u64,
+    pub robot: u16,
+    pub frame: &'a SensorFrame,
+    pub inbox: &'a [&'a [u8]],
+    pub result: &'a StepResult,
+    pub outbox: &'a Outbox,
+}
+
+/// A recorder callback (see [`Sim::set_recorder`]).
+pub type Recorder = Box<dyn FnMut(&StepRecord) + Send>;
+
+pub struct Sim {
+    world: World,
+    agents: Vec<Box<HostAgent>>,
+    radio: Radio,
+    outbox: Outbox,
+    actions: Vec<u8>,
+    results: Vec<Option<StepResult>>,
+    recorder: Option<Recorder>,
+}
+
+/// The frame robot `i` senses now.
+fn frame_of(world: &World, i: usize) -> SensorFrame {
+    let s = world.sensed(i);
+    SensorFrame {
+        step: s.step,
+        pose: s.pose,
+        ranges: s.ranges,
+        goal: s.goal,
+        collided: s.collided,
+        goal_reached: s.goal_reached,
+        episode_start: s.episode_start,
+    }
+}
+
+impl Sim {
+    /// `n` robots on `map`; robot i runs agent-core with `agent` (its `robot_id`
+    /// set to i; its world constants — episode length, goal radius, lidar range,
+    /// collision distance, control period — taken from `cfg`, the world being the
+    /// truth; its exploration seed mixed with `seed`).
+    pub fn new(
+        map: &Map,
+        cfg: &SimConfig,
+        agent: &AgentConfig,
+        n: usize,
+        seed: u64,
+    ) -> Result<Sim, WorldError> {
+        if n > u16::MAX as usize {
+            return Err(WorldError::Config(format!("at most {} robots", u16::MAX)));
+        }
+        let world = World::new(map, cfg, n, seed)?;
+        let agent_seed = agent.seed ^ Rng::stream(seed, stream::AGENT, 0).next_u64();
+        let agents = (0..n)
+            .map(|i| {
+                let mut c = *agent;
+                c.robot_id = i as u16;
+                c.seed = agent_seed;
+                c.episode_steps = cfg.episode_steps;
+                c.goal_radius = cfg.goal_radius;
+                c.max_range = cfg.lidar.range;
+                c.collision_range = cfg.collision_distance;
+                c.control_period_s = crate::body::CONTROL_PERIOD;
+                Box::new(Agent::new(c, Box::new(PolicyStorage::new())))
+            })
+            .collect();
+        Ok(Sim {
+            radio: Radio::new(&cfg.radio, n, Rng::stream(seed, stream::RADIO, 0)),
+            world,
+            agents,
+            outbox: Outbox::new(),
+            actions: vec![2; n],
+            results: vec![None; n],
+            recorder: None,
+        })
+    }
+
+    /// Calls `r` for every robot's step from now on (replaces an earlier recorder).
+    pub fn set_recorder(&mut self, r: Recorder) {
+        self.recorder = Some(r);
+    }
+
+    pub fn clear_recorder(&mut self) {
+        self.recorder = None;
+    }
+
+    /// One control step of every robot; `cloud` frames go to every robot's inbox.
+    pub fn step<F: AsRef<[u8]>>(&mut self, cloud: &[F]) -> StepOutput {
+        let mut out = StepOutput::default();
+        self.step_into(cloud, &mut out);
+        out
+    }
+
+    /// As [`Sim::step`], reusing `out`'s buffers (cleared first).
+    pub fn step_into<F: AsRef<[u8]>>(&mut self, cloud: &[F], out: &mut StepOutput) {
+        out.to_cloud.clear();
+        out.events.clear();
+        let t = self.world.time();
+        let Radio {
+            slots, outgoing, ..
+        } = &mut self.radio;
+        let mut inbox: Vec<&[u8]> = Vec::with_capacity(cloud.len() + 8);
+        for i in 0..self.agents.len() {
+            let frame = frame_of(&self.world, i);
+            inbox.clear();
+            inbox.extend(cloud.iter().map(|f| f.as_ref()));
+            inbox.extend(slots.inbox(t, i).iter());
+            let res = self.agents[i].step(&frame, &inbox, &mut self.outbox);
+            self.actions[i] = res.action;
+            for f in &self.outbox.to_cloud {
+                out.to_cloud.push(f);
+            }
+            let pos = v2(frame.pose.x, frame.pose.y);
+            for f in &self.outbox.to_radio {
+                outgoing.send(i, pos, f);
+            }
+            if let Some(rec) = &mut self.recorder {
+                rec(&StepRecord {
+                    step: t,
+                    robot: i as u16,
+                    frame: &frame,
+                    inbox: &inbox,
+                    result: &res,
+                    outbox: &self.outbox,
+                });
+            }
+            self.results[i] = Some(res);
+        }
+        // Positions at send time are those the frames were built from (before moving).
+        self.radio.end_step(t, self.world.index());
+        self.world.step(&self.actions, &mut out.events);
+        out.step = self.world.time();
+    }
+
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    pub fn agents(&self) -> &[Box<HostAgent>] {
+        &self.agents
+    }
+
+    /// Mutable access to robot `i`'s agent (install a policy in local evaluation).
+    pub fn agent_mut(&mut self, i: usize) -> Option<&mut HostAgent> {
+        self.agents.get_mut(i).map(|a| &mut **a)
+    }
+
+    /// What each robot's agent decided in the last step.
+    pub fn last_results(&self) -> &[Option<StepResult>] {
+        &self.results
+    }
+
+    pub fn radio(&self) -> &Radio {
+        &self.radio
+    }
+
+    pub fn n_robots(&self) -> usize {
+        self.agents.len()
+    }
+}

@@ -91,10 +91,22 @@ fn incomplete_joint_steps_are_counted() {
         let mut dup = step.clone();
         dup[1].robot = 0;
         l.observe(&dup);
+        // The lone robot 0 of the first call, then the first robot 0 of `dup`.
         assert_eq!(l.stats().skipped_incomplete, 2, "{alg:?}");
         assert_eq!(l.stats().replay_len, 0);
-        l.observe(&step);
+        // Robot 1 completes the step begun by dup's second robot 0.
+        l.observe(&step[1..]);
         assert_eq!(l.stats().replay_len, 1);
+        // Transitions passed one at a time as they arrive join into joint steps too.
+        let step = walk.step();
+        l.observe(&step[1..]);
+        l.observe(&step[..1]);
+        assert_eq!(l.stats().replay_len, 2);
+        l.observe(&[step[0].clone()]);
+        let mut far = step[1].clone();
+        far.robot = 9;
+        l.observe(&[far]);
+        assert_eq!(l.stats().skipped_incomplete, 3, "{alg:?}");
     }
 }
 

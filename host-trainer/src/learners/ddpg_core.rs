@@ -460,6 +460,50 @@ impl Core {
     }
 }
 
+/// Joins the robots' transitions into joint steps for the multi-agent baselines, whether the
+/// run loop passes a whole step at once (lockstep) or transitions as they arrive: a joint step is
+/// complete when every robot id `0..n` has one transition. A second transition of a robot before
+/// the step completed means a robot's transition was lost: the partial step is dropped (counted
+/// in `skipped_incomplete`) and a new one begins.
+#[derive(Debug)]
+pub struct JointSteps {
+    slots: Vec<Option<Transition>>,
+}
+
+impl JointSteps {
+    pub fn new(n_robots: usize) -> Self {
+        Self {
+            slots: vec![None; n_robots],
+        }
+    }
+
+    /// Feeds `step`; stores every joint step it completes into `core`'s memory (a joint step with
+    /// a non-finite sample is dropped whole, each bad sample counted in `skipped_nonfinite`).
+    pub fn observe(&mut self, core: &mut Core, step: &[Transition]) {
+        for t in step {
+            let r = t.robot as usize;
+            if r >= self.slots.len() {
+                core.stats.skipped_incomplete += 1;
+                continue;
+            }
+            if self.slots[r].is_some() {
+                core.stats.skipped_incomplete += 1;
+                self.slots.iter_mut().for_each(|s| *s = None);
+            }
+            self.slots[r] = Some(t.clone());
+            if self.slots.iter().all(Option::is_some) {
+                let joint: Vec<Transition> =
+                    self.slots.iter_mut().filter_map(Option::take).collect();
+                let samples: Vec<Option<Sample>> =
+                    joint.iter().map(|t| core.to_sample(t)).collect();
+                if let Some(samples) = samples.into_iter().collect::<Option<Vec<_>>>() {
+                    core.store(&samples);
+                }
+            }
+        }
+    }
+}
+
 /// one_hot(index) as float, `[..., N_ACTIONS]`.
 pub fn one_hot(index: &Tensor) -> Tensor {
     index.one_hot(N_ACTIONS as i64).to_kind(Kind::Float)

@@ -13,7 +13,7 @@
 //! No self-advice and no collision controller: `advised_action` is ignored.
 
 use crate::learner::{ActorLayer, Diverged, Learner, LearnerConfig, LearnerStats, Losses};
-use crate::learners::ddpg_core::{one_hot, Core, Which};
+use crate::learners::ddpg_core::{one_hot, Core, JointSteps, Which};
 use crate::nets::Mlp;
 use shared::{Transition, N_ACTIONS, OBS_DIM};
 use std::path::Path;
@@ -21,6 +21,7 @@ use tch::{Kind, Tensor};
 
 pub struct Stapp {
     core: Core,
+    joint: JointSteps,
 }
 
 impl Stapp {
@@ -29,7 +30,10 @@ impl Stapp {
         let core = Core::new(
             "stapp", cfg, n_robots, seed, n_robots, n_robots, inputs, n_robots,
         )?;
-        Ok(Self { core })
+        Ok(Self {
+            core,
+            joint: JointSteps::new(n_robots),
+        })
     }
 
     /// Every head i sees the same joint action: `[n, B, 5]` -> `[n, B, 5n]`.
@@ -52,28 +56,9 @@ impl Learner for Stapp {
         self.core.name
     }
 
-    /// Stores one joint step; a step missing a robot is dropped (`skipped_incomplete`), one with a
-    /// non-finite sample is dropped whole (each bad sample counted in `skipped_nonfinite`).
+    /// Stores joint steps of all robots (see [`JointSteps`]).
     fn observe(&mut self, step: &[Transition]) {
-        let n = self.core.n_robots;
-        let mut by_robot: Vec<Option<&Transition>> = vec![None; n];
-        for t in step {
-            if let Some(slot) = by_robot.get_mut(t.robot as usize) {
-                *slot = Some(t);
-            }
-        }
-        if step.len() != n || by_robot.iter().any(Option::is_none) {
-            self.core.stats.skipped_incomplete += 1;
-            return;
-        }
-        let samples: Vec<_> = by_robot
-            .into_iter()
-            .flatten()
-            .map(|t| self.core.to_sample(t))
-            .collect();
-        if let Some(joint) = samples.into_iter().collect::<Option<Vec<_>>>() {
-            self.core.store(&joint);
-        }
+        self.joint.observe(&mut self.core, step);
     }
 
     fn train_step(&mut self) -> Result<Option<Losses>, Diverged> {

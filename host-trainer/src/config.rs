@@ -11,8 +11,7 @@
 use crate::global_map::MapConfig;
 use crate::learner::LearnerConfig;
 use serde::{Deserialize, Serialize};
-// Placeholder until sim-host exports SimConfig on main.
-type SimConfig = toml::Table;
+use sim_host::SimConfig;
 use std::path::{Path, PathBuf};
 
 /// Lockstep or free-running (docs/architecture.md, "Lockstep").
@@ -258,6 +257,10 @@ impl ExperimentConfig {
         if !(0.0..=1.0).contains(&self.agent.explore_eps0) {
             return e("agent.explore_eps0", "must be a probability in [0, 1]");
         }
+        self.sim.validate().map_err(|m| {
+            let field = m.split(':').next().unwrap_or("sim").to_string();
+            (field, m)
+        })?;
         self.learner.validate().map_err(|m| {
             let m = m.to_string();
             let field = m.split([':', ' ']).next().unwrap_or("learner").to_string();

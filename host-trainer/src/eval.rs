@@ -85,10 +85,18 @@ fn median(v: &[f64]) -> f64 {
 
 /// The policy frames (header + chunks, authenticated) a robot team needs: one shared policy, or
 /// one per robot for STAPP.
-pub fn policy_frames(learner: &dyn Learner, n: usize, run_id: u64, key: AuthKey) -> anyhow::Result<Vec<Vec<u8>>> {
+pub fn policy_frames(
+    learner: &dyn Learner,
+    n: usize,
+    run_id: u64,
+    key: AuthKey,
+) -> anyhow::Result<Vec<Vec<u8>>> {
     let mut bc = Broadcaster::new(run_id, key, 0);
-    let targets: Vec<(u16, usize)> =
-        if learner.name() == "stapp" { (0..n).map(|r| (r as u16, r)).collect() } else { vec![(ALL_ROBOTS, 0)] };
+    let targets: Vec<(u16, usize)> = if learner.name() == "stapp" {
+        (0..n).map(|r| (r as u16, r)).collect()
+    } else {
+        vec![(ALL_ROBOTS, 0)]
+    };
     let mut frames = Vec::new();
     let mut buf = vec![0u8; MAX_FRAME];
     for (target, robot) in targets {
@@ -100,7 +108,8 @@ pub fn policy_frames(learner: &dyn Learner, n: usize, run_id: u64, key: AuthKey)
         let (h, chunks) = bc.build_policy(&layers, target, 1, &calib)?;
         let mut seq = 0u32;
         let mut push = |m: Message, frames: &mut Vec<Vec<u8>>| -> anyhow::Result<()> {
-            let n = encode(&m, run_id, seq, Some(&key), &mut buf).map_err(|e| anyhow::anyhow!("encode: {e:?}"))?;
+            let n = encode(&m, run_id, seq, Some(&key), &mut buf)
+                .map_err(|e| anyhow::anyhow!("encode: {e:?}"))?;
             seq += 1;
             frames.push(buf[..n].to_vec());
             Ok(())
@@ -114,7 +123,11 @@ pub fn policy_frames(learner: &dyn Learner, n: usize, run_id: u64, key: AuthKey)
 }
 
 /// Runs the protocol with `learner`'s current actor.
-pub fn evaluate(learner: &dyn Learner, cfg: &ExperimentConfig, opts: &EvalOptions) -> anyhow::Result<EvalResult> {
+pub fn evaluate(
+    learner: &dyn Learner,
+    cfg: &ExperimentConfig,
+    opts: &EvalOptions,
+) -> anyhow::Result<EvalResult> {
     let map = sim_host::map::load(&opts.map).map_err(|e| anyhow::anyhow!("{e}"))?;
     let n = cfg.robots.count;
     let mut sim_cfg = cfg.sim.clone();
@@ -123,7 +136,10 @@ pub fn evaluate(learner: &dyn Learner, cfg: &ExperimentConfig, opts: &EvalOption
             map.start_set(s).is_some(),
             "--start-set {s:?}: map {} has start sets {:?} (a name or an index is accepted)",
             opts.map.display(),
-            map.start_sets.iter().map(|s| s.name.clone()).collect::<Vec<_>>()
+            map.start_sets
+                .iter()
+                .map(|s| s.name.clone())
+                .collect::<Vec<_>>()
         );
         sim_cfg.start_set = s.clone();
     } else if !sim_cfg.start_set.is_empty() && map.start_set(&sim_cfg.start_set).is_none() {
@@ -145,18 +161,29 @@ pub fn evaluate(learner: &dyn Learner, cfg: &ExperimentConfig, opts: &EvalOption
     let mut accepted = true;
     for k in 0..opts.runs {
         let seed = base_seed + k as u64;
-        let mut sim = sim_host::sim::Sim::new(&map, &sim_cfg, &agent, n, seed).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let mut sim = sim_host::sim::Sim::new(&map, &sim_cfg, &agent, n, seed)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
         let mut per_agent = vec![Tally::default(); n];
         let mut team = Tally::default();
         let mut path = vec![0f64; n];
         let mut path_success = 0f64;
-        let mut last: Vec<(f32, f32)> = sim.world().robots().iter().map(|r| (r.pose.x, r.pose.y)).collect();
+        let mut last: Vec<(f32, f32)> = sim
+            .world()
+            .robots()
+            .iter()
+            .map(|r| (r.pose.x, r.pose.y))
+            .collect();
         let none: [&[u8]; 0] = [];
         for t in 0..steps {
-            let out = if t == 0 { sim.step(&frames) } else { sim.step(&none) };
+            let out = if t == 0 {
+                sim.step(&frames)
+            } else {
+                sim.step(&none)
+            };
             for (i, r) in sim.world().robots().iter().enumerate() {
                 let (x, y) = (r.pose.x, r.pose.y);
-                let d = (((x - last[i].0) as f64).powi(2) + ((y - last[i].1) as f64).powi(2)).sqrt();
+                let d =
+                    (((x - last[i].0) as f64).powi(2) + ((y - last[i].1) as f64).powi(2)).sqrt();
                 if d < 0.5 {
                     path[i] += d;
                 }
@@ -185,7 +212,11 @@ pub fn evaluate(learner: &dyn Learner, cfg: &ExperimentConfig, opts: &EvalOption
         }
         let goals: Vec<u64> = per_agent.iter().map(|t| t.successes).collect();
         let total: u64 = goals.iter().sum();
-        let lazy = if total == 0 { 0.0 } else { *goals.iter().min().unwrap_or(&0) as f64 / total as f64 };
+        let lazy = if total == 0 {
+            0.0
+        } else {
+            *goals.iter().min().unwrap_or(&0) as f64 / total as f64
+        };
         per_run.push(RunResult {
             seed,
             steps,
@@ -221,8 +252,16 @@ pub fn evaluate(learner: &dyn Learner, cfg: &ExperimentConfig, opts: &EvalOption
         collisions: pooled.iter().map(|t| t.collisions).sum(),
         collisions_per_run: per_run.iter().map(|r| r.team.collisions).collect(),
         goals,
-        lazy_index: if goals == 0 { 0.0 } else { min_goals as f64 / goals as f64 },
-        mean_path_length: if goals == 0 { 0.0 } else { path_sum / goals as f64 },
+        lazy_index: if goals == 0 {
+            0.0
+        } else {
+            min_goals as f64 / goals as f64
+        },
+        mean_path_length: if goals == 0 {
+            0.0
+        } else {
+            path_sum / goals as f64
+        },
         policy_accepted: accepted,
         per_run,
     })
@@ -240,7 +279,12 @@ pub fn locate_checkpoint(p: &Path) -> anyhow::Result<(RunDir, PathBuf)> {
 }
 
 /// `host-trainer eval`.
-pub fn eval_command(checkpoint: &Path, opts: &EvalOptions, json: bool, plot: Option<&Path>) -> anyhow::Result<EvalResult> {
+pub fn eval_command(
+    checkpoint: &Path,
+    opts: &EvalOptions,
+    json: bool,
+    plot: Option<&Path>,
+) -> anyhow::Result<EvalResult> {
     let (run, dir) = locate_checkpoint(checkpoint)?;
     let cfg = ExperimentConfig::load(&run.config(), &[])?;
     let mut learner = make_learner(&cfg.learner, cfg.robots.count, cfg.run.seed)?;
@@ -248,7 +292,11 @@ pub fn eval_command(checkpoint: &Path, opts: &EvalOptions, json: bool, plot: Opt
     let _ = parse_key; // the eval uses its own run id and key: robots here are fresh.
     let r = evaluate(learner.as_ref(), &cfg, opts)?;
     if let Some(p) = plot {
-        let runs: Vec<(Vec<f64>, f64)> = r.per_run.iter().map(|x| (x.per_agent_success.clone(), x.team_success)).collect();
+        let runs: Vec<(Vec<f64>, f64)> = r
+            .per_run
+            .iter()
+            .map(|x| (x.per_agent_success.clone(), x.team_success))
+            .collect();
         crate::plots::eval_box(p, &runs, &cfg.run.name)?;
     }
     print_result(&r, json)?;
@@ -264,10 +312,19 @@ pub fn print_result(r: &EvalResult, json: bool) -> anyhow::Result<()> {
         }
         println!("{}", serde_json::to_string(&v)?);
     } else {
-        println!("map {} (start set {:?}), {} runs of {} steps", r.map, r.start_set, r.runs, r.steps_per_run);
-        println!("median_team_success {:.3}  (per run {:?})", r.median_team_success, r.team_success_per_run);
+        println!(
+            "map {} (start set {:?}), {} runs of {} steps",
+            r.map, r.start_set, r.runs, r.steps_per_run
+        );
+        println!(
+            "median_team_success {:.3}  (per run {:?})",
+            r.median_team_success, r.team_success_per_run
+        );
         println!("per_agent_success {:?}", r.per_agent_success);
-        println!("collisions {}  goals {}  lazy_index {:.3}  mean_path_length {:.2} m", r.collisions, r.goals, r.lazy_index, r.mean_path_length);
+        println!(
+            "collisions {}  goals {}  lazy_index {:.3}  mean_path_length {:.2} m",
+            r.collisions, r.goals, r.lazy_index, r.mean_path_length
+        );
     }
     Ok(())
 }

@@ -9,7 +9,7 @@ use crate::run_dir::{write_atomic, RunDir};
 use crate::trainer::{Link, StopReason, ThreadRx, Trainer};
 use anyhow::Context;
 use shared::{decode, encode, AuthKey, Heartbeat, Message, Role, MAX_FRAME};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -28,7 +28,8 @@ pub struct TrainOutcome {
 fn run_id_or_create(run: &RunDir) -> anyhow::Result<u64> {
     let p = run.root.join("run_id");
     if let Ok(s) = std::fs::read_to_string(&p) {
-        return u64::from_str_radix(s.trim(), 16).with_context(|| format!("{}: expected a hex u64", p.display()));
+        return u64::from_str_radix(s.trim(), 16)
+            .with_context(|| format!("{}: expected a hex u64", p.display()));
     }
     let mut b = [0u8; 8];
     use std::io::Read;
@@ -40,7 +41,11 @@ fn run_id_or_create(run: &RunDir) -> anyhow::Result<u64> {
 
 /// Resolves the config: the file with the CLI overrides; on `--resume`, the run's saved config
 /// with the same overrides (so a resumed run keeps its hyperparameters).
-pub fn resolve_config(config: &Path, sets: &[String], resume: bool) -> anyhow::Result<(ExperimentConfig, RunDir)> {
+pub fn resolve_config(
+    config: &Path,
+    sets: &[String],
+    resume: bool,
+) -> anyhow::Result<(ExperimentConfig, RunDir)> {
     let cfg = ExperimentConfig::load(config, sets)?;
     let run = RunDir::create(&cfg.run.runs_dir, &cfg.run.name)?;
     if resume {
@@ -90,7 +95,11 @@ pub fn train(
     let run_id = run_id_or_create(&run)?;
     let map = sim_host::map::load(&cfg.map.path).map_err(|e| anyhow::anyhow!("{e}"))?;
     let outline = MapOutline {
-        solids: map.solids.iter().map(|p| p.iter().map(|v| (v.x, v.y)).collect()).collect(),
+        solids: map
+            .solids
+            .iter()
+            .map(|p| p.iter().map(|v| (v.x, v.y)).collect())
+            .collect(),
         min: (map.bounds.0.x, map.bounds.0.y),
         max: (map.bounds.1.x, map.bounds.1.y),
     };
@@ -120,18 +129,27 @@ pub fn train(
             let sim_stop = Arc::new(AtomicBool::new(false));
             let running = Arc::new(AtomicBool::new(true));
             let handle = {
-                let (cfg, map, sim_stop, running) = (cfg.clone(), map.clone(), sim_stop.clone(), running.clone());
-                std::thread::Builder::new().name("sim".into()).spawn(move || {
-                    let (mut up_tx, mut down_rx) = (up_tx, down_rx);
-                    let stop = || sim_stop.load(Ordering::SeqCst);
-                    let r = sim_loop(&cfg, &map, run_id, key, &mut up_tx, &mut down_rx, &stop);
-                    running.store(false, Ordering::SeqCst);
-                    r
-                })?
+                let (cfg, map, sim_stop, running) =
+                    (cfg.clone(), map.clone(), sim_stop.clone(), running.clone());
+                std::thread::Builder::new()
+                    .name("sim".into())
+                    .spawn(move || {
+                        let (mut up_tx, mut down_rx) = (up_tx, down_rx);
+                        let stop = || sim_stop.load(Ordering::SeqCst);
+                        let r = sim_loop(&cfg, &map, run_id, key, &mut up_tx, &mut down_rx, &stop);
+                        running.store(false, Ordering::SeqCst);
+                        r
+                    })?
             };
             let r = {
-                let mut rx = ThreadRx { rx: up_rx, running: running.clone() };
-                let mut link = Link { tx: &mut down_tx, rx: &mut rx };
+                let mut rx = ThreadRx {
+                    rx: up_rx,
+                    running: running.clone(),
+                };
+                let mut link = Link {
+                    tx: &mut down_tx,
+                    rx: &mut rx,
+                };
                 trainer.run(&mut link, stop, &mut on_progress)
             };
             sim_stop.store(true, Ordering::SeqCst);
@@ -145,7 +163,8 @@ pub fn train(
         }
         Process::Separate => {
             let service = format!("{run_id:016x}");
-            let attach = resume && transport::iox2::side_running(&service, transport::iox2::Side::Sim);
+            let attach =
+                resume && transport::iox2::side_running(&service, transport::iox2::Side::Sim);
             let mut trainer = Trainer::new(cfg.clone(), run.clone(), run_id, key, resume, !attach)?;
             let (mut tx, mut rx) = transport::iox2::open_trainer_side(&service)?;
             let mut child = if attach {
@@ -157,7 +176,10 @@ pub fn train(
             tx.wait_for_peer(Duration::from_secs(30))
                 .context("the sim process did not connect within 30 s")?;
             let r = {
-                let mut link = Link { tx: &mut tx, rx: &mut rx };
+                let mut link = Link {
+                    tx: &mut tx,
+                    rx: &mut rx,
+                };
                 trainer.run(&mut link, stop, &mut on_progress)
             };
             if let Some(c) = child.as_mut() {
@@ -181,10 +203,18 @@ pub fn train(
             minutes: cfg.run.eval_minutes,
             seed: None,
         };
-        eprintln!("evaluating: {} runs of {} steps ...", opts.runs, cfg.eval_steps());
+        eprintln!(
+            "evaluating: {} runs of {} steps ...",
+            opts.runs,
+            cfg.eval_steps()
+        );
         match crate::eval::evaluate(trainer.learner.as_ref(), &cfg, &opts) {
             Ok(r) => {
-                eval_runs = r.per_run.iter().map(|x| (x.per_agent_success.clone(), x.team_success)).collect();
+                eval_runs = r
+                    .per_run
+                    .iter()
+                    .map(|x| (x.per_agent_success.clone(), x.team_success))
+                    .collect();
                 crate::eval::print_result(&r, false)?;
                 let mut v = serde_json::to_value(&r)?;
                 if let Some(o) = v.as_object_mut() {
@@ -201,9 +231,16 @@ pub fn train(
     }
     let summary = trainer.write_summary(Some(&stop_reason), eval_json.as_ref())?;
     if let StopReason::Diverged(m) = &stop_reason {
-        anyhow::bail!("{m} (the last good checkpoint is in {})", run.checkpoint().display());
+        anyhow::bail!(
+            "{m} (the last good checkpoint is in {})",
+            run.checkpoint().display()
+        );
     }
-    Ok(TrainOutcome { run, stop: stop_reason, summary })
+    Ok(TrainOutcome {
+        run,
+        stop: stop_reason,
+        summary,
+    })
 }
 
 fn write_plots(
@@ -217,9 +254,24 @@ fn write_plots(
     let title = format!("{} ({})", cfg.run.name, trainer.learner.name());
     let dir = run.plots();
     std::fs::create_dir_all(&dir)?;
-    plots::success_ratio(&dir.join("success_ratio.png"), &rows, cfg.robots.count, &title)?;
-    plots::heatmap(&dir.join("heatmap.png"), outline, &trainer.tracker.footprint, &title)?;
-    plots::trajectories(&dir.join("trajectories.png"), outline, &trainer.tracker.footprint, &title)?;
+    plots::success_ratio(
+        &dir.join("success_ratio.png"),
+        &rows,
+        cfg.robots.count,
+        &title,
+    )?;
+    plots::heatmap(
+        &dir.join("heatmap.png"),
+        outline,
+        &trainer.tracker.footprint,
+        &title,
+    )?;
+    plots::trajectories(
+        &dir.join("trajectories.png"),
+        outline,
+        &trainer.tracker.footprint,
+        &title,
+    )?;
     if !eval_runs.is_empty() {
         plots::eval_box(&dir.join("eval_box.png"), eval_runs, &title)?;
     }
@@ -235,8 +287,10 @@ fn progress_bar(cfg: &ExperimentConfig, show: bool) -> Option<indicatif::Progres
     } else {
         indicatif::ProgressBar::new_spinner()
     };
-    let style = indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] steps {pos} ({per_sec}) {msg}")
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner());
+    let style = indicatif::ProgressStyle::with_template(
+        "{spinner} [{elapsed_precise}] steps {pos} ({per_sec}) {msg}",
+    )
+    .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner());
     b.set_style(style);
     Some(b)
 }
@@ -245,8 +299,13 @@ fn progress_bar(cfg: &ExperimentConfig, show: bool) -> Option<indicatif::Progres
 /// reads the run's resolved config, run id and key and runs [`sim_loop`] over iceoryx2.
 fn spawn_sim(run: &RunDir) -> anyhow::Result<transport::process::ChildGuard> {
     let exe = std::env::current_exe()?;
-    let args = vec!["sim-serve".to_string(), "--run".into(), run.root.display().to_string()];
-    transport::process::spawn_sim(&exe, &args).with_context(|| format!("starting {} sim-serve", exe.display()))
+    let args = vec![
+        "sim-serve".to_string(),
+        "--run".into(),
+        run.root.display().to_string(),
+    ];
+    transport::process::spawn_sim(&exe, &args)
+        .with_context(|| format!("starting {} sim-serve", exe.display()))
 }
 
 /// `host-trainer sim-serve --run DIR`: the sim process of a two-process run.
@@ -258,8 +317,11 @@ pub fn sim_serve_command(run_dir: &Path) -> anyhow::Result<()> {
     let map = sim_host::map::load(&cfg.map.path).map_err(|e| anyhow::anyhow!("{e}"))?;
     let stop = transport::process::stop_flag().map_err(|e| anyhow::anyhow!(e))?;
     let (mut tx, mut rx) = transport::iox2::open_sim_side(&format!("{run_id:016x}"))?;
-    tx.wait_for_peer(Duration::from_secs(30)).context("the trainer did not connect within 30 s")?;
-    sim_loop(&cfg, &map, run_id, key, &mut tx, &mut rx, &move || stop.is_set())
+    tx.wait_for_peer(Duration::from_secs(30))
+        .context("the trainer did not connect within 30 s")?;
+    sim_loop(&cfg, &map, run_id, key, &mut tx, &mut rx, &move || {
+        stop.is_set()
+    })
 }
 
 /// The robots' side of a run: steps the world (sim-host lib, agent-core in every robot), sends
@@ -327,7 +389,11 @@ pub fn sim_loop(
                 return Ok(());
             }
         }
-        let hb = Message::Heartbeat(Heartbeat { role: Role::Sim, step: out.step, time_ms: 0 });
+        let hb = Message::Heartbeat(Heartbeat {
+            role: Role::Sim,
+            step: out.step,
+            time_ms: 0,
+        });
         if let Ok(n) = encode(&hb, run_id, seq, None, &mut buf) {
             seq = seq.wrapping_add(1);
             if up.send(&buf[..n]).is_err() {

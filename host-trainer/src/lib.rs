@@ -5,7 +5,9 @@
 pub mod bench;
 pub mod broadcast;
 pub mod config;
+pub mod eval;
 pub mod global_map;
+pub mod launch;
 pub mod learner;
 pub mod learners;
 pub mod metrics;

@@ -801,7 +801,9 @@ mod tests {
         // Metrics: one row per goal, collision and timeout.
         let rows = crate::metrics::read_metrics(&tr.run.metrics()).unwrap();
         let goals = (1..=120u64).filter(|t| t.is_multiple_of(7)).count();
-        let timeouts = (1..=120u64).filter(|t| t.is_multiple_of(50) && !t.is_multiple_of(7)).count();
+        let timeouts = (1..=120u64)
+            .filter(|t| t.is_multiple_of(50) && !t.is_multiple_of(7))
+            .count();
         assert_eq!(rows.len(), goals + timeouts + collisions);
         assert_eq!(tr.team.successes as usize, goals);
         assert!(tr.learner.stats().updates > 50);

@@ -256,6 +256,12 @@ pub fn eval_box(path: &Path, per_run: &[(Vec<f64>, f64)], title: &str) -> PlotRe
     let root = BitMapBackend::new(path, (800, 600)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let labels: Vec<String> = groups.iter().map(|g| g.0.clone()).collect();
+    let fmt = |v: &SegmentValue<usize>| match v {
+        SegmentValue::CenterOf(i) | SegmentValue::Exact(i) => {
+            labels.get(*i).cloned().unwrap_or_default()
+        }
+        SegmentValue::Last => String::new(),
+    };
     let mut chart = ChartBuilder::on(&root)
         .caption(
             format!("{title}: evaluation success rate ({} runs)", per_run.len()),
@@ -264,30 +270,31 @@ pub fn eval_box(path: &Path, per_run: &[(Vec<f64>, f64)], title: &str) -> PlotRe
         .margin(15)
         .x_label_area_size(40)
         .y_label_area_size(55)
-        .build_cartesian_2d(labels.as_slice().into_segmented(), 0f32..1.05f32)
+        .build_cartesian_2d((0..groups.len()).into_segmented(), 0f32..1.05f32)
         .map_err(err)?;
     chart
         .configure_mesh()
+        .disable_x_mesh()
+        .x_label_formatter(&fmt)
         .y_desc("success rate")
         .draw()
         .map_err(err)?;
-    for (i, (label, vals)) in groups.iter().enumerate() {
+    for (i, (_, vals)) in groups.iter().enumerate() {
         if vals.is_empty() {
             continue;
         }
         let q = Quartiles::new(vals);
         let c = if i < n_robots { robot_color(i) } else { BLACK };
         chart
-            .draw_series([Boxplot::new_vertical(SegmentValue::CenterOf(label), &q)
+            .draw_series([Boxplot::new_vertical(SegmentValue::CenterOf(i), &q)
                 .width(50)
                 .whisker_width(0.5)
                 .style(c.stroke_width(2))])
             .map_err(err)?;
         chart
             .draw_series(
-                vals.iter().map(|&v| {
-                    Circle::new((SegmentValue::CenterOf(label), v as f32), 4, c.filled())
-                }),
+                vals.iter()
+                    .map(|&v| Circle::new((SegmentValue::CenterOf(i), v as f32), 4, c.filled())),
             )
             .map_err(err)?;
     }
@@ -360,6 +367,10 @@ mod tests {
         eval_box(&dir.path().join("e.png"), &runs, "test").unwrap();
         for f in ["s.png", "h.png", "t.png", "e.png"] {
             png_ok(&dir.path().join(f));
+            // To look at them: PLOTS_OUT=/some/dir cargo test -p host-trainer plots
+            if let Ok(out) = std::env::var("PLOTS_OUT") {
+                std::fs::copy(dir.path().join(f), Path::new(&out).join(f)).unwrap();
+            }
         }
     }
 }

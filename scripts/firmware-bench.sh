@@ -8,6 +8,6 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 export FIRMWARE_BENCH_DIR="${FIRMWARE_BENCH_DIR:-$root/target/firmware-bench}"
-cargo build -q --release --locked --manifest-path firmware/trace/Cargo.toml --features std --bin firmware-bench \
+cargo build -q --release --manifest-path firmware/trace/Cargo.toml --features std --bin firmware-bench \
   --target-dir "$FIRMWARE_BENCH_DIR/host"
 exec "$FIRMWARE_BENCH_DIR/host/release/firmware-bench" "$@"

@@ -134,14 +134,7 @@ pub fn build_image_with(
     let dir = firmware_dir();
     let mut cmd = Command::new(&cargo);
     cmd.current_dir(&dir)
-        .args([
-            "build",
-            "--release",
-            "--locked",
-            "--target",
-            target,
-            "--target-dir",
-        ])
+        .args(["build", "--release", "--target", target, "--target-dir"])
         .arg(target_dir.join(profile.name()));
     let features: Vec<&str> = core::iter::once(profile.features())
         .chain(extra.iter().copied())

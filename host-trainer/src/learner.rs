@@ -76,7 +76,8 @@ pub trait Learner {
     /// because its loss was not finite (counted in [`LearnerStats::skipped_nonfinite_loss`]);
     /// `Err(Diverged)` once `divergence_limit` consecutive updates were non-finite: stop the run.
     fn train_step(&mut self) -> Result<Option<Losses>, Diverged>;
-    /// Float actor weights of robot `robot` (shared policy: the same for all robots, except STAPP).
+    /// Float actor weights of robot `robot` (shared policy: the same for all robots, except STAPP,
+    /// where a `robot` beyond the last gets the last robot's actor).
     /// Weights row-major `[out][in]`; ReLU between layers, none after the last (5 logits).
     fn actor_layers(&self, robot: usize) -> Vec<ActorLayer>;
     /// Greedy actions (argmax of the float actor) of robot `robot` for a few observations
@@ -185,6 +186,9 @@ pub struct LearnerConfig {
     pub collision_penalty: f64,
     /// Stop with [`Diverged`] after this many consecutive non-finite updates.
     pub divergence_limit: u32,
+    /// Save the replay memory with each checkpoint (about 25 MB at 100000 samples), so a resumed
+    /// run trains on the same memory instead of refilling it.
+    pub checkpoint_replay: bool,
     /// libtorch intra-op threads (1 keeps runs bit-reproducible and leaves cores to the sim).
     pub threads: usize,
     /// `"cpu"` or `"cuda"` (`"cuda:N"`).
@@ -215,6 +219,7 @@ impl Default for LearnerConfig {
             team_collision_weight: 0.5,
             collision_penalty: -1000.0,
             divergence_limit: 100,
+            checkpoint_replay: true,
             threads: 1,
             device: "cpu".into(),
         }

@@ -352,6 +352,10 @@ impl Core {
         };
         std::fs::write(tmp.join("learner.json"), serde_json::to_vec_pretty(&meta)?)
             .with_context(|| format!("writing {}", tmp.join("learner.json").display()))?;
+        if self.cfg.checkpoint_replay {
+            std::fs::write(tmp.join("replay.bin"), self.replay.to_bytes())
+                .with_context(|| format!("writing {}", tmp.join("replay.bin").display()))?;
+        }
         let old = sib("old");
         if dir.exists() {
             if old.exists() {
@@ -429,16 +433,74 @@ impl Core {
             .with_context(|| format!("loading {}", tpath.display()))?;
         let critic = load(&self.critic, "critic", meta.adam_critic_t)
             .with_context(|| format!("loading {}", tpath.display()))?;
+        let rpath = dir.join("replay.bin");
+        let replay = if self.cfg.checkpoint_replay && rpath.exists() {
+            let bytes =
+                std::fs::read(&rpath).with_context(|| format!("reading {}", rpath.display()))?;
+            let r = self
+                .replay
+                .from_bytes(&bytes)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", rpath.display()))?;
+            Some(r)
+        } else {
+            None
+        };
+        if let Some(r) = replay {
+            self.replay = r;
+        }
         self.actor = actor;
         self.critic = critic;
         self.rng.state = meta.rng_state;
         self.consecutive_bad = meta.consecutive_bad;
-        let replay_len = self.stats.replay_len;
         self.stats = LearnerStats {
-            replay_len,
+            replay_len: self.replay.len() as u64,
             ..meta.stats
         };
         Ok(())
+    }
+}
+
+/// Joins the robots' transitions into joint steps for the multi-agent baselines, whether the
+/// run loop passes a whole step at once (lockstep) or transitions as they arrive: a joint step is
+/// complete when every robot id `0..n` has one transition. A second transition of a robot before
+/// the step completed means a robot's transition was lost: the partial step is dropped (counted
+/// in `skipped_incomplete`) and a new one begins.
+#[derive(Debug)]
+pub struct JointSteps {
+    slots: Vec<Option<Transition>>,
+}
+
+impl JointSteps {
+    pub fn new(n_robots: usize) -> Self {
+        Self {
+            slots: vec![None; n_robots],
+        }
+    }
+
+    /// Feeds `step`; stores every joint step it completes into `core`'s memory (a joint step with
+    /// a non-finite sample is dropped whole, each bad sample counted in `skipped_nonfinite`).
+    pub fn observe(&mut self, core: &mut Core, step: &[Transition]) {
+        for t in step {
+            let r = t.robot as usize;
+            if r >= self.slots.len() {
+                core.stats.skipped_incomplete += 1;
+                continue;
+            }
+            if self.slots[r].is_some() {
+                core.stats.skipped_incomplete += 1;
+                self.slots.iter_mut().for_each(|s| *s = None);
+            }
+            self.slots[r] = Some(t.clone());
+            if self.slots.iter().all(Option::is_some) {
+                let joint: Vec<Transition> =
+                    self.slots.iter_mut().filter_map(Option::take).collect();
+                let samples: Vec<Option<Sample>> =
+                    joint.iter().map(|t| core.to_sample(t)).collect();
+                if let Some(samples) = samples.into_iter().collect::<Option<Vec<_>>>() {
+                    core.store(&samples);
+                }
+            }
+        }
     }
 }
 

@@ -291,3 +291,192 @@ fn a_foreign_publisher_changes_nothing() {
     assert!(bad_auth >= 2, "bad_auth = {bad_auth}");
     assert_eq!(sim_rx.lost(), 0);
 }
+
+/// Entry of a trainer process (started by `a_sigkilled_trainer_leaves_the_robots_driving`):
+/// sends one policy, then counts the transitions it receives until killed or told to stop.
+#[test]
+#[ignore = "child process of a_sigkilled_trainer_leaves_the_robots_driving"]
+fn trainer_process() {
+    let (Ok(run), Ok(version), Ok(favourite)) = (
+        std::env::var("FAULTS_TRAINER_RUN"),
+        std::env::var("FAULTS_TRAINER_VERSION"),
+        std::env::var("FAULTS_TRAINER_FAVOURITE"),
+    ) else {
+        return;
+    };
+    let run_id = run_u64(&run);
+    let (mut tx, mut rx) = open_trainer_side(&run).unwrap();
+    tx.wait_for_peer(Duration::from_secs(20)).unwrap();
+    let frames = policy_frames(
+        run_id,
+        version.parse().unwrap(),
+        favourite.parse().unwrap(),
+        &KEY,
+    );
+    for f in &frames {
+        tx.send(f).unwrap();
+    }
+    println!("SENT {}", frames.len());
+    std::io::stdout().flush().unwrap();
+    let mut transitions = 0usize;
+    loop {
+        rx.drain(&mut |f| {
+            if let Ok((_, Message::Transition(_))) = shared::decode(f, run_id, Some(&KEY)) {
+                transitions += 1;
+                if transitions % 10 == 0 {
+                    println!("GOT {transitions}");
+                }
+            }
+        })
+        .unwrap();
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+/// A started `trainer_process`: its guard and, line by line, what it printed.
+struct TrainerChild {
+    guard: ChildGuard,
+    lines: std::sync::mpsc::Receiver<String>,
+    got: usize,
+}
+
+impl TrainerChild {
+    /// Starts `trainer_process` for `run` with a policy of `version` favouring `favourite`.
+    fn start(run: &str, version: u32, favourite: usize) -> Self {
+        let mut child = Command::new(std::env::current_exe().unwrap())
+            .args(["--ignored", "--exact", "trainer_process", "--nocapture"])
+            .env("FAULTS_TRAINER_RUN", run)
+            .env("FAULTS_TRAINER_VERSION", version.to_string())
+            .env("FAULTS_TRAINER_FAVOURITE", favourite.to_string())
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let out = child.stdout.take().unwrap();
+        let (tx, lines) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for l in BufReader::new(out).lines().map_while(Result::ok) {
+                if tx.send(l).is_err() {
+                    break;
+                }
+            }
+        });
+        TrainerChild {
+            guard: ChildGuard::new(child).with_grace(Duration::from_secs(2)),
+            lines,
+            got: 0,
+        }
+    }
+
+    /// Transitions the trainer reported receiving so far.
+    fn transitions(&mut self) -> usize {
+        while let Ok(l) = self.lines.try_recv() {
+            if let Some(n) = l.strip_prefix("GOT ").and_then(|n| n.trim().parse().ok()) {
+                self.got = n;
+            }
+        }
+        self.got
+    }
+}
+
+/// Steps the robot, feeding it what arrived on `rx` and sending what it sends to
+/// the cloud on `tx`, until `until` holds or 20 s pass; returns the last result.
+fn drive(
+    robot: &mut Agent<&mut PolicyStorage>,
+    step: &mut u32,
+    tx: &mut transport::Iox2Tx,
+    rx: &mut transport::Iox2Rx,
+    mut until: impl FnMut(&agent_core::StepResult) -> bool,
+) -> agent_core::StepResult {
+    let start = Instant::now();
+    let mut out = Outbox::new();
+    loop {
+        let mut inbox_frames = Vec::new();
+        rx.drain(&mut |f| inbox_frames.push(f.to_vec())).unwrap();
+        let inbox: Vec<&[u8]> = inbox_frames.iter().map(|f| f.as_slice()).collect();
+        out.clear();
+        let r = robot.step(&sensor(*step), &inbox, &mut out);
+        *step += 1;
+        for f in out.to_cloud.iter() {
+            // Sending never fails or blocks because the trainer is gone.
+            tx.send(f).unwrap();
+        }
+        if until(&r) || start.elapsed() > Duration::from_secs(20) {
+            return r;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+/// The trainer SIGKILLed mid-run: the robot notices the trainer is gone, keeps
+/// driving with its last policy and keeps sending (nothing blocks); a restarted
+/// trainer on the same run reconnects, receives transitions, and its new policy
+/// is installed.
+#[test]
+fn a_sigkilled_trainer_leaves_the_robots_driving() {
+    let run = format!("faults-trainer-{}", std::process::id());
+    let run_id = run_u64(&run);
+    let (mut tx, mut rx) = open_sim_side(&run).unwrap();
+    let mut storage = Box::new(PolicyStorage::new());
+    let cfg = AgentConfig {
+        run_id,
+        auth_key: Some(KEY),
+        driver: Driver::Policy,
+        explore: false,
+        collision_controller: false,
+        robot_id: 0,
+        ..AgentConfig::default()
+    };
+    let mut robot: Agent<&mut PolicyStorage> = Agent::new(cfg, &mut storage);
+    let mut step = 0u32;
+
+    let mut first = TrainerChild::start(&run, 2, 4);
+    tx.wait_for_peer(Duration::from_secs(20)).unwrap();
+    let r = drive(&mut robot, &mut step, &mut tx, &mut rx, |r| {
+        r.policy_version == 2 && first.transitions() >= 10
+    });
+    assert_eq!((r.policy_version, r.action), (2, 4));
+    assert!(
+        first.transitions() >= 10,
+        "the trainer got the robot's transitions"
+    );
+
+    first.guard.signal(libc::SIGKILL).unwrap();
+    let killed = Instant::now();
+    drop(first);
+    while rx.peer_state() != transport::iox2::PeerState::Gone
+        && killed.elapsed() < Duration::from_secs(5)
+    {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    assert_eq!(rx.peer_state(), transport::iox2::PeerState::Gone);
+    assert!(
+        killed.elapsed() < Duration::from_secs(1),
+        "{:?}",
+        killed.elapsed()
+    );
+    assert!(trainer_gone(&run));
+    // Keeps driving with the last policy while no trainer exists; sending does not block.
+    let t = Instant::now();
+    let r = drive(&mut robot, &mut step, &mut tx, &mut rx, |_| {
+        t.elapsed() > Duration::from_millis(200)
+    });
+    assert_eq!(
+        (r.policy_version, r.source, r.action),
+        (2, ActionSource::Policy, 4)
+    );
+
+    // A restarted trainer on the same run reconnects, gets transitions, and its
+    // policy 3 (favours action 1) is installed.
+    let mut second = TrainerChild::start(&run, 3, 1);
+    tx.wait_for_peer(Duration::from_secs(20)).unwrap();
+    let r = drive(&mut robot, &mut step, &mut tx, &mut rx, |r| {
+        r.policy_version == 3 && second.transitions() >= 10
+    });
+    assert_eq!((r.policy_version, r.action), (3, 1));
+    assert!(second.transitions() >= 10);
+}
+
+/// Whether no live trainer holds `run` any more.
+fn trainer_gone(run: &str) -> bool {
+    !transport::iox2::side_running(run, transport::iox2::Side::Trainer)
+}

@@ -320,15 +320,16 @@ fn trainer_process() {
     std::io::stdout().flush().unwrap();
     let mut transitions = 0usize;
     loop {
+        let before = transitions;
         rx.drain(&mut |f| {
             if let Ok((_, Message::Transition(_))) = shared::decode(f, run_id, Some(&KEY)) {
                 transitions += 1;
-                if transitions % 10 == 0 {
-                    println!("GOT {transitions}");
-                }
             }
         })
         .unwrap();
+        if transitions != before {
+            println!("GOT {transitions}");
+        }
         std::thread::sleep(Duration::from_millis(2));
     }
 }

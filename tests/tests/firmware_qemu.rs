@@ -141,3 +141,116 @@ fn identical_steps_stops_at_the_first_difference() {
     other[at] ^= 1;
     assert_eq!(identical_steps(&out, &other).unwrap(), 25);
 }
+
+/// Records robot 0 of a sim-host run (env1, four robots) through
+/// `Sim::set_recorder`, with two policies sent from the "cloud" (at most 32
+/// chunks a step). Returns the trace and robot 0's results as the sim saw them,
+/// in the output format.
+fn record_in_sim_host(steps: u32, robots: usize, hidden: usize) -> (Vec<u8>, Vec<u8>) {
+    use agent_core::AgentConfig;
+    use firmware_trace::replay::write_record;
+    use firmware_trace::TraceHeader;
+    use std::sync::{Arc, Mutex};
+    let map_path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../maps/env1.toml");
+    let map =
+        sim_host::map::load(&map_path).unwrap_or_else(|e| panic!("{}: {e}", map_path.display()));
+    let (run_id, key) = (0x5151_0001u64, shared::AuthKey([0x3C; 32]));
+    let agent = AgentConfig {
+        run_id,
+        auth_key: Some(key),
+        explore_eps0: 0.8,
+        ..AgentConfig::default()
+    };
+    let seed = 4;
+    let mut sim = sim_host::Sim::new(&map, &sim_host::SimConfig::default(), &agent, robots, seed)
+        .unwrap_or_else(|e| panic!("Sim::new: {e:?}"));
+    let cfg0 = *sim.agents()[0].config();
+    let header = TraceHeader {
+        robot: 0,
+        n_robots: robots as u16,
+        run_id,
+        key: key.0,
+        n_steps: 0,
+        seed: seed as u32,
+    };
+    let writer = TraceWriter::new(&header, &cfg0).unwrap_or_else(|e| panic!("{e}"));
+    let state = Arc::new(Mutex::new((writer, VecOut::with_magic(), None::<String>)));
+    let st = state.clone();
+    sim.set_recorder(Box::new(move |r: &sim_host::StepRecord| {
+        if r.robot != 0 {
+            return;
+        }
+        let mut g = st.lock().unwrap_or_else(|p| p.into_inner());
+        let (w, out, err) = &mut *g;
+        if let Err(e) = w.push(&firmware_trace::replay::record_of(r.frame), r.inbox) {
+            err.get_or_insert(e);
+        }
+        if write_record(out, r.frame.step, r.result, r.outbox).is_err() {
+            err.get_or_insert("writing the recorded result".into());
+        }
+    }));
+    let mut pending: std::collections::VecDeque<Vec<u8>> = Default::default();
+    let mut seq = 1;
+    for t in 0..steps {
+        for (at, version, pseed) in [(3, 1, 31), (steps / 2, 2, 32)] {
+            if t == at {
+                let blob = random_policy_blob(hidden, pseed).unwrap_or_else(|e| panic!("{e}"));
+                let frames = policy_frames(&blob, version, shared::ALL_ROBOTS, run_id, &key, seq)
+                    .unwrap_or_else(|e| panic!("{e}"));
+                seq += frames.len() as u32;
+                pending.extend(frames);
+            }
+        }
+        let n = pending.len().min(32);
+        let cloud: Vec<Vec<u8>> = pending.drain(..n).collect();
+        sim.step(&cloud);
+    }
+    sim.clear_recorder();
+    let (w, out, err) = Arc::try_unwrap(state)
+        .ok()
+        .expect("recorder dropped")
+        .into_inner()
+        .unwrap();
+    if let Some(e) = err {
+        panic!("recording: {e}");
+    }
+    (w.finish(), out.0)
+}
+
+/// A trace recorded in sim-host (its `Agent` is the paper profile's `B`/`S`):
+/// the host replay reproduces what the sim's own agent did, byte for byte, and
+/// the Cortex-M4 image (paper profile) gives the same bytes again. The actors are
+/// 29-64-64-5 to keep the QEMU run short.
+#[test]
+fn sim_host_trace_same_bytes_in_qemu() {
+    let qemu = check_qemu().unwrap_or_else(|e| panic!("{e}"));
+    let elf = build_image(Profile::Paper, ARM_TARGET, &work_dir("build"))
+        .unwrap_or_else(|e| panic!("{e}"));
+    let (trace, in_sim) = record_in_sim_host(STEPS, 4, 64);
+    let (host_out, summary) =
+        replay_on_host(Profile::Paper, &trace).unwrap_or_else(|e| panic!("{e}"));
+    println!("sim-host trace: {summary:?}");
+    assert_eq!(summary.steps, STEPS);
+    assert_eq!(
+        identical_steps(&in_sim, &host_out).unwrap(),
+        STEPS as usize,
+        "host replay departs from the sim's agent"
+    );
+    assert!(
+        summary.cc_overrides >= 1,
+        "no collision-controller step: {summary:?}"
+    );
+    assert!(
+        summary.swaps >= 2 && summary.last_version == 2,
+        "no policy swap: {summary:?}"
+    );
+    let run = run_qemu(&elf, &trace, &work_dir("sim-host"), 300)
+        .unwrap_or_else(|e| panic!("{qemu}: {e}"));
+    assert_eq!(
+        identical_steps(&host_out, &run.output).unwrap(),
+        STEPS as usize,
+        "console:\n{}",
+        run.console
+    );
+    assert_eq!(host_out, run.output);
+}

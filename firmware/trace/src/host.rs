@@ -466,18 +466,29 @@ pub fn replay_on_host(
     }
 }
 
+/// An output file in memory.
+#[derive(Debug, Default, Clone)]
+pub struct VecOut(pub Vec<u8>);
+
+impl VecOut {
+    /// An empty output file (its magic written).
+    pub fn with_magic() -> Self {
+        VecOut(crate::format::OUT_MAGIC.to_vec())
+    }
+}
+
+impl crate::format::Output for VecOut {
+    fn write_all(&mut self, d: &[u8]) -> bool {
+        self.0.extend_from_slice(d);
+        true
+    }
+}
+
 fn replay_with<const B: usize, const S: usize>(
     trace: &[u8],
 ) -> Result<(Vec<u8>, crate::replay::Summary), String> {
     use agent_core::{Agent, Outbox, PolicyStorage};
     use std::boxed::Box;
-    struct VecOut(Vec<u8>);
-    impl crate::format::Output for VecOut {
-        fn write_all(&mut self, d: &[u8]) -> bool {
-            self.0.extend_from_slice(d);
-            true
-        }
-    }
     let mut input = crate::format::Counted::new(crate::format::SliceInput {
         data: trace,
         pos: 0,

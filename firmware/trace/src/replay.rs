@@ -148,6 +148,27 @@ fn frame_of(r: &SensorRecord) -> SensorFrame {
     }
 }
 
+/// The step record of a sensor frame (recorder side; the inverse of the replay's conversion).
+pub fn record_of(f: &SensorFrame) -> SensorRecord {
+    let mut flags = 0;
+    if f.collided {
+        flags |= flag::COLLIDED;
+    }
+    if f.goal_reached {
+        flags |= flag::GOAL_REACHED;
+    }
+    if f.episode_start {
+        flags |= flag::EPISODE_START;
+    }
+    SensorRecord {
+        step: f.step,
+        pose: [f.pose.x, f.pose.y, f.pose.yaw],
+        ranges: f.ranges,
+        goal: [f.goal.0, f.goal.1],
+        flags,
+    }
+}
+
 fn put<O: Output>(out: &mut O, b: &[u8]) -> Result<(), TraceError> {
     if out.write_all(b) {
         Ok(())

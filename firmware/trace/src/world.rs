@@ -10,7 +10,7 @@
 //! a physics reference.
 extern crate std;
 
-use crate::format::{flag, SensorRecord, TraceHeader, BEAMS};
+use crate::format::{flag, TraceHeader, BEAMS};
 use crate::host::{policy_frames, random_policy_blob, TraceWriter};
 use agent_core::{Agent, AgentConfig, Outbox, PolicyStorage, SensorFrame, ACTIONS};
 use shared::{AuthKey, Pose2};
@@ -325,20 +325,7 @@ pub fn record<const B: usize, const S: usize>(sc: &Scenario) -> Result<Vec<u8>, 
                 }
             }
             if i == sc.robot as usize {
-                let r = SensorRecord {
-                    step: frame.step,
-                    pose: [frame.pose.x, frame.pose.y, frame.pose.yaw],
-                    ranges: frame.ranges,
-                    goal: [frame.goal.0, frame.goal.1],
-                    flags: [
-                        (frame.collided, flag::COLLIDED),
-                        (frame.goal_reached, flag::GOAL_REACHED),
-                        (frame.episode_start, flag::EPISODE_START),
-                    ]
-                    .iter()
-                    .filter(|(on, _)| *on)
-                    .fold(0, |a, (_, b)| a | b),
-                };
+                let r = crate::replay::record_of(&frame);
                 w.push(&r, &inbox)?;
             }
             let res = agents[i].step(&frame, &inbox, &mut outbox);

@@ -12,6 +12,7 @@ pub mod map;
 pub mod radio;
 pub mod ray_candidates;
 pub mod rng;
+pub mod serve;
 pub mod sim;
 pub mod spatial_index;
 pub mod wall_index;

@@ -58,6 +58,7 @@ pub struct Sim {
     actions: Vec<u8>,
     results: Vec<Option<StepResult>>,
     recorder: Option<Recorder>,
+    run_id: u64,
 }
 
 /// The frame robot `i` senses now.
@@ -112,6 +113,7 @@ impl Sim {
             actions: vec![2; n],
             results: vec![None; n],
             recorder: None,
+            run_id: agent.run_id,
         })
     }
 
@@ -192,6 +194,11 @@ impl Sim {
 
     pub fn radio(&self) -> &Radio {
         &self.radio
+    }
+
+    /// The run id in every envelope (the agents' `run_id`).
+    pub fn run_id(&self) -> u64 {
+        self.run_id
     }
 
     pub fn n_robots(&self) -> usize {

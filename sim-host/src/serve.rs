@@ -1,0 +1,197 @@
+//! `serve`: the sim as the robots' side of a run, talking to the trainer over a
+//! frame transport (iceoryx2 between processes, or `transport::mem_pair` in tests).
+//!
+//! Lockstep (docs/architecture.md): after each step the sim sends every frame
+//! the robots sent up, then `Heartbeat { role: Sim, step }`, and waits for the
+//! trainer's `Heartbeat { role: Trainer, step }`. Frames that arrived before that
+//! heartbeat (policy chunks, map tiles) are delivered to every robot's inbox in
+//! the next step. Training is then reproducible bit for bit.
+//!
+//! Free-running: the sim steps at a fixed pace (or as fast as it can) without
+//! waiting; whatever the trainer sent since the last step is delivered in the
+//! next one (the paper's asynchronous cloud).
+
+use crate::sim::{Sim, StepOutput};
+use shared::{Heartbeat, Kind, Message, Role, MAX_FRAME};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use transport::{FrameRx, FrameTx, TransportError};
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Mode {
+    /// Wait for the trainer's heartbeat after every step.
+    Lockstep,
+    /// Step every `period` (zero: as fast as possible) without waiting.
+    FreeRunning { period: Duration },
+}
+
+/// When to stop.
+#[derive(Debug, Clone, Default)]
+pub struct Budget {
+    /// Stop after this many steps.
+    pub steps: Option<u64>,
+    /// Stop after this much wall time.
+    pub wall: Option<Duration>,
+    /// Lockstep: give up when the trainer's heartbeat takes longer than this (default 60 s).
+    pub trainer_timeout: Option<Duration>,
+    /// Stop when this flag is set (Ctrl-C).
+    pub stop: Option<Arc<AtomicBool>>,
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ServeStats {
+    pub steps: u64,
+    pub frames_up: u64,
+    pub frames_down: u64,
+    pub trainer_heartbeats: u64,
+    pub goals: u64,
+    pub collisions: u64,
+    pub timeouts: u64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    #[error("transport: {0}")]
+    Transport(#[from] TransportError),
+    #[error("no trainer heartbeat for step {step} within {timeout:?}")]
+    TrainerTimeout { step: u64, timeout: Duration },
+    #[error("cannot encode the sim heartbeat: {0:?}")]
+    Encode(shared::WireError),
+}
+
+/// If `f` is a heartbeat of this run, its contents.
+fn heartbeat(f: &[u8], run_id: u64) -> Option<Heartbeat> {
+    if f.get(1) != Some(&(Kind::Heartbeat as u8)) {
+        return None;
+    }
+    match shared::decode(f, run_id, None) {
+        Ok((_, Message::Heartbeat(h))) => Some(h),
+        _ => None,
+    }
+}
+
+fn now_ms(t0: Instant) -> u64 {
+    t0.elapsed().as_millis() as u64
+}
+
+/// Runs `sim` against a trainer until the budget is spent. Returns what happened.
+pub fn run(
+    sim: &mut Sim,
+    tx: &mut dyn FrameTx,
+    rx: &mut dyn FrameRx,
+    mode: Mode,
+    budget: &Budget,
+) -> Result<ServeStats, ServeError> {
+    let t0 = Instant::now();
+    let run_id = sim.run_id();
+    let timeout = budget.trainer_timeout.unwrap_or(Duration::from_secs(60));
+    let mut stats = ServeStats::default();
+    let mut out = StepOutput::default();
+    // Trainer frames for the next step, and (lockstep) any that came after its heartbeat.
+    let mut pending: Vec<Vec<u8>> = Vec::new();
+    let mut early: Vec<Vec<u8>> = Vec::new();
+    let mut buf = [0u8; MAX_FRAME];
+    let mut seq = 0u32;
+    let mut next_tick = Instant::now();
+    loop {
+        if budget.steps.is_some_and(|n| stats.steps >= n)
+            || budget.wall.is_some_and(|w| t0.elapsed() >= w)
+            || budget
+                .stop
+                .as_ref()
+                .is_some_and(|s| s.load(Ordering::Relaxed))
+        {
+            return Ok(stats);
+        }
+        sim.step_into(&pending, &mut out);
+        pending.clear();
+        pending.append(&mut early);
+        stats.steps += 1;
+        for e in &out.events {
+            match e.kind {
+                crate::EventKind::Goal => stats.goals += 1,
+                crate::EventKind::Collision => stats.collisions += 1,
+                crate::EventKind::Timeout => stats.timeouts += 1,
+            }
+        }
+        for f in out.to_cloud.iter() {
+            tx.send(f)?;
+            stats.frames_up += 1;
+        }
+        seq = seq.wrapping_add(1);
+        let hb = Message::Heartbeat(Heartbeat {
+            role: Role::Sim,
+            step: out.step,
+            time_ms: now_ms(t0),
+        });
+        let n = shared::encode(&hb, run_id, seq, None, &mut buf).map_err(ServeError::Encode)?;
+        tx.send(&buf[..n])?;
+
+        match mode {
+            Mode::Lockstep => {
+                let step = out.step;
+                let started = Instant::now();
+                let mut spins = 0u32;
+                let mut got = false;
+                while !got {
+                    rx.drain(&mut |f| {
+                        if got {
+                            early.push(f.to_vec());
+                            return;
+                        }
+                        match heartbeat(f, run_id) {
+                            Some(h) if h.role == Role::Trainer => {
+                                stats.trainer_heartbeats += 1;
+                                got |= h.step >= step;
+                            }
+                            Some(_) => {}
+                            None => {
+                                pending.push(f.to_vec());
+                                stats.frames_down += 1;
+                            }
+                        }
+                    })?;
+                    if got {
+                        break;
+                    }
+                    if started.elapsed() > timeout {
+                        return Err(ServeError::TrainerTimeout { step, timeout });
+                    }
+                    if budget
+                        .stop
+                        .as_ref()
+                        .is_some_and(|s| s.load(Ordering::Relaxed))
+                    {
+                        return Ok(stats);
+                    }
+                    spins += 1;
+                    if spins < 200 {
+                        std::thread::yield_now();
+                    } else {
+                        std::thread::sleep(Duration::from_micros(50));
+                    }
+                }
+                stats.frames_down += early.len() as u64;
+            }
+            Mode::FreeRunning { period } => {
+                rx.drain(&mut |f| match heartbeat(f, run_id) {
+                    Some(_) => stats.trainer_heartbeats += 1,
+                    None => {
+                        pending.push(f.to_vec());
+                        stats.frames_down += 1;
+                    }
+                })?;
+                if !period.is_zero() {
+                    next_tick += period;
+                    let now = Instant::now();
+                    if next_tick > now {
+                        std::thread::sleep(next_tick - now);
+                    } else {
+                        next_tick = now; // running late: do not try to catch up
+                    }
+                }
+            }
+        }
+    }
+}

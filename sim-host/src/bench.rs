@@ -93,3 +93,34 @@ pub fn physics(
             .count(),
     })
 }
+
+/// Times `steps` steps of `n` robots with agent-core choosing every action
+/// (`agent` config; no trainer, so the policy driver falls back to self-advice).
+pub fn full(
+    map: &Map,
+    cfg: &SimConfig,
+    agent: &agent_core::AgentConfig,
+    n: usize,
+    steps: u64,
+    seed: u64,
+) -> Result<(f64, f64), WorldError> {
+    let mut sim = crate::Sim::new(map, cfg, agent, n, seed)?;
+    let mut out = crate::StepOutput::default();
+    let none: [&[u8]; 0] = [];
+    for _ in 0..steps.min(20) {
+        sim.step_into(&none, &mut out);
+    }
+    let t0 = Instant::now();
+    let c0 = thread_cpu_s();
+    for _ in 0..steps {
+        sim.step_into(&none, &mut out);
+    }
+    let cpu = thread_cpu_s() - c0;
+    let cpu = if cpu > 0.0 {
+        cpu
+    } else {
+        t0.elapsed().as_secs_f64()
+    };
+    let agent_steps = (n as u64 * steps) as f64;
+    Ok((agent_steps / cpu, cpu * 1e9 / agent_steps))
+}

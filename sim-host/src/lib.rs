@@ -11,6 +11,7 @@ pub mod lidar;
 pub mod map;
 pub mod radio;
 pub mod ray_candidates;
+pub mod render;
 pub mod rng;
 pub mod serve;
 pub mod sim;

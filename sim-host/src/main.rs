@@ -1,8 +1,12 @@
 //! The `sim-host` command line: bench, render, serve. See `docs/sim.md`.
-use anyhow::{Context, Result};
-use clap::{Parser, Subcommand};
-use sim_host::{bench, map, SimConfig};
-use std::path::PathBuf;
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
+use sim_host::serve::{self, Budget, Mode};
+use sim_host::{bench, map, render, Sim, SimConfig, World};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
 
 #[derive(Parser)]
 #[command(name = "sim-host", about = "The 2D multi-robot world of CMA-SA&CC")]
@@ -12,7 +16,7 @@ struct Cli {
 }
 
 #[derive(clap::Args, Clone)]
-struct MapArgs {
+struct WorldArgs {
     /// A TOML map or a bare ROS map_server YAML.
     #[arg(long)]
     map: PathBuf,
@@ -22,39 +26,107 @@ struct MapArgs {
     /// Sim settings TOML (the `[sim]` keys at top level); defaults when absent.
     #[arg(long)]
     sim_config: Option<PathBuf>,
+    /// Start set of the map (name or index); overrides the sim config's.
+    #[arg(long)]
+    start_set: Option<String>,
+    #[arg(long, default_value_t = 2)]
+    agents: usize,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
 }
 
-impl MapArgs {
+fn read_toml<T: serde::de::DeserializeOwned>(p: &Path) -> Result<T> {
+    let text =
+        std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+    toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))
+}
+
+impl WorldArgs {
     fn load(&self) -> Result<(map::Map, SimConfig)> {
         let m = map::load(&self.map)?;
         let m = if self.tile > 1 { m.tiled(self.tile) } else { m };
-        let cfg = match &self.sim_config {
-            Some(p) => {
-                let text = std::fs::read_to_string(p)
-                    .with_context(|| format!("{}: cannot read", p.display()))?;
-                toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
-            }
+        let mut cfg: SimConfig = match &self.sim_config {
+            Some(p) => read_toml(p)?,
             None => SimConfig::default(),
         };
+        if let Some(s) = &self.start_set {
+            cfg.start_set = s.clone();
+        }
+        cfg.validate().map_err(anyhow::Error::msg)?;
         Ok((m, cfg))
     }
 }
 
+#[derive(Clone, Copy, ValueEnum)]
+enum ModeArg {
+    Lockstep,
+    Free,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum DriverArg {
+    /// No agents: the benchmark's fixed action pattern.
+    Pattern,
+    Scripted,
+    Advice,
+    Policy,
+}
+
 #[derive(Subcommand)]
 enum Cmd {
-    /// Agent-steps per second, physics only and with agent-core in the loop.
+    /// Agent-steps per second: physics only, and with agent-core in the loop.
     Bench {
         #[command(flatten)]
-        map: MapArgs,
-        #[arg(long, default_value_t = 2)]
-        agents: usize,
+        world: WorldArgs,
         #[arg(long, default_value_t = 20000)]
         steps: u64,
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
+        /// Steps of the agent-core run (default: steps / 10).
+        #[arg(long)]
+        full_steps: Option<u64>,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
+    },
+    /// Draw the map, robots, goals and lidar rays into a PNG.
+    Render {
+        #[command(flatten)]
+        world: WorldArgs,
+        #[arg(long)]
+        out: PathBuf,
+        /// Steps to simulate before drawing.
+        #[arg(long, default_value_t = 0)]
+        steps: u64,
+        #[arg(long, value_enum, default_value = "pattern")]
+        driver: DriverArg,
+        /// Largest image side in pixels.
+        #[arg(long, default_value_t = 1000)]
+        max_px: usize,
+    },
+    /// Run the robots' side of a training run over iceoryx2.
+    Serve {
+        #[command(flatten)]
+        world: WorldArgs,
+        /// Run id: names the iceoryx2 services (cma/<id>/up, cma/<id>/down); the
+        /// envelope run id is the id parsed as u64, or else FNV-1a-64 of its bytes.
+        #[arg(long)]
+        run_id: String,
+        #[arg(long, value_enum, default_value = "lockstep")]
+        mode: ModeArg,
+        /// Free-running: milliseconds per step (0: as fast as possible).
+        #[arg(long, default_value_t = 250)]
+        period_ms: u64,
+        /// Stop after this many steps (default: run until Ctrl-C).
+        #[arg(long)]
+        steps: Option<u64>,
+        /// agent-core settings TOML (AgentConfig keys at top level).
+        #[arg(long)]
+        agent_config: Option<PathBuf>,
+        /// File with the run's 256-bit policy/map key as 64 hex digits.
+        #[arg(long)]
+        auth_key_file: Option<PathBuf>,
+        /// Lockstep: seconds to wait for a trainer heartbeat.
+        #[arg(long, default_value_t = 60)]
+        trainer_timeout_s: u64,
     },
 }
 
@@ -65,22 +137,138 @@ fn main() {
     }
 }
 
+fn read_key(p: &Path) -> Result<shared::AuthKey> {
+    let text =
+        std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+    let hex = text.trim();
+    if hex.len() != 64 || !hex.bytes().all(|b| b.is_ascii_hexdigit()) {
+        bail!(
+            "{}: expected 64 hex digits (a 256-bit key), got {} characters",
+            p.display(),
+            hex.len()
+        );
+    }
+    let mut k = [0u8; 32];
+    for (i, b) in k.iter_mut().enumerate() {
+        *b = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16)?;
+    }
+    Ok(shared::AuthKey(k))
+}
+
 fn run(cli: Cli) -> Result<()> {
     match cli.cmd {
         Cmd::Bench {
-            map,
-            agents,
+            world,
             steps,
-            seed,
+            full_steps,
             json,
         } => {
-            let (m, cfg) = map.load()?;
-            let r = bench::physics(&m, &cfg, agents, steps, seed)?;
+            let (m, cfg) = world.load()?;
+            let mut r = bench::physics(&m, &cfg, world.agents, steps, world.seed)?;
+            let fs = full_steps.unwrap_or((steps / 10).max(1));
+            let (per_s, ns) = bench::full(
+                &m,
+                &cfg,
+                &agent_core::AgentConfig::default(),
+                world.agents,
+                fs,
+                world.seed,
+            )?;
+            r.agent_steps_per_s_full = Some(per_s);
+            r.ns_per_agent_step_full = Some(ns);
             if json {
                 println!("{}", serde_json::to_string(&r)?);
             } else {
                 println!("{r:#?}");
             }
+        }
+        Cmd::Render {
+            world,
+            out,
+            steps,
+            driver,
+            max_px,
+        } => {
+            let (m, cfg) = world.load()?;
+            let drv = match driver {
+                DriverArg::Pattern => None,
+                DriverArg::Scripted => Some(agent_core::Driver::ScriptedGoToGoal),
+                DriverArg::Advice => Some(agent_core::Driver::Advice),
+                DriverArg::Policy => Some(agent_core::Driver::Policy),
+            };
+            let img = match drv {
+                None => {
+                    let mut w = World::new(&m, &cfg, world.agents, world.seed)?;
+                    let mut ev = Vec::new();
+                    for t in 0..steps {
+                        let a: Vec<u8> = (0..world.agents)
+                            .map(|i| sim_host::world::pattern_action(t, i))
+                            .collect();
+                        w.step(&a, &mut ev);
+                    }
+                    render::draw(&m, Some(&w), max_px)
+                }
+                Some(d) => {
+                    let a = agent_core::AgentConfig {
+                        driver: d,
+                        ..Default::default()
+                    };
+                    let mut sim = Sim::new(&m, &cfg, &a, world.agents, world.seed)?;
+                    for _ in 0..steps {
+                        sim.step::<&[u8]>(&[]);
+                    }
+                    render::draw(&m, Some(sim.world()), max_px)
+                }
+            };
+            img.save_png(&out)
+                .with_context(|| format!("{}: cannot write", out.display()))?;
+            println!(
+                "wrote {} ({} x {} px)",
+                out.display(),
+                img.width,
+                img.height
+            );
+        }
+        Cmd::Serve {
+            world,
+            run_id,
+            mode,
+            period_ms,
+            steps,
+            agent_config,
+            auth_key_file,
+            trainer_timeout_s,
+        } => {
+            let (m, cfg) = world.load()?;
+            let mut a: agent_core::AgentConfig = match &agent_config {
+                Some(p) => read_toml(p)?,
+                None => agent_core::AgentConfig::default(),
+            };
+            a.run_id = serve::wire_run_id(&run_id);
+            if let Some(p) = &auth_key_file {
+                a.auth_key = Some(read_key(p)?);
+            }
+            let mut sim = Sim::new(&m, &cfg, &a, world.agents, world.seed)?;
+            transport::iox2::quiet_logs();
+            let (mut tx, mut rx) = transport::iox2::open_sim_side(&run_id)?;
+            let stop = Arc::new(AtomicBool::new(false));
+            let s2 = stop.clone();
+            ctrlc::set_handler(move || s2.store(true, Ordering::Relaxed))
+                .context("installing the Ctrl-C handler")?;
+            let mode = match mode {
+                ModeArg::Lockstep => Mode::Lockstep,
+                ModeArg::Free => Mode::FreeRunning {
+                    period: Duration::from_millis(period_ms),
+                },
+            };
+            let budget = Budget {
+                steps,
+                wall: None,
+                trainer_timeout: Some(Duration::from_secs(trainer_timeout_s)),
+                stop: Some(stop),
+            };
+            let stats = serve::run(&mut sim, &mut tx, &mut rx, mode, &budget)?;
+            println!("{}", serde_json::to_string(&stats)?);
         }
     }
     Ok(())

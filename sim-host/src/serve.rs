@@ -39,7 +39,7 @@ pub struct Budget {
     pub stop: Option<Arc<AtomicBool>>,
 }
 
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize)]
 pub struct ServeStats {
     pub steps: u64,
     pub frames_up: u64,
@@ -50,6 +50,16 @@ pub struct ServeStats {
     pub timeouts: u64,
 }
 
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn wire_run_id_is_numeric_or_fnv() {
+        assert_eq!(super::wire_run_id("42"), 42);
+        assert_eq!(super::wire_run_id("a"), 0xaf63_dc4c_8601_ec8c);
+        assert_ne!(super::wire_run_id("run-a"), super::wire_run_id("run-b"));
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum ServeError {
     #[error("transport: {0}")]
@@ -58,6 +68,16 @@ pub enum ServeError {
     TrainerTimeout { step: u64, timeout: Duration },
     #[error("cannot encode the sim heartbeat: {0:?}")]
     Encode(shared::WireError),
+}
+
+/// The envelope run id of a run named `run_id`: the name parsed as a decimal
+/// u64, or else the FNV-1a-64 hash of its bytes (trainer and sim must agree).
+pub fn wire_run_id(run_id: &str) -> u64 {
+    run_id.parse::<u64>().unwrap_or_else(|_| {
+        run_id.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+            (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+        })
+    })
 }
 
 /// If `f` is a heartbeat of this run, its contents.

@@ -1,0 +1,847 @@
+//! The cloud loop of the paper's Algorithm 2, over any frame transport.
+//!
+//! For each environment step (a group of every robot's transitions for one robot-local step):
+//! 1. receive and decode the frames under the run's id and key; a frame that fails to decode or a
+//!    transition that fails `Transition::validate` is counted and dropped (line 4);
+//! 2. `learner.observe` the group: store it in the replay memory (line 5);
+//! 3. Phase 1 map update with the group's poses and beams (line 6);
+//! 4. `learner.train_step` `updates_per_step` times (lines 7-14: minibatch, actor and critic,
+//!    soft target update every kappa updates inside the learner);
+//! 5. every `map_every_steps` trainer steps send the map tiles (lines 15-16), every
+//!    `policy_every_steps` the quantised actor (lines 17-18), and at once the policy a robot asked
+//!    for after a collision (Algorithm 1, line 16);
+//! 6. lockstep: after the sim's `Heartbeat{Sim, t}` the group of step t is complete; the trainer's
+//!    down-frames go out, then `Heartbeat{Trainer, t}` releases the sim for step t+1.
+//!
+//! Free-running: groups are processed when every robot's transition arrived (or a newer step
+//! overtook them), heartbeats are only liveness.
+
+use crate::broadcast::{Broadcaster, Calibration};
+use crate::config::{ExperimentConfig, Mode};
+use crate::global_map::GlobalMap;
+use crate::learner::{make_learner, Learner, Losses};
+use crate::metrics::{Attempt, AttemptTracker, Footprint, MetricsWriter, Tally};
+use crate::run_dir::{write_atomic, RunDir, TrainerState};
+use serde::Serialize;
+use shared::{decode, AuthKey, Message, Role, Transition, UpdateRequest, ALL_ROBOTS};
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+use transport::{FrameRx, FrameTx};
+
+/// Why training stopped.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StopReason {
+    /// The wall-clock or step budget ran out.
+    Budget,
+    /// Ctrl-C / SIGTERM.
+    Interrupted,
+    /// The sim side went away (killed, or its channel closed).
+    SimGone,
+    /// The learner diverged (its message).
+    Diverged(String),
+}
+
+/// The receiving half from the sim, plus whether the sim is still alive (iceoryx2 node
+/// liveness; in-process: the sim thread is running).
+pub trait SimRx: FrameRx {
+    fn sim_alive(&self) -> bool;
+}
+
+impl SimRx for transport::iox2::Iox2Rx {
+    fn sim_alive(&self) -> bool {
+        self.peer_alive()
+    }
+}
+
+/// An in-process receiver with the sim thread's running flag.
+pub struct ThreadRx {
+    pub rx: transport::MemRx,
+    pub running: std::sync::Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl FrameRx for ThreadRx {
+    fn drain(&mut self, f: &mut dyn FnMut(&[u8])) -> Result<usize, transport::TransportError> {
+        self.rx.drain(f)
+    }
+}
+
+impl SimRx for ThreadRx {
+    fn sim_alive(&self) -> bool {
+        self.running.load(std::sync::atomic::Ordering::SeqCst)
+    }
+}
+
+/// How the trainer talks to the sim.
+pub struct Link<'a> {
+    pub tx: &'a mut dyn FrameTx,
+    pub rx: &'a mut dyn SimRx,
+}
+
+/// Counters for progress and the summary.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Counters {
+    pub frames: u64,
+    pub transitions: u64,
+    pub dropped_frames: u64,
+    pub invalid_transitions: u64,
+    pub unexpected_kinds: u64,
+    pub update_requests: u64,
+    pub incomplete_groups: u64,
+    pub policies_sent: u64,
+    pub map_tiles_sent: u64,
+    pub last_losses: Option<Losses>,
+}
+
+/// Everything the cloud holds for one run.
+pub struct Trainer {
+    pub cfg: ExperimentConfig,
+    pub run: RunDir,
+    run_id: u64,
+    key: AuthKey,
+    pub learner: Box<dyn Learner>,
+    pub map: GlobalMap,
+    bc: Broadcaster,
+    calib: Calibration,
+    pub tracker: AttemptTracker,
+    metrics: MetricsWriter,
+    pub state: TrainerState,
+    /// Transitions waiting for the rest of their step, by robot-local step.
+    pending: BTreeMap<u32, Vec<Transition>>,
+    requests: Vec<UpdateRequest>,
+    pub counters: Counters,
+    /// Outcome tallies (whole run, including rows before a resume).
+    pub per_robot: Vec<Tally>,
+    pub team: Tally,
+    /// Last attempts (for the recent success rate on the progress bar).
+    recent: std::collections::VecDeque<bool>,
+    started: Instant,
+    wall_before: f64,
+    last_ckpt_step: u64,
+}
+
+/// Window of goal attempts for the "recent" success rate.
+const RECENT: usize = 200;
+
+impl Trainer {
+    /// A fresh run, or (with `resume`) the run's last checkpoint. `fresh_sim`: the sim starts
+    /// anew (rows of metrics.csv after the checkpoint are cut, they will be run again); `false`
+    /// when attaching to a sim that kept running (its rows after the checkpoint happened and stay).
+    pub fn new(
+        cfg: ExperimentConfig,
+        run: RunDir,
+        run_id: u64,
+        key: AuthKey,
+        resume: bool,
+        fresh_sim: bool,
+    ) -> anyhow::Result<Trainer> {
+        let n = cfg.robots.count;
+        let mut learner = make_learner(&cfg.learner, n, cfg.run.seed)?;
+        let mut map = GlobalMap::new(cfg.map.phase1.clone());
+        let mut state = TrainerState::default();
+        let mut footprint = Footprint::new(0.1);
+        let (metrics, rows) = if resume {
+            let (dir, st) = run.read_checkpoint()?;
+            learner.load(&dir.join("learner"))?;
+            map = GlobalMap::load(cfg.map.phase1.clone(), &dir.join("map.bin"))?;
+            if let Ok(s) = std::fs::read_to_string(dir.join("footprint.json")) {
+                footprint = serde_json::from_str(&s)?;
+            }
+            let keep = if fresh_sim {
+                Some(st.metrics_bytes)
+            } else {
+                None
+            };
+            state = st;
+            MetricsWriter::resume(&run.metrics(), keep)?
+        } else {
+            (MetricsWriter::create(&run.metrics())?, Vec::new())
+        };
+        let mut per_robot = vec![Tally::default(); n];
+        let mut team = Tally::default();
+        let mut recent = std::collections::VecDeque::new();
+        for a in &rows {
+            if let Some(t) = per_robot.get_mut(a.robot as usize) {
+                t.add(a.outcome);
+            }
+            team.add(a.outcome);
+            push_recent(&mut recent, a);
+        }
+        let next_attempt = rows.last().map(|a| a.attempt + 1).unwrap_or(0);
+        let wall_before = state.wall_s;
+        let last_ckpt_step = state.env_step;
+        Ok(Trainer {
+            bc: Broadcaster::new(run_id, key, state.policy_version),
+            calib: Calibration::new(cfg.broadcast.calib_samples),
+            tracker: AttemptTracker::new(n, next_attempt, footprint),
+            metrics,
+            learner,
+            map,
+            state,
+            pending: BTreeMap::new(),
+            requests: Vec::new(),
+            counters: Counters::default(),
+            per_robot,
+            team,
+            recent,
+            started: Instant::now(),
+            wall_before,
+            last_ckpt_step,
+            run_id,
+            key,
+            run,
+            cfg,
+        })
+    }
+
+    pub fn run_id(&self) -> u64 {
+        self.run_id
+    }
+
+    /// Wall-clock seconds of training, over all resumes.
+    pub fn wall_s(&self) -> f64 {
+        self.wall_before + self.started.elapsed().as_secs_f64()
+    }
+
+    /// Success rate of the last goal attempts.
+    pub fn recent_success(&self) -> f64 {
+        if self.recent.is_empty() {
+            0.0
+        } else {
+            self.recent.iter().filter(|&&s| s).count() as f64 / self.recent.len() as f64
+        }
+    }
+
+    /// Decodes one up-frame; keeps transitions and requests, returns the sim's heartbeat step.
+    fn on_frame(&mut self, frame: &[u8]) -> Option<u64> {
+        self.counters.frames += 1;
+        match decode(frame, self.run_id, Some(&self.key)) {
+            Ok((_, Message::Transition(t))) => {
+                if t.validate() && (t.robot as usize) < self.cfg.robots.count {
+                    self.counters.transitions += 1;
+                    self.pending.entry(t.step).or_default().push(t);
+                } else {
+                    self.counters.invalid_transitions += 1;
+                }
+            }
+            Ok((_, Message::UpdateRequest(r))) => {
+                self.counters.update_requests += 1;
+                if (r.robot as usize) < self.cfg.robots.count {
+                    self.requests.push(r);
+                }
+            }
+            Ok((_, Message::Heartbeat(h))) if h.role == Role::Sim => return Some(h.step),
+            Ok(_) => self.counters.unexpected_kinds += 1,
+            Err(_) => {
+                self.counters.dropped_frames += 1;
+                self.state.dropped_frames += 1;
+            }
+        }
+        None
+    }
+
+    /// One trainer step of Algorithm 2 on a complete group (sorted by robot id).
+    fn process_group(
+        &mut self,
+        mut group: Vec<Transition>,
+        tx: &mut dyn FrameTx,
+    ) -> anyhow::Result<()> {
+        group.sort_by_key(|t| t.robot);
+        group.dedup_by_key(|t| t.robot);
+        if group.len() < self.cfg.robots.count {
+            self.counters.incomplete_groups += 1;
+        }
+        self.state.env_step += 1;
+        let env_step = self.state.env_step;
+        // Metrics first: they depend only on what the robots sent.
+        for t in &group {
+            self.calib.push(&t.obs);
+            if let Some(a) = self.tracker.observe(t, env_step) {
+                self.record(a)?;
+            }
+        }
+        // Lines 4-5.
+        self.learner.observe(&group);
+        // Line 6: Phase 1.
+        self.map
+            .update(group.iter().map(|t| (&t.pose, &t.ranges_mm)));
+        // Lines 7-14.
+        for _ in 0..self.cfg.learner.updates_per_step {
+            match self.learner.train_step() {
+                Ok(Some(l)) => self.counters.last_losses = Some(l),
+                Ok(None) => {}
+                Err(d) => return Err(DivergedError(d.to_string()).into()),
+            }
+        }
+        self.state.updates = self.learner.stats().updates;
+        self.state.trainer_step += 1;
+        let step = self.state.trainer_step;
+        // Lines 15-16.
+        if step.is_multiple_of(self.cfg.broadcast.map_every_steps) {
+            self.send_map(tx)?;
+        }
+        // Lines 17-18.
+        if step.is_multiple_of(self.cfg.broadcast.policy_every_steps) {
+            self.send_policies(None, tx)?;
+        }
+        Ok(())
+    }
+
+    fn record(&mut self, a: Attempt) -> anyhow::Result<()> {
+        self.metrics.append(&a)?;
+        if let Some(t) = self.per_robot.get_mut(a.robot as usize) {
+            t.add(a.outcome);
+        }
+        self.team.add(a.outcome);
+        push_recent(&mut self.recent, &a);
+        Ok(())
+    }
+
+    /// Sends the map tiles now.
+    pub fn send_map(&mut self, tx: &mut dyn FrameTx) -> anyhow::Result<()> {
+        let tiles = self.map.tiles();
+        self.counters.map_tiles_sent += tiles.len() as u64;
+        self.bc.send_map(tiles, tx)
+    }
+
+    /// Sends the current actor: to every robot (shared policy), or per robot for STAPP;
+    /// `only` restricts a per-robot send to one robot (an update request).
+    pub fn send_policies(&mut self, only: Option<u16>, tx: &mut dyn FrameTx) -> anyhow::Result<()> {
+        let per_robot = self.learner.name() == "stapp";
+        if per_robot {
+            for r in 0..self.cfg.robots.count as u16 {
+                if only.is_some_and(|o| o != r) {
+                    continue;
+                }
+                let layers = self.learner.actor_layers(r as usize);
+                self.bc.send_policy(&layers, r, self.calib.samples(), tx)?;
+            }
+        } else {
+            let layers = self.learner.actor_layers(0);
+            self.bc
+                .send_policy(&layers, ALL_ROBOTS, self.calib.samples(), tx)?;
+        }
+        self.counters.policies_sent = self.bc.policies_sent;
+        self.state.policy_version = self.bc.version();
+        Ok(())
+    }
+
+    /// Answers the update requests received since the last call (Algorithm 1, line 16): one
+    /// send per target serves every request of this step.
+    fn answer_requests(&mut self, tx: &mut dyn FrameTx) -> anyhow::Result<()> {
+        let reqs = std::mem::take(&mut self.requests);
+        if reqs.is_empty() || !self.cfg.broadcast.on_request {
+            return Ok(());
+        }
+        if self.learner.name() == "stapp" {
+            let mut robots: Vec<u16> = reqs.iter().map(|r| r.robot).collect();
+            robots.sort_unstable();
+            robots.dedup();
+            for r in robots {
+                self.send_policies(Some(r), tx)?;
+            }
+        } else {
+            self.send_policies(None, tx)?;
+        }
+        Ok(())
+    }
+
+    /// Drains the link and processes what is complete. Returns the sim heartbeats seen.
+    fn pump(&mut self, link: &mut Link) -> anyhow::Result<Vec<u64>> {
+        let mut frames: Vec<Vec<u8>> = Vec::new();
+        let res = link.rx.drain(&mut |f| frames.push(f.to_vec()));
+        if let Err(e) = res {
+            return Err(SimGoneError(e.to_string()).into());
+        }
+        let mut beats = Vec::new();
+        for f in &frames {
+            if let Some(s) = self.on_frame(f) {
+                // In lockstep a heartbeat closes the step: everything before it is complete.
+                if self.cfg.run.mode == Mode::Lockstep {
+                    self.flush_all(link.tx)?;
+                }
+                beats.push(s);
+            }
+        }
+        if self.cfg.run.mode == Mode::FreeRunning {
+            self.flush_complete(link.tx)?;
+        }
+        Ok(beats)
+    }
+
+    fn flush_all(&mut self, tx: &mut dyn FrameTx) -> anyhow::Result<()> {
+        while let Some((_, g)) = self.pending.pop_first() {
+            self.process_group(g, tx)?;
+        }
+        Ok(())
+    }
+
+    /// Free-running: a group is processed once every robot sent, or when two newer steps arrived.
+    fn flush_complete(&mut self, tx: &mut dyn FrameTx) -> anyhow::Result<()> {
+        let n = self.cfg.robots.count;
+        loop {
+            let newest = match self.pending.last_key_value() {
+                Some((&k, _)) => k,
+                None => return Ok(()),
+            };
+            let (&k, g) = match self.pending.first_key_value() {
+                Some(e) => e,
+                None => return Ok(()),
+            };
+            if g.len() >= n || newest > k.saturating_add(2) {
+                let (_, g) = self.pending.pop_first().unwrap_or_default();
+                self.process_group(g, tx)?;
+            } else {
+                return Ok(());
+            }
+        }
+    }
+
+    /// Runs until the budget, a stop request, the sim's end, or divergence.
+    /// `on_progress` is called about ten times a second.
+    pub fn run(
+        &mut self,
+        link: &mut Link,
+        stop: &dyn Fn() -> bool,
+        on_progress: &mut dyn FnMut(&Trainer),
+    ) -> anyhow::Result<StopReason> {
+        let budget = Duration::from_secs_f64(self.cfg.run.budget_minutes * 60.0);
+        let budget_steps = self.cfg.run.budget_steps;
+        let start_steps = self.state.env_step;
+        let t0 = Instant::now();
+        let mut last_progress = Instant::now();
+        let mut last_row = Instant::now();
+        let mut last_heard = Instant::now();
+        let mut progress = ProgressLog::open(&self.run.progress())?;
+        // The first policy, so robots do not wait 20 steps for one.
+        self.send_policies(None, link.tx)?;
+        self.send_map(link.tx)?;
+        // Releases the sim's first step (lockstep) or a sim that waited for a restarted trainer.
+        self.bc.send_heartbeat(0, 0, link.tx)?;
+        let reason = loop {
+            if stop() {
+                break StopReason::Interrupted;
+            }
+            if t0.elapsed() >= budget {
+                break StopReason::Budget;
+            }
+            if budget_steps > 0 && self.state.env_step - start_steps >= budget_steps {
+                break StopReason::Budget;
+            }
+            let before = self.counters.frames;
+            let beats = match self.pump(link) {
+                Ok(b) => b,
+                Err(e) if e.is::<SimGoneError>() => break StopReason::SimGone,
+                Err(e) if e.is::<DivergedError>() => break StopReason::Diverged(e.to_string()),
+                Err(e) => return Err(e),
+            };
+            if self.counters.frames > before {
+                last_heard = Instant::now();
+            }
+            self.answer_requests(link.tx)?;
+            for s in &beats {
+                let ms = (self.wall_s() * 1000.0) as u64;
+                self.bc.send_heartbeat(*s, ms, link.tx)?;
+            }
+            if self.state.env_step - self.last_ckpt_step >= self.cfg.run.checkpoint_every_steps {
+                self.checkpoint()?;
+            }
+            if last_progress.elapsed() >= Duration::from_millis(100) {
+                on_progress(self);
+                last_progress = Instant::now();
+            }
+            if last_row.elapsed().as_secs_f64() >= self.cfg.run.progress_every_s {
+                progress.row(self)?;
+                last_row = Instant::now();
+            }
+            if self.counters.frames == before {
+                if last_heard.elapsed().as_secs_f64() > self.cfg.run.peer_timeout_s
+                    && !link.rx.sim_alive()
+                {
+                    if self.cfg.run.wait_for_sim {
+                        last_heard = Instant::now();
+                    } else {
+                        break StopReason::SimGone;
+                    }
+                }
+                std::thread::sleep(Duration::from_micros(200));
+            }
+        };
+        progress.row(self)?;
+        if !matches!(reason, StopReason::Diverged(_)) {
+            self.checkpoint()?;
+        }
+        on_progress(self);
+        Ok(reason)
+    }
+
+    /// Writes the checkpoint (learner with optimiser state, map, footprint, counters and the
+    /// metrics position) and the summary.
+    pub fn checkpoint(&mut self) -> anyhow::Result<()> {
+        self.state.wall_s = self.wall_s();
+        self.state.metrics_rows = self.metrics.rows();
+        self.state.metrics_bytes = self.metrics.bytes();
+        self.state.policy_version = self.bc.version();
+        let learner = &self.learner;
+        let map = &self.map;
+        let fp = &self.tracker.footprint;
+        self.run.write_checkpoint(&self.state, |dir| {
+            learner.save(&dir.join("learner"))?;
+            map.save(&dir.join("map.bin"))?;
+            write_atomic(
+                &dir.join("footprint.json"),
+                serde_json::to_string(fp)?.as_bytes(),
+            )?;
+            Ok(())
+        })?;
+        self.last_ckpt_step = self.state.env_step;
+        self.write_summary(None, None)?;
+        Ok(())
+    }
+
+    /// `summary.json`: totals, rates, throughput, and the evaluation when there is one.
+    pub fn write_summary(
+        &self,
+        stop: Option<&StopReason>,
+        eval: Option<&serde_json::Value>,
+    ) -> anyhow::Result<serde_json::Value> {
+        let wall = self.wall_s().max(1e-9);
+        let stats = self.learner.stats();
+        let v = serde_json::json!({
+            "name": self.cfg.run.name,
+            "learner": self.learner.name(),
+            "map": self.cfg.map.path.display().to_string(),
+            "robots": self.cfg.robots.count,
+            "seed": self.cfg.run.seed,
+            "mode": self.cfg.run.mode,
+            "stop_reason": stop,
+            "env_steps": self.state.env_step,
+            "trainer_steps": self.state.trainer_step,
+            "updates": stats.updates,
+            "wall_s": wall,
+            "env_steps_per_s": self.state.env_step as f64 / wall,
+            "updates_per_s": stats.updates as f64 / wall,
+            "attempts": self.team.attempts,
+            "successes": self.team.successes,
+            "collisions": self.team.collisions,
+            "timeouts": self.team.timeouts,
+            "team_success_rate": self.team.success_rate(),
+            "recent_success_rate": self.recent_success(),
+            "per_robot": self.per_robot.iter().map(|t| serde_json::json!({
+                "attempts": t.attempts, "successes": t.successes, "collisions": t.collisions,
+                "timeouts": t.timeouts, "success_rate": t.success_rate(),
+            })).collect::<Vec<_>>(),
+            "learner_stats": stats,
+            "counters": self.counters,
+            "policy_version": self.bc.version(),
+            "metrics_rows": self.metrics.rows(),
+            "eval": eval,
+        });
+        write_atomic(
+            &self.run.summary(),
+            serde_json::to_string_pretty(&v)?.as_bytes(),
+        )?;
+        Ok(v)
+    }
+}
+
+fn push_recent(recent: &mut std::collections::VecDeque<bool>, a: &Attempt) {
+    recent.push_back(a.outcome == crate::metrics::Outcome::Success);
+    if recent.len() > RECENT {
+        recent.pop_front();
+    }
+}
+
+/// The sim side closed (an error type so `run` can tell it apart).
+#[derive(Debug, thiserror::Error)]
+#[error("the sim is gone: {0}")]
+struct SimGoneError(String);
+
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+struct DivergedError(String);
+
+/// `progress.csv`: wall-clock progress (kept out of metrics.csv, which must not depend on time).
+struct ProgressLog {
+    file: std::fs::File,
+}
+
+const PROGRESS_HEADER: &str =
+    "wall_s,env_step,trainer_step,updates,attempts,team_success_rate,recent_success_rate,replay_len,policy_version,dropped_frames";
+
+impl ProgressLog {
+    fn open(path: &std::path::Path) -> anyhow::Result<ProgressLog> {
+        use std::io::Write;
+        let new = !path.exists();
+        let mut file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)?;
+        if new {
+            writeln!(file, "{PROGRESS_HEADER}")?;
+        }
+        Ok(ProgressLog { file })
+    }
+    fn row(&mut self, t: &Trainer) -> anyhow::Result<()> {
+        use std::io::Write;
+        let s = t.learner.stats();
+        writeln!(
+            self.file,
+            "{:.3},{},{},{},{},{:.4},{:.4},{},{},{}",
+            t.wall_s(),
+            t.state.env_step,
+            t.state.trainer_step,
+            s.updates,
+            t.team.attempts,
+            t.team.success_rate(),
+            t.recent_success(),
+            s.replay_len,
+            t.bc.version(),
+            t.state.dropped_frames
+        )?;
+        self.file.flush()?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::ExperimentConfig;
+    use shared::{encode, flags, Heartbeat, Pose2, UpdateReason, MAX_FRAME, N_BEAMS};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::{Arc, Mutex};
+
+    const RUN_ID: u64 = 77;
+    const KEY: AuthKey = AuthKey([4; 32]);
+
+    /// What the scripted robots saw from the trainer.
+    #[derive(Default, Debug, PartialEq)]
+    struct Seen {
+        /// (sim step, policy version) of every policy header.
+        policies: Vec<(u64, u32)>,
+        tiles: usize,
+        bad: usize,
+    }
+
+    /// A scripted two-robot "sim" in lockstep: robot 0 reaches a goal every 7 steps and times out
+    /// every 50, robot 1 collides every 11 and then asks for an update.
+    fn fake_sim(
+        mut up: transport::MemTx,
+        mut down: transport::MemRx,
+        stop: Arc<AtomicBool>,
+        seen: Arc<Mutex<Seen>>,
+    ) {
+        let mut buf = vec![0u8; MAX_FRAME];
+        let mut queue: std::collections::VecDeque<Option<Vec<u8>>> = Default::default();
+        let mut t: u64 = 0;
+        let mut send = |m: Message, up: &mut transport::MemTx| {
+            let n = encode(&m, RUN_ID, 0, None, &mut buf).unwrap();
+            up.send(&buf[..n]).is_ok()
+        };
+        while !stop.load(Ordering::SeqCst) {
+            if down
+                .drain(&mut |f| match decode(f, RUN_ID, Some(&KEY)) {
+                    Ok((_, Message::Heartbeat(_))) => queue.push_back(None),
+                    Ok(_) => queue.push_back(Some(f.to_vec())),
+                    Err(_) => seen.lock().unwrap().bad += 1,
+                })
+                .is_err()
+            {
+                return;
+            }
+            let Some(hb) = queue.iter().position(|f| f.is_none()) else {
+                std::thread::sleep(Duration::from_micros(20));
+                continue;
+            };
+            for f in queue.drain(..hb).flatten() {
+                match decode(&f, RUN_ID, Some(&KEY)) {
+                    Ok((_, Message::PolicyHeader(h))) => {
+                        seen.lock().unwrap().policies.push((t, h.version))
+                    }
+                    Ok((_, Message::MapTile(_))) => seen.lock().unwrap().tiles += 1,
+                    _ => {}
+                }
+            }
+            queue.pop_front();
+            if t > 0 {
+                for r in 0..2u16 {
+                    let s = t as u32 - 1;
+                    let mut fl = 0;
+                    if r == 0 && t.is_multiple_of(7) {
+                        fl |= flags::GOAL;
+                    }
+                    if r == 0 && t.is_multiple_of(50) {
+                        fl |= flags::TIMEOUT | flags::DONE;
+                    }
+                    if r == 1 && t.is_multiple_of(11) {
+                        fl |= flags::COLLISION | flags::DONE;
+                    }
+                    let v = |k: usize| {
+                        ((s as usize * 7 + k * 13 + r as usize * 5) % 100) as f32 / 100.0
+                    };
+                    let tr = Transition {
+                        robot: r,
+                        step: s,
+                        episode: 0,
+                        obs: core::array::from_fn(v),
+                        next_obs: core::array::from_fn(|k| v(k + 1)),
+                        action: (s % 5) as u8,
+                        policy_action: (s % 5) as u8,
+                        advised_action: ((s + 1) % 5) as u8,
+                        reward: if fl & flags::GOAL != 0 { 100.0 } else { -1.0 },
+                        flags: fl,
+                        pose: Pose2 {
+                            x: 0.1 * r as f32 + 0.01 * (s % 20) as f32,
+                            y: 0.5,
+                            yaw: 0.0,
+                        },
+                        ranges_mm: [1000; N_BEAMS],
+                        policy_version: 0,
+                    };
+                    if !send(Message::Transition(tr), &mut up) {
+                        return;
+                    }
+                    if fl & flags::COLLISION != 0 {
+                        let q = UpdateRequest {
+                            robot: r,
+                            reason: UpdateReason::Collision,
+                            have_version: 0,
+                        };
+                        send(Message::UpdateRequest(q), &mut up);
+                    }
+                }
+                // Garbage on the wire is counted and dropped.
+                if t.is_multiple_of(13) {
+                    let _ = up.send(&[1, 2, 3, 4, 5]);
+                }
+            }
+            t += 1;
+            let hb = Heartbeat {
+                role: Role::Sim,
+                step: t,
+                time_ms: 0,
+            };
+            if !send(Message::Heartbeat(hb), &mut up) {
+                return;
+            }
+        }
+    }
+
+    fn small_cfg(dir: &std::path::Path, steps: u64) -> ExperimentConfig {
+        let text = format!(
+            "[run]\nname = \"t\"\nbudget_steps = {steps}\nbudget_minutes = 5.0\nprocess = \"in-process\"\n\
+             runs_dir = \"{}\"\ncheckpoint_every_steps = 40\n\
+             [learner]\nhidden = [32]\nbatch = 16\nmemory = 500\n\
+             [broadcast]\nmap_every_steps = 50\n",
+            dir.display()
+        );
+        ExperimentConfig::parse("test.toml", &text, &[]).unwrap()
+    }
+
+    fn train_once(base: &std::path::Path, steps: u64, resume: bool) -> (Trainer, StopReason, Seen) {
+        let cfg = small_cfg(base, steps);
+        let run = RunDir::create(base, "t").unwrap();
+        let mut trainer = Trainer::new(cfg, run, RUN_ID, KEY, resume, true).unwrap();
+        let (mut down_tx, down_rx) = transport::mem_pair();
+        let (up_tx, up_rx) = transport::mem_pair();
+        let stop = Arc::new(AtomicBool::new(false));
+        let running = Arc::new(AtomicBool::new(true));
+        let seen = Arc::new(Mutex::new(Seen::default()));
+        let h = {
+            let (stop, seen) = (stop.clone(), seen.clone());
+            std::thread::spawn(move || fake_sim(up_tx, down_rx, stop, seen))
+        };
+        let mut rx = ThreadRx { rx: up_rx, running };
+        let reason = trainer
+            .run(
+                &mut Link {
+                    tx: &mut down_tx,
+                    rx: &mut rx,
+                },
+                &|| false,
+                &mut |_| {},
+            )
+            .unwrap();
+        stop.store(true, Ordering::SeqCst);
+        drop(down_tx);
+        h.join().unwrap();
+        let seen = std::mem::take(&mut *seen.lock().unwrap());
+        (trainer, reason, seen)
+    }
+
+    #[test]
+    fn algorithm2_schedule_metrics_and_lockstep_determinism() {
+        let a = tempfile::tempdir().unwrap();
+        let (tr, reason, seen) = train_once(a.path(), 120, false);
+        assert_eq!(reason, StopReason::Budget);
+        assert_eq!(tr.state.env_step, 120);
+        assert_eq!(tr.counters.incomplete_groups, 0);
+        assert!(
+            tr.counters.dropped_frames >= 9,
+            "garbage counted: {:?}",
+            tr.counters
+        );
+        assert_eq!(seen.bad, 0, "every down-frame verifies under the run's key");
+        // Policies: the first one, every 20 trainer steps, and one per collision request.
+        let collisions = (1..=120u64).filter(|t| t.is_multiple_of(11)).count();
+        let periodic = 120 / 20;
+        assert_eq!(
+            seen.policies.len(),
+            1 + periodic + collisions,
+            "{:?}",
+            seen.policies
+        );
+        let versions: Vec<u32> = seen.policies.iter().map(|p| p.1).collect();
+        assert!(
+            versions.windows(2).all(|w| w[1] == w[0] + 1),
+            "versions increase: {versions:?}"
+        );
+        assert!(seen.tiles >= 2, "map at start and every 50 steps");
+        // Metrics: one row per goal, collision and timeout.
+        let rows = crate::metrics::read_metrics(&tr.run.metrics()).unwrap();
+        let goals = (1..=120u64).filter(|t| t.is_multiple_of(7)).count();
+        let timeouts = (1..=120u64)
+            .filter(|t| t.is_multiple_of(50) && !t.is_multiple_of(7))
+            .count();
+        assert_eq!(rows.len(), goals + timeouts + collisions);
+        assert_eq!(tr.team.successes as usize, goals);
+        assert!(tr.learner.stats().updates > 50);
+        assert!(tr.run.summary().is_file());
+        // The same config and seed give the same metrics.csv.
+        let b = tempfile::tempdir().unwrap();
+        let (tr2, _, seen2) = train_once(b.path(), 120, false);
+        let m1 = std::fs::read(tr.run.metrics()).unwrap();
+        let m2 = std::fs::read(tr2.run.metrics()).unwrap();
+        assert_eq!(m1, m2);
+        assert_eq!(seen.policies, seen2.policies);
+    }
+
+    #[test]
+    fn resume_continues_counters_and_rows() {
+        let a = tempfile::tempdir().unwrap();
+        let (tr, _, _) = train_once(a.path(), 60, false);
+        let rows1 = crate::metrics::read_metrics(&tr.run.metrics()).unwrap();
+        let (updates, version) = (tr.learner.stats().updates, tr.state.policy_version);
+        drop(tr);
+        let (tr, reason, seen) = train_once(a.path(), 30, true);
+        assert_eq!(reason, StopReason::Budget);
+        assert_eq!(tr.state.env_step, 90);
+        assert!(
+            tr.learner.stats().updates > updates,
+            "the learner's counters continue"
+        );
+        assert!(
+            seen.policies[0].1 > version,
+            "new versions continue above the old ones"
+        );
+        let rows2 = crate::metrics::read_metrics(&tr.run.metrics()).unwrap();
+        assert_eq!(&rows2[..rows1.len()], &rows1[..]);
+        let ids: Vec<u64> = rows2.iter().map(|r| r.attempt).collect();
+        assert!(
+            ids.windows(2).all(|w| w[1] == w[0] + 1),
+            "no row lost or doubled: {ids:?}"
+        );
+        assert!(rows2.len() > rows1.len());
+    }
+}

@@ -73,3 +73,40 @@ fn the_joint_baselines_work_with_a_single_robot() {
         check(alg, 1);
     }
 }
+
+/// The default config (512x2, batch 96, gamma 0.99, kappa 250, reward_scale 0.01) on the corridor
+/// with the code's reward magnitudes (step -100, goal +1000): every learner stays finite and
+/// learns. Slow in debug; run with
+/// `cargo test --release -p host-trainer --test learners_learn -- --ignored --nocapture`.
+#[test]
+#[ignore = "seconds per learner with 512x2 networks; run in release"]
+fn default_config_learns_the_corridor_at_code_reward_scale() {
+    for alg in [Algorithm::CmaSaCc, Algorithm::MadpgTdec, Algorithm::Stapp] {
+        let cfg = LearnerConfig {
+            algorithm: alg,
+            ..Default::default()
+        };
+        let mut l = make_learner(&cfg, 2, 5).unwrap();
+        let mut walk = Walk::new(2, 9);
+        let t0 = std::time::Instant::now();
+        let mut last = None;
+        for i in 0..3000 {
+            let mut step = walk.step();
+            for t in step.iter_mut() {
+                t.reward *= 1000.0;
+            }
+            l.observe(&step);
+            if i >= 100 {
+                last = l.train_step().unwrap().or(last);
+            }
+        }
+        let cells: Vec<usize> = (0..2).map(|r| forward_cells(l.as_ref(), r)).collect();
+        println!(
+            "{alg:?}: forward cells {cells:?}, last losses {last:?}, stats {:?}, {:.1}s",
+            l.stats(),
+            t0.elapsed().as_secs_f64()
+        );
+        assert!(cells.iter().all(|&c| c == LEN), "{alg:?}: {cells:?}");
+        assert_eq!(l.stats().skipped_nonfinite_loss, 0);
+    }
+}

@@ -49,6 +49,9 @@ pub struct RunConfig {
     /// Stop after this many environment steps as well (0: no step limit).
     pub budget_steps: u64,
     pub mode: Mode,
+    /// Free-running: seconds between sim steps (0.25 = real time, the robots' control period;
+    /// 0 = as fast as it can, which a slower trainer cannot keep up with).
+    pub free_running_period_s: f64,
     pub process: Process,
     /// Parent directory of run directories.
     pub runs_dir: PathBuf,
@@ -79,6 +82,7 @@ impl Default for RunConfig {
             budget_minutes: 3.0,
             budget_steps: 0,
             mode: Mode::Lockstep,
+            free_running_period_s: 0.25,
             process: Process::Separate,
             runs_dir: PathBuf::from("runs"),
             checkpoint_every_steps: 5000,

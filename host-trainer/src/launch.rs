@@ -8,7 +8,7 @@ use crate::plots::{self, MapOutline};
 use crate::run_dir::{write_atomic, RunDir};
 use crate::trainer::{Link, StopReason, ThreadRx, Trainer};
 use anyhow::Context;
-use shared::{decode, encode, AuthKey, Heartbeat, Message, Role, MAX_FRAME};
+use shared::AuthKey;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -135,8 +135,8 @@ pub fn train(
                     .name("sim".into())
                     .spawn(move || {
                         let (mut up_tx, mut down_rx) = (up_tx, down_rx);
-                        let stop = || sim_stop.load(Ordering::SeqCst);
-                        let r = sim_loop(&cfg, &map, run_id, key, &mut up_tx, &mut down_rx, &stop);
+                        let r =
+                            sim_loop(&cfg, &map, run_id, key, &mut up_tx, &mut down_rx, sim_stop);
                         running.store(false, Ordering::SeqCst);
                         r
                     })?
@@ -319,15 +319,25 @@ pub fn sim_serve_command(run_dir: &Path) -> anyhow::Result<()> {
     let (mut tx, mut rx) = transport::iox2::open_sim_side(&format!("{run_id:016x}"))?;
     tx.wait_for_peer(Duration::from_secs(30))
         .context("the trainer did not connect within 30 s")?;
-    sim_loop(&cfg, &map, run_id, key, &mut tx, &mut rx, &move || {
-        stop.is_set()
-    })
+    // serve::run polls an AtomicBool: mirror the process stop flag into one.
+    let flag = Arc::new(AtomicBool::new(false));
+    {
+        let flag = flag.clone();
+        std::thread::spawn(move || loop {
+            if stop.is_set() {
+                flag.store(true, Ordering::SeqCst);
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        });
+    }
+    sim_loop(&cfg, &map, run_id, key, &mut tx, &mut rx, flag)
 }
 
-/// The robots' side of a run: steps the world (sim-host lib, agent-core in every robot), sends
-/// the robots' frames up followed by `Heartbeat{Sim, step}`; in lockstep it waits for the
-/// trainer's heartbeat before each step (the trainer frames that arrived before it are the
-/// robots' inbox for that step). Used on a thread (in-process) and in the `sim-serve` child.
+/// The robots' side of a run: sim-host's world with agent-core in every robot, served by
+/// `sim_host::serve::run` (lockstep: after each step the robots' frames then `Heartbeat{Sim, t}`,
+/// and the next step only after the trainer's heartbeat; the trainer frames that came before it are
+/// the robots' inbox). Used on a thread (in-process) and in the `sim-serve` child (iceoryx2).
 pub fn sim_loop(
     cfg: &ExperimentConfig,
     map: &sim_host::map::Map,
@@ -335,76 +345,31 @@ pub fn sim_loop(
     key: AuthKey,
     up: &mut dyn FrameTx,
     down: &mut dyn FrameRx,
-    stop: &dyn Fn() -> bool,
+    stop: Arc<AtomicBool>,
 ) -> anyhow::Result<()> {
     let mut agent = cfg.agent;
     agent.run_id = run_id;
     agent.auth_key = Some(key);
     let mut sim = sim_host::sim::Sim::new(map, &cfg.sim, &agent, cfg.robots.count, cfg.run.seed)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let lockstep = cfg.run.mode == Mode::Lockstep;
-    // Frames from the trainer in arrival order; `None` marks a trainer heartbeat.
-    let mut queue: std::collections::VecDeque<Option<Vec<u8>>> = Default::default();
-    let mut inbox: Vec<Vec<u8>> = Vec::new();
-    let mut buf = vec![0u8; MAX_FRAME];
-    let mut seq = 0u32;
-    let mut acked = 0u64;
-    let mut done = 0u64;
-    loop {
-        if stop() {
-            return Ok(());
-        }
-        let r = down.drain(&mut |f| match decode(f, run_id, None) {
-            Ok((_, Message::Heartbeat(h))) if h.role == Role::Trainer => {
-                acked = acked.max(h.step);
-                queue.push_back(None)
-            }
-            _ => queue.push_back(Some(f.to_vec())),
-        });
-        if r.is_err() {
-            return Ok(()); // the trainer is gone
-        }
-        if lockstep {
-            // A step runs once its heartbeat is here; the frames before it are its inbox.
-            let Some(hb) = queue.iter().position(|f| f.is_none()) else {
-                std::thread::sleep(Duration::from_micros(50));
-                continue;
-            };
-            inbox.extend(queue.drain(..hb).flatten());
-            queue.pop_front();
-        } else {
-            // Free-running: at most FREE_RUN_LAG steps ahead of what the trainer has seen,
-            // so a slow trainer cannot make the queue grow without bound.
-            if done > acked + FREE_RUN_LAG {
-                std::thread::sleep(Duration::from_micros(50));
-                continue;
-            }
-            inbox.extend(queue.drain(..).flatten());
-        }
-        let out = sim.step(&inbox);
-        done = out.step;
-        inbox.clear();
-        for f in out.to_cloud.iter() {
-            if up.send(f).is_err() {
-                return Ok(());
-            }
-        }
-        let hb = Message::Heartbeat(Heartbeat {
-            role: Role::Sim,
-            step: out.step,
-            time_ms: 0,
-        });
-        if let Ok(n) = encode(&hb, run_id, seq, None, &mut buf) {
-            seq = seq.wrapping_add(1);
-            if up.send(&buf[..n]).is_err() {
-                return Ok(());
-            }
-        }
+    let mode = match cfg.run.mode {
+        Mode::Lockstep => sim_host::serve::Mode::Lockstep,
+        Mode::FreeRunning => sim_host::serve::Mode::FreeRunning {
+            period: Duration::from_secs_f64(cfg.run.free_running_period_s.max(0.0)),
+        },
+    };
+    let budget = sim_host::serve::Budget {
+        trainer_timeout: Some(Duration::from_secs(3600)),
+        stop: Some(stop),
+        ..Default::default()
+    };
+    match sim_host::serve::run(&mut sim, up, down, mode, &budget) {
+        Ok(_) => Ok(()),
+        // The trainer closed its side: the run is over.
+        Err(sim_host::serve::ServeError::Transport(_)) => Ok(()),
+        Err(e) => Err(e.into()),
     }
 }
-
-/// Free-running in-process sim: steps it may run ahead of the trainer's last heartbeat.
-const FREE_RUN_LAG: u64 = 50;
 
 /// `host-trainer export-map`.
 pub fn export_map_command(run_or_ckpt: &Path, out: Option<&Path>) -> anyhow::Result<()> {

@@ -99,6 +99,7 @@ pub struct Trainer {
     pub run: RunDir,
     run_id: u64,
     key: AuthKey,
+    fresh_sim: bool,
     pub learner: Box<dyn Learner>,
     pub map: GlobalMap,
     bc: Broadcaster,
@@ -189,6 +190,7 @@ impl Trainer {
             last_ckpt_step,
             run_id,
             key,
+            fresh_sim,
             run,
             cfg,
         })
@@ -416,8 +418,11 @@ impl Trainer {
         // The first policy, so robots do not wait 20 steps for one.
         self.send_policies(None, link.tx)?;
         self.send_map(link.tx)?;
-        // Releases the sim's first step (lockstep) or a sim that waited for a restarted trainer.
-        self.bc.send_heartbeat(0, 0, link.tx)?;
+        // A sim that kept running while this trainer was down waits for a heartbeat of its step:
+        // release it (a fresh sim takes its first step without waiting).
+        if !self.fresh_sim {
+            self.bc.send_heartbeat(u64::MAX, 0, link.tx)?;
+        }
         let reason = loop {
             if stop() {
                 break StopReason::Interrupted;
@@ -634,6 +639,8 @@ mod tests {
     ) {
         let mut buf = vec![0u8; MAX_FRAME];
         let mut queue: std::collections::VecDeque<Option<Vec<u8>>> = Default::default();
+        // As sim-host's serve: the first step does not wait for the trainer.
+        queue.push_back(None);
         let mut t: u64 = 0;
         let mut send = |m: Message, up: &mut transport::MemTx| {
             let n = encode(&m, RUN_ID, 0, None, &mut buf).unwrap();

@@ -17,11 +17,25 @@ fn root() -> PathBuf {
 fn train(runs: &Path, name: &str, steps: u64, extra: &[&str]) -> std::process::Output {
     let mut c = Command::new(exe());
     c.current_dir(root())
-        .args(["train", "--config", "configs/env1.toml", "--name", name, "--steps"])
+        .args([
+            "train",
+            "--config",
+            "configs/env1.toml",
+            "--name",
+            name,
+            "--steps",
+        ])
         .arg(steps.to_string())
         .arg("--set")
         .arg(format!("run.runs_dir=\"{}\"", runs.display()))
-        .args(["--set", "learner.hidden=[32, 32]", "--set", "learner.batch=16", "--set", "learner.memory=2000"])
+        .args([
+            "--set",
+            "learner.hidden=[32, 32]",
+            "--set",
+            "learner.batch=16",
+            "--set",
+            "learner.memory=2000",
+        ])
         .args(["--set", "run.eval_runs=2", "--set", "run.eval_minutes=0.25"])
         .args(extra);
     c.output().expect("host-trainer runs")
@@ -50,9 +64,13 @@ fn lockstep_metrics_identical_in_process_and_across_processes() {
     let (ma, mb, mc) = (m("a"), m("b"), m("c"));
     assert!(ma.lines().count() > 2, "some goal attempts finished:\n{ma}");
     assert_eq!(ma, mb, "same config and seed, same metrics (in-process)");
-    assert_eq!(ma, mc, "two processes over iceoryx2 give the same metrics as one");
+    assert_eq!(
+        ma, mc,
+        "two processes over iceoryx2 give the same metrics as one"
+    );
     let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("c/summary.json")).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("c/summary.json")).unwrap())
+            .unwrap();
     assert_eq!(s["env_steps"], 160);
     assert_eq!(s["stop_reason"], "budget");
     assert!(s["updates"].as_u64().unwrap() > 100);
@@ -62,7 +80,12 @@ fn lockstep_metrics_identical_in_process_and_across_processes() {
     }
     assert!(dir.path().join("c/map.pgm").is_file());
     // A new seed changes the run.
-    let d = train(dir.path(), "d", 160, &["--in-process", "--no-eval", "--seed", "2"]);
+    let d = train(
+        dir.path(),
+        "d",
+        160,
+        &["--in-process", "--no-eval", "--seed", "2"],
+    );
     ok(&d);
     assert_ne!(ma, m("d"));
 }
@@ -82,25 +105,53 @@ fn resume_eval_and_export_map() {
     assert!(!again.status.success());
     assert!(String::from_utf8_lossy(&again.stderr).contains("--resume"));
     // Resume: steps continue, attempt numbers continue without gaps or repeats.
-    let b = train(dir.path(), "r", 60, &["--in-process", "--no-eval", "--resume"]);
+    let b = train(
+        dir.path(),
+        "r",
+        60,
+        &["--in-process", "--no-eval", "--resume"],
+    );
     ok(&b);
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
     assert_eq!(s["env_steps"], 140);
     let rows = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
-    let ids: Vec<u64> = rows.lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
-    assert!(ids.iter().enumerate().all(|(i, &v)| v == i as u64), "{ids:?}");
+    let ids: Vec<u64> = rows
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert!(
+        ids.iter().enumerate().all(|(i, &v)| v == i as u64),
+        "{ids:?}"
+    );
     // eval on the other start set, JSON.
     let e = Command::new(exe())
         .current_dir(root())
         .args(["eval", "--checkpoint"])
         .arg(run.join("checkpoint"))
-        .args(["--map", "maps/env1.toml", "--start-set", "centre", "--runs", "3", "--minutes", "0.25", "--json"])
+        .args([
+            "--map",
+            "maps/env1.toml",
+            "--start-set",
+            "centre",
+            "--runs",
+            "3",
+            "--minutes",
+            "0.25",
+            "--json",
+        ])
         .output()
         .unwrap();
     ok(&e);
     let v: serde_json::Value = serde_json::from_slice(&e.stdout).unwrap();
-    for k in ["median_team_success", "per_agent_success", "collisions", "lazy_index", "mean_path_length"] {
+    for k in [
+        "median_team_success",
+        "per_agent_success",
+        "collisions",
+        "lazy_index",
+        "mean_path_length",
+    ] {
         assert!(!v[k].is_null(), "{k} in {v}");
     }
     assert_eq!(v["runs"], 3);
@@ -111,7 +162,15 @@ fn resume_eval_and_export_map() {
         .current_dir(root())
         .args(["eval", "--checkpoint"])
         .arg(&run)
-        .args(["--map", "maps/env2.toml", "--runs", "1", "--minutes", "0.1", "--json"])
+        .args([
+            "--map",
+            "maps/env2.toml",
+            "--runs",
+            "1",
+            "--minutes",
+            "0.1",
+            "--json",
+        ])
         .output()
         .unwrap();
     ok(&e2);
@@ -120,14 +179,29 @@ fn resume_eval_and_export_map() {
         .current_dir(root())
         .args(["eval", "--checkpoint"])
         .arg(&run)
-        .args(["--map", "maps/env1.toml", "--start-set", "nope", "--runs", "1", "--minutes", "0.1"])
+        .args([
+            "--map",
+            "maps/env1.toml",
+            "--start-set",
+            "nope",
+            "--runs",
+            "1",
+            "--minutes",
+            "0.1",
+        ])
         .output()
         .unwrap();
     assert!(!e3.status.success());
     assert!(String::from_utf8_lossy(&e3.stderr).contains("centre"));
     // export-map.
     let out = dir.path().join("exported");
-    let x = Command::new(exe()).args(["export-map", "--run"]).arg(&run).arg("--out").arg(&out).output().unwrap();
+    let x = Command::new(exe())
+        .args(["export-map", "--run"])
+        .arg(&run)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
     ok(&x);
     let yaml = std::fs::read_to_string(out.join("map.yaml")).unwrap();
     assert!(yaml.contains("resolution: 0.075"));
@@ -138,10 +212,23 @@ fn ctrl_c_stops_both_processes_with_checkpoint_and_metrics() {
     let dir = tempfile::tempdir().unwrap();
     let child = Command::new(exe())
         .current_dir(root())
-        .args(["train", "--config", "configs/env1.toml", "--name", "int", "--budget-minutes", "5"])
+        .args([
+            "train",
+            "--config",
+            "configs/env1.toml",
+            "--name",
+            "int",
+            "--budget-minutes",
+            "5",
+        ])
         .arg("--set")
         .arg(format!("run.runs_dir=\"{}\"", dir.path().display()))
-        .args(["--set", "learner.hidden=[32, 32]", "--set", "learner.batch=16"])
+        .args([
+            "--set",
+            "learner.hidden=[32, 32]",
+            "--set",
+            "learner.batch=16",
+        ])
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
@@ -155,18 +242,30 @@ fn ctrl_c_stops_both_processes_with_checkpoint_and_metrics() {
     // SAFETY: kill(2) on our own child.
     unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
     let out = child.wait_with_output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
     assert_eq!(s["stop_reason"], "interrupted");
     assert!(s["env_steps"].as_u64().unwrap() > 0);
     let st: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("checkpoint/state.json")).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(run.join("checkpoint/state.json")).unwrap())
+            .unwrap();
     assert_eq!(st["env_step"], s["env_steps"]);
     let bytes = std::fs::metadata(run.join("metrics.csv")).unwrap().len();
-    assert_eq!(st["metrics_bytes"].as_u64().unwrap(), bytes, "checkpoint holds the metrics position");
+    assert_eq!(
+        st["metrics_bytes"].as_u64().unwrap(),
+        bytes,
+        "checkpoint holds the metrics position"
+    );
     // The sim child is gone too: its iceoryx2 node is not alive.
     let id = std::fs::read_to_string(run.join("run_id")).unwrap();
     std::thread::sleep(std::time::Duration::from_millis(500));
-    assert!(!transport::iox2::side_running(id.trim(), transport::iox2::Side::Sim));
+    assert!(!transport::iox2::side_running(
+        id.trim(),
+        transport::iox2::Side::Sim
+    ));
 }

@@ -40,8 +40,28 @@ pub struct BenchReport {
     pub goals: usize,
 }
 
-/// Times `steps` world steps of `n` robots driven by [`pattern_action`].
+/// Times `steps` world steps of `n` robots driven by [`pattern_action`], `repeat`
+/// times over (the same trajectory each time), and reports the fastest run: on a
+/// shared machine the minimum is the figure least disturbed by other load.
 pub fn physics(
+    map: &Map,
+    cfg: &SimConfig,
+    n: usize,
+    steps: u64,
+    seed: u64,
+    repeat: usize,
+) -> Result<BenchReport, WorldError> {
+    let mut best = physics_once(map, cfg, n, steps, seed)?;
+    for _ in 1..repeat.max(1) {
+        let r = physics_once(map, cfg, n, steps, seed)?;
+        if r.ns_per_agent_step < best.ns_per_agent_step {
+            best = r;
+        }
+    }
+    Ok(best)
+}
+
+fn physics_once(
     map: &Map,
     cfg: &SimConfig,
     n: usize,
@@ -103,24 +123,28 @@ pub fn full(
     n: usize,
     steps: u64,
     seed: u64,
+    repeat: usize,
 ) -> Result<(f64, f64), WorldError> {
-    let mut sim = crate::Sim::new(map, cfg, agent, n, seed)?;
-    let mut out = crate::StepOutput::default();
     let none: [&[u8]; 0] = [];
-    for _ in 0..steps.min(20) {
-        sim.step_into(&none, &mut out);
+    let mut best = f64::INFINITY;
+    for _ in 0..repeat.max(1) {
+        let mut sim = crate::Sim::new(map, cfg, agent, n, seed)?;
+        let mut out = crate::StepOutput::default();
+        for _ in 0..steps.min(20) {
+            sim.step_into(&none, &mut out);
+        }
+        let t0 = Instant::now();
+        let c0 = thread_cpu_s();
+        for _ in 0..steps {
+            sim.step_into(&none, &mut out);
+        }
+        let cpu = thread_cpu_s() - c0;
+        best = best.min(if cpu > 0.0 {
+            cpu
+        } else {
+            t0.elapsed().as_secs_f64()
+        });
     }
-    let t0 = Instant::now();
-    let c0 = thread_cpu_s();
-    for _ in 0..steps {
-        sim.step_into(&none, &mut out);
-    }
-    let cpu = thread_cpu_s() - c0;
-    let cpu = if cpu > 0.0 {
-        cpu
-    } else {
-        t0.elapsed().as_secs_f64()
-    };
     let agent_steps = (n as u64 * steps) as f64;
-    Ok((agent_steps / cpu, cpu * 1e9 / agent_steps))
+    Ok((agent_steps / best, best * 1e9 / agent_steps))
 }

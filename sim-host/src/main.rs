@@ -83,6 +83,9 @@ enum Cmd {
         /// Steps of the agent-core run (default: steps / 10).
         #[arg(long)]
         full_steps: Option<u64>,
+        /// Runs of each measurement; the fastest is reported (shared machines).
+        #[arg(long, default_value_t = 5)]
+        repeat: usize,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -161,10 +164,11 @@ fn run(cli: Cli) -> Result<()> {
             world,
             steps,
             full_steps,
+            repeat,
             json,
         } => {
             let (m, cfg) = world.load()?;
-            let mut r = bench::physics(&m, &cfg, world.agents, steps, world.seed)?;
+            let mut r = bench::physics(&m, &cfg, world.agents, steps, world.seed, repeat)?;
             let fs = full_steps.unwrap_or((steps / 10).max(1));
             let (per_s, ns) = bench::full(
                 &m,
@@ -173,6 +177,7 @@ fn run(cli: Cli) -> Result<()> {
                 world.agents,
                 fs,
                 world.seed,
+                repeat,
             )?;
             r.agent_steps_per_s_full = Some(per_s);
             r.ns_per_agent_step_full = Some(ns);

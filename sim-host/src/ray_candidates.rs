@@ -50,6 +50,7 @@ impl RayCandidates {
         let mut cells = Vec::with_capacity((nx * ny) as usize);
         let (mut ax, mut ay, mut ex, mut ey) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let mut list: Vec<&Segment> = Vec::new();
+        let mut occluders: Vec<&Segment> = Vec::new();
         for j in 0..ny {
             for i in 0..nx {
                 let lo = v2(origin.x + i as f32 * cell, origin.y + j as f32 * cell);
@@ -67,6 +68,18 @@ impl RayCandidates {
                     let facing = corners.iter().any(|&q| e.cross(q - s.a) < 1e-6);
                     facing && point_segment_dist2(c, s) <= reach2
                 }));
+                // Drop edges hidden from the whole cell behind one long edge of the list.
+                occluders.clear();
+                occluders.extend(
+                    list.iter()
+                        .filter(|w| (w.b - w.a).len2() >= OCCLUDER_MIN_LEN * OCCLUDER_MIN_LEN)
+                        .copied(),
+                );
+                list.retain(|e| {
+                    !occluders
+                        .iter()
+                        .any(|w| !std::ptr::eq(*w, *e) && hides(w, e, &corners))
+                });
                 let padded = list.len().div_ceil(LANES) * LANES;
                 if padded > MAX_CANDIDATES {
                     cells.push((u32::MAX, 0));
@@ -123,12 +136,53 @@ impl RayCandidates {
         })
     }
 
+    /// Mean padded list length over cells with a list (for docs and tests).
+    pub fn mean_len(&self) -> f32 {
+        let with: Vec<u32> = self
+            .cells
+            .iter()
+            .filter(|c| c.0 != u32::MAX)
+            .map(|c| c.1)
+            .collect();
+        with.iter().sum::<u32>() as f32 / with.len().max(1) as f32
+    }
+
     /// Cells with a list, and the longest list (for docs and tests).
     pub fn stats(&self) -> (usize, usize, usize) {
         let with = self.cells.iter().filter(|c| c.0 != u32::MAX).count();
         let longest = self.cells.iter().map(|c| c.1 as usize).max().unwrap_or(0);
         (self.cells.len(), with, longest)
     }
+}
+
+/// Edges at least this long are tried as occluders when building the lists (m).
+pub const OCCLUDER_MIN_LEN: f32 = 1.0;
+
+/// Does wall edge `w` hide all of edge `e` from every point of the convex cell
+/// with `corners`? True when every segment from a corner to an end of `e`
+/// crosses `w` strictly inside: the set of points that see a fixed x through w
+/// is convex, and so is the shadow of w from a fixed point, so the corners and
+/// the ends decide for the whole cell and the whole edge. Conservative: an edge
+/// it keeps may still be hidden, an edge it drops never shows.
+fn hides(w: &Segment, e: &Segment, corners: &[Vec2; 4]) -> bool {
+    corners
+        .iter()
+        .all(|&p| crosses(p, e.a, w) && crosses(p, e.b, w))
+}
+
+/// Does segment p-x cross segment w with a margin (not at an end, not touching)?
+fn crosses(p: Vec2, x: Vec2, w: &Segment) -> bool {
+    const EPS: f32 = 1e-4;
+    let d = x - p;
+    let e = w.b - w.a;
+    let den = d.cross(e);
+    if den.abs() < 1e-12 {
+        return false;
+    }
+    let ap = w.a - p;
+    let t = ap.cross(e) / den; // along p -> x
+    let u = ap.cross(d) / den; // along w
+    t > EPS && t < 1.0 - EPS && u > EPS && u < 1.0 - EPS
 }
 
 /// Per-scan precomputation for one origin: edge start relative to the origin and

@@ -283,3 +283,23 @@ fn lidar_equals_brute_force_ray_casting_on_both_maps_and_tiles() {
         }
     }
 }
+
+#[test]
+fn candidate_lists_stay_short_on_tiled_maps() {
+    use sim_host::ray_candidates::{RayCandidates, CAND_CELL};
+    let one = env("env1.toml");
+    let nine = one.tiled(3);
+    let a = RayCandidates::new(&one.walls, one.bounds, 3.5, CAND_CELL);
+    let b = RayCandidates::new(&nine.walls, nine.bounds, 3.5, CAND_CELL);
+    eprintln!(
+        "mean candidate list: env1 {} env1x3 {}",
+        a.mean_len(),
+        b.mean_len()
+    );
+    assert!(
+        b.mean_len() <= 1.6 * a.mean_len(),
+        "{} vs {}",
+        b.mean_len(),
+        a.mean_len()
+    );
+}

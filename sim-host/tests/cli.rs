@@ -1,0 +1,85 @@
+//! The sim-host command line: bench prints one JSON object, render writes a PNG, bad maps fail clearly.
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_sim-host"))
+}
+
+fn maps() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../maps")
+}
+
+#[test]
+fn bench_prints_one_json_object_with_the_figures() {
+    let out = bin()
+        .args(["bench", "--map"])
+        .arg(maps().join("env1.toml"))
+        .args([
+            "--agents",
+            "4",
+            "--tile",
+            "2",
+            "--steps",
+            "50",
+            "--full-steps",
+            "3",
+            "--repeat",
+            "1",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for k in [
+        "agent_steps_per_s",
+        "agent_steps_per_s_full",
+        "ns_per_agent_step",
+        "ns_per_agent_step_full",
+    ] {
+        assert!(v[k].as_f64().unwrap() > 0.0, "{k}: {v}");
+    }
+    assert_eq!(v["agents"], 4);
+    assert_eq!(v["map"], "env1x2");
+}
+
+#[test]
+fn render_writes_a_png_and_bad_maps_fail_with_the_file_named() {
+    let dir = std::env::temp_dir().join(format!("simhost-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let png = dir.join("env2.png");
+    let out = bin()
+        .args(["render", "--map"])
+        .arg(maps().join("env2.toml"))
+        .args(["--agents", "3", "--steps", "5", "--out"])
+        .arg(&png)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(&std::fs::read(&png).unwrap()[..4], b"\x89PNG");
+
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "[[rect]]\ncenter = [0.0, 0.0]\nsize = [1.0, 0.0]\n").unwrap();
+    let out = bin()
+        .args(["render", "--map"])
+        .arg(&bad)
+        .arg("--out")
+        .arg(&png)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("bad.toml") && err.contains("rect[0].size") && err.contains("line 1"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

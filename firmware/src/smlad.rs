@@ -263,15 +263,85 @@ fn finish_rows(layer: &LayerView<'_>, acc: &[i32], out: &mut [i16], logits: &mut
             };
         }
     } else {
-        for ((a, rec), o) in acc.iter().zip(recs).zip(out.iter_mut()) {
-            let (bias, mult, shift) = record(rec);
-            let v = bias.wrapping_add(*a);
-            *o = match requant32(v, mult, shift) {
+        let n = acc.len().min(out.len()).min(layer.rows.len() / ROW_BYTES);
+        let mut r = 0;
+        while r < n {
+            #[cfg(target_arch = "arm")]
+            {
+                r += requant_hidden_arm(
+                    &acc[r..n],
+                    &layer.rows[r * ROW_BYTES..n * ROW_BYTES],
+                    &mut out[r..n],
+                );
+                if r == n {
+                    break;
+                }
+            }
+            // A row the fast path does not take (shift outside 33..=62).
+            let (bias, mult, shift) = record(&layer.rows[r * ROW_BYTES..(r + 1) * ROW_BYTES]);
+            let v = bias.wrapping_add(acc[r]);
+            out[r] = match requant32(v, mult, shift) {
                 Some(y) => y.clamp(0, ACT_MAX) as i16,
                 None => requantize(v, mult, shift).clamp(0, ACT_MAX as i64) as i16,
             };
+            r += 1;
         }
     }
+}
+
+/// `USAT #14` saturates to [0, 2^14 - 1], which must be [0, ACT_MAX].
+const _: () = assert!(ACT_MAX == (1 << 14) - 1);
+
+/// The hidden-layer requantisation of [`finish_rows`] in assembly (17
+/// instructions a row): bias add, `SMULL`, the exact 32-bit rounding shift of
+/// [`requant32`], `USAT #14` for ReLU + saturation to ACT_MAX. Stops before the
+/// first row whose shift is outside 33..=62 and returns the rows done.
+#[cfg(target_arch = "arm")]
+fn requant_hidden_arm(acc: &[i32], recs: &[u8], out: &mut [i16]) -> usize {
+    let n = acc.len().min(out.len()).min(recs.len() / ROW_BYTES);
+    if n == 0 {
+        return 0;
+    }
+    let left: usize;
+    // SAFETY: reads n words of acc and n 12-byte records of recs (unaligned LDR is
+    // allowed on the Cortex-M4), writes n halfwords of out: all in bounds (n is the
+    // minimum of the three lengths). Only registers and flags change otherwise.
+    unsafe {
+        core::arch::asm!(
+            "2:",
+            "ldr {a}, [{accp}], #4",
+            "ldr {b}, [{recp}]",
+            "ldr {m}, [{recp}, #4]",
+            "ldr {s}, [{recp}, #8]",
+            "sub {s}, {s}, #33",
+            "cmp {s}, #29",
+            "bhi 3f",
+            "add {a}, {a}, {b}",
+            "smull {lo}, {a}, {a}, {m}",
+            "movs {m}, #1",
+            "lsl {m}, {m}, {s}",
+            "add {a}, {a}, {m}",
+            "add {s}, {s}, #1",
+            "asr {a}, {a}, {s}",
+            "usat {a}, #14, {a}",
+            "strh {a}, [{outp}], #2",
+            "add {recp}, {recp}, #12",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            "3:",
+            accp = inout(reg) acc.as_ptr() => _,
+            recp = inout(reg) recs.as_ptr() => _,
+            outp = inout(reg) out.as_mut_ptr() => _,
+            n = inout(reg) n => left,
+            a = out(reg) _,
+            b = out(reg) _,
+            m = out(reg) _,
+            s = out(reg) _,
+            lo = out(reg) _,
+            options(nostack)
+        );
+    }
+    n - left
 }
 
 /// One layer: the reference's `layer_forward` with the SMLAD row loop.

@@ -107,13 +107,33 @@ fn smlad_forward_matches_agent_core_in_qemu() {
     }
 }
 
-/// The same image builds for RISC-V (running it there is optional).
+/// The same crate builds for RISC-V; where `qemu-system-riscv32` is installed
+/// (optional: Debian package `qemu-system-misc`) the RISC-V image also gives the
+/// host's bytes for the small profile's trace.
 #[test]
 fn firmware_builds_for_riscv32imac() {
     let elf = build_image(Profile::Small, RISCV_TARGET, &work_dir("build-riscv"))
         .unwrap_or_else(|e| panic!("{e}"));
     let sizes = elf_sizes(&elf).unwrap_or_else(|e| panic!("{e}"));
     assert!(sizes.flash > 10_000 && sizes.ram > 10_000, "{sizes:?}");
+    if !has_qemu_riscv() {
+        eprintln!("note: {QEMU_RISCV} not installed: the RISC-V image was built, not run");
+        return;
+    }
+    let trace = record_crossing(Profile::Small, STEPS).unwrap_or_else(|e| panic!("{e}"));
+    let (host_out, _) = replay_on_host(Profile::Small, &trace).unwrap_or_else(|e| panic!("{e}"));
+    let run = run_qemu_riscv(&elf, &trace, &work_dir("riscv-small"), 300)
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(
+        identical_steps(&host_out, &run.output).unwrap(),
+        STEPS as usize,
+        "console:\n{}",
+        run.console
+    );
+    assert_eq!(host_out, run.output);
+    // minstret under -icount counts the 2,000,000-instruction loop (+ the CSR reads).
+    let cal = run.stats.one("cal_ticks").unwrap();
+    assert!((2_000_000..2_000_010).contains(&cal), "cal_ticks {cal}");
 }
 
 /// A broken trace is rejected with what and where, not replayed.

@@ -203,6 +203,41 @@ pub fn run_qemu(
     work_dir: &Path,
     timeout_s: u64,
 ) -> Result<QemuRun, String> {
+    let machine = ["-machine", "mps2-an386", "-cpu", "cortex-m4"];
+    run_qemu_on(QEMU_ARM, &machine, elf, input, work_dir, timeout_s)
+}
+
+/// QEMU's program for the RISC-V image (Debian package `qemu-system-misc`).
+pub const QEMU_RISCV: &str = "qemu-system-riscv32";
+
+/// Whether `qemu-system-riscv32` is installed (running the RISC-V image is optional).
+pub fn has_qemu_riscv() -> bool {
+    Command::new(QEMU_RISCV)
+        .arg("--version")
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false)
+}
+
+/// As [`run_qemu`] for the RISC-V image on QEMU `virt` (RAM at 0x8000_0000, no firmware).
+pub fn run_qemu_riscv(
+    elf: &Path,
+    input: &[u8],
+    work_dir: &Path,
+    timeout_s: u64,
+) -> Result<QemuRun, String> {
+    let machine = ["-machine", "virt", "-cpu", "rv32", "-bios", "none"];
+    run_qemu_on(QEMU_RISCV, &machine, elf, input, work_dir, timeout_s)
+}
+
+fn run_qemu_on(
+    qemu: &str,
+    machine: &[&str],
+    elf: &Path,
+    input: &[u8],
+    work_dir: &Path,
+    timeout_s: u64,
+) -> Result<QemuRun, String> {
     fs::create_dir_all(work_dir).map_err(|e| format!("{}: {e}", work_dir.display()))?;
     let inp = work_dir.join("in.bin");
     let out = work_dir.join("out.bin");
@@ -215,23 +250,14 @@ pub fn run_qemu(
     let sh = "enable=on,target=native,arg=firmware,arg=in.bin,arg=out.bin,arg=stats.txt";
     let o = Command::new("timeout")
         .arg(timeout_s.to_string())
-        .arg(QEMU_ARM)
-        .args([
-            "-machine",
-            "mps2-an386",
-            "-cpu",
-            "cortex-m4",
-            "-nographic",
-            "-monitor",
-            "none",
-            "-serial",
-            "none",
-        ])
+        .arg(qemu)
+        .args(machine)
+        .args(["-nographic", "-monitor", "none", "-serial", "none"])
         .args(["-icount", "shift=0", "-semihosting-config", sh, "-kernel"])
         .arg(elf)
         .current_dir(work_dir)
         .output()
-        .map_err(|e| format!("running {QEMU_ARM}: {e}"))?;
+        .map_err(|e| format!("running {qemu}: {e}"))?;
     let console = format!(
         "{}{}",
         String::from_utf8_lossy(&o.stdout),

@@ -71,7 +71,37 @@ fn measure(profile: Profile, steps: u32, dir: &std::path::Path) -> Result<Figure
     })
 }
 
-fn json(fs: &[Figures], qemu: &str) -> String {
+/// RISC-V (optional): the small profile's replay on QEMU virt, if installed.
+struct Riscv {
+    identical_steps: usize,
+    steps: u32,
+    instr_per_step: f64,
+    flash_bytes: u64,
+    ram_bytes: u64,
+    stack_bytes: u64,
+}
+
+fn measure_riscv(steps: u32, dir: &std::path::Path) -> Result<Option<Riscv>, String> {
+    if !has_qemu_riscv() {
+        return Ok(None);
+    }
+    let elf = build_image(Profile::Small, RISCV_TARGET, &dir.join("build-riscv"))?;
+    let trace = record_crossing(Profile::Small, steps)?;
+    let (host_out, _) = replay_on_host(Profile::Small, &trace)?;
+    let run = run_qemu_riscv(&elf, &trace, &dir.join("riscv-small"), 600)?;
+    let per_step = run.stats.all("step_instr");
+    let sizes = elf_sizes(&elf)?;
+    Ok(Some(Riscv {
+        identical_steps: identical_steps(&host_out, &run.output)?,
+        steps,
+        instr_per_step: per_step.iter().sum::<u64>() as f64 / per_step.len().max(1) as f64,
+        flash_bytes: sizes.flash,
+        ram_bytes: sizes.ram,
+        stack_bytes: run.stats.one("stack_bytes")?,
+    }))
+}
+
+fn json(fs: &[Figures], qemu: &str, rv: &Option<Riscv>) -> String {
     let mut s =
         format!("{{\n  \"qemu\": {qemu:?},\n  \"icount\": \"shift=0\",\n  \"profiles\": {{\n");
     for (i, f) in fs.iter().enumerate() {
@@ -101,7 +131,15 @@ fn json(fs: &[Figures], qemu: &str) -> String {
             if i + 1 < fs.len() { "," } else { "" }
         );
     }
-    s + "  }\n}"
+    s += "  }";
+    if let Some(r) = rv {
+        s += &format!(
+            ",\n  \"riscv32imac_small\": {{\"machine\": \"qemu-system-riscv32 virt\", \"steps\": {}, \"identical_steps\": {}, \
+             \"instr_per_step\": {:.0}, \"flash_bytes\": {}, \"ram_bytes\": {}, \"stack_bytes\": {}}}",
+            r.steps, r.identical_steps, r.instr_per_step, r.flash_bytes, r.ram_bytes, r.stack_bytes
+        );
+    }
+    s + "\n}"
 }
 
 /// `--profile`: where the control step's instructions go (PC sampling).
@@ -181,8 +219,15 @@ fn main() -> ExitCode {
             }
         }
     }
+    let rv = match measure_riscv(steps, &dir) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("firmware-bench: riscv32imac: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
     if as_json {
-        println!("{}", json(&figs, &qemu));
+        println!("{}", json(&figs, &qemu, &rv));
     } else {
         println!("{qemu}, -icount shift=0, {steps} steps");
         for f in &figs {
@@ -203,7 +248,16 @@ fn main() -> ExitCode {
             );
         }
     }
-    let all_same = figs.iter().all(|f| f.identical_steps == f.steps as usize);
+    if let (false, Some(r)) = (as_json, &rv) {
+        println!(
+            "riscv32imac small (QEMU virt): identical {}/{} steps, {:.0} instr/step, flash {} B, RAM {} B, stack {} B",
+            r.identical_steps, r.steps, r.instr_per_step, r.flash_bytes, r.ram_bytes, r.stack_bytes
+        );
+    }
+    let all_same = figs.iter().all(|f| f.identical_steps == f.steps as usize)
+        && rv
+            .as_ref()
+            .is_none_or(|r| r.identical_steps == r.steps as usize);
     if all_same {
         ExitCode::SUCCESS
     } else {

@@ -256,6 +256,9 @@ fn run(cli: Cli) -> Result<()> {
             let mut sim = Sim::new(&m, &cfg, &a, world.agents, world.seed)?;
             transport::iox2::quiet_logs();
             let (mut tx, mut rx) = transport::iox2::open_sim_side(&run_id)?;
+            // The services keep no history: wait until the trainer listens.
+            tx.wait_for_peer(Duration::from_secs(trainer_timeout_s))
+                .context("waiting for the trainer to subscribe")?;
             let stop = Arc::new(AtomicBool::new(false));
             let s2 = stop.clone();
             ctrlc::set_handler(move || s2.store(true, Ordering::Relaxed))

@@ -4,7 +4,6 @@ use clap::{Parser, Subcommand, ValueEnum};
 use sim_host::serve::{self, Budget, Mode};
 use sim_host::{bench, map, render, Sim, SimConfig, World};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -259,10 +258,9 @@ fn run(cli: Cli) -> Result<()> {
             // The services keep no history: wait until the trainer listens.
             tx.wait_for_peer(Duration::from_secs(trainer_timeout_s))
                 .context("waiting for the trainer to subscribe")?;
-            let stop = Arc::new(AtomicBool::new(false));
-            let s2 = stop.clone();
-            ctrlc::set_handler(move || s2.store(true, Ordering::Relaxed))
-                .context("installing the Ctrl-C handler")?;
+            // Ctrl-C / SIGTERM (iceoryx2 nodes leave signal handling to the process).
+            let flag = transport::process::stop_flag().map_err(anyhow::Error::msg)?;
+            let stop: serve::StopCheck = Arc::new(move || flag.is_set());
             let mode = match mode {
                 ModeArg::Lockstep => Mode::Lockstep,
                 ModeArg::Free => Mode::FreeRunning {

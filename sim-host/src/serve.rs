@@ -13,7 +13,6 @@
 
 use crate::sim::{Sim, StepOutput};
 use shared::{Heartbeat, Kind, Message, Role, MAX_FRAME};
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use transport::{FrameRx, FrameTx, TransportError};
@@ -26,8 +25,11 @@ pub enum Mode {
     FreeRunning { period: Duration },
 }
 
+/// A stop request check (e.g. `transport::process::stop_flag()`'s `is_set`).
+pub type StopCheck = Arc<dyn Fn() -> bool + Send + Sync>;
+
 /// When to stop.
-#[derive(Debug, Clone, Default)]
+#[derive(Clone, Default)]
 pub struct Budget {
     /// Stop after this many steps.
     pub steps: Option<u64>,
@@ -35,8 +37,19 @@ pub struct Budget {
     pub wall: Option<Duration>,
     /// Lockstep: give up when the trainer's heartbeat takes longer than this (default 60 s).
     pub trainer_timeout: Option<Duration>,
-    /// Stop when this flag is set (Ctrl-C).
-    pub stop: Option<Arc<AtomicBool>>,
+    /// Stop when this returns true (Ctrl-C / SIGTERM).
+    pub stop: Option<StopCheck>,
+}
+
+impl std::fmt::Debug for Budget {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Budget")
+            .field("steps", &self.steps)
+            .field("wall", &self.wall)
+            .field("trainer_timeout", &self.trainer_timeout)
+            .field("stop", &self.stop.is_some())
+            .finish()
+    }
 }
 
 #[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize)]
@@ -117,10 +130,7 @@ pub fn run(
     loop {
         if budget.steps.is_some_and(|n| stats.steps >= n)
             || budget.wall.is_some_and(|w| t0.elapsed() >= w)
-            || budget
-                .stop
-                .as_ref()
-                .is_some_and(|s| s.load(Ordering::Relaxed))
+            || budget.stop.as_ref().is_some_and(|s| s())
         {
             return Ok(stats);
         }
@@ -178,11 +188,7 @@ pub fn run(
                     if started.elapsed() > timeout {
                         return Err(ServeError::TrainerTimeout { step, timeout });
                     }
-                    if budget
-                        .stop
-                        .as_ref()
-                        .is_some_and(|s| s.load(Ordering::Relaxed))
-                    {
+                    if budget.stop.as_ref().is_some_and(|s| s()) {
                         return Ok(stats);
                     }
                     spins += 1;

@@ -4,7 +4,6 @@ use clap::{Parser, Subcommand, ValueEnum};
 use sim_host::serve::{self, Budget, Mode};
 use sim_host::{bench, map, render, Sim, SimConfig, World};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -83,6 +82,9 @@ enum Cmd {
         /// Steps of the agent-core run (default: steps / 10).
         #[arg(long)]
         full_steps: Option<u64>,
+        /// Runs of each measurement; the fastest is reported (shared machines).
+        #[arg(long, default_value_t = 5)]
+        repeat: usize,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -161,10 +163,11 @@ fn run(cli: Cli) -> Result<()> {
             world,
             steps,
             full_steps,
+            repeat,
             json,
         } => {
             let (m, cfg) = world.load()?;
-            let mut r = bench::physics(&m, &cfg, world.agents, steps, world.seed)?;
+            let mut r = bench::physics(&m, &cfg, world.agents, steps, world.seed, repeat)?;
             let fs = full_steps.unwrap_or((steps / 10).max(1));
             let (per_s, ns) = bench::full(
                 &m,
@@ -173,6 +176,7 @@ fn run(cli: Cli) -> Result<()> {
                 world.agents,
                 fs,
                 world.seed,
+                repeat,
             )?;
             r.agent_steps_per_s_full = Some(per_s);
             r.ns_per_agent_step_full = Some(ns);
@@ -251,10 +255,12 @@ fn run(cli: Cli) -> Result<()> {
             let mut sim = Sim::new(&m, &cfg, &a, world.agents, world.seed)?;
             transport::iox2::quiet_logs();
             let (mut tx, mut rx) = transport::iox2::open_sim_side(&run_id)?;
-            let stop = Arc::new(AtomicBool::new(false));
-            let s2 = stop.clone();
-            ctrlc::set_handler(move || s2.store(true, Ordering::Relaxed))
-                .context("installing the Ctrl-C handler")?;
+            // The services keep no history: wait until the trainer listens.
+            tx.wait_for_peer(Duration::from_secs(trainer_timeout_s))
+                .context("waiting for the trainer to subscribe")?;
+            // Ctrl-C / SIGTERM (iceoryx2 nodes leave signal handling to the process).
+            let flag = transport::process::stop_flag().map_err(anyhow::Error::msg)?;
+            let stop: serve::StopCheck = Arc::new(move || flag.is_set());
             let mode = match mode {
                 ModeArg::Lockstep => Mode::Lockstep,
                 ModeArg::Free => Mode::FreeRunning {

@@ -303,3 +303,42 @@ fn candidate_lists_stay_short_on_tiled_maps() {
         a.mean_len()
     );
 }
+
+#[test]
+fn two_robots_driving_head_on_collide_with_each_other_in_the_same_step() {
+    let m = env("env1.toml");
+    let cfg = SimConfig {
+        start_set: "centre".into(),
+        ..SimConfig::default()
+    };
+    let mut w = World::new(&m, &cfg, 2, 1).unwrap();
+    let mut ev = Vec::new();
+    // (0, 1.5) and (0, -1.5), yaw 0: turn to face each other (4 x 0.375 rad), then drive straight.
+    for _ in 0..4 {
+        w.step(&[4, 0], &mut ev);
+    }
+    let mut seen_each_other = false;
+    for _ in 0..60 {
+        w.step(&[2, 2], &mut ev);
+        if ev.iter().any(|e| e.kind == EventKind::Collision) {
+            break;
+        }
+        let (a, b) = (&w.robots()[0], &w.robots()[1]);
+        let d = v2(a.pose.x, a.pose.y).dist(v2(b.pose.x, b.pose.y));
+        // Robot 0 faces about -y: its beam 0 sees robot 1's body once nothing else is nearer.
+        if (a.ranges[0] - (d - 0.105)).abs() < 0.02 {
+            seen_each_other = true;
+        }
+    }
+    let hits: Vec<_> = ev
+        .iter()
+        .filter(|e| e.kind == EventKind::Collision)
+        .collect();
+    assert_eq!(hits.len(), 2, "{ev:?}");
+    assert_eq!(hits[0].step, hits[1].step);
+    assert!(seen_each_other, "the lidar saw the other robot coming");
+    assert!(
+        ev.iter().any(|e| e.kind == EventKind::Goal),
+        "both passed through the goal (0, 0) radius first"
+    );
+}

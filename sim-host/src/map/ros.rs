@@ -332,4 +332,31 @@ mod tests {
         }
         std::fs::remove_dir_all(&dir).ok();
     }
+
+    #[test]
+    fn png_map_with_yaw_and_negate() {
+        let dir = std::env::temp_dir().join(format!("simhost-rospng-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        // 2 x 1 grey PNG: left pixel white, right black; negate 1 swaps them.
+        {
+            let f = std::fs::File::create(dir.join("m.png")).unwrap();
+            let mut e = png::Encoder::new(f, 2, 1);
+            e.set_color(png::ColorType::Grayscale);
+            e.set_depth(png::BitDepth::Eight);
+            e.write_header()
+                .unwrap()
+                .write_image_data(&[255, 0])
+                .unwrap();
+        }
+        let y = "image: m.png\nresolution: 1.0\norigin: [0.0, 0.0, 1.5707963]\nnegate: 1\noccupied_thresh: 0.65\nfree_thresh: 0.196\n";
+        std::fs::write(dir.join("m.yaml"), y).unwrap();
+        let g = load_grid(&dir.join("m.yaml")).unwrap();
+        // negate: white (x = 1) -> p = 1 -> occupied; black -> free.
+        assert_eq!(g.solid, vec![true, false]);
+        // yaw pi/2: cell (i, 0) lies along +y, at x in [-1, 0].
+        assert!(g.is_solid(v2(-0.5, 0.5)));
+        assert!(!g.is_solid(v2(-0.5, 1.5)));
+        assert!(g.is_solid(v2(0.5, 1.5)), "outside the rotated grid");
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }

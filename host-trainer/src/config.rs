@@ -67,8 +67,8 @@ pub struct RunConfig {
     pub plots: bool,
     /// Seconds between rows of progress.csv.
     pub progress_every_s: f64,
-    /// In free-running mode: the trainer stops when the sim has not been heard of for this many
-    /// seconds (the sim was killed).
+    /// Free-running: a sim silent this many seconds counts as gone. A killed sim is noticed at
+    /// once from its iceoryx2 node state (or the thread's end in-process).
     pub peer_timeout_s: f64,
     /// When the sim process dies: `true` waits for it to come back, `false` saves and exits.
     pub wait_for_sim: bool,

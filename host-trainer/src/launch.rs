@@ -135,8 +135,15 @@ pub fn train(
                     .name("sim".into())
                     .spawn(move || {
                         let (mut up_tx, mut down_rx) = (up_tx, down_rx);
-                        let r =
-                            sim_loop(&cfg, &map, run_id, key, &mut up_tx, &mut down_rx, sim_stop);
+                        let r = sim_loop(
+                            &cfg,
+                            &map,
+                            run_id,
+                            key,
+                            &mut up_tx,
+                            &mut down_rx,
+                            Arc::new(move || sim_stop.load(Ordering::SeqCst)),
+                        );
                         running.store(false, Ordering::SeqCst);
                         r
                     })?
@@ -319,19 +326,15 @@ pub fn sim_serve_command(run_dir: &Path) -> anyhow::Result<()> {
     let (mut tx, mut rx) = transport::iox2::open_sim_side(&format!("{run_id:016x}"))?;
     tx.wait_for_peer(Duration::from_secs(30))
         .context("the trainer did not connect within 30 s")?;
-    // serve::run polls an AtomicBool: mirror the process stop flag into one.
-    let flag = Arc::new(AtomicBool::new(false));
-    {
-        let flag = flag.clone();
-        std::thread::spawn(move || loop {
-            if stop.is_set() {
-                flag.store(true, Ordering::SeqCst);
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        });
-    }
-    sim_loop(&cfg, &map, run_id, key, &mut tx, &mut rx, flag)
+    sim_loop(
+        &cfg,
+        &map,
+        run_id,
+        key,
+        &mut tx,
+        &mut rx,
+        Arc::new(move || stop.is_set()),
+    )
 }
 
 /// The robots' side of a run: sim-host's world with agent-core in every robot, served by
@@ -345,7 +348,7 @@ pub fn sim_loop(
     key: AuthKey,
     up: &mut dyn FrameTx,
     down: &mut dyn FrameRx,
-    stop: Arc<AtomicBool>,
+    stop: sim_host::serve::StopCheck,
 ) -> anyhow::Result<()> {
     let mut agent = cfg.agent;
     agent.run_id = run_id;

@@ -460,9 +460,10 @@ impl Trainer {
                 last_row = Instant::now();
             }
             if self.counters.frames == before {
-                if last_heard.elapsed().as_secs_f64() > self.cfg.run.peer_timeout_s
-                    && !link.rx.sim_alive()
-                {
+                // The sim's liveness (iceoryx2 node state, <= ~100 ms after a kill; in-process
+                // the thread's flag); a live but silent sim is waited for up to peer_timeout_s.
+                let silent = last_heard.elapsed().as_secs_f64() > self.cfg.run.peer_timeout_s;
+                if !link.rx.sim_alive() || (silent && self.cfg.run.mode == Mode::FreeRunning) {
                     if self.cfg.run.wait_for_sim {
                         last_heard = Instant::now();
                     } else {

@@ -203,3 +203,55 @@ impl Mlp {
 pub fn to_vec(t: &Tensor) -> Vec<f32> {
     Vec::<f32>::try_from(t).unwrap_or_default()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn flat(m: &Mlp) -> Vec<f32> {
+        m.params()
+            .iter()
+            .flat_map(|p| to_vec(&p.detach().flatten(0, -1)))
+            .collect()
+    }
+
+    /// Algorithm 2, lines 11 and 13: theta' <- tau theta + (1 - tau) theta'.
+    #[test]
+    fn soft_update_is_the_convex_combination() {
+        let mut rng = Rng::new(1);
+        let online = Mlp::new(2, &[3, 4, 2], &mut rng, Device::Cpu);
+        let mut target = Mlp::new(2, &[3, 4, 2], &mut rng, Device::Cpu).frozen_copy();
+        let (o, t0) = (flat(&online), flat(&target));
+        target.soft_update_from(&online, 0.1);
+        let t1 = flat(&target);
+        for ((o, a), b) in o.iter().zip(&t0).zip(&t1) {
+            assert!((0.1 * o + 0.9 * a - b).abs() < 1e-6);
+        }
+        target.soft_update_from(&online, 1.0);
+        assert_eq!(flat(&target), flat(&online));
+    }
+
+    /// Heads are independent networks: head 1's output does not depend on head 0's input.
+    #[test]
+    fn heads_are_independent_and_layers_match_forward() {
+        let mut rng = Rng::new(2);
+        let net = Mlp::new(2, &[3, 8, 2], &mut rng, Device::Cpu);
+        let x = Tensor::from_slice(&[0.1f32, 0.2, 0.3, 0.4, 0.5, 0.6]).view([2, 1, 3]);
+        let y = net.forward(&x);
+        let x2 = Tensor::from_slice(&[9.0f32, 9.0, 9.0, 0.4, 0.5, 0.6]).view([2, 1, 3]);
+        let y2 = net.forward(&x2);
+        assert_eq!(
+            to_vec(&y.get(1).flatten(0, -1)),
+            to_vec(&y2.get(1).flatten(0, -1))
+        );
+        assert_ne!(
+            to_vec(&y.get(0).flatten(0, -1)),
+            to_vec(&y2.get(0).flatten(0, -1))
+        );
+        let l = net.layers(1);
+        assert_eq!(
+            (l[0].inputs, l[0].outputs, l[1].inputs, l[1].outputs),
+            (3, 8, 8, 2)
+        );
+    }
+}

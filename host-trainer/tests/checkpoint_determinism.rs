@@ -79,6 +79,25 @@ fn save_load_gives_identical_outputs_and_next_updates() {
         assert_eq!(before, c.actor_layers(0));
         let mut d = make_learner(&small(alg), 3, 1).unwrap();
         assert!(d.load(&dir).is_err());
+        // A truncated tensor file or replay file is refused, and changes nothing.
+        for file in ["tensors.safetensors", "replay.bin"] {
+            let bad =
+                std::env::temp_dir().join(format!("ht-ckpt-bad-{}-{alg:?}", std::process::id()));
+            let _ = std::fs::remove_dir_all(&bad);
+            std::fs::create_dir(&bad).unwrap();
+            for f in ["tensors.safetensors", "replay.bin", "learner.json"] {
+                std::fs::copy(dir.join(f), bad.join(f)).unwrap();
+            }
+            let bytes = std::fs::read(bad.join(file)).unwrap();
+            std::fs::write(bad.join(file), &bytes[..bytes.len() / 2]).unwrap();
+            let mut e = fed(alg, 5, 10);
+            let (before, stats) = (e.actor_layers(0), e.stats());
+            let err = e.load(&bad).unwrap_err();
+            assert!(format!("{err:#}").contains(file), "{file}: {err:#}");
+            assert_eq!(before, e.actor_layers(0));
+            assert_eq!(stats, e.stats());
+            std::fs::remove_dir_all(&bad).unwrap();
+        }
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -481,3 +481,196 @@ fn a_sigkilled_trainer_leaves_the_robots_driving() {
 fn trainer_gone(run: &str) -> bool {
     !transport::iox2::side_running(run, transport::iox2::Side::Trainer)
 }
+
+// ---------------------------------------------------------------------------
+// The real two-process run: `host-trainer train` with its `sim-serve` child.
+// ---------------------------------------------------------------------------
+
+/// The `host-trainer` binary of this build (cargo builds it for host-trainer's own
+/// integration tests, in the same target directory as this test).
+fn host_trainer() -> std::path::PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let dir = exe.parent().and_then(|d| d.parent()).unwrap();
+    let bin = dir.join("host-trainer");
+    assert!(
+        bin.is_file(),
+        "{} is missing: build it first (cargo build -p host-trainer; cargo test --workspace does)",
+        bin.display()
+    );
+    bin
+}
+
+fn repo_root() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
+}
+
+/// A fresh runs directory for one test.
+fn runs_dir(tag: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("cma-faults-{}-{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// `host-trainer train` on env1, two processes, small checkpoint interval, no eval or plots.
+fn train(runs: &std::path::Path, name: &str, extra: &[&str]) -> ChildGuard {
+    let mut c = Command::new(host_trainer());
+    c.current_dir(repo_root())
+        .args(["train", "--config", "configs/env1.toml", "--name", name])
+        .args(["--no-eval", "--budget-minutes", "10"])
+        .arg("--set")
+        .arg(format!("run.runs_dir={:?}", runs.display().to_string()))
+        .args([
+            "--set",
+            "run.plots=false",
+            "--set",
+            "run.checkpoint_every_steps=200",
+        ])
+        .args(extra)
+        .env("IOX2_LOG_LEVEL", "Error")
+        .stdout(Stdio::null());
+    ChildGuard::new(c.spawn().unwrap()).with_grace(Duration::from_secs(20))
+}
+
+/// Direct children of process `pid`.
+fn children_of(pid: u32) -> Vec<u32> {
+    let mut v = Vec::new();
+    if let Ok(rd) = std::fs::read_dir(format!("/proc/{pid}/task")) {
+        for t in rd.flatten() {
+            if let Ok(s) = std::fs::read_to_string(t.path().join("children")) {
+                v.extend(s.split_whitespace().filter_map(|x| x.parse::<u32>().ok()));
+            }
+        }
+    }
+    v
+}
+
+/// Whether `pid` runs (exists and is not a zombie).
+fn running(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(s) => s
+            .rsplit_once(')')
+            .map(|(_, rest)| !rest.trim_start().starts_with('Z'))
+            .unwrap_or(false),
+        Err(_) => false,
+    }
+}
+
+fn wait_until(timeout: Duration, mut f: impl FnMut() -> bool) -> bool {
+    let start = Instant::now();
+    while start.elapsed() < timeout {
+        if f() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    f()
+}
+
+/// The `attempt` column of metrics.csv.
+fn attempts(run: &std::path::Path) -> Vec<u64> {
+    std::fs::read_to_string(run.join("metrics.csv"))
+        .unwrap_or_default()
+        .lines()
+        .skip(1)
+        .filter_map(|l| l.split(',').next().and_then(|a| a.parse().ok()))
+        .collect()
+}
+
+/// The sim child of a running trainer, once it is up and a checkpoint exists.
+fn wait_for_sim(trainer: &mut ChildGuard, run: &std::path::Path) -> u32 {
+    let mut sim = None;
+    let ok = wait_until(Duration::from_secs(120), || {
+        if let Ok(Some(s)) = trainer.try_wait() {
+            panic!("the trainer exited early: {s}");
+        }
+        sim = children_of(trainer.id()).first().copied();
+        sim.is_some() && run.join("checkpoint").exists()
+    });
+    assert!(ok, "no sim child / no checkpoint after 120 s");
+    sim.unwrap()
+}
+
+/// The sim killed: the trainer notices, saves and exits (`wait_for_sim = false`).
+#[test]
+#[ignore = "needs `host-trainer train` (two-process) on main; run with --ignored"]
+fn a_killed_sim_makes_the_trainer_save_and_exit() {
+    let runs = runs_dir("simkill");
+    let run = runs.join("simkill");
+    let mut trainer = train(&runs, "simkill", &[]);
+    let sim = wait_for_sim(&mut trainer, &run);
+    // SAFETY: kill(2) on the pid of the trainer's child we just read from /proc.
+    assert_eq!(unsafe { libc::kill(sim as i32, libc::SIGKILL) }, 0);
+    let killed = Instant::now();
+    let mut status = None;
+    wait_until(Duration::from_secs(60), || {
+        status = trainer.try_wait().unwrap();
+        status.is_some()
+    });
+    let took = killed.elapsed();
+    let status = status.expect("the trainer did not exit within 60 s of the sim's death");
+    assert!(status.success(), "trainer exit {status}");
+    let summary = std::fs::read_to_string(run.join("summary.json")).unwrap();
+    assert!(
+        summary.contains("\"sim-gone\"") || summary.contains("SimGone"),
+        "stop reason in {summary}"
+    );
+    assert!(run.join("checkpoint").exists());
+    eprintln!("sim killed -> trainer saved and exited in {took:?}");
+    let _ = std::fs::remove_dir_all(&runs);
+}
+
+/// The trainer SIGKILLed mid-run (free-running): the sim keeps running; the trainer
+/// restarted with `--resume` attaches to it and training continues from the
+/// checkpoint, and metrics.csv has every goal attempt exactly once.
+#[test]
+#[ignore = "needs `host-trainer train --resume` attaching to a running sim on main; run with --ignored"]
+fn a_killed_trainer_resumes_against_the_running_sim() {
+    let runs = runs_dir("trainerkill");
+    let run = runs.join("tk");
+    let free = ["--set", "run.mode=\"free-running\""];
+    let mut first = train(&runs, "tk", &free);
+    let sim = wait_for_sim(&mut first, &run);
+    assert!(
+        wait_until(Duration::from_secs(120), || attempts(&run).len() >= 2),
+        "no metric rows"
+    );
+    first.signal(libc::SIGKILL).unwrap();
+    let _ = first.wait();
+    let rows_at_kill = attempts(&run).len();
+    std::thread::sleep(Duration::from_secs(2));
+    assert!(running(sim), "the sim died with its trainer");
+
+    let mut second = train(&runs, "tk", &["--resume", free[0], free[1]]);
+    assert!(
+        wait_until(Duration::from_secs(120), || {
+            if let Ok(Some(s)) = second.try_wait() {
+                panic!("the resumed trainer exited: {s}");
+            }
+            attempts(&run).len() >= rows_at_kill + 2
+        }),
+        "training did not continue after --resume"
+    );
+    assert!(
+        running(sim),
+        "the resumed trainer should attach, not replace, the sim"
+    );
+    assert!(
+        children_of(second.id()).is_empty(),
+        "a second sim was spawned"
+    );
+    // Ctrl-C: a clean stop with checkpoint and metrics.
+    second.signal(libc::SIGINT).unwrap();
+    let status = second.wait().unwrap();
+    assert!(status.success(), "resumed trainer exit {status}");
+    // SAFETY: kill(2) on the orphaned sim's pid.
+    unsafe { libc::kill(sim as i32, libc::SIGTERM) };
+    let a = attempts(&run);
+    assert!(a.len() > rows_at_kill && a[0] <= 1, "{a:?}");
+    let want: Vec<u64> = (a[0]..a[0] + a.len() as u64).collect();
+    assert_eq!(a, want, "metric rows lost or doubled across the kill");
+    let _ = std::fs::remove_dir_all(&runs);
+}

@@ -137,11 +137,17 @@ pub fn load_plan(kind: &str) -> anyhow::Result<Plan> {
             "paper" | "ablations" | "scaling" => {
                 PathBuf::from(format!("configs/experiments/{kind}.toml"))
             }
-            _ => bail!("experiment `{kind}`: expected paper, ablations, scaling or a plan .toml file"),
+            _ => bail!(
+                "experiment `{kind}`: expected paper, ablations, scaling or a plan .toml file"
+            ),
         }
     };
-    let text = std::fs::read_to_string(&path)
-        .with_context(|| format!("reading plan {} (run from the repository root)", path.display()))?;
+    let text = std::fs::read_to_string(&path).with_context(|| {
+        format!(
+            "reading plan {} (run from the repository root)",
+            path.display()
+        )
+    })?;
     toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
@@ -159,7 +165,8 @@ fn peak_rss_kb(pid: u32) -> u64 {
 
 /// Runs a child, polling its peak RSS; returns (success, stdout, stderr tail, peak RSS kB).
 fn run_child(mut cmd: Command, log: &Path) -> anyhow::Result<(bool, String, u64)> {
-    let log_file = std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
+    let log_file =
+        std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
     let mut child = cmd
         .stdout(Stdio::piped())
         .stderr(log_file)
@@ -266,7 +273,8 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
             if opts.quick { "-quick" } else { "" }
         ))
     });
-    std::fs::create_dir_all(out.join("logs")).with_context(|| format!("creating {}", out.display()))?;
+    std::fs::create_dir_all(out.join("logs"))
+        .with_context(|| format!("creating {}", out.display()))?;
     let out = out.canonicalize()?;
     let runs_dir = out.join("runs");
     let exe = std::env::current_exe().context("locating host-trainer")?;
@@ -323,7 +331,8 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
                     Ok((ok, _, rss)) => {
                         rec.max_rss_kb = rss;
                         if !ok {
-                            rec.error = Some(format!("train exited non-zero (logs/{name}.train.log)"));
+                            rec.error =
+                                Some(format!("train exited non-zero (logs/{name}.train.log)"));
                         }
                     }
                     Err(e) => rec.error = Some(format!("{e:#}")),
@@ -398,7 +407,10 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
 
 /// Writes results.json, report.md and the figures (atomically).
 pub fn write_outputs(out: &Path, results: &Results) -> anyhow::Result<()> {
-    write_atomic(&out.join("results.json"), &serde_json::to_vec_pretty(results)?)?;
+    write_atomic(
+        &out.join("results.json"),
+        &serde_json::to_vec_pretty(results)?,
+    )?;
     let figs = write_figures(out, results);
     let md = render_report(results, &figs);
     write_atomic(&out.join("report.md"), md.as_bytes())
@@ -465,7 +477,8 @@ fn num_spread(v: &[f64], prec: usize) -> String {
 }
 
 fn paper_pct(v: Option<f64>) -> String {
-    v.map(|x| format!("{:.2}%", 100.0 * x)).unwrap_or_else(|| "-".into())
+    v.map(|x| format!("{:.2}%", 100.0 * x))
+        .unwrap_or_else(|| "-".into())
 }
 
 /// Successful runs of (env, variant).
@@ -647,8 +660,13 @@ pub fn render_report(r: &Results, figs: &[String]) -> String {
             }
             let g = group(r, &env, &var);
             let learner = all[0].learner.clone();
-            let col = |fun: &dyn Fn(&RunRecord) -> f64| g.iter().map(|x| fun(x)).collect::<Vec<f64>>();
-            let robots = g.iter().map(|x| x.per_robot_success.len()).max().unwrap_or(0);
+            let col =
+                |fun: &dyn Fn(&RunRecord) -> f64| g.iter().map(|x| fun(x)).collect::<Vec<f64>>();
+            let robots = g
+                .iter()
+                .map(|x| x.per_robot_success.len())
+                .max()
+                .unwrap_or(0);
             let per_robot: Vec<String> = (0..robots.min(4))
                 .map(|i| {
                     pct_spread(
@@ -676,16 +694,27 @@ pub fn render_report(r: &Results, figs: &[String]) -> String {
             for set in &sets {
                 let ev: Vec<&EvalRecord> = g
                     .iter()
-                    .filter_map(|x| x.evals.iter().find(|e| &e.start_set == set && e.error.is_none()))
+                    .filter_map(|x| {
+                        x.evals
+                            .iter()
+                            .find(|e| &e.start_set == set && e.error.is_none())
+                    })
                     .collect();
                 lazy.extend(ev.iter().map(|e| e.lazy_index));
-                path.extend(ev.iter().filter(|e| e.goals > 0).map(|e| e.mean_path_length));
+                path.extend(
+                    ev.iter()
+                        .filter(|e| e.goals > 0)
+                        .map(|e| e.mean_path_length),
+                );
                 let _ = write!(
                     row,
                     " {} ({}) | {} |",
                     pct_spread(&ev.iter().map(|e| e.median_team_success).collect::<Vec<_>>()),
                     paper_pct(paper_value(&learner, &env, &format!("test:{set}"))),
-                    num_spread(&ev.iter().map(|e| e.collisions as f64).collect::<Vec<_>>(), 0),
+                    num_spread(
+                        &ev.iter().map(|e| e.collisions as f64).collect::<Vec<_>>(),
+                        0
+                    ),
                 );
             }
             let _ = write!(
@@ -711,7 +740,10 @@ pub fn render_report(r: &Results, figs: &[String]) -> String {
         s.push('\n');
     }
     let gl = goals(r);
-    let _ = writeln!(s, "## Goals (issue 7)\n\n| goal | result | value |\n|---|---|---|");
+    let _ = writeln!(
+        s,
+        "## Goals (issue 7)\n\n| goal | result | value |\n|---|---|---|"
+    );
     for g in &gl {
         let flag = match g.met {
             Some(true) => "met",
@@ -731,9 +763,11 @@ pub fn render_report(r: &Results, figs: &[String]) -> String {
         .runs
         .iter()
         .flat_map(|x| {
-            x.evals
-                .iter()
-                .filter_map(move |e| e.error.as_ref().map(|m| format!("- `{}` {}: {m}", x.name, e.start_set)))
+            x.evals.iter().filter_map(move |e| {
+                e.error
+                    .as_ref()
+                    .map(|m| format!("- `{}` {}: {m}", x.name, e.start_set))
+            })
         })
         .collect();
     if !eval_errs.is_empty() {
@@ -766,7 +800,10 @@ fn write_figures(out: &Path, r: &Results) -> Vec<String> {
                 for e in x.evals.iter().filter(|e| e.error.is_none()) {
                     let runs = by_set.entry(e.start_set.clone()).or_default();
                     for (i, t) in e.team_success_per_run.iter().enumerate() {
-                        runs.push((e.per_run_agent_success.get(i).cloned().unwrap_or_default(), *t));
+                        runs.push((
+                            e.per_run_agent_success.get(i).cloned().unwrap_or_default(),
+                            *t,
+                        ));
                     }
                 }
             }
@@ -855,7 +892,10 @@ fn test_dots(path: &Path, r: &Results, env: &str) -> anyhow::Result<()> {
         .map_err(perr)?;
     for (i, (_, _, v, p)) in cols.iter().enumerate() {
         chart
-            .draw_series(v.iter().map(|&y| Circle::new((i as f64, y), 5, BLUE.filled())))
+            .draw_series(
+                v.iter()
+                    .map(|&y| Circle::new((i as f64, y), 5, BLUE.filled())),
+            )
             .map_err(perr)?;
         if let Some(p) = p {
             chart
@@ -940,7 +980,14 @@ fn scaling_plot(path: &Path, r: &Results) -> anyhow::Result<()> {
 mod tests {
     use super::*;
 
-    fn run(env: &str, var: &str, seed: u64, train: f64, coll: u64, tests: &[(&str, f64)]) -> RunRecord {
+    fn run(
+        env: &str,
+        var: &str,
+        seed: u64,
+        train: f64,
+        coll: u64,
+        tests: &[(&str, f64)],
+    ) -> RunRecord {
         RunRecord {
             name: format!("{var}-{env}-s{seed}"),
             env: env.into(),
@@ -982,9 +1029,30 @@ mod tests {
         let mut runs = Vec::new();
         for seed in 1..=3 {
             // CMA-SA&CC meets Env1 training start (0.70 >= 0.67) but not centre (0.50 < 0.69).
-            runs.push(run("env1", "cma-sa-cc", seed, 0.6, 100, &[("training", 0.70), ("centre", 0.50)]));
-            runs.push(run("env1", "madpg-tdec", seed, 0.4, 200, &[("training", 0.40), ("centre", 0.60)]));
-            runs.push(run("env1", "stapp", seed, 0.3, 300, &[("training", 0.30), ("centre", 0.10)]));
+            runs.push(run(
+                "env1",
+                "cma-sa-cc",
+                seed,
+                0.6,
+                100,
+                &[("training", 0.70), ("centre", 0.50)],
+            ));
+            runs.push(run(
+                "env1",
+                "madpg-tdec",
+                seed,
+                0.4,
+                200,
+                &[("training", 0.40), ("centre", 0.60)],
+            ));
+            runs.push(run(
+                "env1",
+                "stapp",
+                seed,
+                0.3,
+                300,
+                &[("training", 0.30), ("centre", 0.10)],
+            ));
         }
         let mut failed = run("env2", "cma-sa-cc", 1, 0.0, 0, &[]);
         failed.error = Some("train exited non-zero".into());

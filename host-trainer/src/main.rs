@@ -4,7 +4,11 @@
 //! - `eval --checkpoint DIR --map PATH [--start-set K] --runs 5 --minutes 5 [--json]`: the paper's test protocol;
 //! - `bench [--json]`: learner update throughput;
 //! - `bench-transport [--json]`: shared-memory transport latency and throughput;
-//! - `export-map --run DIR [--out DIR]`: the Phase 1 map as ROS map_server YAML + PGM.
+//! - `export-map --run DIR [--out DIR]`: the Phase 1 map as ROS map_server YAML + PGM;
+//! - `experiment paper|ablations|scaling [--quick] [--seeds N] [--budget-minutes M] [--out DIR]`:
+//!   the paper's experiments as child `train`/`eval` processes, one report (docs/experiments.md).
+
+mod experiment;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -89,6 +93,28 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// The paper's experiments (docs/experiments.md): trains every variant of a plan
+    /// (configs/experiments/<kind>.toml) as a child `train`, tests it with `eval`, writes
+    /// results.json, report.md and figures into --out (default experiments/<kind>[-quick]).
+    Experiment {
+        /// paper | ablations | scaling, or a plan .toml file.
+        kind: String,
+        /// 1 seed and the plan's short budget (paper: ~20 min in all).
+        #[arg(long)]
+        quick: bool,
+        /// Seeds per variant (default: the plan's; 1 with --quick).
+        #[arg(long)]
+        seeds: Option<u32>,
+        /// Training budget per run in minutes (default: the plan's).
+        #[arg(long)]
+        budget_minutes: Option<f64>,
+        /// Output directory.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Extra config value for every run, `section.key=value` (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+    },
     /// The robots' process of a two-process run (started by `train`; not for direct use).
     #[command(hide = true)]
     SimServe {
@@ -164,6 +190,21 @@ fn main() -> ExitCode {
         }
         Cmd::Bench { json } => host_trainer::bench::run_bench(json).map(|_| ()),
         Cmd::BenchTransport { json } => transport::bench::run_bench_transport(json).map(|_| ()),
+        Cmd::Experiment {
+            kind,
+            quick,
+            seeds,
+            budget_minutes,
+            out,
+            sets,
+        } => experiment::run(&experiment::Options {
+            kind,
+            quick,
+            seeds,
+            budget_minutes,
+            out,
+            sets,
+        }),
         Cmd::SimServe { run } => host_trainer::launch::sim_serve_command(&run),
         Cmd::ExportMap { run, out } => {
             host_trainer::launch::export_map_command(&run, out.as_deref())

@@ -537,11 +537,13 @@ pub fn goals(r: &Results) -> Vec<Goal> {
         e
     };
     for env in &envs {
+        // Per 1000 environment steps: the learners run at different speeds within one budget.
         let coll = |v: &str| {
             median(
                 &group(r, env, v)
                     .iter()
-                    .map(|x| x.collisions as f64)
+                    .filter(|x| x.env_steps > 0)
+                    .map(|x| 1000.0 * x.collisions as f64 / x.env_steps as f64)
                     .collect::<Vec<_>>(),
             )
         };
@@ -551,9 +553,16 @@ pub fn goals(r: &Results) -> Vec<Goal> {
             _ => None,
         };
         g.push(Goal {
-            text: format!("CMA-SA&CC {env}: fewer training collisions than both baselines"),
+            text: format!(
+                "CMA-SA&CC {env}: fewer training collisions (per env step) than both baselines"
+            ),
             met,
-            detail: format!("median collisions {c:?} / {m:?} / {s:?} (CMA / MADPG / STAPP)"),
+            detail: format!(
+                "training collisions per 1000 env steps {} / {} / {} (CMA / MADPG / STAPP)",
+                opt(c),
+                opt(m),
+                opt(s)
+            ),
         });
         let sets: Vec<String> = {
             let mut s: Vec<String> = group(r, env, "cma-sa-cc")
@@ -586,6 +595,10 @@ pub fn goals(r: &Results) -> Vec<Goal> {
         }
     }
     g
+}
+
+fn opt(x: Option<f64>) -> String {
+    x.map(|x| format!("{x:.1}")).unwrap_or_else(|| "-".into())
 }
 
 fn variants_in_order(r: &Results) -> Vec<String> {
@@ -639,9 +652,9 @@ pub fn render_report(r: &Results, figs: &[String]) -> String {
             v
         };
         let mut head = String::from(
-            "| variant | runs | train team success (paper) | train per robot | train collisions (paper) |",
+            "| variant | runs | train team success (paper) | train per robot | train collisions (paper) | per 1000 steps |",
         );
-        let mut sep = String::from("|---|---|---|---|---|");
+        let mut sep = String::from("|---|---|---|---|---|---|");
         for set in &sets {
             let _ = write!(head, " test {set} (paper) | test collisions {set} |");
             sep.push_str("---|---|");
@@ -677,7 +690,7 @@ pub fn render_report(r: &Results, figs: &[String]) -> String {
                 })
                 .collect();
             let mut row = format!(
-                "| {var} | {}/{} | {} ({}) | {}{} | {} ({}) |",
+                "| {var} | {}/{} | {} ({}) | {}{} | {} ({}) | {} |",
                 g.len(),
                 all.len(),
                 pct_spread(&col(&|x| x.team_success)),
@@ -688,6 +701,13 @@ pub fn render_report(r: &Results, figs: &[String]) -> String {
                 paper_value(&learner, &env, "collisions")
                     .map(|v| format!("{v:.0} in 19 h"))
                     .unwrap_or_else(|| "-".into()),
+                num_spread(
+                    &g.iter()
+                        .filter(|x| x.env_steps > 0)
+                        .map(|x| 1000.0 * x.collisions as f64 / x.env_steps as f64)
+                        .collect::<Vec<_>>(),
+                    1
+                ),
             );
             let mut lazy = Vec::new();
             let mut path = Vec::new();
@@ -700,7 +720,8 @@ pub fn render_report(r: &Results, figs: &[String]) -> String {
                             .find(|e| &e.start_set == set && e.error.is_none())
                     })
                     .collect();
-                lazy.extend(ev.iter().map(|e| e.lazy_index));
+                // The index is undefined without goals (eval reports 0 then).
+                lazy.extend(ev.iter().filter(|e| e.goals > 0).map(|e| e.lazy_index));
                 path.extend(
                     ev.iter()
                         .filter(|e| e.goals > 0)
@@ -1089,6 +1110,8 @@ mod tests {
         assert!(md.contains("| NOT met |") && md.contains("| met |") && md.contains("| no data |"));
         assert!(md.contains("## Failed runs") && md.contains("cma-sa-cc-env2-s1"));
         assert!(md.contains("3/3"));
+        // 100 collisions in 1500 steps = 66.7 per 1000.
+        assert!(md.contains("| 66.7 [66.7-66.7] |"), "{md}");
     }
 
     #[test]

@@ -323,14 +323,44 @@ impl Act for i32 {
     }
 }
 
+/// Lanes of one block of the dot product: 16 int8 weights widened to i16 against 16 activations.
+const BLOCK: usize = 16;
+
+/// `sum_c w[c] x[c]` over `min(w.len(), x.len())` values, in wrapping int32.
+///
+/// The loop is shaped so that LLVM vectorises it with baseline SSE2 (no `target-cpu`): per block of
+/// 16 the int8 weights are widened to i16 (`punpcklbw`/`punpckhbw` + `psraw`), multiplied with the
+/// i16 activations and summed in pairs into 16 int32 lanes (`pmaddwd` + `paddd`); `chunks_exact` and
+/// fixed-size arrays leave no bounds check or early exit inside the loop. Integer addition is
+/// associative (also when it wraps), so the lane order gives the same bits as a plain sequential
+/// sum: the robot, the trainer's reference and the firmware's SMLAD path agree exactly.
+/// |w| <= 128 and |x| <= 2^15, so no product overflows; for validated blobs the sum cannot overflow.
 #[inline(always)]
 fn dot<A: Act>(w: &[u8], x: &[A]) -> i32 {
-    // A plain loop of i16 x i16 -> i32 products: LLVM turns it into pmaddwd / vpmaddwd on x86
-    // and SMLAD on a Cortex-M4 with DSP. |w| <= 128 and |x| <= 2^15, so no product overflows; the
-    // (exact) sum cannot overflow either for validated blobs, and wraps rather than panics otherwise.
+    let n = w.len().min(x.len());
+    let (w, x) = (&w[..n], &x[..n]);
+    let wc = w.chunks_exact(BLOCK);
+    let xc = x.chunks_exact(BLOCK);
+    let (w_tail, x_tail) = (wc.remainder(), xc.remainder());
+    let mut lanes = [0i32; BLOCK];
+    for (wb, xb) in wc.zip(xc) {
+        let (Ok(wb), Ok(xb)) = (<&[u8; BLOCK]>::try_from(wb), <&[A; BLOCK]>::try_from(xb)) else {
+            continue; // cannot happen: chunks_exact yields blocks of exactly BLOCK values
+        };
+        let mut wi = [0i16; BLOCK];
+        for (d, s) in wi.iter_mut().zip(wb.iter()) {
+            *d = *s as i8 as i16;
+        }
+        for ((l, a), b) in lanes.iter_mut().zip(wi.iter()).zip(xb.iter()) {
+            *l = l.wrapping_add((*a as i32).wrapping_mul(b.get()));
+        }
+    }
     let mut s = 0i32;
-    for (a, b) in w.iter().zip(x.iter()) {
-        s = s.wrapping_add((*a as i8 as i16 as i32).wrapping_mul(b.get()));
+    for l in lanes {
+        s = s.wrapping_add(l);
+    }
+    for (a, b) in w_tail.iter().zip(x_tail.iter()) {
+        s = s.wrapping_add((*a as i8 as i32).wrapping_mul(b.get()));
     }
     s
 }
@@ -502,6 +532,65 @@ fn float_layer(layer: &FloatLayer<'_>, x: &[f32], out: &mut [f32], relu: bool) {
     }
 }
 
+/// Calibration moments of one layer's input (sums; multiply by `scale` for the mean).
+struct InputStats<'a> {
+    mean: &'a [f64],
+    mean_sq: &'a [f64],
+    scale: f64,
+    calibrated: bool,
+}
+
+/// Candidate weight scales, as fractions of `max|w_row| / 127` (1.0 = no clipping).
+const SCALE_STEPS: usize = 32;
+const SCALE_MIN: f64 = 0.70;
+
+/// Quantises one weight row into `q` (int8 as bytes) and returns its scale `s_w` and the float
+/// offset to take from the bias.
+///
+/// The scale is the one among [`SCALE_STEPS`] candidates in `[SCALE_MIN, 1] * max|w| / 127` that
+/// minimises the expected squared output error of the row, `sum_c (w_q[c] s_w - w[c])^2 E[x_c^2]`
+/// over the calibration inputs (plain weight MSE without calibration): clipping the few largest
+/// weights can buy a finer step for all others. The bias offset is `sum_c (w_q[c] s_w - w[c]) E[x_c]`,
+/// the mean error the rounding adds to this output ("bias correction"), 0 without calibration.
+fn quantize_row(row: &[f32], st: &InputStats<'_>, q: &mut [u8]) -> (f64, f64) {
+    let wmax = row.iter().fold(0f32, |m, w| m.max(w.abs())) as f64;
+    if wmax <= 0.0 {
+        q.fill(0);
+        return (1.0, 0.0);
+    }
+    let weight = |c: usize| -> f64 {
+        if st.calibrated {
+            st.mean_sq.get(c).copied().unwrap_or(0.0) * st.scale + 1e-12
+        } else {
+            1.0
+        }
+    };
+    let mut best = (f64::INFINITY, wmax / 127.0);
+    for k in 0..SCALE_STEPS {
+        let f = 1.0 - (1.0 - SCALE_MIN) * k as f64 / (SCALE_STEPS - 1) as f64;
+        let s_w = f * wmax / 127.0;
+        let mut err = 0.0;
+        for (c, w) in row.iter().enumerate() {
+            let wq = libm::round(*w as f64 / s_w).clamp(-127.0, 127.0);
+            let d = wq * s_w - *w as f64;
+            err += d * d * weight(c);
+        }
+        if err < best.0 {
+            best = (err, s_w);
+        }
+    }
+    let s_w = best.1;
+    let mut shift = 0.0;
+    for (c, (w, o)) in row.iter().zip(q.iter_mut()).enumerate() {
+        let wq = libm::round(*w as f64 / s_w).clamp(-127.0, 127.0);
+        *o = wq as i8 as u8;
+        if st.calibrated {
+            shift += (wq * s_w - *w as f64) * st.mean.get(c).copied().unwrap_or(0.0) * st.scale;
+        }
+    }
+    (s_w, shift)
+}
+
 /// Quantises the actor (ReLU between layers, none after the last) into a policy blob; the same blob
 /// is what the robot runs. `calib` are example observations used to pick activation scales (an empty
 /// set falls back to worst-case bounds, which costs resolution).
@@ -563,7 +652,11 @@ pub fn quantize_into(
     }
 
     // Calibration: largest float output of each layer over `calib`.
+    // Also the first and second moments of every layer's input (mean, mean square), used to pick
+    // each row's weight scale and to correct its bias for the rounding error (see `quantize_row`).
     let mut act_max = [0f32; MAX_LAYERS];
+    let mut in_mean = [[0f64; MAX_WIDTH]; MAX_LAYERS];
+    let mut in_sq = [[0f64; MAX_WIDTH]; MAX_LAYERS];
     let mut a = [0f32; MAX_WIDTH];
     let mut b = [0f32; MAX_WIDTH];
     for obs in calib {
@@ -574,6 +667,11 @@ pub fn quantize_into(
         }
         for (l, layer) in layers.iter().enumerate() {
             let last = l + 1 == n;
+            let input: &[f32] = if l == 0 { &x[..n_in] } else { &b[..layer.inputs] };
+            for ((m, q), v) in in_mean[l].iter_mut().zip(in_sq[l].iter_mut()).zip(input) {
+                *m += *v as f64;
+                *q += *v as f64 * *v as f64;
+            }
             if l == 0 {
                 float_layer(layer, &x[..n_in], &mut a[..layer.outputs], !last);
             } else {
@@ -621,15 +719,18 @@ pub fn quantize_into(
             amax / ACT_MAX as f64
         };
         let rows_at = at + ni * no;
+        let n_cal = calib.len().max(1) as f64;
+        let stats = InputStats {
+            mean: &in_mean[l][..ni],
+            mean_sq: &in_sq[l][..ni],
+            scale: 1.0 / n_cal,
+            calibrated: !calib.is_empty(),
+        };
         for r in 0..no {
             let row = &layer.weights[r * ni..(r + 1) * ni];
-            let wmax = row.iter().fold(0f32, |m, w| m.max(w.abs())) as f64;
-            let s_w = if wmax > 0.0 { wmax / 127.0 } else { 1.0 };
-            for (c, w) in row.iter().enumerate() {
-                let q = libm::round(*w as f64 / s_w).clamp(-127.0, 127.0) as i8;
-                out[at + r * ni + c] = q as u8;
-            }
-            let bq = libm::round(layer.bias[r] as f64 / (s_w * s_in))
+            let q_row = &mut out[at + r * ni..at + (r + 1) * ni];
+            let (s_w, bias_shift) = quantize_row(row, &stats, q_row);
+            let bq = libm::round((layer.bias[r] as f64 - bias_shift) / (s_w * s_in))
                 .clamp(-(BIAS_MAX as f64), BIAS_MAX as f64) as i32;
             let (m, k) = multiplier(s_w * s_in / s_out);
             let rec = rows_at + r * ROW_BYTES;
@@ -864,6 +965,58 @@ mod tests {
         assert_eq!(quantize_input(f32::INFINITY, 12), ACT_MAX as i16);
         assert_eq!(quantize_input(-1e9, 12), -ACT_MAX as i16);
         assert_eq!(quantize_input(0.5, 12), 2048);
+    }
+
+    #[test]
+    fn blocked_dot_equals_the_sequential_sum() {
+        let mut seed = 17u64;
+        let mut wf = [0f32; 600];
+        let mut xf = [0f32; 600];
+        fill(&mut seed, &mut wf, 128.0);
+        fill(&mut seed, &mut xf, 32767.0);
+        let mut w: [u8; 600] = core::array::from_fn(|i| wf[i] as i8 as u8);
+        let mut x: [i16; 600] = core::array::from_fn(|i| xf[i] as i16);
+        // extremes: wrapping must agree too
+        w[..40].fill(0x80);
+        x[..40].fill(i16::MIN);
+        for n in [0, 1, 15, 16, 17, 29, 31, 32, 33, 64, 511, 512, 600] {
+            let mut seq = 0i32;
+            for c in 0..n {
+                seq = seq.wrapping_add((w[c] as i8 as i32) * x[c] as i32);
+            }
+            assert_eq!(dot(&w[..n], &x[..n]), seq, "n = {n}");
+            let x32: [i32; 600] = core::array::from_fn(|i| x[i] as i32);
+            assert_eq!(dot(&w[..n], &x32[..n]), seq, "i32, n = {n}");
+            // unequal lengths use the shorter
+            assert_eq!(dot(&w[..n], &x[..]), dot(&w[..n], &x[..n]));
+        }
+    }
+
+    #[test]
+    fn mse_scale_and_bias_correction_do_not_hurt() {
+        // a row with one outlier: the chosen scale clips it when that lowers the error
+        let mut row = [0.01f32; 64];
+        row[0] = 1.0;
+        let mean = [0.5f64; 64];
+        let sq = [0.25f64; 64];
+        let st = InputStats { mean: &mean, mean_sq: &sq, scale: 1.0, calibrated: true };
+        let mut q = [0u8; 64];
+        let (s_w, shift) = quantize_row(&row, &st, &mut q);
+        let err = |s: f64| -> f64 {
+            row.iter()
+                .map(|w| {
+                    let d = libm::round(*w as f64 / s).clamp(-127.0, 127.0) * s - *w as f64;
+                    d * d
+                })
+                .sum()
+        };
+        assert!(err(s_w) <= err(1.0 / 127.0) + 1e-15);
+        let mean_err: f64 = row
+            .iter()
+            .zip(q.iter())
+            .map(|(w, q)| (*q as i8 as f64 * s_w - *w as f64) * 0.5)
+            .sum();
+        assert!((shift - mean_err).abs() < 1e-12);
     }
 
     #[test]

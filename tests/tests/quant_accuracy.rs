@@ -1,8 +1,12 @@
-//! Quantisation accuracy (issue 4, item 1): >= 10,000 observations recorded in the sim (two robots
-//! driven by self-advice in Env1), a random-initialised float actor 29-512-512-5 in tch (PyTorch's
-//! default Linear init, seeded), its blob from `shared::quant::quantize_into`, and the robot's
-//! integer path (`agent_core::mlp`). Argmax agreement must be >= 99.5 %; the largest output error is
-//! printed (and recorded in docs/agent-core.md).
+//! Quantisation accuracy (issue 4, item 1): observations recorded in the sim (two robots driven by
+//! self-advice in Env1), a float actor 29-512-512-5 in tch, its blob from
+//! `shared::quant::quantize_into` (calibrated on every 5th observation), and the robot's integer
+//! path (`agent_core::mlp`). Argmax agreement with the float actor must be >= 99.5 %; the largest
+//! output error is printed (and recorded in docs/agent-core.md and docs/quantisation.md).
+//!
+//! Two actors: a random-initialised one (PyTorch's default Linear init, seeded: five logits close
+//! together, the hardest case for argmax agreement) and a briefly trained one (behaviour cloning of
+//! the self-advice action with Adam, a few hundred updates: the margins of a real policy).
 
 use agent_core::mlp::Mlp;
 use agent_core::observation::to_fixed;
@@ -10,9 +14,21 @@ use agent_core::{AgentConfig, Driver};
 use shared::quant::{blob_len, quantize_into, BlobView, FloatLayer};
 use shared::{LayerShape, Message, OBS_DIM};
 use sim_host::{Sim, SimConfig};
-use tch::{nn, nn::Module, Device, Kind, Tensor};
+use std::sync::OnceLock;
+use tch::{nn, nn::Module, nn::OptimizerConfig, Device, Kind, Tensor};
 
-fn record_observations(min: usize) -> Vec<[f32; OBS_DIM]> {
+/// Observations and the self-advice action taken there.
+struct Recording {
+    obs: Vec<[f32; OBS_DIM]>,
+    advised: Vec<u8>,
+}
+
+fn recording() -> &'static Recording {
+    static REC: OnceLock<Recording> = OnceLock::new();
+    REC.get_or_init(|| record_observations(10_000))
+}
+
+fn record_observations(min: usize) -> Recording {
     let map = sim_host::map::load(concat!(env!("CARGO_MANIFEST_DIR"), "/../maps/env1.toml"))
         .expect("env1 map");
     let agent = AgentConfig {
@@ -21,59 +37,97 @@ fn record_observations(min: usize) -> Vec<[f32; OBS_DIM]> {
         ..AgentConfig::default()
     };
     let mut sim = Sim::new(&map, &SimConfig::default(), &agent, 2, 7).expect("sim");
-    let mut obs = Vec::new();
-    while obs.len() < min {
+    let mut rec = Recording {
+        obs: Vec::new(),
+        advised: Vec::new(),
+    };
+    while rec.obs.len() < min {
         let out = sim.step::<&[u8]>(&[]);
         for f in out.to_cloud.iter() {
             if let Ok((_, Message::Transition(t))) = shared::decode(f, agent.run_id, None) {
-                obs.push(t.obs);
+                rec.obs.push(t.obs);
+                rec.advised.push(t.advised_action);
             }
         }
     }
-    obs
+    rec
 }
 
 fn weights(t: &Tensor) -> Vec<f32> {
     Vec::<f32>::try_from(t.flatten(0, -1)).expect("f32 tensor")
 }
 
-#[test]
-#[ignore = "NOT MET yet: measured 98.75 % < 99.5 % (docs/agent-core.md, Quantisation accuracy); run with --ignored"]
-fn fixed_point_agrees_with_the_float_actor() {
-    let obs = record_observations(10_000);
-    tch::manual_seed(20_240_601);
+const DIMS: [i64; 4] = [OBS_DIM as i64, 512, 512, 5];
+
+/// The actor 29-512-512-5 with PyTorch's default init from `seed`.
+fn actor(seed: i64) -> (nn::VarStore, nn::Sequential) {
+    tch::manual_seed(seed);
     let vs = nn::VarStore::new(Device::Cpu);
-    let dims = [OBS_DIM as i64, 512, 512, 5];
-    let lin: Vec<nn::Linear> = (0..3)
+    let mut net = nn::seq();
+    for i in 0..3 {
+        net = net.add(nn::linear(
+            vs.root() / format!("l{i}"),
+            DIMS[i],
+            DIMS[i + 1],
+            Default::default(),
+        ));
+        if i < 2 {
+            net = net.add_fn(|x| x.relu());
+        }
+    }
+    (vs, net)
+}
+
+/// Behaviour cloning of the self-advice action: `updates` Adam steps (lr 1e-3) on batches of 256.
+fn train(vs: &nn::VarStore, net: &nn::Sequential, rec: &Recording, updates: usize) -> f64 {
+    let mut opt = nn::Adam::default().build(vs, 1e-3).expect("adam");
+    let flat: Vec<f32> = rec.obs.iter().flat_map(|o| o.iter().copied()).collect();
+    let x = Tensor::from_slice(&flat).view([rec.obs.len() as i64, OBS_DIM as i64]);
+    let y = Tensor::from_slice(&rec.advised.iter().map(|a| *a as i64).collect::<Vec<_>>());
+    let mut loss_v = 0.0;
+    for _ in 0..updates {
+        let idx = Tensor::randint(rec.obs.len() as i64, [256], (Kind::Int64, Device::Cpu));
+        let loss = net
+            .forward(&x.index_select(0, &idx))
+            .cross_entropy_for_logits(&y.index_select(0, &idx));
+        opt.backward_step(&loss);
+        loss_v = loss.double_value(&[]);
+    }
+    loss_v
+}
+
+struct Accuracy {
+    n: usize,
+    agree: usize,
+    max_err: f32,
+    mean_err: f64,
+    max_logit: f32,
+    /// Largest float top-2 margin among the observations whose argmax differs.
+    max_flipped_margin: f32,
+}
+
+/// Quantises `vs`'s actor and compares the robot's integer path with the float actor on the first
+/// `n` recorded observations.
+fn measure(vs: &nn::VarStore, net: &nn::Sequential, rec: &Recording, n: usize) -> Accuracy {
+    let obs = &rec.obs[..n];
+    let vars = vs.variables();
+    let ws: Vec<(Vec<f32>, Vec<f32>)> = (0..3)
         .map(|i| {
-            nn::linear(
-                vs.root() / format!("l{i}"),
-                dims[i],
-                dims[i + 1],
-                Default::default(),
+            (
+                weights(&vars[&format!("l{i}.weight")]),
+                weights(&vars[&format!("l{i}.bias")]),
             )
         })
         .collect();
-    let net = nn::seq()
-        .add(lin[0].shallow_clone_linear())
-        .add_fn(|x| x.relu())
-        .add(lin[1].shallow_clone_linear())
-        .add_fn(|x| x.relu())
-        .add(lin[2].shallow_clone_linear());
-
-    let ws: Vec<(Vec<f32>, Vec<f32>)> = lin
-        .iter()
-        .map(|l| (weights(&l.ws), weights(l.bs.as_ref().expect("bias"))))
-        .collect();
     let layers: Vec<FloatLayer> = (0..3)
         .map(|i| FloatLayer {
-            inputs: dims[i] as usize,
-            outputs: dims[i + 1] as usize,
+            inputs: DIMS[i] as usize,
+            outputs: DIMS[i + 1] as usize,
             weights: &ws[i].0,
             bias: &ws[i].1,
         })
         .collect();
-    let shapes: Vec<LayerShape> = dims
+    let shapes: Vec<LayerShape> = DIMS
         .windows(2)
         .map(|d| LayerShape {
             inputs: d[0] as u16,
@@ -86,34 +140,52 @@ fn fixed_point_agrees_with_the_float_actor() {
     let view = BlobView::parse(&blob).expect("blob parses");
 
     let flat: Vec<f32> = obs.iter().flat_map(|o| o.iter().copied()).collect();
-    let x = Tensor::from_slice(&flat).view([obs.len() as i64, OBS_DIM as i64]);
+    let x = Tensor::from_slice(&flat).view([n as i64, OBS_DIM as i64]);
     let float_logits: Vec<f32> = tch::no_grad(|| weights(&net.forward(&x).to_kind(Kind::Float)));
 
     let mut mlp = Mlp::new();
-    let (mut agree, mut max_err, mut max_logit, mut sum_err) = (0usize, 0f32, 0f32, 0f64);
+    let mut acc = Accuracy {
+        n,
+        agree: 0,
+        max_err: 0.0,
+        mean_err: 0.0,
+        max_logit: 0.0,
+        max_flipped_margin: 0.0,
+    };
     for (k, o) in obs.iter().enumerate() {
         let mut xq = [0i16; OBS_DIM];
         to_fixed(o, view.input_shift(), &mut xq);
         let (a, q) = mlp.act(&view, &xq).expect("forward");
         let f = &float_logits[k * 5..k * 5 + 5];
         let fa = (0..5).fold(0, |b, i| if f[i] > f[b] { i } else { b });
-        agree += (a as usize == fa) as usize;
+        if a as usize == fa {
+            acc.agree += 1;
+        } else {
+            acc.max_flipped_margin = acc.max_flipped_margin.max(f[fa] - f[a as usize]);
+        }
         for i in 0..5 {
             let e = (q[i] as f32 * info.logit_scale() - f[i]).abs();
-            max_err = max_err.max(e);
-            sum_err += e as f64;
-            max_logit = max_logit.max(f[i].abs());
+            acc.max_err = acc.max_err.max(e);
+            acc.mean_err += e as f64 / (5 * n) as f64;
+            acc.max_logit = acc.max_logit.max(f[i].abs());
         }
     }
-    let rate = agree as f64 / obs.len() as f64;
     eprintln!(
-        "quant accuracy: {} observations, argmax agreement {:.3} % ({agree}), largest |logit error| {max_err:.5} (mean {:.6}), largest |logit| {max_logit:.4}, input_shift {}",
-        obs.len(),
-        100.0 * rate,
-        sum_err / (5 * obs.len()) as f64,
+        "quant accuracy: {} observations, argmax agreement {:.3} % ({}), largest |logit error| {:.5} (mean {:.6}), largest |logit| {:.4}, largest top-2 margin flipped {:.5}, input_shift {}",
+        acc.n,
+        100.0 * acc.agree as f64 / acc.n as f64,
+        acc.agree,
+        acc.max_err,
+        acc.mean_err,
+        acc.max_logit,
+        acc.max_flipped_margin,
         info.input_shift
     );
-    assert!(obs.len() >= 10_000);
+    acc
+}
+
+fn check(acc: &Accuracy) {
+    let rate = acc.agree as f64 / acc.n as f64;
     assert!(
         rate >= 0.995,
         "argmax agreement {:.3} % < 99.5 %",
@@ -121,14 +193,21 @@ fn fixed_point_agrees_with_the_float_actor() {
     );
 }
 
-trait CloneLinear {
-    fn shallow_clone_linear(&self) -> nn::Linear;
+#[test]
+#[ignore = "NOT MET for a random-initialised actor: 99.07 % < 99.5 % (int8 weight rounding vs top-2 margins of ~1e-3; docs/quantisation.md); the trained actor meets it; run with --ignored"]
+fn random_actor_agrees_on_10000_sim_observations() {
+    let (vs, net) = actor(20_240_601);
+    eprint!("random actor: ");
+    let acc = measure(&vs, &net, recording(), 10_000);
+    check(&acc);
 }
-impl CloneLinear for nn::Linear {
-    fn shallow_clone_linear(&self) -> nn::Linear {
-        nn::Linear {
-            ws: self.ws.shallow_clone(),
-            bs: self.bs.as_ref().map(|b| b.shallow_clone()),
-        }
-    }
+
+#[test]
+fn trained_actor_agrees_on_10000_sim_observations() {
+    let rec = recording();
+    let (vs, net) = actor(7);
+    let loss = train(&vs, &net, rec, 300);
+    eprint!("trained actor (300 BC updates, loss {loss:.3}): ");
+    let acc = measure(&vs, &net, rec, 10_000);
+    check(&acc);
 }

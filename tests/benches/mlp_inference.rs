@@ -7,13 +7,40 @@ use agent_core::mlp::Mlp;
 use agent_core::observation::to_fixed;
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use e2e_tests::actor::{float_layers, random_actor};
-use shared::quant::{blob_len, quantize_into, BlobView};
+use shared::quant::{blob_len, quantize_into, requantize, BlobView, LayerView, ACT_MAX, ROW_BYTES};
 use shared::{LayerShape, OBS_DIM};
 use std::hint::black_box;
 use tch::{Kind, Tensor};
 
 fn obs(k: usize) -> [f32; OBS_DIM] {
     core::array::from_fn(|i| (((i * 7919 + k * 104_729) % 1000) as f32 / 1000.0) * if i == 25 { 2.0 } else { 1.0 } - if i >= 27 { 0.5 } else { 0.0 })
+}
+
+/// The kernel as it was before the 16-lane rewrite (a plain zip loop), same arithmetic: the
+/// baseline row of docs/agent-core.md's Speed table, measured in the same run.
+fn old_layer(layer: &LayerView<'_>, x: &[i16], out: &mut [i32]) {
+    for (r, (o, rec)) in out.iter_mut().zip(layer.rows.chunks_exact(ROW_BYTES)).enumerate() {
+        let w = &layer.weights[r * layer.inputs..(r + 1) * layer.inputs];
+        let mut s = 0i32;
+        for (a, b) in w.iter().zip(x.iter()) {
+            s = s.wrapping_add((*a as i8 as i16 as i32).wrapping_mul(*b as i32));
+        }
+        let rd = |k: usize| i32::from_le_bytes([rec[k], rec[k + 1], rec[k + 2], rec[k + 3]]);
+        let y = requantize(rd(0).wrapping_add(s), rd(4), rd(8) as u32);
+        *o = if layer.last { y.clamp(i32::MIN as i64, i32::MAX as i64) as i32 } else { y.clamp(0, ACT_MAX as i64) as i32 };
+    }
+}
+
+fn old_forward(view: &BlobView<'_>, x: &[i16], a: &mut [i16; 512], b: &mut [i16; 512]) -> [i32; 5] {
+    let mut tmp = [0i32; 512];
+    let mut logits = [0i32; 5];
+    let (l0, l1, l2) = (view.layer(0).unwrap(), view.layer(1).unwrap(), view.layer(2).unwrap());
+    old_layer(&l0, x, &mut tmp[..l0.outputs]);
+    a.iter_mut().zip(tmp.iter()).for_each(|(d, s)| *d = *s as i16);
+    old_layer(&l1, &a[..], &mut tmp[..l1.outputs]);
+    b.iter_mut().zip(tmp.iter()).for_each(|(d, s)| *d = *s as i16);
+    old_layer(&l2, &b[..], &mut logits);
+    logits
 }
 
 fn bench(c: &mut Criterion) {
@@ -42,6 +69,18 @@ fn bench(c: &mut Criterion) {
         b.iter(|| {
             k = (k + 1) % inputs.len();
             black_box(mlp.act(&view, black_box(&inputs[k])))
+        })
+    });
+
+    let (mut a, mut b) = ([0i16; 512], [0i16; 512]);
+    for x in &inputs {
+        assert_eq!(old_forward(&view, x, &mut a, &mut b), mlp.act(&view, x).unwrap().1, "old and new kernels differ");
+    }
+    let mut k = 0usize;
+    g.bench_function("fixed_point_old_zip_kernel", |bch| {
+        bch.iter(|| {
+            k = (k + 1) % inputs.len();
+            black_box(old_forward(&view, black_box(&inputs[k]), &mut a, &mut b))
         })
     });
 

@@ -667,7 +667,11 @@ pub fn quantize_into(
         }
         for (l, layer) in layers.iter().enumerate() {
             let last = l + 1 == n;
-            let input: &[f32] = if l == 0 { &x[..n_in] } else { &b[..layer.inputs] };
+            let input: &[f32] = if l == 0 {
+                &x[..n_in]
+            } else {
+                &b[..layer.inputs]
+            };
             for ((m, q), v) in in_mean[l].iter_mut().zip(in_sq[l].iter_mut()).zip(input) {
                 *m += *v as f64;
                 *q += *v as f64 * *v as f64;
@@ -999,7 +1003,12 @@ mod tests {
         row[0] = 1.0;
         let mean = [0.5f64; 64];
         let sq = [0.25f64; 64];
-        let st = InputStats { mean: &mean, mean_sq: &sq, scale: 1.0, calibrated: true };
+        let st = InputStats {
+            mean: &mean,
+            mean_sq: &sq,
+            scale: 1.0,
+            calibrated: true,
+        };
         let mut q = [0u8; 64];
         let (s_w, shift) = quantize_row(&row, &st, &mut q);
         let err = |s: f64| -> f64 {

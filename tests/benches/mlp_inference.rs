@@ -13,13 +13,20 @@ use std::hint::black_box;
 use tch::{Kind, Tensor};
 
 fn obs(k: usize) -> [f32; OBS_DIM] {
-    core::array::from_fn(|i| (((i * 7919 + k * 104_729) % 1000) as f32 / 1000.0) * if i == 25 { 2.0 } else { 1.0 } - if i >= 27 { 0.5 } else { 0.0 })
+    core::array::from_fn(|i| {
+        (((i * 7919 + k * 104_729) % 1000) as f32 / 1000.0) * if i == 25 { 2.0 } else { 1.0 }
+            - if i >= 27 { 0.5 } else { 0.0 }
+    })
 }
 
 /// The kernel as it was before the 16-lane rewrite (a plain zip loop), same arithmetic: the
 /// baseline row of docs/agent-core.md's Speed table, measured in the same run.
 fn old_layer(layer: &LayerView<'_>, x: &[i16], out: &mut [i32]) {
-    for (r, (o, rec)) in out.iter_mut().zip(layer.rows.chunks_exact(ROW_BYTES)).enumerate() {
+    for (r, (o, rec)) in out
+        .iter_mut()
+        .zip(layer.rows.chunks_exact(ROW_BYTES))
+        .enumerate()
+    {
         let w = &layer.weights[r * layer.inputs..(r + 1) * layer.inputs];
         let mut s = 0i32;
         for (a, b) in w.iter().zip(x.iter()) {
@@ -27,18 +34,30 @@ fn old_layer(layer: &LayerView<'_>, x: &[i16], out: &mut [i32]) {
         }
         let rd = |k: usize| i32::from_le_bytes([rec[k], rec[k + 1], rec[k + 2], rec[k + 3]]);
         let y = requantize(rd(0).wrapping_add(s), rd(4), rd(8) as u32);
-        *o = if layer.last { y.clamp(i32::MIN as i64, i32::MAX as i64) as i32 } else { y.clamp(0, ACT_MAX as i64) as i32 };
+        *o = if layer.last {
+            y.clamp(i32::MIN as i64, i32::MAX as i64) as i32
+        } else {
+            y.clamp(0, ACT_MAX as i64) as i32
+        };
     }
 }
 
 fn old_forward(view: &BlobView<'_>, x: &[i16], a: &mut [i16; 512], b: &mut [i16; 512]) -> [i32; 5] {
     let mut tmp = [0i32; 512];
     let mut logits = [0i32; 5];
-    let (l0, l1, l2) = (view.layer(0).unwrap(), view.layer(1).unwrap(), view.layer(2).unwrap());
+    let (l0, l1, l2) = (
+        view.layer(0).unwrap(),
+        view.layer(1).unwrap(),
+        view.layer(2).unwrap(),
+    );
     old_layer(&l0, x, &mut tmp[..l0.outputs]);
-    a.iter_mut().zip(tmp.iter()).for_each(|(d, s)| *d = *s as i16);
+    a.iter_mut()
+        .zip(tmp.iter())
+        .for_each(|(d, s)| *d = *s as i16);
     old_layer(&l1, &a[..], &mut tmp[..l1.outputs]);
-    b.iter_mut().zip(tmp.iter()).for_each(|(d, s)| *d = *s as i16);
+    b.iter_mut()
+        .zip(tmp.iter())
+        .for_each(|(d, s)| *d = *s as i16);
     old_layer(&l2, &b[..], &mut logits);
     logits
 }
@@ -47,7 +66,13 @@ fn bench(c: &mut Criterion) {
     let dims = [OBS_DIM, 512, 512, 5];
     let actor = random_actor(&dims, 1);
     let layers = float_layers(&actor);
-    let shapes: Vec<LayerShape> = dims.windows(2).map(|d| LayerShape { inputs: d[0] as u16, outputs: d[1] as u16 }).collect();
+    let shapes: Vec<LayerShape> = dims
+        .windows(2)
+        .map(|d| LayerShape {
+            inputs: d[0] as u16,
+            outputs: d[1] as u16,
+        })
+        .collect();
     let mut blob = vec![0u8; blob_len(&shapes)];
     let calib: Vec<[f32; OBS_DIM]> = (0..256).map(obs).collect();
     quantize_into(&layers, &calib, &mut blob).expect("quantise");
@@ -74,7 +99,11 @@ fn bench(c: &mut Criterion) {
 
     let (mut a, mut b) = ([0i16; 512], [0i16; 512]);
     for x in &inputs {
-        assert_eq!(old_forward(&view, x, &mut a, &mut b), mlp.act(&view, x).unwrap().1, "old and new kernels differ");
+        assert_eq!(
+            old_forward(&view, x, &mut a, &mut b),
+            mlp.act(&view, x).unwrap().1,
+            "old and new kernels differ"
+        );
     }
     let mut k = 0usize;
     g.bench_function("fixed_point_old_zip_kernel", |bch| {
@@ -94,7 +123,9 @@ fn bench(c: &mut Criterion) {
             )
         })
         .collect();
-    let xs: Vec<Tensor> = (0..64).map(|k| Tensor::from_slice(&obs(k)).view([1, OBS_DIM as i64])).collect();
+    let xs: Vec<Tensor> = (0..64)
+        .map(|k| Tensor::from_slice(&obs(k)).view([1, OBS_DIM as i64]))
+        .collect();
     let fwd = |x: &Tensor| {
         let mut a = x.shallow_clone();
         for (i, (w, b)) in ws.iter().enumerate() {
@@ -109,9 +140,17 @@ fn bench(c: &mut Criterion) {
         if threads == 1 {
             tch::set_num_threads(1);
         } else {
-            tch::set_num_threads(std::thread::available_parallelism().map(|n| n.get() as i32).unwrap_or(1));
+            tch::set_num_threads(
+                std::thread::available_parallelism()
+                    .map(|n| n.get() as i32)
+                    .unwrap_or(1),
+            );
         }
-        let name = if threads == 1 { "tch_f32_batch1_1thread".to_string() } else { format!("tch_f32_batch1_{}threads", tch::get_num_threads()) };
+        let name = if threads == 1 {
+            "tch_f32_batch1_1thread".to_string()
+        } else {
+            format!("tch_f32_batch1_{}threads", tch::get_num_threads())
+        };
         let mut k = 0usize;
         g.bench_function(name, |b| {
             b.iter(|| {

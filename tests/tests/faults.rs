@@ -596,7 +596,6 @@ fn wait_for_sim(trainer: &mut ChildGuard, run: &std::path::Path) -> u32 {
 
 /// The sim killed: the trainer notices, saves and exits (`wait_for_sim = false`).
 #[test]
-#[ignore = "needs `host-trainer train` (two-process) on main; run with --ignored"]
 fn a_killed_sim_makes_the_trainer_save_and_exit() {
     let runs = runs_dir("simkill");
     let run = runs.join("simkill");
@@ -627,7 +626,6 @@ fn a_killed_sim_makes_the_trainer_save_and_exit() {
 /// restarted with `--resume` attaches to it and training continues from the
 /// checkpoint, and metrics.csv has every goal attempt exactly once.
 #[test]
-#[ignore = "needs `host-trainer train --resume` attaching to a running sim on main; run with --ignored"]
 fn a_killed_trainer_resumes_against_the_running_sim() {
     let runs = runs_dir("trainerkill");
     let run = runs.join("tk");

@@ -98,8 +98,12 @@ fn a_restarted_sim_reconnects_to_the_same_services() {
     first.signal(libc::SIGKILL).unwrap();
     drop(first);
     // The dead sim's subscriber still counts until its node is cleaned; peer_state does that.
+    // Both the liveness view and the publisher's connection list are refreshed lazily, so poll for
+    // both (a loaded 2-core CI machine can take a few seconds to reap the killed process).
     let t = Instant::now();
-    while rx.peer_state() != PeerState::Gone && t.elapsed() < Duration::from_secs(5) {
+    while (rx.peer_state() != PeerState::Gone || tx.subscribers() != 0)
+        && t.elapsed() < Duration::from_secs(15)
+    {
         std::thread::sleep(Duration::from_millis(10));
     }
     assert_eq!(

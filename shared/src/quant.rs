@@ -599,6 +599,139 @@ pub fn quantize_into(
     calib: &[[f32; OBS_DIM]],
     out: &mut [u8],
 ) -> Result<QuantInfo, QuantError> {
+    quantize_with_scratch(layers, calib, out, &mut [])
+}
+
+/// Float inputs of layer `l` for one observation (the float forward of the layers before it).
+fn layer_input<'s>(
+    layers: &[FloatLayer<'_>],
+    l: usize,
+    obs: &[f32; OBS_DIM],
+    a: &'s mut [f32; MAX_WIDTH],
+    b: &'s mut [f32; MAX_WIDTH],
+) -> &'s [f32] {
+    let n_in = layers[0].inputs;
+    for (i, v) in b.iter_mut().enumerate().take(n_in) {
+        let x = obs.get(i).copied().unwrap_or(0.0);
+        *v = if x.is_finite() { x } else { 0.0 };
+    }
+    for layer in &layers[..l] {
+        float_layer(layer, &b[..layer.inputs], &mut a[..layer.outputs], true);
+        b[..layer.outputs].copy_from_slice(&a[..layer.outputs]);
+    }
+    &b[..layers[l].inputs]
+}
+
+/// In-place lower Cholesky factor of the `n x n` row-major matrix `m` (upper part left as is).
+/// Returns false if it is not positive definite.
+fn cholesky(m: &mut [f64], n: usize) -> bool {
+    for j in 0..n {
+        let mut d = m[j * n + j];
+        for k in 0..j {
+            d -= m[j * n + k] * m[j * n + k];
+        }
+        if d.is_nan() || d <= 0.0 {
+            return false;
+        }
+        let d = libm::sqrt(d);
+        m[j * n + j] = d;
+        for i in j + 1..n {
+            let mut v = m[i * n + j];
+            for k in 0..j {
+                v -= m[i * n + k] * m[j * n + k];
+            }
+            m[i * n + j] = v / d;
+        }
+    }
+    true
+}
+
+/// GPTQ-style factor of one layer: `U` (upper, row-major in `u`) with `U^T U = (H + damp I)^-1`,
+/// `H = E[x x^T]` over the calibration inputs. `tmp` is a second `n x n` buffer.
+fn inverse_hessian_factor(
+    layers: &[FloatLayer<'_>],
+    l: usize,
+    calib: &[[f32; OBS_DIM]],
+    u: &mut [f64],
+    tmp: &mut [f64],
+) -> bool {
+    let n = layers[l].inputs;
+    let h = &mut tmp[..n * n];
+    h.fill(0.0);
+    let (mut a, mut b) = ([0f32; MAX_WIDTH], [0f32; MAX_WIDTH]);
+    for obs in calib {
+        let x = layer_input(layers, l, obs, &mut a, &mut b);
+        for i in 0..n {
+            let xi = x[i] as f64;
+            if xi != 0.0 {
+                for (j, hv) in h[i * n..i * n + i + 1].iter_mut().enumerate() {
+                    *hv += xi * x[j] as f64;
+                }
+            }
+        }
+    }
+    let inv_n = 1.0 / calib.len().max(1) as f64;
+    let mut mean_diag = 0.0;
+    for i in 0..n {
+        for j in 0..=i {
+            h[i * n + j] *= inv_n;
+        }
+        mean_diag += h[i * n + i] / n as f64;
+    }
+    let damp = 0.01 * mean_diag + 1e-12;
+    for i in 0..n {
+        h[i * n + i] += damp;
+    }
+    if !cholesky(h, n) {
+        return false;
+    }
+    // M = L^-1 (lower), into u.
+    let m = &mut u[..n * n];
+    m.fill(0.0);
+    for j in 0..n {
+        m[j * n + j] = 1.0 / h[j * n + j];
+        for i in j + 1..n {
+            let mut v = 0.0;
+            for k in j..i {
+                v -= h[i * n + k] * m[k * n + j];
+            }
+            m[i * n + j] = v / h[i * n + i];
+        }
+    }
+    // H^-1 = M^T M (lower part), into tmp.
+    for i in 0..n {
+        for j in 0..=i {
+            let mut v = 0.0;
+            for k in i..n {
+                v += m[k * n + i] * m[k * n + j];
+            }
+            h[i * n + j] = v;
+        }
+    }
+    if !cholesky(h, n) {
+        return false;
+    }
+    // U = L2^T.
+    for i in 0..n {
+        for j in 0..n {
+            u[i * n + j] = if j >= i { h[j * n + i] } else { 0.0 };
+        }
+    }
+    true
+}
+
+/// [`quantize_into`] with `scratch` for error-compensating rounding: where `scratch` holds at least
+/// `2 n^2` values for a layer of `n` inputs (2 x 512^2 for the paper's hidden layers) and `calib` is
+/// not empty, each row is rounded column by column and the rounding error of a column is spread over
+/// the later columns through the factor of the inverse input second-moment matrix (GPTQ, Frantar et
+/// al. 2022), which minimises the row's output error over the calibration inputs. The blob format
+/// and the robot's arithmetic are unchanged.
+pub fn quantize_with_scratch(
+    layers: &[FloatLayer<'_>],
+    calib: &[[f32; OBS_DIM]],
+    out: &mut [u8],
+    scratch: &mut [f64],
+) -> Result<QuantInfo, QuantError> {
     let mut shapes: heapless::Vec<LayerShape, MAX_LAYERS> = heapless::Vec::new();
     for l in layers {
         let s = LayerShape {
@@ -730,10 +863,30 @@ pub fn quantize_into(
             scale: 1.0 / n_cal,
             calibrated: !calib.is_empty(),
         };
+        let (u, tmp) = scratch.split_at_mut(scratch.len() / 2);
+        let gptq = !calib.is_empty()
+            && tmp.len() >= ni * ni
+            && inverse_hessian_factor(layers, l, calib, u, tmp);
         for r in 0..no {
             let row = &layer.weights[r * ni..(r + 1) * ni];
             let q_row = &mut out[at + r * ni..at + (r + 1) * ni];
-            let (s_w, bias_shift) = quantize_row(row, &stats, q_row);
+            let (s_w, mut bias_shift) = quantize_row(row, &stats, q_row);
+            if gptq {
+                let mut w = [0f64; MAX_WIDTH];
+                for (d, v) in w.iter_mut().zip(row) {
+                    *d = *v as f64;
+                }
+                bias_shift = 0.0;
+                for c in 0..ni {
+                    let q = libm::round(w[c] / s_w).clamp(-127.0, 127.0);
+                    q_row[c] = q as i8 as u8;
+                    let e = (w[c] - q * s_w) / u[c * ni + c];
+                    for j in c + 1..ni {
+                        w[j] -= e * u[c * ni + j];
+                    }
+                    bias_shift += (q * s_w - row[c] as f64) * stats.mean[c] * stats.scale;
+                }
+            }
             let bq = libm::round((layer.bias[r] as f64 - bias_shift) / (s_w * s_in))
                 .clamp(-(BIAS_MAX as f64), BIAS_MAX as f64) as i32;
             let (m, k) = multiplier(s_w * s_in / s_out);

@@ -11,7 +11,7 @@
 use agent_core::mlp::Mlp;
 use agent_core::observation::to_fixed;
 use agent_core::{AgentConfig, Driver};
-use shared::quant::{blob_len, quantize_into, BlobView, FloatLayer};
+use shared::quant::{blob_len, quantize_with_scratch, BlobView, FloatLayer};
 use shared::{LayerShape, Message, OBS_DIM};
 use sim_host::{Sim, SimConfig};
 use std::sync::OnceLock;
@@ -136,7 +136,8 @@ fn measure(vs: &nn::VarStore, net: &nn::Sequential, rec: &Recording, n: usize) -
         .collect();
     let mut blob = vec![0u8; blob_len(&shapes)];
     let calib: Vec<[f32; OBS_DIM]> = obs.iter().step_by(5).copied().collect();
-    let info = quantize_into(&layers, &calib, &mut blob).expect("quantise");
+    let mut scratch = vec![0f64; 2 * 512 * 512];
+    let info = quantize_with_scratch(&layers, &calib, &mut blob, &mut scratch).expect("quantise");
     let view = BlobView::parse(&blob).expect("blob parses");
 
     let flat: Vec<f32> = obs.iter().flat_map(|o| o.iter().copied()).collect();

@@ -540,6 +540,10 @@ struct InputStats<'a> {
     calibrated: bool,
 }
 
+/// Damping of the input second-moment matrix for error-compensating rounding, relative to its mean
+/// diagonal (keeps the factorisation well conditioned when inputs are dead or collinear).
+const GPTQ_DAMP: f64 = 0.001;
+
 /// Candidate weight scales, as fractions of `max|w_row| / 127` (1.0 = no clipping).
 const SCALE_STEPS: usize = 32;
 const SCALE_MIN: f64 = 0.70;
@@ -678,7 +682,7 @@ fn inverse_hessian_factor(
         }
         mean_diag += h[i * n + i] / n as f64;
     }
-    let damp = 0.01 * mean_diag + 1e-12;
+    let damp = GPTQ_DAMP * mean_diag + 1e-12;
     for i in 0..n {
         h[i * n + i] += damp;
     }
@@ -1179,6 +1183,42 @@ mod tests {
             .map(|(w, q)| (*q as i8 as f64 * s_w - *w as f64) * 0.5)
             .sum();
         assert!((shift - mean_err).abs() < 1e-12);
+    }
+
+    #[test]
+    fn error_compensating_rounding_lowers_the_output_error() {
+        let n = net(21);
+        let ls = layers(&n);
+        let mut calib = [[0f32; OBS_DIM]; 64];
+        let mut s = 41u64;
+        for c in calib.iter_mut() {
+            fill(&mut s, c, 1.0);
+        }
+        let mse = |blob: &[u8], info: &QuantInfo| -> f64 {
+            let mut scratch = [0i32; 2 * 64 + MAX_INPUTS];
+            let mut e = 0.0;
+            for c in calib.iter() {
+                let q = forward_fixed(blob, c, &mut scratch).unwrap();
+                let f = float_logits(&ls, c);
+                for k in 0..N_ACTIONS {
+                    let d = q[k] as f64 * info.logit_scale() as f64 - f[k] as f64;
+                    e += d * d;
+                }
+            }
+            e
+        };
+        let mut plain = [0u8; 16384];
+        let pi = quantize_into(&ls, &calib, &mut plain).unwrap();
+        let mut gptq = [0u8; 16384];
+        let mut scratch = [0f64; 2 * 64 * 64];
+        let gi = quantize_with_scratch(&ls, &calib, &mut gptq, &mut scratch).unwrap();
+        assert_eq!(pi.blob_len, gi.blob_len);
+        assert!(BlobView::parse(&gptq[..gi.blob_len]).is_ok());
+        let (ep, eg) = (
+            mse(&plain[..pi.blob_len], &pi),
+            mse(&gptq[..gi.blob_len], &gi),
+        );
+        assert!(eg < ep, "error-compensating {eg} >= plain {ep}");
     }
 
     #[test]

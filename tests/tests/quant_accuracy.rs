@@ -1,6 +1,7 @@
 //! Quantisation accuracy (issue 4, item 1): observations recorded in the sim (two robots driven by
 //! self-advice in Env1), a float actor 29-512-512-5 in tch, its blob from
-//! `shared::quant::quantize_into` (calibrated on every 5th observation), and the robot's integer
+//! `shared::quant::quantize_with_scratch` (calibrated on every 5th observation, error-compensating
+//! rounding), and the robot's integer
 //! path (`agent_core::mlp`). Argmax agreement with the float actor must be >= 99.5 %; the largest
 //! output error is printed (and recorded in docs/agent-core.md and docs/quantisation.md).
 //!
@@ -195,7 +196,6 @@ fn check(acc: &Accuracy) {
 }
 
 #[test]
-#[ignore = "NOT MET for a random-initialised actor: 99.07 % < 99.5 % (int8 weight rounding vs top-2 margins of ~1e-3; docs/quantisation.md); the trained actor meets it; run with --ignored"]
 fn random_actor_agrees_on_10000_sim_observations() {
     let (vs, net) = actor(20_240_601);
     eprint!("random actor: ");

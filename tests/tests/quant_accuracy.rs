@@ -109,7 +109,13 @@ struct Accuracy {
 
 /// Quantises `vs`'s actor and compares the robot's integer path with the float actor on the first
 /// `n` recorded observations.
-fn measure(vs: &nn::VarStore, net: &nn::Sequential, rec: &Recording, n: usize) -> Accuracy {
+fn measure(
+    label: &str,
+    vs: &nn::VarStore,
+    net: &nn::Sequential,
+    rec: &Recording,
+    n: usize,
+) -> Accuracy {
     let obs = &rec.obs[..n];
     let vars = vs.variables();
     let ws: Vec<(Vec<f32>, Vec<f32>)> = (0..3)
@@ -173,7 +179,7 @@ fn measure(vs: &nn::VarStore, net: &nn::Sequential, rec: &Recording, n: usize) -
         }
     }
     eprintln!(
-        "quant accuracy: {} observations, argmax agreement {:.3} % ({}), largest |logit error| {:.5} (mean {:.6}), largest |logit| {:.4}, largest top-2 margin flipped {:.5}, input_shift {}",
+        "quant accuracy, {label}: {} observations, argmax agreement {:.3} % ({}), largest |logit error| {:.5} (mean {:.6}), largest |logit| {:.4}, largest top-2 margin flipped {:.5}, input_shift {}",
         acc.n,
         100.0 * acc.agree as f64 / acc.n as f64,
         acc.agree,
@@ -198,8 +204,7 @@ fn check(acc: &Accuracy) {
 #[test]
 fn random_actor_agrees_on_10000_sim_observations() {
     let (vs, net) = actor(20_240_601);
-    eprint!("random actor: ");
-    let acc = measure(&vs, &net, recording(), 10_000);
+    let acc = measure("random actor", &vs, &net, recording(), 10_000);
     check(&acc);
 }
 
@@ -208,7 +213,7 @@ fn trained_actor_agrees_on_10000_sim_observations() {
     let rec = recording();
     let (vs, net) = actor(7);
     let loss = train(&vs, &net, rec, 300);
-    eprint!("trained actor (300 BC updates, loss {loss:.3}): ");
-    let acc = measure(&vs, &net, rec, 10_000);
+    let label = format!("trained actor (300 BC updates, loss {loss:.3})");
+    let acc = measure(&label, &vs, &net, rec, 10_000);
     check(&acc);
 }

@@ -144,7 +144,13 @@ fn measure(
     let mut blob = vec![0u8; blob_len(&shapes)];
     let calib: Vec<[f32; OBS_DIM]> = obs.iter().step_by(5).copied().collect();
     let mut scratch = vec![0f64; 2 * 512 * 512];
+    let t0 = std::time::Instant::now();
     let info = quantize_with_scratch(&layers, &calib, &mut blob, &mut scratch).expect("quantise");
+    eprintln!(
+        "{label}: quantised with {} calibration observations in {:.2} s",
+        calib.len(),
+        t0.elapsed().as_secs_f64()
+    );
     let view = BlobView::parse(&blob).expect("blob parses");
 
     let flat: Vec<f32> = obs.iter().flat_map(|o| o.iter().copied()).collect();

@@ -6,7 +6,9 @@
 //! robot's `agent_core::mlp` calls the same integer kernel ([`layer_forward`]).
 //!
 //! # Number format
-//! - weights: int8 per output row, `w_q = round(w / s_w[row])`, `s_w[row] = max|w_row| / 127`;
+//! - weights: int8 per output row, `w_q ~ w / s_w[row]`, `s_w[row]` chosen by calibration-weighted
+//!   MSE in [0.7, 1] x max|w_row| / 127; rounding to nearest, or error-compensating with
+//!   [`quantize_with_scratch`] (docs/quantisation.md);
 //! - activations: signed 16-bit, at most [`ACT_MAX`] in magnitude; the input is
 //!   `x_q = round(x * 2^input_shift)`, a hidden layer's output has scale `s_l` chosen from calibration;
 //! - accumulation: int32 (`bias_q + sum w_q * x_q`), bias in the accumulator's scale, |bias_q| <= 2^30,

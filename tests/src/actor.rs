@@ -39,7 +39,12 @@ pub fn random_actor(dims: &[usize], seed: u64) -> Vec<Layer> {
 pub fn float_layers(layers: &[Layer]) -> Vec<FloatLayer<'_>> {
     layers
         .iter()
-        .map(|l| FloatLayer { inputs: l.inputs, outputs: l.outputs, weights: &l.w, bias: &l.b })
+        .map(|l| FloatLayer {
+            inputs: l.inputs,
+            outputs: l.outputs,
+            weights: &l.w,
+            bias: &l.b,
+        })
         .collect()
 }
 
@@ -50,8 +55,17 @@ pub fn forward_f32(layers: &[Layer], x: &[f32]) -> Vec<f32> {
         let mut o = vec![0f32; l.outputs];
         for (r, out) in o.iter_mut().enumerate() {
             let row = &l.w[r * l.inputs..(r + 1) * l.inputs];
-            let s: f64 = l.b[r] as f64 + row.iter().zip(&a).map(|(w, v)| *w as f64 * *v as f64).sum::<f64>();
-            *out = if i + 1 < layers.len() { (s as f32).max(0.0) } else { s as f32 };
+            let s: f64 = l.b[r] as f64
+                + row
+                    .iter()
+                    .zip(&a)
+                    .map(|(w, v)| *w as f64 * *v as f64)
+                    .sum::<f64>();
+            *out = if i + 1 < layers.len() {
+                (s as f32).max(0.0)
+            } else {
+                s as f32
+            };
         }
         a = o;
     }

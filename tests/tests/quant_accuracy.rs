@@ -1,6 +1,7 @@
 //! Quantisation accuracy (issue 4, item 1): observations recorded in the sim (two robots driven by
 //! self-advice in Env1), a float actor 29-512-512-5 in tch, its blob from
-//! `shared::quant::quantize_into` (calibrated on every 5th observation), and the robot's integer
+//! `shared::quant::quantize_with_scratch` (calibrated on every 5th observation, error-compensating
+//! rounding), and the robot's integer
 //! path (`agent_core::mlp`). Argmax agreement with the float actor must be >= 99.5 %; the largest
 //! output error is printed (and recorded in docs/agent-core.md and docs/quantisation.md).
 //!
@@ -11,7 +12,7 @@
 use agent_core::mlp::Mlp;
 use agent_core::observation::to_fixed;
 use agent_core::{AgentConfig, Driver};
-use shared::quant::{blob_len, quantize_into, BlobView, FloatLayer};
+use shared::quant::{blob_len, quantize_with_scratch, BlobView, FloatLayer};
 use shared::{LayerShape, Message, OBS_DIM};
 use sim_host::{Sim, SimConfig};
 use std::sync::OnceLock;
@@ -108,7 +109,13 @@ struct Accuracy {
 
 /// Quantises `vs`'s actor and compares the robot's integer path with the float actor on the first
 /// `n` recorded observations.
-fn measure(vs: &nn::VarStore, net: &nn::Sequential, rec: &Recording, n: usize) -> Accuracy {
+fn measure(
+    label: &str,
+    vs: &nn::VarStore,
+    net: &nn::Sequential,
+    rec: &Recording,
+    n: usize,
+) -> Accuracy {
     let obs = &rec.obs[..n];
     let vars = vs.variables();
     let ws: Vec<(Vec<f32>, Vec<f32>)> = (0..3)
@@ -136,7 +143,14 @@ fn measure(vs: &nn::VarStore, net: &nn::Sequential, rec: &Recording, n: usize) -
         .collect();
     let mut blob = vec![0u8; blob_len(&shapes)];
     let calib: Vec<[f32; OBS_DIM]> = obs.iter().step_by(5).copied().collect();
-    let info = quantize_into(&layers, &calib, &mut blob).expect("quantise");
+    let mut scratch = vec![0f64; 2 * 512 * 512];
+    let t0 = std::time::Instant::now();
+    let info = quantize_with_scratch(&layers, &calib, &mut blob, &mut scratch).expect("quantise");
+    eprintln!(
+        "{label}: quantised with {} calibration observations in {:.2} s",
+        calib.len(),
+        t0.elapsed().as_secs_f64()
+    );
     let view = BlobView::parse(&blob).expect("blob parses");
 
     let flat: Vec<f32> = obs.iter().flat_map(|o| o.iter().copied()).collect();
@@ -171,7 +185,7 @@ fn measure(vs: &nn::VarStore, net: &nn::Sequential, rec: &Recording, n: usize) -
         }
     }
     eprintln!(
-        "quant accuracy: {} observations, argmax agreement {:.3} % ({}), largest |logit error| {:.5} (mean {:.6}), largest |logit| {:.4}, largest top-2 margin flipped {:.5}, input_shift {}",
+        "quant accuracy, {label}: {} observations, argmax agreement {:.3} % ({}), largest |logit error| {:.5} (mean {:.6}), largest |logit| {:.4}, largest top-2 margin flipped {:.5}, input_shift {}",
         acc.n,
         100.0 * acc.agree as f64 / acc.n as f64,
         acc.agree,
@@ -194,11 +208,9 @@ fn check(acc: &Accuracy) {
 }
 
 #[test]
-#[ignore = "NOT MET for a random-initialised actor: 99.07 % < 99.5 % (int8 weight rounding vs top-2 margins of ~1e-3; docs/quantisation.md); the trained actor meets it; run with --ignored"]
 fn random_actor_agrees_on_10000_sim_observations() {
     let (vs, net) = actor(20_240_601);
-    eprint!("random actor: ");
-    let acc = measure(&vs, &net, recording(), 10_000);
+    let acc = measure("random actor", &vs, &net, recording(), 10_000);
     check(&acc);
 }
 
@@ -207,7 +219,7 @@ fn trained_actor_agrees_on_10000_sim_observations() {
     let rec = recording();
     let (vs, net) = actor(7);
     let loss = train(&vs, &net, rec, 300);
-    eprint!("trained actor (300 BC updates, loss {loss:.3}): ");
-    let acc = measure(&vs, &net, rec, 10_000);
+    let label = format!("trained actor (300 BC updates, loss {loss:.3})");
+    let acc = measure(&label, &vs, &net, rec, 10_000);
     check(&acc);
 }

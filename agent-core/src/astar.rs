@@ -216,6 +216,44 @@ impl<const S: usize> Astar<S> {
         None
     }
 
+    /// After a successful [`Astar::plan`] from `start` to `goal`: writes the path's cells (flat
+    /// indices `y * S + x`, the start first, the goal last) into `out` and returns their number.
+    /// `None` when the path does not fit in `out` or the parent chain does not lead to `start`.
+    pub fn write_path(
+        &self,
+        start: (usize, usize),
+        goal: (usize, usize),
+        out: &mut [u16],
+    ) -> Option<usize> {
+        if start.0 >= S || start.1 >= S || goal.0 >= S || goal.1 >= S {
+            return None;
+        }
+        let (si, gi) = (start.1 * S + start.0, goal.1 * S + goal.0);
+        let parent = self.parent.as_flattened();
+        // Count first (the chain is at most S * S long), then fill from the back.
+        let mut n = 1usize;
+        let mut i = gi;
+        while i != si {
+            let p = *parent.get(i)?;
+            if p == NONE || n > S * S {
+                return None;
+            }
+            i = p as usize;
+            n += 1;
+        }
+        if n > out.len() {
+            return None;
+        }
+        let mut i = gi;
+        for k in (0..n).rev() {
+            out[k] = i as u16;
+            if k > 0 {
+                i = parent[i] as usize;
+            }
+        }
+        Some(n)
+    }
+
     fn trace(&self, si: usize, gi: usize, lookahead: usize) -> Path {
         // Walk back from the goal keeping the last MAX_LOOKAHEAD + 1 cells in a ring.
         let la = lookahead.clamp(1, MAX_LOOKAHEAD);

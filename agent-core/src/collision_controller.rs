@@ -16,7 +16,7 @@
 
 use crate::config::ACTIONS;
 use crate::neighbours::Neighbours;
-use crate::observation::sanitize_range;
+use crate::observation::{beam_end, hypot, sanitize_range, sin_cos};
 use crate::pose_prediction::predict;
 use shared::{Pose2, N_ACTIONS, N_BEAMS};
 
@@ -71,7 +71,7 @@ pub struct Situation<'a> {
 }
 
 fn dist(a: (f32, f32), b: (f32, f32)) -> f32 {
-    libm::hypotf(a.0 - b.0, a.1 - b.1)
+    hypot(a.0 - b.0, a.1 - b.1)
 }
 
 /// The Phase 3 decision.
@@ -94,9 +94,10 @@ pub fn decide(s: &Situation<'_>) -> Decision {
 /// the point set; the largest wins (the lowest index on ties).
 pub fn best_action(s: &Situation<'_>) -> u8 {
     let mut best = (s.chosen, f32::NEG_INFINITY);
+    let (hits, n) = hit_points(s);
     for a in 0..N_ACTIONS as u8 {
         let q = predict(s.pose, s.prev_action, a, s.t_a);
-        let score = nearest_point_distance(s, (q.x, q.y));
+        let score = nearest(s, &hits[..n], (q.x, q.y));
         if score > best.1 {
             best = (a, score);
         }
@@ -104,30 +105,48 @@ pub fn best_action(s: &Situation<'_>) -> u8 {
     best.0
 }
 
-/// Distance from `p` to the nearest lidar hit point or neighbour position (infinity if none).
-pub fn nearest_point_distance(s: &Situation<'_>, p: (f32, f32)) -> f32 {
-    let mut d = f32::INFINITY;
+/// The lidar hit points (beams with a return) in world coordinates, computed once per decision.
+fn hit_points(s: &Situation<'_>) -> ([(f32, f32); N_BEAMS], usize) {
+    let mut hits = [(0f32, 0f32); N_BEAMS];
+    let mut n = 0;
+    let sc = sin_cos(s.pose.yaw);
     for (k, r) in s.ranges.iter().enumerate() {
         let r = sanitize_range(*r, s.max_range);
         if r >= s.max_range {
             continue; // no return: no obstacle on this beam
         }
-        let ang = s.pose.yaw + k as f32 * BEAM_STEP_RAD;
-        let hit = (
-            s.pose.x + r * libm::cosf(ang),
-            s.pose.y + r * libm::sinf(ang),
-        );
-        d = d.min(dist(p, hit));
+        hits[n] = beam_end(&s.pose, sc, k, r);
+        n += 1;
+    }
+    (hits, n)
+}
+
+/// Distance from `p` to the nearest of `hits` or the neighbours' positions (infinity if none).
+/// Compares squared distances and takes one square root.
+fn nearest(s: &Situation<'_>, hits: &[(f32, f32)], p: (f32, f32)) -> f32 {
+    let sq = |q: (f32, f32)| {
+        let (dx, dy) = (p.0 - q.0, p.1 - q.1);
+        dx * dx + dy * dy
+    };
+    let mut d2 = f32::INFINITY;
+    for h in hits {
+        d2 = d2.min(sq(*h)); // min ignores a NaN
     }
     for n in s.neighbours.iter() {
         for q in [n.pos, n.pred] {
-            let dq = dist(p, q);
-            if dq.is_finite() {
-                d = d.min(dq);
+            let v = sq(q);
+            if v.is_finite() {
+                d2 = d2.min(v);
             }
         }
     }
-    d
+    libm::sqrtf(d2)
+}
+
+/// Distance from `p` to the nearest lidar hit point or neighbour position (infinity if none).
+pub fn nearest_point_distance(s: &Situation<'_>, p: (f32, f32)) -> f32 {
+    let (hits, n) = hit_points(s);
+    nearest(s, &hits[..n], p)
 }
 
 /// Velocity of an action (Table I, reference-facts speeds); used in docs and tests.

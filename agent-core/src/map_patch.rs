@@ -13,11 +13,9 @@
 //! same indexing as `MapTile::origin_x/y`. The window follows the robot: when the robot is more than
 //! S/4 cells from the centre it re-centres, keeping the overlap; new cells start unknown.
 
-use crate::observation::sanitize_range;
+use crate::observation::{beam_end, sanitize_range, sin_cos};
 use shared::{Cell, MapTile, Pose2, N_BEAMS};
 
-/// Beam angle step (24 beams over 360 degrees).
-const BEAM_STEP: f32 = 2.0 * core::f32::consts::PI / N_BEAMS as f32;
 /// Counters are halved together when one would pass this (keeps the ratio).
 const COUNT_LIMIT: u16 = 60_000;
 
@@ -44,6 +42,8 @@ pub struct MapPatch<const S: usize> {
     /// Raw obstacles, then (after [`MapPatch::build_blocked`]) the inflated grid A* runs on.
     blocked: [[u8; S]; S],
     raw: [[u8; S]; S],
+    /// Scratch of the inflation: per cell, the distance along its row to the nearest raw obstacle.
+    row_dist: [[u8; S]; S],
 }
 
 impl<const S: usize> Default for MapPatch<S> {
@@ -71,6 +71,7 @@ impl<const S: usize> MapPatch<S> {
             temp: [[0; S]; S],
             blocked: [[0; S]; S],
             raw: [[0; S]; S],
+            row_dist: [[0; S]; S],
         }
     }
 
@@ -157,10 +158,10 @@ impl<const S: usize> MapPatch<S> {
                 *t = t.saturating_sub(1);
             }
         }
+        let sc = sin_cos(pose.yaw);
         for (k, r) in ranges.iter().enumerate() {
             let r = sanitize_range(*r, p.max_range);
-            let ang = pose.yaw + k as f32 * BEAM_STEP;
-            let end = (pose.x + r * libm::cosf(ang), pose.y + r * libm::sinf(ang));
+            let end = beam_end(pose, sc, k, r);
             let hit = r < p.max_range;
             self.ray((pose.x, pose.y), end, hit, p);
         }
@@ -286,19 +287,75 @@ impl<const S: usize> MapPatch<S> {
                 disc(&mut self.raw, c, rn, |v| *v = 1);
             }
         }
-        self.blocked = [[0; S]; S];
         let r = p.inflate_cells.min(8) as i32;
-        for y in 0..S {
-            for x in 0..S {
-                if self.raw[y][x] != 0 {
-                    disc(&mut self.blocked, (x, y), r, |v| *v = 1);
-                }
-            }
-        }
+        inflate(&self.raw, &mut self.row_dist, &mut self.blocked, r);
         for c in clear {
             if c.0 < S && c.1 < S {
                 self.blocked[c.1][c.0] = 0;
             }
+        }
+    }
+}
+
+/// `out[y][x] = 1` iff some `raw` cell lies within `r` cells (Euclidean, `dx^2 + dy^2 <= r^2`) of
+/// (x, y): the union of discs of [`disc`] over the raw cells, in O(S^2 r) instead of O(obstacles
+/// r^2). First the distance along each row to the nearest raw cell (two passes, capped at r + 1),
+/// then, per cell, whether a row `dy` away has one within `sqrt(r^2 - dy^2)`.
+fn inflate<const S: usize>(
+    raw: &[[u8; S]; S],
+    row_dist: &mut [[u8; S]; S],
+    out: &mut [[u8; S]; S],
+    r: i32,
+) {
+    let cap = (r + 1).clamp(1, 255) as u8;
+    for (src, d) in raw.iter().zip(row_dist.iter_mut()) {
+        let mut run = cap;
+        for x in 0..S {
+            run = if src[x] != 0 {
+                0
+            } else {
+                run.saturating_add(1).min(cap)
+            };
+            d[x] = run;
+        }
+        let mut run = cap;
+        for x in (0..S).rev() {
+            run = if src[x] != 0 {
+                0
+            } else {
+                run.saturating_add(1).min(cap)
+            };
+            d[x] = d[x].min(run);
+        }
+    }
+    // reach[dy] = largest |dx| with dx^2 + dy^2 <= r^2.
+    let mut reach = [0i32; 9];
+    for (dy, w) in reach
+        .iter_mut()
+        .enumerate()
+        .take(r.clamp(0, 8) as usize + 1)
+    {
+        let dy = dy as i32;
+        let mut dx = 0;
+        while (dx + 1) * (dx + 1) + dy * dy <= r * r {
+            dx += 1;
+        }
+        *w = dx;
+    }
+    for y in 0..S {
+        for x in 0..S {
+            let mut b = 0u8;
+            for dy in -r..=r {
+                let yy = y as i32 + dy;
+                if yy < 0 || yy >= S as i32 {
+                    continue;
+                }
+                if (row_dist[yy as usize][x] as i32) <= reach[dy.unsigned_abs() as usize] {
+                    b = 1;
+                    break;
+                }
+            }
+            out[y][x] = b;
         }
     }
 }
@@ -343,6 +400,32 @@ fn shift<T: Copy + Default, const S: usize>(g: &mut [[T; S]; S], dx: i32, dy: i3
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn inflate_equals_the_union_of_discs() {
+        let mut rng = crate::exploration::XorShift::new(7);
+        for trial in 0..300 {
+            let mut raw = [[0u8; 20]; 20];
+            let density = trial % 10;
+            for row in raw.iter_mut() {
+                for c in row.iter_mut() {
+                    *c = (rng.next_u64() % 40 < density as u64) as u8;
+                }
+            }
+            let r = (trial % 9) as i32;
+            let mut want = [[0u8; 20]; 20];
+            for y in 0..20 {
+                for x in 0..20 {
+                    if raw[y][x] != 0 {
+                        disc(&mut want, (x, y), r, |v| *v = 1);
+                    }
+                }
+            }
+            let (mut scratch, mut got) = ([[0u8; 20]; 20], [[9u8; 20]; 20]);
+            inflate(&raw, &mut scratch, &mut got, r);
+            assert_eq!(got, want, "trial {trial}, r {r}");
+        }
+    }
 
     fn params() -> PatchParams {
         PatchParams {

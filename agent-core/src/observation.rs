@@ -38,6 +38,84 @@ pub fn sanitize_range(r: f32, max: f32) -> f32 {
     }
 }
 
+/// sin and cos of `a` in f32 arithmetic only (the Cortex-M4F's FPU is single precision; libm's
+/// `sinf`/`cosf` compute in f64, i.e. soft-float there). Range reduction by k pi/2 in three parts
+/// (Cody-Waite: the first part has 8 significant bits, so k * part is exact for |k| < 2^15), then
+/// the minimax polynomials of musl's `__sindf`/`__cosdf` on [-pi/4, pi/4] evaluated in f32.
+/// Largest error against the exact value: below 3e-7 for |a| <= 1e4 (test `sin_cos_is_accurate`);
+/// beyond that (never an angle of this crate) it uses libm. NaN/inf give NaN.
+pub fn sin_cos(a: f32) -> (f32, f32) {
+    if !a.is_finite() {
+        return (f32::NAN, f32::NAN);
+    }
+    if a.abs() > 1.0e4 {
+        return (libm::sinf(a), libm::cosf(a));
+    }
+    const P1: f32 = 1.570_312_5;
+    const P2: f32 = 4.837_513e-4;
+    const P3: f32 = 7.549_79e-8;
+    let k = libm::roundf(a * core::f32::consts::FRAC_2_PI);
+    let r = ((a - k * P1) - k * P2) - k * P3;
+    let z = r * r;
+    let sin_r = r + r
+        * z
+        * (-0.166_666_67 + z * (8.333_329_4e-3 + z * (-1.983_933_5e-4 + z * 2.718_311_5e-6)));
+    let cos_r = 1.0 + z * (-0.5 + z * (4.166_662_3e-2 + z * (-1.388_676_4e-3 + z * 2.439_045e-5)));
+    match (k as i32) & 3 {
+        0 => (sin_r, cos_r),
+        1 => (cos_r, -sin_r),
+        2 => (-sin_r, -cos_r),
+        _ => (-cos_r, sin_r),
+    }
+}
+
+/// (cos, sin) of beam k's angle k * 15 degrees in the robot frame (24 beams, beam 0 straight ahead,
+/// counter-clockwise), so a beam's world direction is one rotation by the yaw ([`beam_end`])
+/// instead of a sin and a cos per beam.
+#[allow(clippy::excessive_precision)]
+pub const BEAM_DIRS: [(f32, f32); N_BEAMS] = [
+    (1.000000000, 0.0),
+    (0.965925826, 0.258819045),
+    (0.866025404, 0.500000000),
+    (0.707106781, 0.707106781),
+    (0.500000000, 0.866025404),
+    (0.258819045, 0.965925826),
+    (0.0, 1.000000000),
+    (-0.258819045, 0.965925826),
+    (-0.500000000, 0.866025404),
+    (-0.707106781, 0.707106781),
+    (-0.866025404, 0.500000000),
+    (-0.965925826, 0.258819045),
+    (-1.000000000, 0.0),
+    (-0.965925826, -0.258819045),
+    (-0.866025404, -0.500000000),
+    (-0.707106781, -0.707106781),
+    (-0.500000000, -0.866025404),
+    (-0.258819045, -0.965925826),
+    (0.0, -1.000000000),
+    (0.258819045, -0.965925826),
+    (0.500000000, -0.866025404),
+    (0.707106781, -0.707106781),
+    (0.866025404, -0.500000000),
+    (0.965925826, -0.258819045),
+];
+
+/// The world point at range `r` along beam `k` from `pose`, given `(sin, cos)` of the yaw.
+pub fn beam_end(pose: &Pose2, yaw_sc: (f32, f32), k: usize, r: f32) -> (f32, f32) {
+    let (ck, sk) = BEAM_DIRS[k % N_BEAMS];
+    let (sy, cy) = yaw_sc;
+    (
+        pose.x + r * (cy * ck - sy * sk),
+        pose.y + r * (sy * ck + cy * sk),
+    )
+}
+
+/// `sqrt(x^2 + y^2)` in f32 (libm's `hypotf` computes in f64). No overflow guard is needed for
+/// the metre-scale values of this crate (overflow only beyond 1e19).
+pub fn hypot(x: f32, y: f32) -> f32 {
+    libm::sqrtf(x * x + y * y)
+}
+
 /// Bearing to the goal minus yaw, wrapped to [-pi, pi].
 pub fn heading_error(pose: &Pose2, goal: (f32, f32)) -> f32 {
     wrap_angle(libm::atan2f(goal.1 - pose.y, goal.0 - pose.x) - pose.yaw)
@@ -45,13 +123,13 @@ pub fn heading_error(pose: &Pose2, goal: (f32, f32)) -> f32 {
 
 /// Euclidean distance from the pose to the goal.
 pub fn goal_distance(pose: &Pose2, goal: (f32, f32)) -> f32 {
-    libm::hypotf(goal.0 - pose.x, goal.1 - pose.y)
+    hypot(goal.0 - pose.x, goal.1 - pose.y)
 }
 
 /// A world point in the robot frame (x ahead, y to the left).
 pub fn to_robot_frame(pose: &Pose2, p: (f32, f32)) -> (f32, f32) {
     let (dx, dy) = (p.0 - pose.x, p.1 - pose.y);
-    let (s, c) = (libm::sinf(pose.yaw), libm::cosf(pose.yaw));
+    let (s, c) = sin_cos(pose.yaw);
     (c * dx + s * dy, -s * dx + c * dy)
 }
 
@@ -124,6 +202,44 @@ pub fn to_fixed(obs: &[f32; OBS_DIM], shift: u8, out: &mut [i16]) {
 mod tests {
     use super::*;
     use core::f32::consts::PI;
+
+    #[test]
+    fn sin_cos_is_accurate() {
+        let mut worst = 0f64;
+        for i in -200_000..=200_000 {
+            let a = i as f32 * 5.0e-5 * 7.0; // -70..70 rad
+            let (s, c) = sin_cos(a);
+            let (es, ec) = (libm::sin(a as f64), libm::cos(a as f64));
+            worst = worst.max((s as f64 - es).abs()).max((c as f64 - ec).abs());
+        }
+        for a in [1.0e4f32, -9999.5, 3000.25, PI, -PI, 0.0, 1e-30] {
+            let (s, c) = sin_cos(a);
+            worst = worst
+                .max((s as f64 - libm::sin(a as f64)).abs())
+                .max((c as f64 - libm::cos(a as f64)).abs());
+        }
+        assert!(worst < 3e-7, "worst error {worst}");
+        assert!(sin_cos(f32::NAN).0.is_nan() && sin_cos(f32::INFINITY).1.is_nan());
+        assert!((sin_cos(2e5).0 - libm::sinf(2e5)).abs() < 1e-6);
+        assert_eq!(hypot(3.0, 4.0), 5.0);
+        let pose = Pose2 {
+            x: 1.0,
+            y: -2.0,
+            yaw: 2.5,
+        };
+        for (k, d) in BEAM_DIRS.iter().enumerate() {
+            let a = k as f64 * core::f64::consts::PI / 12.0;
+            assert!(
+                (d.0 as f64 - libm::cos(a)).abs() < 1e-7
+                    && (d.1 as f64 - libm::sin(a)).abs() < 1e-7
+            );
+            let e = beam_end(&pose, sin_cos(pose.yaw), k, 2.0);
+            let ang = 2.5f64 + a;
+            assert!((e.0 as f64 - (1.0 + 2.0 * libm::cos(ang))).abs() < 2e-6);
+            assert!((e.1 as f64 - (-2.0 + 2.0 * libm::sin(ang))).abs() < 2e-6);
+        }
+        assert!(hypot(f32::NAN, 1.0).is_nan());
+    }
 
     #[test]
     fn layout_matches_the_table() {

@@ -14,6 +14,7 @@
 //! cancel, and the result is the same point.)
 
 use crate::config::ACTIONS;
+use crate::observation::sin_cos;
 use shared::Pose2;
 
 /// Below this |w| (rad/s) the straight formula (Eq. 18) is used; the arc formula's v / w would lose
@@ -35,18 +36,20 @@ pub fn integrate(pose: Pose2, v: f32, w: f32, t: f32) -> Pose2 {
     if libm::fabsf(w) < STRAIGHT_EPS {
         // Eq. 16, 18.
         let l = v * t;
+        let (s, c) = sin_cos(psi);
         Pose2 {
-            x: pose.x + l * libm::cosf(psi),
-            y: pose.y + l * libm::sinf(psi),
+            x: pose.x + l * c,
+            y: pose.y + l * s,
             yaw: psi,
         }
     } else {
         // Eq. 19-23.
         let r = v / w;
         let psi1 = psi + w * t;
+        let ((s0, c0), (s1, c1)) = (sin_cos(psi), sin_cos(psi1));
         Pose2 {
-            x: pose.x + r * (libm::sinf(psi1) - libm::sinf(psi)),
-            y: pose.y - r * (libm::cosf(psi1) - libm::cosf(psi)),
+            x: pose.x + r * (s1 - s0),
+            y: pose.y - r * (c1 - c0),
             yaw: psi1,
         }
     }

@@ -14,7 +14,7 @@
 //! Headings: |error| >= 10 degrees picks the half-speed turn (actions 1 / 3); below, the action that
 //! brings the error closest to zero without overshoot over one control period.
 
-use crate::astar::Astar;
+use crate::astar::{Astar, Path};
 use crate::config::{AgentConfig, ACTIONS};
 use crate::map_patch::{MapPatch, PatchParams};
 use crate::observation::{goal_distance, heading_error, sanitize_range, wrap_angle};
@@ -67,6 +67,30 @@ pub fn free_range_toward(ranges: &[f32; N_BEAMS], rel: f32, max_range: f32) -> f
     r
 }
 
+/// Default of [`SelfAdvice::replan_every`]: A* runs at least every 8 control steps (2 s at the
+/// 0.25 s period) even when the kept path is still valid, so cells that became free (a shorter
+/// path) are taken up within 2 s. Not from the paper (it plans every step): an MCU budget choice
+/// (docs/agent-core.md, Deviations). 1 plans every step, as the paper.
+pub const REPLAN_EVERY: u16 = 8;
+
+/// Most cells of a kept path (a longer path is not kept: A* then runs every step).
+pub const PATH_CAP: usize = 256;
+
+/// The last A* path, kept between steps so A* runs only when needed.
+struct KeptPath {
+    /// Flat patch indices `y * S + x`, from the planning start to the goal.
+    cells: [u16; PATH_CAP],
+    /// Number of cells; 0 = no path kept.
+    len: usize,
+    /// Index in `cells` of the robot's cell at the last step.
+    at: usize,
+    /// Patch origin and goal cell the path was planned for.
+    origin: Option<(i32, i32)>,
+    goal: (usize, usize),
+    /// Steps since A* ran.
+    age: u16,
+}
+
 /// The self-advice module with its patch and planner storage (`S x S` cells).
 pub struct SelfAdvice<const S: usize> {
     pub patch: MapPatch<S>,
@@ -74,6 +98,13 @@ pub struct SelfAdvice<const S: usize> {
     pub state: AdviceState,
     /// Whether the last plan found a path (for tests and counters).
     pub last_plan_ok: bool,
+    /// A* runs when the goal cell or the patch window changed, a cell of the kept path (or a
+    /// corner one of its diagonal steps needs) became blocked, the robot is not on the kept path,
+    /// or this many steps passed since the last plan ([`REPLAN_EVERY`]; 0 or 1 = every step).
+    pub replan_every: u16,
+    /// How many times A* ran (for tests and benchmarks).
+    pub plans: u32,
+    kept: KeptPath,
 }
 
 impl<const S: usize> Default for SelfAdvice<S> {
@@ -89,12 +120,105 @@ impl<const S: usize> SelfAdvice<S> {
             astar: Astar::new(),
             state: AdviceState::FollowThePath,
             last_plan_ok: false,
+            replan_every: REPLAN_EVERY,
+            plans: 0,
+            kept: KeptPath {
+                cells: [0; PATH_CAP],
+                len: 0,
+                at: 0,
+                origin: None,
+                goal: (0, 0),
+                age: 0,
+            },
         }
+    }
+
+    /// The kept path from the robot's cell `start`, if it is still what A* needs not re-check:
+    /// same window and goal cell, the robot on it, none of its remaining cells (nor a corner of a
+    /// remaining diagonal step) blocked, and younger than `replan_every` steps. A suffix of a
+    /// shortest path is a shortest path from its first cell, so on a grid that only got more
+    /// blocked elsewhere this is the cost A* would find (the chosen path may differ among equal
+    /// ones); cells that became free are taken up at the next periodic plan.
+    fn reuse(
+        &mut self,
+        start: (usize, usize),
+        goal: (usize, usize),
+        lookahead: usize,
+    ) -> Option<Path> {
+        let k = &mut self.kept;
+        if self.replan_every <= 1
+            || k.len == 0
+            || k.origin != self.patch.origin()
+            || k.goal != goal
+            || k.age.saturating_add(1) >= self.replan_every
+            || start.0 >= S
+            || start.1 >= S
+        {
+            return None;
+        }
+        let si = (start.1 * S + start.0) as u16;
+        let len = k.len.min(PATH_CAP);
+        let j = (k.at..len).find(|&m| k.cells[m] == si)?;
+        let blocked = self.patch.blocked().as_flattened();
+        let mut cost = 0u32;
+        for m in j..len {
+            let c = k.cells[m] as usize;
+            if *blocked.get(c)? != 0 {
+                return None;
+            }
+            if m > j {
+                let p = k.cells[m - 1] as usize;
+                let (px, py, cx, cy) = (p % S, p / S, c % S, c / S);
+                if px != cx && py != cy {
+                    if *blocked.get(py * S + cx)? != 0 || *blocked.get(cy * S + px)? != 0 {
+                        return None;
+                    }
+                    cost += crate::astar::DIAGONAL;
+                } else {
+                    cost += crate::astar::STRAIGHT;
+                }
+            }
+        }
+        k.at = j;
+        k.age += 1;
+        let steps = len - 1 - j;
+        let la = lookahead.clamp(1, crate::astar::MAX_LOOKAHEAD).min(steps);
+        let cell = k.cells[j + la] as usize;
+        Some(Path {
+            cost,
+            steps,
+            lookahead: (cell % S, cell / S),
+        })
+    }
+
+    /// A* from `start` to `goal`, keeping the path for [`SelfAdvice::reuse`].
+    fn plan(
+        &mut self,
+        start: (usize, usize),
+        goal: (usize, usize),
+        lookahead: usize,
+    ) -> Option<Path> {
+        self.plans = self.plans.wrapping_add(1);
+        let path = self
+            .astar
+            .plan(self.patch.blocked(), start, goal, lookahead);
+        self.kept.len = 0;
+        if path.is_some() {
+            if let Some(n) = self.astar.write_path(start, goal, &mut self.kept.cells) {
+                self.kept.len = n;
+                self.kept.at = 0;
+                self.kept.origin = self.patch.origin();
+                self.kept.goal = goal;
+                self.kept.age = 0;
+            }
+        }
+        path
     }
 
     /// New episode: the state machine restarts, the map is kept (it is the same world).
     pub fn reset(&mut self) {
         self.state = AdviceState::FollowThePath;
+        self.kept.len = 0;
     }
 
     pub fn on_tile(&mut self, t: &MapTile) {
@@ -146,10 +270,12 @@ impl<const S: usize> SelfAdvice<S> {
             if let (Some(s), Some(t)) = (start, goal_cell) {
                 self.patch
                     .build_blocked(&p, neighbour_preds, cfg.neighbour_radius_m, &[s, t]);
-                if let Some(path) =
-                    self.astar
-                        .plan(self.patch.blocked(), s, t, cfg.lookahead_cells as usize)
-                {
+                let la = cfg.lookahead_cells as usize;
+                let planned = match self.reuse(s, t, la) {
+                    Some(p) => Some(p),
+                    None => self.plan(s, t, la),
+                };
+                if let Some(path) = planned {
                     self.last_plan_ok = true;
                     let goal_inside = MapPatch::<S>::global(goal, cfg.cell_m)
                         .and_then(|gg| self.patch.local(gg))

@@ -8,7 +8,8 @@
 //! - [`collision_controller`] (Phase 3) with [`pose_prediction`] (Eq. 11-23) and [`neighbours`];
 //! - [`config`]: every constant with its source.
 #![no_std]
-#![forbid(unsafe_code)]
+// `deny`, not `forbid`: the one exception is `mlp_smlad` (Cortex-M4 `asm!`), allowed there only.
+#![deny(unsafe_code)]
 
 pub mod agent;
 pub mod astar;
@@ -17,6 +18,9 @@ pub mod config;
 pub mod exploration;
 pub mod map_patch;
 pub mod mlp;
+#[cfg(any(test, all(target_arch = "arm", feature = "dsp")))]
+#[allow(unsafe_code)]
+pub mod mlp_smlad;
 pub mod neighbours;
 pub mod observation;
 pub mod policy_update;

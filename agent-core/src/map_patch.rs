@@ -301,6 +301,7 @@ impl<const S: usize> MapPatch<S> {
 /// (x, y): the union of discs of [`disc`] over the raw cells, in O(S^2 r) instead of O(obstacles
 /// r^2). First the distance along each row to the nearest raw cell (two passes, capped at r + 1),
 /// then, per cell, whether a row `dy` away has one within `sqrt(r^2 - dy^2)`.
+#[allow(clippy::needless_range_loop)]
 fn inflate<const S: usize>(
     raw: &[[u8; S]; S],
     row_dist: &mut [[u8; S]; S],
@@ -402,6 +403,7 @@ mod tests {
     use super::*;
 
     #[test]
+    #[allow(clippy::needless_range_loop)]
     fn inflate_equals_the_union_of_discs() {
         let mut rng = crate::exploration::XorShift::new(7);
         for trial in 0..300 {
@@ -412,7 +414,7 @@ mod tests {
                     *c = (rng.next_u64() % 40 < density as u64) as u8;
                 }
             }
-            let r = (trial % 9) as i32;
+            let r = trial % 9;
             let mut want = [[0u8; 20]; 20];
             for y in 0..20 {
                 for x in 0..20 {

@@ -4,13 +4,20 @@
 //! storage; the kernel is `shared::quant::layer_forward`, the same code the trainer's reference
 //! `forward_fixed` runs, so both agree bit for bit.
 
-use shared::quant::{forward_q, BlobView, MAX_INPUTS, MAX_WIDTH};
+#[cfg(not(all(target_arch = "arm", feature = "dsp")))]
+use shared::quant::MAX_WIDTH;
+use shared::quant::{BlobView, MAX_INPUTS};
 use shared::N_ACTIONS;
 
 /// Activation scratch for one forward pass (two ping-pong buffers of the widest layer).
 pub struct Mlp {
+    #[cfg(not(all(target_arch = "arm", feature = "dsp")))]
     a: [i16; MAX_WIDTH],
+    #[cfg(not(all(target_arch = "arm", feature = "dsp")))]
     b: [i16; MAX_WIDTH],
+    /// Scratch of the Cortex-M4 SMLAD kernel (feature `dsp`, ARM only; +3 KB).
+    #[cfg(all(target_arch = "arm", feature = "dsp"))]
+    smlad: crate::mlp_smlad::Scratch,
 }
 
 impl Default for Mlp {
@@ -22,8 +29,12 @@ impl Default for Mlp {
 impl Mlp {
     pub const fn new() -> Self {
         Mlp {
+            #[cfg(not(all(target_arch = "arm", feature = "dsp")))]
             a: [0; MAX_WIDTH],
+            #[cfg(not(all(target_arch = "arm", feature = "dsp")))]
             b: [0; MAX_WIDTH],
+            #[cfg(all(target_arch = "arm", feature = "dsp"))]
+            smlad: crate::mlp_smlad::Scratch::new(),
         }
     }
 
@@ -31,7 +42,11 @@ impl Mlp {
     /// if the blob view is inconsistent with the scratch (cannot happen for a parsed view).
     pub fn act(&mut self, view: &BlobView<'_>, x_q: &[i16]) -> Option<(u8, [i32; N_ACTIONS])> {
         let n = view.inputs().min(MAX_INPUTS).min(x_q.len());
-        let logits = forward_q(view, &x_q[..n], &mut self.a, &mut self.b).ok()?;
+        // On a Cortex-M4 with the `dsp` feature: the SMLAD kernel, bit-identical to `forward_q`.
+        #[cfg(all(target_arch = "arm", feature = "dsp"))]
+        let logits = crate::mlp_smlad::forward(view, &x_q[..n], &mut self.smlad).ok()?;
+        #[cfg(not(all(target_arch = "arm", feature = "dsp")))]
+        let logits = shared::quant::forward_q(view, &x_q[..n], &mut self.a, &mut self.b).ok()?;
         Some((shared::quant::argmax(&logits), logits))
     }
 }

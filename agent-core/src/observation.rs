@@ -44,6 +44,7 @@ pub fn sanitize_range(r: f32, max: f32) -> f32 {
 /// the minimax polynomials of musl's `__sindf`/`__cosdf` on [-pi/4, pi/4] evaluated in f32.
 /// Largest error against the exact value: below 3e-7 for |a| <= 1e4 (test `sin_cos_is_accurate`);
 /// beyond that (never an angle of this crate) it uses libm. NaN/inf give NaN.
+#[allow(clippy::excessive_precision)]
 pub fn sin_cos(a: f32) -> (f32, f32) {
     if !a.is_finite() {
         return (f32::NAN, f32::NAN);
@@ -77,25 +78,37 @@ pub const BEAM_DIRS: [(f32, f32); N_BEAMS] = [
     (1.000000000, 0.0),
     (0.965925826, 0.258819045),
     (0.866025404, 0.500000000),
-    (0.707106781, 0.707106781),
+    (
+        core::f32::consts::FRAC_1_SQRT_2,
+        core::f32::consts::FRAC_1_SQRT_2,
+    ),
     (0.500000000, 0.866025404),
     (0.258819045, 0.965925826),
     (0.0, 1.000000000),
     (-0.258819045, 0.965925826),
     (-0.500000000, 0.866025404),
-    (-0.707106781, 0.707106781),
+    (
+        -core::f32::consts::FRAC_1_SQRT_2,
+        core::f32::consts::FRAC_1_SQRT_2,
+    ),
     (-0.866025404, 0.500000000),
     (-0.965925826, 0.258819045),
     (-1.000000000, 0.0),
     (-0.965925826, -0.258819045),
     (-0.866025404, -0.500000000),
-    (-0.707106781, -0.707106781),
+    (
+        -core::f32::consts::FRAC_1_SQRT_2,
+        -core::f32::consts::FRAC_1_SQRT_2,
+    ),
     (-0.500000000, -0.866025404),
     (-0.258819045, -0.965925826),
     (0.0, -1.000000000),
     (0.258819045, -0.965925826),
     (0.500000000, -0.866025404),
-    (0.707106781, -0.707106781),
+    (
+        core::f32::consts::FRAC_1_SQRT_2,
+        -core::f32::consts::FRAC_1_SQRT_2,
+    ),
     (0.866025404, -0.500000000),
     (0.965925826, -0.258819045),
 ];

@@ -404,4 +404,54 @@ mod tests {
         assert!(sa.last_plan_ok);
         assert_ne!(a, 2, "must steer around the wall, got straight");
     }
+
+    /// Replanning every k steps: the kept path gives the same advice as planning every step on a
+    /// static map (driving a straight corridor past a wall), A* runs far less often, a new
+    /// obstacle on the path forces a plan at once, and `replan_every = 1` plans every step.
+    #[test]
+    fn kept_path_is_reused_and_replanned_when_needed() {
+        let cfg = AgentConfig::default();
+        let mut ranges = [3.5f32; N_BEAMS];
+        for k in [22, 23, 0, 1, 2] {
+            ranges[k] = 0.6 / libm::cosf(k as f32 * PI / 12.0).abs().max(0.5);
+        }
+        let (mut every, mut kept) = (SelfAdvice::<32>::new(), SelfAdvice::<32>::new());
+        every.replan_every = 1;
+        let pose = Pose2 {
+            x: 1.0,
+            y: 1.0,
+            yaw: 0.0,
+        };
+        let mut same = 0;
+        for _ in 0..20 {
+            let a = every.advise(&cfg, &pose, &ranges, (3.0, 1.0), &[]);
+            let b = kept.advise(&cfg, &pose, &ranges, (3.0, 1.0), &[]);
+            same += (a == b) as u32;
+        }
+        assert_eq!(same, 20);
+        assert_eq!(every.plans, 20);
+        assert!(
+            kept.plans <= 3,
+            "kept path not reused: {} plans",
+            kept.plans
+        );
+        // A neighbour parked on the path: the path is blocked, A* must run this step.
+        let before = kept.plans;
+        let look = kept
+            .patch
+            .centre(
+                {
+                    let k = &kept.kept;
+                    let c = k.cells[(k.at + 2).min(k.len - 1)] as usize;
+                    (c % 32, c / 32)
+                },
+                cfg.cell_m,
+            )
+            .unwrap();
+        kept.advise(&cfg, &pose, &ranges, (3.0, 1.0), &[look]);
+        assert_eq!(kept.plans, before + 1);
+        // A new goal: plan at once.
+        kept.advise(&cfg, &pose, &ranges, (1.0, 2.5), &[]);
+        assert_eq!(kept.plans, before + 2);
+    }
 }

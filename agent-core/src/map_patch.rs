@@ -288,13 +288,63 @@ impl<const S: usize> MapPatch<S> {
             }
         }
         let r = p.inflate_cells.min(8) as i32;
-        inflate(&self.raw, &mut self.row_dist, &mut self.blocked, r);
+        if !inflate_bits(&self.raw, &mut self.blocked, r) {
+            inflate(&self.raw, &mut self.row_dist, &mut self.blocked, r);
+        }
         for c in clear {
             if c.0 < S && c.1 < S {
                 self.blocked[c.1][c.0] = 0;
             }
         }
     }
+}
+
+/// [`inflate`] with each row as the bits of a `u64` (patches up to 64 cells wide; returns false,
+/// doing nothing, for wider ones): per row offset `dy`, the row `dy` away dilated horizontally by
+/// `sqrt(r^2 - dy^2)` cells (shifts and ORs) is ORed in. About S (2r + 1)^2 word operations.
+fn inflate_bits<const S: usize>(raw: &[[u8; S]; S], out: &mut [[u8; S]; S], r: i32) -> bool {
+    if S > 64 || S == 0 {
+        return false;
+    }
+    let mask = if S == 64 { u64::MAX } else { (1u64 << S) - 1 };
+    let mut rows = [0u64; S];
+    for (bits, src) in rows.iter_mut().zip(raw.iter()) {
+        // Constant shifts only (a variable u64 shift is several instructions on a 32-bit core).
+        for v in src.iter().rev() {
+            *bits = (*bits << 1) | (*v != 0) as u64;
+        }
+    }
+    let r = r.clamp(0, 8);
+    let mut acc = [0u64; S];
+    for dy in -r..=r {
+        let mut w = 0;
+        while (w + 1) * (w + 1) + dy * dy <= r * r {
+            w += 1;
+        }
+        for (y, a) in acc.iter_mut().enumerate() {
+            let yy = y as i32 + dy;
+            if yy < 0 || yy >= S as i32 {
+                continue;
+            }
+            let m = rows[yy as usize];
+            if m == 0 {
+                continue;
+            }
+            let mut d = m;
+            for k in 1..=w {
+                d |= (m << k) | (m >> k);
+            }
+            *a |= d & mask;
+        }
+    }
+    for (dst, bits) in out.iter_mut().zip(acc.iter()) {
+        let mut b = *bits;
+        for v in dst.iter_mut() {
+            *v = (b & 1) as u8;
+            b >>= 1;
+        }
+    }
+    true
 }
 
 /// `out[y][x] = 1` iff some `raw` cell lies within `r` cells (Euclidean, `dx^2 + dy^2 <= r^2`) of
@@ -426,7 +476,29 @@ mod tests {
             let (mut scratch, mut got) = ([[0u8; 20]; 20], [[9u8; 20]; 20]);
             inflate(&raw, &mut scratch, &mut got, r);
             assert_eq!(got, want, "trial {trial}, r {r}");
+            let mut got = [[9u8; 20]; 20];
+            assert!(inflate_bits(&raw, &mut got, r));
+            assert_eq!(got, want, "bits: trial {trial}, r {r}");
         }
+        // The full 64-bit width (no mask) and a patch too wide for the bit form.
+        let mut raw = [[0u8; 64]; 64];
+        for (i, row) in raw.iter_mut().enumerate() {
+            for (j, c) in row.iter_mut().enumerate() {
+                *c = ((i * 7 + j * 13) % 37 == 0 || j == 0 || j == 63) as u8;
+            }
+        }
+        let mut want = [[0u8; 64]; 64];
+        for y in 0..64 {
+            for x in 0..64 {
+                if raw[y][x] != 0 {
+                    disc(&mut want, (x, y), 3, |v| *v = 1);
+                }
+            }
+        }
+        let mut got = [[0u8; 64]; 64];
+        assert!(inflate_bits(&raw, &mut got, 3));
+        assert_eq!(got, want);
+        assert!(!inflate_bits(&[[0u8; 65]; 65], &mut [[0u8; 65]; 65], 3));
     }
 
     fn params() -> PatchParams {

@@ -158,8 +158,24 @@ impl<const S: usize> SelfAdvice<S> {
         }
         let si = (start.1 * S + start.0) as u16;
         let len = k.len.min(PATH_CAP);
-        let j = (k.at..len).find(|&m| k.cells[m] == si)?;
         let blocked = self.patch.blocked().as_flattened();
+        // The robot on the path, or one legal step from a cell of it (it steers toward a point
+        // ahead, so it cuts across the path's cells): continue from the furthest such cell.
+        let (sx, sy) = (start.0, start.1);
+        let near = |c: usize| {
+            let (cx, cy) = (c % S, c / S);
+            let (dx, dy) = (cx.abs_diff(sx), cy.abs_diff(sy));
+            dx <= 1
+                && dy <= 1
+                && (dx == 0 || dy == 0 || (blocked[sy * S + cx] == 0 && blocked[cy * S + sx] == 0))
+        };
+        let on = (k.at..len).find(|&m| k.cells[m] == si);
+        let j = match on {
+            Some(j) => j,
+            None => (k.at..len.min(k.at + 4))
+                .rev()
+                .find(|&m| near(k.cells[m] as usize))?,
+        };
         let mut cost = 0u32;
         for m in j..len {
             let c = k.cells[m] as usize;

@@ -18,7 +18,9 @@ pub mod config;
 pub mod exploration;
 pub mod map_patch;
 pub mod mlp;
-#[cfg(any(test, all(target_arch = "arm", feature = "dsp")))]
+// Built with `dsp` on any target (the portable fallback keeps the riscv32 firmware building);
+// `Mlp::act` uses it only on ARM.
+#[cfg(any(test, feature = "dsp"))]
 #[allow(unsafe_code)]
 pub mod mlp_smlad;
 pub mod neighbours;

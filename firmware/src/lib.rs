@@ -12,7 +12,9 @@ pub mod out;
 pub mod pc_sample;
 pub mod replay;
 pub mod semihosting;
-pub mod smlad;
+/// The SMLAD forward pass is agent-core's own (`agent_core::mlp_smlad`, feature `dsp`): the bench
+/// measures exactly the kernel the control step runs.
+pub use agent_core::mlp_smlad as smlad;
 pub mod stack;
 
 use out::{error, Error, StatsFile};

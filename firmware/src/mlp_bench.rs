@@ -3,7 +3,7 @@
 //! Reads a policy blob (built on the host with `shared::quant::quantize_into`),
 //! runs [`REPS`] forward passes on pseudo-random observations through
 //! `agent_core`'s MLP (what the image's control step runs) and through the
-//! SMLAD proposal ([`crate::smlad`]), checks that both give the same logits,
+//! SMLAD kernel (`agent_core::mlp_smlad`, re-exported as [`crate::smlad`]), checks that both give the same logits,
 //! and writes the instruction counts to the stats file.
 use crate::icount::{self, Scale};
 use crate::out::{error, Error, StatsFile};

@@ -8,7 +8,7 @@
 //! # Number format
 //! - weights: int8 per output row, `w_q ~ w / s_w[row]`, `s_w[row]` chosen by calibration-weighted
 //!   MSE in [0.7, 1] x max|w_row| / 127; rounding to nearest, or error-compensating with
-//!   [`quantize_with_scratch`] (docs/quantisation.md);
+//!   [`quantize_with_scratch`] (module `rounding`, docs/quantisation.md);
 //! - activations: signed 16-bit, at most [`ACT_MAX`] in magnitude; the input is
 //!   `x_q = round(x * 2^input_shift)`, a hidden layer's output has scale `s_l` chosen from calibration;
 //! - accumulation: int32 (`bias_q + sum w_q * x_q`), bias in the accumulator's scale, |bias_q| <= 2^30,
@@ -28,6 +28,8 @@
 //! | .. | per layer | int8 weights `[out][in]`, then per row bias i32, multiplier i32, shift u32 |
 use crate::consts::{MAX_LAYERS, N_ACTIONS, OBS_DIM};
 use crate::messages::LayerShape;
+
+mod rounding;
 
 /// Blob magic (`CMQ1`).
 pub const MAGIC: [u8; 4] = *b"CMQ1";
@@ -542,6 +544,12 @@ struct InputStats<'a> {
     calibrated: bool,
 }
 
+/// Scratch values for the full error-compensating rounding of a network whose widest layer input
+/// is `max_inputs` (see [`quantize_with_scratch`]).
+pub const fn scratch_len(max_inputs: usize) -> usize {
+    3 * max_inputs * max_inputs
+}
+
 /// Damping of the input second-moment matrix for error-compensating rounding, relative to its mean
 /// diagonal (keeps the factorisation well conditioned when inputs are dead or collinear).
 const GPTQ_DAMP: f64 = 0.001;
@@ -608,130 +616,20 @@ pub fn quantize_into(
     quantize_with_scratch(layers, calib, out, &mut [])
 }
 
-/// Float inputs of layer `l` for one observation (the float forward of the layers before it).
-fn layer_input<'s>(
-    layers: &[FloatLayer<'_>],
-    l: usize,
-    obs: &[f32; OBS_DIM],
-    a: &'s mut [f32; MAX_WIDTH],
-    b: &'s mut [f32; MAX_WIDTH],
-) -> &'s [f32] {
-    let n_in = layers[0].inputs;
-    for (i, v) in b.iter_mut().enumerate().take(n_in) {
-        let x = obs.get(i).copied().unwrap_or(0.0);
-        *v = if x.is_finite() { x } else { 0.0 };
-    }
-    for layer in &layers[..l] {
-        float_layer(layer, &b[..layer.inputs], &mut a[..layer.outputs], true);
-        b[..layer.outputs].copy_from_slice(&a[..layer.outputs]);
-    }
-    &b[..layers[l].inputs]
-}
-
-/// In-place lower Cholesky factor of the `n x n` row-major matrix `m` (upper part left as is).
-/// Returns false if it is not positive definite.
-fn cholesky(m: &mut [f64], n: usize) -> bool {
-    for j in 0..n {
-        let mut d = m[j * n + j];
-        for k in 0..j {
-            d -= m[j * n + k] * m[j * n + k];
-        }
-        if d.is_nan() || d <= 0.0 {
-            return false;
-        }
-        let d = libm::sqrt(d);
-        m[j * n + j] = d;
-        for i in j + 1..n {
-            let mut v = m[i * n + j];
-            for k in 0..j {
-                v -= m[i * n + k] * m[j * n + k];
-            }
-            m[i * n + j] = v / d;
-        }
-    }
-    true
-}
-
-/// GPTQ-style factor of one layer: `U` (upper, row-major in `u`) with `U^T U = (H + damp I)^-1`,
-/// `H = E[x x^T]` over the calibration inputs. `tmp` is a second `n x n` buffer.
-fn inverse_hessian_factor(
-    layers: &[FloatLayer<'_>],
-    l: usize,
-    calib: &[[f32; OBS_DIM]],
-    u: &mut [f64],
-    tmp: &mut [f64],
-) -> bool {
-    let n = layers[l].inputs;
-    let h = &mut tmp[..n * n];
-    h.fill(0.0);
-    let (mut a, mut b) = ([0f32; MAX_WIDTH], [0f32; MAX_WIDTH]);
-    for obs in calib {
-        let x = layer_input(layers, l, obs, &mut a, &mut b);
-        for i in 0..n {
-            let xi = x[i] as f64;
-            if xi != 0.0 {
-                for (j, hv) in h[i * n..i * n + i + 1].iter_mut().enumerate() {
-                    *hv += xi * x[j] as f64;
-                }
-            }
-        }
-    }
-    let inv_n = 1.0 / calib.len().max(1) as f64;
-    let mut mean_diag = 0.0;
-    for i in 0..n {
-        for j in 0..=i {
-            h[i * n + j] *= inv_n;
-        }
-        mean_diag += h[i * n + i] / n as f64;
-    }
-    let damp = GPTQ_DAMP * mean_diag + 1e-12;
-    for i in 0..n {
-        h[i * n + i] += damp;
-    }
-    if !cholesky(h, n) {
-        return false;
-    }
-    // M = L^-1 (lower), into u.
-    let m = &mut u[..n * n];
-    m.fill(0.0);
-    for j in 0..n {
-        m[j * n + j] = 1.0 / h[j * n + j];
-        for i in j + 1..n {
-            let mut v = 0.0;
-            for k in j..i {
-                v -= h[i * n + k] * m[k * n + j];
-            }
-            m[i * n + j] = v / h[i * n + i];
-        }
-    }
-    // H^-1 = M^T M (lower part), into tmp.
-    for i in 0..n {
-        for j in 0..=i {
-            let mut v = 0.0;
-            for k in i..n {
-                v += m[k * n + i] * m[k * n + j];
-            }
-            h[i * n + j] = v;
-        }
-    }
-    if !cholesky(h, n) {
-        return false;
-    }
-    // U = L2^T.
-    for i in 0..n {
-        for j in 0..n {
-            u[i * n + j] = if j >= i { h[j * n + i] } else { 0.0 };
-        }
-    }
-    true
-}
-
-/// [`quantize_into`] with `scratch` for error-compensating rounding: where `scratch` holds at least
-/// `2 n^2` values for a layer of `n` inputs (2 x 512^2 for the paper's hidden layers) and `calib` is
-/// not empty, each row is rounded column by column and the rounding error of a column is spread over
-/// the later columns through the factor of the inverse input second-moment matrix (GPTQ, Frantar et
-/// al. 2022), which minimises the row's output error over the calibration inputs. The blob format
-/// and the robot's arithmetic are unchanged.
+/// [`quantize_into`] with `scratch` for error-compensating rounding (module `rounding`,
+/// docs/quantisation.md), layer by layer, where `calib` is not empty and `scratch` holds, for a
+/// layer of `n` inputs:
+/// - at least `3 n^2` values ([`scratch_len`], 3 x 512^2 for the paper's net): the full method.
+///   Each layer sees the inputs the robot's integer path produces through the layers already
+///   quantised, and its row is first corrected (ridge least squares) so that it reproduces the float
+///   layer's output from those inputs, compensating the error of the layers before; then the row is
+///   rounded column by column (largest input energy first), each column's rounding error spread over
+///   the later columns through the factor of the inverse input second-moment matrix (GPTQ, Frantar
+///   et al. 2022);
+/// - at least `2 n^2`: the same without the correction of the earlier layers' error;
+/// - less: nearest rounding ([`quantize_into`]).
+///
+/// The blob format and the robot's arithmetic are unchanged.
 pub fn quantize_with_scratch(
     layers: &[FloatLayer<'_>],
     calib: &[[f32; OBS_DIM]],
@@ -841,6 +739,8 @@ pub fn quantize_with_scratch(
     let mut s_in = 1.0f64 / (1u32 << input_shift) as f64;
     let mut bound_in = ACT_MAX as f64 * s_in; // largest float input magnitude representable
     let mut at = HEADER_BYTES + 4 * n;
+    let mut offsets = [0usize; MAX_LAYERS];
+    let mut scales = [0f64; MAX_LAYERS];
     for (l, layer) in layers.iter().enumerate() {
         let last = l + 1 == n;
         let (ni, no) = (layer.inputs, layer.outputs);
@@ -869,29 +769,38 @@ pub fn quantize_with_scratch(
             scale: 1.0 / n_cal,
             calibrated: !calib.is_empty(),
         };
-        let (u, tmp) = scratch.split_at_mut(scratch.len() / 2);
-        let gptq = !calib.is_empty()
-            && tmp.len() >= ni * ni
-            && inverse_hessian_factor(layers, l, calib, u, tmp);
+        let nn = ni * ni;
+        let target = scratch.len() >= 3 * nn;
+        let mut mean_q = [0f64; MAX_WIDTH];
+        let mut perm = [0usize; MAX_WIDTH];
+        let gptq = !calib.is_empty() && scratch.len() >= 2 * nn && {
+            offsets[l] = at;
+            let done = rounding::Done {
+                blob: &out[..],
+                offsets: &offsets[..l],
+                scales: &scales[..l],
+                input_shift,
+            };
+            rounding::factors(
+                layers,
+                l,
+                calib,
+                &done,
+                scratch,
+                target,
+                &mut mean_q,
+                &mut perm,
+            )
+        };
+        let (u, a_mat) = scratch.split_at(nn.min(scratch.len()));
         for r in 0..no {
             let row = &layer.weights[r * ni..(r + 1) * ni];
-            let q_row = &mut out[at + r * ni..at + (r + 1) * ni];
-            let (s_w, mut bias_shift) = quantize_row(row, &stats, q_row);
+            let (mut s_w, mut bias_shift) =
+                quantize_row(row, &stats, &mut out[at + r * ni..at + (r + 1) * ni]);
             if gptq {
-                let mut w = [0f64; MAX_WIDTH];
-                for (d, v) in w.iter_mut().zip(row) {
-                    *d = *v as f64;
-                }
-                bias_shift = 0.0;
-                for c in 0..ni {
-                    let q = libm::round(w[c] / s_w).clamp(-127.0, 127.0);
-                    q_row[c] = q as i8 as u8;
-                    let e = (w[c] - q * s_w) / u[c * ni + c];
-                    for j in c + 1..ni {
-                        w[j] -= e * u[c * ni + j];
-                    }
-                    bias_shift += (q * s_w - row[c] as f64) * stats.mean[c] * stats.scale;
-                }
+                let q_row = &mut out[at + r * ni..at + (r + 1) * ni];
+                let a = if target { Some(a_mat) } else { None };
+                (s_w, bias_shift) = rounding::round_row(row, &stats, u, a, &perm, &mean_q, q_row);
             }
             let bq = libm::round((layer.bias[r] as f64 - bias_shift) / (s_w * s_in))
                 .clamp(-(BIAS_MAX as f64), BIAS_MAX as f64) as i32;
@@ -901,6 +810,8 @@ pub fn quantize_with_scratch(
             wr(out, rec + 4, &m.to_le_bytes());
             wr(out, rec + 8, &k.to_le_bytes());
         }
+        offsets[l] = at;
+        scales[l] = s_out;
         at = rows_at + no * ROW_BYTES;
         let _ = out_scales.push(s_out as f32);
         s_in = s_out;
@@ -918,6 +829,7 @@ pub fn quantize_with_scratch(
 
 #[cfg(test)]
 mod tests {
+    extern crate std;
     use super::*;
 
     /// Deterministic pseudo-random weights in [-a, a].
@@ -1191,15 +1103,17 @@ mod tests {
     fn error_compensating_rounding_lowers_the_output_error() {
         let n = net(21);
         let ls = layers(&n);
-        let mut calib = [[0f32; OBS_DIM]; 64];
+        // calibrate on 256 inputs, measure on 256 others
+        let mut calib = [[0f32; OBS_DIM]; 256];
+        let mut held_out = [[0f32; OBS_DIM]; 256];
         let mut s = 41u64;
-        for c in calib.iter_mut() {
+        for c in calib.iter_mut().chain(held_out.iter_mut()) {
             fill(&mut s, c, 1.0);
         }
         let mse = |blob: &[u8], info: &QuantInfo| -> f64 {
             let mut scratch = [0i32; 2 * 64 + MAX_INPUTS];
             let mut e = 0.0;
-            for c in calib.iter() {
+            for c in held_out.iter() {
                 let q = forward_fixed(blob, c, &mut scratch).unwrap();
                 let f = float_logits(&ls, c);
                 for k in 0..N_ACTIONS {
@@ -1211,16 +1125,22 @@ mod tests {
         };
         let mut plain = [0u8; 16384];
         let pi = quantize_into(&ls, &calib, &mut plain).unwrap();
-        let mut gptq = [0u8; 16384];
-        let mut scratch = [0f64; 2 * 64 * 64];
-        let gi = quantize_with_scratch(&ls, &calib, &mut gptq, &mut scratch).unwrap();
-        assert_eq!(pi.blob_len, gi.blob_len);
-        assert!(BlobView::parse(&gptq[..gi.blob_len]).is_ok());
-        let (ep, eg) = (
-            mse(&plain[..pi.blob_len], &pi),
-            mse(&gptq[..gi.blob_len], &gi),
+        let ep = mse(&plain[..pi.blob_len], &pi);
+        let mut errs = [0f64; 2];
+        for (e, len) in errs.iter_mut().zip([2 * 64 * 64, scratch_len(64)]) {
+            let mut blob = [0u8; 16384];
+            let mut scratch = [0f64; 3 * 64 * 64];
+            let gi = quantize_with_scratch(&ls, &calib, &mut blob, &mut scratch[..len]).unwrap();
+            assert_eq!(pi.blob_len, gi.blob_len);
+            assert!(BlobView::parse(&blob[..gi.blob_len]).is_ok());
+            *e = mse(&blob[..gi.blob_len], &gi);
+        }
+        let [eg, ef] = errs;
+        std::eprintln!(
+            "held-out logit SSE: nearest {ep:.3e}, GPTQ {eg:.3e}, + target correction {ef:.3e}"
         );
-        assert!(eg < ep, "error-compensating {eg} >= plain {ep}");
+        assert!(eg < ep, "error-compensating {eg} >= nearest {ep}");
+        assert!(ef < eg, "with target correction {ef} >= without {eg}");
     }
 
     #[test]

@@ -12,7 +12,7 @@
 use agent_core::mlp::Mlp;
 use agent_core::observation::to_fixed;
 use agent_core::{AgentConfig, Driver};
-use shared::quant::{blob_len, quantize_with_scratch, BlobView, FloatLayer};
+use shared::quant::{blob_len, quantize_with_scratch, scratch_len, BlobView, FloatLayer};
 use shared::{LayerShape, Message, OBS_DIM};
 use sim_host::{Sim, SimConfig};
 use std::sync::OnceLock;
@@ -103,6 +103,9 @@ struct Accuracy {
     max_err: f32,
     mean_err: f64,
     max_logit: f32,
+    /// Agreement on the observations not used for calibration (4 of every 5).
+    held_out: usize,
+    n_held_out: usize,
     /// Largest float top-2 margin among the observations whose argmax differs.
     max_flipped_margin: f32,
 }
@@ -143,7 +146,7 @@ fn measure(
         .collect();
     let mut blob = vec![0u8; blob_len(&shapes)];
     let calib: Vec<[f32; OBS_DIM]> = obs.iter().step_by(5).copied().collect();
-    let mut scratch = vec![0f64; 2 * 512 * 512];
+    let mut scratch = vec![0f64; scratch_len(512)];
     let t0 = std::time::Instant::now();
     let info = quantize_with_scratch(&layers, &calib, &mut blob, &mut scratch).expect("quantise");
     eprintln!(
@@ -156,7 +159,6 @@ fn measure(
     let flat: Vec<f32> = obs.iter().flat_map(|o| o.iter().copied()).collect();
     let x = Tensor::from_slice(&flat).view([n as i64, OBS_DIM as i64]);
     let float_logits: Vec<f32> = tch::no_grad(|| weights(&net.forward(&x).to_kind(Kind::Float)));
-
     let mut mlp = Mlp::new();
     let mut acc = Accuracy {
         n,
@@ -165,6 +167,8 @@ fn measure(
         mean_err: 0.0,
         max_logit: 0.0,
         max_flipped_margin: 0.0,
+        held_out: 0,
+        n_held_out: 0,
     };
     for (k, o) in obs.iter().enumerate() {
         let mut xq = [0i16; OBS_DIM];
@@ -172,6 +176,10 @@ fn measure(
         let (a, q) = mlp.act(&view, &xq).expect("forward");
         let f = &float_logits[k * 5..k * 5 + 5];
         let fa = (0..5).fold(0, |b, i| if f[i] > f[b] { i } else { b });
+        if k % 5 != 0 {
+            acc.n_held_out += 1;
+            acc.held_out += (a as usize == fa) as usize;
+        }
         if a as usize == fa {
             acc.agree += 1;
         } else {
@@ -185,10 +193,11 @@ fn measure(
         }
     }
     eprintln!(
-        "quant accuracy, {label}: {} observations, argmax agreement {:.3} % ({}), largest |logit error| {:.5} (mean {:.6}), largest |logit| {:.4}, largest top-2 margin flipped {:.5}, input_shift {}",
+        "quant accuracy, {label}: {} observations, argmax agreement {:.3} % ({}; not calibrated on: {:.3} %), largest |logit error| {:.5} (mean {:.6}), largest |logit| {:.4}, largest top-2 margin flipped {:.5}, input_shift {}",
         acc.n,
         100.0 * acc.agree as f64 / acc.n as f64,
         acc.agree,
+        100.0 * acc.held_out as f64 / acc.n_held_out as f64,
         acc.max_err,
         acc.mean_err,
         acc.max_logit,
@@ -205,16 +214,31 @@ fn check(acc: &Accuracy) {
         "argmax agreement {:.3} % < 99.5 %",
         100.0 * rate
     );
+    let rate = acc.held_out as f64 / acc.n_held_out as f64;
+    assert!(
+        rate >= 0.995,
+        "argmax agreement on observations not calibrated on {:.3} % < 99.5 %",
+        100.0 * rate
+    );
 }
 
 #[test]
-#[ignore = "regressed to 99.47% (goal 99.5%) after agent-core's f32 trig changed the observations slightly; \
-            near-tie logits of a random actor (flipped margins < 0.0025); see issue 4's note. Run with --ignored."]
 fn random_actor_agrees_on_10000_sim_observations() {
-    let (vs, net) = actor(20_240_601);
-    let acc = measure("random actor", &vs, &net, recording(), 10_000);
-    check(&acc);
+    // the seed of the docs' table, and a second one (more seeds: docs/quantisation.md)
+    for seed in RANDOM_SEEDS {
+        let (vs, net) = actor(seed);
+        let acc = measure(
+            &format!("random actor, seed {seed}"),
+            &vs,
+            &net,
+            recording(),
+            10_000,
+        );
+        check(&acc);
+    }
 }
+
+const RANDOM_SEEDS: [i64; 2] = [20_240_601, 3];
 
 #[test]
 fn trained_actor_agrees_on_10000_sim_observations() {

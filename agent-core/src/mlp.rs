@@ -2,12 +2,18 @@
 //! accumulation, ReLU, argmax over the 5 actions. Integer-only: it runs on cores without an FPU.
 //! Shapes are data (inputs 20..=64, hidden <= 512) read from the policy blob in caller-provided
 //! storage; the kernel is `shared::quant::layer_forward`, the same code the trainer's reference
-//! `forward_fixed` runs, so both agree bit for bit.
+//! `forward_fixed` runs, so both agree bit for bit. Two drop-in kernels with the same bits: SMLAD
+//! on a Cortex-M4 (`mlp_smlad`, feature `dsp`) and AVX2 on x86-64 hosts that have it ([`avx2`]).
 
 #[cfg(not(all(target_arch = "arm", feature = "dsp")))]
 use shared::quant::MAX_WIDTH;
 use shared::quant::{BlobView, MAX_INPUTS};
 use shared::N_ACTIONS;
+
+/// The AVX2 kernel for x86-64 hosts, chosen at run time (bit-identical to the portable one).
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+pub mod avx2;
 
 /// Activation scratch for one forward pass (two ping-pong buffers of the widest layer).
 pub struct Mlp {
@@ -45,7 +51,13 @@ impl Mlp {
         // On a Cortex-M4 with the `dsp` feature: the SMLAD kernel, bit-identical to `forward_q`.
         #[cfg(all(target_arch = "arm", feature = "dsp"))]
         let logits = crate::mlp_smlad::forward(view, &x_q[..n], &mut self.smlad).ok()?;
-        #[cfg(not(all(target_arch = "arm", feature = "dsp")))]
+        // On an x86-64 host with AVX2 (asked once at run time): the AVX2 kernel, bit-identical.
+        #[cfg(target_arch = "x86_64")]
+        let logits = match avx2::forward(view, &x_q[..n], &mut self.a, &mut self.b) {
+            Some(r) => r.ok()?,
+            None => shared::quant::forward_q(view, &x_q[..n], &mut self.a, &mut self.b).ok()?,
+        };
+        #[cfg(not(any(target_arch = "x86_64", all(target_arch = "arm", feature = "dsp"))))]
         let logits = shared::quant::forward_q(view, &x_q[..n], &mut self.a, &mut self.b).ok()?;
         Some((shared::quant::argmax(&logits), logits))
     }

@@ -396,16 +396,24 @@ pub fn layer_forward<A: Act, B: Act>(layer: &LayerView<'_>, x: &[A], out: &mut [
             Some(w) => w,
             None => break,
         };
-        let bias = rd_i32(rec, 0);
-        let mult = rd_i32(rec, 4);
-        let shift = rd_i32(rec, 8).clamp(0, MAX_SHIFT as i32) as u32;
-        let acc = bias.wrapping_add(dot(w, x));
-        let y = requantize(acc, mult, shift);
-        *o = if layer.last {
-            B::put(y.clamp(i32::MIN as i64, i32::MAX as i64) as i32)
-        } else {
-            B::put(y.clamp(0, ACT_MAX as i64) as i32)
-        };
+        *o = row_output(rec, dot(w, x), layer.last);
+    }
+}
+
+/// The output of one row from its dot product `sum_c w[r][c] x[c]` (wrapping int32) and its
+/// [`ROW_BYTES`] record: `requant(bias + dot)`, then ReLU and saturation to [0, ACT_MAX] (hidden) or
+/// saturation to i32 (`last`). Shared by [`layer_forward`] and the robot's SIMD kernels so that
+/// they agree bit for bit.
+#[inline(always)]
+pub fn row_output<B: Act>(rec: &[u8], dot: i32, last: bool) -> B {
+    let bias = rd_i32(rec, 0);
+    let mult = rd_i32(rec, 4);
+    let shift = rd_i32(rec, 8).clamp(0, MAX_SHIFT as i32) as u32;
+    let y = requantize(bias.wrapping_add(dot), mult, shift);
+    if last {
+        B::put(y.clamp(i32::MIN as i64, i32::MAX as i64) as i32)
+    } else {
+        B::put(y.clamp(0, ACT_MAX as i64) as i32)
     }
 }
 

@@ -7,7 +7,9 @@ use agent_core::mlp::Mlp;
 use agent_core::observation::to_fixed;
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use e2e_tests::actor::{float_layers, random_actor};
-use shared::quant::{blob_len, quantize_into, requantize, BlobView, LayerView, ACT_MAX, ROW_BYTES};
+use shared::quant::{
+    blob_len, forward_q, quantize_into, requantize, BlobView, LayerView, ACT_MAX, ROW_BYTES,
+};
 use shared::{LayerShape, OBS_DIM};
 use std::hint::black_box;
 use tch::{Kind, Tensor};
@@ -97,6 +99,23 @@ fn bench(c: &mut Criterion) {
         })
     });
 
+    // the portable kernel (what a CPU without AVX2 runs; the SSE2 baseline)
+    let (mut pa, mut pb) = ([0i16; 512], [0i16; 512]);
+    for x in &inputs {
+        assert_eq!(
+            forward_q(&view, x, &mut pa, &mut pb).unwrap(),
+            mlp.act(&view, x).unwrap().1,
+            "portable and dispatched kernels differ"
+        );
+    }
+    let mut k = 0usize;
+    g.bench_function("fixed_point_portable_sse2", |bch| {
+        bch.iter(|| {
+            k = (k + 1) % inputs.len();
+            black_box(forward_q(&view, black_box(&inputs[k]), &mut pa, &mut pb))
+        })
+    });
+
     let (mut a, mut b) = ([0i16; 512], [0i16; 512]);
     for x in &inputs {
         assert_eq!(
@@ -162,7 +181,14 @@ fn bench(c: &mut Criterion) {
     }
     let _ = Kind::Float;
     g.finish();
-    println!("MACs per inference: {macs}");
+    println!(
+        "MACs per inference: {macs}; agent-core kernel: {}",
+        if agent_core::mlp::avx2::available() {
+            "AVX2 (run-time dispatch)"
+        } else {
+            "portable (no AVX2)"
+        }
+    );
 }
 
 criterion_group!(benches, bench);

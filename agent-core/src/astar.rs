@@ -30,15 +30,22 @@ pub struct Path {
     pub lookahead: (usize, usize),
 }
 
+/// Cells the goal's free region is explored before A* (see [`Astar::plan`]).
+pub const GOAL_PROBE: usize = 48;
+
 /// A* working storage for an `S x S` grid.
 pub struct Astar<const S: usize> {
     g: [[u32; S]; S],
+    /// f = g + h of open cells (the heap's key; h is computed once per cell and plan).
+    f: [[u32; S]; S],
     parent: [[u16; S]; S],
     /// 0 new, 1 open, 2 closed.
     state: [[u8; S]; S],
     heap: [[u16; S]; S],
     pos: [[u16; S]; S],
     heap_len: usize,
+    /// Cells expanded over all plans (benchmarks: the planning work).
+    pub expansions: u32,
 }
 
 impl<const S: usize> Default for Astar<S> {
@@ -51,97 +58,182 @@ impl<const S: usize> Astar<S> {
     pub const fn new() -> Self {
         Astar {
             g: [[0; S]; S],
+            f: [[0; S]; S],
             parent: [[NONE; S]; S],
             state: [[0; S]; S],
             heap: [[0; S]; S],
             pos: [[NONE; S]; S],
             heap_len: 0,
+            expansions: 0,
         }
     }
 
-    fn f(&self, i: usize, goal: (usize, usize)) -> (u32, u32) {
-        let g = self.g.as_flattened()[i];
-        let h = octile((i % S, i / S), goal);
-        // Ties: prefer the larger g (deeper node), a common A* tie-break.
-        (g + h, u32::MAX - g)
+    /// Heap order of cells `a` and `b`: smaller f first; ties prefer the larger g (deeper node), a
+    /// common A* tie-break.
+    #[inline(always)]
+    fn less(f: &[u32], g: &[u32], a: usize, b: usize) -> bool {
+        let (fa, fb) = (f[a], f[b]);
+        fa < fb || (fa == fb && g[a] > g[b])
     }
 
-    fn swap(&mut self, a: usize, b: usize) {
+    fn up(&mut self, mut k: usize) {
+        let (f, g) = (self.f.as_flattened(), self.g.as_flattened());
         let heap = self.heap.as_flattened_mut();
-        heap.swap(a, b);
-        let (na, nb) = (heap[a] as usize, heap[b] as usize);
         let pos = self.pos.as_flattened_mut();
-        pos[na] = a as u16;
-        pos[nb] = b as u16;
-    }
-
-    fn up(&mut self, mut k: usize, goal: (usize, usize)) {
+        let Some(&node) = heap.get(k) else {
+            return;
+        };
+        let node = node as usize;
         while k > 0 {
             let p = (k - 1) / 2;
-            let (hk, hp) = (
-                self.heap.as_flattened()[k] as usize,
-                self.heap.as_flattened()[p] as usize,
-            );
-            if self.f(hk, goal) < self.f(hp, goal) {
-                self.swap(k, p);
+            let hp = heap[p] as usize;
+            if Self::less(f, g, node, hp) {
+                heap[k] = hp as u16;
+                pos[hp] = k as u16;
                 k = p;
             } else {
                 break;
             }
         }
+        heap[k] = node as u16;
+        pos[node] = k as u16;
     }
 
-    fn down(&mut self, mut k: usize, goal: (usize, usize)) {
+    fn down(&mut self, mut k: usize) {
+        let (f, g) = (self.f.as_flattened(), self.g.as_flattened());
+        let heap = self.heap.as_flattened_mut();
+        let pos = self.pos.as_flattened_mut();
+        let n = self.heap_len.min(heap.len());
+        let Some(&node) = heap.get(k) else {
+            return;
+        };
+        let node = node as usize;
         loop {
-            let (l, r) = (2 * k + 1, 2 * k + 2);
-            let mut m = k;
-            let heap = self.heap.as_flattened();
-            if l < self.heap_len && self.f(heap[l] as usize, goal) < self.f(heap[m] as usize, goal)
-            {
-                m = l;
-            }
-            if r < self.heap_len && self.f(heap[r] as usize, goal) < self.f(heap[m] as usize, goal)
-            {
-                m = r;
-            }
-            if m == k {
+            let l = 2 * k + 1;
+            if l >= n {
                 break;
             }
-            self.swap(k, m);
+            let r = l + 1;
+            let mut m = l;
+            let mut hm = heap[l] as usize;
+            if r < n {
+                let hr = heap[r] as usize;
+                if Self::less(f, g, hr, hm) {
+                    m = r;
+                    hm = hr;
+                }
+            }
+            if !Self::less(f, g, hm, node) {
+                break;
+            }
+            heap[k] = hm as u16;
+            pos[hm] = k as u16;
             k = m;
         }
+        heap[k] = node as u16;
+        pos[node] = k as u16;
     }
 
-    fn push_or_decrease(&mut self, i: usize, goal: (usize, usize)) {
+    fn push_or_decrease(&mut self, i: usize) {
         let p = self.pos.as_flattened()[i];
         if p == NONE {
             let k = self.heap_len;
             self.heap.as_flattened_mut()[k] = i as u16;
             self.pos.as_flattened_mut()[i] = k as u16;
             self.heap_len += 1;
-            self.up(k, goal);
+            self.up(k);
         } else {
-            self.up(p as usize, goal);
+            self.up(p as usize);
         }
     }
 
-    fn pop(&mut self, goal: (usize, usize)) -> Option<usize> {
+    fn pop(&mut self) -> Option<usize> {
         if self.heap_len == 0 {
             return None;
         }
         let top = self.heap.as_flattened()[0] as usize;
         self.heap_len -= 1;
         if self.heap_len > 0 {
-            self.swap(0, self.heap_len);
-            self.down(0, goal);
+            let last = self.heap.as_flattened()[self.heap_len];
+            self.heap.as_flattened_mut()[0] = last;
+            self.down(0);
         }
         self.pos.as_flattened_mut()[top] = NONE;
         Some(top)
     }
 
+    /// Whether a move from cell (x, y) by (dx, dy) stays on the grid and is legal: the target is
+    /// free, and for a diagonal both side cells are free (no corner cutting). Symmetric.
+    #[inline(always)]
+    fn can_move(blocked: &[[u8; S]; S], x: usize, y: usize, dx: isize, dy: isize) -> Option<usize> {
+        let nx = x.checked_add_signed(dx).filter(|v| *v < S)?;
+        let ny = y.checked_add_signed(dy).filter(|v| *v < S)?;
+        if blocked[ny][nx] != 0 {
+            return None;
+        }
+        if dx != 0 && dy != 0 && (blocked[y][nx] != 0 || blocked[ny][x] != 0) {
+            return None;
+        }
+        Some(ny * S + nx)
+    }
+
+    /// The eight moves, straight ones first.
+    const MOVES: [(isize, isize); 8] = [
+        (1, 0),
+        (-1, 0),
+        (0, 1),
+        (0, -1),
+        (1, 1),
+        (1, -1),
+        (-1, 1),
+        (-1, -1),
+    ];
+
+    /// Explores the goal's free region (the same moves as A*) up to `limit` cells: true when it is
+    /// smaller than that and does not hold `start`, i.e. the goal is unreachable. A goal walled in
+    /// (a neighbour robot parked on it, a goal inside an inflated obstacle whose cell was cleared)
+    /// would otherwise make A* expand everything reachable from the start before failing.
+    fn goal_walled_in(
+        &mut self,
+        blocked: &[[u8; S]; S],
+        start: usize,
+        goal: usize,
+        limit: usize,
+    ) -> bool {
+        let n = S * S;
+        let queue = self.heap.as_flattened_mut();
+        let seen = self.state.as_flattened_mut();
+        let (mut head, mut tail) = (0usize, 0usize);
+        queue[tail] = goal as u16;
+        tail += 1;
+        seen[goal] = 1;
+        while head < tail {
+            let c = queue[head] as usize;
+            head += 1;
+            if c == start {
+                return false;
+            }
+            let (x, y) = (c % S, c / S);
+            for (dx, dy) in Self::MOVES {
+                if let Some(ni) = Self::can_move(blocked, x, y, dx, dy) {
+                    if seen[ni] == 0 {
+                        if tail >= limit.min(n) {
+                            return false;
+                        }
+                        seen[ni] = 1;
+                        queue[tail] = ni as u16;
+                        tail += 1;
+                    }
+                }
+            }
+        }
+        true
+    }
+
     /// Shortest path from `start` to `goal` over cells where `blocked[y][x] == 0`. `None` when there
     /// is none, an endpoint is outside the grid or blocked, or the grid is too large to index.
-    /// Diagonal steps may cut corners only when both side cells are free.
+    /// Diagonal steps may cut corners only when both side cells are free. A goal whose free region
+    /// is smaller than [`GOAL_PROBE`] cells and does not hold the start fails at once.
     pub fn plan(
         &mut self,
         blocked: &[[u8; S]; S],
@@ -161,55 +253,48 @@ impl<const S: usize> Astar<S> {
         if blocked[start.1][start.0] != 0 || blocked[goal.1][goal.0] != 0 {
             return None;
         }
-        self.state = [[0; S]; S];
-        self.pos = [[NONE; S]; S];
-        self.heap_len = 0;
         let si = start.1 * S + start.0;
         let gi = goal.1 * S + goal.0;
+        self.state.as_flattened_mut().fill(0);
+        if self.goal_walled_in(blocked, si, gi, GOAL_PROBE) {
+            return None;
+        }
+        self.state.as_flattened_mut().fill(0);
+        self.pos.as_flattened_mut().fill(NONE);
+        self.heap_len = 0;
         self.g.as_flattened_mut()[si] = 0;
+        self.f.as_flattened_mut()[si] = octile(start, goal);
         self.parent.as_flattened_mut()[si] = NONE;
         self.state.as_flattened_mut()[si] = 1;
-        self.push_or_decrease(si, goal);
-        while let Some(i) = self.pop(goal) {
+        self.push_or_decrease(si);
+        while let Some(i) = self.pop() {
             if i == gi {
                 return Some(self.trace(si, gi, lookahead));
             }
             self.state.as_flattened_mut()[i] = 2;
-            let (x, y) = ((i % S) as isize, (i / S) as isize);
+            self.expansions = self.expansions.wrapping_add(1);
+            let (x, y) = (i % S, i / S);
             let gcur = self.g.as_flattened()[i];
-            for (dx, dy) in [
-                (1, 0),
-                (-1, 0),
-                (0, 1),
-                (0, -1),
-                (1, 1),
-                (1, -1),
-                (-1, 1),
-                (-1, -1),
-            ] {
-                let (nx, ny) = (x + dx, y + dy);
-                if nx < 0 || ny < 0 || nx >= S as isize || ny >= S as isize {
+            for (dx, dy) in Self::MOVES {
+                let Some(ni) = Self::can_move(blocked, x, y, dx, dy) else {
                     continue;
-                }
-                let (nxu, nyu) = (nx as usize, ny as usize);
-                if blocked[nyu][nxu] != 0 {
-                    continue;
-                }
-                let diag = dx != 0 && dy != 0;
-                if diag && (blocked[y as usize][nxu] != 0 || blocked[nyu][x as usize] != 0) {
-                    continue;
-                }
-                let ni = nyu * S + nxu;
+                };
                 let st = self.state.as_flattened()[ni];
                 if st == 2 {
                     continue;
                 }
-                let ng = gcur + if diag { DIAGONAL } else { STRAIGHT };
+                let ng = gcur + if dx != 0 && dy != 0 { DIAGONAL } else { STRAIGHT };
                 if st == 0 || ng < self.g.as_flattened()[ni] {
+                    let h = if st == 0 {
+                        octile((ni % S, ni / S), goal)
+                    } else {
+                        self.f.as_flattened()[ni] - self.g.as_flattened()[ni]
+                    };
                     self.g.as_flattened_mut()[ni] = ng;
+                    self.f.as_flattened_mut()[ni] = ng + h;
                     self.parent.as_flattened_mut()[ni] = i as u16;
                     self.state.as_flattened_mut()[ni] = 1;
-                    self.push_or_decrease(ni, goal);
+                    self.push_or_decrease(ni);
                 }
             }
         }

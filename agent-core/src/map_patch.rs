@@ -44,6 +44,101 @@ pub struct MapPatch<const S: usize> {
     raw: [[u8; S]; S],
     /// Scratch of the inflation: per cell, the distance along its row to the nearest raw obstacle.
     row_dist: [[u8; S]; S],
+    /// Bit `x` of row `y`: `cell(x, y) == Occupied`, kept up to date by every counter or tile
+    /// change (patches up to [`BIT_ROWS_MAX`] cells wide), so a step does not re-derive all cells.
+    occ_bits: [Row; S],
+    /// Bit `x` of row `y`: temporary counter positive (set by the decay pass of each scan).
+    temp_bits: [Row; S],
+    /// The bit rows must be re-derived (window moved, tile applied) before the next use.
+    bits_stale: bool,
+}
+
+/// Widest patch with the bit-row fast path (two 32-bit words per row; wider ones use the
+/// byte-per-cell path, the same result).
+pub const BIT_ROWS_MAX: usize = 64;
+
+/// One patch row as bits, cell x at bit `x % 32` of word `x / 32`.
+type Row = [u32; 2];
+
+#[inline(always)]
+fn row_get(r: &Row, x: usize) -> bool {
+    (r[(x >> 5) & 1] >> (x & 31)) & 1 != 0
+}
+
+#[inline(always)]
+fn row_put(r: &mut Row, x: usize, v: bool) {
+    let w = &mut r[(x >> 5) & 1];
+    let b = 1u32 << (x & 31);
+    *w = (*w & !b) | if v { b } else { 0 };
+}
+
+/// `r` shifted toward higher x by `k` (1..=31) cells.
+#[inline(always)]
+fn row_shl(r: Row, k: u32) -> Row {
+    [r[0] << k, (r[1] << k) | (r[0] >> (32 - k))]
+}
+
+/// `r` shifted toward lower x by `k` (1..=31) cells.
+#[inline(always)]
+fn row_shr(r: Row, k: u32) -> Row {
+    [(r[0] >> k) | (r[1] << (32 - k)), r[1] >> k]
+}
+
+#[inline(always)]
+fn row_or(a: Row, b: Row) -> Row {
+    [a[0] | b[0], a[1] | b[1]]
+}
+
+/// Bits of the cells `0..S`.
+const fn row_mask(s: usize) -> Row {
+    match s {
+        0 => [0, 0],
+        1..=31 => [(1u32 << s) - 1, 0],
+        32 => [u32::MAX, 0],
+        33..=63 => [u32::MAX, (1u32 << (s - 32)) - 1],
+        _ => [u32::MAX, u32::MAX],
+    }
+}
+
+/// Cells x0..=x1 of a row set.
+fn row_run(x0: usize, x1: usize) -> Row {
+    let mut r = [0u32; 2];
+    for x in x0..=x1.min(63) {
+        row_put(&mut r, x, true);
+    }
+    r
+}
+
+/// Per row offset |dy| (0..=8), the largest |dx| still inflated at radius `r` cells: with
+/// `from_edge` false, cell centres within r (`dx^2 + dy^2 <= r^2`); with it true, cells whose centre
+/// is within r cells of some point of the obstacle cell (`(|dx| - 1/2)^2 + (|dy| - 1/2)^2 <= r^2`,
+/// each term counted from 0), i.e. the robot's clearance is r cells from the obstacle's edge, not
+/// its centre. -1: no cell on that row.
+pub fn inflation_reach(r: i32, from_edge: bool) -> [i32; 9] {
+    let r = r.clamp(0, 8);
+    let mut reach = [-1i32; 9];
+    for (dy, w) in reach.iter_mut().enumerate() {
+        let dy = dy as i32;
+        // In half cells: (2|dx| - 1)^2 + (2|dy| - 1)^2 <= (2r)^2, terms below 0 count as 0.
+        let inside = |dx: i32| {
+            if from_edge {
+                let a = (2 * dx - 1).max(0);
+                let b = (2 * dy - 1).max(0);
+                a * a + b * b <= 4 * r * r
+            } else {
+                dx * dx + dy * dy <= r * r
+            }
+        };
+        if !inside(0) {
+            continue;
+        }
+        let mut dx = 0;
+        while dx < 16 && inside(dx + 1) {
+            dx += 1;
+        }
+        *w = dx;
+    }
+    reach
 }
 
 impl<const S: usize> Default for MapPatch<S> {
@@ -72,6 +167,35 @@ impl<const S: usize> MapPatch<S> {
             blocked: [[0; S]; S],
             raw: [[0; S]; S],
             row_dist: [[0; S]; S],
+            occ_bits: [[0; 2]; S],
+            temp_bits: [[0; 2]; S],
+            bits_stale: true,
+        }
+    }
+
+    /// Whether this patch uses the bit rows.
+    const BITS: bool = S <= BIT_ROWS_MAX;
+
+    /// Re-derives the occupancy bit of cell (x, y) from its counters and the tile.
+    #[inline]
+    fn refresh(&mut self, x: usize, y: usize, occ_ratio: u16) {
+        if Self::BITS && x < S && y < S {
+            let v = self.cell(x, y, occ_ratio) == Cell::Occupied;
+            row_put(&mut self.occ_bits[y], x, v);
+        }
+    }
+
+    /// Re-derives every occupancy and temporary bit (after the window moved, or tests that set
+    /// counters directly).
+    pub fn refresh_all(&mut self, occ_ratio: u16) {
+        if !Self::BITS {
+            return;
+        }
+        for y in 0..S {
+            for x in 0..S {
+                self.refresh(x, y, occ_ratio);
+                row_put(&mut self.temp_bits[y], x, self.temp[y][x] > 0);
+            }
         }
     }
 
@@ -131,6 +255,7 @@ impl<const S: usize> MapPatch<S> {
         shift(&mut self.occ, dx, dy);
         shift(&mut self.temp, dx, dy);
         self.origin = Some(want);
+        self.bits_stale = true;
     }
 
     /// Copies the tile's cells that fall inside the window into the base layer.
@@ -146,6 +271,7 @@ impl<const S: usize> MapPatch<S> {
                 }
             }
         }
+        self.bits_stale = true;
     }
 
     /// One update with the robot's own beams (Phase 1 counters; temporary counters decay first).
@@ -153,9 +279,17 @@ impl<const S: usize> MapPatch<S> {
         if !pose.is_finite() || self.origin.is_none() {
             return;
         }
-        for row in self.temp.iter_mut() {
-            for t in row.iter_mut() {
-                *t = t.saturating_sub(1);
+        if self.bits_stale {
+            self.refresh_all(p.occ_ratio);
+            self.bits_stale = false;
+        }
+        if Self::BITS {
+            decay_with_bits(&mut self.temp, &mut self.temp_bits);
+        } else {
+            for row in self.temp.iter_mut() {
+                for t in row.iter_mut() {
+                    *t = t.saturating_sub(1);
+                }
             }
         }
         let sc = sin_cos(pose.yaw);
@@ -169,11 +303,17 @@ impl<const S: usize> MapPatch<S> {
 
     fn bump_free(&mut self, c: (usize, usize), p: &PatchParams) {
         let (x, y) = c;
+        let was_unseen = self.free[y][x] == 0;
         if self.free[y][x] > COUNT_LIMIT - p.c_f {
             self.free[y][x] /= 2;
             self.occ[y][x] /= 2;
         }
         self.free[y][x] += p.c_f;
+        // More free evidence can only clear the bit, or hand the cell from the tile to the
+        // counters: only then can the state change.
+        if Self::BITS && (was_unseen || row_get(&self.occ_bits[y], x)) {
+            self.refresh(x, y, p.occ_ratio);
+        }
     }
 
     fn bump_occ(&mut self, c: (usize, usize), p: &PatchParams) {
@@ -184,6 +324,10 @@ impl<const S: usize> MapPatch<S> {
         }
         self.occ[y][x] = self.occ[y][x].saturating_add(p.c_o);
         self.temp[y][x] = self.temp[y][x].saturating_add(p.c_t);
+        if Self::BITS {
+            self.refresh(x, y, p.occ_ratio);
+            row_put(&mut self.temp_bits[y], x, self.temp[y][x] > 0);
+        }
     }
 
     /// Walks the cells from `a` to `b` (grid traversal, Amanatides-Woo): crossed cells are free, the
@@ -222,12 +366,17 @@ impl<const S: usize> MapPatch<S> {
         // The exact traversal from ga to gb takes one step per cell boundary crossed.
         let max_steps =
             (gb.0 - ga.0).unsigned_abs() as usize + (gb.1 - ga.1).unsigned_abs() as usize;
+        let mut was_inside = false;
         for _ in 0..max_steps {
             if (x, y) == gb {
                 break;
             }
             if let Some(c) = self.local((x, y)) {
                 self.bump_free(c, p);
+                was_inside = true;
+            } else if was_inside {
+                // Left the (convex) window: no later cell of this ray is inside it.
+                return;
             }
             if t_max_x < t_max_y {
                 x += step_x;
@@ -275,21 +424,63 @@ impl<const S: usize> MapPatch<S> {
         neighbour_radius_m: f32,
         clear: &[(usize, usize)],
     ) {
-        for y in 0..S {
-            for x in 0..S {
-                self.raw[y][x] =
-                    (self.cell(x, y, p.occ_ratio) == Cell::Occupied || self.temp[y][x] > 0) as u8;
-            }
-        }
+        self.build_blocked_with(p, temporary, neighbour_radius_m, clear, false)
+    }
+
+    /// [`MapPatch::build_blocked`]; `from_edge` measures the inflation radius from the obstacle
+    /// cell's edge instead of its centre (see [`inflation_reach`]).
+    pub fn build_blocked_with(
+        &mut self,
+        p: &PatchParams,
+        temporary: &[(f32, f32)],
+        neighbour_radius_m: f32,
+        clear: &[(usize, usize)],
+        from_edge: bool,
+    ) {
         let rn = libm::ceilf(neighbour_radius_m / p.cell_m).clamp(0.0, 8.0) as i32;
-        for q in temporary {
-            if let Some(c) = Self::global(*q, p.cell_m).and_then(|g| self.local(g)) {
-                disc(&mut self.raw, c, rn, |v| *v = 1);
-            }
-        }
         let r = p.inflate_cells.min(8) as i32;
-        if !inflate_bits(&self.raw, &mut self.blocked, r) {
-            inflate(&self.raw, &mut self.row_dist, &mut self.blocked, r);
+        let reach = inflation_reach(r, from_edge);
+        if Self::BITS {
+            if self.bits_stale {
+                self.refresh_all(p.occ_ratio);
+                self.bits_stale = false;
+            }
+            let mut raw = [[0u32; 2]; S];
+            for (d, (o, t)) in raw.iter_mut().zip(self.occ_bits.iter().zip(&self.temp_bits)) {
+                *d = row_or(*o, *t);
+            }
+            for q in temporary {
+                if let Some((cx, cy)) = Self::global(*q, p.cell_m).and_then(|g| self.local(g)) {
+                    for dy in -rn..=rn {
+                        let y = cy as i32 + dy;
+                        if y < 0 || y >= S as i32 {
+                            continue;
+                        }
+                        let mut w = 0;
+                        while (w + 1) * (w + 1) + dy * dy <= rn * rn {
+                            w += 1;
+                        }
+                        let x0 = (cx as i32 - w).max(0) as usize;
+                        let x1 = ((cx as i32 + w) as usize).min(S - 1);
+                        let row = &mut raw[y as usize];
+                        *row = row_or(*row, row_run(x0, x1));
+                    }
+                }
+            }
+            dilate_rows(&raw, &mut self.blocked, &reach);
+        } else {
+            for y in 0..S {
+                for x in 0..S {
+                    self.raw[y][x] = (self.cell(x, y, p.occ_ratio) == Cell::Occupied
+                        || self.temp[y][x] > 0) as u8;
+                }
+            }
+            for q in temporary {
+                if let Some(c) = Self::global(*q, p.cell_m).and_then(|g| self.local(g)) {
+                    disc(&mut self.raw, c, rn, |v| *v = 1);
+                }
+            }
+            inflate(&self.raw, &mut self.row_dist, &mut self.blocked, &reach);
         }
         for c in clear {
             if c.0 < S && c.1 < S {
@@ -299,66 +490,114 @@ impl<const S: usize> MapPatch<S> {
     }
 }
 
-/// [`inflate`] with each row as the bits of a `u64` (patches up to 64 cells wide; returns false,
-/// doing nothing, for wider ones): per row offset `dy`, the row `dy` away dilated horizontally by
-/// `sqrt(r^2 - dy^2)` cells (shifts and ORs) is ORed in. About S (2r + 1)^2 word operations.
-fn inflate_bits<const S: usize>(raw: &[[u8; S]; S], out: &mut [[u8; S]; S], r: i32) -> bool {
-    if S > 64 || S == 0 {
-        return false;
-    }
-    let mask = if S == 64 { u64::MAX } else { (1u64 << S) - 1 };
-    let mut rows = [0u64; S];
-    for (bits, src) in rows.iter_mut().zip(raw.iter()) {
-        // Constant shifts only (a variable u64 shift is several instructions on a 32-bit core).
-        for v in src.iter().rev() {
-            *bits = (*bits << 1) | (*v != 0) as u64;
+/// Decrements every positive temporary counter by one (four cells per 32-bit word) and writes the
+/// bits of those still positive.
+fn decay_with_bits<const S: usize>(temp: &mut [[u8; S]; S], bits: &mut [Row; S]) {
+    for (row, b) in temp.iter_mut().zip(bits.iter_mut()) {
+        *b = [0, 0];
+        let mut chunks = row.chunks_exact_mut(4);
+        let mut x = 0usize;
+        for c in &mut chunks {
+            let v = u32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+            if v != 0 {
+                // High bit of each byte: byte non-zero.
+                let nz = (((v & 0x7f7f_7f7f) + 0x7f7f_7f7f) | v) & 0x8080_8080;
+                let d = v - (nz >> 7);
+                c.copy_from_slice(&d.to_le_bytes());
+                let nz2 = (((d & 0x7f7f_7f7f) + 0x7f7f_7f7f) | d) & 0x8080_8080;
+                // Bytes' flags at bits 7, 15, 23, 31 -> four adjacent bits.
+                let four = ((nz2 >> 7).wrapping_mul(0x0020_4081) >> 21) & 0xF;
+                b[(x >> 5) & 1] |= four << (x & 31);
+            }
+            x += 4;
+        }
+        for t in chunks.into_remainder() {
+            *t = t.saturating_sub(1);
+            if *t > 0 {
+                row_put(b, x, true);
+            }
+            x += 1;
         }
     }
-    let r = r.clamp(0, 8);
-    let mut acc = [0u64; S];
-    for dy in -r..=r {
-        let mut w = 0;
-        while (w + 1) * (w + 1) + dy * dy <= r * r {
-            w += 1;
-        }
-        for (y, a) in acc.iter_mut().enumerate() {
+}
+
+/// `out[y][x] = 1` iff some set bit of `raw` lies at (x + dx, y + dy) with |dx| <= reach[|dy|].
+fn dilate_rows<const S: usize>(raw: &[Row; S], out: &mut [[u8; S]; S], reach: &[i32; 9]) {
+    let mask = row_mask(S);
+    let r = reach.iter().rposition(|w| *w >= 0).unwrap_or(0) as i32;
+    // Each source row dilated horizontally once per distinct width.
+    for (y, dst) in out.iter_mut().enumerate() {
+        let mut acc = [0u32; 2];
+        for dy in -r..=r {
             let yy = y as i32 + dy;
-            if yy < 0 || yy >= S as i32 {
+            let w = reach[dy.unsigned_abs() as usize];
+            if yy < 0 || yy >= S as i32 || w < 0 {
                 continue;
             }
-            let m = rows[yy as usize];
-            if m == 0 {
+            let m = raw[yy as usize];
+            if m == [0, 0] {
                 continue;
             }
             let mut d = m;
-            for k in 1..=w {
-                d |= (m << k) | (m >> k);
+            for k in 1..=w.min(31) as u32 {
+                d = row_or(d, row_or(row_shl(m, k), row_shr(m, k)));
             }
-            *a |= d & mask;
+            acc = row_or(acc, d);
         }
+        acc = [acc[0] & mask[0], acc[1] & mask[1]];
+        unpack_row(acc, dst);
     }
-    for (dst, bits) in out.iter_mut().zip(acc.iter()) {
-        let mut b = *bits;
-        for v in dst.iter_mut() {
-            *v = (b & 1) as u8;
-            b >>= 1;
-        }
-    }
-    true
 }
 
-/// `out[y][x] = 1` iff some `raw` cell lies within `r` cells (Euclidean, `dx^2 + dy^2 <= r^2`) of
-/// (x, y): the union of discs of [`disc`] over the raw cells, in O(S^2 r) instead of O(obstacles
-/// r^2). First the distance along each row to the nearest raw cell (two passes, capped at r + 1),
-/// then, per cell, whether a row `dy` away has one within `sqrt(r^2 - dy^2)`.
+/// Bytes 0/1 of four cells from a nibble.
+const NIBBLE_BYTES: [u32; 16] = {
+    let mut t = [0u32; 16];
+    let mut n = 0;
+    while n < 16 {
+        let mut v = 0u32;
+        let mut b = 0;
+        while b < 4 {
+            if n & (1 << b) != 0 {
+                v |= 1 << (8 * b);
+            }
+            b += 1;
+        }
+        t[n] = v;
+        n += 1;
+    }
+    t
+};
+
+/// Writes the row's bits as bytes 0/1.
+fn unpack_row<const S: usize>(bits: Row, dst: &mut [u8; S]) {
+    let mut chunks = dst.chunks_exact_mut(4);
+    let mut x = 0usize;
+    for c in &mut chunks {
+        let nib = (bits[(x >> 5) & 1] >> (x & 31)) & 0xF;
+        c.copy_from_slice(&NIBBLE_BYTES[nib as usize].to_le_bytes());
+        x += 4;
+    }
+    for v in chunks.into_remainder() {
+        *v = row_get(&bits, x) as u8;
+        x += 1;
+    }
+}
+
+/// `out[y][x] = 1` iff some `raw` cell lies at (x + dx, y + dy) with |dx| <= reach[|dy|] (for
+/// `reach` from [`inflation_reach`]: the union of the inflation shapes over the raw cells), in
+/// O(S^2 r) instead of O(obstacles r^2). First the distance along each row to the nearest raw cell
+/// (two passes, capped), then, per cell, whether a row `dy` away has one within reach. The
+/// byte-per-cell path for patches wider than [`BIT_ROWS_MAX`], and the tests' reference.
 #[allow(clippy::needless_range_loop)]
 fn inflate<const S: usize>(
     raw: &[[u8; S]; S],
     row_dist: &mut [[u8; S]; S],
     out: &mut [[u8; S]; S],
-    r: i32,
+    reach: &[i32; 9],
 ) {
-    let cap = (r + 1).clamp(1, 255) as u8;
+    let r = reach.iter().rposition(|w| *w >= 0).unwrap_or(0) as i32;
+    let wmax = reach.iter().copied().max().unwrap_or(0).max(0);
+    let cap = (wmax + 1).clamp(1, 255) as u8;
     for (src, d) in raw.iter().zip(row_dist.iter_mut()) {
         let mut run = cap;
         for x in 0..S {
@@ -379,29 +618,16 @@ fn inflate<const S: usize>(
             d[x] = d[x].min(run);
         }
     }
-    // reach[dy] = largest |dx| with dx^2 + dy^2 <= r^2.
-    let mut reach = [0i32; 9];
-    for (dy, w) in reach
-        .iter_mut()
-        .enumerate()
-        .take(r.clamp(0, 8) as usize + 1)
-    {
-        let dy = dy as i32;
-        let mut dx = 0;
-        while (dx + 1) * (dx + 1) + dy * dy <= r * r {
-            dx += 1;
-        }
-        *w = dx;
-    }
     for y in 0..S {
         for x in 0..S {
             let mut b = 0u8;
             for dy in -r..=r {
                 let yy = y as i32 + dy;
-                if yy < 0 || yy >= S as i32 {
+                let w = reach[dy.unsigned_abs() as usize];
+                if yy < 0 || yy >= S as i32 || w < 0 {
                     continue;
                 }
-                if (row_dist[yy as usize][x] as i32) <= reach[dy.unsigned_abs() as usize] {
+                if (row_dist[yy as usize][x] as i32) <= w {
                     b = 1;
                     break;
                 }
@@ -452,9 +678,48 @@ fn shift<T: Copy + Default, const S: usize>(g: &mut [[T; S]; S], dx: i32, dy: i3
 mod tests {
     use super::*;
 
-    #[test]
+    /// The inflation shape of one cell at (0, 0): offsets (dx, dy) it covers.
+    fn covered(r: i32, from_edge: bool, dx: i32, dy: i32) -> bool {
+        if from_edge {
+            let a = (2 * dx.abs() - 1).max(0);
+            let b = (2 * dy.abs() - 1).max(0);
+            a * a + b * b <= 4 * r * r
+        } else {
+            dx * dx + dy * dy <= r * r
+        }
+    }
+
     #[allow(clippy::needless_range_loop)]
-    fn inflate_equals_the_union_of_discs() {
+    fn union_of_shapes<const N: usize>(raw: &[[u8; N]; N], r: i32, e: bool) -> [[u8; N]; N] {
+        let mut want = [[0u8; N]; N];
+        for y in 0..N {
+            for x in 0..N {
+                for yy in 0..N {
+                    for xx in 0..N {
+                        if raw[yy][xx] != 0
+                            && covered(r, e, x as i32 - xx as i32, y as i32 - yy as i32)
+                        {
+                            want[y][x] = 1;
+                        }
+                    }
+                }
+            }
+        }
+        want
+    }
+
+    fn to_rows<const N: usize>(raw: &[[u8; N]; N]) -> [Row; N] {
+        let mut rows = [[0u32; 2]; N];
+        for (r, src) in rows.iter_mut().zip(raw.iter()) {
+            for (x, v) in src.iter().enumerate() {
+                row_put(r, x, *v != 0);
+            }
+        }
+        rows
+    }
+
+    #[test]
+    fn inflate_equals_the_union_of_shapes() {
         let mut rng = crate::exploration::XorShift::new(7);
         for trial in 0..300 {
             let mut raw = [[0u8; 20]; 20];
@@ -464,41 +729,122 @@ mod tests {
                     *c = (rng.next_u64() % 40 < density as u64) as u8;
                 }
             }
-            let r = trial % 9;
-            let mut want = [[0u8; 20]; 20];
-            for y in 0..20 {
-                for x in 0..20 {
-                    if raw[y][x] != 0 {
-                        disc(&mut want, (x, y), r, |v| *v = 1);
-                    }
-                }
-            }
+            let r = (trial % 9) as i32;
+            let e = trial % 2 == 1;
+            let want = union_of_shapes(&raw, r, e);
+            let reach = inflation_reach(r, e);
             let (mut scratch, mut got) = ([[0u8; 20]; 20], [[9u8; 20]; 20]);
-            inflate(&raw, &mut scratch, &mut got, r);
-            assert_eq!(got, want, "trial {trial}, r {r}");
+            inflate(&raw, &mut scratch, &mut got, &reach);
+            assert_eq!(got, want, "trial {trial}, r {r}, edge {e}");
             let mut got = [[9u8; 20]; 20];
-            assert!(inflate_bits(&raw, &mut got, r));
-            assert_eq!(got, want, "bits: trial {trial}, r {r}");
+            dilate_rows(&to_rows(&raw), &mut got, &reach);
+            assert_eq!(got, want, "bits: trial {trial}, r {r}, edge {e}");
         }
-        // The full 64-bit width (no mask) and a patch too wide for the bit form.
+        // The full two-word width and the word boundary.
         let mut raw = [[0u8; 64]; 64];
         for (i, row) in raw.iter_mut().enumerate() {
             for (j, c) in row.iter_mut().enumerate() {
-                *c = ((i * 7 + j * 13) % 37 == 0 || j == 0 || j == 63) as u8;
+                *c = ((i * 7 + j * 13) % 37 == 0 || j == 0 || j == 63 || j == 31) as u8;
             }
         }
-        let mut want = [[0u8; 64]; 64];
-        for y in 0..64 {
-            for x in 0..64 {
-                if raw[y][x] != 0 {
-                    disc(&mut want, (x, y), 3, |v| *v = 1);
+        for e in [false, true] {
+            let want = union_of_shapes(&raw, 3, e);
+            let mut got = [[0u8; 64]; 64];
+            dilate_rows(&to_rows(&raw), &mut got, &inflation_reach(3, e));
+            assert_eq!(got, want, "edge {e}");
+        }
+    }
+
+    #[test]
+    fn edge_inflation_keeps_the_robot_radius_from_the_obstacle_edge() {
+        // r = 3 cells from the edge: (0, 3), (1, 3), (2, 3) covered, (3, 3) and (0, 4) not.
+        let reach = inflation_reach(3, true);
+        assert_eq!(&reach[..5], &[3, 3, 3, 2, -1]);
+        assert_eq!(&inflation_reach(3, false)[..5], &[3, 2, 2, 0, -1]);
+        // Any point of an obstacle cell is at least 3 cells from the centre of every cell left
+        // free; with centre-to-centre inflation a free cell's centre can be 2.5 cells from it.
+        for dy in 0..6i32 {
+            for dx in 0..6i32 {
+                let free = dx > reach[dy as usize].max(-1) || reach[dy as usize] < 0;
+                let gap = (((dx as f32 - 0.5).max(0.0)).powi(2)
+                    + ((dy as f32 - 0.5).max(0.0)).powi(2))
+                .sqrt();
+                if free {
+                    assert!(gap > 3.0, "({dx}, {dy}) free at {gap} cells");
                 }
             }
         }
-        let mut got = [[0u8; 64]; 64];
-        assert!(inflate_bits(&raw, &mut got, 3));
-        assert_eq!(got, want);
-        assert!(!inflate_bits(&[[0u8; 65]; 65], &mut [[0u8; 65]; 65], 3));
+    }
+
+    #[test]
+    fn swar_decay_equals_the_byte_loop() {
+        let mut rng = crate::exploration::XorShift::new(3);
+        for _ in 0..50 {
+            let mut t = [[0u8; 23]; 23];
+            for row in t.iter_mut() {
+                for c in row.iter_mut() {
+                    let v = rng.next_u64();
+                    *c = if v % 3 == 0 { 0 } else { (v >> 8) as u8 % 4 + (v % 7 == 0) as u8 * 250 };
+                }
+            }
+            let mut want = t;
+            for row in want.iter_mut() {
+                for c in row.iter_mut() {
+                    *c = c.saturating_sub(1);
+                }
+            }
+            let mut bits = [[0u32; 2]; 23];
+            decay_with_bits(&mut t, &mut bits);
+            assert_eq!(t, want);
+            for y in 0..23 {
+                for x in 0..23 {
+                    assert_eq!(row_get(&bits[y], x), want[y][x] > 0);
+                }
+            }
+        }
+    }
+
+    /// The bit-row patch (S <= 64) and the byte path (S > 64, forced here by comparing a 64 patch
+    /// against a reference built from `cell()`) give the same blocked grid after scans, tiles and
+    /// window moves.
+    #[test]
+    fn bit_rows_track_the_counters() {
+        let mut m = MapPatch::<32>::new();
+        let p = params();
+        let mut rng = crate::exploration::XorShift::new(11);
+        let mut pose = Pose2 {
+            x: 1.0,
+            y: 1.0,
+            yaw: 0.0,
+        };
+        for step in 0..200 {
+            pose.x += 0.05 * libm::cosf(pose.yaw);
+            pose.y += 0.05 * libm::sinf(pose.yaw);
+            pose.yaw += 0.1;
+            let mut ranges = [3.5f32; N_BEAMS];
+            for r in ranges.iter_mut() {
+                if rng.next_u64() % 3 == 0 {
+                    *r = 0.2 + rng.next_f32() * 1.5;
+                }
+            }
+            let g = MapPatch::<32>::global((pose.x, pose.y), p.cell_m).unwrap();
+            m.follow(g);
+            m.add_scan(&pose, &ranges, &p);
+            m.build_blocked_with(&p, &[(pose.x + 0.5, pose.y)], 0.105, &[], step % 2 == 0);
+            let mut raw = [[0u8; 32]; 32];
+            for y in 0..32 {
+                for x in 0..32 {
+                    raw[y][x] = (m.cell(x, y, p.occ_ratio) == Cell::Occupied || m.temp[y][x] > 0) as u8;
+                }
+            }
+            if let Some(c) = MapPatch::<32>::global((pose.x + 0.5, pose.y), p.cell_m)
+                .and_then(|g| m.local(g))
+            {
+                disc(&mut raw, c, 2, |v| *v = 1);
+            }
+            let want = union_of_shapes(&raw, 3, step % 2 == 0);
+            assert_eq!(m.blocked(), &want, "step {step}");
+        }
     }
 
     fn params() -> PatchParams {
@@ -564,6 +910,7 @@ mod tests {
         m.follow((16, 16));
         let c = m.local((16, 16)).unwrap();
         m.occ[c.1][c.0] = 50;
+        m.refresh_all(7);
         m.build_blocked(&params(), &[], 0.105, &[]);
         assert_eq!(m.blocked()[c.1][c.0 + 3], 1);
         assert_eq!(m.blocked()[c.1][c.0 + 4], 0);

@@ -76,6 +76,25 @@ pub const REPLAN_EVERY: u16 = 8;
 /// Most cells of a kept path (a longer path is not kept: A* then runs every step).
 pub const PATH_CAP: usize = 256;
 
+/// Why A* ran, counted per reason (benchmarks: where the planning cost comes from).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct PlanReasons {
+    /// No path kept (first step, episode start, the last plan failed, or `replan_every <= 1`).
+    pub no_path: u32,
+    /// The patch window moved.
+    pub window: u32,
+    /// The goal cell changed.
+    pub goal: u32,
+    /// `replan_every` steps since the last plan.
+    pub age: u32,
+    /// The robot is no longer on (or one step beside) the kept path.
+    pub off_path: u32,
+    /// A remaining cell of the kept path (or a corner of a diagonal step) became blocked.
+    pub blocked: u32,
+    /// Plans (of any reason) that found no path.
+    pub failed: u32,
+}
+
 /// The last A* path, kept between steps so A* runs only when needed.
 struct KeptPath {
     /// Flat patch indices `y * S + x`, from the planning start to the goal.
@@ -104,6 +123,8 @@ pub struct SelfAdvice<const S: usize> {
     pub replan_every: u16,
     /// How many times A* ran (for tests and benchmarks).
     pub plans: u32,
+    /// Why it ran.
+    pub reasons: PlanReasons,
     kept: KeptPath,
 }
 
@@ -122,6 +143,15 @@ impl<const S: usize> SelfAdvice<S> {
             last_plan_ok: false,
             replan_every: REPLAN_EVERY,
             plans: 0,
+            reasons: PlanReasons {
+                no_path: 0,
+                window: 0,
+                goal: 0,
+                age: 0,
+                off_path: 0,
+                blocked: 0,
+                failed: 0,
+            },
             kept: KeptPath {
                 cells: [0; PATH_CAP],
                 len: 0,
@@ -146,14 +176,22 @@ impl<const S: usize> SelfAdvice<S> {
         lookahead: usize,
     ) -> Option<Path> {
         let k = &mut self.kept;
-        if self.replan_every <= 1
-            || k.len == 0
-            || k.origin != self.patch.origin()
-            || k.goal != goal
-            || k.age.saturating_add(1) >= self.replan_every
-            || start.0 >= S
-            || start.1 >= S
-        {
+        let r = &mut self.reasons;
+        let bump = |c: &mut u32| *c = c.wrapping_add(1);
+        if self.replan_every <= 1 || k.len == 0 || start.0 >= S || start.1 >= S {
+            bump(&mut r.no_path);
+            return None;
+        }
+        if k.origin != self.patch.origin() {
+            bump(&mut r.window);
+            return None;
+        }
+        if k.goal != goal {
+            bump(&mut r.goal);
+            return None;
+        }
+        if k.age.saturating_add(1) >= self.replan_every {
+            bump(&mut r.age);
             return None;
         }
         let si = (start.1 * S + start.0) as u16;
@@ -172,21 +210,31 @@ impl<const S: usize> SelfAdvice<S> {
         let on = (k.at..len).find(|&m| k.cells[m] == si);
         let j = match on {
             Some(j) => j,
-            None => (k.at..len.min(k.at + 4))
+            None => match (k.at..len.min(k.at + 4))
                 .rev()
-                .find(|&m| near(k.cells[m] as usize))?,
+                .find(|&m| near(k.cells[m] as usize))
+            {
+                Some(j) => j,
+                None => {
+                    bump(&mut r.off_path);
+                    return None;
+                }
+            },
         };
         let mut cost = 0u32;
+        let free = |i: usize| blocked.get(i).is_some_and(|b| *b == 0);
         for m in j..len {
             let c = k.cells[m] as usize;
-            if *blocked.get(c)? != 0 {
+            if !free(c) {
+                bump(&mut r.blocked);
                 return None;
             }
             if m > j {
                 let p = k.cells[m - 1] as usize;
                 let (px, py, cx, cy) = (p % S, p / S, c % S, c / S);
                 if px != cx && py != cy {
-                    if *blocked.get(py * S + cx)? != 0 || *blocked.get(cy * S + px)? != 0 {
+                    if !free(py * S + cx) || !free(cy * S + px) {
+                        bump(&mut r.blocked);
                         return None;
                     }
                     cost += crate::astar::DIAGONAL;
@@ -207,6 +255,11 @@ impl<const S: usize> SelfAdvice<S> {
         })
     }
 
+    /// Cells A* expanded over all plans (benchmarks: the planning work).
+    pub fn expansions(&self) -> u32 {
+        self.astar.expansions
+    }
+
     /// A* from `start` to `goal`, keeping the path for [`SelfAdvice::reuse`].
     fn plan(
         &mut self,
@@ -219,6 +272,9 @@ impl<const S: usize> SelfAdvice<S> {
             .astar
             .plan(self.patch.blocked(), start, goal, lookahead);
         self.kept.len = 0;
+        if path.is_none() {
+            self.reasons.failed = self.reasons.failed.wrapping_add(1);
+        }
         if path.is_some() {
             if let Some(n) = self.astar.write_path(start, goal, &mut self.kept.cells) {
                 self.kept.len = n;

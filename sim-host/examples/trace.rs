@@ -1,5 +1,10 @@
 //! Prints a short trace of robots driven by agent-core (debugging aid).
+//!
+//! `cargo run --release -p sim-host --example trace -- [advice|scripted|policy] [STEPS] [MAP] [START_SET]`
+//! Env: `RANGES=1` prints the beams of steps 28..36; `DEBUG=1` prints every step of robot 0 with its
+//! self-advice state, clearance to the nearest wall and the inflated patch around it.
 use agent_core::{AgentConfig, Driver};
+use sim_host::geometry::v2;
 use sim_host::{map, Sim, SimConfig};
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -9,15 +14,33 @@ fn main() {
         _ => Driver::Advice,
     };
     let steps: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(200);
-    let m = map::load(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../maps/env1.toml"))
-        .unwrap();
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let map_path = args
+        .get(3)
+        .map(|p| root.join(p))
+        .unwrap_or_else(|| root.join("maps/env1.toml"));
+    let m = map::load(&map_path).unwrap();
     let a = AgentConfig {
         driver,
         ..AgentConfig::default()
     };
-    let mut sim = Sim::new(&m, &SimConfig::default(), &a, 2, 1).unwrap();
+    let sc = SimConfig {
+        start_set: args.get(4).cloned().unwrap_or_default(),
+        ..SimConfig::default()
+    };
+    let debug = std::env::var("DEBUG").is_ok();
+    let mut sim = Sim::new(&m, &sc, &a, 2, 1).unwrap();
+    let mut collisions = 0;
+    let mut goals = 0;
     for t in 0..steps {
         let out = sim.step::<&[u8]>(&[]);
+        for e in &out.events {
+            match e.kind {
+                sim_host::EventKind::Collision => collisions += 1,
+                sim_host::EventKind::Goal => goals += 1,
+                _ => {}
+            }
+        }
         let r = &sim.world().robots()[0];
         let res = sim.last_results()[0].unwrap();
         if std::env::var("RANGES").is_ok() && (28..36).contains(&t) {
@@ -30,7 +53,14 @@ fn main() {
                     .collect::<Vec<_>>()
             );
         }
-        if t % 10 == 0 || !out.events.is_empty() || (28..36).contains(&t) {
+        if debug {
+            let sa = sim.agents()[0].self_advice();
+            let clear = m.clearance(v2(r.pose.x, r.pose.y));
+            println!(
+                "t={t} r0=({:.3},{:.3},{:.2}) clear={clear:.3} act={} state={:?} plan_ok={}",
+                r.pose.x, r.pose.y, r.pose.yaw, res.action, sa.state, sa.last_plan_ok
+            );
+        } else if t % 10 == 0 || !out.events.is_empty() || (28..36).contains(&t) {
             println!(
                 "t={t} r0=({:.2},{:.2},{:.2}) goal=({:.1},{:.1}) act={} src={:?} cc={} ev={:?}",
                 r.pose.x,
@@ -45,4 +75,5 @@ fn main() {
             );
         }
     }
+    println!("collisions {collisions} goals {goals} in {steps} steps");
 }

@@ -130,9 +130,14 @@ pub struct Summary {
     pub frames_out: u32,
     /// Last running policy version.
     pub last_version: u32,
+    /// A* runs over the replay, and why (agent-core's self-advice counters).
+    pub plans: u32,
+    pub plan_reasons: agent_core::self_advice::PlanReasons,
+    /// Cells A* expanded over the replay.
+    pub expansions: u32,
 }
 
-fn frame_of(r: &SensorRecord) -> SensorFrame {
+pub fn frame_of(r: &SensorRecord) -> SensorFrame {
     SensorFrame {
         step: r.step,
         pose: Pose2 {
@@ -248,6 +253,9 @@ where
         s.frames_out += (outbox.to_cloud.len() + outbox.to_radio.len()) as u32;
         s.last_version = r.policy_version;
     }
+    s.plans = agent.self_advice().plans;
+    s.plan_reasons = agent.self_advice().reasons;
+    s.expansions = agent.self_advice().expansions();
     Ok(s)
 }
 

@@ -27,13 +27,30 @@ struct Figures {
     policy_storage_bytes: u64,
     cc_overrides: u64,
     policy_swaps: u64,
+    instr_per_step_median: u64,
+    instr_per_step_p99: u64,
+    /// A* runs in the replay (host), and why.
+    plans: u32,
+    expansions: u32,
+    plan_reasons: agent_core::self_advice::PlanReasons,
+}
+
+/// The `q`-quantile (0..=1) of `v` (nearest rank).
+fn quantile(v: &[u64], q: f64) -> u64 {
+    let mut s = v.to_vec();
+    s.sort_unstable();
+    if s.is_empty() {
+        return 0;
+    }
+    let k = ((q * s.len() as f64).ceil() as usize).clamp(1, s.len()) - 1;
+    s[k]
 }
 
 fn measure(profile: Profile, steps: u32, dir: &std::path::Path) -> Result<Figures, String> {
     let elf = build_image(profile, ARM_TARGET, &dir.join("build"))?;
     let bench = elf.with_file_name("mlp-bench");
     let trace = record_crossing(profile, steps)?;
-    let (host_out, _) = replay_on_host(profile, &trace)?;
+    let (host_out, summary) = replay_on_host(profile, &trace)?;
     let run = run_qemu(&elf, &trace, &dir.join(profile.name()), 600)?;
     let identical = identical_steps(&host_out, &run.output)?;
     let per_step = run.stats.all("step_instr");
@@ -68,6 +85,11 @@ fn measure(profile: Profile, steps: u32, dir: &std::path::Path) -> Result<Figure
         policy_storage_bytes: run.stats.one("policy_storage_bytes")?,
         cc_overrides: run.stats.one("cc_overrides")?,
         policy_swaps: run.stats.one("policy_swaps")?,
+        instr_per_step_median: quantile(&per_step, 0.5),
+        instr_per_step_p99: quantile(&per_step, 0.99),
+        plans: summary.plans,
+        expansions: summary.expansions,
+        plan_reasons: summary.plan_reasons,
     })
 }
 
@@ -101,6 +123,13 @@ fn measure_riscv(steps: u32, dir: &std::path::Path) -> Result<Option<Riscv>, Str
     }))
 }
 
+fn reasons_json(r: &agent_core::self_advice::PlanReasons) -> String {
+    format!(
+        "{{\"no_path\": {}, \"window\": {}, \"goal\": {}, \"age\": {}, \"off_path\": {}, \"blocked\": {}, \"failed\": {}}}",
+        r.no_path, r.window, r.goal, r.age, r.off_path, r.blocked, r.failed
+    )
+}
+
 fn json(fs: &[Figures], qemu: &str, rv: &Option<Riscv>) -> String {
     let mut s =
         format!("{{\n  \"qemu\": {qemu:?},\n  \"icount\": \"shift=0\",\n  \"profiles\": {{\n");
@@ -109,7 +138,8 @@ fn json(fs: &[Figures], qemu: &str, rv: &Option<Riscv>) -> String {
             "    \"{}\": {{\"steps\": {}, \"identical_steps\": {}, \"instr_per_step\": {:.0}, \"instr_per_step_max\": {}, \
              \"instr_per_mac\": {:.3}, \"instr_per_mac_smlad\": {:.3}, \"inner_loop_instr_per_mac_smlad\": {:.3}, \
              \"forward_instr\": {:.0}, \"forward_instr_smlad\": {:.0}, \"flash_bytes\": {}, \"ram_bytes\": {}, \
-             \"stack_bytes\": {}, \"stack_step_bytes\": {}, \"agent_bytes\": {}, \"policy_storage_bytes\": {}, \"cc_overrides\": {}, \"policy_swaps\": {}}}{}\n",
+             \"stack_bytes\": {}, \"stack_step_bytes\": {}, \"agent_bytes\": {}, \"policy_storage_bytes\": {}, \"cc_overrides\": {}, \"policy_swaps\": {}, \
+             \"instr_per_step_median\": {}, \"instr_per_step_p99\": {}, \"astar_plans\": {}, \"astar_expansions\": {}, \"astar_plan_reasons\": {}}}{}\n",
             f.profile.name(),
             f.steps,
             f.identical_steps,
@@ -128,6 +158,11 @@ fn json(fs: &[Figures], qemu: &str, rv: &Option<Riscv>) -> String {
             f.policy_storage_bytes,
             f.cc_overrides,
             f.policy_swaps,
+            f.instr_per_step_median,
+            f.instr_per_step_p99,
+            f.plans,
+            f.expansions,
+            reasons_json(&f.plan_reasons),
             if i + 1 < fs.len() { "," } else { "" }
         );
     }
@@ -143,8 +178,8 @@ fn json(fs: &[Figures], qemu: &str, rv: &Option<Riscv>) -> String {
 }
 
 /// `--profile`: where the control step's instructions go (PC sampling).
-fn profile_run(steps: u32, dir: &std::path::Path) -> Result<(), String> {
-    for p in [Profile::Small, Profile::Paper] {
+fn profile_run(steps: u32, dir: &std::path::Path, only: Option<Profile>) -> Result<(), String> {
+    for p in profiles(only) {
         let elf = build_image_with(p, ARM_TARGET, &dir.join("build-pc-sample"), &["pc-sample"])?;
         let trace = record_crossing(p, steps)?;
         let run = run_qemu(&elf, &trace, &dir.join(format!("pc-{}", p.name())), 600)?;
@@ -168,15 +203,32 @@ fn profile_run(steps: u32, dir: &std::path::Path) -> Result<(), String> {
     Ok(())
 }
 
+/// Both profiles, or the one `--only` names.
+fn profiles(only: Option<Profile>) -> Vec<Profile> {
+    match only {
+        Some(p) => vec![p],
+        None => vec![Profile::Small, Profile::Paper],
+    }
+}
+
 fn main() -> ExitCode {
     let mut as_json = false;
     let mut profile = false;
     let mut steps = 600u32;
+    let mut only: Option<Profile> = None;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
             "--json" => as_json = true,
             "--profile" => profile = true,
+            "--only" => match args.next().as_deref() {
+                Some("small") => only = Some(Profile::Small),
+                Some("paper") => only = Some(Profile::Paper),
+                _ => {
+                    eprintln!("firmware-bench: --only needs `small` or `paper`");
+                    return ExitCode::from(2);
+                }
+            },
             "--steps" => match args.next().and_then(|v| v.parse().ok()) {
                 Some(n) if n > 0 => steps = n,
                 _ => {
@@ -185,7 +237,7 @@ fn main() -> ExitCode {
                 }
             },
             other => {
-                eprintln!("firmware-bench: unknown argument {other:?}; usage: firmware-bench [--json | --profile] [--steps N]");
+                eprintln!("firmware-bench: unknown argument {other:?}; usage: firmware-bench [--json | --profile] [--steps N] [--only small|paper]");
                 return ExitCode::from(2);
             }
         }
@@ -201,7 +253,7 @@ fn main() -> ExitCode {
         .map(PathBuf::from)
         .unwrap_or_else(|| firmware_dir().join("target").join("bench"));
     if profile {
-        return match profile_run(steps, &dir) {
+        return match profile_run(steps, &dir, only) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
                 eprintln!("firmware-bench: {e}");
@@ -210,7 +262,7 @@ fn main() -> ExitCode {
         };
     }
     let mut figs = Vec::new();
-    for p in [Profile::Small, Profile::Paper] {
+    for p in profiles(only) {
         match measure(p, steps, &dir) {
             Ok(f) => figs.push(f),
             Err(e) => {
@@ -219,7 +271,7 @@ fn main() -> ExitCode {
             }
         }
     }
-    let rv = match measure_riscv(steps, &dir) {
+    let rv = match if only.is_some() { Ok(None) } else { measure_riscv(steps, &dir) } {
         Ok(r) => r,
         Err(e) => {
             eprintln!("firmware-bench: riscv32imac: {e}");
@@ -233,7 +285,7 @@ fn main() -> ExitCode {
         for f in &figs {
             println!(
                 "{:>6}: identical {}/{} steps, {:.0} instr/step (max {}), {:.2} instr/MAC (SMLAD {:.2}, inner loop {:.3}), \
-                 flash {} B, RAM {} B, stack {} B",
+                 flash {} B, RAM {} B, stack {} B, median {} instr/step, {} A* plans ({}), {} cells expanded",
                 f.profile.name(),
                 f.identical_steps,
                 f.steps,
@@ -244,7 +296,11 @@ fn main() -> ExitCode {
                 f.inner_loop_instr_per_mac_smlad,
                 f.flash_bytes,
                 f.ram_bytes,
-                f.stack_bytes
+                f.stack_bytes,
+                f.instr_per_step_median,
+                f.plans,
+                reasons_json(&f.plan_reasons),
+                f.expansions
             );
         }
     }

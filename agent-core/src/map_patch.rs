@@ -304,11 +304,11 @@ impl<const S: usize> MapPatch<S> {
     fn bump_free(&mut self, c: (usize, usize), p: &PatchParams) {
         let (x, y) = c;
         let was_unseen = self.free[y][x] == 0;
-        if self.free[y][x] > COUNT_LIMIT - p.c_f {
+        if self.free[y][x] > COUNT_LIMIT.saturating_sub(p.c_f) {
             self.free[y][x] /= 2;
             self.occ[y][x] /= 2;
         }
-        self.free[y][x] += p.c_f;
+        self.free[y][x] = self.free[y][x].saturating_add(p.c_f);
         // More free evidence can only clear the bit, or hand the cell from the tile to the
         // counters: only then can the state change.
         if Self::BITS && (was_unseen || row_get(&self.occ_bits[y], x)) {
@@ -318,7 +318,7 @@ impl<const S: usize> MapPatch<S> {
 
     fn bump_occ(&mut self, c: (usize, usize), p: &PatchParams) {
         let (x, y) = c;
-        if self.occ[y][x] > COUNT_LIMIT - p.c_o.min(COUNT_LIMIT) {
+        if self.occ[y][x] > COUNT_LIMIT.saturating_sub(p.c_o) {
             self.free[y][x] /= 2;
             self.occ[y][x] /= 2;
         }
@@ -336,7 +336,7 @@ impl<const S: usize> MapPatch<S> {
         let (Some(ga), Some(gb)) = (Self::global(a, p.cell_m), Self::global(b, p.cell_m)) else {
             return;
         };
-        let (mut x, mut y) = ga;
+        let (x, y) = ga;
         let (dx, dy) = (b.0 - a.0, b.1 - a.1);
         let step_x = if dx > 0.0 { 1 } else { -1 };
         let step_y = if dy > 0.0 { 1 } else { -1 };
@@ -366,27 +366,35 @@ impl<const S: usize> MapPatch<S> {
         // The exact traversal from ga to gb takes one step per cell boundary crossed.
         let max_steps =
             (gb.0 - ga.0).unsigned_abs() as usize + (gb.1 - ga.1).unsigned_abs() as usize;
+        let Some(o) = self.origin else {
+            return;
+        };
+        // Local coordinates: one unsigned compare per axis tells "inside the window".
+        let (mut lx, mut ly) = (x.wrapping_sub(o.0), y.wrapping_sub(o.1));
+        let (ex, ey) = (gb.0.wrapping_sub(o.0), gb.1.wrapping_sub(o.1));
+        let inside = |x: i32, y: i32| (x as u32) < S as u32 && (y as u32) < S as u32;
         let mut was_inside = false;
         for _ in 0..max_steps {
-            if (x, y) == gb {
+            if lx == ex && ly == ey {
                 break;
             }
-            if let Some(c) = self.local((x, y)) {
-                self.bump_free(c, p);
+            if inside(lx, ly) {
+                self.bump_free((lx as usize, ly as usize), p);
                 was_inside = true;
             } else if was_inside {
                 // Left the (convex) window: no later cell of this ray is inside it.
                 return;
             }
             if t_max_x < t_max_y {
-                x += step_x;
+                lx += step_x;
                 t_max_x += t_dx;
             } else {
-                y += step_y;
+                ly += step_y;
                 t_max_y += t_dy;
             }
         }
-        if let Some(c) = self.local(gb) {
+        if inside(ex, ey) {
+            let c = (ex as usize, ey as usize);
             if hit {
                 self.bump_occ(c, p);
             } else {

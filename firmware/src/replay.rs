@@ -112,6 +112,18 @@ impl Meter for StepMeter<'_> {
     }
 }
 
+/// Builds the agent in its static slot. Not inlined: `Agent::new`'s value (the whole agent, tens of
+/// KB) is a temporary in this frame, which is gone before the steps run, so the step's stack figure
+/// is the step's own.
+#[inline(never)]
+fn init_agent(
+    slot: &'static mut MaybeUninit<RobotAgent>,
+    cfg: agent_core::AgentConfig,
+    storage: &'static mut PolicyStorage<B>,
+) -> &'static mut RobotAgent {
+    slot.write(Agent::new(cfg, storage))
+}
+
 pub fn run(input: File, output: File, stats: &mut StatsFile, scale: &Scale) -> Result<(), Error> {
     // SAFETY: `run` is called once from `main`; these statics are used only here
     // and the image is single threaded.
@@ -133,7 +145,7 @@ pub fn run(input: File, output: File, stats: &mut StatsFile, scale: &Scale) -> R
     });
     let (header, cfg) =
         replay::read_start(&mut input).map_err(|e| error(format_args!("trace: {e}")))?;
-    let agent = agent_slot.write(Agent::new(cfg, storage));
+    let agent = init_agent(agent_slot, cfg, storage);
     // The whole-run high-water mark so far (boot, Agent::new's temporary), then
     // paint again so `stack_step_bytes` covers the control steps only.
     let boot_stack = crate::stack::high_water_bytes();

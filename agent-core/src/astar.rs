@@ -283,7 +283,12 @@ impl<const S: usize> Astar<S> {
                 if st == 2 {
                     continue;
                 }
-                let ng = gcur + if dx != 0 && dy != 0 { DIAGONAL } else { STRAIGHT };
+                let ng = gcur
+                    + if dx != 0 && dy != 0 {
+                        DIAGONAL
+                    } else {
+                        STRAIGHT
+                    };
                 if st == 0 || ng < self.g.as_flattened()[ni] {
                     let h = if st == 0 {
                         octile((ni % S, ni / S), goal)

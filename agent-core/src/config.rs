@@ -150,6 +150,28 @@ pub struct AgentConfig {
     pub turn_threshold_rad: f32,
     /// Self-advice: index of the path point to steer to (a little ahead of the robot).
     pub lookahead_cells: u8,
+    /// Self-advice: A* runs at least every this many steps while the kept path stays valid (it
+    /// always runs when the goal cell or window changed, the path got blocked or the robot left
+    /// it). 1 = A* every step, as the paper. Deviation (MCU budget), docs/agent-core.md.
+    pub replan_every: u16,
+    /// Self-advice: the inflation radius (`inflate_cells`) is measured from the obstacle cell's
+    /// edge, not its centre, so every cell left free keeps the robot's centre at least
+    /// `inflate_cells * cell_m` (0.225 m > the 0.18 m collision distance) from the obstacle.
+    /// false = centre-to-centre disc (a free cell's centre can then be 0.16 m from a wall edge).
+    /// Deviation (the reference code's cell-centre inflation clips corners), docs/agent-core.md.
+    pub inflate_from_edge: bool,
+    /// Self-advice: "the line to the goal is free" also needs every lidar hit point between the
+    /// robot and the goal to be at least this far (m) from that line (a body-wide corridor), not
+    /// only the three beams nearest the goal bearing to reach past the goal (15 degrees apart,
+    /// they miss a corner beside the line). 0 = the three-beam test only. Deviation, see
+    /// docs/agent-core.md.
+    pub line_clearance_m: f32,
+    /// Self-advice: an advised action whose pose after one control period would be closer than
+    /// this (m) to a lidar hit point is replaced by the action keeping the largest clearance
+    /// (`self_advice::keep_clear`). 0 = off (the state machine's action as is). Deviation (every
+    /// action moves forward, so turning toward a path point behind the robot near a wall hits
+    /// it), docs/agent-core.md.
+    pub advice_clearance_m: f32,
     /// Reward constants.
     pub reward: RewardConfig,
 }
@@ -194,6 +216,10 @@ impl AgentConfig {
         follow_min_beam: 0.667,
         turn_threshold_rad: 10.0 * core::f32::consts::PI / 180.0,
         lookahead_cells: 4,
+        replan_every: crate::self_advice::REPLAN_EVERY,
+        inflate_from_edge: true,
+        line_clearance_m: 0.25,
+        advice_clearance_m: 0.22,
         reward: RewardConfig::DEFAULT,
     };
 }

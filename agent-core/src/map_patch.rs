@@ -454,7 +454,10 @@ impl<const S: usize> MapPatch<S> {
                 self.bits_stale = false;
             }
             let mut raw = [[0u32; 2]; S];
-            for (d, (o, t)) in raw.iter_mut().zip(self.occ_bits.iter().zip(&self.temp_bits)) {
+            for (d, (o, t)) in raw
+                .iter_mut()
+                .zip(self.occ_bits.iter().zip(&self.temp_bits))
+            {
                 *d = row_or(*o, *t);
             }
             for q in temporary {
@@ -792,7 +795,11 @@ mod tests {
             for row in t.iter_mut() {
                 for c in row.iter_mut() {
                     let v = rng.next_u64();
-                    *c = if v % 3 == 0 { 0 } else { (v >> 8) as u8 % 4 + (v % 7 == 0) as u8 * 250 };
+                    *c = if v % 3 == 0 {
+                        0
+                    } else {
+                        (v >> 8) as u8 % 4 + (v % 7 == 0) as u8 * 250
+                    };
                 }
             }
             let mut want = t;
@@ -842,11 +849,12 @@ mod tests {
             let mut raw = [[0u8; 32]; 32];
             for y in 0..32 {
                 for x in 0..32 {
-                    raw[y][x] = (m.cell(x, y, p.occ_ratio) == Cell::Occupied || m.temp[y][x] > 0) as u8;
+                    raw[y][x] =
+                        (m.cell(x, y, p.occ_ratio) == Cell::Occupied || m.temp[y][x] > 0) as u8;
                 }
             }
-            if let Some(c) = MapPatch::<32>::global((pose.x + 0.5, pose.y), p.cell_m)
-                .and_then(|g| m.local(g))
+            if let Some(c) =
+                MapPatch::<32>::global((pose.x + 0.5, pose.y), p.cell_m).and_then(|g| m.local(g))
             {
                 disc(&mut raw, c, 2, |v| *v = 1);
             }

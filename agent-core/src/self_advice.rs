@@ -67,6 +67,73 @@ pub fn free_range_toward(ranges: &[f32; N_BEAMS], rel: f32, max_range: f32) -> f
     r
 }
 
+/// Whether a body-wide corridor from the robot toward the goal bearing `rel` (rad, robot frame),
+/// `dist` long and `2 * half_width` wide, holds no lidar hit point.
+pub fn corridor_clear(
+    ranges: &[f32; N_BEAMS],
+    rel: f32,
+    dist: f32,
+    half_width: f32,
+    max_range: f32,
+) -> bool {
+    if !rel.is_finite() || !dist.is_finite() {
+        return false;
+    }
+    let (s0, c0) = crate::observation::sin_cos(rel);
+    for (k, r) in ranges.iter().enumerate() {
+        let r = sanitize_range(*r, max_range);
+        if r >= max_range {
+            continue;
+        }
+        // Beam k's hit point in the frame whose x axis points at the goal.
+        let (cb, sb) = crate::observation::BEAM_DIRS[k];
+        let (c, s) = (cb * c0 + sb * s0, sb * c0 - cb * s0);
+        let (along, perp) = (r * c, r * s);
+        if along > 0.0 && along < dist && libm::fabsf(perp) < half_width {
+            return false;
+        }
+    }
+    true
+}
+
+/// The advised action `a`, unless its pose after one control period would come closer than
+/// `cfg.advice_clearance_m` to a lidar hit point: then the action whose pose keeps the largest
+/// clearance (the first of equals). Every action moves forward (0.12-0.15 m/s), so a turn toward a
+/// path point behind the robot sweeps an arc of 0.16 m radius; near a wall that arc is what hits it.
+pub fn keep_clear(a: u8, pose: &Pose2, ranges: &[f32; N_BEAMS], cfg: &AgentConfig) -> u8 {
+    let sc = crate::observation::sin_cos(pose.yaw);
+    let mut hits = [(0f32, 0f32); N_BEAMS];
+    let mut n = 0;
+    for (k, r) in ranges.iter().enumerate() {
+        let r = sanitize_range(*r, cfg.max_range);
+        if r < cfg.max_range {
+            hits[n] = crate::observation::beam_end(pose, sc, k, r);
+            n += 1;
+        }
+    }
+    let hits = &hits[..n];
+    let clearance2 = |b: u8| {
+        let q = crate::pose_prediction::predict(*pose, b, b, cfg.control_period_s);
+        hits.iter().fold(f32::INFINITY, |m, h| {
+            let (dx, dy) = (h.0 - q.x, h.1 - q.y);
+            m.min(dx * dx + dy * dy)
+        })
+    };
+    let want = cfg.advice_clearance_m * cfg.advice_clearance_m;
+    let mine = clearance2(a);
+    if !(mine < want) {
+        return a;
+    }
+    let mut best = (a, mine);
+    for b in 0..ACTIONS.len() as u8 {
+        let c = clearance2(b);
+        if c > best.1 {
+            best = (b, c);
+        }
+    }
+    best.0
+}
+
 /// Default of [`SelfAdvice::replan_every`]: A* runs at least every 8 control steps (2 s at the
 /// 0.25 s period) even when the kept path is still valid, so cells that became free (a shorter
 /// path) are taken up within 2 s. Not from the paper (it plans every step): an MCU budget choice
@@ -328,7 +395,10 @@ impl<const S: usize> SelfAdvice<S> {
             m.min(sanitize_range(*r, cfg.max_range))
         });
         let free = free_range_toward(ranges, err, cfg.max_range);
-        let line_free = free > d;
+        let line_free = free > d
+            && (cfg.line_clearance_m <= 0.0
+                || corridor_clear(ranges, err, d, cfg.line_clearance_m, cfg.max_range));
+        self.replan_every = cfg.replan_every;
 
         // Map update (lines 3-4) and planning (line 7).
         let me = MapPatch::<S>::global((pose.x, pose.y), cfg.cell_m);
@@ -340,8 +410,13 @@ impl<const S: usize> SelfAdvice<S> {
             let goal_cell =
                 MapPatch::<S>::global(goal, cfg.cell_m).and_then(|gg| self.clamp_into(gg));
             if let (Some(s), Some(t)) = (start, goal_cell) {
-                self.patch
-                    .build_blocked(&p, neighbour_preds, cfg.neighbour_radius_m, &[s, t]);
+                self.patch.build_blocked_with(
+                    &p,
+                    neighbour_preds,
+                    cfg.neighbour_radius_m,
+                    &[s, t],
+                    cfg.inflate_from_edge,
+                );
                 let la = cfg.lookahead_cells as usize;
                 let planned = match self.reuse(s, t, la) {
                     Some(p) => Some(p),
@@ -386,7 +461,7 @@ impl<const S: usize> SelfAdvice<S> {
             }
             s => s,
         };
-        match self.state {
+        let a = match self.state {
             AdviceState::FollowThePath => path_action.unwrap_or_else(|| {
                 heading_action(err, cfg.turn_threshold_rad, cfg.control_period_s)
             }),
@@ -394,6 +469,11 @@ impl<const S: usize> SelfAdvice<S> {
                 heading_action(err, cfg.turn_threshold_rad, cfg.control_period_s)
             }
             AdviceState::DrivingStraight => 2,
+        };
+        if cfg.advice_clearance_m > 0.0 {
+            keep_clear(a, pose, ranges, cfg)
+        } else {
+            a
         }
     }
 

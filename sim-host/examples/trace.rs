@@ -20,10 +20,17 @@ fn main() {
         .map(|p| root.join(p))
         .unwrap_or_else(|| root.join("maps/env1.toml"));
     let m = map::load(&map_path).unwrap();
-    let a = AgentConfig {
+    let mut a = AgentConfig {
         driver,
         ..AgentConfig::default()
     };
+    if std::env::var("PAPER_ADVICE").is_ok() {
+        // The reference behaviour: centre-to-centre inflation, three-beam line test, A* every step.
+        a.inflate_from_edge = false;
+        a.line_clearance_m = 0.0;
+        a.advice_clearance_m = 0.0;
+        a.replan_every = 1;
+    }
     let sc = SimConfig {
         start_set: args.get(4).cloned().unwrap_or_default(),
         ..SimConfig::default()
@@ -36,7 +43,25 @@ fn main() {
         let out = sim.step::<&[u8]>(&[]);
         for e in &out.events {
             match e.kind {
-                sim_host::EventKind::Collision => collisions += 1,
+                sim_host::EventKind::Collision => {
+                    collisions += 1;
+                    if std::env::var("COLLISIONS").is_ok() {
+                        let i = e.robot as usize;
+                        let rr = &sim.world().robots()[i];
+                        let others: Vec<_> = (0..sim.n_robots())
+                            .filter(|j| *j != i)
+                            .map(|j| {
+                                let o = &sim.world().robots()[j].pose;
+                                ((o.x - rr.pose.x).powi(2) + (o.y - rr.pose.y).powi(2)).sqrt()
+                            })
+                            .collect();
+                        println!(
+                            "collision t={t} robot {i} src={:?} state={:?} (pose after reset) others at {others:?}",
+                            sim.last_results()[i].map(|r| r.source),
+                            sim.agents()[i].self_advice().state
+                        );
+                    }
+                }
                 sim_host::EventKind::Goal => goals += 1,
                 _ => {}
             }

@@ -271,7 +271,11 @@ fn main() -> ExitCode {
             }
         }
     }
-    let rv = match if only.is_some() { Ok(None) } else { measure_riscv(steps, &dir) } {
+    let rv = match if only.is_some() {
+        Ok(None)
+    } else {
+        measure_riscv(steps, &dir)
+    } {
         Ok(r) => r,
         Err(e) => {
             eprintln!("firmware-bench: riscv32imac: {e}");

@@ -686,6 +686,11 @@ fn shift<T: Copy + Default, const S: usize>(g: &mut [[T; S]; S], dx: i32, dy: i3
 }
 
 #[cfg(test)]
+#[allow(
+    clippy::needless_range_loop,
+    clippy::manual_is_multiple_of,
+    clippy::unnecessary_cast
+)]
 mod tests {
     use super::*;
 

@@ -121,7 +121,7 @@ pub fn keep_clear(a: u8, pose: &Pose2, ranges: &[f32; N_BEAMS], cfg: &AgentConfi
     };
     let want = cfg.advice_clearance_m * cfg.advice_clearance_m;
     let mine = clearance2(a);
-    if !(mine < want) {
+    if mine.is_nan() || mine >= want {
         return a;
     }
     let mut best = (a, mine);
@@ -186,7 +186,8 @@ pub struct SelfAdvice<const S: usize> {
     pub last_plan_ok: bool,
     /// A* runs when the goal cell or the patch window changed, a cell of the kept path (or a
     /// corner one of its diagonal steps needs) became blocked, the robot is not on the kept path,
-    /// or this many steps passed since the last plan ([`REPLAN_EVERY`]; 0 or 1 = every step).
+    /// or this many steps passed since the last plan (set from `AgentConfig::replan_every` by each
+    /// [`SelfAdvice::advise`]; default [`REPLAN_EVERY`]; 0 or 1 = every step).
     pub replan_every: u16,
     /// How many times A* ran (for tests and benchmarks).
     pub plans: u32,
@@ -568,7 +569,10 @@ mod tests {
             ranges[k] = 0.6 / libm::cosf(k as f32 * PI / 12.0).abs().max(0.5);
         }
         let (mut every, mut kept) = (SelfAdvice::<32>::new(), SelfAdvice::<32>::new());
-        every.replan_every = 1;
+        let cfg_every = AgentConfig {
+            replan_every: 1,
+            ..cfg
+        };
         let pose = Pose2 {
             x: 1.0,
             y: 1.0,
@@ -576,7 +580,7 @@ mod tests {
         };
         let mut same = 0;
         for _ in 0..20 {
-            let a = every.advise(&cfg, &pose, &ranges, (3.0, 1.0), &[]);
+            let a = every.advise(&cfg_every, &pose, &ranges, (3.0, 1.0), &[]);
             let b = kept.advise(&cfg, &pose, &ranges, (3.0, 1.0), &[]);
             same += (a == b) as u32;
         }

@@ -145,10 +145,6 @@ pub fn run(
                 crate::EventKind::Timeout => stats.timeouts += 1,
             }
         }
-        for f in out.to_cloud.iter() {
-            tx.send(f)?;
-            stats.frames_up += 1;
-        }
         seq = seq.wrapping_add(1);
         let hb = Message::Heartbeat(Heartbeat {
             role: Role::Sim,
@@ -156,7 +152,14 @@ pub fn run(
             time_ms: now_ms(t0),
         });
         let n = shared::encode(&hb, run_id, seq, None, &mut buf).map_err(ServeError::Encode)?;
-        tx.send(&buf[..n])?;
+        // The step's frames, then its heartbeat, in one batch: over iceoryx2 one
+        // shared-memory sample per step instead of one per robot (the receiver
+        // still drains them one by one, in this order).
+        let mut batch: Vec<&[u8]> = Vec::with_capacity(out.to_cloud.len() + 1);
+        batch.extend(out.to_cloud.iter());
+        batch.push(&buf[..n]);
+        tx.send_batch(&batch)?;
+        stats.frames_up += out.to_cloud.len() as u64;
 
         match mode {
             Mode::Lockstep => {

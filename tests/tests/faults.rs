@@ -594,13 +594,27 @@ fn wait_for_sim(trainer: &mut ChildGuard, run: &std::path::Path) -> u32 {
     sim.unwrap()
 }
 
-/// The sim killed: the trainer notices, saves and exits (`wait_for_sim = false`).
+/// Rows in the run's progress.csv and when it was last written.
+fn progress_rows(run: &std::path::Path) -> (usize, Option<std::time::SystemTime>) {
+    let p = run.join("progress.csv");
+    let rows = std::fs::read_to_string(&p)
+        .map(|s| s.lines().count())
+        .unwrap_or(0);
+    (rows, std::fs::metadata(&p).and_then(|m| m.modified()).ok())
+}
+
+/// The sim killed: the trainer notices within a second (issue 6), saves and exits
+/// (`wait_for_sim = false`). The trainer writes its last progress.csv row the moment
+/// it stops (before the checkpoint), with periodic rows turned off here, so that
+/// file's modification time is when it noticed.
 #[test]
 fn a_killed_sim_makes_the_trainer_save_and_exit() {
     let runs = runs_dir("simkill");
     let run = runs.join("simkill");
-    let mut trainer = train(&runs, "simkill", &[]);
+    let mut trainer = train(&runs, "simkill", &["--set", "run.progress_every_s=3600.0"]);
     let sim = wait_for_sim(&mut trainer, &run);
+    let (rows_before, _) = progress_rows(&run);
+    let killed_at = std::time::SystemTime::now();
     // SAFETY: kill(2) on the pid of the trainer's child we just read from /proc.
     assert_eq!(unsafe { libc::kill(sim as i32, libc::SIGKILL) }, 0);
     let killed = Instant::now();
@@ -618,7 +632,19 @@ fn a_killed_sim_makes_the_trainer_save_and_exit() {
         "stop reason in {summary}"
     );
     assert!(run.join("checkpoint").exists());
-    eprintln!("sim killed -> trainer saved and exited in {took:?}");
+    let (rows_after, written) = progress_rows(&run);
+    assert!(
+        rows_after > rows_before,
+        "no progress row written on stopping ({rows_before} -> {rows_after})"
+    );
+    let noticed = written
+        .and_then(|w| w.duration_since(killed_at).ok())
+        .expect("progress.csv written after the kill");
+    assert!(
+        noticed < Duration::from_secs(1),
+        "the trainer noticed the dead sim only after {noticed:?}"
+    );
+    eprintln!("sim killed -> trainer noticed in {noticed:?}, saved and exited in {took:?}");
     let _ = std::fs::remove_dir_all(&runs);
 }
 

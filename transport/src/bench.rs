@@ -174,13 +174,22 @@ fn unique(tag: &str) -> String {
     format!("bench{}-{nanos:x}-{tag}", std::process::id())
 }
 
-/// Spins on `rx` until one frame arrives.
-fn spin_one(rx: &mut Iox2Rx, deadline: Instant, mut on: impl FnMut(&[u8])) -> anyhow::Result<()> {
+/// Spins on `rx` until one frame arrives; returns when `on` had finished with it
+/// (the time the frame was in the receiver's hands, before `drain` looks for more).
+fn spin_one(
+    rx: &mut Iox2Rx,
+    deadline: Instant,
+    mut on: impl FnMut(&[u8]),
+) -> anyhow::Result<Instant> {
     let mut spins = 0u32;
     loop {
-        let n = rx.drain(&mut |f| on(f))?;
-        if n > 0 {
-            return Ok(());
+        let mut done = None;
+        let n = rx.drain(&mut |f| {
+            on(f);
+            done.get_or_insert_with(Instant::now);
+        })?;
+        if let (true, Some(t)) = (n > 0, done) {
+            return Ok(t);
         }
         spins = spins.wrapping_add(1);
         if spins & 4095 == 0 && Instant::now() > deadline {
@@ -253,13 +262,13 @@ impl EnvLink {
         }
         let m = Message::Transition(sample_transition(i));
         let start = Instant::now();
-        let n = encode_message(&m, i, &mut self.buf)?;
-        self.tx.send(&self.buf[..n])?;
+        // Encoded straight into the loaned shared-memory sample (no intermediate buffer).
+        let n = self.tx.send_with(|buf| encode_message(&m, i, buf))?;
         let mut ok = false;
-        spin_one(&mut self.rx, start + Duration::from_secs(5), |f| {
+        let end = spin_one(&mut self.rx, start + Duration::from_secs(5), |f| {
             ok = decode_transition(f) == Some(i)
         })?;
-        let rtt = start.elapsed().as_nanos() as u64;
+        let rtt = end.duration_since(start).as_nanos() as u64;
         if !ok {
             bail!("echoed transition {i} did not decode");
         }
@@ -275,10 +284,10 @@ impl EnvLink {
         let start = Instant::now();
         self.tx.send(&self.buf[..n])?;
         let mut len = 0;
-        spin_one(&mut self.rx, start + Duration::from_secs(5), |f| {
+        let end = spin_one(&mut self.rx, start + Duration::from_secs(5), |f| {
             len = f.len()
         })?;
-        let rtt = start.elapsed().as_nanos() as u64;
+        let rtt = end.duration_since(start).as_nanos() as u64;
         if len != n {
             bail!("bounced frame came back with {len} bytes instead of {n}");
         }
@@ -386,10 +395,11 @@ impl RawLink {
         loop {
             match self.sub.receive() {
                 Ok(Some(s)) => {
+                    let end = Instant::now();
                     if s.payload().len() != self.payload.len() {
                         bail!("raw echo returned {} bytes", s.payload().len());
                     }
-                    break;
+                    return Ok(end.duration_since(start).as_nanos() as u64);
                 }
                 Ok(None) => {}
                 Err(e) => bail!("raw receive: {e:?}"),
@@ -400,7 +410,6 @@ impl RawLink {
             }
             std::hint::spin_loop();
         }
-        Ok(start.elapsed().as_nanos() as u64)
     }
     fn close(mut self) -> anyhow::Result<()> {
         raw_send(&self.publisher, &[])?;
@@ -409,31 +418,54 @@ impl RawLink {
     }
 }
 
-fn write_frame(s: &mut UnixStream, out: &mut Vec<u8>, frame: &[u8]) -> std::io::Result<()> {
-    out.clear();
-    out.extend_from_slice(&(frame.len() as u16).to_le_bytes());
+/// Socket frame: u16 LE length, then the envelope.
+const UDS_PREFIX: usize = 2;
+type UdsBuf = [u8; UDS_PREFIX + shared::MAX_FRAME];
+
+/// Encodes `m` right behind the length prefix in `out` and writes it with one syscall.
+fn uds_send(s: &mut UnixStream, out: &mut UdsBuf, m: &Message, seq: u32) -> anyhow::Result<()> {
+    let n = encode_message(m, seq, &mut out[UDS_PREFIX..])?;
+    out[..UDS_PREFIX].copy_from_slice(&(n as u16).to_le_bytes());
+    s.write_all(&out[..UDS_PREFIX + n])?;
+    Ok(())
+}
+
+fn uds_send_raw(s: &mut UnixStream, frame: &[u8]) -> std::io::Result<()> {
+    let mut out = (frame.len() as u16).to_le_bytes().to_vec();
     out.extend_from_slice(frame);
-    s.write_all(out)
+    s.write_all(&out)
 }
 
-fn read_frame(s: &mut UnixStream, buf: &mut [u8]) -> std::io::Result<usize> {
-    let mut len = [0u8; 2];
-    s.read_exact(&mut len)?;
-    let n = u16::from_le_bytes(len) as usize;
-    if n > buf.len() {
-        return Err(std::io::Error::other("frame too large"));
+/// Reads one frame into `buf` (usually one `read` syscall: the peer wrote it with
+/// one) and returns its length; the envelope is `buf[UDS_PREFIX..][..len]`.
+/// Ping-pong only: a second frame behind the first would be lost.
+fn uds_recv(s: &mut UnixStream, buf: &mut UdsBuf) -> std::io::Result<usize> {
+    let mut have = 0;
+    loop {
+        let k = s.read(&mut buf[have..])?;
+        if k == 0 {
+            return Err(std::io::ErrorKind::UnexpectedEof.into());
+        }
+        have += k;
+        if have >= UDS_PREFIX {
+            let n = u16::from_le_bytes([buf[0], buf[1]]) as usize;
+            if n > shared::MAX_FRAME {
+                return Err(std::io::Error::other("frame too large"));
+            }
+            if have >= UDS_PREFIX + n {
+                return Ok(n);
+            }
+        }
     }
-    s.read_exact(&mut buf[..n])?;
-    Ok(n)
 }
 
-/// Envelope frames over a Unix domain stream socket (u16 length prefix, blocking reads).
+/// Envelope frames over a Unix domain stream socket (u16 length prefix, blocking
+/// reads, one syscall per write and usually per read).
 struct UdsLink {
     s: UnixStream,
     child: ChildGuard,
-    buf: [u8; shared::MAX_FRAME],
-    inbuf: [u8; shared::MAX_FRAME],
-    out: Vec<u8>,
+    out: UdsBuf,
+    inbuf: UdsBuf,
 }
 
 impl UdsLink {
@@ -448,24 +480,24 @@ impl UdsLink {
         Ok(UdsLink {
             s,
             child,
-            buf: [0; shared::MAX_FRAME],
-            inbuf: [0; shared::MAX_FRAME],
-            out: Vec::with_capacity(shared::MAX_FRAME + 2),
+            out: [0; UDS_PREFIX + shared::MAX_FRAME],
+            inbuf: [0; UDS_PREFIX + shared::MAX_FRAME],
         })
     }
     fn round_trip(&mut self, i: u32) -> anyhow::Result<u64> {
         let m = Message::Transition(sample_transition(i));
         let start = Instant::now();
-        let n = encode_message(&m, i, &mut self.buf)?;
-        write_frame(&mut self.s, &mut self.out, &self.buf[..n])?;
-        let k = read_frame(&mut self.s, &mut self.inbuf)?;
-        if decode_transition(&self.inbuf[..k]) != Some(i) {
+        uds_send(&mut self.s, &mut self.out, &m, i)?;
+        let k = uds_recv(&mut self.s, &mut self.inbuf)?;
+        let ok = decode_transition(&self.inbuf[UDS_PREFIX..UDS_PREFIX + k]) == Some(i);
+        let end = Instant::now();
+        if !ok {
             bail!("echoed transition {i} did not decode (uds)");
         }
-        Ok(start.elapsed().as_nanos() as u64)
+        Ok(end.duration_since(start).as_nanos() as u64)
     }
     fn close(mut self) -> anyhow::Result<()> {
-        write_frame(&mut self.s, &mut self.out, &[])?;
+        uds_send_raw(&mut self.s, &[])?;
         let _ = self.child.wait();
         Ok(())
     }
@@ -554,11 +586,19 @@ fn thread_cpu() -> Duration {
     Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
 }
 
-/// The 1-minute load average, to read the figures against.
-fn load_average() -> f64 {
+/// `/proc/loadavg` as it reads (1, 5, 15-minute load, runnable/total tasks, last pid),
+/// to read the figures against.
+fn loadavg() -> String {
     std::fs::read_to_string("/proc/loadavg")
-        .ok()
-        .and_then(|s| s.split_whitespace().next().and_then(|v| v.parse().ok()))
+        .map(|s| s.trim().to_string())
+        .unwrap_or_default()
+}
+
+/// The 1-minute load average of a `/proc/loadavg` line (-1 if unreadable).
+fn load_1m(line: &str) -> f64 {
+    line.split_whitespace()
+        .next()
+        .and_then(|v| v.parse().ok())
         .unwrap_or(-1.0)
 }
 
@@ -567,8 +607,20 @@ struct Throughput {
     rate: f64,
     /// Decoded-valid samples per CPU second of the receiving thread.
     rate_cpu: f64,
+    /// Samples per CPU second of the sending (sim) thread, as it reported.
+    rate_cpu_sim: f64,
+    /// CPU seconds the receiving thread got per wall-clock second (1.0 = a whole core).
+    cpu_share: f64,
     lost: u64,
     bad: u64,
+}
+
+/// Tag of the sim's last frame in the flood: its thread CPU time in ns follows.
+const CPU_TAG: &[u8; 4] = b"cpu:";
+
+fn cpu_report(f: &[u8]) -> Option<u64> {
+    let rest = f.strip_prefix(CPU_TAG.as_slice())?;
+    Some(u64::from_le_bytes(<[u8; 8]>::try_from(rest).ok()?))
 }
 
 /// The flood: the sim process encodes and sends, this process drains and decodes.
@@ -584,10 +636,14 @@ fn throughput(total: u64) -> anyhow::Result<Throughput> {
     let mut acked = 0u64;
     let mut first: Option<(Instant, Duration)> = None;
     let mut last_rx = Instant::now();
+    let mut sim_cpu_ns: Option<u64> = None;
     while got + bad < total {
         let n = rx.drain(&mut |f| match decode_transition(f) {
             Some(_) => got += 1,
-            None => bad += 1,
+            None => match cpu_report(f) {
+                Some(c) => sim_cpu_ns = Some(c),
+                None => bad += 1,
+            },
         })?;
         if n > 0 {
             first.get_or_insert_with(|| (Instant::now(), thread_cpu()));
@@ -603,6 +659,15 @@ fn throughput(total: u64) -> anyhow::Result<Throughput> {
     let (elapsed, cpu) = first
         .map(|(t, c)| (t.elapsed(), thread_cpu().saturating_sub(c)))
         .unwrap_or_default();
+    let limit = Instant::now() + Duration::from_secs(5);
+    while sim_cpu_ns.is_none() && Instant::now() < limit {
+        rx.drain(&mut |f| {
+            if let Some(c) = cpu_report(f) {
+                sim_cpu_ns = Some(c);
+            }
+        })?;
+        std::thread::sleep(Duration::from_micros(100));
+    }
     tx.send(&[])?; // quit
     let _ = child.wait();
     let per = |d: Duration| {
@@ -615,6 +680,12 @@ fn throughput(total: u64) -> anyhow::Result<Throughput> {
     Ok(Throughput {
         rate: per(elapsed),
         rate_cpu: per(cpu),
+        rate_cpu_sim: sim_cpu_ns.map_or(0.0, |c| per(Duration::from_nanos(c))),
+        cpu_share: if elapsed.is_zero() {
+            0.0
+        } else {
+            cpu.as_secs_f64() / elapsed.as_secs_f64()
+        },
         lost: rx.lost(),
         bad,
     })
@@ -628,10 +699,12 @@ pub fn run_bench_transport(json: bool) -> anyhow::Result<serde_json::Value> {
 
 /// [`run_bench_transport`] with explicit sizes (tests use small ones).
 pub fn run_bench_with(sizes: BenchSizes, json: bool) -> anyhow::Result<serde_json::Value> {
+    let load_start = loadavg();
     let lat = latencies(sizes.round_trips)?;
     let (env, raw, uds, frame_len) = (&lat.env, &lat.raw, &lat.uds, lat.frame_len);
-    let load_before = load_average();
+    let load_mid = loadavg();
     let tp = throughput(sizes.throughput_samples)?;
+    let load_end = loadavg();
     let (rate, lost, bad) = (tp.rate, tp.lost, tp.bad);
     let p50 = percentile(env, 0.5);
     let p50_raw = percentile(raw, 0.5);
@@ -654,7 +727,12 @@ pub fn run_bench_with(sizes: BenchSizes, json: bool) -> anyhow::Result<serde_jso
         "throughput_lost": lost,
         "throughput_bad_frames": bad,
         "samples_per_cpu_s_trainer": tp.rate_cpu.round() as u64,
-        "load_average_1m": load_before,
+        "samples_per_cpu_s_sim": tp.rate_cpu_sim.round() as u64,
+        "throughput_trainer_cpu_share": (tp.cpu_share * 1000.0).round() / 1000.0,
+        "load_average_1m": load_1m(&load_mid),
+        "loadavg_start": load_start,
+        "loadavg_after_latency": load_mid,
+        "loadavg_end": load_end,
         "cpus": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0),
         "goal_p50_vs_raw": p50 as f64 <= 1.5 * p50_raw as f64,
         "goal_5x_below_uds": 5 * p50 <= p50_uds,
@@ -723,24 +801,30 @@ pub fn child_main(args: &[String]) -> i32 {
 fn child_iox2_echo(id: &str) -> anyhow::Result<()> {
     let (mut tx, mut rx) = open_side(id, Side::Sim, &Iox2Config::default())?;
     tx.wait_for_peer(Duration::from_secs(20))?;
-    let mut buf = [0u8; shared::MAX_FRAME];
     let mut quit = false;
     let mut seq = 0u32;
-    let mut pending: Option<Message> = None;
+    let mut failed: Option<anyhow::Error> = None;
     let mut spins = 0u32;
     let mut idle = Idle::new();
     while !quit {
+        let mut answered = false;
+        // Decoded in place in shared memory, answered from inside the callback,
+        // encoded straight into the reply's loan.
         rx.drain(&mut |f| {
             if f.is_empty() {
                 quit = true;
             } else if let Ok((_, m @ Message::Transition(_))) = shared::decode(f, RUN, None) {
-                pending = Some(m);
+                seq += 1;
+                if let Err(e) = tx.send_with(|buf| encode_message(&m, seq, buf)) {
+                    failed.get_or_insert(e);
+                }
+                answered = true;
             }
         })?;
-        if let Some(m) = pending.take() {
-            seq += 1;
-            let n = encode_message(&m, seq, &mut buf)?;
-            tx.send(&buf[..n])?;
+        if let Some(e) = failed.take() {
+            return Err(e);
+        }
+        if answered {
             idle.busy();
         }
         spins = spins.wrapping_add(1);
@@ -756,23 +840,30 @@ fn child_iox2_echo(id: &str) -> anyhow::Result<()> {
 fn child_iox2_bounce(id: &str) -> anyhow::Result<()> {
     let (mut tx, mut rx) = open_side(id, Side::Sim, &Iox2Config::default())?;
     tx.wait_for_peer(Duration::from_secs(20))?;
-    let mut buf = [0u8; shared::MAX_FRAME];
     let mut idle = Idle::new();
     let mut spins = 0u32;
     loop {
-        let mut len = None;
+        let mut quit = false;
+        let mut answered = false;
+        let mut failed = None;
+        // Straight from the received sample into the reply's loan (one copy).
         rx.drain(&mut |f| {
-            let n = f.len().min(buf.len());
-            buf[..n].copy_from_slice(&f[..n]);
-            len = Some(n);
-        })?;
-        match len {
-            Some(0) => return Ok(()),
-            Some(n) => {
-                tx.send(&buf[..n])?;
-                idle.busy();
+            if f.is_empty() {
+                quit = true;
+            } else if let Err(e) = tx.send(f) {
+                failed.get_or_insert(e);
+            } else {
+                answered = true;
             }
-            None => {}
+        })?;
+        if let Some(e) = failed {
+            return Err(e.into());
+        }
+        if quit {
+            return Ok(());
+        }
+        if answered {
+            idle.busy();
         }
         spins = spins.wrapping_add(1);
         if spins & 0xFFFF == 0 && rx.peer_state() == crate::iox2::PeerState::Gone {
@@ -794,6 +885,7 @@ fn child_flood(arg: &str) -> anyhow::Result<()> {
     let mut frames = vec![[0u8; shared::MAX_FRAME]; BATCH];
     let mut lens = [0usize; BATCH];
     let deadline = Instant::now() + Duration::from_secs(120);
+    let mut cpu0: Option<Duration> = None;
     while sent < total {
         rx.drain(&mut |f| {
             if let Ok(b) = <[u8; 8]>::try_from(f) {
@@ -812,6 +904,7 @@ fn child_flood(arg: &str) -> anyhow::Result<()> {
             std::hint::spin_loop();
             continue;
         }
+        cpu0.get_or_insert_with(thread_cpu);
         let k = (total - sent).min(BATCH as u64) as usize;
         for j in 0..k {
             let m = Message::Transition(sample_transition((sent + j as u64) as u32));
@@ -821,6 +914,10 @@ fn child_flood(arg: &str) -> anyhow::Result<()> {
         tx.send_batch(&refs)?;
         sent += k as u64;
     }
+    let cpu = thread_cpu().saturating_sub(cpu0.unwrap_or_default());
+    let mut report = CPU_TAG.to_vec();
+    report.extend_from_slice(&(cpu.as_nanos() as u64).to_le_bytes());
+    tx.send(&report)?;
     // Stay until the parent has drained everything and says quit (or is gone).
     let limit = Instant::now() + Duration::from_secs(30);
     let mut quit = false;
@@ -845,7 +942,6 @@ fn child_raw_echo(arg: &str) -> anyhow::Result<()> {
         }
         std::thread::sleep(Duration::from_millis(2));
     }
-    let mut buf = vec![0u8; len];
     let mut idle = Idle::new();
     let started = Instant::now();
     loop {
@@ -856,10 +952,9 @@ fn child_raw_echo(arg: &str) -> anyhow::Result<()> {
                 if p.is_empty() {
                     return Ok(());
                 }
-                let n = p.len().min(buf.len());
-                buf[..n].copy_from_slice(&p[..n]);
-                drop(s);
-                raw_send(&publisher, &buf[..n])?;
+                // Straight from the received sample into the loan: one copy, as the
+                // transport's bounce does.
+                raw_send(&publisher, &p[..p.len().min(len)])?;
             }
             Ok(None) => {
                 if idle.last.elapsed() > Duration::from_secs(60) && started.elapsed().as_secs() > 60
@@ -876,19 +971,18 @@ fn child_raw_echo(arg: &str) -> anyhow::Result<()> {
 fn child_uds_echo(path: &str) -> anyhow::Result<()> {
     let mut s = UnixStream::connect(path).with_context(|| format!("connecting to {path}"))?;
     s.set_read_timeout(Some(Duration::from_secs(30)))?;
-    let mut buf = [0u8; shared::MAX_FRAME];
-    let mut enc = [0u8; shared::MAX_FRAME];
-    let mut out = Vec::with_capacity(shared::MAX_FRAME + 2);
+    let mut buf: UdsBuf = [0; UDS_PREFIX + shared::MAX_FRAME];
+    let mut out: UdsBuf = [0; UDS_PREFIX + shared::MAX_FRAME];
     let mut seq = 0u32;
     loop {
-        let n = read_frame(&mut s, &mut buf)?;
+        let n = uds_recv(&mut s, &mut buf)?;
         if n == 0 {
             return Ok(());
         }
-        if let Ok((_, m @ Message::Transition(_))) = shared::decode(&buf[..n], RUN, None) {
+        let frame = &buf[UDS_PREFIX..UDS_PREFIX + n];
+        if let Ok((_, m @ Message::Transition(_))) = shared::decode(frame, RUN, None) {
             seq += 1;
-            let m = encode_message(&m, seq, &mut enc)?;
-            write_frame(&mut s, &mut out, &enc[..m])?;
+            uds_send(&mut s, &mut out, &m, seq)?;
         }
     }
 }

@@ -31,13 +31,24 @@ use std::rc::Rc;
 use std::sync::Once;
 use std::time::{Duration, Instant};
 
-/// User header of every sample: `[sequence number, frames in this sample]`.
+/// User header of every sample: `[sequence number, frames in this sample, bytes used]`.
 ///
 /// The sequence number starts at 1 for each publisher and grows by one per
 /// sample, so a gap at the receiver is exactly the number of samples the
 /// subscriber queue dropped. A frame count of 1 means the payload is one raw
 /// envelope; n > 1 means n envelopes, each preceded by its length (u16 LE).
-pub type FrameMeta = [u64; 2];
+/// Bytes used is how much of the payload holds frames: [`Iox2Tx::send_with`]
+/// loans `max_frame` bytes before it knows the encoded length (iceoryx2 cannot
+/// shrink a loan). A value of 0 or above the payload length means the whole payload.
+pub type FrameMeta = [u64; 3];
+
+/// The part of `payload` that `meta` says holds frames.
+fn used<'a>(payload: &'a [u8], meta: &FrameMeta) -> &'a [u8] {
+    match usize::try_from(meta[2]) {
+        Ok(n) if n > 0 && n <= payload.len() => &payload[..n],
+        _ => payload,
+    }
+}
 
 /// Which process this is. The node names and the direction of the services follow from it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -426,10 +437,53 @@ impl Iox2Tx {
         self.link.peer_state() == PeerState::Alive
     }
 
+    /// Encodes straight into shared memory: loans a `max_frame`-byte sample, lets
+    /// `write` fill its first bytes (e.g. `shared::encode(.., buf)`) and return how
+    /// many, and sends them (the header records the length). Saves the copy
+    /// [`FrameTx::send`] makes from the caller's buffer. An error from `write` sends
+    /// nothing and is returned as is.
+    pub fn send_with<E, F>(&mut self, write: F) -> Result<usize, E>
+    where
+        F: FnOnce(&mut [u8]) -> Result<usize, E>,
+        E: From<TransportError>,
+    {
+        let mut sample = self
+            .publisher
+            .loan_slice_uninit(self.max_frame)
+            .map_err(|e| TransportError::Disconnected(format!("loan failed: {e:?}")))?;
+        let uninit = sample.payload_mut();
+        let cap = uninit.len();
+        // SAFETY: the payload lies in a shared-memory mapping the OS created zero-filled
+        // and that only ever holds bytes written since, so every byte is an initialised
+        // u8 (iceoryx2 types it `MaybeUninit` because a typed payload may not be). `u8`
+        // and `MaybeUninit<u8>` have the same layout; `buf` borrows the sample mutably
+        // and ends before the sample is used again.
+        let buf: &mut [u8] =
+            unsafe { std::slice::from_raw_parts_mut(uninit.as_mut_ptr().cast::<u8>(), cap) };
+        let n = write(buf)?;
+        if n == 0 {
+            return Err(TransportError::EmptyWrite.into());
+        }
+        if n > cap || n > u16::MAX as usize {
+            return Err(TransportError::TooLarge { len: n, max: cap }.into());
+        }
+        self.seq += 1;
+        *sample.user_header_mut() = [self.seq, 1, n as u64];
+        // SAFETY: all `cap` bytes are initialised (see above); `write` set the first `n`,
+        // the receiver reads only those (header field 2).
+        let sample = unsafe { sample.assume_init() };
+        sample
+            .send()
+            .map_err(|e| TransportError::Disconnected(format!("send failed: {e:?}")))?;
+        Ok(n)
+    }
+}
+
+impl FrameTx for Iox2Tx {
     /// Sends several frames in one sample (one loan, one delivery), each preceded by
     /// its length as u16 LE. The receiver's `drain` hands them out one by one.
     /// Packs greedily up to `max_frame` bytes per sample; returns the samples sent.
-    pub fn send_batch(&mut self, frames: &[&[u8]]) -> Result<usize, TransportError> {
+    fn send_batch(&mut self, frames: &[&[u8]]) -> Result<usize, TransportError> {
         let mut samples = 0;
         let mut i = 0;
         while i < frames.len() {
@@ -454,7 +508,7 @@ impl Iox2Tx {
                     .loan_slice_uninit(len)
                     .map_err(|e| TransportError::Disconnected(format!("loan failed: {e:?}")))?;
                 self.seq += 1;
-                *sample.user_header_mut() = [self.seq, (j - i) as u64];
+                *sample.user_header_mut() = [self.seq, (j - i) as u64, len as u64];
                 let buf = sample.payload_mut();
                 let mut at = 0;
                 for f in &frames[i..j] {
@@ -477,9 +531,7 @@ impl Iox2Tx {
         }
         Ok(samples)
     }
-}
 
-impl FrameTx for Iox2Tx {
     fn send(&mut self, frame: &[u8]) -> Result<(), TransportError> {
         if frame.len() > self.max_frame || frame.len() > u16::MAX as usize {
             return Err(TransportError::TooLarge {
@@ -492,7 +544,7 @@ impl FrameTx for Iox2Tx {
             .loan_slice_uninit(frame.len())
             .map_err(|e| TransportError::Disconnected(format!("loan failed: {e:?}")))?;
         self.seq += 1;
-        *sample.user_header_mut() = [self.seq, 1];
+        *sample.user_header_mut() = [self.seq, 1, frame.len() as u64];
         sample
             .write_from_slice(frame)
             .send()
@@ -561,9 +613,10 @@ impl FrameRx for Iox2Rx {
                     )))
                 }
             };
-            let [seq, count] = *sample.user_header();
+            let meta = *sample.user_header();
+            let [seq, count, _] = meta;
             self.note_seq(sample.header().publisher_id(), seq);
-            let payload = sample.payload();
+            let payload = used(sample.payload(), &meta);
             if count <= 1 {
                 f(payload);
                 n += 1;
@@ -717,13 +770,50 @@ mod tests {
     }
 
     #[test]
+    fn send_with_encodes_in_place_and_delivers_only_the_written_bytes() {
+        let id = run_id("inplace");
+        let (_stx, mut srx) = open_sim_side(&id).unwrap();
+        let (mut ttx, _trx) = open_trainer_side(&id).unwrap();
+        // Leave junk in the pool's chunks first, so a receiver reading past the
+        // written length would see it.
+        for _ in 0..8 {
+            ttx.send(&[0xEE; shared::MAX_FRAME]).unwrap();
+        }
+        srx.drain(&mut |_| {}).unwrap();
+        let n = ttx
+            .send_with(|buf| {
+                assert_eq!(buf.len(), shared::MAX_FRAME);
+                buf[..3].copy_from_slice(&[1, 2, 3]);
+                Ok::<_, TransportError>(3)
+            })
+            .unwrap();
+        assert_eq!(n, 3);
+        // A failing writer sends nothing and its error comes back unchanged.
+        let e = ttx.send_with(|_| Err::<usize, _>(TransportError::Setup("mine".into())));
+        assert!(matches!(e, Err(TransportError::Setup(m)) if m == "mine"));
+        assert!(matches!(
+            ttx.send_with(|_| Ok::<_, TransportError>(0)),
+            Err(TransportError::EmptyWrite)
+        ));
+        assert!(matches!(
+            ttx.send_with(|_| Ok::<_, TransportError>(shared::MAX_FRAME + 1)),
+            Err(TransportError::TooLarge { .. })
+        ));
+        ttx.send(&[9]).unwrap();
+        let mut got = Vec::new();
+        srx.drain(&mut |f| got.push(f.to_vec())).unwrap();
+        assert_eq!(got, vec![vec![1, 2, 3], vec![9]]);
+        assert_eq!(srx.lost(), 0, "failed writes consumed no sequence numbers");
+    }
+
+    #[test]
     fn garbage_in_a_batched_sample_is_passed_on_not_panicked_on() {
         let id = run_id("garbage");
         let (_stx, mut srx) = open_sim_side(&id).unwrap();
         let (ttx, _trx) = open_trainer_side(&id).unwrap();
         // A sample claiming 5 frames whose length prefixes do not add up.
         let mut s = ttx.publisher.loan_slice_uninit(7).unwrap();
-        *s.user_header_mut() = [1, 5];
+        *s.user_header_mut() = [1, 5, 0];
         let s = s.write_from_slice(&[3, 0, 1, 2, 3, 200, 9]);
         s.send().unwrap();
         let mut got = Vec::new();

@@ -22,11 +22,24 @@ pub enum TransportError {
     TooLarge { len: usize, max: usize },
     #[error("transport setup failed: {0}")]
     Setup(String),
+    #[error("an in-place write produced no bytes (empty frames go through `send`)")]
+    EmptyWrite,
 }
 
 /// Sends whole frames.
 pub trait FrameTx {
     fn send(&mut self, frame: &[u8]) -> Result<(), TransportError>;
+
+    /// Sends several frames; the receiver's `drain` yields them one by one, in
+    /// order. A transport that can pack them into one delivery does (iceoryx2:
+    /// one shared-memory sample, so a sim step's transitions cost one loan and one
+    /// notification); the default sends each. Returns the deliveries made.
+    fn send_batch(&mut self, frames: &[&[u8]]) -> Result<usize, TransportError> {
+        for f in frames {
+            self.send(f)?;
+        }
+        Ok(frames.len())
+    }
 }
 
 /// Receives whole frames.

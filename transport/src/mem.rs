@@ -54,6 +54,11 @@ mod tests {
         let mut got = Vec::new();
         assert_eq!(rx.drain(&mut |f| got.push(f.to_vec())).unwrap(), 2);
         assert_eq!(got, vec![vec![1, 2, 3], vec![4]]);
+        // The trait's default batch: one delivery per frame, in order.
+        assert_eq!(tx.send_batch(&[&[5], &[6, 7]]).unwrap(), 2);
+        got.clear();
+        rx.drain(&mut |f| got.push(f.to_vec())).unwrap();
+        assert_eq!(got, vec![vec![5], vec![6, 7]]);
         drop(tx);
         assert!(rx.drain(&mut |_| {}).is_err());
     }

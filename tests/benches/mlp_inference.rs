@@ -8,7 +8,8 @@ use agent_core::observation::to_fixed;
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use e2e_tests::actor::{float_layers, random_actor};
 use shared::quant::{
-    blob_len, forward_q, quantize_into, requantize, BlobView, LayerView, ACT_MAX, ROW_BYTES,
+    blob_len, forward_q, quantize_into, quantize_with_scratch, requantize, scratch_len, BlobView,
+    LayerView, ACT_MAX, ROW_BYTES,
 };
 use shared::{LayerShape, OBS_DIM};
 use std::hint::black_box;
@@ -77,6 +78,20 @@ fn bench(c: &mut Criterion) {
         .collect();
     let mut blob = vec![0u8; blob_len(&shapes)];
     let calib: Vec<[f32; OBS_DIM]> = (0..256).map(obs).collect();
+    // The quantiser's cost in this (release) build, once each: nearest rounding, and the
+    // error-compensating rounding the trainer should use (docs/quantisation.md).
+    let mut scratch = vec![0f64; scratch_len(512)];
+    for n_cal in [64usize, 256] {
+        let t = std::time::Instant::now();
+        quantize_into(&layers, &calib[..n_cal], &mut blob).expect("quantise");
+        let near = t.elapsed().as_secs_f64();
+        let t = std::time::Instant::now();
+        quantize_with_scratch(&layers, &calib[..n_cal], &mut blob, &mut scratch).expect("quantise");
+        println!(
+            "quantiser, 29-512-512-5, {n_cal} calibration observations: quantize_into {near:.3} s, quantize_with_scratch {:.3} s",
+            t.elapsed().as_secs_f64()
+        );
+    }
     quantize_into(&layers, &calib, &mut blob).expect("quantise");
     let view = BlobView::parse(&blob).expect("blob");
     let macs = view.macs() as u64;

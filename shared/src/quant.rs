@@ -1152,6 +1152,33 @@ mod tests {
     }
 
     #[test]
+    fn error_compensating_rounding_survives_odd_calibration_data() {
+        // non-finite and huge observation values, constant (dead) inputs, an all-zero row, few
+        // samples (singular second-moment matrix): a valid blob, never a panic
+        let mut n = net(33);
+        n.w[1][..64].fill(0.0);
+        let ls = layers(&n);
+        let mut calib = [[0.5f32; OBS_DIM]; 5];
+        calib[0][3] = f32::NAN;
+        calib[1][4] = f32::INFINITY;
+        calib[2][5] = -1e30;
+        calib[3][6] = f32::NEG_INFINITY;
+        let mut scratch = [0f64; 3 * 64 * 64];
+        for len in [0, 2 * 64 * 64, scratch_len(64)] {
+            for c in [&calib[..], &calib[4..], &[]] {
+                let mut blob = [0u8; 16384];
+                let info = quantize_with_scratch(&ls, c, &mut blob, &mut scratch[..len]).unwrap();
+                let blob = &blob[..info.blob_len];
+                assert!(BlobView::parse(blob).is_ok());
+                let mut s = [0i32; 2 * 64 + MAX_INPUTS];
+                for obs in c.iter() {
+                    assert!(forward_fixed(blob, obs, &mut s).is_ok());
+                }
+            }
+        }
+    }
+
+    #[test]
     fn multiplier_represents_ratio() {
         for m in [1e-9, 0.001, 0.37, 1.0, 3.5] {
             let (q, k) = multiplier(m);

@@ -48,6 +48,11 @@ pub const MIN_INPUTS: usize = 20;
 pub const MAX_INPUTS: usize = 64;
 /// Largest requantisation shift.
 pub const MAX_SHIFT: u32 = 62;
+/// Hidden activations: the largest calibrated value maps to `ACT_MAX / ACT_HEADROOM`, so inputs
+/// beyond the calibration set (a few % larger activations are common) are not clipped. Costs 0.6 bit
+/// of the 15-bit range, whose rounding is far below the weights' (docs/quantisation.md: the largest
+/// logit error on 10,000 sim observations drops about 3x, the mean stays).
+const ACT_HEADROOM: f64 = 1.5;
 /// Target magnitude of the largest calibrated logit in the output's fixed-point scale.
 const LOGIT_TARGET: f64 = (1u32 << 24) as f64;
 
@@ -752,8 +757,8 @@ pub fn quantize_with_scratch(
     for (l, layer) in layers.iter().enumerate() {
         let last = l + 1 == n;
         let (ni, no) = (layer.inputs, layer.outputs);
-        // Output scale from calibration, or from the worst-case bound.
-        let mut amax = act_max[l] as f64;
+        // Output scale from calibration (hidden layers with headroom), or from the worst-case bound.
+        let mut amax = act_max[l] as f64 * if last { 1.0 } else { ACT_HEADROOM };
         if amax.is_nan() || amax <= 0.0 {
             let mut worst = 0f64;
             for r in 0..no {

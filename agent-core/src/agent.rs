@@ -373,27 +373,49 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B,
         self.seq
     }
 
-    fn encode(&mut self, msg: &Message, dropped: &mut DropCounters) -> Option<Frame> {
-        let mut f = Frame::new();
-        if f.resize(MAX_FRAME, 0).is_err() {
-            return None;
-        }
+    /// Encodes `msg` as a new frame at the end of `dst` (in place: no 1 KB frame is returned or
+    /// copied). The frame is first sized for a small message and grown to [`MAX_FRAME`] only if
+    /// the encoder needs it, so the common frames do not clear 1,152 bytes each.
+    fn encode_into<const N: usize>(
+        &mut self,
+        msg: &Message,
+        dst: &mut heapless::Vec<Frame, N>,
+        dropped: &mut DropCounters,
+    ) {
+        /// Enough for a transition (324 B), forecast and update request frames.
+        const FIRST_TRY: usize = 512;
         let seq = self.next_seq();
-        match shared::encode(
-            msg,
-            self.cfg.run_id,
-            seq,
-            self.cfg.auth_key.as_ref(),
-            &mut f,
-        ) {
-            Ok(n) => {
-                f.truncate(n);
-                Some(f)
+        if dst.push(Frame::new()).is_err() {
+            dropped.encode_failed = dropped.encode_failed.saturating_add(1);
+            return;
+        }
+        let (run_id, key) = (self.cfg.run_id, self.cfg.auth_key);
+        let ok = match dst.last_mut() {
+            Some(f) => {
+                let mut res = Err(WireError::BufferTooSmall);
+                for size in [FIRST_TRY.min(MAX_FRAME), MAX_FRAME] {
+                    f.clear();
+                    if f.resize(size, 0).is_err() {
+                        break;
+                    }
+                    res = shared::encode(msg, run_id, seq, key.as_ref(), f);
+                    if res != Err(WireError::BufferTooSmall) {
+                        break;
+                    }
+                }
+                match res {
+                    Ok(n) => {
+                        f.truncate(n);
+                        true
+                    }
+                    Err(_) => false,
+                }
             }
-            Err(_) => {
-                dropped.encode_failed = dropped.encode_failed.saturating_add(1);
-                None
-            }
+            None => false,
+        };
+        if !ok {
+            dst.pop();
+            dropped.encode_failed = dropped.encode_failed.saturating_add(1);
         }
     }
 
@@ -546,9 +568,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B,
                 policy_version: p.policy_version,
             };
             if t.pose.is_finite() {
-                if let Some(f) = self.encode(&Message::Transition(t), &mut dropped) {
-                    let _ = out.to_cloud.push(f);
-                }
+                self.encode_into(&Message::Transition(t), &mut out.to_cloud, &mut dropped);
             }
         }
 
@@ -651,9 +671,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B,
                 pred_y: pred.y,
                 priority: self.tag.0,
             };
-            if let Some(fr) = self.encode(&Message::PoseForecast(f), &mut dropped) {
-                let _ = out.to_radio.push(fr);
-            }
+            self.encode_into(&Message::PoseForecast(f), &mut out.to_radio, &mut dropped);
         }
 
         // Update request after a collision (line 15-16), or once at start-up without a policy.
@@ -674,9 +692,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B,
                 reason,
                 have_version: Borrow::<PolicyStorage<B>>::borrow(&self.policy).version(),
             });
-            if let Some(fr) = self.encode(&m, &mut dropped) {
-                let _ = out.to_cloud.push(fr);
-            }
+            self.encode_into(&m, &mut out.to_cloud, &mut dropped);
         }
 
         // Keep this step until s_{t+1} arrives. (A terminal step's frame is already the first of the

@@ -255,6 +255,14 @@ impl<const S: usize> Astar<S> {
         }
         let si = start.1 * S + start.0;
         let gi = goal.1 * S + goal.0;
+        // A start with no legal move (walled in by inflation) fails at once.
+        if si != gi
+            && !Self::MOVES
+                .iter()
+                .any(|&(dx, dy)| Self::can_move(blocked, start.0, start.1, dx, dy).is_some())
+        {
+            return None;
+        }
         self.state.as_flattened_mut().fill(0);
         if self.goal_walled_in(blocked, si, gi, GOAL_PROBE) {
             return None;

@@ -533,30 +533,53 @@ fn decay_with_bits<const S: usize>(temp: &mut [[u8; S]; S], bits: &mut [Row; S])
 }
 
 /// `out[y][x] = 1` iff some set bit of `raw` lies at (x + dx, y + dy) with |dx| <= reach[|dy|].
+/// Each source row is dilated horizontally once per distinct width (not once per row offset), and
+/// patches up to 32 cells wide touch only the first word of a row.
 fn dilate_rows<const S: usize>(raw: &[Row; S], out: &mut [[u8; S]; S], reach: &[i32; 9]) {
+    let one = S <= 32;
     let mask = row_mask(S);
     let r = reach.iter().rposition(|w| *w >= 0).unwrap_or(0) as i32;
-    // Each source row dilated horizontally once per distinct width.
-    for (y, dst) in out.iter_mut().enumerate() {
-        let mut acc = [0u32; 2];
-        for dy in -r..=r {
-            let yy = y as i32 + dy;
-            let w = reach[dy.unsigned_abs() as usize];
-            if yy < 0 || yy >= S as i32 || w < 0 {
-                continue;
-            }
-            let m = raw[yy as usize];
-            if m == [0, 0] {
-                continue;
-            }
-            let mut d = m;
-            for k in 1..=w.min(31) as u32 {
-                d = row_or(d, row_or(row_shl(m, k), row_shr(m, k)));
-            }
-            acc = row_or(acc, d);
+    let mut acc = [[0u32; 2]; S];
+    let mut h = [[0u32; 2]; S];
+    let mut done = [false; 9];
+    for dy0 in 0..=r as usize {
+        let w = reach[dy0];
+        if w < 0 || done[dy0] {
+            continue;
         }
-        acc = [acc[0] & mask[0], acc[1] & mask[1]];
-        unpack_row(acc, dst);
+        // Rows dilated by w cells.
+        for (d, m) in h.iter_mut().zip(raw.iter()) {
+            let mut v = *m;
+            if one {
+                for k in 1..=w.min(31) as u32 {
+                    v[0] |= (m[0] << k) | (m[0] >> k);
+                }
+            } else {
+                for k in 1..=w.min(31) as u32 {
+                    v = row_or(v, row_or(row_shl(*m, k), row_shr(*m, k)));
+                }
+            }
+            *d = v;
+        }
+        // Every row offset with this width.
+        for dy in dy0..=r as usize {
+            if reach[dy] != w {
+                continue;
+            }
+            done[dy] = true;
+            for (y, a) in acc.iter_mut().enumerate() {
+                let up = y + dy;
+                if up < S {
+                    *a = row_or(*a, h[up]);
+                }
+                if dy > 0 && y >= dy {
+                    *a = row_or(*a, h[y - dy]);
+                }
+            }
+        }
+    }
+    for (a, dst) in acc.iter().zip(out.iter_mut()) {
+        unpack_row([a[0] & mask[0], a[1] & mask[1]], dst);
     }
 }
 

@@ -190,7 +190,7 @@ fn profile_run(steps: u32, dir: &std::path::Path, only: Option<Profile>) -> Resu
             p.name()
         );
         println!("  innermost function:");
-        for (f, c) in inner.iter().take(20) {
+        for (f, c) in inner.iter().take(45) {
             println!("    {:5.1}%  {f}", 100.0 * *c as f64 / total.max(1) as f64);
         }
         println!(

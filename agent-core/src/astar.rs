@@ -30,8 +30,9 @@ pub struct Path {
     pub lookahead: (usize, usize),
 }
 
-/// Cells the goal's free region is explored before A* (see [`Astar::plan`]).
+/// Cells of the goal's free region explored to decide it is walled in (see [`Astar::plan`]).
 pub const GOAL_PROBE: usize = 48;
+
 
 /// A* working storage for an `S x S` grid.
 pub struct Astar<const S: usize> {
@@ -189,24 +190,31 @@ impl<const S: usize> Astar<S> {
         (-1, -1),
     ];
 
-    /// Explores the goal's free region (the same moves as A*) up to `limit` cells: true when it is
-    /// smaller than that and does not hold `start`, i.e. the goal is unreachable. A goal walled in
-    /// (a neighbour robot parked on it, a goal inside an inflated obstacle whose cell was cleared)
-    /// would otherwise make A* expand everything reachable from the start before failing.
-    fn goal_walled_in(
-        &mut self,
-        blocked: &[[u8; S]; S],
-        start: usize,
-        goal: usize,
-        limit: usize,
-    ) -> bool {
-        let n = S * S;
-        let queue = self.heap.as_flattened_mut();
-        let seen = self.state.as_flattened_mut();
-        let (mut head, mut tail) = (0usize, 0usize);
-        queue[tail] = goal as u16;
-        tail += 1;
-        seen[goal] = 1;
+    /// Explores the goal's free region (the same moves as A*) up to [`GOAL_PROBE`] cells: true when
+    /// it is smaller than that and does not hold `start`, i.e. the goal is unreachable. A goal
+    /// walled in (a neighbour robot parked on it, a goal inside an inflated obstacle whose cell was
+    /// cleared) would otherwise make A* expand everything reachable from the start before failing.
+    /// Its own small scratch (a queue and a bit set on the stack), so A* can call it mid-search.
+    fn goal_walled_in(blocked: &[[u8; S]; S], start: usize, goal: usize) -> bool {
+        let mut queue = [0u16; GOAL_PROBE];
+        // One bit per cell, for patches up to 64 x 64 (larger ones skip the probe).
+        let mut seen = [0u32; 128];
+        if S * S > seen.len() * 32 {
+            return false;
+        }
+        let mark = |seen: &mut [u32; 128], i: usize| -> bool {
+            let (w, b) = (i >> 5, 1u32 << (i & 31));
+            match seen.get_mut(w) {
+                Some(v) if *v & b == 0 => {
+                    *v |= b;
+                    true
+                }
+                _ => false,
+            }
+        };
+        let (mut head, mut tail) = (0usize, 1usize);
+        queue[0] = goal as u16;
+        mark(&mut seen, goal);
         while head < tail {
             let c = queue[head] as usize;
             head += 1;
@@ -216,11 +224,10 @@ impl<const S: usize> Astar<S> {
             let (x, y) = (c % S, c / S);
             for (dx, dy) in Self::MOVES {
                 if let Some(ni) = Self::can_move(blocked, x, y, dx, dy) {
-                    if seen[ni] == 0 {
-                        if tail >= limit.min(n) {
+                    if mark(&mut seen, ni) {
+                        if tail >= GOAL_PROBE {
                             return false;
                         }
-                        seen[ni] = 1;
                         queue[tail] = ni as u16;
                         tail += 1;
                     }
@@ -232,8 +239,9 @@ impl<const S: usize> Astar<S> {
 
     /// Shortest path from `start` to `goal` over cells where `blocked[y][x] == 0`. `None` when there
     /// is none, an endpoint is outside the grid or blocked, or the grid is too large to index.
-    /// Diagonal steps may cut corners only when both side cells are free. A goal whose free region
-    /// is smaller than [`GOAL_PROBE`] cells and does not hold the start fails at once.
+    /// Diagonal steps may cut corners only when both side cells are free. A start without a legal
+    /// move fails at once, and so does a goal whose free region is smaller than [`GOAL_PROBE`]
+    /// cells and does not hold the start (probed before the search).
     pub fn plan(
         &mut self,
         blocked: &[[u8; S]; S],
@@ -263,8 +271,7 @@ impl<const S: usize> Astar<S> {
         {
             return None;
         }
-        self.state.as_flattened_mut().fill(0);
-        if self.goal_walled_in(blocked, si, gi, GOAL_PROBE) {
+        if Self::goal_walled_in(blocked, si, gi) {
             return None;
         }
         self.state.as_flattened_mut().fill(0);
@@ -281,6 +288,7 @@ impl<const S: usize> Astar<S> {
             }
             self.state.as_flattened_mut()[i] = 2;
             self.expansions = self.expansions.wrapping_add(1);
+
             let (x, y) = (i % S, i / S);
             let gcur = self.g.as_flattened()[i];
             for (dx, dy) in Self::MOVES {

@@ -19,6 +19,21 @@ pub fn octile(a: (usize, usize), b: (usize, usize)) -> u32 {
     DIAGONAL * lo + STRAIGHT * (hi - lo)
 }
 
+/// Why the last [`Astar::plan`] found no path.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Failure {
+    /// It found one (or was not run).
+    None,
+    /// Bad arguments, or the start or goal cell is blocked.
+    Invalid,
+    /// The start has no legal move.
+    StartWalledIn,
+    /// The goal's free region is small and does not hold the start.
+    GoalWalledIn,
+    /// The whole region reachable from the start was searched ([`Astar::reached`] tells it).
+    Exhausted,
+}
+
 /// A found path.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Path {
@@ -31,8 +46,7 @@ pub struct Path {
 }
 
 /// Cells of the goal's free region explored to decide it is walled in (see [`Astar::plan`]).
-pub const GOAL_PROBE: usize = 48;
-
+pub const GOAL_PROBE: usize = 9;
 
 /// A* working storage for an `S x S` grid.
 pub struct Astar<const S: usize> {
@@ -47,6 +61,8 @@ pub struct Astar<const S: usize> {
     heap_len: usize,
     /// Cells expanded over all plans (benchmarks: the planning work).
     pub expansions: u32,
+    /// Why the last plan failed.
+    pub failure: Failure,
 }
 
 impl<const S: usize> Default for Astar<S> {
@@ -66,6 +82,7 @@ impl<const S: usize> Astar<S> {
             pos: [[NONE; S]; S],
             heap_len: 0,
             expansions: 0,
+            failure: Failure::None,
         }
     }
 
@@ -249,6 +266,7 @@ impl<const S: usize> Astar<S> {
         goal: (usize, usize),
         lookahead: usize,
     ) -> Option<Path> {
+        self.failure = Failure::Invalid;
         if S == 0
             || S * S >= NONE as usize
             || start.0 >= S
@@ -269,11 +287,14 @@ impl<const S: usize> Astar<S> {
                 .iter()
                 .any(|&(dx, dy)| Self::can_move(blocked, start.0, start.1, dx, dy).is_some())
         {
+            self.failure = Failure::StartWalledIn;
             return None;
         }
         if Self::goal_walled_in(blocked, si, gi) {
+            self.failure = Failure::GoalWalledIn;
             return None;
         }
+        self.failure = Failure::Exhausted;
         self.state.as_flattened_mut().fill(0);
         self.pos.as_flattened_mut().fill(NONE);
         self.heap_len = 0;
@@ -284,6 +305,7 @@ impl<const S: usize> Astar<S> {
         self.push_or_decrease(si);
         while let Some(i) = self.pop() {
             if i == gi {
+                self.failure = Failure::None;
                 return Some(self.trace(si, gi, lookahead));
             }
             self.state.as_flattened_mut()[i] = 2;
@@ -320,6 +342,12 @@ impl<const S: usize> Astar<S> {
             }
         }
         None
+    }
+
+    /// Whether the last [`Astar::plan`] reached cell `c` (opened or closed it). After a search that
+    /// failed with [`Failure::Exhausted`] this is the start's whole free region.
+    pub fn reached(&self, c: (usize, usize)) -> bool {
+        c.0 < S && c.1 < S && self.state[c.1][c.0] != 0
     }
 
     /// After a successful [`Astar::plan`] from `start` to `goal`: writes the path's cells (flat

@@ -254,8 +254,12 @@ impl<const S: usize> MapPatch<S> {
         shift(&mut self.free, dx, dy);
         shift(&mut self.occ, dx, dy);
         shift(&mut self.temp, dx, dy);
+        if Self::BITS {
+            // Uncovered cells are unseen and unknown: not occupied, no temporary counter.
+            shift_bits(&mut self.occ_bits, dx, dy);
+            shift_bits(&mut self.temp_bits, dx, dy);
+        }
         self.origin = Some(want);
-        self.bits_stale = true;
     }
 
     /// Copies the tile's cells that fall inside the window into the base layer.
@@ -686,25 +690,70 @@ fn disc<const S: usize>(g: &mut [[u8; S]; S], c: (usize, usize), r: i32, f: impl
     }
 }
 
-/// Moves the contents so that new[y][x] = old[y + dy][x + dx]; uncovered cells become 0.
+/// Moves the contents so that new[y][x] = old[y + dy][x + dx]; uncovered cells become 0. Row by
+/// row with slice copies (the window moves every few steps; this is 4 layers of S x S cells).
 fn shift<T: Copy + Default, const S: usize>(g: &mut [[T; S]; S], dx: i32, dy: i32) {
     let s = S as i32;
-    let ys: [i32; 2] = if dy >= 0 { [0, 1] } else { [s - 1, -1] };
-    let xs: [i32; 2] = if dx >= 0 { [0, 1] } else { [s - 1, -1] };
-    let mut y = ys[0];
-    for _ in 0..S {
-        let mut x = xs[0];
-        for _ in 0..S {
-            let (sx, sy) = (x + dx, y + dy);
-            let v = if sx >= 0 && sy >= 0 && sx < s && sy < s {
-                g[sy as usize][sx as usize]
-            } else {
-                T::default()
-            };
-            g[y as usize][x as usize] = v;
-            x += xs[1];
+    let blank = [T::default(); S];
+    if dx.abs() >= s || dy.abs() >= s {
+        g.fill(blank);
+        return;
+    }
+    // Rows: new[y] = old[y + dy] (copy in the direction that does not overwrite sources first).
+    if dy > 0 {
+        g.copy_within(dy as usize.., 0);
+        for r in g[(s - dy) as usize..].iter_mut() {
+            *r = blank;
         }
-        y += ys[1];
+    } else if dy < 0 {
+        let d = (-dy) as usize;
+        g.copy_within(..S - d, d);
+        for r in g[..d].iter_mut() {
+            *r = blank;
+        }
+    }
+    // Within each row: new[x] = old[x + dx].
+    if dx != 0 {
+        for row in g.iter_mut() {
+            if dx > 0 {
+                let d = dx as usize;
+                row.copy_within(d.., 0);
+                row[S - d..].fill(T::default());
+            } else {
+                let d = (-dx) as usize;
+                row.copy_within(..S - d, d);
+                row[..d].fill(T::default());
+            }
+        }
+    }
+}
+
+/// [`shift`] for bit rows (new bit (x, y) = old bit (x + dx, y + dy), 0 where uncovered).
+fn shift_bits<const S: usize>(g: &mut [Row; S], dx: i32, dy: i32) {
+    let s = S as i32;
+    if dx.abs() >= s || dy.abs() >= s {
+        g.fill([0, 0]);
+        return;
+    }
+    if dy > 0 {
+        g.copy_within(dy as usize.., 0);
+        g[(s - dy) as usize..].fill([0, 0]);
+    } else if dy < 0 {
+        let d = (-dy) as usize;
+        g.copy_within(..S - d, d);
+        g[..d].fill([0, 0]);
+    }
+    let mask = row_mask(S);
+    for r in g.iter_mut() {
+        let v = u64::from(r[0]) | (u64::from(r[1]) << 32);
+        let v = if dx > 0 {
+            v >> dx
+        } else if dx < 0 {
+            v << (-dx)
+        } else {
+            v
+        };
+        *r = [(v as u32) & mask[0], ((v >> 32) as u32) & mask[1]];
     }
 }
 
@@ -837,6 +886,11 @@ mod tests {
                 }
             }
             let mut bits = [[0u32; 2]; 23];
+            for y in 0..23 {
+                for x in 0..23 {
+                    row_put(&mut bits[y], x, t[y][x] > 0);
+                }
+            }
             decay_with_bits(&mut t, &mut bits);
             assert_eq!(t, want);
             for y in 0..23 {
@@ -860,9 +914,11 @@ mod tests {
             y: 1.0,
             yaw: 0.0,
         };
+        let (mut origin, mut moves) = (None, 0);
         for step in 0..200 {
-            pose.x += 0.05 * libm::cosf(pose.yaw);
-            pose.y += 0.05 * libm::sinf(pose.yaw);
+            // Circles drifting along +x then -y: the window moves in both axes now and then.
+            pose.x += 0.05 * libm::cosf(pose.yaw) + if step < 100 { 0.03 } else { 0.0 };
+            pose.y += 0.05 * libm::sinf(pose.yaw) - if step >= 100 { 0.03 } else { 0.0 };
             pose.yaw += 0.1;
             let mut ranges = [3.5f32; N_BEAMS];
             for r in ranges.iter_mut() {
@@ -873,6 +929,10 @@ mod tests {
             let g = MapPatch::<32>::global((pose.x, pose.y), p.cell_m).unwrap();
             m.follow(g);
             m.add_scan(&pose, &ranges, &p);
+            if m.origin() != origin {
+                moves += 1;
+                origin = m.origin();
+            }
             m.build_blocked_with(&p, &[(pose.x + 0.5, pose.y)], 0.105, &[], step % 2 == 0);
             let mut raw = [[0u8; 32]; 32];
             for y in 0..32 {
@@ -889,6 +949,7 @@ mod tests {
             let want = union_of_shapes(&raw, 3, step % 2 == 0);
             assert_eq!(m.blocked(), &want, "step {step}");
         }
+        assert!(moves >= 5, "the window moved only {moves} times");
     }
 
     fn params() -> PatchParams {

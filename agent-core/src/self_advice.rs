@@ -160,6 +160,19 @@ pub struct PlanReasons {
     pub blocked: u32,
     /// Plans (of any reason) that found no path.
     pub failed: u32,
+    /// Steps that reused a failed search instead of planning (see `SelfAdvice::failed_again`).
+    pub failed_reused: u32,
+}
+
+/// A failed A* search, remembered so the same hopeless search is not repeated every step.
+#[derive(Clone, Copy)]
+struct FailMemo {
+    valid: bool,
+    origin: Option<(i32, i32)>,
+    goal: (usize, usize),
+    start: (usize, usize),
+    why: crate::astar::Failure,
+    age: u16,
 }
 
 /// The last A* path, kept between steps so A* runs only when needed.
@@ -194,6 +207,7 @@ pub struct SelfAdvice<const S: usize> {
     /// Why it ran.
     pub reasons: PlanReasons,
     kept: KeptPath,
+    fail: FailMemo,
 }
 
 impl<const S: usize> Default for SelfAdvice<S> {
@@ -219,6 +233,15 @@ impl<const S: usize> SelfAdvice<S> {
                 off_path: 0,
                 blocked: 0,
                 failed: 0,
+                failed_reused: 0,
+            },
+            fail: FailMemo {
+                valid: false,
+                origin: None,
+                goal: (0, 0),
+                start: (0, 0),
+                why: crate::astar::Failure::None,
+                age: 0,
             },
             kept: KeptPath {
                 cells: [0; PATH_CAP],
@@ -328,6 +351,33 @@ impl<const S: usize> SelfAdvice<S> {
         self.astar.expansions
     }
 
+    /// Whether the last search failed for this window and goal cell less than `replan_every` steps
+    /// ago, and still applies: the goal was walled in, or the robot's cell `start` is in the region
+    /// that search found cut off from the goal (or is the same walled-in cell): then it is not
+    /// repeated. A failed search costs as much as the
+    /// region is large (hundreds of cells); a way out that opened since is found at the next
+    /// periodic plan, as a shorter path is with the kept path.
+    fn failed_again(&mut self, start: (usize, usize), goal: (usize, usize)) -> bool {
+        let m = &mut self.fail;
+        if m.valid
+            && self.replan_every > 1
+            && m.origin == self.patch.origin()
+            && m.goal == goal
+            && m.age.saturating_add(1) < self.replan_every
+            // Only a search that explored the whole region (the costly failure; a walled-in start
+            // or goal fails in a few hundred instructions and is simply retried), and the robot
+            // still in that region.
+            && m.why == crate::astar::Failure::Exhausted
+            && self.astar.reached(start)
+        {
+            m.age += 1;
+            self.reasons.failed_reused = self.reasons.failed_reused.wrapping_add(1);
+            true
+        } else {
+            false
+        }
+    }
+
     /// A* from `start` to `goal`, keeping the path for [`SelfAdvice::reuse`].
     fn plan(
         &mut self,
@@ -343,6 +393,14 @@ impl<const S: usize> SelfAdvice<S> {
         if path.is_none() {
             self.reasons.failed = self.reasons.failed.wrapping_add(1);
         }
+        self.fail = FailMemo {
+            valid: path.is_none(),
+            origin: self.patch.origin(),
+            goal,
+            start,
+            why: self.astar.failure,
+            age: 0,
+        };
         if path.is_some() {
             if let Some(n) = self.astar.write_path(start, goal, &mut self.kept.cells) {
                 self.kept.len = n;
@@ -359,6 +417,7 @@ impl<const S: usize> SelfAdvice<S> {
     pub fn reset(&mut self) {
         self.state = AdviceState::FollowThePath;
         self.kept.len = 0;
+        self.fail.valid = false;
     }
 
     pub fn on_tile(&mut self, t: &MapTile) {
@@ -421,6 +480,7 @@ impl<const S: usize> SelfAdvice<S> {
                 let la = cfg.lookahead_cells as usize;
                 let planned = match self.reuse(s, t, la) {
                     Some(p) => Some(p),
+                    None if self.failed_again(s, t) => None,
                     None => self.plan(s, t, la),
                 };
                 if let Some(path) = planned {
@@ -609,5 +669,62 @@ mod tests {
         // A new goal: plan at once.
         kept.advise(&cfg, &pose, &ranges, (1.0, 2.5), &[]);
         assert_eq!(kept.plans, before + 2);
+    }
+
+    /// The robot inside a closed ring of neighbours: A* searches the whole inside and fails; that
+    /// failure is reused (no search) while the robot stays inside, until `replan_every` steps
+    /// passed or the goal cell changes. A walled-in goal (cheap to detect) is simply retried.
+    #[test]
+    fn failed_search_is_not_repeated_every_step() {
+        let cfg = AgentConfig::default();
+        let mut sa = SelfAdvice::<64>::new();
+        let pose = Pose2 {
+            x: 1.0,
+            y: 1.0,
+            yaw: 0.0,
+        };
+        let ranges = [3.5f32; N_BEAMS];
+        let goal = (3.0, 1.0);
+        let ring: [(f32, f32); 8] = core::array::from_fn(|k| {
+            let a = k as f32 * core::f32::consts::PI / 4.0;
+            (pose.x + 0.9 * libm::cosf(a), pose.y + 0.9 * libm::sinf(a))
+        });
+        sa.advise(&cfg, &pose, &ranges, goal, &ring);
+        assert!(!sa.last_plan_ok);
+        assert_eq!(sa.astar.failure, crate::astar::Failure::Exhausted);
+        let plans = sa.plans;
+        for _ in 0..cfg.replan_every - 1 {
+            sa.advise(&cfg, &pose, &ranges, goal, &ring);
+        }
+        assert_eq!(sa.plans, plans, "the failed search was repeated");
+        assert_eq!(sa.reasons.failed_reused, cfg.replan_every as u32 - 1);
+        sa.advise(&cfg, &pose, &ranges, goal, &ring);
+        assert_eq!(sa.plans, plans + 1, "no periodic retry");
+        // A walled-in goal: detected by the probe and retried every step.
+        let fence: [(f32, f32); 8] = core::array::from_fn(|k| {
+            let a = k as f32 * core::f32::consts::PI / 4.0;
+            (2.5 + 0.3 * libm::cosf(a), 2.5 + 0.3 * libm::sinf(a))
+        });
+        let p0 = sa.plans;
+        for _ in 0..3 {
+            sa.advise(&cfg, &pose, &ranges, (2.5, 2.5), &fence);
+        }
+        assert_eq!(sa.astar.failure, crate::astar::Failure::GoalWalledIn);
+        assert_eq!(sa.plans, p0 + 3);
+        // Another goal, reachable: planned at once, and found.
+        let p1 = sa.plans;
+        sa.advise(&cfg, &pose, &ranges, (1.0, 1.4), &ring);
+        assert_eq!(sa.plans, p1 + 1);
+        assert!(sa.last_plan_ok);
+        // replan_every = 1: every step searches.
+        let every = AgentConfig {
+            replan_every: 1,
+            ..cfg
+        };
+        let p2 = sa.plans;
+        for _ in 0..3 {
+            sa.advise(&every, &pose, &ranges, goal, &ring);
+        }
+        assert_eq!(sa.plans, p2 + 3);
     }
 }

@@ -125,8 +125,8 @@ fn measure_riscv(steps: u32, dir: &std::path::Path) -> Result<Option<Riscv>, Str
 
 fn reasons_json(r: &agent_core::self_advice::PlanReasons) -> String {
     format!(
-        "{{\"no_path\": {}, \"window\": {}, \"goal\": {}, \"age\": {}, \"off_path\": {}, \"blocked\": {}, \"failed\": {}}}",
-        r.no_path, r.window, r.goal, r.age, r.off_path, r.blocked, r.failed
+        "{{\"no_path\": {}, \"window\": {}, \"goal\": {}, \"age\": {}, \"off_path\": {}, \"blocked\": {}, \"failed\": {}, \"failed_reused\": {}}}",
+        r.no_path, r.window, r.goal, r.age, r.off_path, r.blocked, r.failed, r.failed_reused
     )
 }
 

@@ -1,54 +1,71 @@
-//! In-process cost of `shared::encode` + `shared::decode` of one transition envelope.
-use std::time::Instant;
+//! `cargo run -p transport --release --example codec_cost`: in-process cost of each
+//! part of one transition envelope's trip, to read `bench-transport`'s `p50_ns`
+//! against `p50_ns_raw` with.
+//!
+//! Every figure is the **median** over 2000 blocks of 64 operations (ns per
+//! operation), so time the process spent preempted by other load (2 shared cores)
+//! does not count, as it does not in a latency p50.
+use shared::{Message, Transition};
+use std::hint::black_box;
+
+/// Median ns per call of `f` (see `transport::bench::median_ns`).
+fn median_ns(f: impl FnMut(usize)) -> f64 {
+    transport::bench::median_ns(2000, f)
+}
+
 fn main() {
     let mut buf = [0u8; shared::MAX_FRAME];
-    let n_iter = 200_000u32;
-    let msgs: Vec<shared::Message> = (0..1000)
-        .map(|i| shared::Message::Transition(transport::bench::sample_transition(i)))
+    let msgs: Vec<Message> = (0..1000)
+        .map(|i| Message::Transition(transport::bench::sample_transition(i)))
         .collect();
-    let t = Instant::now();
-    let mut total = 0usize;
-    for i in 0..n_iter {
-        total += shared::encode(&msgs[(i % 1000) as usize], 1, i, None, &mut buf).unwrap();
-    }
-    let enc = t.elapsed().as_nanos() as f64 / n_iter as f64;
+    let enc = median_ns(|i| {
+        black_box(shared::encode(black_box(&msgs[i % 1000]), 1, i as u32, None, &mut buf).unwrap());
+    });
     let n = shared::encode(&msgs[0], 1, 0, None, &mut buf).unwrap();
-    let t = Instant::now();
-    for _ in 0..n_iter {
-        let r = shared::decode(&buf[..n], 1, None).unwrap();
-        std::hint::black_box(r);
-    }
-    let dec = t.elapsed().as_nanos() as f64 / n_iter as f64;
-    let crc = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
-    let t = Instant::now();
-    for _ in 0..n_iter {
-        std::hint::black_box(crc.checksum(std::hint::black_box(&buf[..n])));
-    }
-    let c = t.elapsed().as_nanos() as f64 / n_iter as f64;
+    let frame = buf[..n].to_vec();
+    let dec = median_ns(|_| {
+        black_box(shared::decode(black_box(&frame), 1, None).unwrap());
+    });
     let crc16 = crc::Crc::<u32, crc::Table<16>>::new(&crc::CRC_32_ISO_HDLC);
-    let t = Instant::now();
-    for _ in 0..n_iter {
-        std::hint::black_box(crc16.checksum(std::hint::black_box(&buf[..n])));
-    }
-    let c16 = t.elapsed().as_nanos() as f64 / n_iter as f64;
+    let c16 = median_ns(|_| {
+        black_box(crc16.checksum(black_box(&frame)));
+    });
+    let c_fast = median_ns(|_| {
+        black_box(crc32fast::hash(black_box(&frame)));
+    });
+    assert_eq!(crc16.checksum(&frame), crc32fast::hash(&frame));
     let t0 = transport::bench::sample_transition(5);
-    let t = Instant::now();
-    for _ in 0..n_iter {
-        std::hint::black_box(
-            postcard::to_slice(std::hint::black_box(&t0), &mut buf)
-                .unwrap()
-                .len(),
-        );
-    }
-    let pc = t.elapsed().as_nanos() as f64 / n_iter as f64;
-    let len = postcard::to_slice(&t0, &mut buf).unwrap().len();
-    let t = Instant::now();
-    for _ in 0..n_iter {
-        std::hint::black_box(
-            postcard::from_bytes::<shared::Transition>(std::hint::black_box(&buf[..len])).unwrap(),
-        );
-    }
-    let pd = t.elapsed().as_nanos() as f64 / n_iter as f64;
-    println!("postcard alone: serialize {pc:.0} ns, deserialize {pd:.0} ns");
-    println!("frame {n} B: encode {enc:.0} ns, decode {dec:.0} ns, crc32 table1 {c:.0} ns, table16 {c16:.0} ns ({total})");
+    let mut pbuf = [0u8; shared::MAX_FRAME];
+    let pc = median_ns(|_| {
+        black_box(postcard::to_slice(black_box(&t0), &mut pbuf).unwrap().len());
+    });
+    let len = postcard::to_slice(&t0, &mut pbuf).unwrap().len();
+    let pd = median_ns(|_| {
+        black_box(postcard::from_bytes::<Transition>(black_box(&pbuf[..len])).unwrap());
+    });
+    let val = median_ns(|_| {
+        black_box(black_box(&t0).validate());
+    });
+    let copy = median_ns(|i| {
+        let mut out = [0u8; 400];
+        out[..n].copy_from_slice(black_box(&frame));
+        black_box(&mut out)[i % n] ^= 1;
+    });
+    let v = serde_json::json!({
+        "frame_bytes": n,
+        "postcard_payload_bytes": len,
+        "encode_ns": enc,
+        "decode_ns": dec,
+        "encode_plus_decode_ns": enc + dec,
+        "postcard_serialize_ns": pc,
+        "postcard_deserialize_ns": pd,
+        "validate_ns": val,
+        "crc32_slice16_ns": c16,
+        "crc32_pclmul_crc32fast_ns": c_fast,
+        "memcpy_frame_ns": copy,
+        "encode_plus_decode_with_pclmul_crc_ns": enc + dec - 2.0 * (c16 - c_fast),
+        "loadavg": std::fs::read_to_string("/proc/loadavg").unwrap_or_default().trim(),
+        "method": "median over 2000 blocks of 64 operations, ns per operation",
+    });
+    println!("{v}");
 }

@@ -5,15 +5,27 @@
 //! Method. Latency is a round-trip echo halved, timed with one monotonic clock
 //! (`Instant`) in the measuring (trainer) process, so no clock is shared across
 //! processes. Per hop, the envelope variants include everything a real frame
-//! costs: `shared::encode` of a real `Transition` (CRC-32 included), the transfer,
-//! and `shared::decode` (CRC check, postcard, range checks) on the other side; the
-//! echo side decodes and re-encodes. Both sides busy-poll (no sleeping), as a
-//! latency-critical loop would. `p50_ns_raw` is the same round trip of the same
-//! number of bytes through plain iceoryx2 publish-subscribe, no encoding, no
-//! transport-crate header. Throughput (`samples_per_s`) is the sim process
-//! encoding transitions and the trainer process draining and decoding them,
-//! packed [`BATCH`] per loan with [`crate::iox2::Iox2Tx::send_batch`] and
-//! credit-based flow control so no sample is dropped; only decoded-valid samples count.
+//! costs: `shared::encode` of a real `Transition` (CRC-32 included) straight into
+//! the loaned shared-memory sample ([`crate::iox2::Iox2Tx::send_with`]), the
+//! transfer, and `shared::decode` (CRC check, postcard, range checks) in place in
+//! shared memory on the other side; the echo side decodes and re-encodes from
+//! inside its `drain` callback. A frame counts as received when the callback that
+//! decoded it returns. iceoryx2 sides busy-poll, as a latency-critical loop would;
+//! the socket uses blocking reads (one `write` and usually one `read` per frame).
+//! `p50_ns_raw` is the same round trip of the same number of bytes through plain
+//! iceoryx2 publish-subscribe, no encoding, no transport-crate header; the
+//! `*_transport_only` figures bounce the same envelope bytes without encoding
+//! through this crate and through the socket. All five variants run interleaved in
+//! blocks, so the machine's load hits them alike. `p50_floor_ns` is raw iceoryx2
+//! plus the in-process median cost of one encode and one decode: the least any
+//! transport can reach with this codec on this machine.
+//!
+//! Throughput (`samples_per_s`) is the sim process encoding transitions and the
+//! trainer process draining and decoding them, packed [`BATCH`] per loan with
+//! [`FrameTx::send_batch`] (as `sim_host::serve` sends a step), with credit-based
+//! flow control so no sample is dropped; only decoded-valid samples count. Both
+//! processes report samples per CPU second of their thread, which does not depend
+//! on how much of the two shared cores other load leaves them.
 //!
 //! The second process is the `transport-bench-child` binary when it sits next to
 //! the running executable (or at `$TRANSPORT_BENCH_CHILD`); otherwise the running
@@ -70,7 +82,11 @@ pub const BATCH: usize = 100;
 /// Transitions in the throughput run.
 pub const THROUGHPUT_SAMPLES: u64 = 2_000_000;
 /// Most transitions in flight (sent, not yet acknowledged) in the throughput run.
-const WINDOW: u64 = 64 * BATCH as u64;
+const WINDOW: u64 = WINDOW_LOANS * BATCH as u64;
+/// Loans in flight: enough (about 35 ms of work) that a consumer descheduled for a
+/// time slice by other load finds the data waiting rather than a stalled producer
+/// (64 gave 1.65 M samples per CPU second, 512 gives 2.7 M, same load).
+const WINDOW_LOANS: u64 = 512;
 
 /// A realistic transition: every field populated, lidar near the middle of its range.
 pub fn sample_transition(i: u32) -> Transition {
@@ -115,6 +131,55 @@ fn decode_transition(frame: &[u8]) -> Option<u32> {
         Ok((_, Message::Transition(t))) if t.validate() => Some(t.step),
         _ => None,
     }
+}
+
+/// Median ns per call of `f` over `blocks` blocks of 64 calls: time the process
+/// spent preempted (by other load on shared cores) drops out, as it does from a p50.
+pub fn median_ns(blocks: usize, mut f: impl FnMut(usize)) -> f64 {
+    const PER: usize = 64;
+    let mut v: Vec<f64> = (0..blocks.max(1))
+        .map(|b| {
+            let t = Instant::now();
+            for k in 0..PER {
+                f(b * PER + k);
+            }
+            t.elapsed().as_nanos() as f64 / PER as f64
+        })
+        .collect();
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+/// In-process cost of the codec alone (medians, ns per call): `shared::encode` and
+/// `shared::decode` of the benchmark's transitions, hot caches, no transfer.
+pub struct CodecCost {
+    pub encode_ns: f64,
+    pub decode_ns: f64,
+}
+
+/// Measures [`CodecCost`] (about 0.1 s).
+pub fn codec_cost() -> anyhow::Result<CodecCost> {
+    let msgs: Vec<Message> = (0..256)
+        .map(|i| Message::Transition(sample_transition(i)))
+        .collect();
+    let mut buf = [0u8; shared::MAX_FRAME];
+    let mut failed = false;
+    let encode_ns = median_ns(2000, |i| {
+        let m = std::hint::black_box(&msgs[i % msgs.len()]);
+        failed |= encode_message(m, i as u32, &mut buf).is_err();
+    });
+    let n = encode_message(&msgs[0], 0, &mut buf)?;
+    let frame = buf[..n].to_vec();
+    let decode_ns = median_ns(2000, |_| {
+        failed |= decode_transition(std::hint::black_box(&frame)).is_none();
+    });
+    if failed {
+        bail!("the codec rejected the benchmark's own transitions");
+    }
+    Ok(CodecCost {
+        encode_ns,
+        decode_ns,
+    })
 }
 
 fn percentile(sorted: &[u64], p: f64) -> u64 {
@@ -466,14 +531,19 @@ struct UdsLink {
     child: ChildGuard,
     out: UdsBuf,
     inbuf: UdsBuf,
+    /// false: fixed envelope bytes bounced back unchanged (no encode, no decode):
+    /// the socket's own cost, to set against `p50_ns_raw`.
+    codec: bool,
+    frame_len: usize,
 }
 
 impl UdsLink {
-    fn open() -> anyhow::Result<Self> {
+    fn open(codec: bool, frame_len: usize) -> anyhow::Result<Self> {
         let path = std::env::temp_dir().join(format!("{}.sock", unique("uds")));
         let _ = std::fs::remove_file(&path);
         let listener = UnixListener::bind(&path).context("binding the benchmark socket")?;
-        let child = spawn_child("uds-echo", &path.to_string_lossy())?;
+        let mode = if codec { "uds-echo" } else { "uds-bounce" };
+        let child = spawn_child(mode, &path.to_string_lossy())?;
         let (s, _) = listener.accept().context("accepting the echo process")?;
         let _ = std::fs::remove_file(&path);
         s.set_read_timeout(Some(Duration::from_secs(5)))?;
@@ -482,9 +552,14 @@ impl UdsLink {
             child,
             out: [0; UDS_PREFIX + shared::MAX_FRAME],
             inbuf: [0; UDS_PREFIX + shared::MAX_FRAME],
+            codec,
+            frame_len,
         })
     }
     fn round_trip(&mut self, i: u32) -> anyhow::Result<u64> {
+        if !self.codec {
+            return self.bounce();
+        }
         let m = Message::Transition(sample_transition(i));
         let start = Instant::now();
         uds_send(&mut self.s, &mut self.out, &m, i)?;
@@ -493,6 +568,18 @@ impl UdsLink {
         let end = Instant::now();
         if !ok {
             bail!("echoed transition {i} did not decode (uds)");
+        }
+        Ok(end.duration_since(start).as_nanos() as u64)
+    }
+    fn bounce(&mut self) -> anyhow::Result<u64> {
+        let n = self.frame_len;
+        let start = Instant::now();
+        self.out[..UDS_PREFIX].copy_from_slice(&(n as u16).to_le_bytes());
+        self.s.write_all(&self.out[..UDS_PREFIX + n])?;
+        let k = uds_recv(&mut self.s, &mut self.inbuf)?;
+        let end = Instant::now();
+        if k != n {
+            bail!("bounced socket frame came back with {k} bytes instead of {n}");
         }
         Ok(end.duration_since(start).as_nanos() as u64)
     }
@@ -513,10 +600,12 @@ struct Latencies {
     raw: Vec<u64>,
     /// Envelope over a Unix domain socket (encode + socket + decode per hop).
     uds: Vec<u64>,
+    /// The same envelope bytes over the socket, no encode or decode.
+    uds_raw: Vec<u64>,
     frame_len: usize,
 }
 
-/// Round trips of all three variants, interleaved in blocks so that the load of
+/// Round trips of all five variants, interleaved in blocks so that the load of
 /// the machine (other processes) hits all three alike. Returns sorted one-way
 /// latencies (env, raw, uds) and the envelope length.
 fn latencies(frames: usize) -> anyhow::Result<Latencies> {
@@ -525,8 +614,9 @@ fn latencies(frames: usize) -> anyhow::Result<Latencies> {
     let frame_len = env.frame_len;
     let mut bounce = EnvLink::open(false)?;
     let mut raw = RawLink::open(frame_len)?;
-    let mut uds = UdsLink::open()?;
-    let mut out: [Vec<u64>; 4] = Default::default();
+    let mut uds = UdsLink::open(true, frame_len)?;
+    let mut uds_raw = UdsLink::open(false, frame_len)?;
+    let mut out: [Vec<u64>; 5] = Default::default();
     let blocks = frames.div_ceil(BLOCK).max(1);
     let per_block = frames.div_ceil(blocks);
     let warm = warmup(per_block).min(BLOCK_WARMUP);
@@ -538,7 +628,8 @@ fn latencies(frames: usize) -> anyhow::Result<Latencies> {
                     0 => env.round_trip(i)?,
                     1 => bounce.round_trip(i)?,
                     2 => raw.round_trip()?,
-                    _ => uds.round_trip(i)?,
+                    3 => uds.round_trip(i)?,
+                    _ => uds_raw.round_trip(i)?,
                 };
                 i = i.wrapping_add(1);
                 if k >= warm {
@@ -551,12 +642,14 @@ fn latencies(frames: usize) -> anyhow::Result<Latencies> {
     bounce.close()?;
     raw.close()?;
     uds.close()?;
-    let [e, b, r, u] = out;
+    uds_raw.close()?;
+    let [e, b, r, u, ur] = out;
     Ok(Latencies {
         env: halve_sorted(e),
         bounce: halve_sorted(b),
         raw: halve_sorted(r),
         uds: halve_sorted(u),
+        uds_raw: halve_sorted(ur),
         frame_len,
     })
 }
@@ -570,7 +663,7 @@ const BLOCK_WARMUP: usize = 100;
 fn throughput_config() -> Iox2Config {
     Iox2Config {
         max_frame: BATCH * (shared::MAX_FRAME / 2),
-        buffer_size: 256,
+        buffer_size: 2 * WINDOW_LOANS as usize,
         ..Iox2Config::default()
     }
 }
@@ -709,6 +802,17 @@ pub fn run_bench_with(sizes: BenchSizes, json: bool) -> anyhow::Result<serde_jso
     let p50 = percentile(env, 0.5);
     let p50_raw = percentile(raw, 0.5);
     let p50_uds = percentile(uds, 0.5);
+    let p50_uds_raw = percentile(&lat.uds_raw, 0.5);
+    let codec = codec_cost()?;
+    let codec_ns = codec.encode_ns + codec.decode_ns;
+    let floor = p50_raw as f64 + codec_ns;
+    let ratio = |a: f64, b: f64| {
+        if b > 0.0 {
+            (a / b * 100.0).round() / 100.0
+        } else {
+            0.0
+        }
+    };
     let v = json!({
         "p50_ns": p50,
         "p99_ns": percentile(env, 0.99),
@@ -719,9 +823,17 @@ pub fn run_bench_with(sizes: BenchSizes, json: bool) -> anyhow::Result<serde_jso
         "p99_ns_raw": percentile(raw, 0.99),
         "p50_ns_transport_only": percentile(&lat.bounce, 0.5),
         "p99_ns_transport_only": percentile(&lat.bounce, 0.99),
+        "p50_ns_uds_transport_only": p50_uds_raw,
+        "encode_ns_in_process": codec.encode_ns.round(),
+        "decode_ns_in_process": codec.decode_ns.round(),
+        "p50_floor_ns": floor.round(),
+        "ratio_p50_vs_raw": ratio(p50 as f64, p50_raw as f64),
+        "ratio_floor_vs_raw": ratio(floor, p50_raw as f64),
+        "ratio_uds_vs_p50": ratio(p50_uds as f64, p50 as f64),
+        "ratio_uds_vs_raw_no_codec": ratio(p50_uds_raw as f64, p50_raw as f64),
         "frame_bytes": frame_len,
         "round_trips": sizes.round_trips,
-        "latency_method": "round-trip echo halved, one monotonic clock, busy-poll; envelope hops include encode + decode",
+        "latency_method": "round-trip echo halved, one monotonic clock; iceoryx2 sides busy-poll, UDS blocking reads; an envelope hop is encode (into the loan) + transfer + decode (in place); p50_floor_ns = p50_ns_raw + in-process encode + decode medians",
         "throughput_batch_per_loan": BATCH,
         "throughput_samples": sizes.throughput_samples,
         "throughput_lost": lost,
@@ -772,7 +884,7 @@ pub fn child_main(args: &[String]) -> i32 {
         [m, a, ..] => (m.as_str(), a.as_str()),
         _ => {
             eprintln!(
-                "usage: transport-bench-child iox2-echo|iox2-bounce|raw-echo|uds-echo|iox2-flood|sim-peer|hold ARG"
+                "usage: transport-bench-child iox2-echo|iox2-bounce|raw-echo|uds-echo|uds-bounce|iox2-flood|sim-peer|hold ARG"
             );
             return 2;
         }
@@ -782,11 +894,12 @@ pub fn child_main(args: &[String]) -> i32 {
         "iox2-bounce" => child_iox2_bounce(arg),
         "raw-echo" => child_raw_echo(arg),
         "uds-echo" => child_uds_echo(arg),
+        "uds-bounce" => child_uds_bounce(arg),
         "iox2-flood" => child_flood(arg),
         "sim-peer" => child_sim_peer(arg),
         "hold" => child_hold(arg),
         other => Err(anyhow!(
-            "unknown mode {other:?}; accepted: iox2-echo, iox2-bounce, raw-echo, uds-echo, iox2-flood, sim-peer, hold"
+            "unknown mode {other:?}; accepted: iox2-echo, iox2-bounce, raw-echo, uds-echo, uds-bounce, iox2-flood, sim-peer, hold"
         )),
     };
     match r {
@@ -884,6 +997,11 @@ fn child_flood(arg: &str) -> anyhow::Result<()> {
     let mut sent = 0u64;
     let mut frames = vec![[0u8; shared::MAX_FRAME]; BATCH];
     let mut lens = [0usize; BATCH];
+    // Transitions made up front: the sim's cost here is the codec and the transport,
+    // not this benchmark's synthetic data.
+    let pool: Vec<Message> = (0..1000)
+        .map(|i| Message::Transition(sample_transition(i)))
+        .collect();
     let deadline = Instant::now() + Duration::from_secs(120);
     let mut cpu0: Option<Duration> = None;
     while sent < total {
@@ -907,8 +1025,8 @@ fn child_flood(arg: &str) -> anyhow::Result<()> {
         cpu0.get_or_insert_with(thread_cpu);
         let k = (total - sent).min(BATCH as u64) as usize;
         for j in 0..k {
-            let m = Message::Transition(sample_transition((sent + j as u64) as u32));
-            lens[j] = encode_message(&m, (sent + j as u64) as u32, &mut frames[j])?;
+            let i = sent + j as u64;
+            lens[j] = encode_message(&pool[i as usize % pool.len()], i as u32, &mut frames[j])?;
         }
         let refs: Vec<&[u8]> = (0..k).map(|j| &frames[j][..lens[j]]).collect();
         tx.send_batch(&refs)?;
@@ -984,6 +1102,20 @@ fn child_uds_echo(path: &str) -> anyhow::Result<()> {
             seq += 1;
             uds_send(&mut s, &mut out, &m, seq)?;
         }
+    }
+}
+
+/// Echoes every socket frame back unchanged (no decode, no encode).
+fn child_uds_bounce(path: &str) -> anyhow::Result<()> {
+    let mut s = UnixStream::connect(path).with_context(|| format!("connecting to {path}"))?;
+    s.set_read_timeout(Some(Duration::from_secs(30)))?;
+    let mut buf: UdsBuf = [0; UDS_PREFIX + shared::MAX_FRAME];
+    loop {
+        let n = uds_recv(&mut s, &mut buf)?;
+        if n == 0 {
+            return Ok(());
+        }
+        s.write_all(&buf[..UDS_PREFIX + n])?;
     }
 }
 

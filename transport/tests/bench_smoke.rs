@@ -18,6 +18,10 @@ fn bench_reports_every_figure_and_loses_nothing() {
         "samples_per_s",
         "p50_ns_uds",
         "p50_ns_raw",
+        "p50_ns_transport_only",
+        "p50_ns_uds_transport_only",
+        "samples_per_cpu_s_sim",
+        "samples_per_cpu_s_trainer",
     ] {
         assert!(
             v[key].as_u64().unwrap_or(0) > 0,
@@ -28,4 +32,15 @@ fn bench_reports_every_figure_and_loses_nothing() {
     assert_eq!(v["throughput_lost"].as_u64(), Some(0), "{v}");
     assert_eq!(v["throughput_bad_frames"].as_u64(), Some(0), "{v}");
     assert!(v["frame_bytes"].as_u64().unwrap() >= 250, "{v}");
+    // The floor is raw iceoryx2 plus a real encode and decode, so above raw.
+    assert!(
+        v["p50_floor_ns"].as_f64().unwrap() > v["p50_ns_raw"].as_f64().unwrap(),
+        "{v}"
+    );
+    assert!(v["encode_ns_in_process"].as_f64().unwrap() > 0.0, "{v}");
+    // The machine's load is in the figures, as /proc/loadavg reads.
+    for key in ["loadavg_start", "loadavg_after_latency", "loadavg_end"] {
+        let line = v[key].as_str().unwrap_or("");
+        assert_eq!(line.split_whitespace().count(), 5, "{key}: {line:?}");
+    }
 }

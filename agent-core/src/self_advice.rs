@@ -170,7 +170,6 @@ struct FailMemo {
     valid: bool,
     origin: Option<(i32, i32)>,
     goal: (usize, usize),
-    start: (usize, usize),
     why: crate::astar::Failure,
     age: u16,
 }
@@ -239,7 +238,6 @@ impl<const S: usize> SelfAdvice<S> {
                 valid: false,
                 origin: None,
                 goal: (0, 0),
-                start: (0, 0),
                 why: crate::astar::Failure::None,
                 age: 0,
             },
@@ -352,9 +350,8 @@ impl<const S: usize> SelfAdvice<S> {
     }
 
     /// Whether the last search failed for this window and goal cell less than `replan_every` steps
-    /// ago, and still applies: the goal was walled in, or the robot's cell `start` is in the region
-    /// that search found cut off from the goal (or is the same walled-in cell): then it is not
-    /// repeated. A failed search costs as much as the
+    /// ago after exploring the whole region reachable from the start, and the robot's cell `start`
+    /// is still in that region: then it is not repeated. A failed search costs as much as the
     /// region is large (hundreds of cells); a way out that opened since is found at the next
     /// periodic plan, as a shorter path is with the kept path.
     fn failed_again(&mut self, start: (usize, usize), goal: (usize, usize)) -> bool {
@@ -397,7 +394,6 @@ impl<const S: usize> SelfAdvice<S> {
             valid: path.is_none(),
             origin: self.patch.origin(),
             goal,
-            start,
             why: self.astar.failure,
             age: 0,
         };

@@ -136,7 +136,8 @@ fn json(fs: &[Figures], qemu: &str, rv: &Option<Riscv>) -> String {
     for (i, f) in fs.iter().enumerate() {
         s += &format!(
             "    \"{}\": {{\"steps\": {}, \"identical_steps\": {}, \"instr_per_step\": {:.0}, \"instr_per_step_max\": {}, \
-             \"instr_per_mac\": {:.3}, \"instr_per_mac_smlad\": {:.3}, \"inner_loop_instr_per_mac_smlad\": {:.3}, \
+             \"instr_per_mac\": {:.3}, \"instr_per_mac_scope\": \"whole forward pass of agent-core's Mlp::act (all layers, requantisation, argmax)\", \
+             \"instr_per_mac_hidden_layer\": {:.3}, \"instr_per_mac_smlad\": {:.3}, \"inner_loop_instr_per_mac_smlad\": {:.3}, \
              \"forward_instr\": {:.0}, \"forward_instr_smlad\": {:.0}, \"flash_bytes\": {}, \"ram_bytes\": {}, \
              \"stack_bytes\": {}, \"stack_step_bytes\": {}, \"agent_bytes\": {}, \"policy_storage_bytes\": {}, \"cc_overrides\": {}, \"policy_swaps\": {}, \
              \"instr_per_step_median\": {}, \"instr_per_step_p99\": {}, \"astar_plans\": {}, \"astar_expansions\": {}, \"astar_plan_reasons\": {}}}{}\n",
@@ -146,6 +147,7 @@ fn json(fs: &[Figures], qemu: &str, rv: &Option<Riscv>) -> String {
             f.instr_per_step,
             f.instr_per_step_max,
             f.instr_per_mac,
+            f.inner_loop_instr_per_mac_smlad,
             f.instr_per_mac_smlad,
             f.inner_loop_instr_per_mac_smlad,
             f.forward_instr,

@@ -19,6 +19,21 @@ pub fn octile(a: (usize, usize), b: (usize, usize)) -> u32 {
     DIAGONAL * lo + STRAIGHT * (hi - lo)
 }
 
+/// Why the last [`Astar::plan`] found no path.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Failure {
+    /// It found one (or was not run).
+    None,
+    /// Bad arguments, or the start or goal cell is blocked.
+    Invalid,
+    /// The start has no legal move.
+    StartWalledIn,
+    /// The goal's free region is small and does not hold the start.
+    GoalWalledIn,
+    /// The whole region reachable from the start was searched ([`Astar::reached`] tells it).
+    Exhausted,
+}
+
 /// A found path.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Path {
@@ -30,8 +45,8 @@ pub struct Path {
     pub lookahead: (usize, usize),
 }
 
-/// Cells the goal's free region is explored before A* (see [`Astar::plan`]).
-pub const GOAL_PROBE: usize = 48;
+/// Cells of the goal's free region explored to decide it is walled in (see [`Astar::plan`]).
+pub const GOAL_PROBE: usize = 9;
 
 /// A* working storage for an `S x S` grid.
 pub struct Astar<const S: usize> {
@@ -46,6 +61,8 @@ pub struct Astar<const S: usize> {
     heap_len: usize,
     /// Cells expanded over all plans (benchmarks: the planning work).
     pub expansions: u32,
+    /// Why the last plan failed.
+    pub failure: Failure,
 }
 
 impl<const S: usize> Default for Astar<S> {
@@ -65,6 +82,7 @@ impl<const S: usize> Astar<S> {
             pos: [[NONE; S]; S],
             heap_len: 0,
             expansions: 0,
+            failure: Failure::None,
         }
     }
 
@@ -189,24 +207,31 @@ impl<const S: usize> Astar<S> {
         (-1, -1),
     ];
 
-    /// Explores the goal's free region (the same moves as A*) up to `limit` cells: true when it is
-    /// smaller than that and does not hold `start`, i.e. the goal is unreachable. A goal walled in
-    /// (a neighbour robot parked on it, a goal inside an inflated obstacle whose cell was cleared)
-    /// would otherwise make A* expand everything reachable from the start before failing.
-    fn goal_walled_in(
-        &mut self,
-        blocked: &[[u8; S]; S],
-        start: usize,
-        goal: usize,
-        limit: usize,
-    ) -> bool {
-        let n = S * S;
-        let queue = self.heap.as_flattened_mut();
-        let seen = self.state.as_flattened_mut();
-        let (mut head, mut tail) = (0usize, 0usize);
-        queue[tail] = goal as u16;
-        tail += 1;
-        seen[goal] = 1;
+    /// Explores the goal's free region (the same moves as A*) up to [`GOAL_PROBE`] cells: true when
+    /// it is smaller than that and does not hold `start`, i.e. the goal is unreachable. A goal
+    /// walled in (a neighbour robot parked on it, a goal inside an inflated obstacle whose cell was
+    /// cleared) would otherwise make A* expand everything reachable from the start before failing.
+    /// Its own small scratch (a queue and a bit set on the stack), so A* can call it mid-search.
+    fn goal_walled_in(blocked: &[[u8; S]; S], start: usize, goal: usize) -> bool {
+        let mut queue = [0u16; GOAL_PROBE];
+        // One bit per cell, for patches up to 64 x 64 (larger ones skip the probe).
+        let mut seen = [0u32; 128];
+        if S * S > seen.len() * 32 {
+            return false;
+        }
+        let mark = |seen: &mut [u32; 128], i: usize| -> bool {
+            let (w, b) = (i >> 5, 1u32 << (i & 31));
+            match seen.get_mut(w) {
+                Some(v) if *v & b == 0 => {
+                    *v |= b;
+                    true
+                }
+                _ => false,
+            }
+        };
+        let (mut head, mut tail) = (0usize, 1usize);
+        queue[0] = goal as u16;
+        mark(&mut seen, goal);
         while head < tail {
             let c = queue[head] as usize;
             head += 1;
@@ -216,11 +241,10 @@ impl<const S: usize> Astar<S> {
             let (x, y) = (c % S, c / S);
             for (dx, dy) in Self::MOVES {
                 if let Some(ni) = Self::can_move(blocked, x, y, dx, dy) {
-                    if seen[ni] == 0 {
-                        if tail >= limit.min(n) {
+                    if mark(&mut seen, ni) {
+                        if tail >= GOAL_PROBE {
                             return false;
                         }
-                        seen[ni] = 1;
                         queue[tail] = ni as u16;
                         tail += 1;
                     }
@@ -232,8 +256,9 @@ impl<const S: usize> Astar<S> {
 
     /// Shortest path from `start` to `goal` over cells where `blocked[y][x] == 0`. `None` when there
     /// is none, an endpoint is outside the grid or blocked, or the grid is too large to index.
-    /// Diagonal steps may cut corners only when both side cells are free. A goal whose free region
-    /// is smaller than [`GOAL_PROBE`] cells and does not hold the start fails at once.
+    /// Diagonal steps may cut corners only when both side cells are free. A start without a legal
+    /// move fails at once, and so does a goal whose free region is smaller than [`GOAL_PROBE`]
+    /// cells and does not hold the start (probed before the search).
     pub fn plan(
         &mut self,
         blocked: &[[u8; S]; S],
@@ -241,6 +266,7 @@ impl<const S: usize> Astar<S> {
         goal: (usize, usize),
         lookahead: usize,
     ) -> Option<Path> {
+        self.failure = Failure::Invalid;
         if S == 0
             || S * S >= NONE as usize
             || start.0 >= S
@@ -255,10 +281,20 @@ impl<const S: usize> Astar<S> {
         }
         let si = start.1 * S + start.0;
         let gi = goal.1 * S + goal.0;
-        self.state.as_flattened_mut().fill(0);
-        if self.goal_walled_in(blocked, si, gi, GOAL_PROBE) {
+        // A start with no legal move (walled in by inflation) fails at once.
+        if si != gi
+            && !Self::MOVES
+                .iter()
+                .any(|&(dx, dy)| Self::can_move(blocked, start.0, start.1, dx, dy).is_some())
+        {
+            self.failure = Failure::StartWalledIn;
             return None;
         }
+        if Self::goal_walled_in(blocked, si, gi) {
+            self.failure = Failure::GoalWalledIn;
+            return None;
+        }
+        self.failure = Failure::Exhausted;
         self.state.as_flattened_mut().fill(0);
         self.pos.as_flattened_mut().fill(NONE);
         self.heap_len = 0;
@@ -269,10 +305,12 @@ impl<const S: usize> Astar<S> {
         self.push_or_decrease(si);
         while let Some(i) = self.pop() {
             if i == gi {
+                self.failure = Failure::None;
                 return Some(self.trace(si, gi, lookahead));
             }
             self.state.as_flattened_mut()[i] = 2;
             self.expansions = self.expansions.wrapping_add(1);
+
             let (x, y) = (i % S, i / S);
             let gcur = self.g.as_flattened()[i];
             for (dx, dy) in Self::MOVES {
@@ -304,6 +342,12 @@ impl<const S: usize> Astar<S> {
             }
         }
         None
+    }
+
+    /// Whether the last [`Astar::plan`] reached cell `c` (opened or closed it). After a search that
+    /// failed with [`Failure::Exhausted`] this is the start's whole free region.
+    pub fn reached(&self, c: (usize, usize)) -> bool {
+        c.0 < S && c.1 < S && self.state[c.1][c.0] != 0
     }
 
     /// After a successful [`Astar::plan`] from `start` to `goal`: writes the path's cells (flat

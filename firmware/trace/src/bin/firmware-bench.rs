@@ -125,8 +125,8 @@ fn measure_riscv(steps: u32, dir: &std::path::Path) -> Result<Option<Riscv>, Str
 
 fn reasons_json(r: &agent_core::self_advice::PlanReasons) -> String {
     format!(
-        "{{\"no_path\": {}, \"window\": {}, \"goal\": {}, \"age\": {}, \"off_path\": {}, \"blocked\": {}, \"failed\": {}}}",
-        r.no_path, r.window, r.goal, r.age, r.off_path, r.blocked, r.failed
+        "{{\"no_path\": {}, \"window\": {}, \"goal\": {}, \"age\": {}, \"off_path\": {}, \"blocked\": {}, \"failed\": {}, \"failed_reused\": {}}}",
+        r.no_path, r.window, r.goal, r.age, r.off_path, r.blocked, r.failed, r.failed_reused
     )
 }
 
@@ -136,7 +136,8 @@ fn json(fs: &[Figures], qemu: &str, rv: &Option<Riscv>) -> String {
     for (i, f) in fs.iter().enumerate() {
         s += &format!(
             "    \"{}\": {{\"steps\": {}, \"identical_steps\": {}, \"instr_per_step\": {:.0}, \"instr_per_step_max\": {}, \
-             \"instr_per_mac\": {:.3}, \"instr_per_mac_smlad\": {:.3}, \"inner_loop_instr_per_mac_smlad\": {:.3}, \
+             \"instr_per_mac\": {:.3}, \"instr_per_mac_scope\": \"whole forward pass of agent-core's Mlp::act (all layers, requantisation, argmax)\", \
+             \"instr_per_mac_hidden_layer\": {:.3}, \"instr_per_mac_smlad\": {:.3}, \"inner_loop_instr_per_mac_smlad\": {:.3}, \
              \"forward_instr\": {:.0}, \"forward_instr_smlad\": {:.0}, \"flash_bytes\": {}, \"ram_bytes\": {}, \
              \"stack_bytes\": {}, \"stack_step_bytes\": {}, \"agent_bytes\": {}, \"policy_storage_bytes\": {}, \"cc_overrides\": {}, \"policy_swaps\": {}, \
              \"instr_per_step_median\": {}, \"instr_per_step_p99\": {}, \"astar_plans\": {}, \"astar_expansions\": {}, \"astar_plan_reasons\": {}}}{}\n",
@@ -146,6 +147,7 @@ fn json(fs: &[Figures], qemu: &str, rv: &Option<Riscv>) -> String {
             f.instr_per_step,
             f.instr_per_step_max,
             f.instr_per_mac,
+            f.inner_loop_instr_per_mac_smlad,
             f.instr_per_mac_smlad,
             f.inner_loop_instr_per_mac_smlad,
             f.forward_instr,
@@ -190,7 +192,7 @@ fn profile_run(steps: u32, dir: &std::path::Path, only: Option<Profile>) -> Resu
             p.name()
         );
         println!("  innermost function:");
-        for (f, c) in inner.iter().take(20) {
+        for (f, c) in inner.iter().take(45) {
             println!("    {:5.1}%  {f}", 100.0 * *c as f64 / total.max(1) as f64);
         }
         println!(

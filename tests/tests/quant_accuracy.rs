@@ -58,6 +58,13 @@ fn weights(t: &Tensor) -> Vec<f32> {
     Vec::<f32>::try_from(t.flatten(0, -1)).expect("f32 tensor")
 }
 
+/// tch's random generator is global: the tests take turns so that the seeded init and the
+/// training batches do not depend on the other test's thread (reproducible numbers).
+fn tch_lock() -> std::sync::MutexGuard<'static, ()> {
+    static TCH: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    TCH.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 const DIMS: [i64; 4] = [OBS_DIM as i64, 512, 512, 5];
 
 /// The actor 29-512-512-5 with PyTorch's default init from `seed`.
@@ -224,6 +231,7 @@ fn check(acc: &Accuracy) {
 
 #[test]
 fn random_actor_agrees_on_10000_sim_observations() {
+    let _tch = tch_lock();
     // the seed of the docs' table, and a second one (more seeds: docs/quantisation.md)
     for seed in RANDOM_SEEDS {
         let (vs, net) = actor(seed);
@@ -242,6 +250,7 @@ const RANDOM_SEEDS: [i64; 2] = [20_240_601, 3];
 
 #[test]
 fn trained_actor_agrees_on_10000_sim_observations() {
+    let _tch = tch_lock();
     let rec = recording();
     let (vs, net) = actor(7);
     let loss = train(&vs, &net, rec, 300);

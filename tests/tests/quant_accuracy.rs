@@ -3,7 +3,9 @@
 //! `shared::quant::quantize_with_scratch` (calibrated on every 5th observation, error-compensating
 //! rounding), and the robot's integer
 //! path (`agent_core::mlp`). Argmax agreement with the float actor must be >= 99.5 %; the largest
-//! output error is printed (and recorded in docs/agent-core.md and docs/quantisation.md).
+//! output error is printed (and recorded in docs/quantisation.md). Every forward pass is also
+//! checked bit for bit against the portable reference `shared::quant::forward_fixed` (the robot's
+//! `Mlp` runs the AVX2 kernel on hosts that have it).
 //!
 //! Two actors: a random-initialised one (PyTorch's default Linear init, seeded: five logits close
 //! together, the hardest case for argmax agreement) and a briefly trained one (behaviour cloning of
@@ -12,7 +14,9 @@
 use agent_core::mlp::Mlp;
 use agent_core::observation::to_fixed;
 use agent_core::{AgentConfig, Driver};
-use shared::quant::{blob_len, quantize_with_scratch, scratch_len, BlobView, FloatLayer};
+use shared::quant::{
+    blob_len, forward_fixed, quantize_with_scratch, scratch_len, BlobView, FloatLayer,
+};
 use shared::{LayerShape, Message, OBS_DIM};
 use sim_host::{Sim, SimConfig};
 use std::sync::OnceLock;
@@ -167,6 +171,7 @@ fn measure(
     let x = Tensor::from_slice(&flat).view([n as i64, OBS_DIM as i64]);
     let float_logits: Vec<f32> = tch::no_grad(|| weights(&net.forward(&x).to_kind(Kind::Float)));
     let mut mlp = Mlp::new();
+    let mut ref_scratch = vec![0i32; 2 * 512 + shared::quant::MAX_INPUTS];
     let mut acc = Accuracy {
         n,
         agree: 0,
@@ -181,6 +186,12 @@ fn measure(
         let mut xq = [0i16; OBS_DIM];
         to_fixed(o, view.input_shift(), &mut xq);
         let (a, q) = mlp.act(&view, &xq).expect("forward");
+        // the robot's kernel (AVX2 where the CPU has it) against the portable reference, same bits
+        assert_eq!(
+            q,
+            forward_fixed(&blob, o, &mut ref_scratch).expect("reference forward"),
+            "observation {k}: robot kernel and reference differ"
+        );
         let f = &float_logits[k * 5..k * 5 + 5];
         let fa = (0..5).fold(0, |b, i| if f[i] > f[b] { i } else { b });
         if k % 5 != 0 {

@@ -704,6 +704,8 @@ struct Throughput {
     rate_cpu_sim: f64,
     /// CPU seconds the receiving thread got per wall-clock second (1.0 = a whole core).
     cpu_share: f64,
+    /// The same for the sending (sim) thread (its CPU over the receiver's wall time).
+    cpu_share_sim: f64,
     lost: u64,
     bad: u64,
 }
@@ -763,6 +765,13 @@ fn throughput(total: u64) -> anyhow::Result<Throughput> {
     }
     tx.send(&[])?; // quit
     let _ = child.wait();
+    let share = |c: Duration| {
+        if elapsed.is_zero() {
+            0.0
+        } else {
+            c.as_secs_f64() / elapsed.as_secs_f64()
+        }
+    };
     let per = |d: Duration| {
         if d.is_zero() {
             0.0
@@ -774,11 +783,8 @@ fn throughput(total: u64) -> anyhow::Result<Throughput> {
         rate: per(elapsed),
         rate_cpu: per(cpu),
         rate_cpu_sim: sim_cpu_ns.map_or(0.0, |c| per(Duration::from_nanos(c))),
-        cpu_share: if elapsed.is_zero() {
-            0.0
-        } else {
-            cpu.as_secs_f64() / elapsed.as_secs_f64()
-        },
+        cpu_share: share(cpu),
+        cpu_share_sim: share(Duration::from_nanos(sim_cpu_ns.unwrap_or(0))),
         lost: rx.lost(),
         bad,
     })
@@ -841,6 +847,7 @@ pub fn run_bench_with(sizes: BenchSizes, json: bool) -> anyhow::Result<serde_jso
         "samples_per_cpu_s_trainer": tp.rate_cpu.round() as u64,
         "samples_per_cpu_s_sim": tp.rate_cpu_sim.round() as u64,
         "throughput_trainer_cpu_share": (tp.cpu_share * 1000.0).round() / 1000.0,
+        "throughput_sim_cpu_share": (tp.cpu_share_sim * 1000.0).round() / 1000.0,
         "load_average_1m": load_1m(&load_mid),
         "loadavg_start": load_start,
         "loadavg_after_latency": load_mid,

@@ -571,13 +571,22 @@ fn dilate_rows<const S: usize>(raw: &[Row; S], out: &mut [[u8; S]; S], reach: &[
                 continue;
             }
             done[dy] = true;
-            for (y, a) in acc.iter_mut().enumerate() {
-                let up = y + dy;
-                if up < S {
-                    *a = row_or(*a, h[up]);
+            if dy >= S {
+                continue;
+            }
+            // acc[y] |= h[y + dy] and h[y - dy].
+            for (a, hv) in acc[..S - dy].iter_mut().zip(&h[dy..]) {
+                a[0] |= hv[0];
+                if !one {
+                    a[1] |= hv[1];
                 }
-                if dy > 0 && y >= dy {
-                    *a = row_or(*a, h[y - dy]);
+            }
+            if dy > 0 {
+                for (a, hv) in acc[dy..].iter_mut().zip(&h[..S - dy]) {
+                    a[0] |= hv[0];
+                    if !one {
+                        a[1] |= hv[1];
+                    }
                 }
             }
         }

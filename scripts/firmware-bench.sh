@@ -3,7 +3,8 @@
 # builds the Cortex-M4 images, records a 600-step trace, replays it on the host and in QEMU
 # mps2-an386 under -icount shift=0, and prints identical_steps, instr_per_step, instr_per_mac,
 # flash_bytes, ram_bytes, stack_bytes (and more) per profile. Needs qemu-system-arm.
-#   scripts/firmware-bench.sh [--json] [--steps N]
+#   scripts/firmware-bench.sh [--json | --profile] [--steps N] [--only small|paper]
+# (--profile: PC-sampling profile of the step, needs llvm-symbolizer; --only: one profile, no RISC-V)
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"

@@ -253,10 +253,19 @@ fn record(rec: &[u8]) -> (i32, i32, u32) {
 
 /// Requantises raw row sums `acc` (bias not yet added: addition mod 2^32 commutes)
 /// into the layer's outputs, as the reference's `layer_forward`.
+/// `acc` holds the sums of rows `from..`; earlier rows are already done.
 #[inline(always)]
-fn finish_rows(layer: &LayerView<'_>, acc: &[i32], out: &mut [i16], logits: &mut [i32; N_ACTIONS]) {
-    let recs = layer.rows.chunks_exact(ROW_BYTES);
+fn finish_rows(
+    layer: &LayerView<'_>,
+    from: usize,
+    acc: &[i32],
+    out: &mut [i16],
+    logits: &mut [i32; N_ACTIONS],
+) {
+    let rows = layer.rows.get(from * ROW_BYTES..).unwrap_or(&[]);
+    let recs = rows.chunks_exact(ROW_BYTES);
     if layer.last {
+        let logits = logits.get_mut(from..).unwrap_or(&mut []);
         for ((a, rec), o) in acc.iter().zip(recs).zip(logits.iter_mut()) {
             let (bias, mult, shift) = record(rec);
             let v = bias.wrapping_add(*a);
@@ -266,14 +275,15 @@ fn finish_rows(layer: &LayerView<'_>, acc: &[i32], out: &mut [i16], logits: &mut
             };
         }
     } else {
-        let n = acc.len().min(out.len()).min(layer.rows.len() / ROW_BYTES);
+        let out = out.get_mut(from..).unwrap_or(&mut []);
+        let n = acc.len().min(out.len()).min(rows.len() / ROW_BYTES);
         let mut r = 0;
         while r < n {
             #[cfg(target_arch = "arm")]
             {
                 r += requant_hidden_arm(
                     &acc[r..n],
-                    &layer.rows[r * ROW_BYTES..n * ROW_BYTES],
+                    &rows[r * ROW_BYTES..n * ROW_BYTES],
                     &mut out[r..n],
                 );
                 if r == n {
@@ -281,7 +291,7 @@ fn finish_rows(layer: &LayerView<'_>, acc: &[i32], out: &mut [i16], logits: &mut
                 }
             }
             // A row the fast path does not take (shift outside 33..=62).
-            let (bias, mult, shift) = record(&layer.rows[r * ROW_BYTES..(r + 1) * ROW_BYTES]);
+            let (bias, mult, shift) = record(&rows[r * ROW_BYTES..(r + 1) * ROW_BYTES]);
             let v = bias.wrapping_add(acc[r]);
             out[r] = match requant32(v, mult, shift) {
                 Some(y) => y.clamp(0, ACT_MAX) as i16,
@@ -347,6 +357,242 @@ fn requant_hidden_arm(acc: &[i32], recs: &[u8], out: &mut [i16]) -> usize {
     n - left
 }
 
+/// Width of the rows [`hidden64_arm`] takes: the small profile's hidden layers.
+#[cfg(target_arch = "arm")]
+const FUSED_WIDTH: usize = 64;
+
+/// A hidden layer of exactly [`FUSED_WIDTH`] inputs, two rows per pass, requantised in the
+/// same pass; returns the rows done (even; fewer than `out.len()` when a row's shift is
+/// outside 33..=62 or a precondition fails: [`layer`] finishes the rest the general way).
+///
+/// Per row pair (128 MACs): 8 groups of 19 instructions, each sharing one `LDM` of four
+/// activation words between the rows (row A's two weight words by `LDM`, row B's by `LDRD`
+/// 56 bytes further), 8 `SXTB16`, 8 `SMLAD`; the accumulators start at the biases (addition
+/// mod 2^32 commutes). Fully unrolled for 64 inputs (no inner loop compare). Then per row
+/// `SMMUL` (the high word of `acc * mult`), the shift check, and the exact rounding shift of
+/// [`requant32`] as `((hi >> (s - 33)) + 1) >> 1` (`floor((hi + 2^(j-1)) / 2^j) ==
+/// floor((floor(hi / 2^(j-1)) + 1) / 2)` for `j = s - 32 >= 1`), the last halving folded into
+/// `USAT #14, ASR #1` (ReLU + saturation to ACT_MAX); 26 instructions a pair. 178 / 128 =
+/// 1.39 instructions per MAC (the general path: 116 / 64 = 1.81 a row).
+#[cfg(target_arch = "arm")]
+fn hidden64_arm(w: &[u8], recs: &[u8], xw: &[u32], out: &mut [i16]) -> usize {
+    let pairs = out
+        .len()
+        .min(w.len() / FUSED_WIDTH)
+        .min(recs.len() / ROW_BYTES)
+        / 2;
+    if pairs == 0
+        || xw.len() < FUSED_WIDTH / 2
+        || (w.as_ptr() as usize) & 3 != 0
+        || (recs.as_ptr() as usize) & 3 != 0
+    {
+        return 0;
+    }
+    let out_end: *mut i16;
+    // SAFETY: reads 2 * pairs rows of 64 bytes from `w` (the row-B `LDRD` at
+    // wp + 56 after row A's 8-byte `LDM` stays inside row B), 32 words of `xw`,
+    // 2 * pairs records of `recs` (all checked above), writes 2 * pairs halfwords of
+    // `out`; `LDM`/`LDRD` only on word-aligned addresses (weights and records
+    // checked, `xw` is a u32 slice, sp is word aligned). The 8 bytes pushed are
+    // popped before the block ends; only registers and flags change otherwise.
+    unsafe {
+        core::arch::asm!(
+            // [sp] = outp, [sp + 4] = end of the weights of the pairs.
+            "push {{r2, r3}}",
+            "3:",
+            "ldr r10, [lr], #24",
+            "ldr r11, [lr, #-12]",
+            "ldm r1!, {{r4, r5, r8, r9}}",
+            "ldm r0!, {{r2, r3}}",
+            "sxtb16 r12, r2",
+            "smlad r10, r12, r4, r10",
+            "sxtb16 r2, r2, ror #8",
+            "smlad r10, r2, r5, r10",
+            "sxtb16 r12, r3",
+            "smlad r10, r12, r8, r10",
+            "sxtb16 r3, r3, ror #8",
+            "smlad r10, r3, r9, r10",
+            "ldrd r2, r3, [r0, #56]",
+            "sxtb16 r12, r2",
+            "smlad r11, r12, r4, r11",
+            "sxtb16 r2, r2, ror #8",
+            "smlad r11, r2, r5, r11",
+            "sxtb16 r12, r3",
+            "smlad r11, r12, r8, r11",
+            "sxtb16 r3, r3, ror #8",
+            "smlad r11, r3, r9, r11",
+            "ldm r1!, {{r4, r5, r8, r9}}",
+            "ldm r0!, {{r2, r3}}",
+            "sxtb16 r12, r2",
+            "smlad r10, r12, r4, r10",
+            "sxtb16 r2, r2, ror #8",
+            "smlad r10, r2, r5, r10",
+            "sxtb16 r12, r3",
+            "smlad r10, r12, r8, r10",
+            "sxtb16 r3, r3, ror #8",
+            "smlad r10, r3, r9, r10",
+            "ldrd r2, r3, [r0, #56]",
+            "sxtb16 r12, r2",
+            "smlad r11, r12, r4, r11",
+            "sxtb16 r2, r2, ror #8",
+            "smlad r11, r2, r5, r11",
+            "sxtb16 r12, r3",
+            "smlad r11, r12, r8, r11",
+            "sxtb16 r3, r3, ror #8",
+            "smlad r11, r3, r9, r11",
+            "ldm r1!, {{r4, r5, r8, r9}}",
+            "ldm r0!, {{r2, r3}}",
+            "sxtb16 r12, r2",
+            "smlad r10, r12, r4, r10",
+            "sxtb16 r2, r2, ror #8",
+            "smlad r10, r2, r5, r10",
+            "sxtb16 r12, r3",
+            "smlad r10, r12, r8, r10",
+            "sxtb16 r3, r3, ror #8",
+            "smlad r10, r3, r9, r10",
+            "ldrd r2, r3, [r0, #56]",
+            "sxtb16 r12, r2",
+            "smlad r11, r12, r4, r11",
+            "sxtb16 r2, r2, ror #8",
+            "smlad r11, r2, r5, r11",
+            "sxtb16 r12, r3",
+            "smlad r11, r12, r8, r11",
+            "sxtb16 r3, r3, ror #8",
+            "smlad r11, r3, r9, r11",
+            "ldm r1!, {{r4, r5, r8, r9}}",
+            "ldm r0!, {{r2, r3}}",
+            "sxtb16 r12, r2",
+            "smlad r10, r12, r4, r10",
+            "sxtb16 r2, r2, ror #8",
+            "smlad r10, r2, r5, r10",
+            "sxtb16 r12, r3",
+            "smlad r10, r12, r8, r10",
+            "sxtb16 r3, r3, ror #8",
+            "smlad r10, r3, r9, r10",
+            "ldrd r2, r3, [r0, #56]",
+            "sxtb16 r12, r2",
+            "smlad r11, r12, r4, r11",
+            "sxtb16 r2, r2, ror #8",
+            "smlad r11, r2, r5, r11",
+            "sxtb16 r12, r3",
+            "smlad r11, r12, r8, r11",
+            "sxtb16 r3, r3, ror #8",
+            "smlad r11, r3, r9, r11",
+            "ldm r1!, {{r4, r5, r8, r9}}",
+            "ldm r0!, {{r2, r3}}",
+            "sxtb16 r12, r2",
+            "smlad r10, r12, r4, r10",
+            "sxtb16 r2, r2, ror #8",
+            "smlad r10, r2, r5, r10",
+            "sxtb16 r12, r3",
+            "smlad r10, r12, r8, r10",
+            "sxtb16 r3, r3, ror #8",
+            "smlad r10, r3, r9, r10",
+            "ldrd r2, r3, [r0, #56]",
+            "sxtb16 r12, r2",
+            "smlad r11, r12, r4, r11",
+            "sxtb16 r2, r2, ror #8",
+            "smlad r11, r2, r5, r11",
+            "sxtb16 r12, r3",
+            "smlad r11, r12, r8, r11",
+            "sxtb16 r3, r3, ror #8",
+            "smlad r11, r3, r9, r11",
+            "ldm r1!, {{r4, r5, r8, r9}}",
+            "ldm r0!, {{r2, r3}}",
+            "sxtb16 r12, r2",
+            "smlad r10, r12, r4, r10",
+            "sxtb16 r2, r2, ror #8",
+            "smlad r10, r2, r5, r10",
+            "sxtb16 r12, r3",
+            "smlad r10, r12, r8, r10",
+            "sxtb16 r3, r3, ror #8",
+            "smlad r10, r3, r9, r10",
+            "ldrd r2, r3, [r0, #56]",
+            "sxtb16 r12, r2",
+            "smlad r11, r12, r4, r11",
+            "sxtb16 r2, r2, ror #8",
+            "smlad r11, r2, r5, r11",
+            "sxtb16 r12, r3",
+            "smlad r11, r12, r8, r11",
+            "sxtb16 r3, r3, ror #8",
+            "smlad r11, r3, r9, r11",
+            "ldm r1!, {{r4, r5, r8, r9}}",
+            "ldm r0!, {{r2, r3}}",
+            "sxtb16 r12, r2",
+            "smlad r10, r12, r4, r10",
+            "sxtb16 r2, r2, ror #8",
+            "smlad r10, r2, r5, r10",
+            "sxtb16 r12, r3",
+            "smlad r10, r12, r8, r10",
+            "sxtb16 r3, r3, ror #8",
+            "smlad r10, r3, r9, r10",
+            "ldrd r2, r3, [r0, #56]",
+            "sxtb16 r12, r2",
+            "smlad r11, r12, r4, r11",
+            "sxtb16 r2, r2, ror #8",
+            "smlad r11, r2, r5, r11",
+            "sxtb16 r12, r3",
+            "smlad r11, r12, r8, r11",
+            "sxtb16 r3, r3, ror #8",
+            "smlad r11, r3, r9, r11",
+            "ldm r1!, {{r4, r5, r8, r9}}",
+            "ldm r0!, {{r2, r3}}",
+            "sxtb16 r12, r2",
+            "smlad r10, r12, r4, r10",
+            "sxtb16 r2, r2, ror #8",
+            "smlad r10, r2, r5, r10",
+            "sxtb16 r12, r3",
+            "smlad r10, r12, r8, r10",
+            "sxtb16 r3, r3, ror #8",
+            "smlad r10, r3, r9, r10",
+            "ldrd r2, r3, [r0, #56]",
+            "sxtb16 r12, r2",
+            "smlad r11, r12, r4, r11",
+            "sxtb16 r2, r2, ror #8",
+            "smlad r11, r2, r5, r11",
+            "sxtb16 r12, r3",
+            "smlad r11, r12, r8, r11",
+            "sxtb16 r3, r3, ror #8",
+            "smlad r11, r3, r9, r11",
+            "ldrd r4, r5, [lr, #-20]",
+            "ldrd r8, r9, [lr, #-8]",
+            "smmul r10, r10, r4",
+            "smmul r11, r11, r8",
+            "sub r5, r5, #33",
+            "sub r9, r9, #33",
+            "cmp r5, #29",
+            "bhi 4f",
+            "cmp r9, #29",
+            "bhi 4f",
+            "asr r10, r10, r5",
+            "asr r11, r11, r9",
+            "add r10, r10, #1",
+            "add r11, r11, #1",
+            "usat r10, #14, r10, asr #1",
+            "usat r11, #14, r11, asr #1",
+            "ldm sp, {{r2, r3}}",
+            "strh r10, [r2], #2",
+            "strh r11, [r2], #2",
+            "str r2, [sp]",
+            "add r0, r0, #64",
+            "sub r1, r1, #128",
+            "cmp r0, r3",
+            "bne 3b",
+            "4:",
+            "ldr r2, [sp]",
+            "add sp, sp, #8",
+            inout("r0") w.as_ptr() => _,
+            inout("r1") xw.as_ptr() => _,
+            inout("r2") out.as_mut_ptr() => out_end,
+            inout("r3") w.as_ptr().add(pairs * 2 * FUSED_WIDTH) => _,
+            inout("lr") recs.as_ptr() => _,
+            out("r4") _, out("r5") _, out("r8") _, out("r9") _,
+            out("r10") _, out("r11") _, out("r12") _,
+        );
+        out_end.offset_from(out.as_ptr()) as usize
+    }
+}
+
 /// One layer: the reference's `layer_forward` with the SMLAD row loop.
 #[inline(never)]
 fn layer(
@@ -360,13 +606,27 @@ fn layer(
     if layer.inputs == 0 || x.len < layer.inputs || layer.rows.len() < rows * ROW_BYTES {
         return;
     }
+    let xw = x.padded_words();
+    let n_out = rows.min(out.len());
+    let done = fused_rows(layer, xw, &mut out[..n_out]);
     rows_dot(
-        layer.weights,
+        layer.weights.get(done * layer.inputs..).unwrap_or(&[]),
         layer.inputs,
-        x.padded_words(),
-        &mut acc[..rows],
+        xw,
+        &mut acc[done..rows],
     );
-    finish_rows(layer, &acc[..rows], out, logits);
+    finish_rows(layer, done, &acc[done..rows], out, logits);
+}
+
+/// Rows of `layer` the fused kernel has finished into `out` (0 where it does not apply).
+#[inline(always)]
+fn fused_rows(layer: &LayerView<'_>, xw: &[u32], out: &mut [i16]) -> usize {
+    #[cfg(target_arch = "arm")]
+    if !layer.last && layer.inputs == FUSED_WIDTH {
+        return hidden64_arm(layer.weights, layer.rows, xw, out);
+    }
+    let _ = (layer, xw, out);
+    0
 }
 
 /// Scratch of [`forward`]: the permuted input, one output buffer, the row sums.

@@ -2,8 +2,8 @@
 //! `shared::quant::forward_q::<i16>` (the kernel [`crate::mlp::Mlp::act`] runs elsewhere).
 //! Compiled for `target_arch = "arm"` with the `dsp` feature (thumbv7em: the firmware enables
 //! it), and in host tests with the portable form of the row loop. Adopted from the firmware
-//! work's `firmware/src/smlad.rs` (docs/firmware.md, "SMLAD inner loop"). The only module of the
-//! crate with `unsafe` (two `asm!` blocks, each with its SAFETY argument).
+//! work's `firmware/src/smlad.rs` (docs/firmware.md, "SMLAD inner loop"). One of the
+//! two modules with `unsafe` (with `mlp::avx2`): three `asm!` blocks, each with its SAFETY argument.
 //!
 //! Why it is exact: the reference sums `w[c] * x[c]` (int8 x int16 -> int32)
 //! with wrapping adds; SMLAD adds two such products to a 32-bit accumulator
@@ -26,6 +26,11 @@
 //! layer's 29 inputs) is read as the next multiple of 16: the input is
 //! zero-padded, so the extra weights (the next row's first bytes) add 0; the
 //! last row, which has no next row, is copied into a padded buffer first.
+//!
+//! Hidden layers of exactly 64 inputs (the small profile's 64 x 64 layer) take a fused kernel
+//! instead ([`hidden64_arm`]): two rows per pass sharing each activation load, fully unrolled,
+//! requantised in the same pass: 1.39 instructions per MAC by count, 1.42 measured for the
+//! layer in QEMU (docs/quantisation.md, "Speed on the Cortex-M4").
 use shared::quant::{
     requantize, BlobView, LayerView, QuantError, ACT_MAX, MAX_SHIFT, MAX_WIDTH, ROW_BYTES,
 };
@@ -682,6 +687,33 @@ pub fn layer_only(l: &LayerView<'_>, s: &mut Scratch) {
 mod tests {
     use super::*;
     use shared::quant::{forward_q, quantize_into, FloatLayer};
+
+    /// The fused 64-wide kernel's requantisation (`SMMUL`, `ASR` by s - 33, add 1,
+    /// `USAT #14, ASR #1`; the assembly itself runs only in QEMU) is the reference's
+    /// `requantize` + ReLU + saturation for every shift it accepts, edge values included.
+    #[test]
+    fn fused_rounding_equals_requantize() {
+        let mut seed = 0x9e37_79b9u32;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 17;
+            seed ^= seed << 5;
+            seed
+        };
+        let edges = [i32::MIN, i32::MIN + 1, -1, 0, 1, i32::MAX - 1, i32::MAX];
+        for i in 0..200_000u32 {
+            let (acc, mult) = if i < 49 {
+                (edges[(i % 7) as usize], edges[(i / 7) as usize])
+            } else {
+                (next() as i32, next() as i32 >> (next() % 8))
+            };
+            let shift = 33 + next() % 30;
+            let hi = ((acc as i64 * mult as i64) >> 32) as i32;
+            let fused = (((hi >> (shift - 33)) + 1) >> 1).clamp(0, ACT_MAX);
+            let want = requantize(acc, mult, shift).clamp(0, ACT_MAX as i64);
+            assert_eq!(fused as i64, want, "acc {acc} mult {mult} shift {shift}");
+        }
+    }
 
     /// The pairing, padding, last-row copy and requantisation agree with the reference (the
     /// portable row loop on the host; the QEMU test checks the assembly).

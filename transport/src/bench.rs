@@ -660,10 +660,14 @@ const BLOCK: usize = 1_000;
 const BLOCK_WARMUP: usize = 100;
 
 /// Config of the throughput run: samples large enough for [`BATCH`] transitions.
+/// The queue holds the whole window (plus the acknowledgements' slack) and only the
+/// peer subscribes, which keeps the shared memory at ~35 MB (it fits a container's
+/// default 64 MB /dev/shm).
 fn throughput_config() -> Iox2Config {
     Iox2Config {
         max_frame: BATCH * (shared::MAX_FRAME / 2),
-        buffer_size: 2 * WINDOW_LOANS as usize,
+        buffer_size: WINDOW_LOANS as usize + 64,
+        max_subscribers: 1,
         ..Iox2Config::default()
     }
 }

@@ -1,17 +1,14 @@
 //! Agent::step end to end within agent-core: frames in, frames out, policy over the wire, and
 //! "never panics" on arbitrary inbox bytes and sensor values.
 
+mod common;
+
 use agent_core::{
     ActionSource, Agent, AgentConfig, Driver, Outbox, PolicyStorage, SensorFrame, POLICY_BLOB_SMALL,
 };
 use proptest::prelude::*;
-use sha2::{Digest, Sha256};
 use shared::messages::flags;
-use shared::quant::{quantize_into, BlobView, FloatLayer};
-use shared::{
-    AuthKey, Message, PolicyChunk, PolicyHeader, Pose2, PoseForecast, ALL_ROBOTS, CHUNK_BYTES,
-    MAX_FRAME, N_ACTIONS, N_BEAMS, OBS_DIM,
-};
+use shared::{AuthKey, Message, Pose2, PoseForecast, ALL_ROBOTS, MAX_FRAME, N_ACTIONS, N_BEAMS};
 
 const RUN: u64 = 77;
 const KEY: AuthKey = AuthKey([9; 32]);
@@ -40,10 +37,7 @@ fn frame(step: u32, x: f32, y: f32, yaw: f32) -> SensorFrame {
 }
 
 fn enc(m: &Message, key: Option<&AuthKey>) -> Vec<u8> {
-    let mut b = vec![0u8; MAX_FRAME];
-    let n = shared::encode(m, RUN, 1, key, &mut b).unwrap();
-    b.truncate(n);
-    b
+    common::encode(m, RUN, key)
 }
 
 fn decode_all(out: &Outbox) -> Vec<Message> {
@@ -56,60 +50,13 @@ fn decode_all(out: &Outbox) -> Vec<Message> {
 
 /// A 29-48-5 policy that always prefers `favourite` (bias), as wire frames.
 fn policy_frames(version: u32, favourite: usize, target: u16) -> Vec<Vec<u8>> {
-    let w0: Vec<f32> = (0..OBS_DIM * 48)
-        .map(|i| ((i * 31 % 61) as f32 - 30.0) / 1000.0)
-        .collect();
-    let w1: Vec<f32> = (0..48 * N_ACTIONS)
-        .map(|i| ((i * 7 % 41) as f32 - 20.0) / 1000.0)
-        .collect();
-    let mut b1 = [0f32; N_ACTIONS];
-    b1[favourite] = 5.0;
-    let layers = [
-        FloatLayer {
-            inputs: OBS_DIM,
-            outputs: 48,
-            weights: &w0,
-            bias: &[0.0; 48],
-        },
-        FloatLayer {
-            inputs: 48,
-            outputs: N_ACTIONS,
-            weights: &w1,
-            bias: &b1,
-        },
-    ];
-    let mut blob = vec![0u8; POLICY_BLOB_SMALL];
-    let info = quantize_into(&layers, &[], &mut blob).unwrap();
-    blob.truncate(info.blob_len);
-    let view = BlobView::parse(&blob).unwrap();
-    let count = blob.len().div_ceil(CHUNK_BYTES);
-    let mut v = vec![enc(
-        &Message::PolicyHeader(PolicyHeader {
-            target,
-            version,
-            layers: heapless::Vec::from_slice(view.shapes()).unwrap(),
-            input_shift: view.input_shift(),
-            blob_len: blob.len() as u32,
-            chunk_count: count as u16,
-            blob_sha256: Sha256::digest(&blob).into(),
-        }),
+    common::policy_frames(
+        &common::favourite_blob(favourite),
+        version,
+        target,
+        RUN,
         Some(&KEY),
-    )];
-    for i in 0..count {
-        let s = i * CHUNK_BYTES;
-        v.push(enc(
-            &Message::PolicyChunk(PolicyChunk {
-                target,
-                version,
-                index: i as u16,
-                count: count as u16,
-                bytes: heapless::Vec::from_slice(&blob[s..(s + CHUNK_BYTES).min(blob.len())])
-                    .unwrap(),
-            }),
-            Some(&KEY),
-        ));
-    }
-    v
+    )
 }
 
 #[test]

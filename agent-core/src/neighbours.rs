@@ -114,7 +114,8 @@ impl Neighbours {
     pub fn nearest_pred(&self, p: (f32, f32)) -> Option<(f32, f32)> {
         let mut best: Option<((f32, f32), f32)> = None;
         for s in &self.slots {
-            let d = libm::hypotf(s.pred.0 - p.0, s.pred.1 - p.1);
+            // f32 hypot: libm's `hypotf` goes through f64 (soft-float on a Cortex-M4).
+            let d = crate::observation::hypot(s.pred.0 - p.0, s.pred.1 - p.1);
             if d.is_finite() && best.is_none_or(|(_, bd)| d < bd) {
                 best = Some((s.pred, d));
             }

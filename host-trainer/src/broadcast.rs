@@ -1,5 +1,6 @@
 //! What the cloud sends down (Algorithm 2, lines 15-19): the actor quantised with the shared
-//! quantiser (`shared::quant::quantize_into`, bit-identical to what the robot runs), split into
+//! quantiser (`shared::quant`, bit-identical to what the robot runs; nearest rounding, or the
+//! error-compensating rounding with `broadcast.error_compensating`), split into
 //! HMAC-authenticated [`PolicyChunk`]s after a [`PolicyHeader`]; the Phase 1 map tiles; and the
 //! trainer's lockstep heartbeats.
 //!
@@ -8,7 +9,7 @@
 
 use crate::learner::ActorLayer;
 use sha2::{Digest, Sha256};
-use shared::quant::{quantize_into, FloatLayer};
+use shared::quant::{quantize_with_scratch, scratch_len, FloatLayer};
 use shared::{
     encode, AuthKey, Heartbeat, MapTile, Message, PolicyChunk, PolicyHeader, Role, CHUNK_BYTES,
     MAX_FRAME, OBS_DIM,
@@ -56,6 +57,8 @@ pub struct Broadcaster {
     version: u32,
     blob: Vec<u8>,
     frame: Vec<u8>,
+    /// Work space of the error-compensating quantiser; empty = nearest rounding.
+    scratch: Vec<f64>,
     /// Frames sent, by kind (for the summary).
     pub policies_sent: u64,
     pub tiles_sent: u64,
@@ -72,9 +75,17 @@ impl Broadcaster {
             version: last_version,
             blob: Vec::new(),
             frame: vec![0; MAX_FRAME],
+            scratch: Vec::new(),
             policies_sent: 0,
             tiles_sent: 0,
         }
+    }
+
+    /// Quantise with error-compensating rounding (`shared::quant::quantize_with_scratch`: 99.9 %
+    /// argmax agreement with the float actor instead of ~99.1 % for nearest rounding, at a few ms
+    /// per 64-wide policy and ~1 s per 512-wide one) for layers up to `widest_input` inputs.
+    pub fn use_error_compensation(&mut self, widest_input: usize) {
+        self.scratch = vec![0.0; scratch_len(widest_input)];
     }
 
     pub fn version(&self) -> u32 {
@@ -141,7 +152,7 @@ impl Broadcaster {
         } else {
             calib
         };
-        let info = quantize_into(&float, calib, &mut self.blob)
+        let info = quantize_with_scratch(&float, calib, &mut self.blob, &mut self.scratch)
             .map_err(|e| anyhow::anyhow!("quantising the actor: {e}"))?;
         let blob = &self.blob[..info.blob_len];
         let count = blob.len().div_ceil(CHUNK_BYTES);

@@ -143,6 +143,9 @@ pub struct BroadcastConfig {
     pub on_request: bool,
     /// Observations kept to calibrate the quantiser's activation scales.
     pub calib_samples: usize,
+    /// Error-compensating rounding of the broadcast policy (`shared::quant::quantize_with_scratch`,
+    /// docs/quantisation.md); `false` = nearest rounding, cheaper for 512-wide layers.
+    pub error_compensating: bool,
 }
 
 impl Default for BroadcastConfig {
@@ -152,6 +155,7 @@ impl Default for BroadcastConfig {
             map_every_steps: 200,
             on_request: true,
             calib_samples: 256,
+            error_compensating: true,
         }
     }
 }

@@ -74,6 +74,9 @@ pub struct Options {
     pub out: Option<PathBuf>,
     /// Extra `--set` for every run (e.g. `run.process="in-process"`).
     pub sets: Vec<String>,
+    /// Runs trained at the same time (each trainer uses one libtorch thread, its sim another
+    /// process): 2 fills this 2-core machine.
+    pub jobs: usize,
 }
 
 /// One test (eval) of a trained run.
@@ -290,6 +293,8 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
     results.budget_minutes = budget;
     results.seeds = seeds;
     let total = plan.env.len() * plan.variant.len() * seeds as usize;
+    // The runs still to do, in plan order (environment, variant, seed).
+    let mut todo = std::collections::VecDeque::new();
     let mut k = 0;
     for env in &plan.env {
         for var in &plan.variant {
@@ -300,109 +305,172 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
                     eprintln!("[{k}/{total}] {name}: already in results.json, skipped");
                     continue;
                 }
-                eprintln!("[{k}/{total}] {name}: training {budget} min");
-                let t0 = Instant::now();
-                let mut rec = RunRecord {
-                    name: name.clone(),
-                    env: env.name.clone(),
-                    variant: var.name.clone(),
-                    learner: var.learner.clone(),
-                    seed,
-                    ..Default::default()
-                };
-                let mut cmd = Command::new(&exe);
-                cmd.arg("train")
-                    .arg("--config")
-                    .arg(&env.config)
-                    .arg("--budget-minutes")
-                    .arg(budget.to_string())
-                    .arg("--name")
-                    .arg(&name)
-                    .arg("--seed")
-                    .arg(seed.to_string())
-                    .arg("--no-eval")
-                    .arg("--set")
-                    .arg(format!("run.runs_dir={:?}", runs_dir.display().to_string()));
-                for s in var.sets.iter().chain(opts.sets.iter()) {
-                    cmd.arg("--set").arg(s);
-                }
-                let run_path = runs_dir.join(&name);
-                match run_child(cmd, &out.join("logs").join(format!("{name}.train.log"))) {
-                    Ok((ok, _, rss)) => {
-                        rec.max_rss_kb = rss;
-                        if !ok {
-                            rec.error =
-                                Some(format!("train exited non-zero (logs/{name}.train.log)"));
-                        }
-                    }
-                    Err(e) => rec.error = Some(format!("{e:#}")),
-                }
-                match std::fs::read(run_path.join("summary.json"))
-                    .ok()
-                    .and_then(|b| serde_json::from_slice::<Value>(&b).ok())
-                {
-                    Some(s) => fill_from_summary(&mut rec, &s),
-                    None => {
-                        rec.error.get_or_insert_with(|| "no summary.json".into());
-                    }
-                }
-                if run_path.join("checkpoint").exists() {
-                    for set in &env.eval_start_sets {
-                        let mut cmd = Command::new(&exe);
-                        cmd.arg("eval")
-                            .arg("--checkpoint")
-                            .arg(&run_path)
-                            .arg("--map")
-                            .arg(&env.map)
-                            .arg("--start-set")
-                            .arg(set)
-                            .arg("--runs")
-                            .arg(plan.eval_runs.to_string())
-                            .arg("--minutes")
-                            .arg(plan.eval_minutes.to_string())
-                            .arg("--json");
-                        let log = out.join("logs").join(format!("{name}.eval-{set}.log"));
-                        let ev = match run_child(cmd, &log) {
-                            Ok((true, stdout, _)) => match serde_json::from_str::<Value>(&stdout) {
-                                Ok(v) => eval_from_json(set, &v),
-                                Err(e) => EvalRecord {
-                                    start_set: set.clone(),
-                                    error: Some(format!("eval output not JSON: {e}")),
-                                    ..Default::default()
-                                },
-                            },
-                            Ok((false, _, _)) => EvalRecord {
-                                start_set: set.clone(),
-                                error: Some(format!("eval failed (logs/{name}.eval-{set}.log)")),
-                                ..Default::default()
-                            },
-                            Err(e) => EvalRecord {
-                                start_set: set.clone(),
-                                error: Some(format!("{e:#}")),
-                                ..Default::default()
-                            },
-                        };
-                        rec.evals.push(ev);
-                    }
-                }
-                eprintln!(
-                    "[{k}/{total}] {name}: {} in {:.0} s, train success {:.3}, tests {:?}",
-                    rec.error.as_deref().unwrap_or("ok"),
-                    t0.elapsed().as_secs_f64(),
-                    rec.team_success,
-                    rec.evals
-                        .iter()
-                        .map(|e| (e.start_set.clone(), e.median_team_success))
-                        .collect::<Vec<_>>()
-                );
-                results.runs.push(rec);
-                write_outputs(&out, &results)?;
+                todo.push_back((k, name, env, var, seed));
             }
         }
+    }
+    let ctx = RunContext {
+        exe: &exe,
+        out: &out,
+        runs_dir: &runs_dir,
+        plan: &plan,
+        budget,
+        sets: &opts.sets,
+        total,
+    };
+    let jobs = opts.jobs.max(1);
+    let todo = std::sync::Mutex::new(todo);
+    let shared = std::sync::Mutex::new((results, None::<anyhow::Error>));
+    std::thread::scope(|scope| {
+        for _ in 0..jobs {
+            // The queue's guard is moved into the closure and dropped there: no lock is held
+            // while a run trains.
+            scope.spawn(|| {
+                while let Some((k, name, env, var, seed)) =
+                    todo.lock().ok().and_then(|mut q| q.pop_front())
+                {
+                    let rec = run_one(&ctx, k, &name, env, var, seed);
+                    let Ok(mut guard) = shared.lock() else { break };
+                    let (results, err) = &mut *guard;
+                    results.runs.push(rec);
+                    if let Err(e) = write_outputs(&out, results) {
+                        err.get_or_insert(e);
+                    }
+                }
+            });
+        }
+    });
+    let (results, err) = shared
+        .into_inner()
+        .map_err(|_| anyhow::anyhow!("an experiment worker panicked"))?;
+    if let Some(e) = err {
+        return Err(e);
     }
     write_outputs(&out, &results)?;
     eprintln!("report: {}", out.join("report.md").display());
     Ok(())
+}
+
+/// What every run of one experiment shares.
+struct RunContext<'a> {
+    exe: &'a Path,
+    out: &'a Path,
+    runs_dir: &'a Path,
+    plan: &'a Plan,
+    budget: f64,
+    sets: &'a [String],
+    total: usize,
+}
+
+/// Trains one run as a child process, then tests it from each of the environment's start sets.
+/// Failures are recorded in the returned record, never returned: the experiment goes on.
+fn run_one(
+    ctx: &RunContext,
+    k: usize,
+    name: &str,
+    env: &EnvSpec,
+    var: &VariantSpec,
+    seed: u64,
+) -> RunRecord {
+    eprintln!("[{k}/{}] {name}: training {} min", ctx.total, ctx.budget);
+    let t0 = Instant::now();
+    let mut rec = RunRecord {
+        name: name.to_string(),
+        env: env.name.clone(),
+        variant: var.name.clone(),
+        learner: var.learner.clone(),
+        seed,
+        ..Default::default()
+    };
+    let mut cmd = Command::new(ctx.exe);
+    cmd.arg("train")
+        .arg("--config")
+        .arg(&env.config)
+        .arg("--budget-minutes")
+        .arg(ctx.budget.to_string())
+        .arg("--name")
+        .arg(name)
+        .arg("--seed")
+        .arg(seed.to_string())
+        .arg("--no-eval")
+        .arg("--set")
+        .arg(format!(
+            "run.runs_dir={:?}",
+            ctx.runs_dir.display().to_string()
+        ));
+    for s in var.sets.iter().chain(ctx.sets.iter()) {
+        cmd.arg("--set").arg(s);
+    }
+    let run_path = ctx.runs_dir.join(name);
+    match run_child(cmd, &ctx.out.join("logs").join(format!("{name}.train.log"))) {
+        Ok((ok, _, rss)) => {
+            rec.max_rss_kb = rss;
+            if !ok {
+                rec.error = Some(format!("train exited non-zero (logs/{name}.train.log)"));
+            }
+        }
+        Err(e) => rec.error = Some(format!("{e:#}")),
+    }
+    match std::fs::read(run_path.join("summary.json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice::<Value>(&b).ok())
+    {
+        Some(s) => fill_from_summary(&mut rec, &s),
+        None => {
+            rec.error.get_or_insert_with(|| "no summary.json".into());
+        }
+    }
+    if run_path.join("checkpoint").exists() {
+        for set in &env.eval_start_sets {
+            let mut cmd = Command::new(ctx.exe);
+            cmd.arg("eval")
+                .arg("--checkpoint")
+                .arg(&run_path)
+                .arg("--map")
+                .arg(&env.map)
+                .arg("--start-set")
+                .arg(set)
+                .arg("--runs")
+                .arg(ctx.plan.eval_runs.to_string())
+                .arg("--minutes")
+                .arg(ctx.plan.eval_minutes.to_string())
+                .arg("--json");
+            let log = ctx.out.join("logs").join(format!("{name}.eval-{set}.log"));
+            let ev = match run_child(cmd, &log) {
+                Ok((true, stdout, _)) => match serde_json::from_str::<Value>(&stdout) {
+                    Ok(v) => eval_from_json(set, &v),
+                    Err(e) => EvalRecord {
+                        start_set: set.clone(),
+                        error: Some(format!("eval output not JSON: {e}")),
+                        ..Default::default()
+                    },
+                },
+                Ok((false, _, _)) => EvalRecord {
+                    start_set: set.clone(),
+                    error: Some(format!("eval failed (logs/{name}.eval-{set}.log)")),
+                    ..Default::default()
+                },
+                Err(e) => EvalRecord {
+                    start_set: set.clone(),
+                    error: Some(format!("{e:#}")),
+                    ..Default::default()
+                },
+            };
+            rec.evals.push(ev);
+        }
+    }
+    eprintln!(
+        "[{k}/{}] {name}: {} in {:.0} s, train success {:.3}, tests {:?}",
+        ctx.total,
+        rec.error.as_deref().unwrap_or("ok"),
+        t0.elapsed().as_secs_f64(),
+        rec.team_success,
+        rec.evals
+            .iter()
+            .map(|e| (e.start_set.clone(), e.median_team_success))
+            .collect::<Vec<_>>()
+    );
+    rec
 }
 
 /// Writes results.json, report.md and the figures (atomically).

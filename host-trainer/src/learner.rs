@@ -174,6 +174,23 @@ pub struct LearnerConfig {
     pub target_action: TargetAction,
     /// CMA-SA&CC only.
     pub next_advice: NextAdvice,
+    /// CMA-SA&CC only: the advised action a^j is an input of the critic, Q(s, a, a^j) (Eq. 6, the
+    /// paper). `false` is the ablation "without the advised action in the critic": Q(s, a), input
+    /// 34 instead of 39, an ordinary shared-memory DDPG critic.
+    pub critic_advice: bool,
+    /// Weight of an entropy bonus on the actor's softmax in the actor loss,
+    /// `loss -= actor_entropy * mean H(softmax(pi(s)))` (all learners; 0 = off, as in the paper).
+    /// Deviation switch for the 512 x 512 actor that collapses onto one action for every state
+    /// (docs/experiments.md): a small bonus keeps its gradient alive.
+    pub actor_entropy: f64,
+    /// CMA-SA&CC only: weight of an imitation term on the advised action in the actor loss,
+    /// `loss += w * CE(pi(s), a^j)`, with `w = advice_imitation * 0.5^(updates / halflife)`
+    /// (0 = off, the paper). Deviation switch: in a 15-minute budget (~1/40 of the paper's
+    /// samples) the advisor's knowledge reaches the actor faster through this term than through
+    /// the critic alone (measured in docs/experiments.md).
+    pub advice_imitation: f64,
+    /// Half-life of the imitation weight in updates (0 = constant weight).
+    pub advice_imitation_halflife: u64,
     /// Clip the global gradient norm of each network to this (0 = off, as in the paper).
     pub max_grad_norm: f64,
     /// Adam beta1, beta2, epsilon (PyTorch defaults, which the authors' code used).
@@ -213,6 +230,10 @@ impl Default for LearnerConfig {
             gumbel_temperature: 1.0,
             target_action: TargetAction::Argmax,
             next_advice: NextAdvice::Stored,
+            critic_advice: true,
+            actor_entropy: 0.0,
+            advice_imitation: 0.0,
+            advice_imitation_halflife: 0,
             max_grad_norm: 0.0,
             adam_betas: (0.9, 0.999),
             adam_eps: 1e-8,
@@ -278,6 +299,18 @@ impl LearnerConfig {
             bail!(
                 "learner.max_grad_norm = {}; >= 0 accepted (0 = off)",
                 self.max_grad_norm
+            );
+        }
+        if !(self.advice_imitation.is_finite() && self.advice_imitation >= 0.0) {
+            bail!(
+                "learner.advice_imitation = {}; a finite number >= 0 accepted (0 = off)",
+                self.advice_imitation
+            );
+        }
+        if !(self.actor_entropy.is_finite() && self.actor_entropy >= 0.0) {
+            bail!(
+                "learner.actor_entropy = {}; a finite number >= 0 accepted (0 = off)",
+                self.actor_entropy
             );
         }
         if !(self.team_collision_weight.is_finite() && self.collision_penalty.is_finite()) {

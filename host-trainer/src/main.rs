@@ -114,6 +114,9 @@ enum Cmd {
         /// Extra config value for every run, `section.key=value` (repeatable).
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
+        /// Runs trained at the same time (2 fills a 2-core machine: one trainer thread each).
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
     },
     /// The robots' process of a two-process run (started by `train`; not for direct use).
     #[command(hide = true)]
@@ -197,6 +200,7 @@ fn main() -> ExitCode {
             budget_minutes,
             out,
             sets,
+            jobs,
         } => experiment::run(&experiment::Options {
             kind,
             quick,
@@ -204,6 +208,7 @@ fn main() -> ExitCode {
             budget_minutes,
             out,
             sets,
+            jobs,
         }),
         Cmd::SimServe { run } => host_trainer::launch::sim_serve_command(&run),
         Cmd::ExportMap { run, out } => {

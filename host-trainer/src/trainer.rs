@@ -171,8 +171,13 @@ impl Trainer {
         let next_attempt = rows.last().map(|a| a.attempt + 1).unwrap_or(0);
         let wall_before = state.wall_s;
         let last_ckpt_step = state.env_step;
+        let mut bc = Broadcaster::new(run_id, key, state.policy_version);
+        if cfg.broadcast.error_compensating {
+            let widest = cfg.learner.hidden.iter().copied().max().unwrap_or(0);
+            bc.use_error_compensation(widest.max(shared::OBS_DIM));
+        }
         Ok(Trainer {
-            bc: Broadcaster::new(run_id, key, state.policy_version),
+            bc,
             calib: Calibration::new(cfg.broadcast.calib_samples),
             tracker: AttemptTracker::new(n, next_attempt, footprint),
             metrics,

@@ -110,3 +110,48 @@ fn default_config_learns_the_corridor_at_code_reward_scale() {
         assert_eq!(l.stats().skipped_nonfinite_loss, 0);
     }
 }
+
+/// The ablation switch still learns: CMA-SA&CC without a^j in the critic (input 34); and the
+/// entropy bonus leaves learning intact (MADPG-TDEC's loss path; all learners share the bonus).
+#[test]
+fn ablation_and_entropy_switches_still_learn_the_corridor() {
+    let cfg = LearnerConfig {
+        critic_advice: false,
+        ..small(Algorithm::CmaSaCc)
+    };
+    check_cfg(&cfg, 2);
+    let cfg = LearnerConfig {
+        actor_entropy: 0.01,
+        ..small(Algorithm::MadpgTdec)
+    };
+    check_cfg(&cfg, 2);
+}
+
+/// Advice imitation alone teaches the advised action: with rewards scaled to nothing the critic
+/// carries no signal, so only the imitation term can make the actor "forward" (the corridor's
+/// advised action) in every cell; without it the actor stays where it started.
+#[test]
+fn advice_imitation_teaches_the_advised_action() {
+    let base = LearnerConfig {
+        reward_scale: 1e-9,
+        ..small(Algorithm::CmaSaCc)
+    };
+    let with = LearnerConfig {
+        advice_imitation: 1.0,
+        advice_imitation_halflife: 10_000,
+        ..base.clone()
+    };
+    let (l, before) = train(&with, 2, 300);
+    let after: Vec<usize> = (0..2).map(|r| forward_cells(l.as_ref(), r)).collect();
+    assert!(
+        before < 2 * LEN,
+        "untrained actor already forward everywhere"
+    );
+    assert_eq!(after, vec![LEN, LEN], "with imitation (before: {before})");
+    let (l, _) = train(&base, 2, 300);
+    let after: usize = (0..2).map(|r| forward_cells(l.as_ref(), r)).sum();
+    assert!(
+        after < 2 * LEN,
+        "without imitation and reward the actor became forward: {after}"
+    );
+}

@@ -37,8 +37,11 @@ pub struct CmaSaCc {
 }
 
 impl CmaSaCc {
-    /// Critic input: observation, one-hot executed action, one-hot advised action.
-    const CRITIC_INPUTS: usize = OBS_DIM + 2 * N_ACTIONS;
+    /// Critic input: observation, one-hot executed action, one-hot advised action (the last
+    /// left out with `learner.critic_advice = false`).
+    fn critic_inputs(cfg: &LearnerConfig) -> usize {
+        OBS_DIM + N_ACTIONS + if cfg.critic_advice { N_ACTIONS } else { 0 }
+    }
 
     pub fn new(cfg: &LearnerConfig, n_robots: usize, seed: u64) -> anyhow::Result<Self> {
         let core = Core::new(
@@ -48,7 +51,7 @@ impl CmaSaCc {
             seed,
             1,
             1,
-            Self::CRITIC_INPUTS,
+            Self::critic_inputs(cfg),
             1,
         )?;
         Ok(Self {
@@ -57,11 +60,30 @@ impl CmaSaCc {
         })
     }
 
-    /// Q(s, a, a^j) for `[1, B, ...]` inputs -> `[1, B]`.
-    fn q(critic: &crate::nets::Mlp, obs: &Tensor, action: &Tensor, advised: &Tensor) -> Tensor {
-        critic
-            .forward(&Tensor::cat(&[obs, action, advised], -1))
-            .squeeze_dim(-1)
+    /// The weight of the advice-imitation term now (`learner.advice_imitation`, halved every
+    /// `advice_imitation_halflife` updates).
+    fn imitation_weight(&self) -> f64 {
+        let c = &self.core.cfg;
+        if c.advice_imitation == 0.0 || c.advice_imitation_halflife == 0 {
+            return c.advice_imitation;
+        }
+        let halvings = self.core.stats.updates as f64 / c.advice_imitation_halflife as f64;
+        c.advice_imitation * 0.5f64.powf(halvings)
+    }
+
+    /// Q(s, a, a^j) for `[1, B, ...]` inputs -> `[1, B]`; Q(s, a) when `advised` is `None`
+    /// (`learner.critic_advice = false`).
+    fn q(
+        critic: &crate::nets::Mlp,
+        obs: &Tensor,
+        action: &Tensor,
+        advised: Option<&Tensor>,
+    ) -> Tensor {
+        let input = match advised {
+            Some(advised) => Tensor::cat(&[obs, action, advised], -1),
+            None => Tensor::cat(&[obs, action], -1),
+        };
+        critic.forward(&input).squeeze_dim(-1)
     }
 }
 
@@ -119,13 +141,15 @@ impl Learner for CmaSaCc {
             let unknown: Tensor = 1.0 - &b.next_advised_known;
             // Terminal rows need no a^j' (their bootstrap is masked out).
             let needs_max = (&alive * unknown).sum(Kind::Float);
-            let q_next = if needs_max.double_value(&[]) == 0.0 {
+            let q_next = if !self.core.cfg.critic_advice {
+                Self::q(&self.core.critic.target, &b.next_obs, &a_next, None)
+            } else if needs_max.double_value(&[]) == 0.0 {
                 // Fast path (most batches): every a^j_{t+1} is known.
                 Self::q(
                     &self.core.critic.target,
                     &b.next_obs,
                     &a_next,
-                    &one_hot(&b.next_advised),
+                    Some(&one_hot(&b.next_advised)),
                 )
             } else {
                 let k = N_ACTIONS as i64;
@@ -138,7 +162,7 @@ impl Learner for CmaSaCc {
                     &self.core.critic.target,
                     &b.next_obs.repeat([1, k, 1]),
                     &a_next.repeat([1, k, 1]),
-                    &advice_all,
+                    Some(&advice_all),
                 )
                 .view([k, batch])
                 .transpose(0, 1)
@@ -154,11 +178,12 @@ impl Learner for CmaSaCc {
         });
 
         // Critic, Eq. 9.
+        let advised = self.core.cfg.critic_advice.then(|| one_hot(&b.advised));
         let q = Self::q(
             &self.core.critic.online,
             &b.obs,
             &one_hot(&b.action),
-            &one_hot(&b.advised),
+            advised.as_ref(),
         );
         let critic_loss = (&q - &y).square().mean(Kind::Float);
         if !self.core.minimise(Which::Critic, &critic_loss)? {
@@ -172,9 +197,20 @@ impl Learner for CmaSaCc {
             &self.core.critic.online.detached(),
             &b.obs,
             &relaxed,
-            &one_hot(&b.advised),
+            advised.as_ref(),
         );
-        let actor_loss = -q_pi.mean(Kind::Float);
+        let mut actor_loss = self
+            .core
+            .with_entropy_bonus(-q_pi.mean(Kind::Float), &logits);
+        let w = self.imitation_weight();
+        if w > 0.0 {
+            // Imitation of the advisor (deviation switch `learner.advice_imitation`).
+            let logp = logits.log_softmax(-1, Kind::Float);
+            let ce = -logp
+                .gather(-1, &b.advised.unsqueeze(-1), false)
+                .mean(Kind::Float);
+            actor_loss += w * ce;
+        }
         if !self.core.minimise(Which::Actor, &actor_loss)? {
             return Ok(None);
         }

@@ -253,6 +253,17 @@ impl Core {
         }
     }
 
+    /// The actor loss of a learner plus the configured entropy bonus on `logits`
+    /// (`learner.actor_entropy`; nothing is added when it is 0).
+    pub fn with_entropy_bonus(&self, actor_loss: Tensor, logits: &Tensor) -> Tensor {
+        if self.cfg.actor_entropy == 0.0 {
+            return actor_loss;
+        }
+        let logp = logits.log_softmax(-1, Kind::Float);
+        let entropy = -(logp.exp() * &logp).sum_dim_intlist([-1i64].as_slice(), false, Kind::Float);
+        actor_loss - self.cfg.actor_entropy * entropy.mean(Kind::Float)
+    }
+
     /// The next action the target critic scores in a TD target.
     pub fn target_action(&self, logits: &Tensor) -> Tensor {
         match self.cfg.target_action {

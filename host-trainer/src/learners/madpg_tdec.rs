@@ -101,9 +101,12 @@ impl Learner for MadpgTdec {
         let logits = Self::shared(&self.core.actor.online, &b.obs);
         let relaxed = self.core.relax(&logits);
         let q_pi = Self::q_i(&self.core.critic.online.detached(), &b.obs, &relaxed);
-        let actor_loss = -q_pi
-            .sum_dim_intlist(0, false, Kind::Float)
-            .mean(Kind::Float);
+        let actor_loss = self.core.with_entropy_bonus(
+            -q_pi
+                .sum_dim_intlist(0, false, Kind::Float)
+                .mean(Kind::Float),
+            &logits,
+        );
         if !self.core.minimise(Which::Actor, &actor_loss)? {
             return Ok(None);
         }

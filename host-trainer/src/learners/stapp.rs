@@ -84,15 +84,18 @@ impl Learner for Stapp {
         }
 
         // Actor i: its own slot of the joint action replaced by its relaxed policy output.
-        let relaxed = self.core.relax(&self.core.actor.online.forward(&b.obs)); // [n, B, 5]
+        let logits = self.core.actor.online.forward(&b.obs);
+        let relaxed = self.core.relax(&logits); // [n, B, 5]
         let bsz = relaxed.size()[1];
         let eye = Tensor::eye(n, (Kind::Float, self.core.device)).view([n, 1, n, 1]);
         let stored = actions.permute([1, 0, 2]).unsqueeze(0); // [1, B, n, 5]
         let own = relaxed.unsqueeze(2); // [n, B, 1, 5]
         let others: Tensor = 1.0 - &eye;
         let joint_pi = (stored * others + own * &eye).reshape([n, bsz, n * N_ACTIONS as i64]);
-        let actor_loss =
-            -Self::q(&self.core.critic.online.detached(), &b.obs, &joint_pi).mean(Kind::Float);
+        let actor_loss = self.core.with_entropy_bonus(
+            -Self::q(&self.core.critic.online.detached(), &b.obs, &joint_pi).mean(Kind::Float),
+            &logits,
+        );
         if !self.core.minimise(Which::Actor, &actor_loss)? {
             return Ok(None);
         }

@@ -67,6 +67,73 @@ pub fn free_range_toward(ranges: &[f32; N_BEAMS], rel: f32, max_range: f32) -> f
     r
 }
 
+/// Whether a body-wide corridor from the robot toward the goal bearing `rel` (rad, robot frame),
+/// `dist` long and `2 * half_width` wide, holds no lidar hit point.
+pub fn corridor_clear(
+    ranges: &[f32; N_BEAMS],
+    rel: f32,
+    dist: f32,
+    half_width: f32,
+    max_range: f32,
+) -> bool {
+    if !rel.is_finite() || !dist.is_finite() {
+        return false;
+    }
+    let (s0, c0) = crate::observation::sin_cos(rel);
+    for (k, r) in ranges.iter().enumerate() {
+        let r = sanitize_range(*r, max_range);
+        if r >= max_range {
+            continue;
+        }
+        // Beam k's hit point in the frame whose x axis points at the goal.
+        let (cb, sb) = crate::observation::BEAM_DIRS[k];
+        let (c, s) = (cb * c0 + sb * s0, sb * c0 - cb * s0);
+        let (along, perp) = (r * c, r * s);
+        if along > 0.0 && along < dist && libm::fabsf(perp) < half_width {
+            return false;
+        }
+    }
+    true
+}
+
+/// The advised action `a`, unless its pose after one control period would come closer than
+/// `cfg.advice_clearance_m` to a lidar hit point: then the action whose pose keeps the largest
+/// clearance (the first of equals). Every action moves forward (0.12-0.15 m/s), so a turn toward a
+/// path point behind the robot sweeps an arc of 0.16 m radius; near a wall that arc is what hits it.
+pub fn keep_clear(a: u8, pose: &Pose2, ranges: &[f32; N_BEAMS], cfg: &AgentConfig) -> u8 {
+    let sc = crate::observation::sin_cos(pose.yaw);
+    let mut hits = [(0f32, 0f32); N_BEAMS];
+    let mut n = 0;
+    for (k, r) in ranges.iter().enumerate() {
+        let r = sanitize_range(*r, cfg.max_range);
+        if r < cfg.max_range {
+            hits[n] = crate::observation::beam_end(pose, sc, k, r);
+            n += 1;
+        }
+    }
+    let hits = &hits[..n];
+    let clearance2 = |b: u8| {
+        let q = crate::pose_prediction::predict(*pose, b, b, cfg.control_period_s);
+        hits.iter().fold(f32::INFINITY, |m, h| {
+            let (dx, dy) = (h.0 - q.x, h.1 - q.y);
+            m.min(dx * dx + dy * dy)
+        })
+    };
+    let want = cfg.advice_clearance_m * cfg.advice_clearance_m;
+    let mine = clearance2(a);
+    if mine.is_nan() || mine >= want {
+        return a;
+    }
+    let mut best = (a, mine);
+    for b in 0..ACTIONS.len() as u8 {
+        let c = clearance2(b);
+        if c > best.1 {
+            best = (b, c);
+        }
+    }
+    best.0
+}
+
 /// Default of [`SelfAdvice::replan_every`]: A* runs at least every 8 control steps (2 s at the
 /// 0.25 s period) even when the kept path is still valid, so cells that became free (a shorter
 /// path) are taken up within 2 s. Not from the paper (it plans every step): an MCU budget choice
@@ -75,6 +142,37 @@ pub const REPLAN_EVERY: u16 = 8;
 
 /// Most cells of a kept path (a longer path is not kept: A* then runs every step).
 pub const PATH_CAP: usize = 256;
+
+/// Why A* ran, counted per reason (benchmarks: where the planning cost comes from).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct PlanReasons {
+    /// No path kept (first step, episode start, the last plan failed, or `replan_every <= 1`).
+    pub no_path: u32,
+    /// The patch window moved.
+    pub window: u32,
+    /// The goal cell changed.
+    pub goal: u32,
+    /// `replan_every` steps since the last plan.
+    pub age: u32,
+    /// The robot is no longer on (or one step beside) the kept path.
+    pub off_path: u32,
+    /// A remaining cell of the kept path (or a corner of a diagonal step) became blocked.
+    pub blocked: u32,
+    /// Plans (of any reason) that found no path.
+    pub failed: u32,
+    /// Steps that reused a failed search instead of planning (see `SelfAdvice::failed_again`).
+    pub failed_reused: u32,
+}
+
+/// A failed A* search, remembered so the same hopeless search is not repeated every step.
+#[derive(Clone, Copy)]
+struct FailMemo {
+    valid: bool,
+    origin: Option<(i32, i32)>,
+    goal: (usize, usize),
+    why: crate::astar::Failure,
+    age: u16,
+}
 
 /// The last A* path, kept between steps so A* runs only when needed.
 struct KeptPath {
@@ -100,11 +198,15 @@ pub struct SelfAdvice<const S: usize> {
     pub last_plan_ok: bool,
     /// A* runs when the goal cell or the patch window changed, a cell of the kept path (or a
     /// corner one of its diagonal steps needs) became blocked, the robot is not on the kept path,
-    /// or this many steps passed since the last plan ([`REPLAN_EVERY`]; 0 or 1 = every step).
+    /// or this many steps passed since the last plan (set from `AgentConfig::replan_every` by each
+    /// [`SelfAdvice::advise`]; default [`REPLAN_EVERY`]; 0 or 1 = every step).
     pub replan_every: u16,
     /// How many times A* ran (for tests and benchmarks).
     pub plans: u32,
+    /// Why it ran.
+    pub reasons: PlanReasons,
     kept: KeptPath,
+    fail: FailMemo,
 }
 
 impl<const S: usize> Default for SelfAdvice<S> {
@@ -122,6 +224,23 @@ impl<const S: usize> SelfAdvice<S> {
             last_plan_ok: false,
             replan_every: REPLAN_EVERY,
             plans: 0,
+            reasons: PlanReasons {
+                no_path: 0,
+                window: 0,
+                goal: 0,
+                age: 0,
+                off_path: 0,
+                blocked: 0,
+                failed: 0,
+                failed_reused: 0,
+            },
+            fail: FailMemo {
+                valid: false,
+                origin: None,
+                goal: (0, 0),
+                why: crate::astar::Failure::None,
+                age: 0,
+            },
             kept: KeptPath {
                 cells: [0; PATH_CAP],
                 len: 0,
@@ -146,14 +265,22 @@ impl<const S: usize> SelfAdvice<S> {
         lookahead: usize,
     ) -> Option<Path> {
         let k = &mut self.kept;
-        if self.replan_every <= 1
-            || k.len == 0
-            || k.origin != self.patch.origin()
-            || k.goal != goal
-            || k.age.saturating_add(1) >= self.replan_every
-            || start.0 >= S
-            || start.1 >= S
-        {
+        let r = &mut self.reasons;
+        let bump = |c: &mut u32| *c = c.wrapping_add(1);
+        if self.replan_every <= 1 || k.len == 0 || start.0 >= S || start.1 >= S {
+            bump(&mut r.no_path);
+            return None;
+        }
+        if k.origin != self.patch.origin() {
+            bump(&mut r.window);
+            return None;
+        }
+        if k.goal != goal {
+            bump(&mut r.goal);
+            return None;
+        }
+        if k.age.saturating_add(1) >= self.replan_every {
+            bump(&mut r.age);
             return None;
         }
         let si = (start.1 * S + start.0) as u16;
@@ -172,21 +299,31 @@ impl<const S: usize> SelfAdvice<S> {
         let on = (k.at..len).find(|&m| k.cells[m] == si);
         let j = match on {
             Some(j) => j,
-            None => (k.at..len.min(k.at + 4))
+            None => match (k.at..len.min(k.at + 4))
                 .rev()
-                .find(|&m| near(k.cells[m] as usize))?,
+                .find(|&m| near(k.cells[m] as usize))
+            {
+                Some(j) => j,
+                None => {
+                    bump(&mut r.off_path);
+                    return None;
+                }
+            },
         };
         let mut cost = 0u32;
+        let free = |i: usize| blocked.get(i).is_some_and(|b| *b == 0);
         for m in j..len {
             let c = k.cells[m] as usize;
-            if *blocked.get(c)? != 0 {
+            if !free(c) {
+                bump(&mut r.blocked);
                 return None;
             }
             if m > j {
                 let p = k.cells[m - 1] as usize;
                 let (px, py, cx, cy) = (p % S, p / S, c % S, c / S);
                 if px != cx && py != cy {
-                    if *blocked.get(py * S + cx)? != 0 || *blocked.get(cy * S + px)? != 0 {
+                    if !free(py * S + cx) || !free(cy * S + px) {
+                        bump(&mut r.blocked);
                         return None;
                     }
                     cost += crate::astar::DIAGONAL;
@@ -207,6 +344,37 @@ impl<const S: usize> SelfAdvice<S> {
         })
     }
 
+    /// Cells A* expanded over all plans (benchmarks: the planning work).
+    pub fn expansions(&self) -> u32 {
+        self.astar.expansions
+    }
+
+    /// Whether the last search failed for this window and goal cell less than `replan_every` steps
+    /// ago after exploring the whole region reachable from the start, and the robot's cell `start`
+    /// is still in that region: then it is not repeated. A failed search costs as much as the
+    /// region is large (hundreds of cells); a way out that opened since is found at the next
+    /// periodic plan, as a shorter path is with the kept path.
+    fn failed_again(&mut self, start: (usize, usize), goal: (usize, usize)) -> bool {
+        let m = &mut self.fail;
+        if m.valid
+            && self.replan_every > 1
+            && m.origin == self.patch.origin()
+            && m.goal == goal
+            && m.age.saturating_add(1) < self.replan_every
+            // Only a search that explored the whole region (the costly failure; a walled-in start
+            // or goal fails in a few hundred instructions and is simply retried), and the robot
+            // still in that region.
+            && m.why == crate::astar::Failure::Exhausted
+            && self.astar.reached(start)
+        {
+            m.age += 1;
+            self.reasons.failed_reused = self.reasons.failed_reused.wrapping_add(1);
+            true
+        } else {
+            false
+        }
+    }
+
     /// A* from `start` to `goal`, keeping the path for [`SelfAdvice::reuse`].
     fn plan(
         &mut self,
@@ -219,6 +387,16 @@ impl<const S: usize> SelfAdvice<S> {
             .astar
             .plan(self.patch.blocked(), start, goal, lookahead);
         self.kept.len = 0;
+        if path.is_none() {
+            self.reasons.failed = self.reasons.failed.wrapping_add(1);
+        }
+        self.fail = FailMemo {
+            valid: path.is_none(),
+            origin: self.patch.origin(),
+            goal,
+            why: self.astar.failure,
+            age: 0,
+        };
         if path.is_some() {
             if let Some(n) = self.astar.write_path(start, goal, &mut self.kept.cells) {
                 self.kept.len = n;
@@ -235,6 +413,7 @@ impl<const S: usize> SelfAdvice<S> {
     pub fn reset(&mut self) {
         self.state = AdviceState::FollowThePath;
         self.kept.len = 0;
+        self.fail.valid = false;
     }
 
     pub fn on_tile(&mut self, t: &MapTile) {
@@ -272,7 +451,10 @@ impl<const S: usize> SelfAdvice<S> {
             m.min(sanitize_range(*r, cfg.max_range))
         });
         let free = free_range_toward(ranges, err, cfg.max_range);
-        let line_free = free > d;
+        let line_free = free > d
+            && (cfg.line_clearance_m <= 0.0
+                || corridor_clear(ranges, err, d, cfg.line_clearance_m, cfg.max_range));
+        self.replan_every = cfg.replan_every;
 
         // Map update (lines 3-4) and planning (line 7).
         let me = MapPatch::<S>::global((pose.x, pose.y), cfg.cell_m);
@@ -284,11 +466,17 @@ impl<const S: usize> SelfAdvice<S> {
             let goal_cell =
                 MapPatch::<S>::global(goal, cfg.cell_m).and_then(|gg| self.clamp_into(gg));
             if let (Some(s), Some(t)) = (start, goal_cell) {
-                self.patch
-                    .build_blocked(&p, neighbour_preds, cfg.neighbour_radius_m, &[s, t]);
+                self.patch.build_blocked_with(
+                    &p,
+                    neighbour_preds,
+                    cfg.neighbour_radius_m,
+                    &[s, t],
+                    cfg.inflate_from_edge,
+                );
                 let la = cfg.lookahead_cells as usize;
                 let planned = match self.reuse(s, t, la) {
                     Some(p) => Some(p),
+                    None if self.failed_again(s, t) => None,
                     None => self.plan(s, t, la),
                 };
                 if let Some(path) = planned {
@@ -330,7 +518,7 @@ impl<const S: usize> SelfAdvice<S> {
             }
             s => s,
         };
-        match self.state {
+        let a = match self.state {
             AdviceState::FollowThePath => path_action.unwrap_or_else(|| {
                 heading_action(err, cfg.turn_threshold_rad, cfg.control_period_s)
             }),
@@ -338,6 +526,11 @@ impl<const S: usize> SelfAdvice<S> {
                 heading_action(err, cfg.turn_threshold_rad, cfg.control_period_s)
             }
             AdviceState::DrivingStraight => 2,
+        };
+        if cfg.advice_clearance_m > 0.0 {
+            keep_clear(a, pose, ranges, cfg)
+        } else {
+            a
         }
     }
 
@@ -432,7 +625,10 @@ mod tests {
             ranges[k] = 0.6 / libm::cosf(k as f32 * PI / 12.0).abs().max(0.5);
         }
         let (mut every, mut kept) = (SelfAdvice::<32>::new(), SelfAdvice::<32>::new());
-        every.replan_every = 1;
+        let cfg_every = AgentConfig {
+            replan_every: 1,
+            ..cfg
+        };
         let pose = Pose2 {
             x: 1.0,
             y: 1.0,
@@ -440,7 +636,7 @@ mod tests {
         };
         let mut same = 0;
         for _ in 0..20 {
-            let a = every.advise(&cfg, &pose, &ranges, (3.0, 1.0), &[]);
+            let a = every.advise(&cfg_every, &pose, &ranges, (3.0, 1.0), &[]);
             let b = kept.advise(&cfg, &pose, &ranges, (3.0, 1.0), &[]);
             same += (a == b) as u32;
         }
@@ -469,5 +665,62 @@ mod tests {
         // A new goal: plan at once.
         kept.advise(&cfg, &pose, &ranges, (1.0, 2.5), &[]);
         assert_eq!(kept.plans, before + 2);
+    }
+
+    /// The robot inside a closed ring of neighbours: A* searches the whole inside and fails; that
+    /// failure is reused (no search) while the robot stays inside, until `replan_every` steps
+    /// passed or the goal cell changes. A walled-in goal (cheap to detect) is simply retried.
+    #[test]
+    fn failed_search_is_not_repeated_every_step() {
+        let cfg = AgentConfig::default();
+        let mut sa = SelfAdvice::<64>::new();
+        let pose = Pose2 {
+            x: 1.0,
+            y: 1.0,
+            yaw: 0.0,
+        };
+        let ranges = [3.5f32; N_BEAMS];
+        let goal = (3.0, 1.0);
+        let ring: [(f32, f32); 8] = core::array::from_fn(|k| {
+            let a = k as f32 * core::f32::consts::PI / 4.0;
+            (pose.x + 0.9 * libm::cosf(a), pose.y + 0.9 * libm::sinf(a))
+        });
+        sa.advise(&cfg, &pose, &ranges, goal, &ring);
+        assert!(!sa.last_plan_ok);
+        assert_eq!(sa.astar.failure, crate::astar::Failure::Exhausted);
+        let plans = sa.plans;
+        for _ in 0..cfg.replan_every - 1 {
+            sa.advise(&cfg, &pose, &ranges, goal, &ring);
+        }
+        assert_eq!(sa.plans, plans, "the failed search was repeated");
+        assert_eq!(sa.reasons.failed_reused, cfg.replan_every as u32 - 1);
+        sa.advise(&cfg, &pose, &ranges, goal, &ring);
+        assert_eq!(sa.plans, plans + 1, "no periodic retry");
+        // A walled-in goal: detected by the probe and retried every step.
+        let fence: [(f32, f32); 8] = core::array::from_fn(|k| {
+            let a = k as f32 * core::f32::consts::PI / 4.0;
+            (2.5 + 0.3 * libm::cosf(a), 2.5 + 0.3 * libm::sinf(a))
+        });
+        let p0 = sa.plans;
+        for _ in 0..3 {
+            sa.advise(&cfg, &pose, &ranges, (2.5, 2.5), &fence);
+        }
+        assert_eq!(sa.astar.failure, crate::astar::Failure::GoalWalledIn);
+        assert_eq!(sa.plans, p0 + 3);
+        // Another goal, reachable: planned at once, and found.
+        let p1 = sa.plans;
+        sa.advise(&cfg, &pose, &ranges, (1.0, 1.4), &ring);
+        assert_eq!(sa.plans, p1 + 1);
+        assert!(sa.last_plan_ok);
+        // replan_every = 1: every step searches.
+        let every = AgentConfig {
+            replan_every: 1,
+            ..cfg
+        };
+        let p2 = sa.plans;
+        for _ in 0..3 {
+            sa.advise(&every, &pose, &ranges, goal, &ring);
+        }
+        assert_eq!(sa.plans, p2 + 3);
     }
 }

@@ -48,6 +48,11 @@ pub const MIN_INPUTS: usize = 20;
 pub const MAX_INPUTS: usize = 64;
 /// Largest requantisation shift.
 pub const MAX_SHIFT: u32 = 62;
+/// Hidden activations: the largest calibrated value maps to `ACT_MAX / ACT_HEADROOM`, so inputs
+/// beyond the calibration set (a few % larger activations are common) are not clipped. Costs 0.6 bit
+/// of the 15-bit range, whose rounding is far below the weights' (docs/quantisation.md: the largest
+/// logit error on 10,000 sim observations drops about 3x, the mean stays).
+const ACT_HEADROOM: f64 = 1.5;
 /// Target magnitude of the largest calibrated logit in the output's fixed-point scale.
 const LOGIT_TARGET: f64 = (1u32 << 24) as f64;
 
@@ -396,16 +401,24 @@ pub fn layer_forward<A: Act, B: Act>(layer: &LayerView<'_>, x: &[A], out: &mut [
             Some(w) => w,
             None => break,
         };
-        let bias = rd_i32(rec, 0);
-        let mult = rd_i32(rec, 4);
-        let shift = rd_i32(rec, 8).clamp(0, MAX_SHIFT as i32) as u32;
-        let acc = bias.wrapping_add(dot(w, x));
-        let y = requantize(acc, mult, shift);
-        *o = if layer.last {
-            B::put(y.clamp(i32::MIN as i64, i32::MAX as i64) as i32)
-        } else {
-            B::put(y.clamp(0, ACT_MAX as i64) as i32)
-        };
+        *o = row_output(rec, dot(w, x), layer.last);
+    }
+}
+
+/// The output of one row from its dot product `sum_c w[r][c] x[c]` (wrapping int32) and its
+/// [`ROW_BYTES`] record: `requant(bias + dot)`, then ReLU and saturation to [0, ACT_MAX] (hidden) or
+/// saturation to i32 (`last`). Shared by [`layer_forward`] and the robot's SIMD kernels so that
+/// they agree bit for bit.
+#[inline(always)]
+pub fn row_output<B: Act>(rec: &[u8], dot: i32, last: bool) -> B {
+    let bias = rd_i32(rec, 0);
+    let mult = rd_i32(rec, 4);
+    let shift = rd_i32(rec, 8).clamp(0, MAX_SHIFT as i32) as u32;
+    let y = requantize(bias.wrapping_add(dot), mult, shift);
+    if last {
+        B::put(y.clamp(i32::MIN as i64, i32::MAX as i64) as i32)
+    } else {
+        B::put(y.clamp(0, ACT_MAX as i64) as i32)
     }
 }
 
@@ -744,8 +757,8 @@ pub fn quantize_with_scratch(
     for (l, layer) in layers.iter().enumerate() {
         let last = l + 1 == n;
         let (ni, no) = (layer.inputs, layer.outputs);
-        // Output scale from calibration, or from the worst-case bound.
-        let mut amax = act_max[l] as f64;
+        // Output scale from calibration (hidden layers with headroom), or from the worst-case bound.
+        let mut amax = act_max[l] as f64 * if last { 1.0 } else { ACT_HEADROOM };
         if amax.is_nan() || amax <= 0.0 {
             let mut worst = 0f64;
             for r in 0..no {
@@ -1141,6 +1154,33 @@ mod tests {
         );
         assert!(eg < ep, "error-compensating {eg} >= nearest {ep}");
         assert!(ef < eg, "with target correction {ef} >= without {eg}");
+    }
+
+    #[test]
+    fn error_compensating_rounding_survives_odd_calibration_data() {
+        // non-finite and huge observation values, constant (dead) inputs, an all-zero row, few
+        // samples (singular second-moment matrix): a valid blob, never a panic
+        let mut n = net(33);
+        n.w[1][..64].fill(0.0);
+        let ls = layers(&n);
+        let mut calib = [[0.5f32; OBS_DIM]; 5];
+        calib[0][3] = f32::NAN;
+        calib[1][4] = f32::INFINITY;
+        calib[2][5] = -1e30;
+        calib[3][6] = f32::NEG_INFINITY;
+        let mut scratch = [0f64; 3 * 64 * 64];
+        for len in [0, 2 * 64 * 64, scratch_len(64)] {
+            for c in [&calib[..], &calib[4..], &[]] {
+                let mut blob = [0u8; 16384];
+                let info = quantize_with_scratch(&ls, c, &mut blob, &mut scratch[..len]).unwrap();
+                let blob = &blob[..info.blob_len];
+                assert!(BlobView::parse(blob).is_ok());
+                let mut s = [0i32; 2 * 64 + MAX_INPUTS];
+                for obs in c.iter() {
+                    assert!(forward_fixed(blob, obs, &mut s).is_ok());
+                }
+            }
+        }
     }
 
     #[test]

@@ -598,6 +598,158 @@ fn hidden64_arm(w: &[u8], recs: &[u8], xw: &[u32], out: &mut [i16]) -> usize {
     }
 }
 
+/// Width of the rows [`hidden512_arm`] takes: the paper profile's hidden layers.
+#[cfg(target_arch = "arm")]
+const FUSED_WIDTH_512: usize = 512;
+
+/// [`hidden64_arm`] for hidden layers of exactly 512 inputs: the same two-row groups
+/// (row B's `LDRD` 504 bytes on), four groups (64 MACs) per inner-loop pass, whose end test
+/// reads the activation end from the stack (all 12 registers are in use): 79 instructions per
+/// 64 MACs (1.23) plus 26 per row pair.
+#[cfg(target_arch = "arm")]
+fn hidden512_arm(w: &[u8], recs: &[u8], xw: &[u32], out: &mut [i16]) -> usize {
+    const N: usize = FUSED_WIDTH_512;
+    let pairs = out.len().min(w.len() / N).min(recs.len() / ROW_BYTES) / 2;
+    if pairs == 0
+        || xw.len() < N / 2
+        || (w.as_ptr() as usize) & 3 != 0
+        || (recs.as_ptr() as usize) & 3 != 0
+    {
+        return 0;
+    }
+    let out_end: *mut i16;
+    // SAFETY: as in `hidden64_arm` with 512-byte rows: reads 2 * pairs rows of `w`
+    // (row B's `LDRD` at wp + 504 after row A's 8-byte `LDM` stays in row B), 256
+    // words of `xw`, 2 * pairs records, writes 2 * pairs halfwords of `out`, all
+    // checked above; `LDM`/`LDRD` only on word-aligned addresses. The 12 bytes
+    // pushed are popped before the block ends.
+    unsafe {
+        core::arch::asm!(
+            // [sp] = outp, [sp + 4] = end of the pairs' weights, [sp + 8] = end of xw.
+            "push {{r2, r3, r4}}",
+            "3:",
+            "ldr r10, [lr], #24",
+            "ldr r11, [lr, #-12]",
+            "2:",
+            "ldm r1!, {{r4, r5, r8, r9}}",
+            "ldm r0!, {{r2, r3}}",
+            "sxtb16 r12, r2",
+            "smlad r10, r12, r4, r10",
+            "sxtb16 r2, r2, ror #8",
+            "smlad r10, r2, r5, r10",
+            "sxtb16 r12, r3",
+            "smlad r10, r12, r8, r10",
+            "sxtb16 r3, r3, ror #8",
+            "smlad r10, r3, r9, r10",
+            "ldrd r2, r3, [r0, #504]",
+            "sxtb16 r12, r2",
+            "smlad r11, r12, r4, r11",
+            "sxtb16 r2, r2, ror #8",
+            "smlad r11, r2, r5, r11",
+            "sxtb16 r12, r3",
+            "smlad r11, r12, r8, r11",
+            "sxtb16 r3, r3, ror #8",
+            "smlad r11, r3, r9, r11",
+            "ldm r1!, {{r4, r5, r8, r9}}",
+            "ldm r0!, {{r2, r3}}",
+            "sxtb16 r12, r2",
+            "smlad r10, r12, r4, r10",
+            "sxtb16 r2, r2, ror #8",
+            "smlad r10, r2, r5, r10",
+            "sxtb16 r12, r3",
+            "smlad r10, r12, r8, r10",
+            "sxtb16 r3, r3, ror #8",
+            "smlad r10, r3, r9, r10",
+            "ldrd r2, r3, [r0, #504]",
+            "sxtb16 r12, r2",
+            "smlad r11, r12, r4, r11",
+            "sxtb16 r2, r2, ror #8",
+            "smlad r11, r2, r5, r11",
+            "sxtb16 r12, r3",
+            "smlad r11, r12, r8, r11",
+            "sxtb16 r3, r3, ror #8",
+            "smlad r11, r3, r9, r11",
+            "ldm r1!, {{r4, r5, r8, r9}}",
+            "ldm r0!, {{r2, r3}}",
+            "sxtb16 r12, r2",
+            "smlad r10, r12, r4, r10",
+            "sxtb16 r2, r2, ror #8",
+            "smlad r10, r2, r5, r10",
+            "sxtb16 r12, r3",
+            "smlad r10, r12, r8, r10",
+            "sxtb16 r3, r3, ror #8",
+            "smlad r10, r3, r9, r10",
+            "ldrd r2, r3, [r0, #504]",
+            "sxtb16 r12, r2",
+            "smlad r11, r12, r4, r11",
+            "sxtb16 r2, r2, ror #8",
+            "smlad r11, r2, r5, r11",
+            "sxtb16 r12, r3",
+            "smlad r11, r12, r8, r11",
+            "sxtb16 r3, r3, ror #8",
+            "smlad r11, r3, r9, r11",
+            "ldm r1!, {{r4, r5, r8, r9}}",
+            "ldm r0!, {{r2, r3}}",
+            "sxtb16 r12, r2",
+            "smlad r10, r12, r4, r10",
+            "sxtb16 r2, r2, ror #8",
+            "smlad r10, r2, r5, r10",
+            "sxtb16 r12, r3",
+            "smlad r10, r12, r8, r10",
+            "sxtb16 r3, r3, ror #8",
+            "smlad r10, r3, r9, r10",
+            "ldrd r2, r3, [r0, #504]",
+            "sxtb16 r12, r2",
+            "smlad r11, r12, r4, r11",
+            "sxtb16 r2, r2, ror #8",
+            "smlad r11, r2, r5, r11",
+            "sxtb16 r12, r3",
+            "smlad r11, r12, r8, r11",
+            "sxtb16 r3, r3, ror #8",
+            "smlad r11, r3, r9, r11",
+            "ldr r12, [sp, #8]",
+            "cmp r1, r12",
+            "bne 2b",
+            "ldrd r4, r5, [lr, #-20]",
+            "ldrd r8, r9, [lr, #-8]",
+            "smmul r10, r10, r4",
+            "smmul r11, r11, r8",
+            "sub r5, r5, #33",
+            "sub r9, r9, #33",
+            "cmp r5, #29",
+            "bhi 4f",
+            "cmp r9, #29",
+            "bhi 4f",
+            "asr r10, r10, r5",
+            "asr r11, r11, r9",
+            "add r10, r10, #1",
+            "add r11, r11, #1",
+            "usat r10, #14, r10, asr #1",
+            "usat r11, #14, r11, asr #1",
+            "ldm sp, {{r2, r3}}",
+            "strh r10, [r2], #2",
+            "strh r11, [r2], #2",
+            "str r2, [sp]",
+            "add r0, r0, #512",
+            "sub r1, r1, #1024",
+            "cmp r0, r3",
+            "bne 3b",
+            "4:",
+            "ldr r2, [sp]",
+            "add sp, sp, #12",
+            inout("r0") w.as_ptr() => _,
+            inout("r1") xw.as_ptr() => _,
+            inout("r2") out.as_mut_ptr() => out_end,
+            inout("r3") w.as_ptr().add(pairs * 2 * N) => _,
+            inout("r4") xw.as_ptr().add(N / 2) => _,
+            inout("lr") recs.as_ptr() => _,
+            out("r5") _, out("r8") _, out("r9") _,
+            out("r10") _, out("r11") _, out("r12") _,
+        );
+        out_end.offset_from(out.as_ptr()) as usize
+    }
+}
+
 /// One layer: the reference's `layer_forward` with the SMLAD row loop.
 #[inline(never)]
 fn layer(
@@ -629,6 +781,10 @@ fn fused_rows(layer: &LayerView<'_>, xw: &[u32], out: &mut [i16]) -> usize {
     #[cfg(target_arch = "arm")]
     if !layer.last && layer.inputs == FUSED_WIDTH {
         return hidden64_arm(layer.weights, layer.rows, xw, out);
+    }
+    #[cfg(target_arch = "arm")]
+    if !layer.last && layer.inputs == FUSED_WIDTH_512 {
+        return hidden512_arm(layer.weights, layer.rows, xw, out);
     }
     let _ = (layer, xw, out);
     0

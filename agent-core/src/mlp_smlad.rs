@@ -3,7 +3,7 @@
 //! Compiled for `target_arch = "arm"` with the `dsp` feature (thumbv7em: the firmware enables
 //! it), and in host tests with the portable form of the row loop. Adopted from the firmware
 //! work's `firmware/src/smlad.rs` (docs/firmware.md, "SMLAD inner loop"). One of the
-//! two modules with `unsafe` (with `mlp::avx2`): three `asm!` blocks, each with its SAFETY argument.
+//! two modules with `unsafe` (with `mlp::avx2`): four `asm!` blocks, each with its SAFETY argument.
 //!
 //! Why it is exact: the reference sums `w[c] * x[c]` (int8 x int16 -> int32)
 //! with wrapping adds; SMLAD adds two such products to a 32-bit accumulator
@@ -27,10 +27,10 @@
 //! zero-padded, so the extra weights (the next row's first bytes) add 0; the
 //! last row, which has no next row, is copied into a padded buffer first.
 //!
-//! Hidden layers of exactly 64 inputs (the small profile's 64 x 64 layer) take a fused kernel
-//! instead ([`hidden64_arm`]): two rows per pass sharing each activation load, fully unrolled,
-//! requantised in the same pass: 1.39 instructions per MAC by count, 1.42 measured for the
-//! layer in QEMU (docs/quantisation.md, "Speed on the Cortex-M4").
+//! Hidden layers of exactly 64 or 512 inputs (the two profiles' h x h layers) take a fused
+//! kernel instead ([`hidden64_arm`], [`hidden512_arm`]): two rows per pass sharing each
+//! activation load, requantised in the same pass: 1.43 / 1.26 instructions per MAC measured for
+//! the layer in QEMU (docs/quantisation.md, "Speed on the Cortex-M4").
 use shared::quant::{
     requantize, BlobView, LayerView, QuantError, ACT_MAX, MAX_SHIFT, MAX_WIDTH, ROW_BYTES,
 };

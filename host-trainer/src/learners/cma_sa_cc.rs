@@ -14,13 +14,10 @@
 //! the critic one-hot; a^j_{t+1} is the advised action of the same robot's next transition (see
 //! `NextAdvice` and docs/learners.md).
 
-use crate::learner::{
-    ActorLayer, Diverged, Learner, LearnerConfig, LearnerStats, Losses, NextAdvice,
-};
-use crate::learners::ddpg_core::{one_hot, Core, Which};
+use crate::learner::{Diverged, Learner, LearnerConfig, Losses, NextAdvice};
+use crate::learners::ddpg_core::{delegate_to_core, one_hot, Core, Which};
 use crate::replay::Sample;
 use shared::{flags, Transition, N_ACTIONS, OBS_DIM};
-use std::path::Path;
 use tch::{Kind, Tensor};
 
 /// A robot's last sample, held until its next transition brings a^j_{t+1}.
@@ -88,10 +85,6 @@ impl CmaSaCc {
 }
 
 impl Learner for CmaSaCc {
-    fn name(&self) -> &'static str {
-        self.core.name
-    }
-
     /// Algorithm 2, lines 4-5: every robot's sample into the one memory. A sample waits for the
     /// same robot's next transition (which carries a^j_{t+1}) unless its episode ended or
     /// `next_advice = "max"`.
@@ -215,32 +208,10 @@ impl Learner for CmaSaCc {
             return Ok(None);
         }
 
-        Ok(Some(self.core.finish_update(Losses {
-            critic: critic_loss.double_value(&[]) as f32,
-            actor: actor_loss.double_value(&[]) as f32,
-            q_mean: q.mean(Kind::Float).double_value(&[]) as f32,
-        })))
+        Ok(Some(self.core.finish_update(&critic_loss, &actor_loss, &q)))
     }
 
-    fn actor_layers(&self, _robot: usize) -> Vec<ActorLayer> {
-        self.core.actor_layers(0)
-    }
-
-    fn act(&self, _robot: usize, obs: &[[f32; OBS_DIM]]) -> Vec<u8> {
-        self.core.act(0, obs)
-    }
-
-    fn save(&self, dir: &Path) -> anyhow::Result<()> {
-        self.core.save(dir)
-    }
-
-    fn load(&mut self, dir: &Path) -> anyhow::Result<()> {
-        self.core.load(dir)
-    }
-
-    fn stats(&self) -> LearnerStats {
-        self.core.stats
-    }
+    delegate_to_core!();
 }
 
 #[cfg(test)]

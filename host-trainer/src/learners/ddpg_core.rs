@@ -19,6 +19,39 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use tch::{Device, Kind, Tensor};
 
+/// The [`Learner`](crate::learner::Learner) methods every learner forwards to its `core: Core`
+/// (name, actor weights, greedy actions, checkpoints, counters): invoked inside each
+/// `impl Learner`, so that each algorithm file holds only its own maths.
+macro_rules! delegate_to_core {
+    () => {
+        fn name(&self) -> &'static str {
+            self.core.name
+        }
+
+        /// Shared networks have one head: `Core` maps every robot to head 0.
+        fn actor_layers(&self, robot: usize) -> Vec<crate::learner::ActorLayer> {
+            self.core.actor_layers(robot)
+        }
+
+        fn act(&self, robot: usize, obs: &[[f32; shared::OBS_DIM]]) -> Vec<u8> {
+            self.core.act(robot, obs)
+        }
+
+        fn save(&self, dir: &std::path::Path) -> anyhow::Result<()> {
+            self.core.save(dir)
+        }
+
+        fn load(&mut self, dir: &std::path::Path) -> anyhow::Result<()> {
+            self.core.load(dir)
+        }
+
+        fn stats(&self) -> crate::learner::LearnerStats {
+            self.core.stats
+        }
+    };
+}
+pub(crate) use delegate_to_core;
+
 /// A trained network, its target copy and its optimiser.
 #[derive(Debug)]
 pub struct Net {
@@ -221,8 +254,14 @@ impl Core {
     }
 
     /// Ends a good update: counts it and, every kappa updates, moves the targets toward the
-    /// online networks (Algorithm 2, lines 9-14).
-    pub fn finish_update(&mut self, losses: Losses) -> Losses {
+    /// online networks (Algorithm 2, lines 9-14). Returns the update's losses (`q`: the batch's
+    /// Q of the stored actions).
+    pub fn finish_update(
+        &mut self,
+        critic_loss: &Tensor,
+        actor_loss: &Tensor,
+        q: &Tensor,
+    ) -> Losses {
         self.consecutive_bad = 0;
         self.stats.updates += 1;
         if self.stats.updates.is_multiple_of(self.cfg.kappa) {
@@ -234,7 +273,11 @@ impl Core {
                 .soft_update_from(&self.actor.online, self.cfg.tau);
             self.stats.target_updates += 1;
         }
-        losses
+        Losses {
+            critic: critic_loss.double_value(&[]) as f32,
+            actor: actor_loss.double_value(&[]) as f32,
+            q_mean: q.mean(Kind::Float).double_value(&[]) as f32,
+        }
     }
 
     /// The actor's action as the critic sees it in the actor loss: softmax(logits), or a

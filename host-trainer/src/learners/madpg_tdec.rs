@@ -14,11 +14,10 @@
 //! baseline uses neither self-advice nor the collision controller (the robots' config turns them
 //! off; the learner ignores `advised_action`). One replay slot holds one joint step of all robots.
 
-use crate::learner::{ActorLayer, Diverged, Learner, LearnerConfig, LearnerStats, Losses};
-use crate::learners::ddpg_core::{one_hot, Core, JointSteps, Which};
+use crate::learner::{Diverged, Learner, LearnerConfig, Losses};
+use crate::learners::ddpg_core::{delegate_to_core, one_hot, Core, JointSteps, Which};
 use crate::nets::Mlp;
 use shared::{Transition, N_ACTIONS, OBS_DIM};
-use std::path::Path;
 use tch::{Kind, Tensor};
 
 pub struct MadpgTdec {
@@ -61,10 +60,6 @@ impl MadpgTdec {
 }
 
 impl Learner for MadpgTdec {
-    fn name(&self) -> &'static str {
-        self.core.name
-    }
-
     /// Stores joint steps of all robots (see [`JointSteps`]).
     fn observe(&mut self, step: &[Transition]) {
         self.joint.observe(&mut self.core, step);
@@ -111,30 +106,8 @@ impl Learner for MadpgTdec {
             return Ok(None);
         }
 
-        Ok(Some(self.core.finish_update(Losses {
-            critic: critic_loss.double_value(&[]) as f32,
-            actor: actor_loss.double_value(&[]) as f32,
-            q_mean: q.mean(Kind::Float).double_value(&[]) as f32,
-        })))
+        Ok(Some(self.core.finish_update(&critic_loss, &actor_loss, &q)))
     }
 
-    fn actor_layers(&self, _robot: usize) -> Vec<ActorLayer> {
-        self.core.actor_layers(0)
-    }
-
-    fn act(&self, _robot: usize, obs: &[[f32; OBS_DIM]]) -> Vec<u8> {
-        self.core.act(0, obs)
-    }
-
-    fn save(&self, dir: &Path) -> anyhow::Result<()> {
-        self.core.save(dir)
-    }
-
-    fn load(&mut self, dir: &Path) -> anyhow::Result<()> {
-        self.core.load(dir)
-    }
-
-    fn stats(&self) -> LearnerStats {
-        self.core.stats
-    }
+    delegate_to_core!();
 }

@@ -12,11 +12,10 @@
 //! costs one batched matmul per layer. Each robot gets its own policy (`PolicyHeader.target`).
 //! No self-advice and no collision controller: `advised_action` is ignored.
 
-use crate::learner::{ActorLayer, Diverged, Learner, LearnerConfig, LearnerStats, Losses};
-use crate::learners::ddpg_core::{one_hot, Core, JointSteps, Which};
+use crate::learner::{Diverged, Learner, LearnerConfig, Losses};
+use crate::learners::ddpg_core::{delegate_to_core, one_hot, Core, JointSteps, Which};
 use crate::nets::Mlp;
 use shared::{Transition, N_ACTIONS, OBS_DIM};
-use std::path::Path;
 use tch::{Kind, Tensor};
 
 pub struct Stapp {
@@ -52,10 +51,6 @@ impl Stapp {
 }
 
 impl Learner for Stapp {
-    fn name(&self) -> &'static str {
-        self.core.name
-    }
-
     /// Stores joint steps of all robots (see [`JointSteps`]).
     fn observe(&mut self, step: &[Transition]) {
         self.joint.observe(&mut self.core, step);
@@ -100,30 +95,8 @@ impl Learner for Stapp {
             return Ok(None);
         }
 
-        Ok(Some(self.core.finish_update(Losses {
-            critic: critic_loss.double_value(&[]) as f32,
-            actor: actor_loss.double_value(&[]) as f32,
-            q_mean: q.mean(Kind::Float).double_value(&[]) as f32,
-        })))
+        Ok(Some(self.core.finish_update(&critic_loss, &actor_loss, &q)))
     }
 
-    fn actor_layers(&self, robot: usize) -> Vec<ActorLayer> {
-        self.core.actor_layers(robot)
-    }
-
-    fn act(&self, robot: usize, obs: &[[f32; OBS_DIM]]) -> Vec<u8> {
-        self.core.act(robot, obs)
-    }
-
-    fn save(&self, dir: &Path) -> anyhow::Result<()> {
-        self.core.save(dir)
-    }
-
-    fn load(&mut self, dir: &Path) -> anyhow::Result<()> {
-        self.core.load(dir)
-    }
-
-    fn stats(&self) -> LearnerStats {
-        self.core.stats
-    }
+    delegate_to_core!();
 }

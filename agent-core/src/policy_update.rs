@@ -7,7 +7,7 @@
 
 use sha2::{Digest, Sha256};
 use shared::messages::{LayerShape, PolicyChunk, PolicyHeader};
-use shared::quant::{blob_len, check_shapes, BlobView};
+use shared::quant::{blob_len, check_shapes, BlobLayout, BlobView};
 use shared::{ALL_ROBOTS, CHUNK_BYTES, MAX_LAYERS};
 
 /// Blob bytes of the paper's profile with the widest accepted input: 64-512-512-5.
@@ -74,7 +74,9 @@ pub struct PolicyStorage<const B: usize = POLICY_BLOB_MAX> {
     active: usize,
     active_len: usize,
     active_version: u32,
-    has_active: bool,
+    /// The running blob's layout, parsed once when it swapped in (its buffer is never written
+    /// while it runs), so that [`PolicyStorage::active`] does not re-check every row per step.
+    active_layout: Option<BlobLayout>,
     // Assembly in progress (into the other buffer).
     asm: Option<Assembly>,
     have: [u32; BITSET_WORDS],
@@ -106,7 +108,7 @@ impl<const B: usize> PolicyStorage<B> {
             active: 0,
             active_len: 0,
             active_version: 0,
-            has_active: false,
+            active_layout: None,
             asm: None,
             have: [0; BITSET_WORDS],
             n_have: 0,
@@ -115,19 +117,17 @@ impl<const B: usize> PolicyStorage<B> {
 
     /// The running policy's version (0 = none yet).
     pub fn version(&self) -> u32 {
-        if self.has_active {
+        if self.active_layout.is_some() {
             self.active_version
         } else {
             0
         }
     }
 
-    /// The running policy, validated.
+    /// The running policy, validated (when it swapped in).
     pub fn active(&self) -> Option<BlobView<'_>> {
-        if !self.has_active {
-            return None;
-        }
-        BlobView::parse(self.bufs[self.active].get(..self.active_len)?).ok()
+        self.active_layout?
+            .view(self.bufs[self.active].get(..self.active_len)?)
     }
 
     /// Version being assembled and how many of its chunks are still missing.
@@ -139,23 +139,24 @@ impl<const B: usize> PolicyStorage<B> {
     /// Installs a blob directly (tests, local evaluation): same checks as a wire update except the
     /// hash. Fails (and keeps the running policy) if the blob is invalid, too big, or not newer.
     pub fn install(&mut self, blob: &[u8], version: u32) -> Result<(), PolicyEvent> {
-        if self.has_active && version <= self.active_version {
+        if self.active_layout.is_some() && version <= self.active_version {
             return Err(PolicyEvent::Stale);
         }
-        if blob.len() > B || BlobView::parse(blob).is_err() {
-            return Err(PolicyEvent::BadBlob);
-        }
+        let layout = match BlobView::parse(blob) {
+            Ok(v) if blob.len() <= B => v.layout(),
+            _ => return Err(PolicyEvent::BadBlob),
+        };
         let other = 1 - self.active;
         self.bufs[other][..blob.len()].copy_from_slice(blob);
-        self.swap_in(other, blob.len(), version);
+        self.swap_in(other, blob.len(), version, layout);
         Ok(())
     }
 
-    fn swap_in(&mut self, buf: usize, len: usize, version: u32) {
+    fn swap_in(&mut self, buf: usize, len: usize, version: u32, layout: BlobLayout) {
         self.active = buf;
         self.active_len = len;
         self.active_version = version;
-        self.has_active = true;
+        self.active_layout = Some(layout);
         if matches!(self.asm, Some(a) if a.version <= version) {
             self.asm = None;
         }
@@ -170,7 +171,7 @@ impl<const B: usize> PolicyStorage<B> {
         if !Self::for_me(h.target, me) {
             return PolicyEvent::OtherTarget;
         }
-        if self.has_active && h.version <= self.active_version {
+        if self.active_layout.is_some() && h.version <= self.active_version {
             return PolicyEvent::Stale;
         }
         if let Some(a) = self.asm {
@@ -215,7 +216,7 @@ impl<const B: usize> PolicyStorage<B> {
         if !Self::for_me(c.target, me) {
             return PolicyEvent::OtherTarget;
         }
-        if self.has_active && c.version <= self.active_version {
+        if self.active_layout.is_some() && c.version <= self.active_version {
             return PolicyEvent::Stale;
         }
         let a = match self.asm {
@@ -249,17 +250,25 @@ impl<const B: usize> PolicyStorage<B> {
         // Complete: verify and swap, or drop.
         let blob = &self.bufs[other][..a.blob_len];
         let hash: [u8; 32] = Sha256::digest(blob).into();
-        let ok = hash == a.sha256
-            && match BlobView::parse(blob) {
-                Ok(v) => v.input_shift() == a.input_shift && v.shapes() == &a.shapes[..a.n_layers],
-                Err(_) => false,
-            };
-        if ok {
-            self.swap_in(other, a.blob_len, a.version);
-            PolicyEvent::Swapped(a.version)
-        } else {
-            self.asm = None;
-            PolicyEvent::BadBlob
+        let layout = match BlobView::parse(blob) {
+            Ok(v)
+                if hash == a.sha256
+                    && v.input_shift() == a.input_shift
+                    && v.shapes() == &a.shapes[..a.n_layers] =>
+            {
+                Some(v.layout())
+            }
+            _ => None,
+        };
+        match layout {
+            Some(layout) => {
+                self.swap_in(other, a.blob_len, a.version, layout);
+                PolicyEvent::Swapped(a.version)
+            }
+            None => {
+                self.asm = None;
+                PolicyEvent::BadBlob
+            }
         }
     }
 }

@@ -197,3 +197,19 @@ fn too_big_for_storage_is_malformed() {
     );
     assert_eq!(st.install(&b[..n], 1), Err(PolicyEvent::BadBlob));
 }
+
+#[test]
+fn each_swap_runs_the_new_blob_and_its_layout() {
+    let mut st = PolicyStorage::<SMALL>::new();
+    let (b1, b2, b3) = (seeded_blob(1), seeded_blob(2), seeded_blob(3));
+    st.install(&b1, 1).unwrap();
+    assert_runs(&st, &b1);
+    assert_eq!(send_all(&mut st, &b2, 2), PolicyEvent::Swapped(2));
+    assert_runs(&st, &b2);
+    st.install(&b3, 3).unwrap();
+    assert_runs(&st, &b3);
+    // A failed install keeps the running blob (and the layout parsed for it).
+    assert_eq!(st.install(&b1[..b1.len() - 1], 4), Err(PolicyEvent::BadBlob));
+    assert_runs(&st, &b3);
+    assert_eq!(st.version(), 3);
+}

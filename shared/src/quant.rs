@@ -304,6 +304,57 @@ impl<'b> BlobView<'b> {
             last: l + 1 == self.n_layers,
         })
     }
+
+    /// What [`BlobView::parse`] found, without the borrow, to rebuild the view later by
+    /// [`BlobLayout::view`] without re-checking every row record.
+    pub fn layout(&self) -> BlobLayout {
+        BlobLayout {
+            len: self.blob.len(),
+            n_layers: self.n_layers,
+            input_shift: self.input_shift,
+            shapes: self.shapes,
+            offsets: self.offsets,
+        }
+    }
+}
+
+/// A parsed blob's layout (shapes, offsets) without the borrow. Why: agent-core's policy storage
+/// parses a policy once, when it swaps in, and needs the view every control step; re-parsing
+/// checks every row record again (6.5k instructions per step on the Cortex-M4, small profile).
+#[derive(Debug, Clone, Copy)]
+pub struct BlobLayout {
+    len: usize,
+    n_layers: usize,
+    input_shift: u8,
+    shapes: [LayerShape; MAX_LAYERS],
+    offsets: [usize; MAX_LAYERS],
+}
+
+impl BlobLayout {
+    /// The view over `blob`, which must hold the very bytes this layout was parsed from (the
+    /// caller keeps them unchanged: their row records are not checked again). Checks the length,
+    /// the magic and the header's shapes; `None` if they differ.
+    pub fn view<'b>(&self, blob: &'b [u8]) -> Option<BlobView<'b>> {
+        let header = blob.get(..HEADER_BYTES + 4 * self.n_layers)?;
+        let same = blob.len() == self.len
+            && header[0..4] == MAGIC
+            && header[4] as usize == self.n_layers
+            && header[5] == self.input_shift
+            && self.shapes[..self.n_layers]
+                .iter()
+                .enumerate()
+                .all(|(l, s)| {
+                    let at = HEADER_BYTES + 4 * l;
+                    rd_u16(blob, at) == s.inputs && rd_u16(blob, at + 2) == s.outputs
+                });
+        same.then_some(BlobView {
+            blob,
+            n_layers: self.n_layers,
+            input_shift: self.input_shift,
+            shapes: self.shapes,
+            offsets: self.offsets,
+        })
+    }
 }
 
 /// An activation type the integer kernel can read and write (i16 on the robot, i32 in the reference).
@@ -1003,6 +1054,35 @@ mod tests {
             BlobView::parse(&bad[..len]).unwrap_err(),
             QuantError::BadRow { layer: 0, row: 0 }
         );
+    }
+
+    #[test]
+    fn layout_rebuilds_the_same_view_and_rejects_other_headers() {
+        let n = net(5);
+        let ls = layers(&n);
+        let mut blob = [0u8; 16384];
+        let len = quantize_into(&ls, &[], &mut blob).unwrap().blob_len;
+        let view = BlobView::parse(&blob[..len]).unwrap();
+        let layout = view.layout();
+        let again = layout.view(&blob[..len]).unwrap();
+        assert_eq!(again.shapes(), view.shapes());
+        assert_eq!(again.input_shift(), view.input_shift());
+        for l in 0..3 {
+            let (a, b) = (again.layer(l).unwrap(), view.layer(l).unwrap());
+            assert_eq!((a.inputs, a.outputs, a.last), (b.inputs, b.outputs, b.last));
+            assert_eq!(a.weights, b.weights);
+            assert_eq!(a.rows, b.rows);
+        }
+        assert!(layout.view(&blob[..len - 1]).is_none());
+        assert!(layout.view(&[]).is_none());
+        for at in [0, 4, 5, HEADER_BYTES + 4] {
+            let mut bad = blob;
+            bad[at] ^= 1;
+            assert!(
+                layout.view(&bad[..len]).is_none(),
+                "header byte {at} changed"
+            );
+        }
     }
 
     #[test]

@@ -209,7 +209,10 @@ fn each_swap_runs_the_new_blob_and_its_layout() {
     st.install(&b3, 3).unwrap();
     assert_runs(&st, &b3);
     // A failed install keeps the running blob (and the layout parsed for it).
-    assert_eq!(st.install(&b1[..b1.len() - 1], 4), Err(PolicyEvent::BadBlob));
+    assert_eq!(
+        st.install(&b1[..b1.len() - 1], 4),
+        Err(PolicyEvent::BadBlob)
+    );
     assert_runs(&st, &b3);
     assert_eq!(st.version(), 3);
 }

@@ -3,14 +3,16 @@
 //! Reads a policy blob (built on the host with `shared::quant::quantize_into`),
 //! runs [`REPS`] forward passes on pseudo-random observations through
 //! `agent_core`'s MLP (what the image's control step runs) and through the
-//! SMLAD kernel (`agent_core::mlp_smlad`, re-exported as [`crate::smlad`]), checks that both give the same logits,
+//! SMLAD kernel (`agent_core::mlp_smlad`, re-exported as [`crate::smlad`]), checks that both give
+//! the logits of the portable reference `shared::quant::forward_q` (on this target `Mlp::act` is
+//! the SMLAD kernel itself, so comparing those two alone would compare the kernel with itself),
 //! and writes the instruction counts to the stats file.
 use crate::icount::{self, Scale};
 use crate::out::{error, Error, StatsFile};
 use crate::semihosting::File;
 use crate::smlad;
 use agent_core::mlp::Mlp;
-use shared::quant::{quantize_input, BlobView};
+use shared::quant::{forward_q, quantize_input, BlobView};
 use shared::OBS_DIM;
 
 /// Forward passes per figure.
@@ -22,6 +24,9 @@ pub const BLOB_CAP: usize = 300 * 1024;
 static mut BLOB: [u8; BLOB_CAP] = [0; BLOB_CAP];
 static mut SCRATCH: smlad::Scratch = smlad::Scratch::new();
 static mut MLP: Mlp = Mlp::new();
+/// Activation buffers of the portable reference (hidden layers up to 512 wide).
+static mut REF_A: [i16; 512] = [0; 512];
+static mut REF_B: [i16; 512] = [0; 512];
 
 /// agent-core's MLP, as the control step runs it.
 fn agent_mlp(view: &BlobView<'_>, x: &[i16], mlp: &mut Mlp) -> Option<[i32; shared::N_ACTIONS]> {
@@ -38,11 +43,13 @@ fn next_obs(seed: &mut u32) -> f32 {
 
 pub fn run(input: File, stats: &mut StatsFile, scale: &Scale) -> Result<(), Error> {
     // SAFETY: `run` is called once, from `main`; nothing else touches these statics.
-    let (blob, scratch, mlp) = unsafe {
+    let (blob, scratch, mlp, ref_a, ref_b) = unsafe {
         (
             &mut *core::ptr::addr_of_mut!(BLOB),
             &mut *core::ptr::addr_of_mut!(SCRATCH),
             &mut *core::ptr::addr_of_mut!(MLP),
+            &mut *core::ptr::addr_of_mut!(REF_A),
+            &mut *core::ptr::addr_of_mut!(REF_B),
         )
     };
     let n = input.read(blob);
@@ -71,6 +78,12 @@ pub fn run(input: File, stats: &mut StatsFile, scale: &Scale) -> Result<(), Erro
         if reference.is_none() || reference != fast.ok() {
             return Err(error(format_args!(
                 "mlp: SMLAD logits differ from agent-core's on pass {rep}"
+            )));
+        }
+        let portable = forward_q::<i16>(&view, x, ref_a, ref_b).ok();
+        if portable.is_none() || portable != reference {
+            return Err(error(format_args!(
+                "mlp: agent-core's logits differ from the portable shared::quant::forward_q on pass {rep}"
             )));
         }
         // The widest hidden x hidden layer alone: the inner loop's figure.

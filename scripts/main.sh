@@ -8,4 +8,8 @@ cd "$root"
 source scripts/setup.sh
 export IOX2_LOG_LEVEL="${IOX2_LOG_LEVEL:-Error}"
 cargo build --release -q -p host-trainer -p sim-host
-exec target/release/host-trainer train --config configs/env1.toml --budget-minutes 5 "$@"
+# Defaults only for what the caller did not give (the CLI refuses a flag given twice).
+args=("$@")
+case " $* " in *" --budget-minutes"*) ;; *) args=(--budget-minutes 5 "${args[@]}") ;; esac
+case " $* " in *" --config"*) ;; *) args=(--config configs/env1.toml "${args[@]}") ;; esac
+exec "${CARGO_TARGET_DIR:-target}/release/host-trainer" train "${args[@]}"

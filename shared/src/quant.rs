@@ -483,13 +483,46 @@ pub fn quantize_input(x: f32, shift: u8) -> i16 {
     v.clamp(-(ACT_MAX as f32), ACT_MAX as f32) as i16
 }
 
-/// Runs the integer network on `x_q` (already in the input fixed point) using two activation
-/// buffers of at least `view.max_width()` values each; returns the int32 logits.
+/// One layer of the integer network, as a kernel computes it: hidden layers write activations,
+/// the last writes the int32 logits. [`forward_with`] chains the layers for any kernel, so a faster
+/// kernel (agent-core's AVX2 one) replaces only the layer, not the layer loop.
+pub trait LayerKernel<A: Act> {
+    fn hidden(&mut self, layer: &LayerView<'_>, x: &[A], out: &mut [A]);
+    fn last(&mut self, layer: &LayerView<'_>, x: &[A], logits: &mut [i32]);
+}
+
+/// The portable kernel: [`layer_forward`].
+pub struct Portable;
+
+impl<A: Act> LayerKernel<A> for Portable {
+    fn hidden(&mut self, layer: &LayerView<'_>, x: &[A], out: &mut [A]) {
+        layer_forward(layer, x, out);
+    }
+    fn last(&mut self, layer: &LayerView<'_>, x: &[A], logits: &mut [i32]) {
+        layer_forward(layer, x, logits);
+    }
+}
+
+/// Runs the integer network on `x_q` (already in the input fixed point) with the portable kernel,
+/// using two activation buffers of at least `view.max_width()` values each; returns the int32
+/// logits.
 pub fn forward_q<A: Act>(
     view: &BlobView<'_>,
     x_q: &[A],
     buf_a: &mut [A],
     buf_b: &mut [A],
+) -> Result<[i32; N_ACTIONS], QuantError> {
+    forward_with(view, x_q, buf_a, buf_b, &mut Portable)
+}
+
+/// [`forward_q`] with any layer kernel: layer 0 reads `x_q`, hidden layers alternate between the
+/// two buffers, the last writes the logits.
+pub fn forward_with<A: Act, K: LayerKernel<A>>(
+    view: &BlobView<'_>,
+    x_q: &[A],
+    buf_a: &mut [A],
+    buf_b: &mut [A],
+    kernel: &mut K,
 ) -> Result<[i32; N_ACTIONS], QuantError> {
     let need = view.max_width();
     if buf_a.len() < need || buf_b.len() < need {
@@ -511,15 +544,15 @@ pub fn forward_q<A: Act>(
             } else {
                 &buf_b[..layer.inputs]
             };
-            layer_forward::<A, i32>(&layer, input, &mut logits);
+            kernel.last(&layer, input, &mut logits);
         } else if l == 0 {
-            layer_forward(&layer, x_q, &mut buf_a[..layer.outputs]);
+            kernel.hidden(&layer, x_q, &mut buf_a[..layer.outputs]);
             src_is_a = true;
         } else if src_is_a {
-            layer_forward(&layer, &buf_a[..layer.inputs], &mut buf_b[..layer.outputs]);
+            kernel.hidden(&layer, &buf_a[..layer.inputs], &mut buf_b[..layer.outputs]);
             src_is_a = false;
         } else {
-            layer_forward(&layer, &buf_b[..layer.inputs], &mut buf_a[..layer.outputs]);
+            kernel.hidden(&layer, &buf_b[..layer.inputs], &mut buf_a[..layer.outputs]);
             src_is_a = true;
         }
     }

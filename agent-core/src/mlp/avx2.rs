@@ -18,7 +18,9 @@ use core::arch::x86_64::{
     _xgetbv, CpuidResult,
 };
 use core::sync::atomic::{AtomicU8, Ordering};
-use shared::quant::{row_output, Act, BlobView, LayerView, QuantError, ROW_BYTES};
+use shared::quant::{
+    forward_with, row_output, Act, BlobView, LayerKernel, LayerView, QuantError, ROW_BYTES,
+};
 use shared::N_ACTIONS;
 
 /// Rows per pass.
@@ -84,51 +86,22 @@ pub fn forward(
     if !available() {
         return None;
     }
-    // SAFETY: AVX2 is available (checked above).
-    Some(unsafe { forward_avx2(view, x_q, buf_a, buf_b) })
+    Some(forward_with(view, x_q, buf_a, buf_b, &mut Avx2(())))
 }
 
-/// The layer loop of `shared::quant::forward_q` (same buffer use, same errors).
-#[target_feature(enable = "avx2")]
-fn forward_avx2(
-    view: &BlobView<'_>,
-    x_q: &[i16],
-    buf_a: &mut [i16],
-    buf_b: &mut [i16],
-) -> Result<[i32; N_ACTIONS], QuantError> {
-    let need = view.max_width();
-    if buf_a.len() < need || buf_b.len() < need {
-        return Err(QuantError::Scratch { need: 2 * need });
+/// The AVX2 layer kernel. Its only value is made in [`forward`] after [`available`] said yes
+/// (the private field keeps it so), which is what makes the calls below sound.
+struct Avx2(());
+
+impl LayerKernel<i16> for Avx2 {
+    fn hidden(&mut self, layer: &LayerView<'_>, x: &[i16], out: &mut [i16]) {
+        // SAFETY: an `Avx2` exists only when AVX2 is available.
+        unsafe { layer_avx2(layer, x, out) }
     }
-    let mut logits = [0i32; N_ACTIONS];
-    let n = view.shapes().len();
-    let mut src_is_a = false; // layer 0 reads x_q
-    for l in 0..n {
-        let layer = match view.layer(l) {
-            Some(v) => v,
-            None => return Err(QuantError::BadMagic),
-        };
-        if layer.last {
-            let input: &[i16] = if l == 0 {
-                x_q
-            } else if src_is_a {
-                &buf_a[..layer.inputs]
-            } else {
-                &buf_b[..layer.inputs]
-            };
-            layer_avx2::<i32>(&layer, input, &mut logits);
-        } else if l == 0 {
-            layer_avx2(&layer, x_q, &mut buf_a[..layer.outputs]);
-            src_is_a = true;
-        } else if src_is_a {
-            layer_avx2(&layer, &buf_a[..layer.inputs], &mut buf_b[..layer.outputs]);
-            src_is_a = false;
-        } else {
-            layer_avx2(&layer, &buf_b[..layer.inputs], &mut buf_a[..layer.outputs]);
-            src_is_a = true;
-        }
+    fn last(&mut self, layer: &LayerView<'_>, x: &[i16], logits: &mut [i32]) {
+        // SAFETY: as above.
+        unsafe { layer_avx2(layer, x, logits) }
     }
-    Ok(logits)
 }
 
 /// `shared::quant::layer_forward` for i16 inputs: same row slicing (a shorter `x` reads as

@@ -5,6 +5,8 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 source scripts/setup.sh
 export IOX2_LOG_LEVEL="${IOX2_LOG_LEVEL:-Error}"
+# No incremental caches: CI builds once from scratch, and they would double the target directory's size.
+export CARGO_INCREMENTAL="${CARGO_INCREMENTAL:-0}"
 step() { printf '\n== %s ==\n' "$*"; }
 
 step "cargo fmt --check"

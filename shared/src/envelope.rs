@@ -29,14 +29,23 @@ pub const HEADER_LEN: usize = 16;
 /// is a full policy chunk, 1088 bytes (`docs/wire.md`, checked by a test); the
 /// rest is headroom.
 pub const MAX_FRAME: usize = 1152;
-/// CRC-32 lookup strategy: slice-by-16 with the `fast-crc` feature (hosts),
-/// a bytewise 256-entry table otherwise (MCU flash). Same checksums.
+/// The bytewise 256-entry CRC-32 table (1 KiB of MCU flash). A `static`, not a
+/// `const`: the table must exist once, not be copied per use.
+#[cfg(any(not(feature = "fast-crc"), test))]
+static CRC32: crc::Crc<u32, crc::Table<1>> =
+    crc::Crc::<u32, crc::Table<1>>::new(&crc::CRC_32_ISO_HDLC);
+
+/// CRC-32 (ISO-HDLC, the zlib CRC) of `data`: by `crc32fast` with the
+/// `fast-crc` feature (hosts: PCLMULQDQ), by the bytewise table otherwise
+/// (MCU flash). Same checksums (a test compares both).
 #[cfg(feature = "fast-crc")]
-type CrcTable = crc::Table<16>;
+fn crc32(data: &[u8]) -> u32 {
+    crc32fast::hash(data)
+}
 #[cfg(not(feature = "fast-crc"))]
-type CrcTable = crc::Table<1>;
-/// A `static`, not a `const`: the table must exist once, not be copied per use.
-static CRC32: crc::Crc<u32, CrcTable> = crc::Crc::<u32, CrcTable>::new(&crc::CRC_32_ISO_HDLC);
+fn crc32(data: &[u8]) -> u32 {
+    CRC32.checksum(data)
+}
 
 /// The per-run 256-bit key for HMAC-SHA256 on policy and map messages.
 #[derive(Clone, Copy, PartialEq, Eq)]
@@ -200,7 +209,7 @@ fn seal_in_place(
         let key = key.ok_or(WireError::BadAuth)?;
         tag.copy_from_slice(&hmac_tag(key, head_body));
     } else {
-        tag.copy_from_slice(&CRC32.checksum(head_body).to_le_bytes());
+        tag.copy_from_slice(&crc32(head_body).to_le_bytes());
     }
     Ok(total)
 }
@@ -329,7 +338,7 @@ pub fn decode(
         if !verify_hmac(key, body, tag) {
             return Err(WireError::BadAuth);
         }
-    } else if CRC32.checksum(body).to_le_bytes() != tag {
+    } else if crc32(body).to_le_bytes() != tag {
         return Err(WireError::BadCrc);
     }
     let p = body.get(HEADER_LEN..).ok_or(WireError::BadLength)?;
@@ -677,6 +686,21 @@ mod tests {
             seal(Kind::Heartbeat, RUN, 0, &[0; 2000], None, &mut buf),
             Err(WireError::BufferTooSmall)
         );
+    }
+
+    /// The CRC in use (crc32fast with `fast-crc`) equals the bytewise table on
+    /// every length 0..=1200 (all of crc32fast's fold widths and tails) and on
+    /// the zlib check value of "123456789".
+    #[test]
+    fn crc32_matches_the_bytewise_table() {
+        assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
+        let data: [u8; 1200] = core::array::from_fn(|i| (i * 131 + i / 7) as u8);
+        for len in 0..=data.len() {
+            for start in [0, 1, 3] {
+                let d = &data[start.min(len)..len];
+                assert_eq!(crc32(d), CRC32.checksum(d), "len {len} start {start}");
+            }
+        }
     }
 
     #[test]

@@ -8,7 +8,8 @@
 //!
 //! The layout, every message's fields and valid ranges, and a size table that
 //! a test checks against real encodes are in `docs/wire.md`. Feature
-//! `fast-crc`: slice-by-16 CRC-32 for hosts (same checksums).
+//! `fast-crc`: CRC-32 by `crc32fast` (PCLMULQDQ) for hosts, same checksums;
+//! `std`: its run-time CPU detection (the crate itself stays `no_std`).
 #![no_std]
 #![forbid(unsafe_code)]
 

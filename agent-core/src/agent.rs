@@ -13,7 +13,7 @@
 //!    collision (line 15-16) or at start-up without a policy.
 
 use crate::collision_controller::{self, Decision, PriorityTag, Situation};
-use crate::config::{AgentConfig, Driver};
+use crate::config::{AgentConfig, Driver, ExploreWith};
 use crate::exploration::Exploration;
 use crate::mlp::Mlp;
 use crate::neighbours::{Heard, Neighbours, MAX_NEIGHBOURS};
@@ -624,7 +624,10 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B,
             && !cfg.eval
             && self.explore.explore_now()
         {
-            action = advised;
+            action = match cfg.explore_with {
+                ExploreWith::Advice => advised,
+                ExploreWith::Random => self.explore.random_action(shared::N_ACTIONS as u8),
+            };
             source = ActionSource::Exploration;
             fl |= flags::EXPLORED;
         }

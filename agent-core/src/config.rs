@@ -17,6 +17,17 @@ pub enum Driver {
     ScriptedGoToGoal,
 }
 
+/// What exploration executes, with probability eps, instead of the driver's action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ExploreWith {
+    /// The self-advice action a^j: advice-guided exploration (CMA-SA&CC; reference-facts
+    /// "Learning": the rule-based advisor drives the robot early in training).
+    Advice,
+    /// A uniformly random action (epsilon-greedy with the same eps schedule): the exploration of
+    /// the baselines MADPG-TDEC [25] and STAPP [24], which have no self-advice module.
+    Random,
+}
+
 /// Linear and angular velocity of each action (Table I; reference-facts: 0.12 / 0.15 m/s, not
 /// Table I's 1.2 / 1.5 m/s, which do not fit a 4.7 m arena at 0.25 s steps).
 pub const ACTIONS: [(f32, f32); shared::N_ACTIONS] = [
@@ -99,6 +110,9 @@ pub struct AgentConfig {
     pub self_advice: bool,
     /// Advice-guided exploration on/off (reference-facts; off in evaluation).
     pub explore: bool,
+    /// What the exploration step executes (`Advice`: a^j, the paper's CMA-SA&CC; `Random`: a
+    /// uniform action, for the baselines).
+    pub explore_with: ExploreWith,
     /// Evaluation mode: no exploration regardless of `explore`.
     pub eval: bool,
     /// Initial exploration probability eps (the advisor drives with probability eps).
@@ -192,6 +206,7 @@ impl AgentConfig {
         collision_controller: true,
         self_advice: true,
         explore: true,
+        explore_with: ExploreWith::Advice,
         eval: false,
         explore_eps0: 1.0,
         explore_decay: 0.99,

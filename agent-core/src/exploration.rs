@@ -1,5 +1,6 @@
 //! Advice-guided exploration (reference-facts "Learning"): with probability eps the robot executes
-//! the self-advice action a^j instead of pi(s_t); eps is multiplied by the increase factor delta after
+//! the self-advice action a^j instead of pi(s_t) (or, for the baselines, a uniformly random action:
+//! `ExploreWith::Random`); eps is multiplied by the increase factor delta after
 //! every finished episode, down to a floor. Deterministic: a xorshift RNG seeded from the config.
 
 /// xorshift64* RNG (no state besides one word; never zero).
@@ -61,6 +62,14 @@ impl Exploration {
     pub fn explore_now(&mut self) -> bool {
         self.enabled && self.rng.next_f32() < self.eps
     }
+    /// A uniformly random action index in 0..n (epsilon-greedy exploration of the baselines).
+    pub fn random_action(&mut self, n: u8) -> u8 {
+        if n == 0 {
+            return 0;
+        }
+        // Multiply-shift on the top 32 bits: unbiased enough for n = 5 (bias < 2^-29).
+        (((self.rng.next_u64() >> 32) * n as u64) >> 32) as u8
+    }
     /// eps <- max(eps * delta, floor) (one finished episode).
     pub fn end_episode(&mut self) {
         self.eps = (self.eps * self.decay).max(self.floor);
@@ -82,6 +91,19 @@ mod tests {
             e.end_episode();
         }
         assert_eq!(e.eps, 0.05);
+    }
+
+    #[test]
+    fn random_actions_cover_every_action_evenly() {
+        let mut e = Exploration::new(true, 1.0, 1.0, 1.0, 3);
+        let mut counts = [0u32; 5];
+        for _ in 0..10_000 {
+            let a = e.random_action(5);
+            assert!(a < 5);
+            counts[a as usize] += 1;
+        }
+        assert!(counts.iter().all(|&c| (1800..2200).contains(&c)), "{counts:?}");
+        assert_eq!(e.random_action(0), 0);
     }
 
     #[test]

@@ -34,5 +34,5 @@ pub use agent::{
     go_to_goal, ActionSource, Agent, DropCounters, Frame, Outbox, SensorFrame, StepResult,
     PATCH_SIDE, PATCH_SIDE_SMALL,
 };
-pub use config::{AgentConfig, Driver, RewardConfig, ACTIONS};
+pub use config::{AgentConfig, Driver, ExploreWith, RewardConfig, ACTIONS};
 pub use policy_update::{PolicyEvent, PolicyStorage, POLICY_BLOB_MAX, POLICY_BLOB_SMALL};

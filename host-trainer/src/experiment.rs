@@ -7,7 +7,8 @@
 //! --json` once per start set (the paper's protocol: 5 runs x 1200 steps). A child that fails is
 //! recorded as failed and the rest continue. After each run `results.json` and `report.md` are
 //! rewritten atomically, so an interrupted experiment keeps what finished, and running the same
-//! command again skips the runs already in `results.json`.
+//! command again skips the runs already in `results.json`. `--re-eval` trains nothing and tests
+//! the runs in `results.json` again (for changes that act only at test time).
 //!
 //! Trainer memory is the child's peak resident set (`VmHWM` in `/proc/<pid>/status`, polled while
 //! it runs); update cost is 1000 / `updates_per_s` of the run's `summary.json` (wall-clock per update
@@ -64,19 +65,35 @@ pub struct Plan {
 }
 
 /// Command-line options of `experiment`.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, clap::Args)]
 pub struct Options {
-    /// paper | ablations | scaling, or a path to a plan file.
+    /// paper | ablations | scaling, or a plan .toml file.
     pub kind: String,
+    /// 1 seed and the plan's short budget (paper: ~20 min in all).
+    #[arg(long)]
     pub quick: bool,
+    /// Seeds per variant (default: the plan's; 1 with --quick).
+    #[arg(long)]
     pub seeds: Option<u32>,
+    /// Training budget per run in minutes (default: the plan's).
+    #[arg(long)]
     pub budget_minutes: Option<f64>,
+    /// Output directory (default: experiments/<plan>[-quick]).
+    #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Extra `--set` for every run (e.g. `run.process="in-process"`).
+    /// Extra config value for every run, `section.key=value` (repeatable), e.g.
+    /// `run.process="in-process"`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
     /// Runs trained at the same time (each trainer uses one libtorch thread, its sim another
-    /// process): 2 fills this 2-core machine.
+    /// process): 2 fills a 2-core machine.
+    #[arg(long, default_value_t = 2)]
     pub jobs: usize,
+    /// Train nothing: test every run already in results.json again with this binary (its
+    /// checkpoint, the plan's start sets and protocol) and replace its tests; for changes that act
+    /// only at test time (e.g. the robot's collision controller).
+    #[arg(long)]
+    pub re_eval: bool,
 }
 
 /// One test (eval) of a trained run.
@@ -289,9 +306,21 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
     };
     results.plan = plan.name.clone();
     results.title = plan.title.clone();
-    results.quick = opts.quick;
-    results.budget_minutes = budget;
-    results.seeds = seeds;
+    let seeds = if opts.re_eval {
+        // Testing again keeps what the runs were trained with.
+        if results.runs.is_empty() {
+            bail!(
+                "--re-eval: {} has no trained runs to test again",
+                results_path.display()
+            );
+        }
+        opts.seeds.unwrap_or(results.seeds).max(1)
+    } else {
+        results.quick = opts.quick;
+        results.budget_minutes = budget;
+        results.seeds = seeds;
+        seeds
+    };
     let total = plan.env.len() * plan.variant.len() * seeds as usize;
     // The runs still to do, in plan order (environment, variant, seed).
     let mut todo = std::collections::VecDeque::new();
@@ -301,8 +330,13 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
             for seed in 1..=seeds as u64 {
                 k += 1;
                 let name = format!("{}-{}-s{seed}", var.name, env.name);
-                if results.runs.iter().any(|r| r.name == name) {
+                let done = results.runs.iter().any(|r| r.name == name);
+                if done && !opts.re_eval {
                     eprintln!("[{k}/{total}] {name}: already in results.json, skipped");
+                    continue;
+                }
+                if !done && opts.re_eval {
+                    eprintln!("[{k}/{total}] {name}: not trained yet, nothing to test again");
                     continue;
                 }
                 todo.push_back((k, name, env, var, seed));
@@ -329,6 +363,19 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
                 while let Some((k, name, env, var, seed)) =
                     todo.lock().ok().and_then(|mut q| q.pop_front())
                 {
+                    if opts.re_eval {
+                        eprintln!("[{k}/{total}] {name}: testing again");
+                        let evals = test_run(&ctx, &name, env);
+                        let Ok(mut guard) = shared.lock() else { break };
+                        let (results, err) = &mut *guard;
+                        if let Some(rec) = results.runs.iter_mut().find(|r| r.name == name) {
+                            rec.evals = evals;
+                        }
+                        if let Err(e) = write_outputs(&out, results) {
+                            err.get_or_insert(e);
+                        }
+                        continue;
+                    }
                     let rec = run_one(&ctx, k, &name, env, var, seed);
                     let Ok(mut guard) = shared.lock() else { break };
                     let (results, err) = &mut *guard;
@@ -421,43 +468,7 @@ fn run_one(
         }
     }
     if run_path.join("checkpoint").exists() {
-        for set in &env.eval_start_sets {
-            let mut cmd = Command::new(ctx.exe);
-            cmd.arg("eval")
-                .arg("--checkpoint")
-                .arg(&run_path)
-                .arg("--map")
-                .arg(&env.map)
-                .arg("--start-set")
-                .arg(set)
-                .arg("--runs")
-                .arg(ctx.plan.eval_runs.to_string())
-                .arg("--minutes")
-                .arg(ctx.plan.eval_minutes.to_string())
-                .arg("--json");
-            let log = ctx.out.join("logs").join(format!("{name}.eval-{set}.log"));
-            let ev = match run_child(cmd, &log) {
-                Ok((true, stdout, _)) => match serde_json::from_str::<Value>(&stdout) {
-                    Ok(v) => eval_from_json(set, &v),
-                    Err(e) => EvalRecord {
-                        start_set: set.clone(),
-                        error: Some(format!("eval output not JSON: {e}")),
-                        ..Default::default()
-                    },
-                },
-                Ok((false, _, _)) => EvalRecord {
-                    start_set: set.clone(),
-                    error: Some(format!("eval failed (logs/{name}.eval-{set}.log)")),
-                    ..Default::default()
-                },
-                Err(e) => EvalRecord {
-                    start_set: set.clone(),
-                    error: Some(format!("{e:#}")),
-                    ..Default::default()
-                },
-            };
-            rec.evals.push(ev);
-        }
+        rec.evals = test_run(ctx, name, env);
     }
     eprintln!(
         "[{k}/{}] {name}: {} in {:.0} s, train success {:.3}, tests {:?}",
@@ -471,6 +482,51 @@ fn run_one(
             .collect::<Vec<_>>()
     );
     rec
+}
+
+/// Tests a trained run from each of the environment's start sets (`host-trainer eval` children,
+/// the paper's protocol). A failed test is recorded in its record, never returned.
+fn test_run(ctx: &RunContext, name: &str, env: &EnvSpec) -> Vec<EvalRecord> {
+    let run_path = ctx.runs_dir.join(name);
+    let mut evals = Vec::new();
+    for set in &env.eval_start_sets {
+        let mut cmd = Command::new(ctx.exe);
+        cmd.arg("eval")
+            .arg("--checkpoint")
+            .arg(&run_path)
+            .arg("--map")
+            .arg(&env.map)
+            .arg("--start-set")
+            .arg(set)
+            .arg("--runs")
+            .arg(ctx.plan.eval_runs.to_string())
+            .arg("--minutes")
+            .arg(ctx.plan.eval_minutes.to_string())
+            .arg("--json");
+        let log = ctx.out.join("logs").join(format!("{name}.eval-{set}.log"));
+        let ev = match run_child(cmd, &log) {
+            Ok((true, stdout, _)) => match serde_json::from_str::<Value>(&stdout) {
+                Ok(v) => eval_from_json(set, &v),
+                Err(e) => EvalRecord {
+                    start_set: set.clone(),
+                    error: Some(format!("eval output not JSON: {e}")),
+                    ..Default::default()
+                },
+            },
+            Ok((false, _, _)) => EvalRecord {
+                start_set: set.clone(),
+                error: Some(format!("eval failed (logs/{name}.eval-{set}.log)")),
+                ..Default::default()
+            },
+            Err(e) => EvalRecord {
+                start_set: set.clone(),
+                error: Some(format!("{e:#}")),
+                ..Default::default()
+            },
+        };
+        evals.push(ev);
+    }
+    evals
 }
 
 /// Writes results.json, report.md and the figures (atomically).

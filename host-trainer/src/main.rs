@@ -96,28 +96,7 @@ enum Cmd {
     /// The paper's experiments (docs/experiments.md): trains every variant of a plan
     /// (configs/experiments/<kind>.toml) as a child `train`, tests it with `eval`, writes
     /// results.json, report.md and figures into --out (default experiments/<kind>[-quick]).
-    Experiment {
-        /// paper | ablations | scaling, or a plan .toml file.
-        kind: String,
-        /// 1 seed and the plan's short budget (paper: ~20 min in all).
-        #[arg(long)]
-        quick: bool,
-        /// Seeds per variant (default: the plan's; 1 with --quick).
-        #[arg(long)]
-        seeds: Option<u32>,
-        /// Training budget per run in minutes (default: the plan's).
-        #[arg(long)]
-        budget_minutes: Option<f64>,
-        /// Output directory.
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Extra config value for every run, `section.key=value` (repeatable).
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        sets: Vec<String>,
-        /// Runs trained at the same time (2 fills a 2-core machine: one trainer thread each).
-        #[arg(long, default_value_t = 2)]
-        jobs: usize,
-    },
+    Experiment(experiment::Options),
     /// The robots' process of a two-process run (started by `train`; not for direct use).
     #[command(hide = true)]
     SimServe {
@@ -193,23 +172,7 @@ fn main() -> ExitCode {
         }
         Cmd::Bench { json } => host_trainer::bench::run_bench(json).map(|_| ()),
         Cmd::BenchTransport { json } => transport::bench::run_bench_transport(json).map(|_| ()),
-        Cmd::Experiment {
-            kind,
-            quick,
-            seeds,
-            budget_minutes,
-            out,
-            sets,
-            jobs,
-        } => experiment::run(&experiment::Options {
-            kind,
-            quick,
-            seeds,
-            budget_minutes,
-            out,
-            sets,
-            jobs,
-        }),
+        Cmd::Experiment(opts) => experiment::run(&opts),
         Cmd::SimServe { run } => host_trainer::launch::sim_serve_command(&run),
         Cmd::ExportMap { run, out } => {
             host_trainer::launch::export_map_command(&run, out.as_deref())

@@ -135,14 +135,17 @@ fn map_chart<'a, 'b>(
         .y_desc("y (m)")
         .draw()
         .map_err(err)?;
-    chart
-        .draw_series(
-            map.solids
-                .iter()
-                .map(|p| Polygon::new(p.clone(), RGBColor(90, 90, 90).filled())),
-        )
-        .map_err(err)?;
+    draw_walls(&mut chart, map)?;
     Ok(chart)
+}
+
+/// The map's walls, filled grey (drawn again over a heat map so bins never hide them).
+fn draw_walls(
+    chart: &mut ChartContext<'_, BitMapBackend<'_>, MapCoords>,
+    map: &MapOutline,
+) -> PlotResult {
+    draw_walls(&mut chart, map)?;
+    Ok(())
 }
 
 /// Square-ish pixel size for a map plot of about 800 pixels wide.

@@ -144,7 +144,13 @@ fn draw_walls(
     chart: &mut ChartContext<'_, BitMapBackend<'_>, MapCoords>,
     map: &MapOutline,
 ) -> PlotResult {
-    draw_walls(&mut chart, map)?;
+    chart
+        .draw_series(
+            map.solids
+                .iter()
+                .map(|p| Polygon::new(p.clone(), RGBColor(90, 90, 90).filled())),
+        )
+        .map_err(err)?;
     Ok(())
 }
 
@@ -175,13 +181,7 @@ pub fn heatmap(path: &Path, map: &MapOutline, fp: &Footprint, title: &str) -> Pl
             Rectangle::new([(x0, y0), (x0 + b, y0 + b)], heat(v).filled())
         }))
         .map_err(err)?;
-    chart
-        .draw_series(
-            map.solids
-                .iter()
-                .map(|p| Polygon::new(p.clone(), RGBColor(90, 90, 90).filled())),
-        )
-        .map_err(err)?;
+    draw_walls(&mut chart, map)?;
     chart
         .draw_series(
             fp.collisions

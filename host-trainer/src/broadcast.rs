@@ -16,39 +16,6 @@ use shared::{
 };
 use transport::FrameTx;
 
-/// Recent observations used to calibrate the quantiser's activation scales: a ring buffer.
-#[derive(Debug, Clone)]
-pub struct Calibration {
-    obs: Vec<[f32; OBS_DIM]>,
-    cap: usize,
-    next: usize,
-}
-
-impl Calibration {
-    pub fn new(cap: usize) -> Calibration {
-        Calibration {
-            obs: Vec::with_capacity(cap.max(1)),
-            cap: cap.max(1),
-            next: 0,
-        }
-    }
-    /// Keeps `o` if all its values are finite.
-    pub fn push(&mut self, o: &[f32; OBS_DIM]) {
-        if !o.iter().all(|v| v.is_finite()) {
-            return;
-        }
-        if self.obs.len() < self.cap {
-            self.obs.push(*o);
-        } else {
-            self.obs[self.next] = *o;
-        }
-        self.next = (self.next + 1) % self.cap;
-    }
-    pub fn samples(&self) -> &[[f32; OBS_DIM]] {
-        &self.obs
-    }
-}
-
 /// Builds and sends the trainer's frames under the run's id and key.
 pub struct Broadcaster {
     run_id: u64,
@@ -79,6 +46,23 @@ impl Broadcaster {
             policies_sent: 0,
             tiles_sent: 0,
         }
+    }
+
+    /// The broadcaster a run's config asks for: error-compensating rounding when
+    /// `broadcast.error_compensating` (for layers as wide as the config's), nearest otherwise.
+    /// The trainer and `eval` both build theirs here, so an evaluation quantises like training.
+    pub fn for_run(
+        cfg: &crate::config::ExperimentConfig,
+        run_id: u64,
+        key: AuthKey,
+        last_version: u32,
+    ) -> Broadcaster {
+        let mut bc = Broadcaster::new(run_id, key, last_version);
+        if cfg.broadcast.error_compensating {
+            let widest = cfg.learner.hidden.iter().copied().max().unwrap_or(0);
+            bc.use_error_compensation(widest.max(OBS_DIM));
+        }
+        bc
     }
 
     /// Quantise with error-compensating rounding (`shared::quant::quantize_with_scratch`: 99.9 %
@@ -215,6 +199,7 @@ impl Broadcaster {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::calibration::Calibration;
 
     fn layers(seed: u32) -> Vec<ActorLayer> {
         let mut s = seed;
@@ -317,16 +302,5 @@ mod tests {
                 time_ms: 0
             })
         );
-    }
-
-    #[test]
-    fn calibration_ring_keeps_the_latest_finite_samples() {
-        let mut c = Calibration::new(2);
-        c.push(&[1.0; OBS_DIM]);
-        c.push(&[f32::NAN; OBS_DIM]);
-        c.push(&[2.0; OBS_DIM]);
-        c.push(&[3.0; OBS_DIM]);
-        let s: Vec<f32> = c.samples().iter().map(|o| o[0]).collect();
-        assert_eq!(s, vec![3.0, 2.0]);
     }
 }

@@ -15,12 +15,13 @@
 //! successful attempt.
 
 use crate::broadcast::Broadcaster;
+use crate::calibration::{self, Calibration};
 use crate::config::ExperimentConfig;
 use crate::learner::{make_learner, Learner};
 use crate::metrics::{Outcome, Tally};
 use crate::run_dir::{parse_key, RunDir};
 use serde::Serialize;
-use shared::{encode, AuthKey, Message, ALL_ROBOTS, MAX_FRAME};
+use shared::{encode, AuthKey, Message, ALL_ROBOTS, MAX_FRAME, OBS_DIM};
 use sim_host::world::EventKind;
 use std::path::{Path, PathBuf};
 
@@ -85,13 +86,16 @@ fn median(v: &[f64]) -> f64 {
 
 /// The policy frames (header + chunks, authenticated) a robot team needs: one shared policy, or
 /// one per robot for STAPP.
+/// Quantised like the trainer quantises (`Broadcaster::for_run`, calibrated on `calib`).
 pub fn policy_frames(
     learner: &dyn Learner,
-    n: usize,
+    cfg: &ExperimentConfig,
     run_id: u64,
     key: AuthKey,
+    calib: &[[f32; OBS_DIM]],
 ) -> anyhow::Result<Vec<Vec<u8>>> {
-    let mut bc = Broadcaster::new(run_id, key, 0);
+    let n = cfg.robots.count;
+    let mut bc = Broadcaster::for_run(cfg, run_id, key, 0);
     let targets: Vec<(u16, usize)> = if learner.name() == "stapp" {
         (0..n).map(|r| (r as u16, r)).collect()
     } else {
@@ -101,11 +105,7 @@ pub fn policy_frames(
     let mut buf = vec![0u8; MAX_FRAME];
     for (target, robot) in targets {
         let layers = learner.actor_layers(robot);
-        // Calibration: a neutral observation set (the robots' own range is [0, 1] / [-1, 1]).
-        let calib: Vec<[f32; shared::OBS_DIM]> = (0..64)
-            .map(|k| core::array::from_fn(|i| ((k * 37 + i * 11) % 101) as f32 / 100.0))
-            .collect();
-        let (h, chunks) = bc.build_policy(&layers, target, 1, &calib)?;
+        let (h, chunks) = bc.build_policy(&layers, target, 1, calib)?;
         let mut seq = 0u32;
         let mut push = |m: Message, frames: &mut Vec<Vec<u8>>| -> anyhow::Result<()> {
             let n = encode(&m, run_id, seq, Some(&key), &mut buf)
@@ -122,11 +122,14 @@ pub fn policy_frames(
     Ok(frames)
 }
 
-/// Runs the protocol with `learner`'s current actor.
+/// Runs the protocol with `learner`'s current actor, quantised with the calibration set `calib`
+/// (the trainer's; `None`: recorded in the evaluation's world with the advisor driving, see
+/// `crate::calibration`).
 pub fn evaluate(
     learner: &dyn Learner,
     cfg: &ExperimentConfig,
     opts: &EvalOptions,
+    calib: Option<&[[f32; OBS_DIM]]>,
 ) -> anyhow::Result<EvalResult> {
     let map = sim_host::map::load(&opts.map).map_err(|e| anyhow::anyhow!("{e}"))?;
     let n = cfg.robots.count;
@@ -149,7 +152,6 @@ pub fn evaluate(
     let steps = (opts.minutes * 60.0 / 0.25).round().max(1.0) as u32;
     let run_id = 0xE7A1;
     let key = AuthKey([0x5A; 32]);
-    let frames = policy_frames(learner, n, run_id, key)?;
     let mut agent = cfg.agent;
     agent.run_id = run_id;
     agent.auth_key = Some(key);
@@ -157,6 +159,21 @@ pub fn evaluate(
     agent.explore = false;
     agent.driver = agent_core::Driver::Policy;
     let base_seed = opts.seed.unwrap_or(cfg.run.seed + 1000);
+    let recorded;
+    let calib = match calib {
+        Some(c) if !c.is_empty() => c,
+        _ => {
+            let mut advisor = agent;
+            advisor.driver = agent_core::Driver::Advice;
+            let mut sim = sim_host::sim::Sim::new(&map, &sim_cfg, &advisor, n, base_seed ^ 0xCA11)
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            let steps = cfg.broadcast.calib_samples.div_ceil(n.max(1)).max(1) as u32;
+            recorded =
+                calibration::record(&mut sim, steps, cfg.broadcast.calib_samples, run_id, &key);
+            recorded.samples()
+        }
+    };
+    let frames = policy_frames(learner, cfg, run_id, key, calib)?;
     let mut per_run = Vec::new();
     let mut accepted = true;
     for k in 0..opts.runs {
@@ -290,7 +307,20 @@ pub fn eval_command(
     let mut learner = make_learner(&cfg.learner, cfg.robots.count, cfg.run.seed)?;
     learner.load(&dir.join("learner"))?;
     let _ = parse_key; // the eval uses its own run id and key: robots here are fresh.
-    let r = evaluate(learner.as_ref(), &cfg, opts)?;
+    let calib = Calibration::load(&dir.join(calibration::FILE))?;
+    if calib.is_none() {
+        eprintln!(
+            "note: {} has no {}: calibrating the quantiser on observations recorded with the advisor",
+            dir.display(),
+            calibration::FILE
+        );
+    }
+    let r = evaluate(
+        learner.as_ref(),
+        &cfg,
+        opts,
+        calib.as_ref().map(|c| c.samples()),
+    )?;
     if let Some(p) = plot {
         let runs: Vec<(Vec<f64>, f64)> = r
             .per_run

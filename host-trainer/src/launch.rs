@@ -215,7 +215,12 @@ pub fn train(
             opts.runs,
             cfg.eval_steps()
         );
-        match crate::eval::evaluate(trainer.learner.as_ref(), &cfg, &opts) {
+        match crate::eval::evaluate(
+            trainer.learner.as_ref(),
+            &cfg,
+            &opts,
+            Some(trainer.calibration()),
+        ) {
             Ok(r) => {
                 eval_runs = r
                     .per_run

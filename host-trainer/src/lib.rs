@@ -4,6 +4,7 @@
 
 pub mod bench;
 pub mod broadcast;
+pub mod calibration;
 pub mod config;
 pub mod eval;
 pub mod global_map;

@@ -6,7 +6,7 @@
 //! | `metrics.csv` | one row per goal attempt (see [`crate::metrics`]) |
 //! | `progress.csv` | wall-clock progress every few seconds (kept out of `metrics.csv` so lockstep runs give identical metrics) |
 //! | `summary.json` | totals and the evaluation, written atomically at the end (and at every checkpoint) |
-//! | `checkpoint/` | `state.json` (trainer counters, metrics position), `learner/` (Learner::save), `map.bin`, `footprint.json` |
+//! | `checkpoint/` | `state.json` (trainer counters, metrics position), `learner/` (Learner::save), `map.bin`, `footprint.json`, `calibration.json` (crate::calibration) |
 //! | `plots/` | PNG figures |
 //! | `map.yaml`, `map.pgm` | the Phase 1 map, ROS map_server format |
 //! | `auth.key` | the run's 32-byte HMAC key (hex), so a resumed trainer signs policies the robots accept |

@@ -16,7 +16,8 @@
 //! Free-running: groups are processed when every robot's transition arrived (or a newer step
 //! overtook them), heartbeats are only liveness.
 
-use crate::broadcast::{Broadcaster, Calibration};
+use crate::broadcast::Broadcaster;
+use crate::calibration::Calibration;
 use crate::config::{ExperimentConfig, Mode};
 use crate::global_map::GlobalMap;
 use crate::learner::{make_learner, Learner, Losses};
@@ -141,6 +142,7 @@ impl Trainer {
         let mut map = GlobalMap::new(cfg.map.phase1.clone());
         let mut state = TrainerState::default();
         let mut footprint = Footprint::new(0.1);
+        let mut resumed_calib = None;
         let (metrics, rows) = if resume {
             let (dir, st) = run.read_checkpoint()?;
             learner.load(&dir.join("learner"))?;
@@ -148,6 +150,7 @@ impl Trainer {
             if let Ok(s) = std::fs::read_to_string(dir.join("footprint.json")) {
                 footprint = serde_json::from_str(&s)?;
             }
+            resumed_calib = Calibration::load(&dir.join(crate::calibration::FILE))?;
             let keep = if fresh_sim {
                 Some(st.metrics_bytes)
             } else {
@@ -171,14 +174,16 @@ impl Trainer {
         let next_attempt = rows.last().map(|a| a.attempt + 1).unwrap_or(0);
         let wall_before = state.wall_s;
         let last_ckpt_step = state.env_step;
-        let mut bc = Broadcaster::new(run_id, key, state.policy_version);
-        if cfg.broadcast.error_compensating {
-            let widest = cfg.learner.hidden.iter().copied().max().unwrap_or(0);
-            bc.use_error_compensation(widest.max(shared::OBS_DIM));
-        }
+        let bc = Broadcaster::for_run(&cfg, run_id, key, state.policy_version);
         Ok(Trainer {
             bc,
-            calib: Calibration::new(cfg.broadcast.calib_samples),
+            calib: {
+                let mut c = Calibration::new(cfg.broadcast.calib_samples);
+                for o in resumed_calib.iter().flat_map(|r| r.samples()) {
+                    c.push(o);
+                }
+                c
+            },
             tracker: AttemptTracker::new(n, next_attempt, footprint),
             metrics,
             learner,
@@ -203,6 +208,11 @@ impl Trainer {
 
     pub fn run_id(&self) -> u64 {
         self.run_id
+    }
+
+    /// The observations the next policy will be quantised with (the latest the robots sent).
+    pub fn calibration(&self) -> &[[f32; shared::OBS_DIM]] {
+        self.calib.samples()
     }
 
     /// Wall-clock seconds of training, over all resumes.
@@ -496,9 +506,11 @@ impl Trainer {
         let learner = &self.learner;
         let map = &self.map;
         let fp = &self.tracker.footprint;
+        let calib = &self.calib;
         self.run.write_checkpoint(&self.state, |dir| {
             learner.save(&dir.join("learner"))?;
             map.save(&dir.join("map.bin"))?;
+            calib.save(&dir.join(crate::calibration::FILE))?;
             write_atomic(
                 &dir.join("footprint.json"),
                 serde_json::to_string(fp)?.as_bytes(),
@@ -836,6 +848,16 @@ mod tests {
         let (tr, _, _) = train_once(a.path(), 60, false);
         let rows1 = crate::metrics::read_metrics(&tr.run.metrics()).unwrap();
         let (updates, version) = (tr.learner.stats().updates, tr.state.policy_version);
+        // The checkpoint carries the calibration set (eval quantises with it, resume keeps it).
+        let saved = Calibration::load(&tr.run.checkpoint().join(crate::calibration::FILE))
+            .unwrap()
+            .expect("checkpoint has calibration.json");
+        assert!(!saved.samples().is_empty());
+        let mut a_saved: Vec<_> = saved.samples().to_vec();
+        let mut a_live: Vec<_> = tr.calibration().to_vec();
+        a_saved.sort_by(|x, y| x.partial_cmp(y).unwrap());
+        a_live.sort_by(|x, y| x.partial_cmp(y).unwrap());
+        assert_eq!(a_saved, a_live);
         drop(tr);
         let (tr, reason, seen) = train_once(a.path(), 30, true);
         assert_eq!(reason, StopReason::Budget);

@@ -17,7 +17,8 @@ pub const TILE_CELLS: usize = 64;
 pub const TILE_BYTES: usize = TILE_CELLS * TILE_CELLS / 4;
 /// Largest number of hidden+output layers a policy may have.
 pub const MAX_LAYERS: usize = 4;
-/// Protocol version written into every envelope.
-pub const PROTOCOL_VERSION: u8 = 1;
+/// Protocol version written into every envelope. 2: the `Transition` payload
+/// is a fixed little-endian layout (`transition_wire`) instead of postcard.
+pub const PROTOCOL_VERSION: u8 = 2;
 /// `target` of a policy meant for every robot (the shared CMA-SA&CC / MADPG-TDEC policy).
 pub const ALL_ROBOTS: u16 = u16::MAX;

@@ -9,7 +9,7 @@
 //! | 2 | 8 | run id |
 //! | 10 | 4 | sequence number |
 //! | 14 | 2 | payload length n |
-//! | 16 | n | payload (postcard of the kind's struct) |
+//! | 16 | n | payload (postcard of the kind's struct; `Transition`: the fixed layout of [`crate::transition_wire`]) |
 //! | 16+n | 4 or 32 | tag over bytes 0..16+n |
 //!
 //! The tag is HMAC-SHA256 under the run's [`AuthKey`] for `PolicyHeader`,
@@ -19,6 +19,7 @@
 
 use crate::error::WireError;
 use crate::messages::*;
+use crate::transition_wire::{read_transition, write_transition};
 use crate::PROTOCOL_VERSION;
 use hmac::{Hmac, Mac};
 use sha2::Sha256;
@@ -155,7 +156,9 @@ fn verify_hmac(key: &AuthKey, data: &[u8], tag: &[u8]) -> bool {
 
 fn serialize(msg: &Message, buf: &mut [u8]) -> Result<usize, WireError> {
     match msg {
-        Message::Transition(m) => postcard::to_slice(m, buf).map(|s| s.len()),
+        Message::Transition(m) => {
+            return write_transition(m, buf).ok_or(WireError::BufferTooSmall);
+        }
         Message::PolicyHeader(m) => postcard::to_slice(m, buf).map(|s| s.len()),
         Message::PolicyChunk(m) => postcard::to_slice(m, buf).map(|s| s.len()),
         Message::MapTile(m) => postcard::to_slice(m, buf).map(|s| s.len()),
@@ -301,17 +304,15 @@ impl RawHeader {
     }
 }
 
-/// Reads one frame. Checks, in this order: length of the fixed header,
+/// Checks a frame's envelope, in this order: length of the fixed header,
 /// version, kind, frame length against the length field and the kind's tag,
 /// run id, the tag (CRC-32, or HMAC-SHA256 under `key` for authenticated
-/// kinds), then the payload (postcard, no trailing bytes) and its value ranges
-/// ([`Message::validate`]). Never panics; every byte string gives a message or
-/// a [`WireError`]. Authenticated kinds without `key` are [`WireError::BadAuth`].
-pub fn decode(
-    bytes: &[u8],
+/// kinds). Returns the header and the payload bytes, still to be parsed.
+fn open<'a>(
+    bytes: &'a [u8],
     expected_run: u64,
     key: Option<&AuthKey>,
-) -> Result<(Header, Message), WireError> {
+) -> Result<(Header, &'a [u8]), WireError> {
     let head = bytes
         .first_chunk::<HEADER_LEN>()
         .ok_or(WireError::Truncated)?;
@@ -342,26 +343,73 @@ pub fn decode(
         return Err(WireError::BadCrc);
     }
     let p = body.get(HEADER_LEN..).ok_or(WireError::BadLength)?;
-    let msg = match kind {
-        Kind::Transition => Message::Transition(payload(p)?),
-        Kind::PolicyHeader => Message::PolicyHeader(payload(p)?),
-        Kind::PolicyChunk => Message::PolicyChunk(payload(p)?),
-        Kind::MapTile => Message::MapTile(payload(p)?),
-        Kind::UpdateRequest => Message::UpdateRequest(payload(p)?),
-        Kind::PoseForecast => Message::PoseForecast(payload(p)?),
-        Kind::Heartbeat => Message::Heartbeat(payload(p)?),
+    let header = Header {
+        run_id: h.run_id,
+        seq: h.seq,
+        kind,
     };
-    if !msg.validate() {
-        return Err(WireError::BadValue);
+    Ok((header, p))
+}
+
+/// Reads one frame. Checks, in this order: length of the fixed header,
+/// version, kind, frame length against the length field and the kind's tag,
+/// run id, the tag (CRC-32, or HMAC-SHA256 under `key` for authenticated
+/// kinds), then the payload (postcard, no trailing bytes; a transition's fixed
+/// layout) and its value ranges ([`Message::validate`]). Never panics; every
+/// byte string gives a message or a [`WireError`]. Authenticated kinds without
+/// `key` are [`WireError::BadAuth`].
+pub fn decode(
+    bytes: &[u8],
+    expected_run: u64,
+    key: Option<&AuthKey>,
+) -> Result<(Header, Message), WireError> {
+    let (header, p) = open(bytes, expected_run, key)?;
+    // Each value is range-checked before it becomes a `Message`, so the ~1 KB
+    // enum is built once, in the result, and not copied after the check.
+    let msg = match header.kind {
+        Kind::Transition => Message::Transition(valid(
+            read_transition(p).ok_or(WireError::BadPayload)?,
+            Transition::validate,
+        )?),
+        Kind::PolicyHeader => Message::PolicyHeader(valid(payload(p)?, PolicyHeader::validate)?),
+        Kind::PolicyChunk => Message::PolicyChunk(valid(payload(p)?, PolicyChunk::validate)?),
+        Kind::MapTile => Message::MapTile(valid(payload(p)?, MapTile::validate)?),
+        Kind::UpdateRequest => Message::UpdateRequest(valid(payload(p)?, UpdateRequest::validate)?),
+        Kind::PoseForecast => Message::PoseForecast(valid(payload(p)?, PoseForecast::validate)?),
+        Kind::Heartbeat => Message::Heartbeat(valid(payload(p)?, Heartbeat::validate)?),
+    };
+    Ok((header, msg))
+}
+
+/// `v` if it passes its range check `ok` ([`Message::validate`] of its kind), else
+/// [`WireError::BadValue`].
+fn valid<T>(v: T, ok: fn(&T) -> bool) -> Result<T, WireError> {
+    if ok(&v) {
+        Ok(v)
+    } else {
+        Err(WireError::BadValue)
     }
-    Ok((
-        Header {
-            run_id: h.run_id,
-            seq: h.seq,
-            kind,
-        },
-        msg,
-    ))
+}
+
+/// [`decode`] for a frame expected to be a [`Transition`]: the same checks and
+/// the same errors, and [`WireError::BadKind`] with the kind byte for a frame of
+/// another kind (use [`decode`] for those). Returns the ~320-byte transition itself rather than a [`Message`]
+/// (~1 KB, sized for a policy chunk), which the receivers of the every-step
+/// message (the trainer, the transport benchmark) would otherwise move around.
+pub fn decode_transition(
+    bytes: &[u8],
+    expected_run: u64,
+    key: Option<&AuthKey>,
+) -> Result<(Header, Transition), WireError> {
+    let (header, p) = open(bytes, expected_run, key)?;
+    if header.kind != Kind::Transition {
+        return Err(WireError::BadKind(header.kind as u8));
+    }
+    match read_transition(p) {
+        Some(t) if t.validate() => Ok((header, t)),
+        Some(_) => Err(WireError::BadValue),
+        None => Err(WireError::BadPayload),
+    }
 }
 
 #[cfg(test)]
@@ -378,29 +426,29 @@ mod tests {
 
     /// Heartbeat { Trainer, step 7, time_ms 300 }, run RUN, seq 9.
     const HEARTBEAT: [u8; 24] = [
-        0x01, 0x07, // version 1, kind Heartbeat
+        0x02, 0x07, // version 2, kind Heartbeat
         0x08, 0x07, 0x06, 0x05, 0x04, 0x03, 0x02, 0x01, // run id LE
         0x09, 0x00, 0x00, 0x00, // seq 9
         0x04, 0x00, // payload length 4
         0x01, 0x07, 0xac, 0x02, // Trainer, 7, varint 300
-        0xd7, 0x06, 0x41, 0xc8, // CRC-32 LE
+        0x1d, 0x4b, 0xe8, 0x67, // CRC-32 LE
     ];
 
     /// PolicyChunk { target ALL_ROBOTS, version 2, index 0, count 1, [de ad] },
     /// run RUN, seq 5, HMAC-SHA256 under KEY.
     const CHUNK: [u8; 57] = [
-        0x01, 0x03, 0x08, 0x07, 0x06, 0x05, 0x04, 0x03, 0x02, 0x01, 0x05, 0x00, 0x00, 0x00, 0x09,
-        0x00, // header, payload length 9
+        0x02, 0x03, 0x08, 0x07, 0x06, 0x05, 0x04, 0x03, 0x02, 0x01, 0x05, 0x00, 0x00, 0x00, 0x09,
+        0x00, // header (version 2), payload length 9
         0xff, 0xff, 0x03, 0x02, 0x00, 0x01, 0x02, 0xde, 0xad, // payload
-        0xa8, 0xb2, 0x71, 0x38, 0x25, 0x60, 0x5e, 0xdd, 0x54, 0xda, 0xed, 0x12, 0x97, 0x4f, 0xa6,
-        0xb8, 0x4b, 0x02, 0x04, 0xd2, 0xcd, 0x21, 0x44, 0x7d, 0x98, 0xd9, 0x78, 0x05, 0x55, 0x0e,
-        0x21, 0x49, // HMAC-SHA256
+        0x4b, 0x2c, 0x9a, 0xad, 0x67, 0x52, 0x1f, 0xc0, 0x2d, 0xb0, 0xeb, 0x85, 0xf9, 0x1d, 0x5b,
+        0x4c, 0xc9, 0x2c, 0xaa, 0xdd, 0x6b, 0x43, 0xa4, 0x55, 0x85, 0xa1, 0xad, 0x12, 0x93, 0xa8,
+        0x6d, 0xd8, // HMAC-SHA256
     ];
 
     /// UpdateRequest { robot 3, Collision, have_version 300 }, seq 1.
     const UPDATE: [u8; 24] = [
-        0x01, 0x05, 0x08, 0x07, 0x06, 0x05, 0x04, 0x03, 0x02, 0x01, 0x01, 0x00, 0x00, 0x00, 0x04,
-        0x00, 0x03, 0x00, 0xac, 0x02, 0xdc, 0x9e, 0x64, 0x00,
+        0x02, 0x05, 0x08, 0x07, 0x06, 0x05, 0x04, 0x03, 0x02, 0x01, 0x01, 0x00, 0x00, 0x00, 0x04,
+        0x00, 0x03, 0x00, 0xac, 0x02, 0x16, 0xd3, 0xcd, 0xaf,
     ];
 
     fn heartbeat() -> Message {
@@ -467,6 +515,95 @@ mod tests {
         assert_eq!(m, chunk());
     }
 
+    /// A transition frame is the header, [`write_transition`]'s 314 bytes, and
+    /// the CRC-32 (zlib) of everything before it.
+    #[test]
+    fn transition_frame_is_header_fixed_payload_crc() {
+        let t = Transition {
+            robot: 2,
+            step: 3,
+            episode: 4,
+            obs: [0.5; crate::OBS_DIM],
+            next_obs: [-0.25; crate::OBS_DIM],
+            action: 1,
+            policy_action: 2,
+            advised_action: 3,
+            reward: 0.75,
+            flags: crate::flags::GOAL,
+            pose: Pose2 {
+                x: 1.0,
+                y: 2.0,
+                yaw: 3.0,
+            },
+            ranges_mm: [1234; crate::N_BEAMS],
+            policy_version: 5,
+        };
+        let mut buf = [0u8; MAX_FRAME];
+        let n = encode(&Message::Transition(t.clone()), RUN, 9, None, &mut buf).unwrap();
+        assert_eq!(n, HEADER_LEN + crate::transition_wire::TRANSITION_BYTES + 4);
+        assert_eq!(&buf[..2], &[PROTOCOL_VERSION, Kind::Transition as u8]);
+        assert_eq!(&buf[14..16], &314u16.to_le_bytes());
+        let mut payload = [0u8; crate::transition_wire::TRANSITION_BYTES];
+        write_transition(&t, &mut payload).unwrap();
+        assert_eq!(&buf[HEADER_LEN..n - 4], &payload[..]);
+        assert_eq!(&buf[n - 4..n], &CRC32.checksum(&buf[..n - 4]).to_le_bytes());
+        assert_eq!(
+            decode(&buf[..n], RUN, None),
+            Ok((
+                Header {
+                    run_id: RUN,
+                    seq: 9,
+                    kind: Kind::Transition
+                },
+                Message::Transition(t.clone())
+            ))
+        );
+        // A payload one byte short or long is not a transition; a NaN in it is out of range.
+        let p = &buf[HEADER_LEN..n - 4].to_vec();
+        let mut out = [0u8; MAX_FRAME];
+        for bad in [&p[..p.len() - 1], &[p.as_slice(), &[0]].concat()[..]] {
+            let k = seal(Kind::Transition, RUN, 0, bad, None, &mut out).unwrap();
+            assert_eq!(decode(&out[..k], RUN, None), Err(WireError::BadPayload));
+        }
+        let mut nan = p.clone();
+        nan[10..14].copy_from_slice(&f32::NAN.to_le_bytes());
+        let k = seal(Kind::Transition, RUN, 0, &nan, None, &mut out).unwrap();
+        assert_eq!(decode(&out[..k], RUN, None), Err(WireError::BadValue));
+        // decode_transition: the same transition, the same errors, BadKind for other kinds.
+        assert_eq!(
+            decode_transition(&buf[..n], RUN, None),
+            Ok((
+                Header {
+                    run_id: RUN,
+                    seq: 9,
+                    kind: Kind::Transition
+                },
+                t.clone()
+            ))
+        );
+        assert_eq!(
+            decode_transition(&out[..k], RUN, None),
+            Err(WireError::BadValue)
+        );
+        assert_eq!(
+            decode_transition(&buf[..n], RUN + 1, None),
+            Err(WireError::WrongRun)
+        );
+        assert_eq!(
+            decode_transition(&HEARTBEAT, RUN, None),
+            Err(WireError::BadKind(Kind::Heartbeat as u8))
+        );
+        assert_eq!(
+            decode_transition(&buf[..n - 1], RUN, None),
+            Err(WireError::BadLength)
+        );
+        // A buffer that cannot hold the frame.
+        assert_eq!(
+            encode(&Message::Transition(t), RUN, 9, None, &mut buf[..n - 1]),
+            Err(WireError::BufferTooSmall)
+        );
+    }
+
     #[test]
     fn crc_flip_rejected() {
         let mut f = HEARTBEAT;
@@ -525,9 +662,12 @@ mod tests {
             decode(&HEARTBEAT[..15], RUN, None),
             Err(WireError::Truncated)
         );
-        let mut f = HEARTBEAT;
-        f[0] = 2;
-        assert_eq!(decode(&f, RUN, None), Err(WireError::BadVersion(2)));
+        // Version 1 (postcard transitions) and an unknown one.
+        for v in [1u8, 3] {
+            let mut f = HEARTBEAT;
+            f[0] = v;
+            assert_eq!(decode(&f, RUN, None), Err(WireError::BadVersion(v)));
+        }
         for k in [0u8, 8, 0xff] {
             let mut f = HEARTBEAT;
             f[1] = k;

@@ -8,7 +8,8 @@ pub enum WireError {
     Truncated,
     /// The protocol version byte is not [`crate::PROTOCOL_VERSION`].
     BadVersion(u8),
-    /// The kind byte names no message.
+    /// The kind byte names no message (or, from
+    /// [`crate::envelope::decode_transition`], not a transition).
     BadKind(u8),
     /// The frame belongs to another run.
     WrongRun,
@@ -57,7 +58,7 @@ mod tests {
     fn messages_name_the_value() {
         assert_eq!(
             WireError::BadVersion(9).to_string(),
-            "protocol version 9 (expected 1)"
+            "protocol version 9 (expected 2)"
         );
         assert_eq!(
             WireError::BadKind(200).to_string(),

@@ -18,8 +18,9 @@ pub mod envelope;
 pub mod error;
 pub mod messages;
 pub mod quant;
+pub mod transition_wire;
 
 pub use consts::*;
-pub use envelope::{decode, encode, AuthKey, Header, Kind, MAX_FRAME};
+pub use envelope::{decode, decode_transition, encode, AuthKey, Header, Kind, MAX_FRAME};
 pub use error::WireError;
 pub use messages::*;

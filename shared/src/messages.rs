@@ -1,6 +1,7 @@
 //! Message `Repr` structs: what travels between robots and the cloud.
 //!
-//! Each struct is encoded with postcard inside an [`crate::envelope`]; the
+//! Each struct is encoded with postcard inside an [`crate::envelope`] (except
+//! [`Transition`]: a fixed layout, [`crate::transition_wire`]); the
 //! envelope's kind byte says which struct follows. `validate` checks ranges that
 //! serde cannot (finite floats, action indices), so a decoded message is always
 //! usable without further checks.
@@ -41,6 +42,11 @@ pub mod flags {
 }
 
 /// One transition (s_t, a_t, r_t, a^j_t, s_{t+1}) sent by a robot (Algorithm 1, line 14).
+///
+/// On the wire (protocol version 2) its payload is the fixed little-endian layout of
+/// [`crate::transition_wire`], not postcard: it is the message sent every step, and
+/// fixed offsets make encoding and decoding a few copies. The serde derives are kept
+/// for tools and logs; the envelope does not use them.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Transition {
     pub robot: u16,
@@ -76,9 +82,16 @@ impl Transition {
             && self.flags & !flags::ALL == 0
             && self.pose.is_finite()
             && self.reward.is_finite()
-            && self.obs.iter().all(|v| v.is_finite())
-            && self.next_obs.iter().all(|v| v.is_finite())
+            && all_finite(&self.obs)
+            && all_finite(&self.next_obs)
     }
+}
+
+/// True when every value is finite. No early exit, so the compiler checks several
+/// lanes at once (SIMD on a host): this runs on every transition sent and received,
+/// where all values are finite and an early exit would save nothing.
+fn all_finite(v: &[f32]) -> bool {
+    v.iter().fold(true, |ok, x| ok & x.is_finite())
 }
 
 /// Shape and quantisation of one layer of the actor (see [`crate::quant`]).
@@ -438,18 +451,6 @@ mod tests {
         let mut t = transition();
         t.pose.yaw = f32::NAN;
         assert!(!t.validate());
-    }
-
-    #[test]
-    fn transition_postcard_prefix_bytes() {
-        let mut buf = [0u8; 400];
-        let b = postcard::to_slice(&transition(), &mut buf).unwrap();
-        // robot 1, step 2, episode 3 (varints), then obs[0] = 0.5f32 LE.
-        assert_eq!(&b[..7], &[1, 2, 3, 0x00, 0x00, 0x00, 0x3f]);
-        assert_eq!(
-            b.len(),
-            3 + 2 * 4 * OBS_DIM + 3 + 4 + 1 + 12 + 2 * N_BEAMS + 1
-        );
     }
 
     #[test]

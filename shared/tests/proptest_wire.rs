@@ -59,6 +59,29 @@ fn arb_transition() -> impl Strategy<Value = Transition> {
         )
 }
 
+/// The `Transition` payload as `docs/wire.md` lists it, field by field: a
+/// reference for `shared::transition_wire` written independently of it.
+fn reference_transition_payload(t: &Transition) -> Vec<u8> {
+    let mut v = Vec::new();
+    v.extend_from_slice(&t.robot.to_le_bytes());
+    v.extend_from_slice(&t.step.to_le_bytes());
+    v.extend_from_slice(&t.episode.to_le_bytes());
+    for x in t.obs.iter().chain(&t.next_obs) {
+        v.extend_from_slice(&x.to_bits().to_le_bytes());
+    }
+    v.extend_from_slice(&[t.action, t.policy_action, t.advised_action]);
+    v.extend_from_slice(&t.reward.to_bits().to_le_bytes());
+    v.push(t.flags);
+    for x in [t.pose.x, t.pose.y, t.pose.yaw] {
+        v.extend_from_slice(&x.to_bits().to_le_bytes());
+    }
+    for r in t.ranges_mm {
+        v.extend_from_slice(&r.to_le_bytes());
+    }
+    v.extend_from_slice(&t.policy_version.to_le_bytes());
+    v
+}
+
 fn arb_policy_header() -> impl Strategy<Value = PolicyHeader> {
     (
         any::<u16>(),
@@ -212,6 +235,7 @@ fn frame(m: &Message, run: u64, seq: u32) -> Vec<u8> {
 /// Decoding must either fail or give a message that validates and survives
 /// encode -> decode unchanged (decode accepts nothing encode would not send).
 fn check_decode(bytes: &[u8], run: u64, key: Option<&AuthKey>) -> Option<(Header, Message)> {
+    check_decode_transition_agrees(bytes, run, key);
     let (h, m) = decode(bytes, run, key).ok()?;
     assert!(m.validate());
     assert_eq!(Kind::of(&m), h.kind);
@@ -219,6 +243,22 @@ fn check_decode(bytes: &[u8], run: u64, key: Option<&AuthKey>) -> Option<(Header
     let again = frame(&m, run, h.seq);
     assert_eq!(decode(&again, run, Some(&KEY)), Ok((h, m.clone())));
     Some((h, m))
+}
+
+/// `decode_transition` gives exactly what `decode` gives for transition frames
+/// (message or error) and for every frame whose envelope (header, length, run,
+/// tag) is rejected; a frame of another kind with a sound envelope is `BadKind`.
+fn check_decode_transition_agrees(bytes: &[u8], run: u64, key: Option<&AuthKey>) {
+    let fast = decode_transition(bytes, run, key);
+    let is_transition = bytes.get(1) == Some(&(Kind::Transition as u8));
+    match decode(bytes, run, key) {
+        Ok((h, Message::Transition(t))) => assert_eq!(fast, Ok((h, t))),
+        Err(e) if is_transition => assert_eq!(fast, Err(e)),
+        Ok(_) | Err(WireError::BadPayload | WireError::BadValue) => {
+            assert_eq!(fast, Err(WireError::BadKind(bytes[1])))
+        }
+        Err(e) => assert_eq!(fast, Err(e)),
+    }
 }
 
 proptest! {
@@ -230,6 +270,7 @@ proptest! {
         let f = frame(&m, run, seq);
         let (h, back) = decode(&f, run, Some(&KEY)).unwrap();
         prop_assert_eq!(h, Header { run_id: run, seq, kind });
+        check_decode_transition_agrees(&f, run, Some(&KEY));
         prop_assert_eq!(&back, &m);
         // The frame size lies within the docs/wire.md table's bounds.
         let r = common::row(kind);
@@ -242,6 +283,48 @@ proptest! {
             prop_assert_eq!(decode(&f, run, None), Ok((h, m)));
         } else {
             prop_assert_eq!(decode(&f, run, None), Err(WireError::BadAuth));
+        }
+    }
+
+    #[test]
+    fn transition_payload_is_the_documented_layout_and_round_trips(t in arb_transition(), run in any::<u64>()) {
+        use shared::transition_wire::{read_transition, write_transition, TRANSITION_BYTES};
+        let want = reference_transition_payload(&t);
+        prop_assert_eq!(want.len(), TRANSITION_BYTES);
+        let mut buf = [0u8; TRANSITION_BYTES];
+        prop_assert_eq!(write_transition(&t, &mut buf), Some(TRANSITION_BYTES));
+        prop_assert_eq!(&buf[..], &want[..]);
+        prop_assert_eq!(read_transition(&buf), Some(t.clone()));
+        // And inside the envelope: exactly those bytes between header and CRC.
+        let f = frame(&Message::Transition(t.clone()), run, 1);
+        prop_assert_eq!(&f[HEADER_LEN..f.len() - 4], &want[..]);
+        prop_assert_eq!(decode(&f, run, None).map(|(_, m)| m), Ok(Message::Transition(t)));
+    }
+
+    #[test]
+    fn any_transition_sized_payload_reads_back_to_the_same_bytes(
+        bytes in prop::collection::vec(any::<u8>(), shared::transition_wire::TRANSITION_BYTES),
+    ) {
+        // Every 314-byte string is some Transition (NaNs, bad actions and all:
+        // the ranges are validate's job), and writing it gives the same bytes.
+        use shared::transition_wire::{read_transition, write_transition, TRANSITION_BYTES};
+        let t = read_transition(&bytes).expect("any 314 bytes read");
+        let mut back = [0u8; TRANSITION_BYTES];
+        prop_assert_eq!(write_transition(&t, &mut back), Some(TRANSITION_BYTES));
+        prop_assert_eq!(&back[..], &bytes[..]);
+        // Framed, it decodes exactly when it validates.
+        let mut buf = [0u8; MAX_FRAME];
+        let n = seal(Kind::Transition, 1, 0, &bytes, None, &mut buf).unwrap();
+        match decode(&buf[..n], 1, None) {
+            Ok((_, Message::Transition(d))) => {
+                prop_assert!(t.validate());
+                prop_assert_eq!(reference_transition_payload(&d), bytes);
+            }
+            Ok(other) => prop_assert!(false, "decoded as {:?}", other),
+            Err(e) => {
+                prop_assert!(!t.validate());
+                prop_assert_eq!(e, WireError::BadValue);
+            }
         }
     }
 
@@ -273,8 +356,9 @@ proptest! {
         kind in prop::sample::select(Kind::ALL.to_vec()),
         payload in prop::collection::vec(any::<u8>(), 0..1100),
     ) {
-        // With a correct tag around arbitrary payload bytes, the postcard
-        // parser and the value checks are what stands between bytes and a message.
+        // With a correct tag around arbitrary payload bytes, the payload
+        // parser (postcard, or the fixed transition layout) and the value
+        // checks are what stands between bytes and a message.
         let mut buf = vec![0u8; 2048];
         let n = seal(kind, 9, 1, &payload, Some(&KEY), &mut buf).unwrap();
         check_decode(&buf[..n], 9, Some(&KEY));

@@ -1,5 +1,7 @@
 //! The fuzz seeds in `fuzz/seeds/decode/` were written by an independent
-//! Python encoder (postcard varints, f32 LE, zlib CRC-32, HMAC-SHA256). Each
+//! Python encoder (postcard varints, f32 LE, the fixed transition layout, zlib
+//! CRC-32, HMAC-SHA256; `fuzz/seeds/make_seeds.py` frames them for protocol
+//! version 2). Each
 //! must decode here to the message it was built from: a cross-check of the
 //! payload layout of every kind, and proof the fuzzer starts from valid frames.
 

@@ -5,6 +5,7 @@
 //! Every figure is the **median** over 2000 blocks of 64 operations (ns per
 //! operation), so time the process spent preempted by other load (2 shared cores)
 //! does not count, as it does not in a latency p50.
+use shared::transition_wire::{read_transition, write_transition};
 use shared::{Message, Transition};
 use std::hint::black_box;
 
@@ -26,6 +27,9 @@ fn main() {
     let dec = median_ns(|_| {
         black_box(shared::decode(black_box(&frame), 1, None).unwrap());
     });
+    let dec_t = median_ns(|_| {
+        black_box(shared::decode_transition(black_box(&frame), 1, None).unwrap());
+    });
     let crc16 = crc::Crc::<u32, crc::Table<16>>::new(&crc::CRC_32_ISO_HDLC);
     let c16 = median_ns(|_| {
         black_box(crc16.checksum(black_box(&frame)));
@@ -35,6 +39,8 @@ fn main() {
     });
     assert_eq!(crc16.checksum(&frame), crc32fast::hash(&frame));
     let t0 = transport::bench::sample_transition(5);
+    // The payload alone: protocol version 1's postcard (serde, element by element)
+    // against version 2's fixed layout (shared::transition_wire).
     let mut pbuf = [0u8; shared::MAX_FRAME];
     let pc = median_ns(|_| {
         black_box(postcard::to_slice(black_box(&t0), &mut pbuf).unwrap().len());
@@ -42,6 +48,14 @@ fn main() {
     let len = postcard::to_slice(&t0, &mut pbuf).unwrap().len();
     let pd = median_ns(|_| {
         black_box(postcard::from_bytes::<Transition>(black_box(&pbuf[..len])).unwrap());
+    });
+    let mut fbuf = [0u8; shared::MAX_FRAME];
+    let fw = median_ns(|_| {
+        black_box(write_transition(black_box(&t0), &mut fbuf).unwrap());
+    });
+    let flen = write_transition(&t0, &mut fbuf).unwrap();
+    let fr = median_ns(|_| {
+        black_box(read_transition(black_box(&fbuf[..flen])).unwrap());
     });
     let val = median_ns(|_| {
         black_box(black_box(&t0).validate());
@@ -53,17 +67,22 @@ fn main() {
     });
     let v = serde_json::json!({
         "frame_bytes": n,
+        "message_size_of": std::mem::size_of::<Message>(),
+        "decode_result_size_of": std::mem::size_of::<Result<(shared::Header, Message), shared::WireError>>(),
         "postcard_payload_bytes": len,
+        "fixed_payload_bytes": flen,
         "encode_ns": enc,
         "decode_ns": dec,
+        "decode_transition_ns": dec_t,
         "encode_plus_decode_ns": enc + dec,
         "postcard_serialize_ns": pc,
         "postcard_deserialize_ns": pd,
+        "fixed_write_ns": fw,
+        "fixed_read_ns": fr,
         "validate_ns": val,
         "crc32_slice16_ns": c16,
         "crc32_pclmul_crc32fast_ns": c_fast,
         "memcpy_frame_ns": copy,
-        "encode_plus_decode_with_pclmul_crc_ns": enc + dec - 2.0 * (c16 - c_fast),
         "loadavg": std::fs::read_to_string("/proc/loadavg").unwrap_or_default().trim(),
         "method": "median over 2000 blocks of 64 operations, ns per operation",
     });

@@ -7,7 +7,7 @@
 //! processes. Per hop, the envelope variants include everything a real frame
 //! costs: `shared::encode` of a real `Transition` (CRC-32 included) straight into
 //! the loaned shared-memory sample ([`crate::iox2::Iox2Tx::send_with`]), the
-//! transfer, and `shared::decode` (CRC check, postcard, range checks) in place in
+//! transfer, and `shared::decode_transition` (CRC check, payload, range checks) in place in
 //! shared memory on the other side; the echo side decodes and re-encodes from
 //! inside its `drain` callback. A frame counts as received when the callback that
 //! decoded it returns. iceoryx2 sides busy-poll, as a latency-critical loop would;
@@ -125,12 +125,12 @@ fn encode_message(m: &Message, seq: u32, buf: &mut [u8]) -> anyhow::Result<usize
     shared::encode(m, RUN, seq, None, buf).map_err(|e| anyhow!("encode failed: {e:?}"))
 }
 
-/// Decodes and checks a transition frame; returns its step.
+/// Decodes and checks a transition frame (`shared::decode_transition`: every check
+/// of `shared::decode`, range checks included); returns its step.
 fn decode_transition(frame: &[u8]) -> Option<u32> {
-    match shared::decode(frame, RUN, None) {
-        Ok((_, Message::Transition(t))) if t.validate() => Some(t.step),
-        _ => None,
-    }
+    shared::decode_transition(frame, RUN, None)
+        .ok()
+        .map(|(_, t)| t.step)
 }
 
 /// Median ns per call of `f` over `blocks` blocks of 64 calls: time the process
@@ -937,8 +937,9 @@ fn child_iox2_echo(id: &str) -> anyhow::Result<()> {
         rx.drain(&mut |f| {
             if f.is_empty() {
                 quit = true;
-            } else if let Ok((_, m @ Message::Transition(_))) = shared::decode(f, RUN, None) {
+            } else if let Ok((_, t)) = shared::decode_transition(f, RUN, None) {
                 seq += 1;
+                let m = Message::Transition(t);
                 if let Err(e) = tx.send_with(|buf| encode_message(&m, seq, buf)) {
                     failed.get_or_insert(e);
                 }
@@ -1109,9 +1110,9 @@ fn child_uds_echo(path: &str) -> anyhow::Result<()> {
             return Ok(());
         }
         let frame = &buf[UDS_PREFIX..UDS_PREFIX + n];
-        if let Ok((_, m @ Message::Transition(_))) = shared::decode(frame, RUN, None) {
+        if let Ok((_, t)) = shared::decode_transition(frame, RUN, None) {
             seq += 1;
-            uds_send(&mut s, &mut out, &m, seq)?;
+            uds_send(&mut s, &mut out, &Message::Transition(t), seq)?;
         }
     }
 }

@@ -15,7 +15,8 @@
 //! `p50_ns_raw` is the same round trip of the same number of bytes through plain
 //! iceoryx2 publish-subscribe, no encoding, no transport-crate header; the
 //! `*_transport_only` figures bounce the same envelope bytes without encoding
-//! through this crate and through the socket. All five variants run interleaved in
+//! through this crate and through the socket. All six variants (one more: raw with the
+//! measuring side copying the bytes out, `p50_ns_raw_copy_out`) run interleaved in
 //! blocks, so the machine's load hits them alike. `p50_floor_ns` is raw iceoryx2
 //! plus the in-process median cost of one encode and one decode: the least any
 //! transport can reach with this codec on this machine.
@@ -428,11 +429,16 @@ struct RawLink {
     sub: RawSub,
     child: ChildGuard,
     payload: Vec<u8>,
+    /// true: the measuring side also copies the echoed bytes out of shared memory
+    /// (reads every cache line, as any receiver that uses the data must); a
+    /// diagnostic next to `p50_ns_raw`, which only checks the length.
+    copy_out: bool,
+    inbuf: Vec<u8>,
     _node: Node<ipc::Service>,
 }
 
 impl RawLink {
-    fn open(len: usize) -> anyhow::Result<Self> {
+    fn open(len: usize, copy_out: bool) -> anyhow::Result<Self> {
         let id = unique("raw");
         let node = raw_node()?;
         let (publisher, sub, subscribers) = raw_ports(&node, &id, false, len)?;
@@ -449,6 +455,8 @@ impl RawLink {
             sub,
             child,
             payload: (0..len).map(|i| i as u8).collect(),
+            copy_out,
+            inbuf: vec![0; len],
             _node: node,
         })
     }
@@ -460,10 +468,14 @@ impl RawLink {
         loop {
             match self.sub.receive() {
                 Ok(Some(s)) => {
-                    let end = Instant::now();
                     if s.payload().len() != self.payload.len() {
                         bail!("raw echo returned {} bytes", s.payload().len());
                     }
+                    if self.copy_out {
+                        self.inbuf.copy_from_slice(s.payload());
+                        std::hint::black_box(&mut self.inbuf);
+                    }
+                    let end = Instant::now();
                     return Ok(end.duration_since(start).as_nanos() as u64);
                 }
                 Ok(None) => {}
@@ -598,6 +610,8 @@ struct Latencies {
     bounce: Vec<u64>,
     /// The same number of bytes over plain iceoryx2.
     raw: Vec<u64>,
+    /// The same, the measuring side copying the bytes out of shared memory.
+    raw_copy_out: Vec<u64>,
     /// Envelope over a Unix domain socket (encode + socket + decode per hop).
     uds: Vec<u64>,
     /// The same envelope bytes over the socket, no encode or decode.
@@ -605,7 +619,7 @@ struct Latencies {
     frame_len: usize,
 }
 
-/// Round trips of all five variants, interleaved in blocks so that the load of
+/// Round trips of all six variants, interleaved in blocks so that the load of
 /// the machine (other processes) hits all three alike. Returns sorted one-way
 /// latencies (env, raw, uds) and the envelope length.
 fn latencies(frames: usize) -> anyhow::Result<Latencies> {
@@ -613,10 +627,11 @@ fn latencies(frames: usize) -> anyhow::Result<Latencies> {
     env.round_trip(0)?;
     let frame_len = env.frame_len;
     let mut bounce = EnvLink::open(false)?;
-    let mut raw = RawLink::open(frame_len)?;
+    let mut raw = RawLink::open(frame_len, false)?;
+    let mut raw_copy = RawLink::open(frame_len, true)?;
     let mut uds = UdsLink::open(true, frame_len)?;
     let mut uds_raw = UdsLink::open(false, frame_len)?;
-    let mut out: [Vec<u64>; 5] = Default::default();
+    let mut out: [Vec<u64>; 6] = Default::default();
     let blocks = frames.div_ceil(BLOCK).max(1);
     let per_block = frames.div_ceil(blocks);
     let warm = warmup(per_block).min(BLOCK_WARMUP);
@@ -629,7 +644,8 @@ fn latencies(frames: usize) -> anyhow::Result<Latencies> {
                     1 => bounce.round_trip(i)?,
                     2 => raw.round_trip()?,
                     3 => uds.round_trip(i)?,
-                    _ => uds_raw.round_trip(i)?,
+                    4 => uds_raw.round_trip(i)?,
+                    _ => raw_copy.round_trip()?,
                 };
                 i = i.wrapping_add(1);
                 if k >= warm {
@@ -641,13 +657,15 @@ fn latencies(frames: usize) -> anyhow::Result<Latencies> {
     env.close()?;
     bounce.close()?;
     raw.close()?;
+    raw_copy.close()?;
     uds.close()?;
     uds_raw.close()?;
-    let [e, b, r, u, ur] = out;
+    let [e, b, r, u, ur, rc] = out;
     Ok(Latencies {
         env: halve_sorted(e),
         bounce: halve_sorted(b),
         raw: halve_sorted(r),
+        raw_copy_out: halve_sorted(rc),
         uds: halve_sorted(u),
         uds_raw: halve_sorted(ur),
         frame_len,
@@ -834,6 +852,7 @@ pub fn run_bench_with(sizes: BenchSizes, json: bool) -> anyhow::Result<serde_jso
         "p50_ns_transport_only": percentile(&lat.bounce, 0.5),
         "p99_ns_transport_only": percentile(&lat.bounce, 0.99),
         "p50_ns_uds_transport_only": p50_uds_raw,
+        "p50_ns_raw_copy_out": percentile(&lat.raw_copy_out, 0.5),
         "encode_ns_in_process": codec.encode_ns.round(),
         "decode_ns_in_process": codec.decode_ns.round(),
         "p50_floor_ns": floor.round(),

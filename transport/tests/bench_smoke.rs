@@ -18,6 +18,7 @@ fn bench_reports_every_figure_and_loses_nothing() {
         "samples_per_s",
         "p50_ns_uds",
         "p50_ns_raw",
+        "p50_ns_raw_copy_out",
         "p50_ns_transport_only",
         "p50_ns_uds_transport_only",
         "samples_per_cpu_s_sim",

@@ -354,21 +354,35 @@ impl Trainer {
     }
 
     /// Drains the link and processes what is complete. Returns the sim heartbeats seen.
+    ///
+    /// Each frame is decoded where the transport holds it (over iceoryx2: in shared memory),
+    /// not copied out first. After an error (from a lockstep flush) the rest of this drain's
+    /// frames are skipped and the error returned, as if the drain had ended there.
     fn pump(&mut self, link: &mut Link) -> anyhow::Result<Vec<u64>> {
-        let mut frames: Vec<Vec<u8>> = Vec::new();
-        let res = link.rx.drain(&mut |f| frames.push(f.to_vec()));
-        if let Err(e) = res {
-            return Err(SimGoneError(e.to_string()).into());
-        }
+        let lockstep = self.cfg.run.mode == Mode::Lockstep;
+        let tx = &mut *link.tx;
         let mut beats = Vec::new();
-        for f in &frames {
+        let mut failed: Option<anyhow::Error> = None;
+        let res = link.rx.drain(&mut |f| {
+            if failed.is_some() {
+                return;
+            }
             if let Some(s) = self.on_frame(f) {
                 // In lockstep a heartbeat closes the step: everything before it is complete.
-                if self.cfg.run.mode == Mode::Lockstep {
-                    self.flush_all(link.tx)?;
+                if lockstep {
+                    if let Err(e) = self.flush_all(tx) {
+                        failed = Some(e);
+                        return;
+                    }
                 }
                 beats.push(s);
             }
+        });
+        if let Err(e) = res {
+            return Err(SimGoneError(e.to_string()).into());
+        }
+        if let Some(e) = failed {
+            return Err(e);
         }
         if self.cfg.run.mode == Mode::FreeRunning {
             self.flush_complete(link.tx)?;

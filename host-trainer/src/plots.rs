@@ -135,6 +135,15 @@ fn map_chart<'a, 'b>(
         .y_desc("y (m)")
         .draw()
         .map_err(err)?;
+    draw_walls(&mut chart, map)?;
+    Ok(chart)
+}
+
+/// The map's walls, filled grey (drawn again over a heat map so bins never hide them).
+fn draw_walls(
+    chart: &mut ChartContext<'_, BitMapBackend<'_>, MapCoords>,
+    map: &MapOutline,
+) -> PlotResult {
     chart
         .draw_series(
             map.solids
@@ -142,7 +151,7 @@ fn map_chart<'a, 'b>(
                 .map(|p| Polygon::new(p.clone(), RGBColor(90, 90, 90).filled())),
         )
         .map_err(err)?;
-    Ok(chart)
+    Ok(())
 }
 
 /// Square-ish pixel size for a map plot of about 800 pixels wide.
@@ -172,13 +181,7 @@ pub fn heatmap(path: &Path, map: &MapOutline, fp: &Footprint, title: &str) -> Pl
             Rectangle::new([(x0, y0), (x0 + b, y0 + b)], heat(v).filled())
         }))
         .map_err(err)?;
-    chart
-        .draw_series(
-            map.solids
-                .iter()
-                .map(|p| Polygon::new(p.clone(), RGBColor(90, 90, 90).filled())),
-        )
-        .map_err(err)?;
+    draw_walls(&mut chart, map)?;
     chart
         .draw_series(
             fp.collisions

@@ -643,6 +643,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B,
                 me: cfg.robot_id,
                 tag: self.tag,
                 neighbours: &self.neighbours,
+                guard: collision_controller::WallGuard::of(&cfg),
             };
             if let Decision::Override(a) = collision_controller::decide(&s) {
                 cc_triggered = true;

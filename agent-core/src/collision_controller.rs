@@ -13,8 +13,19 @@
 //! - Pairwise, robot i yields to neighbour j when j's tag is set and i's is not, or when both tags
 //!   are equal and j has the lower robot id. So of any two robots exactly one yields, and the two
 //!   agree without talking further (both see the same tags and ids).
+//!
+//! # Static-obstacle guard (deviation, off in the paper; `AgentConfig::cc_wall_clearance_m`)
+//! The paper's controller acts only on predicted robot-robot conflicts. In our tests almost every
+//! collision is the policy driving into the end of a wall piece while no neighbour is near
+//! (docs/experiments.md, "Why tests fail"). With the guard on, every robot (walls need no
+//! priority) whose executed action would bring it, after [`WallGuard::horizon_s`], closer than
+//! [`WallGuard::clearance_m`] to a lidar hit point replaces the action by the kNN rule above
+//! (largest distance to the nearest point of the same point set). The guard predicts with the
+//! action alone (the robot executes it alone; Eq. 11-12's average with the previous action
+//! models inertia the robot does not have), and runs only when no robot-robot conflict
+//! triggered the paper's rule first.
 
-use crate::config::ACTIONS;
+use crate::config::{AgentConfig, ACTIONS};
 use crate::neighbours::Neighbours;
 use crate::observation::{beam_end, hypot, sanitize_range, sin_cos};
 use crate::pose_prediction::predict;
@@ -56,6 +67,35 @@ pub enum Decision {
     Override(u8),
 }
 
+/// The static-obstacle guard's parameters (module doc); `clearance_m <= 0` switches it off.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WallGuard {
+    /// Smallest allowed distance (m) from the predicted position to a lidar hit point.
+    pub clearance_m: f32,
+    /// Prediction horizon (s).
+    pub horizon_s: f32,
+}
+
+impl WallGuard {
+    /// Off: the paper's controller.
+    pub const OFF: WallGuard = WallGuard {
+        clearance_m: 0.0,
+        horizon_s: 0.5,
+    };
+
+    /// The guard of a robot's configuration (`cc_wall_*`).
+    pub fn of(cfg: &AgentConfig) -> WallGuard {
+        WallGuard {
+            clearance_m: cfg.cc_wall_clearance_m,
+            horizon_s: cfg.cc_wall_horizon_s,
+        }
+    }
+
+    fn on(&self) -> bool {
+        self.clearance_m > 0.0 && self.horizon_s.is_finite() && self.horizon_s > 0.0
+    }
+}
+
 /// Inputs of one decision.
 pub struct Situation<'a> {
     pub pose: Pose2,
@@ -68,6 +108,8 @@ pub struct Situation<'a> {
     pub me: u16,
     pub tag: PriorityTag,
     pub neighbours: &'a Neighbours,
+    /// The static-obstacle guard ([`WallGuard::OFF`]: the paper's controller).
+    pub guard: WallGuard,
 }
 
 fn dist(a: (f32, f32), b: (f32, f32)) -> f32 {
@@ -84,10 +126,45 @@ pub fn decide(s: &Situation<'_>) -> Decision {
         yields_to(s.tag.0, s.me, n.priority, n.robot)
             && dist((own.x, own.y), n.pred) <= s.safe_distance
     });
-    if !triggered {
-        return Decision::Keep;
+    if triggered {
+        return Decision::Override(best_action(s));
     }
-    Decision::Override(best_action(s))
+    if s.guard.on() {
+        if let Some(a) = guard_wall(s) {
+            return Decision::Override(a);
+        }
+    }
+    Decision::Keep
+}
+
+/// The static-obstacle guard: `Some(action)` when the chosen action's predicted position comes
+/// within the clearance of a lidar hit point (module doc), `None` when it keeps clear.
+pub fn guard_wall(s: &Situation<'_>) -> Option<u8> {
+    let g = s.guard;
+    let (hits, n) = hit_points(s);
+    let hits = &hits[..n];
+    if hits.is_empty() {
+        return None;
+    }
+    let q = predict(s.pose, s.chosen, s.chosen, g.horizon_s);
+    let mut d2 = f32::INFINITY;
+    for h in hits {
+        let (dx, dy) = (q.x - h.0, q.y - h.1);
+        d2 = d2.min(dx * dx + dy * dy); // min ignores a NaN
+    }
+    if !(d2 < g.clearance_m * g.clearance_m) {
+        return None;
+    }
+    // Phase 3's kNN score over the hit points and the neighbours, at the guard's prediction.
+    let mut best = (s.chosen, f32::NEG_INFINITY);
+    for a in 0..N_ACTIONS as u8 {
+        let q = predict(s.pose, a, a, g.horizon_s);
+        let score = nearest(s, hits, (q.x, q.y));
+        if score > best.1 {
+            best = (a, score);
+        }
+    }
+    Some(best.0)
 }
 
 /// kNN (k = 1) scoring of every action: distance from its predicted position to the nearest point of
@@ -191,6 +268,7 @@ mod tests {
             me,
             tag: PriorityTag(tag),
             neighbours: n,
+            guard: WallGuard::OFF,
         }
     }
 
@@ -249,6 +327,56 @@ mod tests {
         hear(&mut n, 0, (0.5, 0.0), (0.47, 0.0), true);
         let s = sit(&ranges, &n, 1, true);
         assert!(matches!(decide(&s), Decision::Override(3 | 4)));
+    }
+
+    #[test]
+    fn wall_guard_turns_away_from_a_wall_ahead_only_when_on() {
+        // A wall 0.30 m ahead (beams -15, 0, +15 degrees), no neighbours.
+        let mut ranges = [3.5f32; N_BEAMS];
+        ranges[0] = 0.30;
+        ranges[1] = 0.31;
+        ranges[N_BEAMS - 1] = 0.31;
+        let n = Neighbours::new();
+        let mut s = sit(&ranges, &n, 1, true);
+        assert_eq!(
+            decide(&s),
+            Decision::Keep,
+            "guard off: the paper's controller"
+        );
+        s.guard = WallGuard {
+            clearance_m: 0.26,
+            horizon_s: 0.5,
+        };
+        // Straight on: 0.075 m in 0.5 s leaves 0.225 m < 0.26 m: the guard picks a hard turn.
+        assert!(matches!(decide(&s), Decision::Override(0 | 4)));
+        // Far from the wall (1 m): no override.
+        ranges[0] = 1.0;
+        ranges[1] = 1.0;
+        ranges[N_BEAMS - 1] = 1.0;
+        assert_eq!(decide(&sit_guarded(&ranges, &n)), Decision::Keep);
+        // A wall on the left at 0.22 m: a left turn is replaced by a right turn.
+        let mut ranges = [3.5f32; N_BEAMS];
+        ranges[5] = 0.23;
+        ranges[6] = 0.22;
+        ranges[7] = 0.23;
+        let mut s = sit_guarded(&ranges, &n);
+        s.chosen = 0;
+        s.prev_action = 0;
+        assert!(matches!(decide(&s), Decision::Override(3 | 4)));
+        // No returns at all (open space), or garbage ranges: nothing to guard, never a panic.
+        let open = [3.5f32; N_BEAMS];
+        assert_eq!(decide(&sit_guarded(&open, &n)), Decision::Keep);
+        let garbage = [f32::NAN; N_BEAMS];
+        assert_eq!(decide(&sit_guarded(&garbage, &n)), Decision::Keep);
+        let mut s = sit_guarded(&ranges, &n);
+        s.guard.horizon_s = f32::NAN;
+        assert_eq!(decide(&s), Decision::Keep);
+    }
+
+    fn sit_guarded<'a>(ranges: &'a [f32; N_BEAMS], n: &'a Neighbours) -> Situation<'a> {
+        let mut s = sit(ranges, n, 1, true);
+        s.guard = WallGuard::of(&AgentConfig::default());
+        s
     }
 
     #[test]

@@ -174,6 +174,20 @@ pub struct AgentConfig {
     pub advice_clearance_m: f32,
     /// Reward constants.
     pub reward: RewardConfig,
+    // --- Phase 3 static-obstacle guard (collision controller owner; keep this block last). ---
+    /// Phase 3 also guards static obstacles: when the executed action's position after
+    /// `cc_wall_horizon_s` would come closer than this (m) to a lidar hit point, the collision
+    /// controller replaces it by Phase 3's kNN choice (the action farthest from the nearest
+    /// point), for every robot (walls need no priority). 0 = off: the paper's controller, which
+    /// acts only on predicted robot-robot conflicts. Default 0.26 m (collision distance 0.18 m
+    /// + 0.08 m, the turning radius of the sharpest turn, 0.12 m/s / 1.5 rad/s). Deviation
+    /// (97-98 % of the test collisions were the policy driving into wall ends with the
+    /// controller idle), docs/agent-core.md and docs/experiments.md ("Why tests fail").
+    pub cc_wall_clearance_m: f32,
+    /// Horizon (s) of the static-obstacle guard's prediction (default 0.5 s, two control
+    /// periods). The guard predicts with the action alone (the sim and the robot execute it
+    /// alone), not with Eq. 11-12's average with the previous action.
+    pub cc_wall_horizon_s: f32,
 }
 
 impl Default for AgentConfig {
@@ -221,5 +235,7 @@ impl AgentConfig {
         line_clearance_m: 0.25,
         advice_clearance_m: 0.22,
         reward: RewardConfig::DEFAULT,
+        cc_wall_clearance_m: 0.26,
+        cc_wall_horizon_s: 0.5,
     };
 }

@@ -13,6 +13,14 @@
 //! robot with the fewest goals / all goals (0.5 for two equally productive robots, 0 when one
 //! robot scores everything: STAPP's "lazy agent"); `mean_path_length` = mean metres driven per
 //! successful attempt.
+//!
+//! Collision accounting (why tests fail; docs/experiments.md, "Why tests fail"): every collision
+//! is logged with what the robot touched (`kind`: `wall`, `robot` or `wall+robot`, from the sim's
+//! geometric contact test), where (x, y), and the step that led to it: who chose the executed
+//! action (`source`: `policy`, `collision_controller`, ...), the actor's and the advisor's
+//! actions, whether the collision controller was triggered, the minimum beam and its bearing in
+//! the frame the robot acted on, the distance to the nearest other robot, and the same for the
+//! [`HISTORY`] steps before. Totals: `collision_kinds`, `collision_sources`.
 
 use crate::broadcast::Broadcaster;
 use crate::config::ExperimentConfig;
@@ -22,7 +30,11 @@ use crate::run_dir::{parse_key, RunDir};
 use serde::Serialize;
 use shared::{encode, AuthKey, Message, ALL_ROBOTS, MAX_FRAME};
 use sim_host::world::EventKind;
+use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
+
+/// Steps before a collision kept in its [`CollisionRecord`] (the fatal step included).
+pub const HISTORY: usize = 4;
 
 /// What to evaluate on.
 #[derive(Debug, Clone)]
@@ -36,6 +48,91 @@ pub struct EvalOptions {
     pub seed: Option<u64>,
 }
 
+/// One robot step as the collision log keeps it.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct StepTrace {
+    /// Evaluation step (0 = the first of the run).
+    pub step: u32,
+    pub x: f32,
+    pub y: f32,
+    pub yaw: f32,
+    /// The executed action and who chose it (`ActionSource`, snake case).
+    pub action: u8,
+    pub source: &'static str,
+    /// pi(s_t), the self-advice a^j, and whether Phase 3 was triggered.
+    pub policy_action: Option<u8>,
+    pub advised_action: u8,
+    pub cc_triggered: bool,
+    /// Smallest beam of the frame the robot acted on (m) and its bearing from the heading
+    /// (degrees, CCW, -180..180).
+    pub min_beam: f32,
+    pub min_beam_deg: f32,
+    /// Distance from this robot's centre to the nearest other robot's (m; infinity if alone).
+    pub neighbour_dist: f32,
+}
+
+/// One collision of an evaluation run.
+#[derive(Debug, Clone, Serialize)]
+pub struct CollisionRecord {
+    /// Run index (0-based) and world step of the collision (1 = after the first step).
+    pub run: u32,
+    pub step: u64,
+    pub robot: u16,
+    /// `wall`, `robot` or `wall+robot` (sim-host's `Contact::kind`).
+    pub kind: &'static str,
+    /// The other robot touched, if any.
+    pub other: Option<u16>,
+    /// Where the robot was when it collided.
+    pub x: f32,
+    pub y: f32,
+    /// The fatal step (the last before the collision) and up to `HISTORY - 1` before it,
+    /// oldest first.
+    pub before: Vec<StepTrace>,
+}
+
+impl CollisionRecord {
+    /// Who chose the action of the fatal step.
+    pub fn source(&self) -> &'static str {
+        self.before.last().map(|t| t.source).unwrap_or("unknown")
+    }
+}
+
+fn source_name(s: agent_core::ActionSource) -> &'static str {
+    use agent_core::ActionSource as A;
+    match s {
+        A::Policy => "policy",
+        A::NoPolicyAdvice => "no_policy_advice",
+        A::Advice => "advice",
+        A::Scripted => "scripted",
+        A::Exploration => "exploration",
+        A::CollisionController => "collision_controller",
+    }
+}
+
+/// Smallest beam and its bearing (degrees from the heading, CCW, in -180..180).
+fn min_beam(ranges: &[f32; shared::N_BEAMS]) -> (f32, f32) {
+    let mut best = (f32::INFINITY, 0usize);
+    for (k, r) in ranges.iter().enumerate() {
+        if *r < best.0 {
+            best = (*r, k);
+        }
+    }
+    let deg = (best.1 as f32 * 360.0 / shared::N_BEAMS as f32 + 180.0).rem_euclid(360.0) - 180.0;
+    (best.0, deg)
+}
+
+/// Counts of the log's collisions by a key.
+fn count_by<'a>(
+    log: &'a [CollisionRecord],
+    key: impl Fn(&'a CollisionRecord) -> &'a str,
+) -> BTreeMap<String, u64> {
+    let mut m = BTreeMap::new();
+    for c in log {
+        *m.entry(key(c).to_string()).or_insert(0) += 1;
+    }
+    m
+}
+
 /// One evaluation run.
 #[derive(Debug, Clone, Serialize)]
 pub struct RunResult {
@@ -47,6 +144,15 @@ pub struct RunResult {
     pub per_agent_success: Vec<f64>,
     pub lazy_index: f64,
     pub path_length_sum: f64,
+    /// Every collision of this run.
+    pub collision_log: Vec<CollisionRecord>,
+    /// Robot steps in which the collision controller was triggered.
+    pub cc_steps: u64,
+    /// Team success when the attempts cut by the episode limit after a goal are not counted
+    /// (see [`EvalResult::median_team_success_uncut`]).
+    pub team_success_uncut: f64,
+    /// Each timeout: (robot, x, y, steps of the attempt it ended).
+    pub timeout_at: Vec<(u16, f32, f32, u32)>,
 }
 
 /// The result `eval` prints.
@@ -62,6 +168,31 @@ pub struct EvalResult {
     pub per_agent_success: Vec<f64>,
     pub collisions: u64,
     pub collisions_per_run: Vec<u64>,
+    /// Collisions by what was touched: `wall`, `robot`, `wall+robot`.
+    pub collision_kinds: BTreeMap<String, u64>,
+    /// Collisions by who chose the fatal step's action: `policy`, `collision_controller`, ...
+    pub collision_sources: BTreeMap<String, u64>,
+    /// Every collision of every run, with the steps before it (see the module doc).
+    pub collision_log: Vec<CollisionRecord>,
+    /// Attempts that ended by the 500-step episode limit (the third outcome beside goals and
+    /// collisions).
+    pub timeouts: u64,
+    /// Share of robot steps in which the collision controller was triggered (robot-robot
+    /// conflict or, when on, the static-obstacle guard).
+    pub cc_step_share: f64,
+    /// Timeouts whose attempt began after a goal in the same episode: the 500-step episode limit
+    /// (paper Sec. IV-A) cut an attempt of a robot that was reaching goals, rather than a robot
+    /// stuck for a whole episode. They count as failures like every timeout.
+    pub timeouts_after_goal: u64,
+    /// Each timeout: (run, robot, x, y, steps of the attempt it ended).
+    pub timeout_log: Vec<(u32, u16, f32, f32, u32)>,
+    /// The median over runs of the team success when the `timeouts_after_goal` are not counted
+    /// as finished attempts (like the attempts still open when a run ends): goals / (goals +
+    /// collisions + timeouts of robots that reached no goal in the whole episode). Reported
+    /// beside `median_team_success` (every timeout a failure), which stays the headline: with
+    /// 500-step episodes in 1200-step runs every robot has two cut attempts per run, which caps
+    /// the team success at goals / (goals + 4) for two robots even without a single failure.
+    pub median_team_success_uncut: f64,
     pub goals: u64,
     pub lazy_index: f64,
     pub mean_path_length: f64,
@@ -174,12 +305,74 @@ pub fn evaluate(
             .map(|r| (r.pose.x, r.pose.y))
             .collect();
         let none: [&[u8]; 0] = [];
+        let mut history: Vec<VecDeque<StepTrace>> = vec![VecDeque::with_capacity(HISTORY); n];
+        let mut collision_log = Vec::new();
+        let mut cc_steps = 0u64;
+        let mut timeout_at = Vec::new();
+        // World step at which each robot's current attempt began.
+        let mut attempt_start = vec![0u64; n];
         for t in 0..steps {
+            // What each robot senses now is the frame it acts on in this step.
+            let sensed: Vec<_> = (0..n).map(|i| sim.world().sensed(i)).collect();
             let out = if t == 0 {
                 sim.step(&frames)
             } else {
                 sim.step(&none)
             };
+            for (i, s) in sensed.iter().enumerate() {
+                let Some(res) = sim.last_results().get(i).copied().flatten() else {
+                    continue;
+                };
+                cc_steps += res.cc_triggered as u64;
+                let (mb, deg) = min_beam(&s.ranges);
+                let nd = sensed
+                    .iter()
+                    .enumerate()
+                    .filter(|(j, _)| *j != i)
+                    .map(|(_, o)| (o.pose.x - s.pose.x).hypot(o.pose.y - s.pose.y))
+                    .fold(f32::INFINITY, f32::min);
+                let h = &mut history[i];
+                if h.len() == HISTORY {
+                    h.pop_front();
+                }
+                h.push_back(StepTrace {
+                    step: t,
+                    x: s.pose.x,
+                    y: s.pose.y,
+                    yaw: s.pose.yaw,
+                    action: res.action,
+                    source: source_name(res.source),
+                    policy_action: res.policy_action,
+                    advised_action: res.advised_action,
+                    cc_triggered: res.cc_triggered,
+                    min_beam: mb,
+                    min_beam_deg: deg,
+                    neighbour_dist: nd,
+                });
+            }
+            for e in &out.events {
+                if let Some(st) = attempt_start.get_mut(e.robot as usize) {
+                    if e.kind == EventKind::Timeout {
+                        let age = e.step.saturating_sub(*st).min(u32::MAX as u64) as u32;
+                        timeout_at.push((e.robot, e.pos.0, e.pos.1, age));
+                    }
+                    *st = e.step;
+                }
+                if e.kind != EventKind::Collision || (e.robot as usize) >= n {
+                    continue;
+                }
+                let c = e.contact.unwrap_or_default();
+                collision_log.push(CollisionRecord {
+                    run: k,
+                    step: e.step,
+                    robot: e.robot,
+                    kind: c.kind(),
+                    other: c.robot,
+                    x: e.pos.0,
+                    y: e.pos.1,
+                    before: history[e.robot as usize].iter().copied().collect(),
+                });
+            }
             for (i, r) in sim.world().robots().iter().enumerate() {
                 let (x, y) = (r.pose.x, r.pose.y);
                 let d =
@@ -212,6 +405,16 @@ pub fn evaluate(
         }
         let goals: Vec<u64> = per_agent.iter().map(|t| t.successes).collect();
         let total: u64 = goals.iter().sum();
+        let cut = timeout_at
+            .iter()
+            .filter(|t| t.3 < cfg.sim.episode_steps)
+            .count() as u64;
+        let finished = team.attempts.saturating_sub(cut);
+        let uncut = if finished == 0 {
+            0.0
+        } else {
+            team.successes as f64 / finished as f64
+        };
         let lazy = if total == 0 {
             0.0
         } else {
@@ -226,6 +429,10 @@ pub fn evaluate(
             team,
             lazy_index: lazy,
             path_length_sum: path_success,
+            collision_log,
+            cc_steps,
+            timeout_at,
+            team_success_uncut: uncut,
         });
     }
     let team_rates: Vec<f64> = per_run.iter().map(|r| r.team_success).collect();
@@ -241,6 +448,10 @@ pub fn evaluate(
     let goals: u64 = pooled.iter().map(|t| t.successes).sum();
     let min_goals = pooled.iter().map(|t| t.successes).min().unwrap_or(0);
     let path_sum: f64 = per_run.iter().map(|r| r.path_length_sum).sum();
+    let log: Vec<CollisionRecord> = per_run
+        .iter()
+        .flat_map(|r| r.collision_log.iter().cloned())
+        .collect();
     Ok(EvalResult {
         map: opts.map.display().to_string(),
         start_set: sim_cfg.start_set.clone(),
@@ -251,6 +462,32 @@ pub fn evaluate(
         per_agent_success: pooled.iter().map(|t| t.success_rate()).collect(),
         collisions: pooled.iter().map(|t| t.collisions).sum(),
         collisions_per_run: per_run.iter().map(|r| r.team.collisions).collect(),
+        collision_kinds: count_by(&log, |c| c.kind),
+        collision_sources: count_by(&log, |c| c.source()),
+        collision_log: log,
+        timeouts: pooled.iter().map(|t| t.timeouts).sum(),
+        cc_step_share: per_run.iter().map(|r| r.cc_steps).sum::<u64>() as f64
+            / (per_run.len() as f64 * steps as f64 * n as f64).max(1.0),
+        median_team_success_uncut: median(
+            &per_run
+                .iter()
+                .map(|r| r.team_success_uncut)
+                .collect::<Vec<_>>(),
+        ),
+        timeouts_after_goal: per_run
+            .iter()
+            .flat_map(|r| r.timeout_at.iter())
+            .filter(|t| t.3 < cfg.sim.episode_steps)
+            .count() as u64,
+        timeout_log: per_run
+            .iter()
+            .enumerate()
+            .flat_map(|(k, r)| {
+                r.timeout_at
+                    .iter()
+                    .map(move |t| (k as u32, t.0, t.1, t.2, t.3))
+            })
+            .collect(),
         goals,
         lazy_index: if goals == 0 {
             0.0
@@ -320,10 +557,24 @@ pub fn print_result(r: &EvalResult, json: bool) -> anyhow::Result<()> {
             "median_team_success {:.3}  (per run {:?})",
             r.median_team_success, r.team_success_per_run
         );
+        println!(
+            "median_team_success_uncut {:.3}  (attempts cut by the episode limit after a goal \
+             not counted)",
+            r.median_team_success_uncut
+        );
         println!("per_agent_success {:?}", r.per_agent_success);
         println!(
             "collisions {}  goals {}  lazy_index {:.3}  mean_path_length {:.2} m",
             r.collisions, r.goals, r.lazy_index, r.mean_path_length
+        );
+        println!(
+            "collisions by kind {:?}  by the fatal step's action source {:?}  timeouts {} ({} after a goal)  \
+             collision controller triggered in {:.1}% of robot steps",
+            r.collision_kinds,
+            r.collision_sources,
+            r.timeouts,
+            r.timeouts_after_goal,
+            100.0 * r.cc_step_share
         );
     }
     Ok(())
@@ -338,5 +589,58 @@ mod tests {
         assert_eq!(median(&[0.3, 0.1, 0.2]), 0.2);
         assert_eq!(median(&[0.4, 0.1, 0.2, 0.3]), 0.25);
         assert_eq!(median(&[]), 0.0);
+    }
+
+    #[test]
+    fn min_beam_and_its_bearing() {
+        let mut r = [3.5f32; shared::N_BEAMS];
+        r[3] = 0.4; // 45 degrees left
+        r[20] = 0.2; // 300 degrees = 60 degrees right
+        assert_eq!(min_beam(&r), (0.2, -60.0));
+        r[12] = 0.1; // straight behind
+        assert_eq!(min_beam(&r), (0.1, -180.0));
+        r[0] = 0.05;
+        assert_eq!(min_beam(&r), (0.05, 0.0));
+    }
+
+    #[test]
+    fn collision_counts_by_kind_and_source() {
+        let trace = |source| StepTrace {
+            step: 0,
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+            action: 2,
+            source,
+            policy_action: Some(2),
+            advised_action: 2,
+            cc_triggered: false,
+            min_beam: 0.2,
+            min_beam_deg: 0.0,
+            neighbour_dist: f32::INFINITY,
+        };
+        let rec = |kind, before: Vec<StepTrace>| CollisionRecord {
+            run: 0,
+            step: 1,
+            robot: 0,
+            kind,
+            other: None,
+            x: 0.0,
+            y: 0.0,
+            before,
+        };
+        let log = vec![
+            rec("wall", vec![trace("collision_controller"), trace("policy")]),
+            rec("wall", vec![trace("policy")]),
+            rec("robot", vec![trace("collision_controller")]),
+            rec("robot", vec![]),
+        ];
+        let kinds = count_by(&log, |c| c.kind);
+        assert_eq!((kinds["wall"], kinds["robot"]), (2, 2));
+        let src = count_by(&log, |c| c.source());
+        assert_eq!(
+            (src["policy"], src["collision_controller"], src["unknown"]),
+            (2, 1, 1)
+        );
     }
 }

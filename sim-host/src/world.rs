@@ -10,7 +10,7 @@
 //! 5. lidar scan of every robot at its new pose.
 
 use crate::body::{self, Pose, CONTROL_PERIOD};
-use crate::collision::collides;
+use crate::collision::{contact, Contact};
 use crate::config::SimConfig;
 use crate::episode::{GoalPicker, ResetRule};
 use crate::free_space::FreeSpace;
@@ -59,12 +59,16 @@ pub enum EventKind {
     Timeout,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Event {
     pub robot: u16,
     /// World step in which it happened (1 = the first step).
     pub step: u64,
     pub kind: EventKind,
+    /// Where the robot was when it happened (before a reset moved it), world frame.
+    pub pos: (f32, f32),
+    /// For a collision: what the robot touched (wall, robot or both); `None` otherwise.
+    pub contact: Option<Contact>,
 }
 
 /// A robot's body and episode state (what the world knows; the agent sees only [`Sensed`]).
@@ -307,17 +311,24 @@ impl World {
         let mut any_end = false;
         for i in 0..self.robots.len() {
             let p = v2(self.robots[i].pose.x, self.robots[i].pose.y);
-            let hit = collides(
+            let touched = contact(
                 p,
                 i,
                 self.cfg.collision_distance,
                 &self.scene.walls,
                 &self.index,
             );
+            let hit = touched.is_some();
             let ev = |kind| Event {
                 robot: i as u16,
                 step: self.t,
                 kind,
+                pos: (p.x, p.y),
+                contact: if kind == EventKind::Collision {
+                    touched
+                } else {
+                    None
+                },
             };
             let mut end = false;
             if hit {

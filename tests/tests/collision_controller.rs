@@ -5,7 +5,9 @@
 //!   ends of a plus.
 //!
 //! With the controller on there are zero robot-robot collisions; with it off there are some (so the
-//! test can fail). Also: agent-core's pose prediction against sim-host's integrator (item 3).
+//! test can fail). Also: agent-core's pose prediction against sim-host's integrator (item 3), and
+//! the static-obstacle guard (`AgentConfig::cc_wall_clearance_m`, a deviation): one scripted robot
+//! shuttling through a wall piece collides with it often with the guard off, never with it on.
 
 use agent_core::pose_prediction::{averaged_velocity, integrate, predict};
 use agent_core::{ActionSource, AgentConfig, Driver};
@@ -57,6 +59,31 @@ poses = [[-2.2, 0.0, 0.0], [2.2, 0.0, 3.141592653589793], [0.0, -2.2, 1.57079632
 list = [[-2.2, 0.0], [2.2, 0.0], [0.0, -2.2], [0.0, 2.2]]
 "#;
 
+const WALL_PIECE: &str = r#"
+name = "wall-piece"
+wall_thickness = 0.15
+[[rect]]
+center = [0.0, 2.075]
+size = [4.3, 0.15]
+[[rect]]
+center = [0.0, -2.075]
+size = [4.3, 0.15]
+[[rect]]
+center = [-2.075, 0.0]
+size = [0.15, 4.3]
+[[rect]]
+center = [2.075, 0.0]
+size = [0.15, 4.3]
+[[rect]]
+center = [0.0, 0.1]
+size = [0.15, 0.8]
+[[start_set]]
+name = "west"
+poses = [[-1.5, 0.0, 0.0]]
+[goals]
+list = [[1.5, 0.0], [-1.5, 0.0], [1.5, 0.6], [-1.5, -0.5]]
+"#;
+
 /// Centre distance below which a collision counts as robot-robot (collision distance 0.18 m plus a
 /// body radius 0.105 m, plus one step of travel of both robots, rounded up).
 const ROBOT_ROBOT: f32 = 0.45;
@@ -65,23 +92,44 @@ const ROBOT_ROBOT: f32 = 0.45;
 struct Outcome {
     robot_robot: usize,
     other_collisions: usize,
+    /// Collisions the sim reports as wall contacts (`Event::contact`).
+    wall_contacts: usize,
     goals: usize,
     cc_steps: usize,
 }
 
 fn run(map_text: &str, name: &str, n: usize, cc: bool, steps: usize, seed: u64) -> Outcome {
-    let path =
-        std::env::temp_dir().join(format!("cma-cc-{}-{}-{name}.toml", std::process::id(), cc));
+    run_with(map_text, name, n, cc, None, steps, seed)
+}
+
+/// `wall_clearance`: the static-obstacle guard's clearance (`None`: the default).
+fn run_with(
+    map_text: &str,
+    name: &str,
+    n: usize,
+    cc: bool,
+    wall_clearance: Option<f32>,
+    steps: usize,
+    seed: u64,
+) -> Outcome {
+    let path = std::env::temp_dir().join(format!(
+        "cma-cc-{}-{}-{name}-{wall_clearance:?}.toml",
+        std::process::id(),
+        cc
+    ));
     std::fs::write(&path, map_text).expect("write map");
     let map = sim_host::map::load(&path).expect("map loads");
     let _ = std::fs::remove_file(&path);
-    let agent = AgentConfig {
+    let mut agent = AgentConfig {
         driver: Driver::ScriptedGoToGoal,
         collision_controller: cc,
         self_advice: false,
         explore: false,
         ..AgentConfig::default()
     };
+    if let Some(c) = wall_clearance {
+        agent.cc_wall_clearance_m = c;
+    }
     let mut sim = Sim::new(&map, &SimConfig::default(), &agent, n, seed).expect("sim");
     // Poses each robot sensed this step (before moving) and whether the controller acted.
     let seen: Arc<Mutex<Vec<(u16, Pose2, bool)>>> = Arc::new(Mutex::new(Vec::new()));
@@ -103,6 +151,7 @@ fn run(map_text: &str, name: &str, n: usize, cc: bool, steps: usize, seed: u64) 
             match e.kind {
                 EventKind::Goal => o.goals += 1,
                 EventKind::Collision => {
+                    o.wall_contacts += e.contact.is_some_and(|c| c.wall) as usize;
                     let me = poses.iter().find(|p| p.0 == e.robot).map(|p| p.1);
                     let near = me.is_some_and(|m| {
                         poses.iter().any(|p| {
@@ -150,6 +199,26 @@ fn four_robots_crossing() {
     assert_eq!(on.robot_robot, 0, "with the controller: {on:?}");
     assert!(on.cc_steps > 0, "the controller never acted: {on:?}");
     assert!(on.goals >= 8, "robots must still reach goals: {on:?}");
+}
+
+#[test]
+fn wall_guard_keeps_a_scripted_robot_off_a_wall_piece() {
+    let off = run_with(WALL_PIECE, "wall", 1, true, Some(0.0), 1500, 3);
+    let on = run_with(WALL_PIECE, "wall", 1, true, None, 1500, 3);
+    eprintln!("wall piece: guard on {on:?}, off {off:?}");
+    assert!(
+        off.wall_contacts >= 3,
+        "the scripted robot must hit the wall piece without the guard: {off:?}"
+    );
+    assert_eq!(
+        off.wall_contacts, off.other_collisions,
+        "one robot: walls only"
+    );
+    assert!(
+        on.wall_contacts * 4 <= off.wall_contacts,
+        "the guard must prevent most wall collisions: on {on:?}, off {off:?}"
+    );
+    assert!(on.cc_steps > 0, "the guard never acted: {on:?}");
 }
 
 #[test]

@@ -152,7 +152,8 @@ pub fn guard_wall(s: &Situation<'_>) -> Option<u8> {
         let (dx, dy) = (q.x - h.0, q.y - h.1);
         d2 = d2.min(dx * dx + dy * dy); // min ignores a NaN
     }
-    if !(d2 < g.clearance_m * g.clearance_m) {
+    // Clear (or NaN: nothing to compare) -> keep the action.
+    if d2.is_nan() || d2 >= g.clearance_m * g.clearance_m {
         return None;
     }
     // Phase 3's kNN score over the hit points and the neighbours, at the guard's prediction.

@@ -179,8 +179,8 @@ pub struct AgentConfig {
     /// `cc_wall_horizon_s` would come closer than this (m) to a lidar hit point, the collision
     /// controller replaces it by Phase 3's kNN choice (the action farthest from the nearest
     /// point), for every robot (walls need no priority). 0 = off: the paper's controller, which
-    /// acts only on predicted robot-robot conflicts. Default 0.26 m (collision distance 0.18 m
-    /// + 0.08 m, the turning radius of the sharpest turn, 0.12 m/s / 1.5 rad/s). Deviation
+    /// acts only on predicted robot-robot conflicts. Default 0.26 m: the collision distance
+    /// 0.18 m plus 0.08 m, the turning radius of the sharpest turn (0.12 m/s, 1.5 rad/s). Deviation
     /// (97-98 % of the test collisions were the policy driving into wall ends with the
     /// controller idle), docs/agent-core.md and docs/experiments.md ("Why tests fail").
     pub cc_wall_clearance_m: f32,

@@ -144,14 +144,17 @@ pub struct RunResult {
     pub per_agent_success: Vec<f64>,
     pub lazy_index: f64,
     pub path_length_sum: f64,
-    /// Every collision of this run.
+    /// Every collision of this run (in the JSON once, as `EvalResult::collision_log`).
+    #[serde(skip)]
     pub collision_log: Vec<CollisionRecord>,
     /// Robot steps in which the collision controller was triggered.
     pub cc_steps: u64,
     /// Team success when the attempts cut by the episode limit after a goal are not counted
     /// (see [`EvalResult::median_team_success_uncut`]).
     pub team_success_uncut: f64,
-    /// Each timeout: (robot, x, y, steps of the attempt it ended).
+    /// Each timeout: (robot, x, y, steps of the attempt it ended) (in the JSON as
+    /// `EvalResult::timeout_log`).
+    #[serde(skip)]
     pub timeout_at: Vec<(u16, f32, f32, u32)>,
 }
 
@@ -543,11 +546,8 @@ pub fn eval_command(
 /// Prints the result as one JSON object or as lines.
 pub fn print_result(r: &EvalResult, json: bool) -> anyhow::Result<()> {
     if json {
-        let mut v = serde_json::to_value(r)?;
-        if let Some(o) = v.as_object_mut() {
-            o.remove("per_run");
-        }
-        println!("{}", serde_json::to_string(&v)?);
+        // `per_run` stays: `experiment` reads each run's per-robot success for its box plots.
+        println!("{}", serde_json::to_string(r)?);
     } else {
         println!(
             "map {} (start set {:?}), {} runs of {} steps",

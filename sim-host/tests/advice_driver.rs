@@ -26,6 +26,9 @@ fn run(map_file: &str, start_set: &str, steps: usize, paper_rules: bool) -> Tall
         a.line_clearance_m = 0.0;
         a.advice_clearance_m = 0.0;
         a.replan_every = 1;
+        // The paper's collision controller (robot-robot conflicts only): the static-obstacle
+        // guard would otherwise turn the robot away from the corner.
+        a.cc_wall_clearance_m = 0.0;
     }
     let sc = SimConfig {
         start_set: start_set.into(),

@@ -30,6 +30,7 @@ fn main() {
         a.line_clearance_m = 0.0;
         a.advice_clearance_m = 0.0;
         a.replan_every = 1;
+        a.cc_wall_clearance_m = 0.0; // the paper's collision controller
     }
     let sc = SimConfig {
         start_set: args.get(4).cloned().unwrap_or_default(),

@@ -109,6 +109,11 @@ pub struct EvalRecord {
     pub goals: u64,
     pub lazy_index: f64,
     pub mean_path_length: f64,
+    /// The median team success when attempts cut short by the 500-step episode limit (the robot
+    /// had reached goals in that episode) are not counted, like the attempts still open when a
+    /// run ends (`eval`'s `median_team_success_uncut`; `None` in results from before it existed).
+    #[serde(default)]
+    pub median_team_success_uncut: Option<f64>,
     pub error: Option<String>,
 }
 
@@ -267,6 +272,7 @@ pub fn eval_from_json(start_set: &str, v: &Value) -> EvalRecord {
         goals: u(v, "goals"),
         lazy_index: f(v, "lazy_index"),
         mean_path_length: f(v, "mean_path_length"),
+        median_team_success_uncut: v.get("median_team_success_uncut").and_then(Value::as_f64),
         error: None,
     }
 }
@@ -614,12 +620,20 @@ fn group<'a>(r: &'a Results, env: &str, variant: &str) -> Vec<&'a RunRecord> {
 }
 
 fn test_medians(runs: &[&RunRecord], set: &str) -> Vec<f64> {
+    test_values(runs, set, |e| Some(e.median_team_success))
+}
+
+fn test_values(
+    runs: &[&RunRecord],
+    set: &str,
+    value: impl Fn(&EvalRecord) -> Option<f64>,
+) -> Vec<f64> {
     runs.iter()
         .filter_map(|r| {
             r.evals
                 .iter()
                 .find(|e| e.start_set == set && e.error.is_none())
-                .map(|e| e.median_team_success)
+                .and_then(&value)
         })
         .collect()
 }
@@ -652,6 +666,20 @@ pub fn goals(r: &Results) -> Vec<Goal> {
                 .map(|m| format!("{:.1}%", 100.0 * m))
                 .unwrap_or_else(|| "no data".into()),
         });
+        let u = median(&test_values(&group(r, env, "cma-sa-cc"), set, |e| {
+            e.median_team_success_uncut
+        }));
+        if let Some(u) = u {
+            g.push(Goal {
+                text: format!(
+                    "CMA-SA&CC {env} uncut test median from the {set} start >= {:.0}% (attempts \
+                     cut by the 500-step episode limit not counted)",
+                    100.0 * target
+                ),
+                met: Some(u >= target),
+                detail: format!("{:.1}%", 100.0 * u),
+            });
+        }
     }
     let envs: Vec<String> = {
         let mut e: Vec<String> = r.runs.iter().map(|x| x.env.clone()).collect();
@@ -753,8 +781,11 @@ pub fn render_report(r: &Results, figs: &[String]) -> String {
         s,
         "Plan `{}`{}, {} seed(s), {} min of training per run (wall clock, this machine); tests: \
          the paper's protocol (5 runs x 1200 steps of 0.25 s, median team success over runs), \
-         then the median over seeds with [min-max] over seeds. Paper: 19 h (Env1) / 15 h (Env2) of \
-         Gazebo training. Runs finished: {} ({} failed).\n",
+         then the median over seeds with [min-max] over seeds; every timeout counts as a failure, \
+         and \"uncut\" below it does not count the attempts that the 500-step episode limit cut \
+         short after the robot had reached goals in that episode (two per robot per test run, \
+         which cap the first number at goals / (goals + 4) for two robots). Paper: 19 h (Env1) / \
+         15 h (Env2) of Gazebo training. Runs finished: {} ({} failed).\n",
         r.plan,
         if r.quick { " (--quick)" } else { "" },
         r.seeds,
@@ -851,11 +882,20 @@ pub fn render_report(r: &Results, figs: &[String]) -> String {
                         .filter(|e| e.goals > 0)
                         .map(|e| e.mean_path_length),
                 );
+                let uncut: Vec<f64> = ev
+                    .iter()
+                    .filter_map(|e| e.median_team_success_uncut)
+                    .collect();
                 let _ = write!(
                     row,
-                    " {} ({}) | {} |",
+                    " {} ({}){} | {} |",
                     pct_spread(&ev.iter().map(|e| e.median_team_success).collect::<Vec<_>>()),
                     paper_pct(paper_value(&learner, &env, &format!("test:{set}"))),
+                    if uncut.is_empty() {
+                        String::new()
+                    } else {
+                        format!("<br>uncut {}", pct_spread(&uncut))
+                    },
                     num_spread(
                         &ev.iter().map(|e| e.collisions as f64).collect::<Vec<_>>(),
                         0
@@ -1163,6 +1203,7 @@ mod tests {
                     goals: 20,
                     lazy_index: 0.5,
                     mean_path_length: 2.5,
+                    median_team_success_uncut: Some((*m + 0.25).min(1.0)),
                     error: None,
                 })
                 .collect(),
@@ -1225,6 +1266,12 @@ mod tests {
         let find = |t: &str| g.iter().find(|x| x.text.contains(t)).map(|x| x.met);
         assert_eq!(find("env1 test median from the training"), Some(Some(true)));
         assert_eq!(find("env1 test median from the centre"), Some(Some(false)));
+        // Uncut (cut attempts not counted): 75% >= 69%, shown beside the headline number.
+        assert_eq!(
+            find("env1 uncut test median from the centre"),
+            Some(Some(true))
+        );
+        assert!(md.contains("<br>uncut 75.0% [75.0-75.0]"), "{md}");
         // Env2's only run failed: no data, not "met".
         assert_eq!(find("env2 test median"), Some(None));
         assert_eq!(find("env1: fewer training collisions"), Some(Some(true)));

@@ -102,7 +102,10 @@ mod tests {
             assert!(a < 5);
             counts[a as usize] += 1;
         }
-        assert!(counts.iter().all(|&c| (1800..2200).contains(&c)), "{counts:?}");
+        assert!(
+            counts.iter().all(|&c| (1800..2200).contains(&c)),
+            "{counts:?}"
+        );
         assert_eq!(e.random_action(0), 0);
     }
 

@@ -382,7 +382,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B,
         dst: &mut heapless::Vec<Frame, N>,
         dropped: &mut DropCounters,
     ) {
-        /// Enough for a transition (324 B), forecast and update request frames.
+        /// Enough for a transition (334 B, wire protocol 2), forecast and update request frames.
         const FIRST_TRY: usize = 512;
         let seq = self.next_seq();
         if dst.push(Frame::new()).is_err() {

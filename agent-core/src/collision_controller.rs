@@ -147,35 +147,29 @@ pub fn guard_wall(s: &Situation<'_>) -> Option<u8> {
         return None;
     }
     let q = predict(s.pose, s.chosen, s.chosen, g.horizon_s);
-    let mut d2 = f32::INFINITY;
-    for h in hits {
-        let (dx, dy) = (q.x - h.0, q.y - h.1);
-        d2 = d2.min(dx * dx + dy * dy); // min ignores a NaN
-    }
+    let d2 = nearest_sq(hits, (q.x, q.y));
     // Clear (or NaN: nothing to compare) -> keep the action.
     if d2.is_nan() || d2 >= g.clearance_m * g.clearance_m {
         return None;
     }
     // Phase 3's kNN score over the hit points and the neighbours, at the guard's prediction.
-    let mut best = (s.chosen, f32::NEG_INFINITY);
-    for a in 0..N_ACTIONS as u8 {
-        let q = predict(s.pose, a, a, g.horizon_s);
-        let score = nearest(s, hits, (q.x, q.y));
-        if score > best.1 {
-            best = (a, score);
-        }
-    }
-    Some(best.0)
+    Some(knn_best(s, hits, |a| predict(s.pose, a, a, g.horizon_s)))
 }
 
 /// kNN (k = 1) scoring of every action: distance from its predicted position to the nearest point of
 /// the point set; the largest wins (the lowest index on ties).
 pub fn best_action(s: &Situation<'_>) -> u8 {
-    let mut best = (s.chosen, f32::NEG_INFINITY);
     let (hits, n) = hit_points(s);
+    knn_best(s, &hits[..n], |a| predict(s.pose, s.prev_action, a, s.t_a))
+}
+
+/// The action whose predicted pose (`at(action)`) is farthest from the nearest point of the set
+/// (hit points and neighbours); `s.chosen` when no score is finite, the lowest index on ties.
+fn knn_best(s: &Situation<'_>, hits: &[(f32, f32)], at: impl Fn(u8) -> Pose2) -> u8 {
+    let mut best = (s.chosen, f32::NEG_INFINITY);
     for a in 0..N_ACTIONS as u8 {
-        let q = predict(s.pose, s.prev_action, a, s.t_a);
-        let score = nearest(s, &hits[..n], (q.x, q.y));
+        let q = at(a);
+        let score = nearest(s, hits, (q.x, q.y));
         if score > best.1 {
             best = (a, score);
         }
@@ -206,10 +200,7 @@ fn nearest(s: &Situation<'_>, hits: &[(f32, f32)], p: (f32, f32)) -> f32 {
         let (dx, dy) = (p.0 - q.0, p.1 - q.1);
         dx * dx + dy * dy
     };
-    let mut d2 = f32::INFINITY;
-    for h in hits {
-        d2 = d2.min(sq(*h)); // min ignores a NaN
-    }
+    let mut d2 = nearest_sq(hits, p);
     for n in s.neighbours.iter() {
         for q in [n.pos, n.pred] {
             let v = sq(q);
@@ -219,6 +210,14 @@ fn nearest(s: &Situation<'_>, hits: &[(f32, f32)], p: (f32, f32)) -> f32 {
         }
     }
     libm::sqrtf(d2)
+}
+
+/// Squared distance from `p` to the nearest of `hits` (infinity if none; `min` ignores a NaN).
+fn nearest_sq(hits: &[(f32, f32)], p: (f32, f32)) -> f32 {
+    hits.iter().fold(f32::INFINITY, |d2, h| {
+        let (dx, dy) = (p.0 - h.0, p.1 - h.1);
+        d2.min(dx * dx + dy * dy)
+    })
 }
 
 /// Distance from `p` to the nearest lidar hit point or neighbour position (infinity if none).

@@ -7,6 +7,10 @@
 //! policy was not trained on (a bare ROS map_server YAML has no start set: robots start at
 //! sampled free poses).
 //!
+//! The 500-step limit counts from each goal's assignment (`sim.limit_from = attempt`; the paper's
+//! test runs are continuous, docs/sim.md "Episode limit"), unless [`EvalOptions::limit_from`] says
+//! `episode` (the training rule: 500-step episodes, which cut attempts begun after a goal).
+//!
 //! Definitions (per run): a goal attempt ends in a goal, a collision or a 500-step timeout;
 //! success rate = goals / finished attempts (attempts still open when the run ends are not
 //! counted); team success = all robots' goals / all finished attempts; `lazy_index` = goals of the
@@ -30,6 +34,7 @@ use crate::metrics::{Outcome, Tally};
 use crate::run_dir::{parse_key, RunDir};
 use serde::Serialize;
 use shared::{encode, AuthKey, Message, ALL_ROBOTS, MAX_FRAME, OBS_DIM};
+use sim_host::episode::LimitFrom;
 use sim_host::world::EventKind;
 use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
@@ -47,6 +52,27 @@ pub struct EvalOptions {
     pub minutes: f64,
     /// Goal-draw seed of run 0 (run k uses seed + k); `None`: the run's seed + 1000.
     pub seed: Option<u64>,
+    /// What the 500-step limit counts from in the tests (`attempt`: the test protocol).
+    pub limit_from: LimitFrom,
+}
+
+/// `--limit-from`: `attempt` or `episode`.
+pub fn parse_limit_from(s: &str) -> Result<LimitFrom, String> {
+    match s {
+        "attempt" => Ok(LimitFrom::Attempt),
+        "episode" => Ok(LimitFrom::Episode),
+        _ => Err(format!(
+            "{s:?}: `attempt` (500 steps per goal attempt, the test protocol) or `episode` \
+             (500-step episodes, the training rule) accepted"
+        )),
+    }
+}
+
+fn limit_name(l: LimitFrom) -> &'static str {
+    match l {
+        LimitFrom::Attempt => "attempt",
+        LimitFrom::Episode => "episode",
+    }
 }
 
 /// One robot step as the collision log keeps it.
@@ -164,6 +190,8 @@ pub struct RunResult {
 pub struct EvalResult {
     pub map: String,
     pub start_set: String,
+    /// What the 500-step limit counted from: `attempt` or `episode` ([`EvalOptions::limit_from`]).
+    pub limit_from: &'static str,
     pub runs: u32,
     pub steps_per_run: u32,
     pub median_team_success: f64,
@@ -186,16 +214,18 @@ pub struct EvalResult {
     pub cc_step_share: f64,
     /// Timeouts whose attempt began after a goal in the same episode: the 500-step episode limit
     /// (paper Sec. IV-A) cut an attempt of a robot that was reaching goals, rather than a robot
-    /// stuck for a whole episode. They count as failures like every timeout.
+    /// stuck for a whole episode. They count as failures like every timeout. Always 0 with
+    /// `limit_from = attempt`.
     pub timeouts_after_goal: u64,
     /// Each timeout: (run, robot, x, y, steps of the attempt it ended).
     pub timeout_log: Vec<(u32, u16, f32, f32, u32)>,
     /// The median over runs of the team success when the `timeouts_after_goal` are not counted
     /// as finished attempts (like the attempts still open when a run ends): goals / (goals +
     /// collisions + timeouts of robots that reached no goal in the whole episode). Reported
-    /// beside `median_team_success` (every timeout a failure), which stays the headline: with
-    /// 500-step episodes in 1200-step runs every robot has two cut attempts per run, which caps
+    /// beside `median_team_success` (every timeout a failure): with `limit_from = episode`,
+    /// 500-step episodes in 1200-step runs give every robot two cut attempts per run, which caps
     /// the team success at goals / (goals + 4) for two robots even without a single failure.
+    /// Equal to `median_team_success` with `limit_from = attempt` (no attempt is cut).
     pub median_team_success_uncut: f64,
     pub goals: u64,
     pub lazy_index: f64,
@@ -268,6 +298,7 @@ pub fn evaluate(
     let map = sim_host::map::load(&opts.map).map_err(|e| anyhow::anyhow!("{e}"))?;
     let n = cfg.robots.count;
     let mut sim_cfg = cfg.sim.clone();
+    sim_cfg.limit_from = opts.limit_from;
     if let Some(s) = &opts.start_set {
         anyhow::ensure!(
             map.start_set(s).is_some(),
@@ -475,6 +506,7 @@ pub fn evaluate(
     Ok(EvalResult {
         map: opts.map.display().to_string(),
         start_set: sim_cfg.start_set.clone(),
+        limit_from: limit_name(opts.limit_from),
         runs: opts.runs,
         steps_per_run: steps,
         median_team_success: median(&team_rates),
@@ -580,8 +612,8 @@ pub fn print_result(r: &EvalResult, json: bool) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string(r)?);
     } else {
         println!(
-            "map {} (start set {:?}), {} runs of {} steps",
-            r.map, r.start_set, r.runs, r.steps_per_run
+            "map {} (start set {:?}), {} runs of {} steps, 500-step limit per {}",
+            r.map, r.start_set, r.runs, r.steps_per_run, r.limit_from
         );
         println!(
             "median_team_success {:.3}  (per run {:?})",

@@ -109,11 +109,11 @@ pub struct EvalRecord {
     pub goals: u64,
     pub lazy_index: f64,
     pub mean_path_length: f64,
-    /// The median team success when attempts cut short by the 500-step episode limit (the robot
-    /// had reached goals in that episode) are not counted, like the attempts still open when a
-    /// run ends (`eval`'s `median_team_success_uncut`; `None` in results from before it existed).
+    /// The median team success of the same tests cut into 500-step episodes (the training rule,
+    /// `eval --limit-from episode`; the headline limits each goal attempt, docs/sim.md "Episode
+    /// limit"): every attempt cut by an episode's end a failure. `None` when not measured.
     #[serde(default)]
-    pub median_team_success_uncut: Option<f64>,
+    pub median_team_success_episode_cut: Option<f64>,
     pub error: Option<String>,
 }
 
@@ -272,7 +272,7 @@ pub fn eval_from_json(start_set: &str, v: &Value) -> EvalRecord {
         goals: u(v, "goals"),
         lazy_index: f(v, "lazy_index"),
         mean_path_length: f(v, "mean_path_length"),
-        median_team_success_uncut: v.get("median_team_success_uncut").and_then(Value::as_f64),
+        median_team_success_episode_cut: None,
         error: None,
     }
 }
@@ -494,8 +494,7 @@ fn run_one(
 /// the paper's protocol). A failed test is recorded in its record, never returned.
 fn test_run(ctx: &RunContext, name: &str, env: &EnvSpec) -> Vec<EvalRecord> {
     let run_path = ctx.runs_dir.join(name);
-    let mut evals = Vec::new();
-    for set in &env.eval_start_sets {
+    let eval = |set: &str, limit_from: &str| {
         let mut cmd = Command::new(ctx.exe);
         cmd.arg("eval")
             .arg("--checkpoint")
@@ -508,11 +507,34 @@ fn test_run(ctx: &RunContext, name: &str, env: &EnvSpec) -> Vec<EvalRecord> {
             .arg(ctx.plan.eval_runs.to_string())
             .arg("--minutes")
             .arg(ctx.plan.eval_minutes.to_string())
+            .arg("--limit-from")
+            .arg(limit_from)
             .arg("--json");
-        let log = ctx.out.join("logs").join(format!("{name}.eval-{set}.log"));
-        let ev = match run_child(cmd, &log) {
+        let suffix = if limit_from == "attempt" {
+            ""
+        } else {
+            ".episode"
+        };
+        let log = ctx
+            .out
+            .join("logs")
+            .join(format!("{name}.eval-{set}{suffix}.log"));
+        run_child(cmd, &log)
+    };
+    let mut evals = Vec::new();
+    for set in &env.eval_start_sets {
+        let ev = match eval(set, "attempt") {
             Ok((true, stdout, _)) => match serde_json::from_str::<Value>(&stdout) {
-                Ok(v) => eval_from_json(set, &v),
+                Ok(v) => EvalRecord {
+                    // The same tests under the training's 500-step episodes, for comparison.
+                    median_team_success_episode_cut: match eval(set, "episode") {
+                        Ok((true, out, _)) => serde_json::from_str::<Value>(&out)
+                            .ok()
+                            .and_then(|v| v.get("median_team_success").and_then(Value::as_f64)),
+                        _ => None,
+                    },
+                    ..eval_from_json(set, &v)
+                },
                 Err(e) => EvalRecord {
                     start_set: set.clone(),
                     error: Some(format!("eval output not JSON: {e}")),
@@ -667,13 +689,13 @@ pub fn goals(r: &Results) -> Vec<Goal> {
                 .unwrap_or_else(|| "no data".into()),
         });
         let u = median(&test_values(&group(r, env, "cma-sa-cc"), set, |e| {
-            e.median_team_success_uncut
+            e.median_team_success_episode_cut
         }));
         if let Some(u) = u {
             g.push(Goal {
                 text: format!(
-                    "CMA-SA&CC {env} uncut test median from the {set} start >= {:.0}% (attempts \
-                     cut by the 500-step episode limit not counted)",
+                    "CMA-SA&CC {env} episode-cut test median from the {set} start >= {:.0}% \
+                     (the tests cut into 500-step episodes; for comparison)",
                     100.0 * target
                 ),
                 met: Some(u >= target),
@@ -781,11 +803,12 @@ pub fn render_report(r: &Results, figs: &[String]) -> String {
         s,
         "Plan `{}`{}, {} seed(s), {} min of training per run (wall clock, this machine); tests: \
          the paper's protocol (5 runs x 1200 steps of 0.25 s, median team success over runs), \
-         then the median over seeds with [min-max] over seeds; every timeout counts as a failure, \
-         and \"uncut\" below it does not count the attempts that the 500-step episode limit cut \
-         short after the robot had reached goals in that episode (two per robot per test run, \
-         which cap the first number at goals / (goals + 4) for two robots). Paper: 19 h (Env1) / \
-         15 h (Env2) of Gazebo training. Runs finished: {} ({} failed).\n",
+         then the median over seeds with [min-max] over seeds. A test run is continuous, as the \
+         paper's: the 500-step limit applies to each goal attempt (a timeout is 500 steps without \
+         reaching the goal); \"episode-cut\" below it is the same test cut into the training's \
+         500-step episodes, where each cut attempt counts as a failure (two per robot per run, \
+         which cap that number at goals / (goals + 4) for two robots). Paper: 19 h (Env1) / 15 h \
+         (Env2) of Gazebo training. Runs finished: {} ({} failed).\n",
         r.plan,
         if r.quick { " (--quick)" } else { "" },
         r.seeds,
@@ -882,19 +905,19 @@ pub fn render_report(r: &Results, figs: &[String]) -> String {
                         .filter(|e| e.goals > 0)
                         .map(|e| e.mean_path_length),
                 );
-                let uncut: Vec<f64> = ev
+                let cut: Vec<f64> = ev
                     .iter()
-                    .filter_map(|e| e.median_team_success_uncut)
+                    .filter_map(|e| e.median_team_success_episode_cut)
                     .collect();
                 let _ = write!(
                     row,
                     " {} ({}){} | {} |",
                     pct_spread(&ev.iter().map(|e| e.median_team_success).collect::<Vec<_>>()),
                     paper_pct(paper_value(&learner, &env, &format!("test:{set}"))),
-                    if uncut.is_empty() {
+                    if cut.is_empty() {
                         String::new()
                     } else {
-                        format!("<br>uncut {}", pct_spread(&uncut))
+                        format!("<br>episode-cut {}", pct_spread(&cut))
                     },
                     num_spread(
                         &ev.iter().map(|e| e.collisions as f64).collect::<Vec<_>>(),
@@ -1203,7 +1226,7 @@ mod tests {
                     goals: 20,
                     lazy_index: 0.5,
                     mean_path_length: 2.5,
-                    median_team_success_uncut: Some((*m + 0.25).min(1.0)),
+                    median_team_success_episode_cut: Some((*m + 0.25).min(1.0)),
                     error: None,
                 })
                 .collect(),
@@ -1266,12 +1289,12 @@ mod tests {
         let find = |t: &str| g.iter().find(|x| x.text.contains(t)).map(|x| x.met);
         assert_eq!(find("env1 test median from the training"), Some(Some(true)));
         assert_eq!(find("env1 test median from the centre"), Some(Some(false)));
-        // Uncut (cut attempts not counted): 75% >= 69%, shown beside the headline number.
+        // Episode-cut (a second accounting): 75% >= 69%, shown beside the headline number.
         assert_eq!(
-            find("env1 uncut test median from the centre"),
+            find("env1 episode-cut test median from the centre"),
             Some(Some(true))
         );
-        assert!(md.contains("<br>uncut 75.0% [75.0-75.0]"), "{md}");
+        assert!(md.contains("<br>episode-cut 75.0% [75.0-75.0]"), "{md}");
         // Env2's only run failed: no data, not "met".
         assert_eq!(find("env2 test median"), Some(None));
         assert_eq!(find("env1: fewer training collisions"), Some(Some(true)));

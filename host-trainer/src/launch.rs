@@ -209,6 +209,7 @@ pub fn train(
             runs: cfg.run.eval_runs,
             minutes: cfg.run.eval_minutes,
             seed: None,
+            limit_from: sim_host::episode::LimitFrom::Attempt,
         };
         eprintln!(
             "evaluating: {} runs of {} steps ...",

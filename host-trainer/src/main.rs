@@ -76,6 +76,10 @@ enum Cmd {
         /// Seed of the goal draws (default: the run's seed + 1000).
         #[arg(long)]
         seed: Option<u64>,
+        /// What the 500-step limit counts from: `attempt` (each goal attempt; the paper's tests
+        /// are continuous runs) or `episode` (500-step episodes, the training rule; docs/sim.md).
+        #[arg(long, default_value = "attempt", value_parser = host_trainer::eval::parse_limit_from)]
+        limit_from: sim_host::episode::LimitFrom,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -158,6 +162,7 @@ fn main() -> ExitCode {
             runs,
             minutes,
             seed,
+            limit_from,
             json,
             plot,
         } => {
@@ -167,6 +172,7 @@ fn main() -> ExitCode {
                 runs,
                 minutes,
                 seed,
+                limit_from,
             };
             host_trainer::eval::eval_command(&checkpoint, &opts, json, plot.as_deref()).map(|_| ())
         }

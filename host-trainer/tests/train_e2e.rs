@@ -157,7 +157,10 @@ fn resume_eval_and_export_map() {
     assert_eq!(v["runs"], 3);
     assert_eq!(v["steps_per_run"], 60);
     assert_eq!(v["policy_accepted"], true);
-    // Another map than the training one.
+    // The test protocol limits each goal attempt, not 500-step episodes.
+    assert_eq!(v["limit_from"], "attempt");
+    assert_eq!(v["timeouts_after_goal"], 0);
+    // Another map than the training one, cut into episodes like the training.
     let e2 = Command::new(exe())
         .current_dir(root())
         .args(["eval", "--checkpoint"])
@@ -169,11 +172,15 @@ fn resume_eval_and_export_map() {
             "1",
             "--minutes",
             "0.1",
+            "--limit-from",
+            "episode",
             "--json",
         ])
         .output()
         .unwrap();
     ok(&e2);
+    let v2: serde_json::Value = serde_json::from_slice(&e2.stdout).unwrap();
+    assert_eq!(v2["limit_from"], "episode");
     // A bad start set names what exists.
     let e3 = Command::new(exe())
         .current_dir(root())
@@ -193,6 +200,17 @@ fn resume_eval_and_export_map() {
         .unwrap();
     assert!(!e3.status.success());
     assert!(String::from_utf8_lossy(&e3.stderr).contains("centre"));
+    // A bad --limit-from says what is accepted.
+    let e4 = Command::new(exe())
+        .current_dir(root())
+        .args(["eval", "--checkpoint"])
+        .arg(&run)
+        .args(["--map", "maps/env1.toml", "--limit-from", "goal"])
+        .output()
+        .unwrap();
+    assert!(!e4.status.success());
+    let err = String::from_utf8_lossy(&e4.stderr);
+    assert!(err.contains("attempt") && err.contains("episode"), "{err}");
     // export-map.
     let out = dir.path().join("exported");
     let x = Command::new(exe())

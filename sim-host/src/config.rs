@@ -1,7 +1,7 @@
 //! `SimConfig`: every number of the world, with its source. Embedded as the
 //! `[sim]` section of an experiment TOML (unknown keys are errors).
 
-use crate::episode::ResetRule;
+use crate::episode::{LimitFrom, ResetRule};
 use crate::lidar::LidarConfig;
 use crate::radio::RadioConfig;
 use serde::{Deserialize, Serialize};
@@ -11,6 +11,9 @@ use serde::{Deserialize, Serialize};
 pub struct SimConfig {
     /// Steps per episode (paper Sec. IV-A: 500).
     pub episode_steps: u32,
+    /// What `episode_steps` counts from: `episode` (paper Sec. IV-A, training) or `attempt` (the
+    /// current goal's assignment; `eval` uses it, see [`LimitFrom`]).
+    pub limit_from: LimitFrom,
     /// A goal is reached when the robot's centre is closer than this (reference-facts: 0.3 m).
     pub goal_radius: f32,
     /// Collision when a wall or another robot's body is within this of the centre
@@ -35,6 +38,7 @@ impl Default for SimConfig {
     fn default() -> Self {
         SimConfig {
             episode_steps: 500,
+            limit_from: LimitFrom::Episode,
             goal_radius: 0.3,
             collision_distance: 0.18,
             start_set: String::new(),

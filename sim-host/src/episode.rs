@@ -27,6 +27,24 @@ pub enum ResetRule {
     Team,
 }
 
+/// What the `sim.episode_steps` limit counts from.
+///
+/// The paper (Sec. IV-A) ends a training episode after 500 steps, goals or not. Its tests
+/// (Sec. V-B) are continuous runs of five minutes with random goals, not cut into episodes; cutting
+/// them would end, as a timeout, an attempt that began a few steps earlier after a goal (with
+/// 1200-step runs two such cuts per robot per run, capping two robots at goals / (goals + 4)).
+/// `eval` therefore limits each goal attempt instead: a timeout means `episode_steps` steps
+/// without reaching the current goal.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum LimitFrom {
+    /// From the episode's start (paper Sec. IV-A; training).
+    #[default]
+    Episode,
+    /// From the assignment of the current goal: a goal restarts the count (eval's default).
+    Attempt,
+}
+
 /// Where a robot's goals come from.
 #[derive(Debug, Clone)]
 pub struct GoalPicker {

@@ -12,7 +12,7 @@
 use crate::body::{self, Pose, CONTROL_PERIOD};
 use crate::collision::{contact, Contact};
 use crate::config::SimConfig;
-use crate::episode::{GoalPicker, ResetRule};
+use crate::episode::{GoalPicker, LimitFrom, ResetRule};
 use crate::free_space::FreeSpace;
 use crate::geometry::{v2, Vec2};
 use crate::lidar::{self, StaticScene};
@@ -339,6 +339,9 @@ impl World {
                 let r = &mut self.robots[i];
                 r.goal_reached = true;
                 r.goal = draw_goal(&self.free, &self.allowed, self.cfg.goal_radius, r);
+                if self.cfg.limit_from == LimitFrom::Attempt {
+                    r.ep_steps = 0;
+                }
                 events.push(ev(EventKind::Goal));
             }
             if !hit && self.robots[i].ep_steps >= self.cfg.episode_steps {

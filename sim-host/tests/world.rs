@@ -1,5 +1,5 @@
 //! The world without agents: determinism, episodes, placement of many robots.
-use sim_host::episode::ResetRule;
+use sim_host::episode::{LimitFrom, ResetRule};
 use sim_host::geometry::v2;
 use sim_host::world::{pattern_action, EventKind, World};
 use sim_host::{map, SimConfig};
@@ -93,6 +93,39 @@ fn timeout_after_episode_steps() {
     assert!(w.sensed(0).episode_start && !w.sensed(0).collided);
     assert_eq!(w.robots()[0].episode, 1);
     assert_eq!(w.robots()[0].ep_steps, 0);
+}
+
+#[test]
+fn a_goal_restarts_the_limit_only_when_it_counts_from_the_attempt() {
+    // A goal radius larger than the arena: every step reaches the current goal.
+    let m = env("env1.toml");
+    let count = |limit_from| {
+        let cfg = SimConfig {
+            episode_steps: 40,
+            goal_radius: 10.0,
+            limit_from,
+            ..SimConfig::default()
+        };
+        let mut w = World::new(&m, &cfg, 2, 3).unwrap();
+        let mut ev = Vec::new();
+        for _ in 0..40 {
+            w.step(&[0, 4], &mut ev);
+        }
+        let n = |k| ev.iter().filter(|e| e.kind == k).count();
+        (
+            n(EventKind::Goal),
+            n(EventKind::Timeout),
+            w.robots()[0].episode,
+        )
+    };
+    let (goals_e, timeouts_e, episode_e) = count(LimitFrom::Episode);
+    let (goals_a, timeouts_a, episode_a) = count(LimitFrom::Attempt);
+    assert_eq!(goals_e, 80);
+    assert_eq!(goals_a, 80);
+    // Paper training: the episode ends after 40 steps although both robots kept scoring.
+    assert_eq!((timeouts_e, episode_e), (2, 1));
+    // Test protocol: no attempt lasted 40 steps, so nothing timed out and no one was reset.
+    assert_eq!((timeouts_a, episode_a), (0, 0));
 }
 
 #[test]

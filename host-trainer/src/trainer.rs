@@ -24,7 +24,10 @@ use crate::learner::{make_learner, Learner, Losses};
 use crate::metrics::{Attempt, AttemptTracker, Footprint, MetricsWriter, Tally};
 use crate::run_dir::{write_atomic, RunDir, TrainerState};
 use serde::Serialize;
-use shared::{decode, AuthKey, Message, Role, Transition, UpdateRequest, ALL_ROBOTS};
+use shared::{
+    decode, decode_transition, AuthKey, Message, Role, Transition, UpdateRequest, WireError,
+    ALL_ROBOTS,
+};
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 use transport::{FrameRx, FrameTx};
@@ -232,15 +235,25 @@ impl Trainer {
     /// Decodes one up-frame; keeps transitions and requests, returns the sim's heartbeat step.
     fn on_frame(&mut self, frame: &[u8]) -> Option<u64> {
         self.counters.frames += 1;
-        match decode(frame, self.run_id, Some(&self.key)) {
-            Ok((_, Message::Transition(t))) => {
-                if t.validate() && (t.robot as usize) < self.cfg.robots.count {
+        // Transitions (every robot, every step) take the fixed-layout decoder, which returns the
+        // transition itself instead of a ~1 KB `Message`; the other kinds are rare.
+        match decode_transition(frame, self.run_id, Some(&self.key)) {
+            Ok((_, t)) => {
+                if (t.robot as usize) < self.cfg.robots.count {
                     self.counters.transitions += 1;
                     self.pending.entry(t.step).or_default().push(t);
                 } else {
                     self.counters.invalid_transitions += 1;
                 }
+                return None;
             }
+            Err(WireError::BadKind(_)) => {}
+            Err(_) => {
+                self.drop_frame();
+                return None;
+            }
+        }
+        match decode(frame, self.run_id, Some(&self.key)) {
             Ok((_, Message::UpdateRequest(r))) => {
                 self.counters.update_requests += 1;
                 if (r.robot as usize) < self.cfg.robots.count {
@@ -249,12 +262,14 @@ impl Trainer {
             }
             Ok((_, Message::Heartbeat(h))) if h.role == Role::Sim => return Some(h.step),
             Ok(_) => self.counters.unexpected_kinds += 1,
-            Err(_) => {
-                self.counters.dropped_frames += 1;
-                self.state.dropped_frames += 1;
-            }
+            Err(_) => self.drop_frame(),
         }
         None
+    }
+
+    fn drop_frame(&mut self) {
+        self.counters.dropped_frames += 1;
+        self.state.dropped_frames += 1;
     }
 
     /// One trainer step of Algorithm 2 on a complete group (sorted by robot id).

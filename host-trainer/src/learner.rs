@@ -193,6 +193,12 @@ pub struct LearnerConfig {
     pub advice_imitation_halflife: u64,
     /// Clip the global gradient norm of each network to this (0 = off, as in the paper).
     pub max_grad_norm: f64,
+    /// Two critics, each fitted to the same TD target built from the smaller of their two target
+    /// values (clipped double-Q, Fujimoto et al. 2018, "TD3"); the actor ascends the first.
+    /// Deviation switch against critic overestimation (paper: one critic, `false`): a late
+    /// collapse of an Env1 run went with its Q estimate rising to ~7x that of the healthy runs
+    /// (docs/experiments.md). Costs a second critic update per step.
+    pub twin_critics: bool,
     /// Adam beta1, beta2, epsilon (PyTorch defaults, which the authors' code used).
     pub adam_betas: (f64, f64),
     pub adam_eps: f64,
@@ -235,6 +241,7 @@ impl Default for LearnerConfig {
             advice_imitation: 0.0,
             advice_imitation_halflife: 0,
             max_grad_norm: 0.0,
+            twin_critics: false,
             adam_betas: (0.9, 0.999),
             adam_eps: 1e-8,
             team_collision_weight: 0.5,

@@ -174,3 +174,40 @@ fn without_the_memory_a_refed_learner_still_continues_identically() {
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
+
+/// With `twin_critics` the second critic and its Adam state are saved and restored too (the next
+/// updates are identical), and a one-critic checkpoint is refused by a twin-critic learner.
+#[test]
+fn twin_critic_checkpoints_round_trip() {
+    for alg in ALL {
+        let twin = LearnerConfig {
+            twin_critics: true,
+            ..small(alg)
+        };
+        let dir = std::env::temp_dir().join(format!("ht-twin-{}-{alg:?}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut a = make_learner(&twin, 2, 3).unwrap();
+        let mut walk = Walk::new(2, 4);
+        for _ in 0..200 {
+            a.observe(&walk.step());
+        }
+        losses(a.as_mut(), 50);
+        a.save(&dir).unwrap();
+        let mut b = make_learner(&twin, 2, 99).unwrap();
+        b.load(&dir).unwrap();
+        let (la, lb) = (losses(a.as_mut(), 20), losses(b.as_mut(), 20));
+        assert_eq!(la.len(), 20);
+        assert_eq!(la, lb, "{alg:?}: next updates differ after load");
+
+        let single = dir.with_extension("single");
+        let _ = std::fs::remove_dir_all(&single);
+        fed(alg, 3, 200).save(&single).unwrap();
+        let mut c = make_learner(&twin, 2, 1).unwrap();
+        let before = c.actor_layers(0);
+        let e = c.load(&single).unwrap_err().to_string();
+        assert!(e.contains("twin_critics"), "{e}");
+        assert_eq!(before, c.actor_layers(0));
+        std::fs::remove_dir_all(&dir).unwrap();
+        std::fs::remove_dir_all(&single).unwrap();
+    }
+}

@@ -127,6 +127,18 @@ fn ablation_and_entropy_switches_still_learn_the_corridor() {
     check_cfg(&cfg, 2);
 }
 
+/// Clipped double-Q (`twin_critics`) leaves every learner able to carry the goal's value back.
+#[test]
+fn twin_critics_still_learn_the_corridor() {
+    for alg in [Algorithm::CmaSaCc, Algorithm::MadpgTdec, Algorithm::Stapp] {
+        let cfg = LearnerConfig {
+            twin_critics: true,
+            ..small(alg)
+        };
+        check_cfg(&cfg, 2);
+    }
+}
+
 /// Advice imitation alone teaches the advised action: with rewards scaled to nothing the critic
 /// carries no signal, so only the imitation term can make the actor "forward" (the corridor's
 /// advised action) in every cell; without it the actor stays where it started.

@@ -133,40 +133,43 @@ impl Learner for CmaSaCc {
             let alive: Tensor = 1.0 - &b.terminal;
             let unknown: Tensor = 1.0 - &b.next_advised_known;
             // Terminal rows need no a^j' (their bootstrap is masked out).
-            let needs_max = (&alive * unknown).sum(Kind::Float);
-            let q_next = if !self.core.cfg.critic_advice {
-                Self::q(&self.core.critic.target, &b.next_obs, &a_next, None)
-            } else if needs_max.double_value(&[]) == 0.0 {
-                // Fast path (most batches): every a^j_{t+1} is known.
-                Self::q(
-                    &self.core.critic.target,
-                    &b.next_obs,
-                    &a_next,
-                    Some(&one_hot(&b.next_advised)),
-                )
-            } else {
-                let k = N_ACTIONS as i64;
-                let advice_all = one_hot(
-                    &Tensor::arange(k, (Kind::Int64, self.core.device))
-                        .repeat_interleave_self_int(batch, None, None),
-                )
-                .unsqueeze(0); // [1, 5B, 5], candidate-major
-                let q_all = Self::q(
-                    &self.core.critic.target,
-                    &b.next_obs.repeat([1, k, 1]),
-                    &a_next.repeat([1, k, 1]),
-                    Some(&advice_all),
-                )
-                .view([k, batch])
-                .transpose(0, 1)
-                .unsqueeze(0); // [1, B, 5]
-                let q_stored = q_all
-                    .gather(-1, &b.next_advised.unsqueeze(-1), false)
-                    .squeeze_dim(-1);
-                let q_max = q_all.amax([-1i64].as_slice(), false);
-                let unknown: Tensor = 1.0 - &b.next_advised_known;
-                &b.next_advised_known * q_stored + unknown * q_max
-            };
+            let needs_max = (&alive * unknown).sum(Kind::Float).double_value(&[]) != 0.0;
+            let critic_advice = self.core.cfg.critic_advice;
+            let q_next = self.core.target_value(|target| {
+                if !critic_advice {
+                    Self::q(target, &b.next_obs, &a_next, None)
+                } else if !needs_max {
+                    // Fast path (most batches): every a^j_{t+1} is known.
+                    Self::q(
+                        target,
+                        &b.next_obs,
+                        &a_next,
+                        Some(&one_hot(&b.next_advised)),
+                    )
+                } else {
+                    let k = N_ACTIONS as i64;
+                    let advice_all = one_hot(
+                        &Tensor::arange(k, (Kind::Int64, self.core.device))
+                            .repeat_interleave_self_int(batch, None, None),
+                    )
+                    .unsqueeze(0); // [1, 5B, 5], candidate-major
+                    let q_all = Self::q(
+                        target,
+                        &b.next_obs.repeat([1, k, 1]),
+                        &a_next.repeat([1, k, 1]),
+                        Some(&advice_all),
+                    )
+                    .view([k, batch])
+                    .transpose(0, 1)
+                    .unsqueeze(0); // [1, B, 5]
+                    let q_stored = q_all
+                        .gather(-1, &b.next_advised.unsqueeze(-1), false)
+                        .squeeze_dim(-1);
+                    let q_max = q_all.amax([-1i64].as_slice(), false);
+                    let unknown: Tensor = 1.0 - &b.next_advised_known;
+                    &b.next_advised_known * q_stored + unknown * q_max
+                }
+            });
             &b.reward + gamma * alive * q_next
         });
 
@@ -180,6 +183,12 @@ impl Learner for CmaSaCc {
         );
         let critic_loss = (&q - &y).square().mean(Kind::Float);
         if !self.core.minimise(Which::Critic, &critic_loss)? {
+            return Ok(None);
+        }
+        if !self.core.fit_critic2(
+            |c| Self::q(c, &b.obs, &one_hot(&b.action), advised.as_ref()),
+            &y,
+        )? {
             return Ok(None);
         }
 

@@ -102,6 +102,8 @@ impl Net {
 pub enum Which {
     Actor,
     Critic,
+    /// The second critic of `learner.twin_critics` (a no-op without it).
+    Critic2,
 }
 
 /// Counters and RNG state saved with a checkpoint.
@@ -118,6 +120,9 @@ struct Meta {
     rng_state: u64,
     adam_actor_t: u64,
     adam_critic_t: u64,
+    /// The second critic's Adam step count (`learner.twin_critics`; absent without it).
+    #[serde(default)]
+    adam_critic2_t: Option<u64>,
     config: LearnerConfig,
 }
 
@@ -132,6 +137,8 @@ pub struct Core {
     pub replay: Replay,
     pub actor: Net,
     pub critic: Net,
+    /// The second critic (`learner.twin_critics`), same shape as `critic`.
+    pub critic2: Option<Net>,
     pub stats: LearnerStats,
     /// Consecutive non-finite updates (reset by a good one).
     consecutive_bad: u32,
@@ -174,6 +181,16 @@ impl Core {
             &mut rng,
             device,
         );
+        // Drawn after the others, so runs without it initialise exactly as before.
+        let critic2 = cfg.twin_critics.then(|| {
+            Net::new(
+                critic_heads,
+                &sizes(critic_inputs, 1),
+                cfg,
+                &mut rng,
+                device,
+            )
+        });
         Ok(Self {
             name,
             cfg: cfg.clone(),
@@ -183,6 +200,7 @@ impl Core {
             replay: Replay::new(cfg.memory, replay_width),
             actor,
             critic,
+            critic2,
             stats: LearnerStats::default(),
             consecutive_bad: 0,
         })
@@ -236,6 +254,7 @@ impl Core {
         let ok = match which {
             Which::Actor => self.actor.minimise(loss),
             Which::Critic => self.critic.minimise(loss),
+            Which::Critic2 => self.critic2.as_mut().is_none_or(|c| c.minimise(loss)),
         };
         if ok {
             return Ok(true);
@@ -253,6 +272,31 @@ impl Core {
         Ok(false)
     }
 
+    /// A TD target's bootstrap value: `value(target critic)`, or with `learner.twin_critics` the
+    /// element-wise smaller of the two target critics' (clipped double-Q).
+    pub fn target_value(&self, value: impl Fn(&Mlp) -> Tensor) -> Tensor {
+        let v = value(&self.critic.target);
+        match &self.critic2 {
+            Some(c2) => v.minimum(&value(&c2.target)),
+            None => v,
+        }
+    }
+
+    /// With `learner.twin_critics`, one optimiser step of the second critic on
+    /// `E[(fit(critic2) - y)^2]`, the loss the first critic just took; nothing without it.
+    /// `Ok(false)` as in [`Core::minimise`].
+    pub fn fit_critic2(
+        &mut self,
+        fit: impl Fn(&Mlp) -> Tensor,
+        y: &Tensor,
+    ) -> Result<bool, Diverged> {
+        let Some(c2) = &self.critic2 else {
+            return Ok(true);
+        };
+        let loss = (fit(&c2.online) - y).square().mean(Kind::Float);
+        self.minimise(Which::Critic2, &loss)
+    }
+
     /// Ends a good update: counts it and, every kappa updates, moves the targets toward the
     /// online networks (Algorithm 2, lines 9-14). Returns the update's losses (`q`: the batch's
     /// Q of the stored actions).
@@ -268,6 +312,9 @@ impl Core {
             self.critic
                 .target
                 .soft_update_from(&self.critic.online, self.cfg.tau);
+            if let Some(c2) = &mut self.critic2 {
+                c2.target.soft_update_from(&c2.online, self.cfg.tau);
+            }
             self.actor
                 .target
                 .soft_update_from(&self.actor.online, self.cfg.tau);
@@ -384,6 +431,11 @@ impl Core {
         tensors.extend(self.critic.online.named("critic"));
         tensors.extend(self.critic.target.named("critic_target"));
         tensors.extend(self.critic.adam.named("adam_critic"));
+        if let Some(c2) = &self.critic2 {
+            tensors.extend(c2.online.named("critic2"));
+            tensors.extend(c2.target.named("critic2_target"));
+            tensors.extend(c2.adam.named("adam_critic2"));
+        }
         let tensors: Vec<(String, Tensor)> = tensors
             .into_iter()
             .map(|(n, t)| (n, t.to_device(Device::Cpu).contiguous()))
@@ -402,6 +454,7 @@ impl Core {
             rng_state: self.rng.state,
             adam_actor_t: self.actor.adam.t,
             adam_critic_t: self.critic.adam.t,
+            adam_critic2_t: self.critic2.as_ref().map(|c| c.adam.t),
             config: self.cfg.clone(),
         };
         std::fs::write(tmp.join("learner.json"), serde_json::to_vec_pretty(&meta)?)
@@ -487,6 +540,17 @@ impl Core {
             .with_context(|| format!("loading {}", tpath.display()))?;
         let critic = load(&self.critic, "critic", meta.adam_critic_t)
             .with_context(|| format!("loading {}", tpath.display()))?;
+        let critic2 = match (&self.critic2, meta.adam_critic2_t) {
+            (None, _) => None,
+            (Some(c2), Some(t)) => Some(
+                load(c2, "critic2", t).with_context(|| format!("loading {}", tpath.display()))?,
+            ),
+            (Some(_), None) => bail!(
+                "{}: checkpoint has one critic; this run has learner.twin_critics = true \
+                 (resume it with the run's setting, false)",
+                dir.display()
+            ),
+        };
         let rpath = dir.join("replay.bin");
         let replay = if self.cfg.checkpoint_replay && rpath.exists() {
             let bytes =
@@ -504,6 +568,7 @@ impl Core {
         }
         self.actor = actor;
         self.critic = critic;
+        self.critic2 = critic2;
         self.rng.state = meta.rng_state;
         self.consecutive_bad = meta.consecutive_bad;
         self.stats = LearnerStats {
@@ -561,4 +626,37 @@ impl JointSteps {
 /// one_hot(index) as float, `[..., N_ACTIONS]`.
 pub fn one_hot(index: &Tensor) -> Tensor {
     index.one_hot(N_ACTIONS as i64).to_kind(Kind::Float)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn core(twin: bool) -> Core {
+        let cfg = LearnerConfig {
+            hidden: vec![8],
+            twin_critics: twin,
+            ..Default::default()
+        };
+        Core::new("test", &cfg, 1, 1, 1, 1, 6, 1).unwrap()
+    }
+
+    #[test]
+    fn target_value_is_the_smaller_of_the_twin_critics() {
+        let x = Tensor::randn([1, 64, 6], (Kind::Float, Device::Cpu));
+        let f = |m: &Mlp| m.forward(&x).squeeze_dim(-1);
+        let one = core(false);
+        assert!(one.critic2.is_none());
+        assert!(one.target_value(f).equal(&f(&one.critic.target)));
+        let two = core(true);
+        let (a, b) = (
+            f(&two.critic.target),
+            f(&two.critic2.as_ref().unwrap().target),
+        );
+        assert!(two.target_value(f).equal(&a.minimum(&b)));
+        // The twins start apart (else the minimum would be a no-op) ...
+        assert!(a.ne_tensor(&b).any().int64_value(&[]) == 1);
+        // ... and the first critic is drawn as without the switch.
+        assert!(a.equal(&f(&one.critic.target)));
+    }
 }

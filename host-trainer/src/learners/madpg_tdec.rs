@@ -80,9 +80,16 @@ impl Learner for MadpgTdec {
             let a_next = self
                 .core
                 .target_action(&Self::shared(&self.core.actor.target, &b.next_obs));
-            let q_next = Self::q_i(&self.core.critic.target, &b.next_obs, &a_next); // [n, B]
             let alive: Tensor = 1.0 - &b.terminal;
-            &r_team + gamma * (alive * q_next).sum_dim_intlist(0, false, Kind::Float)
+            // Summed over agents per critic, then the smaller (with `twin_critics`).
+            let q_next = self.core.target_value(|target| {
+                (&alive * Self::q_i(target, &b.next_obs, &a_next)).sum_dim_intlist(
+                    0,
+                    false,
+                    Kind::Float,
+                )
+            });
+            &r_team + gamma * q_next
         });
 
         // Summed per-agent values fit the team return.
@@ -90,6 +97,12 @@ impl Learner for MadpgTdec {
         let q_team = q.sum_dim_intlist(0, false, Kind::Float);
         let critic_loss = (&q_team - &y).square().mean(Kind::Float);
         if !self.core.minimise(Which::Critic, &critic_loss)? {
+            return Ok(None);
+        }
+        if !self.core.fit_critic2(
+            |c| Self::q_i(c, &b.obs, &one_hot(&b.action)).sum_dim_intlist(0, false, Kind::Float),
+            &y,
+        )? {
             return Ok(None);
         }
 

@@ -67,7 +67,10 @@ impl Learner for Stapp {
             let a_next = self
                 .core
                 .target_action(&self.core.actor.target.forward(&b.next_obs)); // [n, B, 5]
-            let q_next = Self::q(&self.core.critic.target, &b.next_obs, &Self::joint(&a_next));
+            let joint_next = Self::joint(&a_next);
+            let q_next = self
+                .core
+                .target_value(|target| Self::q(target, &b.next_obs, &joint_next));
             &b.reward + gamma * (1.0 - &b.terminal) * q_next
         });
 
@@ -75,6 +78,12 @@ impl Learner for Stapp {
         let q = Self::q(&self.core.critic.online, &b.obs, &Self::joint(&actions));
         let critic_loss = (&q - &y).square().mean(Kind::Float);
         if !self.core.minimise(Which::Critic, &critic_loss)? {
+            return Ok(None);
+        }
+        if !self
+            .core
+            .fit_critic2(|c| Self::q(c, &b.obs, &Self::joint(&actions)), &y)?
+        {
             return Ok(None);
         }
 

@@ -1352,7 +1352,7 @@ mod tests {
     #[test]
     fn shipped_plans_parse() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-        for k in ["paper", "ablations", "scaling"] {
+        for k in ["paper", "ablations", "scaling", "twin-critics"] {
             let p = root.join(format!("configs/experiments/{k}.toml"));
             let plan = load_plan(p.to_str().unwrap()).unwrap();
             assert!(!plan.env.is_empty() && !plan.variant.is_empty(), "{k}");

@@ -56,25 +56,6 @@ pub struct EvalOptions {
     pub limit_from: LimitFrom,
 }
 
-/// `--limit-from`: `attempt` or `episode`.
-pub fn parse_limit_from(s: &str) -> Result<LimitFrom, String> {
-    match s {
-        "attempt" => Ok(LimitFrom::Attempt),
-        "episode" => Ok(LimitFrom::Episode),
-        _ => Err(format!(
-            "{s:?}: `attempt` (500 steps per goal attempt, the test protocol) or `episode` \
-             (500-step episodes, the training rule) accepted"
-        )),
-    }
-}
-
-fn limit_name(l: LimitFrom) -> &'static str {
-    match l {
-        LimitFrom::Attempt => "attempt",
-        LimitFrom::Episode => "episode",
-    }
-}
-
 /// One robot step as the collision log keeps it.
 #[derive(Debug, Clone, Copy, Serialize, PartialEq)]
 pub struct StepTrace {
@@ -191,7 +172,7 @@ pub struct EvalResult {
     pub map: String,
     pub start_set: String,
     /// What the 500-step limit counted from: `attempt` or `episode` ([`EvalOptions::limit_from`]).
-    pub limit_from: &'static str,
+    pub limit_from: LimitFrom,
     pub runs: u32,
     pub steps_per_run: u32,
     pub median_team_success: f64,
@@ -506,7 +487,7 @@ pub fn evaluate(
     Ok(EvalResult {
         map: opts.map.display().to_string(),
         start_set: sim_cfg.start_set.clone(),
-        limit_from: limit_name(opts.limit_from),
+        limit_from: opts.limit_from,
         runs: opts.runs,
         steps_per_run: steps,
         median_team_success: median(&team_rates),
@@ -613,7 +594,11 @@ pub fn print_result(r: &EvalResult, json: bool) -> anyhow::Result<()> {
     } else {
         println!(
             "map {} (start set {:?}), {} runs of {} steps, 500-step limit per {}",
-            r.map, r.start_set, r.runs, r.steps_per_run, r.limit_from
+            r.map,
+            r.start_set,
+            r.runs,
+            r.steps_per_run,
+            r.limit_from.name()
         );
         println!(
             "median_team_success {:.3}  (per run {:?})",

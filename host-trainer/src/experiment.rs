@@ -19,6 +19,7 @@ use host_trainer::plots;
 use host_trainer::run_dir::write_atomic;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
+use sim_host::episode::LimitFrom;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -494,7 +495,7 @@ fn run_one(
 /// the paper's protocol). A failed test is recorded in its record, never returned.
 fn test_run(ctx: &RunContext, name: &str, env: &EnvSpec) -> Vec<EvalRecord> {
     let run_path = ctx.runs_dir.join(name);
-    let eval = |set: &str, limit_from: &str| {
+    let eval = |set: &str, limit_from: LimitFrom| {
         let mut cmd = Command::new(ctx.exe);
         cmd.arg("eval")
             .arg("--checkpoint")
@@ -508,12 +509,11 @@ fn test_run(ctx: &RunContext, name: &str, env: &EnvSpec) -> Vec<EvalRecord> {
             .arg("--minutes")
             .arg(ctx.plan.eval_minutes.to_string())
             .arg("--limit-from")
-            .arg(limit_from)
+            .arg(limit_from.name())
             .arg("--json");
-        let suffix = if limit_from == "attempt" {
-            ""
-        } else {
-            ".episode"
+        let suffix = match limit_from {
+            LimitFrom::Attempt => "",
+            LimitFrom::Episode => ".episode",
         };
         let log = ctx
             .out
@@ -523,11 +523,11 @@ fn test_run(ctx: &RunContext, name: &str, env: &EnvSpec) -> Vec<EvalRecord> {
     };
     let mut evals = Vec::new();
     for set in &env.eval_start_sets {
-        let ev = match eval(set, "attempt") {
+        let ev = match eval(set, LimitFrom::Attempt) {
             Ok((true, stdout, _)) => match serde_json::from_str::<Value>(&stdout) {
                 Ok(v) => EvalRecord {
                     // The same tests under the training's 500-step episodes, for comparison.
-                    median_team_success_episode_cut: match eval(set, "episode") {
+                    median_team_success_episode_cut: match eval(set, LimitFrom::Episode) {
                         Ok((true, out, _)) => serde_json::from_str::<Value>(&out)
                             .ok()
                             .and_then(|v| v.get("median_team_success").and_then(Value::as_f64)),

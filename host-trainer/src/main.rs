@@ -78,7 +78,7 @@ enum Cmd {
         seed: Option<u64>,
         /// What the 500-step limit counts from: `attempt` (each goal attempt; the paper's tests
         /// are continuous runs) or `episode` (500-step episodes, the training rule; docs/sim.md).
-        #[arg(long, default_value = "attempt", value_parser = host_trainer::eval::parse_limit_from)]
+        #[arg(long, default_value = "attempt")]
         limit_from: sim_host::episode::LimitFrom,
         /// Print one JSON object.
         #[arg(long)]

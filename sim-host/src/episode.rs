@@ -45,6 +45,31 @@ pub enum LimitFrom {
     Attempt,
 }
 
+impl LimitFrom {
+    /// The config / command-line spelling (as serde writes it).
+    pub fn name(self) -> &'static str {
+        match self {
+            LimitFrom::Episode => "episode",
+            LimitFrom::Attempt => "attempt",
+        }
+    }
+}
+
+impl core::str::FromStr for LimitFrom {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        [LimitFrom::Attempt, LimitFrom::Episode]
+            .into_iter()
+            .find(|l| l.name() == s)
+            .ok_or_else(|| {
+                format!(
+                    "{s:?}: `attempt` (the limit per goal attempt, the test protocol) or `episode` \
+                     (per episode, the training rule) accepted"
+                )
+            })
+    }
+}
+
 /// Where a robot's goals come from.
 #[derive(Debug, Clone)]
 pub struct GoalPicker {

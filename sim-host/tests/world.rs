@@ -126,6 +126,12 @@ fn a_goal_restarts_the_limit_only_when_it_counts_from_the_attempt() {
     assert_eq!((timeouts_e, episode_e), (2, 1));
     // Test protocol: no attempt lasted 40 steps, so nothing timed out and no one was reset.
     assert_eq!((timeouts_a, episode_a), (0, 0));
+    // The spelling of configs and of `eval --limit-from`.
+    for l in [LimitFrom::Episode, LimitFrom::Attempt] {
+        assert_eq!(l.name().parse::<LimitFrom>(), Ok(l));
+    }
+    let e = "goal".parse::<LimitFrom>().unwrap_err();
+    assert!(e.contains("attempt") && e.contains("episode"), "{e}");
 }
 
 #[test]

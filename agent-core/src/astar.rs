@@ -1,4 +1,4 @@
-//! A* on the map patch (Phase 2, reference-facts): 8-connected, step costs 1 and sqrt 2 (as the
+//! A* on the map patch (Phase 2, docs/paper-facts.md#self-advice): 8-connected, step costs 1 and sqrt 2 (as the
 //! integers [`STRAIGHT`] = 1000 and [`DIAGONAL`] = 1414), octile heuristic (admissible and
 //! consistent for these costs, so the first expansion of the goal is optimal). Fixed-size storage:
 //! an indexed binary heap with decrease-key, no allocation; `S * S` must be below 65535.

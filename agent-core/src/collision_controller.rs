@@ -6,7 +6,7 @@
 //! predicts its pose for every action (Eq. 11-23), scores each by its distance to the nearest point
 //! (kNN with k = 1) and executes the action with the largest score.
 //!
-//! # Priority rule for N robots (deterministic; reference-facts give only the two-robot rule)
+//! # Priority rule for N robots (deterministic; docs/paper-facts.md#collision-controller gives only the two-robot rule)
 //! - Every robot starts with its tag set. Reaching a goal clears it. A robot sets its tag again when
 //!   it hears a neighbour's tag go from set to clear (that neighbour reached a goal). For two robots
 //!   this is exactly the code's rule.
@@ -31,7 +31,7 @@ use crate::observation::{beam_end, hypot, sanitize_range, sin_cos};
 use crate::pose_prediction::predict;
 use shared::{Pose2, N_ACTIONS, N_BEAMS};
 
-/// Angle between beams (reference-facts: 24 beams over 360 degrees, beam k at k * 15 degrees CCW).
+/// Angle between beams (docs/paper-facts.md#lidar: 24 beams over 360 degrees, beam k at k * 15 degrees CCW).
 pub const BEAM_STEP_RAD: f32 = 2.0 * core::f32::consts::PI / N_BEAMS as f32;
 
 /// True when a robot (`my_tag`, `me`) must give way to a neighbour (`their_tag`, `them`).
@@ -226,7 +226,7 @@ pub fn nearest_point_distance(s: &Situation<'_>, p: (f32, f32)) -> f32 {
     nearest(s, &hits[..n], p)
 }
 
-/// Velocity of an action (Table I, reference-facts speeds); used in docs and tests.
+/// Velocity of an action (Table I, docs/paper-facts.md#robot speeds); used in docs and tests.
 pub fn action_velocity(a: u8) -> (f32, f32) {
     ACTIONS.get(a as usize).copied().unwrap_or(ACTIONS[2])
 }

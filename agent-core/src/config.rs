@@ -1,5 +1,5 @@
 //! Every constant the robot uses, with its source (paper equation / section, or
-//! `reference-facts.md` where the paper is silent), and the switches for every
+//! `docs/paper-facts.md` where the paper is silent), and the switches for every
 //! deviation from the paper (listed in `docs/agent-core.md`, "Deviations").
 
 use serde::{Deserialize, Serialize};
@@ -20,7 +20,7 @@ pub enum Driver {
 /// What exploration executes, with probability eps, instead of the driver's action.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum ExploreWith {
-    /// The self-advice action a^j: advice-guided exploration (CMA-SA&CC; reference-facts
+    /// The self-advice action a^j: advice-guided exploration (CMA-SA&CC; docs/paper-facts.md#learning
     /// "Learning": the rule-based advisor drives the robot early in training).
     Advice,
     /// A uniformly random action (epsilon-greedy with the same eps schedule): the exploration of
@@ -28,7 +28,7 @@ pub enum ExploreWith {
     Random,
 }
 
-/// Linear and angular velocity of each action (Table I; reference-facts: 0.12 / 0.15 m/s, not
+/// Linear and angular velocity of each action (Table I; docs/paper-facts.md#robot: 0.12 / 0.15 m/s, not
 /// Table I's 1.2 / 1.5 m/s, which do not fit a 4.7 m arena at 0.25 s steps).
 pub const ACTIONS: [(f32, f32); shared::N_ACTIONS] = [
     (0.12, 1.5),
@@ -38,7 +38,7 @@ pub const ACTIONS: [(f32, f32); shared::N_ACTIONS] = [
     (0.12, -1.5),
 ];
 
-/// Reward constants (reference-facts "Reward (code)").
+/// Reward constants (docs/paper-facts.md#reward).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RewardConfig {
@@ -73,7 +73,7 @@ impl Default for RewardConfig {
 }
 
 impl RewardConfig {
-    /// The defaults (reference-facts), usable in `const` context.
+    /// The defaults (docs/paper-facts.md#reward), usable in `const` context.
     pub const DEFAULT: RewardConfig = RewardConfig {
         progress_scale: 300.0,
         heading_scale: 15.0,
@@ -108,7 +108,7 @@ pub struct AgentConfig {
     pub collision_controller: bool,
     /// Phase 2 self-advice on/off (paper: on). Off: a^j is the driver's own action and no map/A* runs.
     pub self_advice: bool,
-    /// Advice-guided exploration on/off (reference-facts; off in evaluation).
+    /// Advice-guided exploration on/off (docs/paper-facts.md#learning; off in evaluation).
     pub explore: bool,
     /// What the exploration step executes (`Advice`: a^j, the paper's CMA-SA&CC; `Random`: a
     /// uniform action, for the baselines).
@@ -118,30 +118,30 @@ pub struct AgentConfig {
     /// Initial exploration probability eps (the advisor drives with probability eps).
     pub explore_eps0: f32,
     /// eps is multiplied by this after every finished episode (increase factor delta = 0.99,
-    /// reference-facts; the paper uses 0.97 for env1, Algorithm 2 "increase factor").
+    /// docs/paper-facts.md#learning; 0.97 for env1, Algorithm 2 "increase factor").
     pub explore_decay: f32,
     /// Lower bound of eps.
     pub explore_eps_min: f32,
     /// Seed of the exploration RNG (xorshift).
     pub seed: u64,
-    /// Control period, s (reference-facts: 0.25 s).
+    /// Control period, s (docs/paper-facts.md#robot: 0.25 s).
     pub control_period_s: f32,
-    /// Prediction horizon t_a, s (paper Eq. 16, 20; reference-facts 0.2 s).
+    /// Prediction horizon t_a, s (paper Eq. 16, 20; docs/paper-facts.md#collision-controller: 0.2 s).
     pub t_a: f32,
     /// Safe distance between predicted positions that triggers the controller, m (Phase 3, line 15;
-    /// reference-facts 0.8 m).
+    /// docs/paper-facts.md#collision-controller: 0.8 m).
     pub safe_distance: f32,
     /// A neighbour not heard for this many steps is forgotten.
     pub neighbour_timeout_steps: u32,
-    /// Lidar maximum range, m (reference-facts 3.5 m).
+    /// Lidar maximum range, m (docs/paper-facts.md#lidar: 3.5 m).
     pub max_range: f32,
-    /// Goal reached distance, m (reference-facts 0.3 m).
+    /// Goal reached distance, m (docs/paper-facts.md#episodes: 0.3 m).
     pub goal_radius: f32,
-    /// Collision distance, m (reference-facts 0.18 m); used only for the reward's sanity.
+    /// Collision distance, m (docs/paper-facts.md#episodes: 0.18 m); used only for the reward's sanity.
     pub collision_range: f32,
     /// Episode length in steps (paper Sec. IV-A: 500).
     pub episode_steps: u32,
-    /// Map cell size, m (reference-facts 0.075 m).
+    /// Map cell size, m (docs/paper-facts.md#phase-1-map: 0.075 m).
     pub cell_m: f32,
     /// Free counter increment per crossed cell (Phase 1, c_f = 1).
     pub c_f: u16,
@@ -149,9 +149,9 @@ pub struct AgentConfig {
     pub c_o: u16,
     /// Temporary counter increment at the hit cell, decays by 1 per update (Phase 1, c_t = 8).
     pub c_t: u8,
-    /// A cell is occupied when occupied / free exceeds this (reference-facts: 7).
+    /// A cell is occupied when occupied / free exceeds this (docs/paper-facts.md#phase-1-map: 7).
     pub occ_ratio: u16,
-    /// Obstacle inflation radius in cells (reference-facts: 3 cells, 0.225 m).
+    /// Obstacle inflation radius in cells (docs/paper-facts.md#self-advice: 3 cells, 0.225 m).
     pub inflate_cells: u8,
     /// Radius (m) of the temporary obstacle painted at a neighbour's predicted position
     /// (robot body 0.105 m, Sec. IV-A).
@@ -211,7 +211,7 @@ impl Default for AgentConfig {
 }
 
 impl AgentConfig {
-    /// The defaults (paper and reference-facts), usable in `const` context (firmware statics).
+    /// The defaults (paper and docs/paper-facts.md), usable in `const` context (firmware statics).
     pub const DEFAULT: AgentConfig = AgentConfig {
         robot_id: 0,
         run_id: 0,

@@ -1,4 +1,4 @@
-//! Advice-guided exploration (reference-facts "Learning"): with probability eps the robot executes
+//! Advice-guided exploration (docs/paper-facts.md#learning): with probability eps the robot executes
 //! the self-advice action a^j instead of pi(s_t) (or, for the baselines, a uniformly random action:
 //! `ExploreWith::Random`); eps is multiplied by the increase factor delta after
 //! every finished episode, down to a floor. Deterministic: a xorshift RNG seeded from the config.

@@ -4,7 +4,7 @@
 //! - Every step the robot adds its own beams with the Phase 1 counters: each crossed cell gets
 //!   free += c_f, the hit cell occupied += c_o and temporary += c_t; the temporary counter decays by
 //!   1 per update. Own evidence, where there is any, wins over the tile (it is newer).
-//! - A cell is occupied when occupied / free > 7 (reference-facts), and temporarily occupied while
+//! - A cell is occupied when occupied / free > 7 (docs/paper-facts.md#phase-1-map), and temporarily occupied while
 //!   its temporary counter is positive; neighbours' predicted positions are painted as temporary
 //!   obstacles; everything occupied is inflated by 3 cells; the robot's and the goal's cells are
 //!   cleared.

@@ -1,5 +1,5 @@
 //! The reward r_t of the transition s_t -> s_{t+1}, computed by the robot from its own frames
-//! (reference-facts "Reward (code)"). Constants are in [`crate::config::RewardConfig`].
+//! (docs/paper-facts.md#reward). Constants are in [`crate::config::RewardConfig`].
 
 use crate::config::RewardConfig;
 

@@ -1,6 +1,6 @@
 //! Phase 2: self-advice. Each step the map patch is updated (own beams, neighbours' predicted
 //! positions as temporary obstacles, inflation), A* plans from the robot to the goal, and a
-//! three-state machine (reference-facts) returns the advised action a^j:
+//! three-state machine (docs/paper-facts.md#self-advice) returns the advised action a^j:
 //!
 //! - `FollowThePath`: steer toward the path point `lookahead_cells` ahead (Phase 2, lines 6-8);
 //!   switch to `OrientationHeading` when the line to the goal is free and the minimum beam exceeds

@@ -568,7 +568,7 @@ pub fn write_outputs(out: &Path, results: &Results) -> anyhow::Result<()> {
     write_atomic(&out.join("report.md"), md.as_bytes())
 }
 
-/// The paper's numbers (reference-facts, Table II / Sec. V), as fractions. `measure` is one of
+/// The paper's numbers (docs/paper-facts.md#results, Sec. V), as fractions. `measure` is one of
 /// `train` (team training success), `collisions` (Env1 training collisions), `test:<start set>`.
 pub fn paper_value(learner: &str, env: &str, measure: &str) -> Option<f64> {
     let col = match learner {

@@ -19,22 +19,22 @@ use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::Path;
 
-/// Parameters of Phase 1 (reference-facts, "Self-advice map and planner").
+/// Parameters of Phase 1 (docs/paper-facts.md#phase-1-map).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct MapConfig {
-    /// Side of one grid cell in metres (reference-facts: 0.075 m).
+    /// Side of one grid cell in metres (docs/paper-facts.md#phase-1-map: 0.075 m).
     pub cell_m: f32,
-    /// Free-space increment c_f per crossed cell (Phase 1, line 16; reference-facts: 1).
+    /// Free-space increment c_f per crossed cell (Phase 1, line 16; docs/paper-facts.md#phase-1-map: 1).
     pub c_f: u32,
-    /// Occupied increment c_o for the end cell of a beam that hit (Phase 1, line 14; reference-facts: 50).
+    /// Occupied increment c_o for the end cell of a beam that hit (Phase 1, line 14; docs/paper-facts.md#phase-1-map: 50).
     pub c_o: u32,
-    /// Temporary-occupancy increment c_t for the end cell (Phase 1, line 5; reference-facts: 8),
+    /// Temporary-occupancy increment c_t for the end cell (Phase 1, line 5; docs/paper-facts.md#phase-1-map: 8),
     /// decaying by 1 per map update.
     pub c_t: u32,
-    /// A cell is occupied when occupied/free exceeds this (Phase 1, line 21; reference-facts: 7).
+    /// A cell is occupied when occupied/free exceeds this (Phase 1, line 21; docs/paper-facts.md#phase-1-map: 7).
     pub occupied_ratio: f32,
-    /// Maximum lidar range in metres: a beam at or beyond it hit nothing (reference-facts: 3.5 m).
+    /// Maximum lidar range in metres: a beam at or beyond it hit nothing (docs/paper-facts.md#lidar: 3.5 m).
     pub max_range_m: f32,
     /// Angle between beams in radians, beam k at k * this from the heading, CCW (15 degrees).
     pub beam_step_rad: f32,

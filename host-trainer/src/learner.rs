@@ -203,9 +203,9 @@ pub struct LearnerConfig {
     pub adam_betas: (f64, f64),
     pub adam_eps: f64,
     /// MADPG-TDEC team reward: own + others + `team_collision_weight` * each collision penalty
-    /// (reference-facts).
+    /// (docs/paper-facts.md#reward).
     pub team_collision_weight: f64,
-    /// Collision penalty of the reward (reference-facts: -1000), used for the team reward.
+    /// Collision penalty of the reward (docs/paper-facts.md#reward: -1000), used for the team reward.
     pub collision_penalty: f64,
     /// Stop with [`Diverged`] after this many consecutive non-finite updates.
     pub divergence_limit: u32,

@@ -1,13 +1,13 @@
 //! Dimensions fixed by the protocol. Numbers from the paper or from
-//! `reference-facts.md` carry their source.
+//! `docs/paper-facts.md` carry their source.
 
-/// Lidar beams per scan (reference-facts: 24 beams, 15 degrees apart).
+/// Lidar beams per scan (docs/paper-facts.md#lidar: 24 beams, 15 degrees apart).
 pub const N_BEAMS: usize = 24;
 /// Discrete actions (paper Table I).
 pub const N_ACTIONS: usize = 5;
 /// Observation length: 24 beams, heading error, goal-distance ratio, min beam,
 /// and the nearest neighbour's predicted position (x, y) in the robot frame.
-/// See `docs/observation.md`.
+/// The table of every index: `docs/architecture.md#the-observation`.
 pub const OBS_DIM: usize = 29;
 /// Bytes of policy blob carried by one `PolicyChunk`.
 pub const CHUNK_BYTES: usize = 1024;

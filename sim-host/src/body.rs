@@ -4,9 +4,9 @@
 
 use crate::geometry::wrap_angle;
 
-/// Body radius (reference-facts: TurtleBot3 burger, 0.105 m).
+/// Body radius (docs/paper-facts.md#robot: TurtleBot3 burger, 0.105 m).
 pub const ROBOT_RADIUS: f32 = 0.105;
-/// Control period in seconds (reference-facts; paper Sec. IV: 0.25 s steps).
+/// Control period in seconds (docs/paper-facts.md#robot; paper Sec. IV: 0.25 s steps).
 pub const CONTROL_PERIOD: f32 = 0.25;
 /// Linear and angular speed of each action, (v m/s, w rad/s), paper Table I
 /// with the speeds of the authors' code (Table I prints 1.2 / 1.5 m/s; the code

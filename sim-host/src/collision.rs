@@ -1,6 +1,6 @@
 //! The collision test, computed geometrically (not sampled from lidar beams):
 //! a robot collides when a wall, or another robot's body, comes within the
-//! collision distance (reference-facts: 0.18 m, the code's `min laser <= 0.18`)
+//! collision distance (docs/paper-facts.md#episodes: 0.18 m, the code's `min laser <= 0.18`)
 //! of its centre.
 
 use crate::body::ROBOT_RADIUS;

@@ -14,10 +14,10 @@ pub struct SimConfig {
     /// What `episode_steps` counts from: `episode` (paper Sec. IV-A, training) or `attempt` (the
     /// current goal's assignment; `eval` uses it, see [`LimitFrom`]).
     pub limit_from: LimitFrom,
-    /// A goal is reached when the robot's centre is closer than this (reference-facts: 0.3 m).
+    /// A goal is reached when the robot's centre is closer than this (docs/paper-facts.md#episodes: 0.3 m).
     pub goal_radius: f32,
     /// Collision when a wall or another robot's body is within this of the centre
-    /// (reference-facts: 0.18 m).
+    /// (docs/paper-facts.md#episodes: 0.18 m).
     pub collision_distance: f32,
     /// Which start set of the map to use (name, or index as a string). Empty: the first.
     pub start_set: String,

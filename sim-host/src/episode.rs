@@ -1,4 +1,4 @@
-//! Episodes and goals (paper Sec. IV-A; reference-facts).
+//! Episodes and goals (paper Sec. IV-A; docs/paper-facts.md#episodes).
 //!
 //! An episode ends after 500 steps or on a collision; reaching a goal (closer
 //! than 0.3 m) draws a new goal and the episode goes on. Goals are drawn

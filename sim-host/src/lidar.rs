@@ -1,5 +1,5 @@
 //! The 2D lidar: 24 beams over 360 degrees (beam k at k * 15 degrees CCW from
-//! the heading), range 3.5 m (reference-facts; TurtleBot3 LDS), hitting walls
+//! the heading), range 3.5 m (docs/paper-facts.md#lidar; TurtleBot3 LDS), hitting walls
 //! and other robots' bodies (circles of radius 0.105 m). Optional Gaussian
 //! range noise and beam dropout, drawn from the robot's own RNG stream.
 
@@ -16,7 +16,7 @@ use shared::N_BEAMS;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LidarConfig {
-    /// Maximum range (m); a beam that hits nothing reads this (reference-facts: 3.5 m).
+    /// Maximum range (m); a beam that hits nothing reads this (docs/paper-facts.md#lidar: 3.5 m).
     pub range: f32,
     /// Standard deviation of Gaussian noise added to beams that hit something (m).
     /// 0 = exact (the default: the paper's Gazebo lidar is noise-free in the code).

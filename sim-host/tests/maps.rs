@@ -1,4 +1,4 @@
-//! The shipped maps load and match reference-facts; starts and goals are clear of walls.
+//! The shipped maps load and match docs/paper-facts.md; starts and goals are clear of walls.
 use sim_host::geometry::v2;
 use sim_host::map;
 
@@ -41,9 +41,9 @@ fn env1_goals_and_centre_starts_are_clear_and_training_starts_are_0_28_m() {
     for p in &m.start_set("centre").unwrap().poses {
         assert!(m.clearance(v2(p.x, p.y)) >= MIN_CLEARANCE, "{p:?}");
     }
-    // reference-facts puts the training starts (2.0, +-1.8) 0.28 m from the right
+    // docs/paper-facts.md#environment-1 puts the training starts (2.0, +-1.8) 0.28 m from the right
     // wall (x = 2.28): below 0.3 m but above the 0.18 m collision distance. Kept
-    // as given (reference-facts wins), see docs/maps.md.
+    // as given (the published numbers win), see docs/maps.md.
     for p in &m.start_set("training").unwrap().poses {
         let c = m.clearance(v2(p.x, p.y));
         assert!((c - 0.28).abs() < 1e-4, "{p:?}: {c}");

@@ -20,11 +20,11 @@ use std::vec::Vec;
 
 /// Robot body radius, m (paper Sec. IV-A: TurtleBot3 Burger, 0.105 m).
 pub const ROBOT_RADIUS: f32 = 0.105;
-/// Lidar maximum range, m (reference-facts 3.5 m).
+/// Lidar maximum range, m (docs/paper-facts.md#lidar: 3.5 m).
 pub const MAX_RANGE: f32 = 3.5;
-/// Control period, s (reference-facts 0.25 s).
+/// Control period, s (docs/paper-facts.md#robot: 0.25 s).
 pub const DT: f32 = 0.25;
-/// Goal reached distance, m (reference-facts 0.3 m).
+/// Goal reached distance, m (docs/paper-facts.md#episodes: 0.3 m).
 pub const GOAL_RADIUS: f32 = 0.3;
 
 /// A policy the cloud sends: at `step`, version `version`, random weights from `seed`.

@@ -1,8 +1,8 @@
 //! MADPG-TDEC, the value-decomposition baseline (Sun et al. [25], as described in the paper and
-//! reference-facts): DDPG where the team reward is decomposed into per-agent values that are
+//! docs/paper-facts.md#baselines): DDPG where the team reward is decomposed into per-agent values that are
 //! summed to fit it,
 //!
-//!   r_team = sum_i r_i + w * sum_i collision_i * penalty       (reference-facts: w = 0.5)
+//!   r_team = sum_i r_i + w * sum_i collision_i * penalty       (docs/paper-facts.md#reward: w = 0.5)
 //!   Q_team(s, a) = sum_i Q(s_i, a_i)
 //!   y = r_team + gamma * sum_i (1 - terminal_i) Q'(s'_i, pi'(s'_i))
 //!   L = E[(Q_team(s, a) - y)^2]
@@ -71,7 +71,7 @@ impl Learner for MadpgTdec {
         };
         let cfg = &self.core.cfg;
         let gamma = cfg.gamma;
-        // Team reward (reference-facts); the penalty is scaled like the rewards are.
+        // Team reward (docs/paper-facts.md#reward); the penalty is scaled like the rewards are.
         let penalty = cfg.team_collision_weight * cfg.collision_penalty * cfg.reward_scale;
         let r_team = b.reward.sum_dim_intlist(0, false, Kind::Float)
             + b.collided.sum_dim_intlist(0, false, Kind::Float) * penalty; // [B]

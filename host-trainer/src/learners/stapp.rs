@@ -1,5 +1,5 @@
 //! STAPP, the MADDPG-style baseline (Qie et al. [24], as described in the paper and
-//! reference-facts): every agent i has its own actor pi_i and its own critic, and the critic also
+//! docs/paper-facts.md#baselines): every agent i has its own actor pi_i and its own critic, and the critic also
 //! sees the other agents' actions (joint action learning, paper Sec. II-C, Eq. 2):
 //!
 //!   Q_i(s_i, a_i, a_{-i})      input: own observation + one-hot actions of all n agents

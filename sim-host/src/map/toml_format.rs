@@ -2,7 +2,7 @@
 //!
 //! Walls are solids: axis-aligned (optionally rotated) rectangles, thick
 //! segments, and chains of thick segments along a polyline or closed polygon
-//! (the wall centre line, as reference-facts gives Env2). Starts are (x, y, yaw)
+//! (the wall centre line, as docs/paper-facts.md#environment-2 gives Env2). Starts are (x, y, yaw)
 //! in named sets; goals are a list plus an optional first goal. Unknown keys are
 //! errors, and every error names the line and the field.
 

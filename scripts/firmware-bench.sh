@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Firmware figures (issue 8) for the small (29-64-64-5) and the paper (29-512-512-5) profiles:
+# Firmware figures for the small (29-64-64-5) and the paper (29-512-512-5) profiles:
 # builds the Cortex-M4 images, records a 600-step trace, replays it on the host and in QEMU
 # mps2-an386 under -icount shift=0, and prints identical_steps, instr_per_step, instr_per_mac,
 # flash_bytes, ram_bytes, stack_bytes (and more) per profile. Needs qemu-system-arm.

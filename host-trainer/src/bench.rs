@@ -1,4 +1,4 @@
-//! `host-trainer bench`: gradient updates per second of each learner (issue 5 item 9).
+//! `host-trainer bench`: gradient updates per second of each learner.
 //!
 //! Each learner is built with the default config (batch 96, 512x2 networks, `threads` from the
 //! default config) for two robots, its memory filled with random finite transitions, warmed up,

@@ -29,7 +29,7 @@ pub enum Mode {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Process {
-    /// `sim-host serve` as a child process, frames over iceoryx2 (issue 6: the default).
+    /// `sim-host serve` as a child process, frames over iceoryx2 (the default).
     #[default]
     Separate,
     /// The sim on a thread of this process, frames over `transport::mem_pair()`.

@@ -1,5 +1,5 @@
 //! `host-trainer experiment paper|ablations|scaling`: the paper's experiments (Sec. V) and two
-//! studies past them (issue 7), as a driver of child processes.
+//! studies past them, as a driver of child processes.
 //!
 //! A plan (`configs/experiments/<kind>.toml`) lists environments (a train config, a map, the start
 //! sets to test from) and variants (`--set` overrides). For every environment x variant x seed the
@@ -660,7 +660,7 @@ fn test_values(
         .collect()
 }
 
-/// A goal of issue 7 and whether the results meet it (None: no data).
+/// A goal from the paper's table and whether the results meet it (None: no data).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Goal {
     pub text: String,
@@ -668,7 +668,7 @@ pub struct Goal {
     pub detail: String,
 }
 
-/// Issue 7's goals for CMA-SA&CC, judged on the median over seeds.
+/// The paper's goals for CMA-SA&CC, judged on the median over seeds.
 pub fn goals(r: &Results) -> Vec<Goal> {
     let mut g = Vec::new();
     let med = |env: &str, var: &str, set: &str| median(&test_medians(&group(r, env, var), set));
@@ -950,7 +950,7 @@ pub fn render_report(r: &Results, figs: &[String]) -> String {
     let gl = goals(r);
     let _ = writeln!(
         s,
-        "## Goals (issue 7)\n\n| goal | result | value |\n|---|---|---|"
+        "## Goals (the paper's table)\n\n| goal | result | value |\n|---|---|---|"
     );
     for g in &gl {
         let flag = match g.met {

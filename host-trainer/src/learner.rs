@@ -28,7 +28,7 @@ pub struct Losses {
 pub struct LearnerStats {
     /// Gradient updates applied (non-finite ones are not counted here).
     pub updates: u64,
-    /// Transitions refused because a float in them was NaN or infinite (issue 5 item 8).
+    /// Transitions refused because a float in them was NaN or infinite.
     pub skipped_nonfinite: u64,
     /// Updates skipped because the loss or a gradient was NaN or infinite.
     pub skipped_nonfinite_loss: u64,

@@ -1,4 +1,4 @@
-//! Issue 5 item 8: NaN/Inf never reaches training; non-finite updates are skipped and counted;
+//! NaN/Inf never reaches training; non-finite updates are skipped and counted;
 //! a learner whose updates stay non-finite reports divergence.
 
 mod common;

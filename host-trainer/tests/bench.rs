@@ -1,4 +1,4 @@
-//! The throughput bench (issue 5 item 9) runs and reports every learner. The measurement itself is
+//! The throughput bench runs and reports every learner. The measurement itself is
 //! `host-trainer bench --json` or, here, the ignored test:
 //! `cargo test --release -p host-trainer --test bench -- --ignored --nocapture`.
 

@@ -1,4 +1,4 @@
-//! Issue 2 item 5: a small network on libtorch whose loss must fall, so a broken libtorch link
+//! A small network on libtorch whose loss must fall, so a broken libtorch link
 //! (or a tch/libtorch version mismatch) fails CI here, not in a training run.
 
 use host_trainer::learners::adam::Adam;

@@ -1,5 +1,5 @@
 //! The policy quantiser (float -> fixed point) and the policy blob layout.
-//! Owned by the agent-core work (issue 4); see `docs/quantisation.md`.
+//! Used by the trainer (to build a blob) and agent-core (to run it); see `docs/quantisation.md`.
 //!
 //! Both the trainer (which builds a blob) and the robot (which runs it) use this
 //! module, so they agree bit for bit: [`forward_fixed`] is the reference and the

@@ -1,6 +1,6 @@
 //! The rule-based advisor (`Driver::Advice`: Phase 2 self-advice drives, Phase 3 collision
 //! controller on) in the sim on the paper's maps: it must keep off the walls and reach goals, since
-//! advice-guided exploration replays its actions to the learner (issue 4, item 5).
+//! advice-guided exploration replays its actions to the learner.
 //!
 //! Before the fixes (centre-to-centre inflation, three-beam line test, no clearance check) robot 0
 //! on env1 from the training starts clipped the corner of the wall piece at (1.026, 0.873) at step

@@ -1,11 +1,11 @@
-//! Phase 3 scenario tests in the sim (issue 4, item 4), with the scripted go-to-goal driver (which
+//! Phase 3 scenario tests in the sim, with the scripted go-to-goal driver (which
 //! ignores obstacles and other robots, so only the collision controller can keep robots apart):
 //! - two robots head-on in a corridor (1.6 m wide), shuttling between its ends;
 //! - four robots crossing an open 6 x 6 m room through its centre, goals drawn among the four
 //!   ends of a plus.
 //!
 //! With the controller on there are zero robot-robot collisions; with it off there are some (so the
-//! test can fail). Also: agent-core's pose prediction against sim-host's integrator (item 3), and
+//! test can fail). Also: agent-core's pose prediction against sim-host's integrator, and
 //! the static-obstacle guard (`AgentConfig::cc_wall_clearance_m`, a deviation): one scripted robot
 //! shuttling through a wall piece collides with it often with the guard off, never with it on.
 

@@ -1,4 +1,4 @@
-//! Fault tests of the two-process system (issue 6, item 4).
+//! Fault tests of the two-process system.
 //!
 //! Processes here are real: a foreign process is this test executable started
 //! again with `--ignored --exact <entry>` and an environment variable saying
@@ -603,7 +603,7 @@ fn progress_rows(run: &std::path::Path) -> (usize, Option<std::time::SystemTime>
     (rows, std::fs::metadata(&p).and_then(|m| m.modified()).ok())
 }
 
-/// The sim killed: the trainer notices within a second (issue 6), saves and exits
+/// The sim killed: the trainer notices within a second, saves and exits
 /// (`wait_for_sim = false`). The trainer writes its last progress.csv row the moment
 /// it stops (before the checkpoint), with periodic rows turned off here, so that
 /// file's modification time is when it noticed.

@@ -1,4 +1,4 @@
-//! The firmware check (issue 8): agent-core built into the Cortex-M4 image and
+//! The firmware check: agent-core built into the Cortex-M4 image and
 //! run in QEMU (mps2-an386) gives byte-identical output to the host build for
 //! a recorded trace of >= 500 steps that includes collision-controller
 //! interventions and a policy swap. Needs `qemu-system-arm` (fails without it;

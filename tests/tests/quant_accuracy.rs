@@ -1,4 +1,4 @@
-//! Quantisation accuracy (issue 4, item 1): observations recorded in the sim (two robots driven by
+//! Quantisation accuracy: observations recorded in the sim (two robots driven by
 //! self-advice in Env1), a float actor 29-512-512-5 in tch, its blob from
 //! `shared::quant::quantize_with_scratch` (calibrated on every 5th observation, error-compensating
 //! rounding), and the robot's integer

@@ -1,4 +1,4 @@
-//! The shared-memory benchmark (issue 6, item 5): transition envelopes between a
+//! The shared-memory benchmark: transition envelopes between a
 //! sim process and a trainer process over iceoryx2, against a Unix domain socket
 //! and against raw iceoryx2 without encoding.
 //!

@@ -3,7 +3,7 @@
 //!
 //! Here: online/target network pairs with their Adam optimisers, the soft target update every
 //! kappa updates (Algorithm 2, lines 9-14), the relaxation of the actor's discrete action, the
-//! guards against non-finite data (issue 5 item 8) and atomic checkpoints.
+//! guards against non-finite data and atomic checkpoints.
 
 use crate::learner::{
     ActorLayer, ActorRelaxation, Diverged, LearnerConfig, LearnerStats, Losses, TargetAction,
@@ -207,7 +207,7 @@ impl Core {
     }
 
     /// Converts a robot's transition into a replay sample, or `None` (counted) when a float in it
-    /// is NaN or infinite (issue 5 item 8: never trained on).
+    /// is NaN or infinite (never trained on).
     pub fn to_sample(&mut self, t: &Transition) -> Option<Sample> {
         let finite = t.obs.iter().chain(&t.next_obs).all(|v| v.is_finite()) && t.reward.is_finite();
         let reward = (t.reward as f64 * self.cfg.reward_scale) as f32;

@@ -1,4 +1,4 @@
-//! `firmware-bench [--json] [--steps N]`: the firmware figures of issue 8 for both
+//! `firmware-bench [--json] [--steps N]`: the firmware figures for both
 //! profiles. Builds the Cortex-M4 images, records the crossing scenario, replays
 //! it on the host and in QEMU (`-icount shift=0`), runs the MLP bench image, and
 //! prints per profile: `identical_steps`, `instr_per_step`, `instr_per_mac`,

@@ -191,7 +191,8 @@ fn tracked_files_speak_of_the_project_only() {
         scanned += 1;
         for (n, line) in text.lines().enumerate() {
             for rule in violations(line) {
-                report.push(format!("{rel}:{}: [{rule}] {}", n + 1, line.trim()));
+                let text: String = line.trim().chars().take(200).collect();
+                report.push(format!("{rel}:{}: [{rule}] {text}", n + 1));
             }
         }
     }

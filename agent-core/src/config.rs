@@ -188,7 +188,7 @@ pub struct AgentConfig {
     pub advice_clearance_m: f32,
     /// Reward constants.
     pub reward: RewardConfig,
-    // --- Phase 3 static-obstacle guard (collision controller owner; keep this block last). ---
+    // --- Phase 3 static-obstacle guard. ---
     /// Phase 3 also guards static obstacles: when the executed action's position after
     /// `cc_wall_horizon_s` would come closer than this (m) to a lidar hit point, the collision
     /// controller replaces it by Phase 3's kNN choice (the action farthest from the nearest

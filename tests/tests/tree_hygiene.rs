@@ -7,7 +7,8 @@
 //! This file holds the pattern list and is not scanned itself. Binary (non-UTF-8) files are
 //! skipped. A failure prints `file:line: [rule] line` for every match.
 //!
-//! Allowed: API terms ("a Zenoh session", "session" with no number after it), "issue" or
+//! Allowed: API terms ("a Zenoh session", "session" with no number after it and no "this",
+//! "last", "earlier", "previous" or "next" before it), "issue" or
 //! "item" without a number, an issue in a URL (`.../issues/7`), `path = "../shared"` in a
 //! Cargo manifest (no slash after it).
 
@@ -136,6 +137,12 @@ fn violations(line: &str) -> Vec<&'static str> {
                 hit("numbered work period");
             }
         }
+        // "this session", "earlier sessions": a work period without a number.
+        for w in ["this ", "last ", "earlier ", "previous ", "next "] {
+            if word_at(s, i, w) && s[i + w.len()..].starts_with(b"session") {
+                hit("work period");
+            }
+        }
         // Team roles.
         if word_at(s, i, "engineer") {
             hit("team role");
@@ -216,6 +223,8 @@ fn the_rules_catch_what_they_should_and_allow_api_terms() {
         "item 3 of the list",
         "Session 3 measured",
         "the session-4 table",
+        "not resolved this session",
+        "the seed of earlier sessions",
         "session3 results",
         "the other engineers' builds",
         "quiet but for the lead's builds",

@@ -160,9 +160,19 @@ fn violations(line: &str) -> Vec<&'static str> {
                 }
             }
         }
-        // A branch name in backticks.
+        // A branch name in backticks, or the main branch as a point in time ("main at 3f87c95",
+        // "main d673691", "main at 12:45").
         if word_at(s, i, "branch `") {
             hit("branch name");
+        }
+        if word_at(s, i, "main ") {
+            let rest = &s[i + 5..];
+            let rest = rest.strip_prefix(b"at ").unwrap_or(rest);
+            let hex = rest.iter().take_while(|c| c.is_ascii_hexdigit()).count();
+            let digit_first = rest.first().is_some_and(u8::is_ascii_digit);
+            if hex >= 7 || digit_first {
+                hit("branch name");
+            }
         }
     }
     found
@@ -230,6 +240,9 @@ fn the_rules_catch_what_they_should_and_allow_api_terms() {
         "quiet but for the lead's builds",
         "ask the lead",
         "on branch `mcu-blob-layout`",
+        "built on main at 3f87c95",
+        "on main d673691",
+        "observations of main at 12:45 UTC",
         "see reference-facts.md",
         "read ../shared/design.md",
     ] {
@@ -245,6 +258,8 @@ fn the_rules_catch_what_they_should_and_allow_api_terms() {
         "test helpers shared by the tests",
         "branch-free inner loop",
         "one item per line",
+        "the main table, 8 min",
+        "main at the end of the run",
     ] {
         assert!(violations(good).is_empty(), "flagged: {good:?} {:?}", violations(good));
     }

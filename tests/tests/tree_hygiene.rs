@@ -261,6 +261,10 @@ fn the_rules_catch_what_they_should_and_allow_api_terms() {
         "the main table, 8 min",
         "main at the end of the run",
     ] {
-        assert!(violations(good).is_empty(), "flagged: {good:?} {:?}", violations(good));
+        assert!(
+            violations(good).is_empty(),
+            "flagged: {good:?} {:?}",
+            violations(good)
+        );
     }
 }

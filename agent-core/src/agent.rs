@@ -368,6 +368,14 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B,
         &self.advice
     }
 
+    /// Forgets what it knew of the world it was in: the self-advice map patch and plan, and the
+    /// neighbours' forecasts. Its policy, exploration rate and counters stay. For a robot moved
+    /// into another world (training on generated worlds).
+    pub fn forget_map(&mut self) {
+        self.advice = SelfAdvice::new();
+        self.neighbours = Neighbours::new();
+    }
+
     fn next_seq(&mut self) -> u32 {
         self.seq = self.seq.wrapping_add(1);
         self.seq

@@ -11,6 +11,7 @@
 use crate::global_map::MapConfig;
 use crate::learner::LearnerConfig;
 use serde::{Deserialize, Serialize};
+use sim_host::generate::{GeneratorConfig, WorldSchedule};
 use sim_host::SimConfig;
 use std::path::{Path, PathBuf};
 
@@ -106,6 +107,10 @@ pub struct MapSection {
     pub path: PathBuf,
     /// Phase 1 parameters.
     pub phase1: MapConfig,
+    /// `[map.generator]`: train on generated worlds, a new one every `every_episodes` episodes
+    /// (`sim_host::generate::schedule`); `path` is then the map of the end-of-training evaluation.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub generator: Option<GeneratorConfig>,
 }
 
 impl Default for MapSection {
@@ -113,6 +118,7 @@ impl Default for MapSection {
         MapSection {
             path: PathBuf::from("maps/env1.toml"),
             phase1: MapConfig::default(),
+            generator: None,
         }
     }
 }
@@ -265,6 +271,10 @@ impl ExperimentConfig {
         if !(0.0..=1.0).contains(&self.agent.explore_eps0) {
             return e("agent.explore_eps0", "must be a probability in [0, 1]");
         }
+        if let Some(g) = &self.map.generator {
+            g.validate()
+                .map_err(|(f, m)| (format!("map.generator.{f}"), m))?;
+        }
         self.sim.validate().map_err(|m| {
             let field = m.split(':').next().unwrap_or("sim").to_string();
             (field, m)
@@ -283,6 +293,13 @@ impl ExperimentConfig {
             "# Resolved experiment config (file + CLI overrides), written by host-trainer.\n{}",
             toml::to_string(self)?
         ))
+    }
+
+    /// The generated worlds of training (`[map.generator]`), if any.
+    pub fn worlds(&self) -> Option<WorldSchedule> {
+        let g = self.map.generator.as_ref()?;
+        // validate() has checked the config; a config built in code that skipped it gets none.
+        WorldSchedule::new(g, self.sim.episode_steps).ok()
     }
 
     /// Simulated steps of one evaluation run (0.25 s control period: 5 min = 1200 steps).
@@ -459,6 +476,31 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("run.sed"), "{e}");
+    }
+
+    #[test]
+    fn map_generator_parses_round_trips_and_errors_name_line_and_field() {
+        let text = "[map.generator]\nkind = \"rooms\"\nwidth = [6.0, 9.0]\nevery_episodes = 4\n";
+        let c = ExperimentConfig::parse("g.toml", text, &[]).unwrap();
+        let g = c.map.generator.as_ref().unwrap();
+        assert_eq!((g.kind, g.width, g.every_episodes), (sim_host::generate::Kind::Rooms, [6.0, 9.0], 4));
+        let w = c.worlds().unwrap();
+        assert_eq!(w.period_steps(), 4 * 500);
+        let again = ExperimentConfig::parse("r.toml", &c.to_toml().unwrap(), &[]).unwrap();
+        assert_eq!(again, c);
+        let e = ExperimentConfig::parse("g.toml", &text.replace("6.0, 9.0", "6.0, 31.0"), &[])
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("g.toml line 3, field map.generator.width:"), "{e}");
+        assert!(e.contains("30"), "{e}");
+        let e = ExperimentConfig::parse("g.toml", &text.replace("rooms", "caves"), &[])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("line 2") && e.contains("map.generator.kind"), "{e}");
+        let e = ExperimentConfig::parse("g.toml", "", &["map.generator.every_episodes=0".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("map.generator.every_episodes"), "{e}");
     }
 
     #[test]

@@ -110,6 +110,12 @@ impl GlobalMap {
         }
     }
 
+    /// Forgets every cell (a new world); the version goes on counting.
+    pub fn clear(&mut self) {
+        self.tiles.clear();
+        self.temp_cells.clear();
+    }
+
     pub fn config(&self) -> &MapConfig {
         &self.cfg
     }

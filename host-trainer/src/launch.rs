@@ -359,8 +359,24 @@ pub fn sim_loop(
     let mut agent = cfg.agent;
     agent.run_id = run_id;
     agent.auth_key = Some(key);
-    let mut sim = sim_host::sim::Sim::new(map, &cfg.sim, &agent, cfg.robots.count, cfg.run.seed)
+    // Generated worlds: the world active at step 0, its own start set (sim.start_set names one of
+    // map.path, the evaluation map); later worlds follow the schedule inside the sim.
+    let worlds = cfg.worlds();
+    let (generated, sim_cfg) = match &worlds {
+        Some(w) => {
+            let m = w.map(w.world_at(0)).map_err(|e| anyhow::anyhow!("{e}"))?;
+            let mut c = cfg.sim.clone();
+            c.start_set = String::new();
+            (Some(m), c)
+        }
+        None => (None, cfg.sim.clone()),
+    };
+    let map = generated.as_ref().unwrap_or(map);
+    let mut sim = sim_host::sim::Sim::new(map, &sim_cfg, &agent, cfg.robots.count, cfg.run.seed)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
+    if let Some(w) = worlds {
+        sim.set_worlds(w);
+    }
     let mode = match cfg.run.mode {
         Mode::Lockstep => sim_host::serve::Mode::Lockstep,
         Mode::FreeRunning => sim_host::serve::Mode::FreeRunning {

@@ -20,6 +20,7 @@ use crate::broadcast::Broadcaster;
 use crate::calibration::Calibration;
 use crate::config::{ExperimentConfig, Mode};
 use crate::global_map::GlobalMap;
+use sim_host::generate::WorldSchedule;
 use crate::learner::{make_learner, Learner, Losses};
 use crate::metrics::{Attempt, AttemptTracker, Footprint, MetricsWriter, Tally};
 use crate::run_dir::{write_atomic, RunDir, TrainerState};
@@ -95,6 +96,9 @@ pub struct Counters {
     pub policies_sent: u64,
     pub map_tiles_sent: u64,
     pub last_losses: Option<Losses>,
+    /// Generated worlds: the one the last transitions came from, and changes seen.
+    pub world: u64,
+    pub world_changes: u64,
 }
 
 /// Everything the cloud holds for one run.
@@ -120,6 +124,9 @@ pub struct Trainer {
     pub team: Tally,
     /// Last attempts (for the recent success rate on the progress bar).
     recent: std::collections::VecDeque<bool>,
+    /// Generated worlds (`[map.generator]`), and whether a transition of one was seen yet.
+    worlds: Option<WorldSchedule>,
+    seen_world: bool,
     started: Instant,
     wall_before: f64,
     last_ckpt_step: u64,
@@ -178,6 +185,11 @@ impl Trainer {
         let wall_before = state.wall_s;
         let last_ckpt_step = state.env_step;
         let bc = Broadcaster::for_run(&cfg, run_id, key, state.policy_version);
+        let worlds = cfg.worlds();
+        if worlds.is_some() && fresh_sim {
+            // A fresh sim starts again at world 0: the checkpoint's map is of another world.
+            map.clear();
+        }
         Ok(Trainer {
             bc,
             calib: {
@@ -198,6 +210,8 @@ impl Trainer {
             per_robot,
             team,
             recent,
+            worlds,
+            seen_world: false,
             started: Instant::now(),
             wall_before,
             last_ckpt_step,
@@ -294,6 +308,7 @@ impl Trainer {
         }
         // Lines 4-5.
         self.learner.observe(&group);
+        self.follow_world(&group);
         // Line 6: Phase 1.
         self.map
             .update(group.iter().map(|t| (&t.pose, &t.ranges_mm)));
@@ -317,6 +332,32 @@ impl Trainer {
             self.send_policies(None, tx)?;
         }
         Ok(())
+    }
+
+    /// Generated worlds: the Phase 1 map restarts when the group's transitions (sensed at their
+    /// `step`) come from another world than the last ones.
+    fn follow_world(&mut self, group: &[Transition]) {
+        let (Some(w), Some(t)) = (&self.worlds, group.first()) else {
+            return;
+        };
+        let k = w.world_at(t.step as u64);
+        if self.seen_world && k != self.counters.world {
+            self.map.clear();
+            self.counters.world_changes += 1;
+        }
+        self.counters.world = k;
+        self.seen_world = true;
+    }
+
+    /// The generated worlds of this run (`[map.generator]`), if any.
+    pub fn worlds(&self) -> Option<&WorldSchedule> {
+        self.worlds.as_ref()
+    }
+
+    /// The generated world the latest transitions came from (None before the first, or without
+    /// `[map.generator]`); its map is `worlds().map(k)`.
+    pub fn active_world(&self) -> Option<u64> {
+        (self.worlds.is_some() && self.seen_world).then_some(self.counters.world)
     }
 
     fn record(&mut self, a: Attempt) -> anyhow::Result<()> {

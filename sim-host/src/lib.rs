@@ -5,6 +5,7 @@ pub mod collision;
 pub mod config;
 pub mod episode;
 pub mod frames;
+pub mod generate;
 pub mod free_space;
 pub mod geometry;
 pub mod lidar;

@@ -1,7 +1,8 @@
-//! The `sim-host` command line: bench, render, serve. See `docs/sim.md`.
+//! The `sim-host` command line: bench, render, serve, generate. See `docs/sim.md`.
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use sim_host::serve::{self, Budget, Mode};
+use sim_host::generate::{self, GenSpec, Kind};
 use sim_host::{bench, map, render, Sim, SimConfig, World};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -103,6 +104,19 @@ enum Cmd {
         /// Largest image side in pixels.
         #[arg(long, default_value_t = 1000)]
         max_px: usize,
+    },
+    /// Write a generated world: a TOML map (.toml) or a ROS map_server YAML + PGM (.yaml).
+    Generate {
+        /// rooms, corridors, clutter, hall or mixed.
+        #[arg(long)]
+        kind: Kind,
+        /// Width and height in metres, each from 4 to 30.
+        #[arg(long, num_args = 2, value_names = ["W", "H"], required = true)]
+        size: Vec<f32>,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[arg(long)]
+        out: PathBuf,
     },
     /// Run the robots' side of a training run over iceoryx2.
     Serve {
@@ -232,6 +246,26 @@ fn run(cli: Cli) -> Result<()> {
                 img.width,
                 img.height
             );
+        }
+        Cmd::Generate {
+            kind,
+            size,
+            seed,
+            out,
+        } => {
+            let spec = GenSpec {
+                kind,
+                width: size[0],
+                height: size[1],
+                seed,
+            };
+            let g = generate::generate(&spec).map_err(|e| match e {
+                generate::GenError::Size { .. } => anyhow::anyhow!("--size: {e}"),
+                e => e.into(),
+            })?;
+            for f in g.write(&out)? {
+                println!("wrote {}", f.display());
+            }
         }
         Cmd::Serve {
             world,

@@ -14,6 +14,7 @@
 //! the same bytes to the Cortex-M4 image).
 
 use crate::config::SimConfig;
+use crate::generate::WorldSchedule;
 use crate::frames::FrameBatch;
 use crate::geometry::v2;
 use crate::map::Map;
@@ -59,6 +60,15 @@ pub struct Sim {
     results: Vec<Option<StepResult>>,
     recorder: Option<Recorder>,
     run_id: u64,
+    seed: u64,
+    worlds: Option<Worlds>,
+}
+
+/// Generated worlds changing on a schedule (see [`Sim::set_worlds`]).
+struct Worlds {
+    schedule: WorldSchedule,
+    active: u64,
+    changes: u64,
 }
 
 /// The frame robot `i` senses now.
@@ -114,7 +124,59 @@ impl Sim {
             results: vec![None; n],
             recorder: None,
             run_id: agent.run_id,
+            seed,
+            worlds: None,
         })
+    }
+
+    /// From now on the world follows `schedule`: before the step at which
+    /// `schedule.world_at(step)` changes, every robot is moved into the new world (each keeps its
+    /// agent and policy, forgets its map memory, and starts a new episode; the transition that
+    /// ends there is marked as a timeout). The map the sim was built on is taken to be the world
+    /// active now. A world that cannot be built (too many robots for it) is reported on stderr
+    /// and the robots stay where they are until the next change.
+    pub fn set_worlds(&mut self, schedule: WorldSchedule) {
+        let active = schedule.world_at(self.world.time());
+        self.worlds = Some(Worlds {
+            schedule,
+            active,
+            changes: 0,
+        });
+    }
+
+    /// The generated world active now, if the sim follows a schedule.
+    pub fn active_world(&self) -> Option<u64> {
+        self.worlds.as_ref().map(|w| w.active)
+    }
+
+    /// World changes so far.
+    pub fn world_changes(&self) -> u64 {
+        self.worlds.as_ref().map_or(0, |w| w.changes)
+    }
+
+    fn follow_schedule(&mut self) {
+        let t = self.world.time();
+        let Some(w) = &mut self.worlds else { return };
+        let k = w.schedule.world_at(t);
+        if k == w.active {
+            return;
+        }
+        w.active = k;
+        let seed = Rng::stream(self.seed, stream::WORLD, k).next_u64();
+        let moved = w
+            .schedule
+            .map(k)
+            .map_err(|e| e.to_string())
+            .and_then(|m| self.world.change_map(&m, seed).map_err(|e| e.to_string()));
+        match moved {
+            Ok(()) => {
+                w.changes += 1;
+                for a in &mut self.agents {
+                    a.forget_map();
+                }
+            }
+            Err(e) => eprintln!("world {k}: {e}; the robots stay in the world they are in"),
+        }
     }
 
     /// Calls `r` for every robot's step from now on (replaces an earlier recorder).
@@ -137,6 +199,7 @@ impl Sim {
     pub fn step_into<F: AsRef<[u8]>>(&mut self, cloud: &[F], out: &mut StepOutput) {
         out.to_cloud.clear();
         out.events.clear();
+        self.follow_schedule();
         let t = self.world.time();
         let Radio {
             slots, outgoing, ..

@@ -49,6 +49,8 @@ pub mod stream {
     pub const LIDAR: u64 = 3;
     pub const RADIO: u64 = 4;
     pub const AGENT: u64 = 5;
+    /// Seeds of generated worlds after the first (`Sim::set_worlds`).
+    pub const WORLD: u64 = 6;
 }
 
 /// What happened to a robot in a step (for tests, metrics and the CLI).
@@ -361,6 +363,21 @@ impl World {
             self.reindex();
         }
         self.scan_all();
+    }
+
+    /// Moves every robot into `map` (a world change, see `generate::schedule`): the world is
+    /// built anew there (starts, goals and RNG streams from `seed`), and every robot starts a new
+    /// episode at its start of the new map. The step count and the robots' local steps and
+    /// episode numbers go on, so frames and transitions keep counting up.
+    pub fn change_map(&mut self, map: &Map, seed: u64) -> Result<(), WorldError> {
+        let mut w = World::new(map, &self.cfg, self.robots.len(), seed)?;
+        w.t = self.t;
+        for (new, old) in w.robots.iter_mut().zip(&self.robots) {
+            new.local_step = old.local_step;
+            new.episode = old.episode.wrapping_add(1);
+        }
+        *self = w;
+        Ok(())
     }
 
     pub fn robots(&self) -> &[Robot] {

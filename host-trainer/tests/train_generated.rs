@@ -107,6 +107,11 @@ fn training_on_generated_worlds_changes_world_in_both_processes() {
         occupied_near_walls(&run, &last),
         occupied_near_walls(&run, &before),
     );
+    eprintln!(
+        "world {k}: {on_last:.3} of the Phase 1 map's occupied cells on its walls, world {}: {on_before:.3}; summary counters {}",
+        k - 1,
+        two["counters"]
+    );
     assert!(on_last > 0.9, "{on_last} of the occupied cells on world {k}'s walls");
     assert!(
         on_last > on_before + 0.1,

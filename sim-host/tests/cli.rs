@@ -1,4 +1,5 @@
-//! The sim-host command line: bench prints one JSON object, render writes a PNG, bad maps fail clearly.
+//! The sim-host command line: bench prints one JSON object, render writes a PNG, bad maps fail clearly,
+//! generate writes a world that loads and renders.
 use std::process::Command;
 
 fn bin() -> Command {
@@ -81,5 +82,44 @@ fn render_writes_a_png_and_bad_maps_fail_with_the_file_named() {
         err.contains("bad.toml") && err.contains("rect[0].size") && err.contains("line 1"),
         "{err}"
     );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn generate_writes_both_formats_that_render_and_refuses_bad_sizes() {
+    let dir = std::env::temp_dir().join(format!("simhost-cli-gen-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let gen = |kind: &str, out: &std::path::Path, size: [&str; 2]| {
+        bin()
+            .args(["generate", "--kind", kind, "--size", size[0], size[1], "--seed", "9", "--out"])
+            .arg(out)
+            .output()
+            .unwrap()
+    };
+    for (kind, file) in [("mixed", "w.toml"), ("corridors", "w.yaml")] {
+        let map = dir.join(file);
+        let o = gen(kind, &map, ["10", "7.5"]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let png = dir.join(format!("{file}.png"));
+        let o = bin()
+            .args(["render", "--map"])
+            .arg(&map)
+            .args(["--agents", "3", "--steps", "5", "--out"])
+            .arg(&png)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        assert!(std::fs::metadata(&png).unwrap().len() > 1000);
+    }
+    assert!(dir.join("w.pgm").is_file());
+    let text = std::fs::read_to_string(dir.join("w.toml")).unwrap();
+    assert!(text.contains("[[start_set]]") && text.contains("[goals]"), "{text}");
+    let o = gen("rooms", &dir.join("x.toml"), ["10", "31"]);
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("--size") && e.contains("4 to 30 m"), "{e}");
+    let o = gen("caves", &dir.join("x.toml"), ["10", "10"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("rooms, corridors"));
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -483,7 +483,10 @@ mod tests {
         let text = "[map.generator]\nkind = \"rooms\"\nwidth = [6.0, 9.0]\nevery_episodes = 4\n";
         let c = ExperimentConfig::parse("g.toml", text, &[]).unwrap();
         let g = c.map.generator.as_ref().unwrap();
-        assert_eq!((g.kind, g.width, g.every_episodes), (sim_host::generate::Kind::Rooms, [6.0, 9.0], 4));
+        assert_eq!(
+            (g.kind, g.width, g.every_episodes),
+            (sim_host::generate::Kind::Rooms, [6.0, 9.0], 4)
+        );
         let w = c.worlds().unwrap();
         assert_eq!(w.period_steps(), 4 * 500);
         let again = ExperimentConfig::parse("r.toml", &c.to_toml().unwrap(), &[]).unwrap();
@@ -491,12 +494,18 @@ mod tests {
         let e = ExperimentConfig::parse("g.toml", &text.replace("6.0, 9.0", "6.0, 31.0"), &[])
             .unwrap_err()
             .to_string();
-        assert!(e.starts_with("g.toml line 3, field map.generator.width:"), "{e}");
+        assert!(
+            e.starts_with("g.toml line 3, field map.generator.width:"),
+            "{e}"
+        );
         assert!(e.contains("30"), "{e}");
         let e = ExperimentConfig::parse("g.toml", &text.replace("rooms", "caves"), &[])
             .unwrap_err()
             .to_string();
-        assert!(e.contains("line 2") && e.contains("map.generator.kind"), "{e}");
+        assert!(
+            e.contains("line 2") && e.contains("map.generator.kind"),
+            "{e}"
+        );
         let e = ExperimentConfig::parse("g.toml", "", &["map.generator.every_episodes=0".into()])
             .unwrap_err()
             .to_string();

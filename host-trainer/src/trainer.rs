@@ -20,7 +20,6 @@ use crate::broadcast::Broadcaster;
 use crate::calibration::Calibration;
 use crate::config::{ExperimentConfig, Mode};
 use crate::global_map::GlobalMap;
-use sim_host::generate::WorldSchedule;
 use crate::learner::{make_learner, Learner, Losses};
 use crate::metrics::{Attempt, AttemptTracker, Footprint, MetricsWriter, Tally};
 use crate::run_dir::{write_atomic, RunDir, TrainerState};
@@ -29,6 +28,7 @@ use shared::{
     decode, decode_transition, AuthKey, Message, Role, Transition, UpdateRequest, WireError,
     ALL_ROBOTS,
 };
+use sim_host::generate::WorldSchedule;
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 use transport::{FrameRx, FrameTx};

@@ -61,7 +61,8 @@ fn train(runs: &Path, name: &str, extra: &[&str]) -> serde_json::Value {
 /// Share of the Phase 1 map's occupied cells within 0.15 m of a wall of `map`.
 fn occupied_near_walls(run: &Path, map: &sim_host::map::Map) -> f64 {
     let yaml = run.join("map.yaml");
-    let y = sim_host::map::ros::parse_yaml(&yaml, &std::fs::read_to_string(&yaml).unwrap()).unwrap();
+    let y =
+        sim_host::map::ros::parse_yaml(&yaml, &std::fs::read_to_string(&yaml).unwrap()).unwrap();
     let img = sim_host::map::image::load(&run.join(&y.image)).unwrap();
     let (mut occ, mut near) = (0usize, 0usize);
     for row in 0..img.height {
@@ -91,7 +92,8 @@ fn training_on_generated_worlds_changes_world_in_both_processes() {
         assert_eq!(s["env_steps"], STEPS, "{s}");
         assert!(s["counters"]["world_changes"].as_u64().unwrap() >= 2, "{s}");
     }
-    let metrics = |n: &str| std::fs::read_to_string(dir.path().join(n).join("metrics.csv")).unwrap();
+    let metrics =
+        |n: &str| std::fs::read_to_string(dir.path().join(n).join("metrics.csv")).unwrap();
     assert!(metrics("one").lines().count() > 2, "some attempts ended");
     assert_eq!(
         metrics("one"),
@@ -112,7 +114,10 @@ fn training_on_generated_worlds_changes_world_in_both_processes() {
         k - 1,
         two["counters"]
     );
-    assert!(on_last > 0.9, "{on_last} of the occupied cells on world {k}'s walls");
+    assert!(
+        on_last > 0.9,
+        "{on_last} of the occupied cells on world {k}'s walls"
+    );
     assert!(
         on_last > on_before + 0.1,
         "world {k}: {on_last}, world {}: {on_before}",

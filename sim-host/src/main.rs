@@ -1,8 +1,8 @@
 //! The `sim-host` command line: bench, render, serve, generate. See `docs/sim.md`.
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
-use sim_host::serve::{self, Budget, Mode};
 use sim_host::generate::{self, GenSpec, Kind};
+use sim_host::serve::{self, Budget, Mode};
 use sim_host::{bench, map, render, Sim, SimConfig, World};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

@@ -14,8 +14,8 @@
 //! the same bytes to the Cortex-M4 image).
 
 use crate::config::SimConfig;
-use crate::generate::WorldSchedule;
 use crate::frames::FrameBatch;
+use crate::generate::WorldSchedule;
 use crate::geometry::v2;
 use crate::map::Map;
 use crate::radio::Radio;

@@ -91,7 +91,9 @@ fn generate_writes_both_formats_that_render_and_refuses_bad_sizes() {
     std::fs::create_dir_all(&dir).unwrap();
     let gen = |kind: &str, out: &std::path::Path, size: [&str; 2]| {
         bin()
-            .args(["generate", "--kind", kind, "--size", size[0], size[1], "--seed", "9", "--out"])
+            .args([
+                "generate", "--kind", kind, "--size", size[0], size[1], "--seed", "9", "--out",
+            ])
             .arg(out)
             .output()
             .unwrap()
@@ -113,7 +115,10 @@ fn generate_writes_both_formats_that_render_and_refuses_bad_sizes() {
     }
     assert!(dir.join("w.pgm").is_file());
     let text = std::fs::read_to_string(dir.join("w.toml")).unwrap();
-    assert!(text.contains("[[start_set]]") && text.contains("[goals]"), "{text}");
+    assert!(
+        text.contains("[[start_set]]") && text.contains("[goals]"),
+        "{text}"
+    );
     let o = gen("rooms", &dir.join("x.toml"), ["10", "31"]);
     assert!(!o.status.success());
     let e = String::from_utf8_lossy(&o.stderr);

@@ -24,7 +24,10 @@ pub(super) fn carve(g: &mut Grid, area: CRect, rng: &mut Rng) {
         let shape = rng.f32();
         let (bw, bh) = if shape < 0.15 {
             // U: opening, depth; the box is the opening plus two walls by the depth plus one.
-            let (o, d) = (cells(rng.range_f32(1.0, 1.6)), cells(rng.range_f32(1.0, 1.5)));
+            let (o, d) = (
+                cells(rng.range_f32(1.0, 1.6)),
+                cells(rng.range_f32(1.0, 1.5)),
+            );
             if rng.f32() < 0.5 {
                 (o + 2 * WALL, d + WALL)
             } else {

@@ -71,7 +71,12 @@ pub(super) fn carve(g: &mut Grid, area: CRect, rng: &mut Rng) {
         let w = wmin + rng.below((wmax - wmin + 1) as usize) as i32;
         let (ax, ay, bx, by) = (cx(a % nx), cy(a / nx), cx(b % nx), cy(b / nx));
         let (h0, h1) = (w / 2, w - w / 2);
-        let r = CRect::new(ax.min(bx) - h0, ay.min(by) - h0, ax.max(bx) + h1, ay.max(by) + h1);
+        let r = CRect::new(
+            ax.min(bx) - h0,
+            ay.min(by) - h0,
+            ax.max(bx) + h1,
+            ay.max(by) + h1,
+        );
         g.set(r, false);
         corridors.push((r, ay == by));
     }

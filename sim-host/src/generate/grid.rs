@@ -99,7 +99,8 @@ impl Grid {
     /// uncovered solid cells, grown upward while the rows above hold the same run.
     pub fn solid_rects(&self) -> Vec<CRect> {
         let mut covered = vec![false; self.w * self.h];
-        let free = |x: usize, y: usize, c: &[bool]| !self.solid[y * self.w + x] || c[y * self.w + x];
+        let free =
+            |x: usize, y: usize, c: &[bool]| !self.solid[y * self.w + x] || c[y * self.w + x];
         let mut out = Vec::new();
         for y in 0..self.h {
             let mut x = 0;
@@ -149,7 +150,11 @@ mod tests {
         }
         for y in 0..12 {
             for x in 0..20 {
-                assert_eq!(count[(y * 20 + x) as usize], g.is_solid(x, y) as u8, "({x}, {y})");
+                assert_eq!(
+                    count[(y * 20 + x) as usize],
+                    g.is_solid(x, y) as u8,
+                    "({x}, {y})"
+                );
             }
         }
         assert!(rects.len() < 12, "{} rects", rects.len());

@@ -31,8 +31,8 @@ pub(super) fn carve(g: &mut Grid, area: CRect, rng: &mut Rng) {
     let mut cuts = Vec::new();
     for k in 1..n {
         let jitter = (share * 15 / 100).max(1);
-        let c = lo + k * share + (k - 1) * WALL + rng.below(2 * jitter as usize + 1) as i32
-            - jitter;
+        let c =
+            lo + k * share + (k - 1) * WALL + rng.below(2 * jitter as usize + 1) as i32 - jitter;
         cuts.push(c);
     }
     let zone = |a: i32, b: i32| {
@@ -59,7 +59,10 @@ pub(super) fn carve(g: &mut Grid, area: CRect, rng: &mut Rng) {
             let dw = cells(0.8) + rng.below(cells(0.2) as usize + 1) as i32;
             // Door k in the k-th share of the wall.
             let part = across / doors;
-            let p = across0 + d * part + WALL + rng.below((part - dw - 2 * WALL).max(1) as usize) as i32;
+            let p = across0
+                + d * part
+                + WALL
+                + rng.below((part - dw - 2 * WALL).max(1) as usize) as i32;
             door(g, c, p, dw, along_x);
         }
     }

@@ -93,7 +93,9 @@ impl core::str::FromStr for Kind {
         Kind::ALL
             .into_iter()
             .find(|k| k.name() == s)
-            .ok_or_else(|| format!("{s:?}: accepted kinds are rooms, corridors, clutter, hall, mixed"))
+            .ok_or_else(|| {
+                format!("{s:?}: accepted kinds are rooms, corridors, clutter, hall, mixed")
+            })
     }
 }
 

@@ -37,7 +37,11 @@ fn split(g: &mut Grid, r: CRect, rng: &mut Rng, doors: &mut Vec<CRect>, depth: u
         can_x
     };
     // Along the split axis: the room's extent; across: the wall's length.
-    let (lo, len) = if vertical { (r.x0, r.w()) } else { (r.y0, r.h()) };
+    let (lo, len) = if vertical {
+        (r.x0, r.w())
+    } else {
+        (r.y0, r.h())
+    };
     for _ in 0..20 {
         let at = lo + min + rng.below((len - 2 * min - WALL + 1) as usize) as i32;
         let wall = if vertical {

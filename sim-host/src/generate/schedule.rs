@@ -46,7 +46,9 @@ impl GeneratorConfig {
     /// Checks the ranges. Err: (field under `map.generator`, message with what is accepted).
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
         for (field, r) in [("width", self.width), ("height", self.height)] {
-            let ok = r.iter().all(|v| v.is_finite() && (MIN_SIZE..=MAX_SIZE).contains(v));
+            let ok = r
+                .iter()
+                .all(|v| v.is_finite() && (MIN_SIZE..=MAX_SIZE).contains(v));
             if !ok || r[0] > r[1] {
                 return Err((
                     field,

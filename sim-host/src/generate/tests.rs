@@ -15,7 +15,9 @@ fn spec(kind: Kind, w: f32, h: f32, seed: u64) -> GenSpec {
 #[test]
 fn sizes_outside_4_to_30_m_are_refused() {
     for (w, h) in [(3.9, 8.0), (8.0, 30.5), (f32::NAN, 8.0)] {
-        let e = generate(&spec(Kind::Rooms, w, h, 1)).unwrap_err().to_string();
+        let e = generate(&spec(Kind::Rooms, w, h, 1))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("4 to 30 m"), "{e}");
     }
     assert!(generate(&spec(Kind::Rooms, 4.0, 30.0, 1)).is_ok());
@@ -51,14 +53,23 @@ fn check_reachable(m: &Map, what: &str) {
     assert!(region.is_some(), "{what}: first start is not passable");
     for p in &points {
         assert!(!m.is_solid(*p), "{what}: {p:?} inside a wall");
-        assert!(m.clearance(*p) >= CLEARANCE - 0.06, "{what}: {p:?} too near a wall");
+        assert!(
+            m.clearance(*p) >= CLEARANCE - 0.06,
+            "{what}: {p:?} too near a wall"
+        );
         assert_eq!(free.region(*p), region, "{what}: {p:?} in another region");
     }
 }
 
 #[test]
 fn every_kind_at_several_sizes_has_reachable_starts_and_goals() {
-    let sizes = [(4.0, 4.0), (6.0, 11.0), (9.5, 7.0), (14.0, 14.0), (20.0, 8.0)];
+    let sizes = [
+        (4.0, 4.0),
+        (6.0, 11.0),
+        (9.5, 7.0),
+        (14.0, 14.0),
+        (20.0, 8.0),
+    ];
     for kind in Kind::ALL {
         for seed in 0..50u64 {
             let (w, h) = sizes[seed as usize % sizes.len()];
@@ -90,7 +101,11 @@ fn kinds_have_their_features() {
     assert!(narrow, "corridors of 0.7-0.8 m");
     // Hall: a point in the open middle sees no wall within the 3.5 m lidar range.
     let m = generate_map(&spec(Kind::Hall, 16.0, 16.0, 2)).unwrap();
-    assert!(m.clearance(v2(8.0, 8.0)) > 3.5, "{}", m.clearance(v2(8.0, 8.0)));
+    assert!(
+        m.clearance(v2(8.0, 8.0)) > 3.5,
+        "{}",
+        m.clearance(v2(8.0, 8.0))
+    );
     // Rooms: interior walls (more solids than the four outer walls).
     let m = generate_map(&spec(Kind::Rooms, 12.0, 12.0, 2)).unwrap();
     assert!(m.solids.len() > 8, "{} rects", m.solids.len());
@@ -146,7 +161,9 @@ fn schedule_changes_world_every_period() {
         width: [3.0, 9.0],
         ..cfg.clone()
     };
-    assert!(WorldSchedule::new(&bad, 50).unwrap_err().contains("map.generator.width"));
+    assert!(WorldSchedule::new(&bad, 50)
+        .unwrap_err()
+        .contains("map.generator.width"));
     let bad = GeneratorConfig {
         every_episodes: 0,
         ..cfg
@@ -197,7 +214,10 @@ fn the_sim_moves_every_robot_into_the_next_world() {
     assert_eq!(at30.len(), 3);
     for (i, s) in at30.iter().enumerate() {
         let home = m1.start_sets[0].poses[i];
-        assert!((s.2 - home.x).abs() < 1e-4 && (s.3 - home.y).abs() < 1e-4, "{s:?}");
+        assert!(
+            (s.2 - home.x).abs() < 1e-4 && (s.3 - home.y).abs() < 1e-4,
+            "{s:?}"
+        );
         assert!(s.4, "episode start");
         assert_eq!(sim.world().robots()[i].episode, episodes[i] + 1);
         assert_eq!(sim.world().robots()[i].local_step, 31);

@@ -15,7 +15,12 @@ fn m(c: i32) -> String {
 }
 
 /// The TOML map of `rects` (solid cells) with `starts` and `goals`.
-pub(super) fn toml_text(spec: &GenSpec, rects: &[CRect], starts: &[Pose], goals: &[Vec2]) -> String {
+pub(super) fn toml_text(
+    spec: &GenSpec,
+    rects: &[CRect],
+    starts: &[Pose],
+    goals: &[Vec2],
+) -> String {
     let mut s = String::new();
     // Writing to a String cannot fail.
     let _ = writeln!(

@@ -21,7 +21,7 @@ pub(super) fn carve(g: &mut Grid, area: CRect, rng: &mut Rng) {
     } else {
         1
     };
-    let mut kinds = vec![Kind::Rooms, Kind::Corridors, Kind::Clutter, Kind::Hall];
+    let mut kinds = [Kind::Rooms, Kind::Corridors, Kind::Clutter, Kind::Hall];
     for i in (1..kinds.len()).rev() {
         kinds.swap(i, rng.below(i + 1));
     }

@@ -193,7 +193,9 @@ fn the_sim_moves_every_robot_into_the_next_world() {
     let agent = agent_core::AgentConfig::default();
     let mut sim = Sim::new(&m0, &sim_cfg, &agent, 3, 1).unwrap();
     sim.set_worlds(schedule);
-    let seen: Arc<Mutex<Vec<(u64, u16, f32, f32, bool)>>> = Arc::default();
+    /// (step, robot, x, y, episode_start) of every robot's frame.
+    type Seen = Vec<(u64, u16, f32, f32, bool)>;
+    let seen: Arc<Mutex<Seen>> = Arc::default();
     let rec = seen.clone();
     sim.set_recorder(Box::new(move |r| {
         let p = r.frame.pose;

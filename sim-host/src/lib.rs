@@ -6,6 +6,7 @@ pub mod config;
 pub mod episode;
 pub mod frames;
 pub mod free_space;
+pub mod generate;
 pub mod geometry;
 pub mod lidar;
 pub mod map;

@@ -333,6 +333,36 @@ mod tests {
         std::fs::remove_dir_all(&dir).ok();
     }
 
+    /// What map_saver and the published maps write: `#` comment lines in the PGM header (before
+    /// and after the size), `mode: trinary`, and the grey 205 of unknown space around the map.
+    #[test]
+    fn map_saver_files_comments_trinary_and_unknown_border() {
+        let dir = std::env::temp_dir().join(format!("simhost-rossaver-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        // 3 x 3: a grey (205) border around one white (254) cell.
+        let mut pgm =
+            b"P5\n# CREATOR: map_saver.cpp 0.050 m/pix\n3 3\n# a second comment\n255\n".to_vec();
+        pgm.extend_from_slice(&[205, 205, 205, 205, 254, 205, 205, 205, 205]);
+        std::fs::write(dir.join("m.pgm"), &pgm).unwrap();
+        let y = |free: &str| {
+            format!("image: m.pgm\nmode: trinary\nresolution: 0.05\norigin: [0.0, 0.0, 0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: {free}\n\n# CREATOR: map_saver\n")
+        };
+        std::fs::write(dir.join("m.yaml"), y("0.196")).unwrap();
+        let g = load_grid(&dir.join("m.yaml")).unwrap();
+        assert_eq!((g.width, g.height), (3, 3));
+        // p(205) = 50/255 = 0.19608, not < 0.196: unknown, so solid; 254 is free.
+        let free: Vec<usize> = (0..9).filter(|&k| !g.solid[k]).collect();
+        assert_eq!(free, vec![4]);
+        // The Nav2 depot's free_thresh 0.25 makes the same grey free (map_server's rule).
+        std::fs::write(dir.join("m.yaml"), y("0.25")).unwrap();
+        assert!(load_grid(&dir.join("m.yaml"))
+            .unwrap()
+            .solid
+            .iter()
+            .all(|s| !s));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
     #[test]
     fn png_map_with_yaw_and_negate() {
         let dir = std::env::temp_dir().join(format!("simhost-rospng-{}", std::process::id()));

@@ -68,7 +68,7 @@ pub struct Plan {
 /// Command-line options of `experiment`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct Options {
-    /// paper | ablations | scaling, or a plan .toml file.
+    /// paper | ablations | scaling | transfer, or a plan .toml file.
     pub kind: String,
     /// 1 seed and the plan's short budget (paper: ~20 min in all).
     #[arg(long)]
@@ -406,19 +406,19 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
 }
 
 /// What every run of one experiment shares.
-struct RunContext<'a> {
-    exe: &'a Path,
-    out: &'a Path,
-    runs_dir: &'a Path,
-    plan: &'a Plan,
-    budget: f64,
-    sets: &'a [String],
-    total: usize,
+pub(crate) struct RunContext<'a> {
+    pub(crate) exe: &'a Path,
+    pub(crate) out: &'a Path,
+    pub(crate) runs_dir: &'a Path,
+    pub(crate) plan: &'a Plan,
+    pub(crate) budget: f64,
+    pub(crate) sets: &'a [String],
+    pub(crate) total: usize,
 }
 
 /// Trains one run as a child process, then tests it from each of the environment's start sets.
 /// Failures are recorded in the returned record, never returned: the experiment goes on.
-fn run_one(
+pub(crate) fn run_one(
     ctx: &RunContext,
     k: usize,
     name: &str,
@@ -589,7 +589,7 @@ pub fn paper_value(learner: &str, env: &str, measure: &str) -> Option<f64> {
     Some(row[col])
 }
 
-fn median(v: &[f64]) -> Option<f64> {
+pub(crate) fn median(v: &[f64]) -> Option<f64> {
     if v.is_empty() {
         return None;
     }
@@ -604,7 +604,7 @@ fn median(v: &[f64]) -> Option<f64> {
 }
 
 /// "median [min-max]" over seeds, as percent.
-fn pct_spread(v: &[f64]) -> String {
+pub(crate) fn pct_spread(v: &[f64]) -> String {
     match median(v) {
         None => "-".into(),
         Some(m) if v.len() == 1 => format!("{:.1}%", 100.0 * m),
@@ -616,7 +616,7 @@ fn pct_spread(v: &[f64]) -> String {
     }
 }
 
-fn num_spread(v: &[f64], prec: usize) -> String {
+pub(crate) fn num_spread(v: &[f64], prec: usize) -> String {
     match median(v) {
         None => "-".into(),
         Some(m) if v.len() == 1 => format!("{m:.prec$}"),

@@ -5,10 +5,11 @@
 //! - `bench [--json]`: learner update throughput;
 //! - `bench-transport [--json]`: shared-memory transport latency and throughput;
 //! - `export-map --run DIR [--out DIR]`: the Phase 1 map as ROS map_server YAML + PGM;
-//! - `experiment paper|ablations|scaling [--quick] [--seeds N] [--budget-minutes M] [--out DIR]`:
+//! - `experiment paper|ablations|scaling|transfer [--quick] [--seeds N] [--budget-minutes M] [--out DIR]`:
 //!   the paper's experiments as child `train`/`eval` processes, one report (docs/experiments.md).
 
 mod experiment;
+mod transfer;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -178,6 +179,7 @@ fn main() -> ExitCode {
         }
         Cmd::Bench { json } => host_trainer::bench::run_bench(json).map(|_| ()),
         Cmd::BenchTransport { json } => transport::bench::run_bench_transport(json).map(|_| ()),
+        Cmd::Experiment(opts) if transfer::is_transfer(&opts.kind) => transfer::run(&opts),
         Cmd::Experiment(opts) => experiment::run(&opts),
         Cmd::SimServe { run } => host_trainer::launch::sim_serve_command(&run),
         Cmd::ExportMap { run, out } => {

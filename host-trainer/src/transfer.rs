@@ -1,0 +1,972 @@
+//! `host-trainer experiment transfer`: how a policy trained on one configuration holds, zero-shot,
+//! on maps it never saw (docs/experiments.md, "Transfer").
+//!
+//! A transfer plan (`configs/experiments/transfer.toml`) names one training config
+//! (`train_config`), the learners to train on it (the `[[variant]]`s of the other plans), the test
+//! maps (`[[map]]`), the robot counts to test with (`robots`) and the drivers that need no
+//! training (`[[baseline]]`: the advisor alone, chance). Every variant x seed is trained once as a
+//! child `host-trainer train` (the other experiments' runner); then every checkpoint is tested on
+//! every map with every robot count, with the paper's protocol (`eval_runs` runs of `eval_minutes`,
+//! the trained policy frozen and quantised). A baseline is tested with the checkpoint of the first
+//! variant and the same seed (for its config; its driver ignores the policy). `results.json` and
+//! `report.md` are rewritten atomically after every run and every tested checkpoint; the same
+//! command again skips what is already there.
+//!
+//! The test maps are for testing only: nothing is trained or tuned on them.
+
+use crate::experiment::{self, EnvSpec, Options, RunContext, RunRecord, VariantSpec};
+use anyhow::{bail, Context};
+use host_trainer::calibration::{self, Calibration};
+use host_trainer::config::ExperimentConfig;
+use host_trainer::eval::{self, EvalOptions, EvalResult};
+use host_trainer::learner::make_learner;
+use host_trainer::run_dir::write_atomic;
+use serde::{Deserialize, Serialize};
+use sim_host::episode::LimitFrom;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Robot-steps per which collisions are reported.
+pub const COLLISIONS_PER: f64 = 5000.0;
+
+/// One test map of a transfer plan.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct MapSpec {
+    pub name: String,
+    pub map: PathBuf,
+    /// Start set for tests with as many robots as it has poses (or fewer); `None`: the map's first.
+    #[serde(default)]
+    pub start_set: Option<String>,
+    /// Start set for tests with more robots than `start_set` holds (e.g. `crowd8`); `None`:
+    /// `start_set`, and the sim places the extra robots at sampled free poses (docs/maps.md).
+    #[serde(default)]
+    pub crowd_start_set: Option<String>,
+}
+
+/// A driver tested without training.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct BaselineSpec {
+    pub name: String,
+    /// `advice` (the advisor alone) or `random` (a uniformly random action: chance).
+    pub driver: String,
+}
+
+/// A transfer plan file.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct TransferPlan {
+    pub name: String,
+    pub title: String,
+    /// The one config every variant trains on.
+    pub train_config: PathBuf,
+    pub budget_minutes: f64,
+    pub quick_budget_minutes: f64,
+    pub seeds: u32,
+    pub eval_runs: u32,
+    pub eval_minutes: f64,
+    /// `--quick`: runs and minutes of each test.
+    pub quick_eval_runs: u32,
+    pub quick_eval_minutes: f64,
+    /// Robot counts every map is tested with.
+    pub robots: Vec<usize>,
+    /// Give the robots the test map beforehand (instead of mapping it themselves).
+    #[serde(default)]
+    pub prior_map: bool,
+    pub variant: Vec<VariantSpec>,
+    #[serde(default)]
+    pub baseline: Vec<BaselineSpec>,
+    pub map: Vec<MapSpec>,
+}
+
+/// What one test runs: a method's checkpoint on one map with `robots` robots.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TestSpec {
+    pub map: MapSpec,
+    pub robots: usize,
+    /// `policy` (the trained checkpoint), `advice` or `random`.
+    pub driver: String,
+    pub prior_map: bool,
+    pub runs: u32,
+    pub minutes: f64,
+}
+
+impl TestSpec {
+    /// The start set: `crowd_start_set` when there are more robots than the trained two, else
+    /// `start_set`.
+    pub fn start_set(&self) -> Option<String> {
+        if self.robots > 2 {
+            self.map
+                .crowd_start_set
+                .clone()
+                .or(self.map.start_set.clone())
+        } else {
+            self.map.start_set.clone()
+        }
+    }
+}
+
+/// One test's result.
+#[derive(Debug, Clone, Default, Deserialize, Serialize)]
+pub struct TestRecord {
+    /// Variant or baseline name.
+    pub method: String,
+    pub seed: u64,
+    pub map: String,
+    pub robots: usize,
+    pub driver: String,
+    pub prior_map: bool,
+    pub start_set: String,
+    pub runs: u32,
+    pub steps_per_run: u32,
+    /// Median over runs of team success, over runs where an attempt finished; `None`: no attempt
+    /// finished in any run (no data, not 0%).
+    pub median_team_success: Option<f64>,
+    pub team_success_per_run: Vec<f64>,
+    pub attempts: u64,
+    pub goals: u64,
+    pub collisions: u64,
+    /// Collisions by who chose the fatal action (`policy`, `collision_controller`, ...).
+    pub collision_sources: BTreeMap<String, u64>,
+    pub error: Option<String>,
+}
+
+impl TestRecord {
+    /// Collisions per [`COLLISIONS_PER`] robot-steps; `None` without steps.
+    pub fn collision_rate(&self) -> Option<f64> {
+        let steps = self.runs as f64 * self.steps_per_run as f64 * self.robots as f64;
+        (self.error.is_none() && steps > 0.0)
+            .then(|| self.collisions as f64 * COLLISIONS_PER / steps)
+    }
+    fn key(&self) -> (String, u64, String, usize) {
+        (
+            self.method.clone(),
+            self.seed,
+            self.map.clone(),
+            self.robots,
+        )
+    }
+}
+
+/// `results.json` of a transfer experiment.
+#[derive(Debug, Clone, Default, Deserialize, Serialize)]
+pub struct TransferResults {
+    pub plan: String,
+    pub title: String,
+    pub quick: bool,
+    pub train_config: String,
+    pub budget_minutes: f64,
+    pub seeds: u32,
+    pub runs: Vec<RunRecord>,
+    pub tests: Vec<TestRecord>,
+}
+
+/// Is `kind` a transfer plan (`transfer`, or a plan file with a `train_config`)?
+pub fn is_transfer(kind: &str) -> bool {
+    kind == "transfer"
+        || (kind.ends_with(".toml")
+            && std::fs::read_to_string(kind)
+                .ok()
+                .and_then(|t| t.parse::<toml::Table>().ok())
+                .is_some_and(|t| t.contains_key("train_config")))
+}
+
+/// Loads `configs/experiments/transfer.toml` or a plan file.
+pub fn load_plan(kind: &str) -> anyhow::Result<TransferPlan> {
+    let path = if kind == "transfer" {
+        PathBuf::from("configs/experiments/transfer.toml")
+    } else {
+        PathBuf::from(kind)
+    };
+    let text = std::fs::read_to_string(&path).with_context(|| {
+        format!(
+            "reading plan {} (run from the repository root)",
+            path.display()
+        )
+    })?;
+    let plan: TransferPlan =
+        toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    for b in &plan.baseline {
+        if !matches!(b.driver.as_str(), "advice" | "random") {
+            bail!(
+                "{}: baseline {}: driver {:?}; accepted: advice, random",
+                path.display(),
+                b.name,
+                b.driver
+            );
+        }
+    }
+    if plan.robots.is_empty() || plan.robots.iter().any(|&n| n == 0 || n > 64) {
+        bail!(
+            "{}: field robots: {:?}; expected a list of robot counts in 1..=64",
+            path.display(),
+            plan.robots
+        );
+    }
+    Ok(plan)
+}
+
+/// The one place where a test's settings reach the evaluation. The robot count reaches it through
+/// the run's config (`robots.count`, set by the caller); the driver and the prior-map switch need
+/// `EvalOptions` fields that the evaluation does not have yet: until it does, such a test is
+/// refused here (recorded as an error: "no data" in the report), never run as something else.
+pub fn eval_options(t: &TestSpec) -> Result<EvalOptions, String> {
+    if t.driver != "policy" {
+        return Err(format!(
+            "driver {:?}: the evaluation has no driver switch yet (EvalOptions)",
+            t.driver
+        ));
+    }
+    if t.prior_map {
+        return Err("prior_map: the evaluation has no prior-map switch yet (EvalOptions)".into());
+    }
+    Ok(EvalOptions {
+        map: t.map.map.clone(),
+        start_set: t.start_set(),
+        runs: t.runs,
+        minutes: t.minutes,
+        seed: None,
+        limit_from: LimitFrom::Attempt,
+    })
+}
+
+/// Reads an evaluation into a test record (team success over the runs where an attempt finished).
+pub fn record_from_eval(base: TestRecord, r: &EvalResult) -> TestRecord {
+    let finished: Vec<f64> = r
+        .per_run
+        .iter()
+        .filter(|x| x.team.attempts > 0)
+        .map(|x| x.team_success)
+        .collect();
+    TestRecord {
+        start_set: r.start_set.clone(),
+        runs: r.runs,
+        steps_per_run: r.steps_per_run,
+        median_team_success: experiment::median(&finished),
+        team_success_per_run: r.team_success_per_run.clone(),
+        attempts: r.per_run.iter().map(|x| x.team.attempts).sum(),
+        goals: r.goals,
+        collisions: r.collisions,
+        collision_sources: r.collision_sources.clone(),
+        ..base
+    }
+}
+
+/// Tests one checkpoint (`run_path`) with every test of `tests`, loading it once.
+fn test_checkpoint(
+    run_path: &Path,
+    method: &str,
+    seed: u64,
+    tests: &[TestSpec],
+) -> Vec<TestRecord> {
+    let base = |t: &TestSpec| TestRecord {
+        method: method.to_string(),
+        seed,
+        map: t.map.name.clone(),
+        robots: t.robots,
+        driver: t.driver.clone(),
+        prior_map: t.prior_map,
+        start_set: t.start_set().unwrap_or_default(),
+        runs: t.runs,
+        ..Default::default()
+    };
+    let failed = |t: &TestSpec, e: String| TestRecord {
+        error: Some(e),
+        ..base(t)
+    };
+    let loaded = (|| -> anyhow::Result<_> {
+        let (run, dir) = eval::locate_checkpoint(run_path)?;
+        let cfg = ExperimentConfig::load(&run.config(), &[])?;
+        let mut learner = make_learner(&cfg.learner, cfg.robots.count, cfg.run.seed)?;
+        learner.load(&dir.join("learner"))?;
+        let calib = Calibration::load(&dir.join(calibration::FILE))?;
+        Ok((cfg, learner, calib))
+    })();
+    let (cfg, learner, calib) = match loaded {
+        Ok(x) => x,
+        Err(e) => {
+            let e = format!("{}: {e:#}", run_path.display());
+            return tests.iter().map(|t| failed(t, e.clone())).collect();
+        }
+    };
+    let trained = cfg.robots.count;
+    tests
+        .iter()
+        .map(|t| {
+            if learner.name() == "stapp" && t.driver == "policy" && t.robots != trained {
+                return failed(
+                    t,
+                    format!(
+                        "STAPP has one network per trained robot ({trained}): none for {} robots",
+                        t.robots
+                    ),
+                );
+            }
+            let opts = match eval_options(t) {
+                Ok(o) => o,
+                Err(e) => return failed(t, e),
+            };
+            let mut cfg = cfg.clone();
+            cfg.robots.count = t.robots;
+            match eval::evaluate(
+                learner.as_ref(),
+                &cfg,
+                &opts,
+                calib.as_ref().map(|c| c.samples()),
+            ) {
+                Ok(r) => record_from_eval(base(t), &r),
+                Err(e) => failed(t, format!("{e:#}")),
+            }
+        })
+        .collect()
+}
+
+/// `host-trainer experiment transfer`.
+pub fn run(opts: &Options) -> anyhow::Result<()> {
+    let plan = load_plan(&opts.kind)?;
+    let seeds = opts
+        .seeds
+        .unwrap_or(if opts.quick { 1 } else { plan.seeds })
+        .max(1);
+    let budget = opts.budget_minutes.unwrap_or(if opts.quick {
+        plan.quick_budget_minutes
+    } else {
+        plan.budget_minutes
+    });
+    if !(budget > 0.0 && budget.is_finite()) {
+        bail!("--budget-minutes {budget}: expected a positive number of minutes");
+    }
+    let (eval_runs, eval_minutes) = if opts.quick {
+        (plan.quick_eval_runs, plan.quick_eval_minutes)
+    } else {
+        (plan.eval_runs, plan.eval_minutes)
+    };
+    for m in &plan.map {
+        sim_host::map::load(&m.map).map_err(|e| anyhow::anyhow!("map {}: {e}", m.name))?;
+    }
+    let out = opts.out.clone().unwrap_or_else(|| {
+        PathBuf::from(format!(
+            "experiments/{}{}",
+            plan.name,
+            if opts.quick { "-quick" } else { "" }
+        ))
+    });
+    std::fs::create_dir_all(out.join("logs"))
+        .with_context(|| format!("creating {}", out.display()))?;
+    let out = out.canonicalize()?;
+    let runs_dir = out.join("runs");
+    let exe = std::env::current_exe().context("locating host-trainer")?;
+    let results_path = out.join("results.json");
+    let mut results: TransferResults = match std::fs::read(&results_path) {
+        Ok(b) => serde_json::from_slice(&b)
+            .with_context(|| format!("{}: not a results file", results_path.display()))?,
+        Err(_) => TransferResults::default(),
+    };
+    results.plan = plan.name.clone();
+    results.title = plan.title.clone();
+    if opts.re_eval {
+        results.tests.clear();
+    } else {
+        results.quick = opts.quick;
+        results.train_config = plan.train_config.display().to_string();
+        results.budget_minutes = budget;
+        results.seeds = seeds;
+    }
+    // The experiment runner trains; its plan carries only what training reads.
+    let train_env = EnvSpec {
+        name: "train".into(),
+        config: plan.train_config.clone(),
+        map: PathBuf::new(),
+        eval_start_sets: Vec::new(),
+    };
+    let runner_plan = experiment::Plan {
+        name: plan.name.clone(),
+        title: plan.title.clone(),
+        budget_minutes: budget,
+        quick_budget_minutes: budget,
+        seeds,
+        eval_runs,
+        eval_minutes,
+        env: vec![train_env.clone()],
+        variant: plan.variant.clone(),
+    };
+    let run_name = |v: &str, seed: u64| format!("{v}-train-s{seed}");
+    let total = plan.variant.len() * seeds as usize;
+    let mut todo = std::collections::VecDeque::new();
+    if !opts.re_eval {
+        for (i, var) in plan.variant.iter().enumerate() {
+            for seed in 1..=seeds as u64 {
+                let name = run_name(&var.name, seed);
+                let k = i * seeds as usize + seed as usize;
+                if results.runs.iter().any(|r| r.name == name) {
+                    eprintln!("[{k}/{total}] {name}: already in results.json, skipped");
+                } else {
+                    todo.push_back((k, name, var, seed));
+                }
+            }
+        }
+    }
+    let ctx = RunContext {
+        exe: &exe,
+        out: &out,
+        runs_dir: &runs_dir,
+        plan: &runner_plan,
+        budget,
+        sets: &opts.sets,
+        total,
+    };
+    let jobs = opts.jobs.max(1);
+    let shared = std::sync::Mutex::new((results, None::<anyhow::Error>));
+    let save = |shared: &std::sync::Mutex<(TransferResults, Option<anyhow::Error>)>| {
+        if let Ok(mut g) = shared.lock() {
+            let (r, err) = &mut *g;
+            if let Err(e) = write_outputs(&out, r) {
+                err.get_or_insert(e);
+            }
+        }
+    };
+    let todo = std::sync::Mutex::new(todo);
+    std::thread::scope(|scope| {
+        for _ in 0..jobs {
+            scope.spawn(|| {
+                while let Some((k, name, var, seed)) =
+                    todo.lock().ok().and_then(|mut q| q.pop_front())
+                {
+                    let rec = experiment::run_one(&ctx, k, &name, &train_env, var, seed);
+                    if let Ok(mut g) = shared.lock() {
+                        g.0.runs.push(rec);
+                    }
+                    save(&shared);
+                }
+            });
+        }
+    });
+    // Tests: one work item per checkpoint (variant or baseline, seed).
+    let tests_of = |driver: &str| -> Vec<TestSpec> {
+        plan.map
+            .iter()
+            .flat_map(|m| {
+                plan.robots.iter().map(move |&n| TestSpec {
+                    map: m.clone(),
+                    robots: n,
+                    driver: driver.to_string(),
+                    prior_map: plan.prior_map,
+                    runs: eval_runs,
+                    minutes: eval_minutes,
+                })
+            })
+            .collect()
+    };
+    let mut items = Vec::new();
+    for seed in 1..=seeds as u64 {
+        for var in &plan.variant {
+            items.push((
+                var.name.clone(),
+                run_name(&var.name, seed),
+                seed,
+                tests_of("policy"),
+            ));
+        }
+        if let Some(first) = plan.variant.first() {
+            for b in &plan.baseline {
+                items.push((
+                    b.name.clone(),
+                    run_name(&first.name, seed),
+                    seed,
+                    tests_of(&b.driver),
+                ));
+            }
+        }
+    }
+    let n_items = items.len();
+    let items = std::sync::Mutex::new(items.into_iter().enumerate().collect::<Vec<_>>());
+    std::thread::scope(|scope| {
+        for _ in 0..jobs {
+            scope.spawn(|| {
+                while let Some((i, (method, run, seed, tests))) =
+                    items.lock().ok().and_then(|mut q| q.pop())
+                {
+                    let todo: Vec<TestSpec> = match shared.lock() {
+                        Ok(g) => tests
+                            .into_iter()
+                            .filter(|t| {
+                                !g.0.tests.iter().any(|r| {
+                                    r.key() == (method.clone(), seed, t.map.name.clone(), t.robots)
+                                })
+                            })
+                            .collect(),
+                        Err(_) => break,
+                    };
+                    if todo.is_empty() {
+                        continue;
+                    }
+                    eprintln!(
+                        "[test {}/{n_items}] {method} s{seed} ({run}): {} tests",
+                        i + 1,
+                        todo.len()
+                    );
+                    let recs = test_checkpoint(&runs_dir.join(&run), &method, seed, &todo);
+                    if let Ok(mut g) = shared.lock() {
+                        g.0.tests.extend(recs);
+                    }
+                    save(&shared);
+                }
+            });
+        }
+    });
+    let (results, err) = shared
+        .into_inner()
+        .map_err(|_| anyhow::anyhow!("a transfer worker panicked"))?;
+    if let Some(e) = err {
+        return Err(e);
+    }
+    write_outputs(&out, &results)?;
+    eprintln!("report: {}", out.join("report.md").display());
+    Ok(())
+}
+
+/// Writes results.json, report.md and the figures (atomically).
+pub fn write_outputs(out: &Path, r: &TransferResults) -> anyhow::Result<()> {
+    write_atomic(&out.join("results.json"), &serde_json::to_vec_pretty(r)?)?;
+    let mut figs = Vec::new();
+    for n in robot_counts(r) {
+        let name = format!("transfer-{n}-robots.png");
+        if success_plot(&out.join(&name), r, n).is_ok() {
+            figs.push(name);
+        }
+    }
+    write_atomic(&out.join("report.md"), render_report(r, &figs).as_bytes())
+}
+
+fn in_order(v: impl Iterator<Item = String>) -> Vec<String> {
+    let mut o: Vec<String> = Vec::new();
+    for x in v {
+        if !o.contains(&x) {
+            o.push(x);
+        }
+    }
+    o
+}
+fn methods(r: &TransferResults) -> Vec<String> {
+    in_order(r.tests.iter().map(|t| t.method.clone()))
+}
+fn maps(r: &TransferResults) -> Vec<String> {
+    in_order(r.tests.iter().map(|t| t.map.clone()))
+}
+fn robot_counts(r: &TransferResults) -> Vec<usize> {
+    let mut v: Vec<usize> = r.tests.iter().map(|t| t.robots).collect();
+    v.sort_unstable();
+    v.dedup();
+    v
+}
+fn cell<'a>(r: &'a TransferResults, map: &str, n: usize, method: &str) -> Vec<&'a TestRecord> {
+    r.tests
+        .iter()
+        .filter(|t| t.map == map && t.robots == n && t.method == method)
+        .collect()
+}
+
+/// A table cell: median [min-max] over seeds, or "no data" (no test finished an attempt).
+fn show(v: &[f64], pct: bool) -> String {
+    if v.is_empty() {
+        "no data".into()
+    } else if pct {
+        experiment::pct_spread(v)
+    } else {
+        experiment::num_spread(v, 1)
+    }
+}
+
+/// The markdown report. `figs`: file names of written figures.
+pub fn render_report(r: &TransferResults, figs: &[String]) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let _ = writeln!(s, "# {}\n", r.title);
+    let tr = r.tests.first();
+    let _ = writeln!(
+        s,
+        "Plan `{}`{}: every method trained on `{}` ({} seed(s), {} min per run), then tested \
+         zero-shot on maps it never saw, with the paper's protocol ({} run(s) x {} steps of \
+         0.25 s per test, the 500-step limit per goal attempt). A cell is the median over seeds \
+         of each test's median team success over its runs, [min-max] over seeds; \"no data\" \
+         where no attempt finished (or the test could not run: see \"Tests that did not run\"). \
+         Baselines (advisor alone, chance) use the first variant's config and the same seeds. \
+         Trained runs: {} ({} failed); tests: {} ({} did not run).\n",
+        r.plan,
+        if r.quick { " (--quick)" } else { "" },
+        r.train_config,
+        r.seeds,
+        r.budget_minutes,
+        tr.map_or(0, |t| t.runs),
+        tr.map_or(0, |t| t.steps_per_run),
+        r.runs.len(),
+        r.runs.iter().filter(|x| x.error.is_some()).count(),
+        r.tests.len(),
+        r.tests.iter().filter(|t| t.error.is_some()).count(),
+    );
+    let (ms, mps) = (methods(r), maps(r));
+    let header = |s: &mut String, first: &str| {
+        let _ = writeln!(s, "| {first} | {} |", ms.join(" | "));
+        let _ = writeln!(s, "|---|{}", "---|".repeat(ms.len()));
+    };
+    for n in robot_counts(r) {
+        let _ = writeln!(s, "## {n} robots\n");
+        let _ = writeln!(s, "Team success (test median):\n");
+        header(&mut s, "map");
+        for m in &mps {
+            let row: Vec<String> = ms
+                .iter()
+                .map(|me| {
+                    let v: Vec<f64> = cell(r, m, n, me)
+                        .iter()
+                        .filter(|t| t.error.is_none())
+                        .filter_map(|t| t.median_team_success)
+                        .collect();
+                    show(&v, true)
+                })
+                .collect();
+            let _ = writeln!(s, "| {m} | {} |", row.join(" | "));
+        }
+        let _ = writeln!(
+            s,
+            "\nCollisions per {COLLISIONS_PER} robot-steps (median [min-max] over seeds):\n"
+        );
+        header(&mut s, "map");
+        for m in &mps {
+            let row: Vec<String> = ms
+                .iter()
+                .map(|me| {
+                    let v: Vec<f64> = cell(r, m, n, me)
+                        .iter()
+                        .filter_map(|t| t.collision_rate())
+                        .collect();
+                    show(&v, false)
+                })
+                .collect();
+            let _ = writeln!(s, "| {m} | {} |", row.join(" | "));
+        }
+        if let Some(f) = figs
+            .iter()
+            .find(|f| **f == format!("transfer-{n}-robots.png"))
+        {
+            let _ = writeln!(s, "\n![team success with {n} robots]({f})");
+        }
+        let _ = writeln!(s);
+    }
+    let _ = writeln!(
+        s,
+        "## Collisions by source\n\nWho chose the action that led to each collision, summed over \
+         maps and seeds (`eval`'s `collision_sources`):\n"
+    );
+    let sources = in_order(
+        r.tests
+            .iter()
+            .flat_map(|t| t.collision_sources.keys().cloned()),
+    );
+    if sources.is_empty() {
+        let _ = writeln!(s, "No collisions recorded.\n");
+    } else {
+        let _ = writeln!(s, "| method | robots | {} |", sources.join(" | "));
+        let _ = writeln!(s, "|---|---|{}", "---|".repeat(sources.len()));
+        for me in &ms {
+            for n in robot_counts(r) {
+                let mut sum: BTreeMap<&str, u64> = BTreeMap::new();
+                let mut any = false;
+                for t in r
+                    .tests
+                    .iter()
+                    .filter(|t| &t.method == me && t.robots == n && t.error.is_none())
+                {
+                    any = true;
+                    for (k, v) in &t.collision_sources {
+                        *sum.entry(k).or_default() += v;
+                    }
+                }
+                let row: Vec<String> = sources
+                    .iter()
+                    .map(|k| {
+                        if any {
+                            sum.get(k.as_str()).copied().unwrap_or(0).to_string()
+                        } else {
+                            "no data".into()
+                        }
+                    })
+                    .collect();
+                let _ = writeln!(s, "| {me} | {n} | {} |", row.join(" | "));
+            }
+        }
+        let _ = writeln!(s);
+    }
+    let failed: Vec<&TestRecord> = r.tests.iter().filter(|t| t.error.is_some()).collect();
+    if !failed.is_empty() {
+        let _ = writeln!(s, "## Tests that did not run\n");
+        // One line per distinct reason, with the tests it affected.
+        let mut by: BTreeMap<String, Vec<String>> = BTreeMap::new();
+        for t in failed {
+            by.entry(t.error.clone().unwrap_or_default())
+                .or_default()
+                .push(format!("{} s{} {} {}r", t.method, t.seed, t.map, t.robots));
+        }
+        for (e, ts) in by {
+            let _ = writeln!(s, "- {e}: {} test(s) ({})", ts.len(), ts.join(", "));
+        }
+        let _ = writeln!(s);
+    }
+    let bad: Vec<&RunRecord> = r.runs.iter().filter(|x| x.error.is_some()).collect();
+    if !bad.is_empty() {
+        let _ = writeln!(s, "## Failed training runs\n");
+        for x in bad {
+            let _ = writeln!(s, "- {}: {}", x.name, x.error.as_deref().unwrap_or(""));
+        }
+    }
+    s
+}
+
+/// Team success per map with `n` robots: one dot per seed, one colour per method.
+fn success_plot(path: &Path, r: &TransferResults, n: usize) -> anyhow::Result<()> {
+    use plotters::prelude::*;
+    let perr = |e: &dyn std::fmt::Display| anyhow::anyhow!("plotting: {e}");
+    let (ms, mps) = (methods(r), maps(r));
+    if ms.is_empty() || mps.is_empty() {
+        bail!("no tests");
+    }
+    let root = BitMapBackend::new(path, (260 + 110 * mps.len() as u32, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| perr(&e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!("{n} robots: test median team success per seed"),
+            ("sans-serif", 20),
+        )
+        .margin(15)
+        .x_label_area_size(40)
+        .y_label_area_size(55)
+        .build_cartesian_2d(-0.5f64..mps.len() as f64 - 0.5, 0f64..1.05f64)
+        .map_err(|e| perr(&e))?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(mps.len())
+        .x_label_formatter(&|x: &f64| {
+            let i = x.round();
+            if (x - i).abs() < 1e-6 && i >= 0.0 {
+                mps.get(i as usize).cloned().unwrap_or_default()
+            } else {
+                String::new()
+            }
+        })
+        .y_desc("median team success")
+        .draw()
+        .map_err(|e| perr(&e))?;
+    let width = 0.7 / ms.len() as f64;
+    for (k, me) in ms.iter().enumerate() {
+        let colour = Palette99::pick(k).to_rgba();
+        let dx = -0.35 + width * (k as f64 + 0.5);
+        let dots: Vec<(f64, f64)> = mps
+            .iter()
+            .enumerate()
+            .flat_map(|(i, m)| {
+                cell(r, m, n, me)
+                    .into_iter()
+                    .filter(|t| t.error.is_none())
+                    .filter_map(move |t| t.median_team_success.map(|y| (i as f64 + dx, y)))
+            })
+            .collect();
+        chart
+            .draw_series(dots.into_iter().map(|p| Circle::new(p, 5, colour.filled())))
+            .map_err(|e| perr(&e))?
+            .label(me.clone())
+            .legend(move |(x, y)| Circle::new((x, y), 5, colour.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| perr(&e))?;
+    root.present().map_err(|e| perr(&e))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn test(method: &str, seed: u64, map: &str, n: usize, success: Option<f64>) -> TestRecord {
+        TestRecord {
+            method: method.into(),
+            seed,
+            map: map.into(),
+            robots: n,
+            driver: "policy".into(),
+            start_set: "real".into(),
+            runs: 5,
+            steps_per_run: 1200,
+            median_team_success: success,
+            team_success_per_run: vec![success.unwrap_or(0.0); 5],
+            attempts: if success.is_some() { 20 } else { 0 },
+            goals: 10,
+            collisions: 6,
+            collision_sources: BTreeMap::from([
+                ("policy".to_string(), 4),
+                ("collision_controller".to_string(), 2),
+            ]),
+            ..Default::default()
+        }
+    }
+
+    fn synthetic() -> TransferResults {
+        let mut tests = Vec::new();
+        for seed in 1..=3 {
+            tests.push(test(
+                "cma-sa-cc",
+                seed,
+                "depot",
+                2,
+                Some(0.5 + 0.1 * seed as f64),
+            ));
+            tests.push(test("cma-sa-cc", seed, "depot", 8, Some(0.4)));
+            // No attempt finished: no data, never 0%.
+            tests.push(test("stapp", seed, "depot", 2, None));
+            let mut st8 = test("stapp", seed, "depot", 8, None);
+            st8.error =
+                Some("STAPP has one network per trained robot (2): none for 8 robots".into());
+            tests.push(st8);
+        }
+        TransferResults {
+            plan: "transfer".into(),
+            title: "Transfer".into(),
+            quick: true,
+            train_config: "configs/env1.toml".into(),
+            budget_minutes: 1.0,
+            seeds: 3,
+            runs: Vec::new(),
+            tests,
+        }
+    }
+
+    #[test]
+    fn report_shows_success_collision_rate_sources_and_no_data() {
+        let md = render_report(&synthetic(), &[]);
+        // Seeds 0.6, 0.7, 0.8: median 70%.
+        assert!(
+            md.contains("| depot | 70.0% [60.0-80.0] | no data |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("| depot | 40.0% [40.0-40.0] | no data |"),
+            "{md}"
+        );
+        // 6 collisions in 5 x 1200 x 2 robot-steps = 2.5 per 5000; 8 robots: 0.6.
+        assert!(
+            md.contains("| depot | 2.5 [2.5-2.5] | 2.5 [2.5-2.5] |"),
+            "{md}"
+        );
+        assert!(md.contains("| depot | 0.6 [0.6-0.6] | no data |"), "{md}");
+        assert!(
+            md.contains("| method | robots | collision_controller | policy |"),
+            "{md}"
+        );
+        assert!(md.contains("| cma-sa-cc | 2 | 6 | 12 |"), "{md}");
+        assert!(md.contains("| stapp | 8 | no data | no data |"), "{md}");
+        assert!(
+            md.contains(
+                "STAPP has one network per trained robot (2): none for 8 robots: 3 test(s)"
+            ),
+            "{md}"
+        );
+        assert!(!md.contains(" 0.0% "), "{md}");
+    }
+
+    #[test]
+    fn outputs_are_written_and_reloadable() {
+        let dir = std::env::temp_dir().join(format!("transfer-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let r = synthetic();
+        write_outputs(&dir, &r).unwrap();
+        let back: TransferResults =
+            serde_json::from_slice(&std::fs::read(dir.join("results.json")).unwrap()).unwrap();
+        assert_eq!(back.tests.len(), r.tests.len());
+        let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+        assert!(
+            md.contains("(transfer-2-robots.png)") && md.contains("(transfer-8-robots.png)"),
+            "{md}"
+        );
+        assert!(dir.join("transfer-8-robots.png").exists());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn shipped_plan_parses_and_its_maps_load() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let p = root.join("configs/experiments/transfer.toml");
+        assert!(is_transfer(p.to_str().unwrap()));
+        assert!(!is_transfer(
+            root.join("configs/experiments/paper.toml")
+                .to_str()
+                .unwrap()
+        ));
+        let plan = load_plan(p.to_str().unwrap()).unwrap();
+        let names: Vec<&str> = plan.variant.iter().map(|v| v.name.as_str()).collect();
+        assert_eq!(names, ["cma-sa-cc", "madpg-tdec", "stapp"]);
+        assert_eq!(plan.robots, [2, 8]);
+        assert!(plan.map.len() >= 8, "{:?}", plan.map);
+        for m in &plan.map {
+            let map = sim_host::map::load(root.join(&m.map)).unwrap();
+            for s in m.start_set.iter().chain(&m.crowd_start_set) {
+                assert!(map.start_set(s).is_some(), "{}: no start set {s}", m.name);
+            }
+        }
+        // Every map under maps/ros/ is tested.
+        for e in std::fs::read_dir(root.join("maps/ros")).unwrap() {
+            let p = e.unwrap().path();
+            if p.extension().is_some_and(|x| x == "toml") {
+                let rel = Path::new("maps/ros").join(p.file_name().unwrap());
+                assert!(
+                    plan.map.iter().any(|m| m.map == rel),
+                    "{} not in the plan",
+                    rel.display()
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn tests_pick_the_crowd_start_set_and_refuse_unwired_switches() {
+        let m = MapSpec {
+            name: "x".into(),
+            map: "maps/x.toml".into(),
+            start_set: Some("real".into()),
+            crowd_start_set: Some("crowd8".into()),
+        };
+        let t = TestSpec {
+            map: m.clone(),
+            robots: 8,
+            driver: "policy".into(),
+            prior_map: false,
+            runs: 5,
+            minutes: 5.0,
+        };
+        assert_eq!(t.start_set().as_deref(), Some("crowd8"));
+        let o = eval_options(&t).unwrap();
+        assert_eq!(
+            (o.runs, o.start_set.as_deref(), o.limit_from),
+            (5, Some("crowd8"), LimitFrom::Attempt)
+        );
+        let two = TestSpec {
+            robots: 2,
+            ..t.clone()
+        };
+        assert_eq!(two.start_set().as_deref(), Some("real"));
+        let adv = TestSpec {
+            driver: "advice".into(),
+            ..t.clone()
+        };
+        assert!(eval_options(&adv).unwrap_err().contains("driver"));
+        let prior = TestSpec {
+            prior_map: true,
+            ..t
+        };
+        assert!(eval_options(&prior).unwrap_err().contains("prior"));
+    }
+}

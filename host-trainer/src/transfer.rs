@@ -158,6 +158,11 @@ pub struct TransferResults {
     pub train_config: String,
     pub budget_minutes: f64,
     pub seeds: u32,
+    /// Column and row order of the report: the plan's variants then baselines, and its maps.
+    #[serde(default)]
+    pub methods: Vec<String>,
+    #[serde(default)]
+    pub maps: Vec<String>,
     pub runs: Vec<RunRecord>,
     pub tests: Vec<TestRecord>,
 }
@@ -365,6 +370,13 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
     };
     results.plan = plan.name.clone();
     results.title = plan.title.clone();
+    results.methods = plan
+        .variant
+        .iter()
+        .map(|v| v.name.clone())
+        .chain(plan.baseline.iter().map(|b| b.name.clone()))
+        .collect();
+    results.maps = plan.map.iter().map(|m| m.name.clone()).collect();
     if opts.re_eval {
         results.tests.clear();
     } else {
@@ -484,8 +496,10 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
     std::thread::scope(|scope| {
         for _ in 0..jobs {
             scope.spawn(|| {
-                while let Some((i, (method, run, seed, tests))) =
-                    items.lock().ok().and_then(|mut q| q.pop())
+                while let Some((i, (method, run, seed, tests))) = items
+                    .lock()
+                    .ok()
+                    .and_then(|mut q| (!q.is_empty()).then(|| q.remove(0)))
                 {
                     let todo: Vec<TestSpec> = match shared.lock() {
                         Ok(g) => tests
@@ -548,11 +562,28 @@ fn in_order(v: impl Iterator<Item = String>) -> Vec<String> {
     }
     o
 }
+/// The plan's order first, then any other tested.
 fn methods(r: &TransferResults) -> Vec<String> {
-    in_order(r.tests.iter().map(|t| t.method.clone()))
+    in_order(
+        r.methods
+            .iter()
+            .cloned()
+            .chain(r.tests.iter().map(|t| t.method.clone())),
+    )
+    .into_iter()
+    .filter(|m| r.tests.iter().any(|t| &t.method == m))
+    .collect()
 }
 fn maps(r: &TransferResults) -> Vec<String> {
-    in_order(r.tests.iter().map(|t| t.map.clone()))
+    in_order(
+        r.maps
+            .iter()
+            .cloned()
+            .chain(r.tests.iter().map(|t| t.map.clone())),
+    )
+    .into_iter()
+    .filter(|m| r.tests.iter().any(|t| &t.map == m))
+    .collect()
 }
 fn robot_counts(r: &TransferResults) -> Vec<usize> {
     let mut v: Vec<usize> = r.tests.iter().map(|t| t.robots).collect();
@@ -583,7 +614,7 @@ pub fn render_report(r: &TransferResults, figs: &[String]) -> String {
     use std::fmt::Write;
     let mut s = String::new();
     let _ = writeln!(s, "# {}\n", r.title);
-    let tr = r.tests.first();
+    let tr = r.tests.iter().find(|t| t.error.is_none());
     let _ = writeln!(
         s,
         "Plan `{}`{}: every method trained on `{}` ({} seed(s), {} min per run), then tested \
@@ -840,6 +871,8 @@ mod tests {
             train_config: "configs/env1.toml".into(),
             budget_minutes: 1.0,
             seeds: 3,
+            methods: vec!["cma-sa-cc".into(), "madpg-tdec".into(), "stapp".into()],
+            maps: vec!["depot".into()],
             runs: Vec::new(),
             tests,
         }
@@ -876,6 +909,9 @@ mod tests {
             "{md}"
         );
         assert!(!md.contains(" 0.0% "), "{md}");
+        // Columns in plan order, untested methods left out; the header quotes a test that ran.
+        assert!(md.contains("| map | cma-sa-cc | stapp |"), "{md}");
+        assert!(md.contains("5 run(s) x 1200 steps"), "{md}");
     }
 
     #[test]

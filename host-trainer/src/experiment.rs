@@ -278,31 +278,48 @@ pub fn eval_from_json(start_set: &str, v: &Value) -> EvalRecord {
     }
 }
 
-/// `host-trainer experiment ...`.
-pub fn run(opts: &Options) -> anyhow::Result<()> {
-    let plan = load_plan(&opts.kind)?;
+/// Seeds, training budget (minutes) and the output directory (created, with `logs/`, and made
+/// absolute) of an experiment from its command line and its plan's values.
+pub(crate) fn run_settings(
+    opts: &Options,
+    plan_name: &str,
+    plan_seeds: u32,
+    budget_minutes: f64,
+    quick_budget_minutes: f64,
+) -> anyhow::Result<(u32, f64, PathBuf)> {
     let seeds = opts
         .seeds
-        .unwrap_or(if opts.quick { 1 } else { plan.seeds })
+        .unwrap_or(if opts.quick { 1 } else { plan_seeds })
         .max(1);
     let budget = opts.budget_minutes.unwrap_or(if opts.quick {
-        plan.quick_budget_minutes
+        quick_budget_minutes
     } else {
-        plan.budget_minutes
+        budget_minutes
     });
     if !(budget > 0.0 && budget.is_finite()) {
         bail!("--budget-minutes {budget}: expected a positive number of minutes");
     }
     let out = opts.out.clone().unwrap_or_else(|| {
         PathBuf::from(format!(
-            "experiments/{}{}",
-            plan.name,
+            "experiments/{plan_name}{}",
             if opts.quick { "-quick" } else { "" }
         ))
     });
     std::fs::create_dir_all(out.join("logs"))
         .with_context(|| format!("creating {}", out.display()))?;
-    let out = out.canonicalize()?;
+    Ok((seeds, budget, out.canonicalize()?))
+}
+
+/// `host-trainer experiment ...`.
+pub fn run(opts: &Options) -> anyhow::Result<()> {
+    let plan = load_plan(&opts.kind)?;
+    let (seeds, budget, out) = run_settings(
+        opts,
+        &plan.name,
+        plan.seeds,
+        plan.budget_minutes,
+        plan.quick_budget_minutes,
+    )?;
     let runs_dir = out.join("runs");
     let exe = std::env::current_exe().context("locating host-trainer")?;
     let results_path = out.join("results.json");

@@ -330,18 +330,6 @@ fn test_checkpoint(
 /// `host-trainer experiment transfer`.
 pub fn run(opts: &Options) -> anyhow::Result<()> {
     let plan = load_plan(&opts.kind)?;
-    let seeds = opts
-        .seeds
-        .unwrap_or(if opts.quick { 1 } else { plan.seeds })
-        .max(1);
-    let budget = opts.budget_minutes.unwrap_or(if opts.quick {
-        plan.quick_budget_minutes
-    } else {
-        plan.budget_minutes
-    });
-    if !(budget > 0.0 && budget.is_finite()) {
-        bail!("--budget-minutes {budget}: expected a positive number of minutes");
-    }
     let (eval_runs, eval_minutes) = if opts.quick {
         (plan.quick_eval_runs, plan.quick_eval_minutes)
     } else {
@@ -350,16 +338,13 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
     for m in &plan.map {
         sim_host::map::load(&m.map).map_err(|e| anyhow::anyhow!("map {}: {e}", m.name))?;
     }
-    let out = opts.out.clone().unwrap_or_else(|| {
-        PathBuf::from(format!(
-            "experiments/{}{}",
-            plan.name,
-            if opts.quick { "-quick" } else { "" }
-        ))
-    });
-    std::fs::create_dir_all(out.join("logs"))
-        .with_context(|| format!("creating {}", out.display()))?;
-    let out = out.canonicalize()?;
+    let (seeds, budget, out) = experiment::run_settings(
+        opts,
+        &plan.name,
+        plan.seeds,
+        plan.budget_minutes,
+        plan.quick_budget_minutes,
+    )?;
     let runs_dir = out.join("runs");
     let exe = std::env::current_exe().context("locating host-trainer")?;
     let results_path = out.join("results.json");
@@ -562,28 +547,27 @@ fn in_order(v: impl Iterator<Item = String>) -> Vec<String> {
     }
     o
 }
-/// The plan's order first, then any other tested.
-fn methods(r: &TransferResults) -> Vec<String> {
+/// `first` (the plan's order) then any other name `of` a test gives, each only where tested.
+fn ordered(
+    r: &TransferResults,
+    first: &[String],
+    of: impl Fn(&TestRecord) -> &String,
+) -> Vec<String> {
     in_order(
-        r.methods
+        first
             .iter()
             .cloned()
-            .chain(r.tests.iter().map(|t| t.method.clone())),
+            .chain(r.tests.iter().map(|t| of(t).clone())),
     )
     .into_iter()
-    .filter(|m| r.tests.iter().any(|t| &t.method == m))
+    .filter(|m| r.tests.iter().any(|t| of(t) == m))
     .collect()
 }
+fn methods(r: &TransferResults) -> Vec<String> {
+    ordered(r, &r.methods, |t| &t.method)
+}
 fn maps(r: &TransferResults) -> Vec<String> {
-    in_order(
-        r.maps
-            .iter()
-            .cloned()
-            .chain(r.tests.iter().map(|t| t.map.clone())),
-    )
-    .into_iter()
-    .filter(|m| r.tests.iter().any(|t| &t.map == m))
-    .collect()
+    ordered(r, &r.maps, |t| &t.map)
 }
 fn robot_counts(r: &TransferResults) -> Vec<usize> {
     let mut v: Vec<usize> = r.tests.iter().map(|t| t.robots).collect();
@@ -643,40 +627,31 @@ pub fn render_report(r: &TransferResults, figs: &[String]) -> String {
     };
     for n in robot_counts(r) {
         let _ = writeln!(s, "## {n} robots\n");
+        // One table: a row per map, a column per method, a cell over seeds of `value`.
+        let table = |s: &mut String, value: &dyn Fn(&TestRecord) -> Option<f64>, pct: bool| {
+            header(s, "map");
+            for m in &mps {
+                let row: Vec<String> = ms
+                    .iter()
+                    .map(|me| {
+                        let v: Vec<f64> = cell(r, m, n, me).into_iter().filter_map(value).collect();
+                        show(&v, pct)
+                    })
+                    .collect();
+                let _ = writeln!(s, "| {m} | {} |", row.join(" | "));
+            }
+        };
         let _ = writeln!(s, "Team success (test median):\n");
-        header(&mut s, "map");
-        for m in &mps {
-            let row: Vec<String> = ms
-                .iter()
-                .map(|me| {
-                    let v: Vec<f64> = cell(r, m, n, me)
-                        .iter()
-                        .filter(|t| t.error.is_none())
-                        .filter_map(|t| t.median_team_success)
-                        .collect();
-                    show(&v, true)
-                })
-                .collect();
-            let _ = writeln!(s, "| {m} | {} |", row.join(" | "));
-        }
+        table(
+            &mut s,
+            &|t| t.median_team_success.filter(|_| t.error.is_none()),
+            true,
+        );
         let _ = writeln!(
             s,
             "\nCollisions per {COLLISIONS_PER} robot-steps (median [min-max] over seeds):\n"
         );
-        header(&mut s, "map");
-        for m in &mps {
-            let row: Vec<String> = ms
-                .iter()
-                .map(|me| {
-                    let v: Vec<f64> = cell(r, m, n, me)
-                        .iter()
-                        .filter_map(|t| t.collision_rate())
-                        .collect();
-                    show(&v, false)
-                })
-                .collect();
-            let _ = writeln!(s, "| {m} | {} |", row.join(" | "));
-        }
+        table(&mut s, &|t| t.collision_rate(), false);
         if let Some(f) = figs
             .iter()
             .find(|f| **f == format!("transfer-{n}-robots.png"))

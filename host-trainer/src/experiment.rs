@@ -68,7 +68,7 @@ pub struct Plan {
 /// Command-line options of `experiment`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct Options {
-    /// paper | ablations | scaling, or a plan .toml file.
+    /// paper | ablations | scaling | transfer, or a plan .toml file.
     pub kind: String,
     /// 1 seed and the plan's short budget (paper: ~20 min in all).
     #[arg(long)]
@@ -278,31 +278,48 @@ pub fn eval_from_json(start_set: &str, v: &Value) -> EvalRecord {
     }
 }
 
-/// `host-trainer experiment ...`.
-pub fn run(opts: &Options) -> anyhow::Result<()> {
-    let plan = load_plan(&opts.kind)?;
+/// Seeds, training budget (minutes) and the output directory (created, with `logs/`, and made
+/// absolute) of an experiment from its command line and its plan's values.
+pub(crate) fn run_settings(
+    opts: &Options,
+    plan_name: &str,
+    plan_seeds: u32,
+    budget_minutes: f64,
+    quick_budget_minutes: f64,
+) -> anyhow::Result<(u32, f64, PathBuf)> {
     let seeds = opts
         .seeds
-        .unwrap_or(if opts.quick { 1 } else { plan.seeds })
+        .unwrap_or(if opts.quick { 1 } else { plan_seeds })
         .max(1);
     let budget = opts.budget_minutes.unwrap_or(if opts.quick {
-        plan.quick_budget_minutes
+        quick_budget_minutes
     } else {
-        plan.budget_minutes
+        budget_minutes
     });
     if !(budget > 0.0 && budget.is_finite()) {
         bail!("--budget-minutes {budget}: expected a positive number of minutes");
     }
     let out = opts.out.clone().unwrap_or_else(|| {
         PathBuf::from(format!(
-            "experiments/{}{}",
-            plan.name,
+            "experiments/{plan_name}{}",
             if opts.quick { "-quick" } else { "" }
         ))
     });
     std::fs::create_dir_all(out.join("logs"))
         .with_context(|| format!("creating {}", out.display()))?;
-    let out = out.canonicalize()?;
+    Ok((seeds, budget, out.canonicalize()?))
+}
+
+/// `host-trainer experiment ...`.
+pub fn run(opts: &Options) -> anyhow::Result<()> {
+    let plan = load_plan(&opts.kind)?;
+    let (seeds, budget, out) = run_settings(
+        opts,
+        &plan.name,
+        plan.seeds,
+        plan.budget_minutes,
+        plan.quick_budget_minutes,
+    )?;
     let runs_dir = out.join("runs");
     let exe = std::env::current_exe().context("locating host-trainer")?;
     let results_path = out.join("results.json");
@@ -406,19 +423,19 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
 }
 
 /// What every run of one experiment shares.
-struct RunContext<'a> {
-    exe: &'a Path,
-    out: &'a Path,
-    runs_dir: &'a Path,
-    plan: &'a Plan,
-    budget: f64,
-    sets: &'a [String],
-    total: usize,
+pub(crate) struct RunContext<'a> {
+    pub(crate) exe: &'a Path,
+    pub(crate) out: &'a Path,
+    pub(crate) runs_dir: &'a Path,
+    pub(crate) plan: &'a Plan,
+    pub(crate) budget: f64,
+    pub(crate) sets: &'a [String],
+    pub(crate) total: usize,
 }
 
 /// Trains one run as a child process, then tests it from each of the environment's start sets.
 /// Failures are recorded in the returned record, never returned: the experiment goes on.
-fn run_one(
+pub(crate) fn run_one(
     ctx: &RunContext,
     k: usize,
     name: &str,
@@ -589,7 +606,7 @@ pub fn paper_value(learner: &str, env: &str, measure: &str) -> Option<f64> {
     Some(row[col])
 }
 
-fn median(v: &[f64]) -> Option<f64> {
+pub(crate) fn median(v: &[f64]) -> Option<f64> {
     if v.is_empty() {
         return None;
     }
@@ -604,7 +621,7 @@ fn median(v: &[f64]) -> Option<f64> {
 }
 
 /// "median [min-max]" over seeds, as percent.
-fn pct_spread(v: &[f64]) -> String {
+pub(crate) fn pct_spread(v: &[f64]) -> String {
     match median(v) {
         None => "-".into(),
         Some(m) if v.len() == 1 => format!("{:.1}%", 100.0 * m),
@@ -616,7 +633,7 @@ fn pct_spread(v: &[f64]) -> String {
     }
 }
 
-fn num_spread(v: &[f64], prec: usize) -> String {
+pub(crate) fn num_spread(v: &[f64], prec: usize) -> String {
     match median(v) {
         None => "-".into(),
         Some(m) if v.len() == 1 => format!("{m:.prec$}"),

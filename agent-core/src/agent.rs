@@ -598,7 +598,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B,
                 .advise(&cfg, &pose, &frame.ranges, frame.goal, &preds[..np])
         } else {
             match cfg.driver {
-                Driver::ScriptedGoToGoal => scripted,
+                Driver::ScriptedGoToGoal | Driver::Orca => scripted,
                 _ => policy_action.unwrap_or_else(|| {
                     heading_action(
                         heading_error(&pose, frame.goal),
@@ -615,7 +615,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B,
                 None => (advised, ActionSource::NoPolicyAdvice),
             },
             Driver::Advice => (advised, ActionSource::Advice),
-            Driver::ScriptedGoToGoal => (scripted, ActionSource::Scripted),
+            Driver::ScriptedGoToGoal | Driver::Orca => (scripted, ActionSource::Scripted),
         };
         let chosen = action;
         let mut fl = 0u8;

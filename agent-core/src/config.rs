@@ -15,6 +15,10 @@ pub enum Driver {
     Advice,
     /// A simple go-to-goal controller that ignores obstacles and the policy (tests, benchmarks).
     ScriptedGoToGoal,
+    /// The ORCA baseline (van den Berg et al., optimal reciprocal collision avoidance). A host-side
+    /// baseline, not robot firmware: the host (sim-host `orca`) replaces the action with ORCA's;
+    /// agent-core itself drives as `ScriptedGoToGoal` (what a robot running this firmware alone does).
+    Orca,
 }
 
 /// What exploration executes, with probability eps, instead of the driver's action.

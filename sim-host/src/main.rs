@@ -69,6 +69,8 @@ enum DriverArg {
     Scripted,
     Advice,
     Policy,
+    /// The host-side ORCA baseline.
+    Orca,
 }
 
 #[derive(Subcommand)]
@@ -103,6 +105,19 @@ enum Cmd {
         /// Largest image side in pixels.
         #[arg(long, default_value_t = 1000)]
         max_px: usize,
+    },
+    /// Write a crowd scenario (walls, N start poses, a goal per robot) as a TOML map.
+    Scenario {
+        /// circle | doorway | corridor | hall | warehouse
+        #[arg(long)]
+        kind: sim_host::scenario::Kind,
+        #[arg(long, default_value_t = 8)]
+        agents: usize,
+        /// Moves the random starts and goals of `hall` and `warehouse`.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[arg(long)]
+        out: PathBuf,
     },
     /// Run the robots' side of a training run over iceoryx2.
     Serve {
@@ -199,6 +214,7 @@ fn run(cli: Cli) -> Result<()> {
                 DriverArg::Scripted => Some(agent_core::Driver::ScriptedGoToGoal),
                 DriverArg::Advice => Some(agent_core::Driver::Advice),
                 DriverArg::Policy => Some(agent_core::Driver::Policy),
+                DriverArg::Orca => Some(agent_core::Driver::Orca),
             };
             let img = match drv {
                 None => {
@@ -232,6 +248,18 @@ fn run(cli: Cli) -> Result<()> {
                 img.width,
                 img.height
             );
+        }
+        Cmd::Scenario {
+            kind,
+            agents,
+            seed,
+            out,
+        } => {
+            let text =
+                sim_host::scenario::generate(kind, agents, seed).map_err(anyhow::Error::msg)?;
+            sim_host::scenario::write_atomic(&out, &text)
+                .with_context(|| format!("{}: cannot write", out.display()))?;
+            println!("wrote {} ({} {agents} robots)", out.display(), kind.name());
         }
         Cmd::Serve {
             world,

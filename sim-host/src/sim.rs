@@ -17,10 +17,11 @@ use crate::config::SimConfig;
 use crate::frames::FrameBatch;
 use crate::geometry::v2;
 use crate::map::Map;
+use crate::orca::{Orca, OrcaParams};
 use crate::radio::Radio;
 use crate::rng::Rng;
 use crate::world::{stream, Event, World, WorldError};
-use agent_core::{Agent, AgentConfig, Outbox, PolicyStorage, SensorFrame, StepResult};
+use agent_core::{Agent, AgentConfig, Driver, Outbox, PolicyStorage, SensorFrame, StepResult};
 
 /// The agent as the host runs it: policy storage on the heap.
 pub type HostAgent = Agent<Box<PolicyStorage>>;
@@ -59,6 +60,9 @@ pub struct Sim {
     results: Vec<Option<StepResult>>,
     recorder: Option<Recorder>,
     run_id: u64,
+    /// The host-side ORCA baseline, when the agents' driver is `Driver::Orca`.
+    orca: Option<Box<Orca>>,
+    orca_actions: Vec<u8>,
 }
 
 /// The frame robot `i` senses now.
@@ -105,7 +109,11 @@ impl Sim {
                 Box::new(Agent::new(c, Box::new(PolicyStorage::new())))
             })
             .collect();
+        let orca = (agent.driver == Driver::Orca)
+            .then(|| Box::new(Orca::new(map, &world, OrcaParams::default())));
         Ok(Sim {
+            orca,
+            orca_actions: vec![2; n],
             radio: Radio::new(&cfg.radio, n, Rng::stream(seed, stream::RADIO, 0)),
             world,
             agents,
@@ -142,12 +150,19 @@ impl Sim {
             slots, outgoing, ..
         } = &mut self.radio;
         let mut inbox: Vec<&[u8]> = Vec::with_capacity(cloud.len() + 8);
+        if let Some(o) = &mut self.orca {
+            o.actions(&self.world, &mut self.orca_actions);
+        }
         for i in 0..self.agents.len() {
             let frame = frame_of(&self.world, i);
             inbox.clear();
             inbox.extend(cloud.iter().map(|f| f.as_ref()));
             inbox.extend(slots.inbox(t, i).iter());
-            let res = self.agents[i].step(&frame, &inbox, &mut self.outbox);
+            let mut res = self.agents[i].step(&frame, &inbox, &mut self.outbox);
+            if self.orca.is_some() {
+                // The host-side baseline replaces the agent's action (docs/sim.md, "ORCA").
+                res.action = self.orca_actions[i];
+            }
             self.actions[i] = res.action;
             for f in &self.outbox.to_cloud {
                 out.to_cloud.push(f);

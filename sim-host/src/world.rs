@@ -129,26 +129,26 @@ impl World {
         let walls = WallIndex::new(&map.walls, map.bounds, WALL_CELL);
         let candidates = RayCandidates::new(&map.walls, map.bounds, cfg.lidar.range, CAND_CELL);
         let free = FreeSpace::new(map, &walls, cfg.collision_distance, cfg.spawn_clearance);
-        let starts: Vec<Pose> = if map.start_sets.is_empty() {
-            Vec::new()
+        let set = if map.start_sets.is_empty() {
+            None
         } else if cfg.start_set.is_empty() {
-            map.start_sets[0].poses.clone()
+            Some(&map.start_sets[0])
         } else {
-            map.start_set(&cfg.start_set)
-                .ok_or_else(|| {
-                    WorldError::NoStartSet(
-                        map.name.clone(),
-                        cfg.start_set.clone(),
-                        map.start_sets
-                            .iter()
-                            .map(|s| s.name.as_str())
-                            .collect::<Vec<_>>()
-                            .join(", "),
-                    )
-                })?
-                .poses
-                .clone()
+            Some(map.start_set(&cfg.start_set).ok_or_else(|| {
+                WorldError::NoStartSet(
+                    map.name.clone(),
+                    cfg.start_set.clone(),
+                    map.start_sets
+                        .iter()
+                        .map(|s| s.name.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                )
+            })?)
         };
+        let starts: Vec<Pose> = set.map(|s| s.poses.clone()).unwrap_or_default();
+        // Per-robot goals of the start set (crowd scenarios), robot i's at index i.
+        let own_goals: &[Vec2] = set.map(|s| s.goals.as_slice()).unwrap_or_default();
         // Regions robots may be placed in: those holding a start or goal, else the
         // largest region that is not inside a solid.
         let mut allowed: Vec<u32> = starts
@@ -197,8 +197,14 @@ impl World {
             };
             let region = w.free.region(v2(home.x, home.y));
             let mine = |g: &Vec2| region.is_none() || w.free.region(*g) == region;
-            let list: Vec<Vec2> = map.goals.iter().copied().filter(mine).collect();
-            let first = map.first_goals.iter().copied().find(mine);
+            let (list, first) = match own_goals.get(i) {
+                // Its own goal first, then back to its start, and so on.
+                Some(g) => (vec![*g, v2(home.x, home.y)], Some(*g)),
+                None => (
+                    map.goals.iter().copied().filter(mine).collect(),
+                    map.first_goals.iter().copied().find(mine),
+                ),
+            };
             let mut r = Robot {
                 pose: home,
                 home,

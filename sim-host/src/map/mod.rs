@@ -40,6 +40,9 @@ impl MapError {
 pub struct StartSet {
     pub name: String,
     pub poses: Vec<Pose>,
+    /// Per-robot goals (crowd scenarios): robot i's goals alternate between `goals[i]` (first) and
+    /// its start pose. Empty, or as long as `poses`.
+    pub goals: Vec<Vec2>,
 }
 
 /// Solid cells of a ROS occupancy grid (occupied and unknown cells are solid).
@@ -185,6 +188,10 @@ impl Map {
                             .iter()
                             .map(move |p| Pose::new(p.x + o.x, p.y + o.y, p.yaw))
                     })
+                    .collect(),
+                goals: offsets
+                    .iter()
+                    .flat_map(|o| s.goals.iter().map(move |g| *g + *o))
                     .collect(),
             })
             .collect();

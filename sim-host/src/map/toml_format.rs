@@ -75,6 +75,9 @@ fn yes() -> bool {
 struct StartSetDef {
     name: String,
     poses: Vec<[f32; 3]>,
+    /// Per-robot goals: robot i's first goal is goals[i] (then it alternates with its start).
+    #[serde(default)]
+    goals: Vec<[f32; 2]>,
 }
 
 #[derive(Deserialize)]
@@ -274,6 +277,24 @@ pub fn parse(path: &Path, text: &str) -> Result<Map, MapError> {
                 "start set names must be unique",
             ));
         }
+        if !d.goals.is_empty() && d.goals.len() != d.poses.len() {
+            return Err(err(
+                s.span(),
+                format!("start_set[{i}].goals"),
+                &format!(
+                    "needs one goal [x, y] per pose ({} poses, {} goals), or none",
+                    d.poses.len(),
+                    d.goals.len()
+                ),
+            ));
+        }
+        if d.goals.iter().any(|g| !finite(g)) {
+            return Err(err(
+                s.span(),
+                format!("start_set[{i}].goals"),
+                "goal points must be finite [x, y]",
+            ));
+        }
         start_sets.push(StartSet {
             name: d.name.clone(),
             poses: d
@@ -281,6 +302,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Map, MapError> {
                 .iter()
                 .map(|p| Pose::new(p[0], p[1], p[2]))
                 .collect(),
+            goals: d.goals.iter().map(|g| v2(g[0], g[1])).collect(),
         });
     }
     let (mut goals, mut first_goals) = (Vec::new(), Vec::new());
@@ -320,6 +342,15 @@ pub fn parse(path: &Path, text: &str) -> Result<Map, MapError> {
                     path,
                     format!("start set '{}', pose {k}", s.name),
                     format!("({}, {}) lies inside a wall", p.x, p.y),
+                ));
+            }
+        }
+        for (k, g) in s.goals.iter().enumerate() {
+            if map.is_solid(*g) {
+                return Err(MapError::new(
+                    path,
+                    format!("start set '{}', goal {k}", s.name),
+                    format!("({}, {}) lies inside a wall", g.x, g.y),
                 ));
             }
         }
@@ -405,5 +436,22 @@ list = [[2.0, -2.0], [-2.0, 2.0]]
         .unwrap_err();
         assert!(e.message.contains("inside a wall"), "{e}");
         assert!(e.to_string().starts_with("test.toml: "), "{e}");
+        let e = parse(
+            p(),
+            "[[rect]]\ncenter = [0.0, 0.0]\nsize = [1.0, 1.0]\n[[start_set]]\nname = \"s\"\nposes = [[2.0, 0.0, 0.0]]\ngoals = [[3.0, 0.0], [4.0, 0.0]]\n",
+        )
+        .unwrap_err();
+        assert!(e.location.contains("start_set[0].goals"), "{e}");
+        assert!(e.message.contains("1 poses, 2 goals"), "{e}");
+    }
+
+    #[test]
+    fn per_robot_goals_parse() {
+        let m = parse(
+            p(),
+            "[[rect]]\ncenter = [0.0, 0.0]\nsize = [1.0, 1.0]\n[[start_set]]\nname = \"s\"\nposes = [[2.0, 0.0, 0.0], [3.0, 0.0, 0.0]]\ngoals = [[-2.0, 0.0], [-3.0, 0.0]]\n",
+        )
+        .unwrap();
+        assert_eq!(m.start_sets[0].goals, vec![v2(-2.0, 0.0), v2(-3.0, 0.0)]);
     }
 }

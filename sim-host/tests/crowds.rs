@@ -1,0 +1,99 @@
+//! Crowd scenarios (`sim_host::scenario`) driven by the host-side ORCA baseline
+//! (`agent_core::Driver::Orca`, `sim_host::orca`): collisions and arrivals.
+
+use agent_core::{AgentConfig, Driver};
+use sim_host::scenario::{self, Kind};
+use sim_host::{EventKind, Sim, SimConfig};
+use std::path::Path;
+
+/// What a run of a scenario gave.
+#[derive(Debug, Default)]
+struct Outcome {
+    collisions: usize,
+    /// World step of each robot's first goal (its own scenario goal), if reached.
+    first_goal: Vec<Option<u64>>,
+    timeouts: usize,
+}
+
+/// Runs `kind` with `n` robots under `agent` until every robot has reached its goal once, or
+/// `max_steps`.
+fn run(kind: Kind, n: usize, seed: u64, agent: &AgentConfig, max_steps: u64) -> Outcome {
+    let text = scenario::generate(kind, n, seed).expect("scenario");
+    let map = sim_host::map::toml_format::parse(Path::new("scenario.toml"), &text).expect("loads");
+    // One attempt may take longer than the paper's 500-step arena episodes.
+    let cfg = SimConfig {
+        episode_steps: 4000,
+        ..SimConfig::default()
+    };
+    let mut sim = Sim::new(&map, &cfg, agent, n, seed).expect("sim");
+    let mut o = Outcome {
+        first_goal: vec![None; n],
+        ..Default::default()
+    };
+    for _ in 0..max_steps {
+        let out = sim.step::<&[u8]>(&[]);
+        for e in &out.events {
+            match e.kind {
+                EventKind::Collision => o.collisions += 1,
+                EventKind::Timeout => o.timeouts += 1,
+                EventKind::Goal => {
+                    let g = &mut o.first_goal[e.robot as usize];
+                    g.get_or_insert(e.step);
+                }
+            }
+        }
+        if o.first_goal.iter().all(|g| g.is_some()) {
+            break;
+        }
+    }
+    o
+}
+
+fn orca() -> AgentConfig {
+    AgentConfig {
+        driver: Driver::Orca,
+        self_advice: false,
+        explore: false,
+        ..AgentConfig::default()
+    }
+}
+
+#[test]
+fn orca_crosses_a_circle_of_8_without_collisions() {
+    // Circle of radius 2 m: a 4 m crossing is 107 steps at 0.15 m/s.
+    let o = run(Kind::Circle, 8, 1, &orca(), 400);
+    eprintln!("{o:?}");
+    assert_eq!(o.collisions, 0, "{o:?}");
+    // Measured: every robot there by step 126.
+    assert!(
+        o.first_goal.iter().all(|g| g.is_some_and(|s| s <= 160)),
+        "{o:?}"
+    );
+}
+
+#[test]
+fn orca_swaps_4_robots_through_a_doorway_without_collisions() {
+    let o = run(Kind::Doorway, 4, 1, &orca(), 600);
+    eprintln!("{o:?}");
+    assert_eq!(o.collisions, 0, "{o:?}");
+    // Measured: every robot through the door and there by step 120.
+    assert!(
+        o.first_goal.iter().all(|g| g.is_some_and(|s| s <= 200)),
+        "{o:?}"
+    );
+}
+
+#[test]
+fn go_to_goal_without_avoidance_collides_on_the_circle_and_orca_is_deterministic() {
+    // The control: the same scene without avoidance meets in the centre.
+    let scripted = AgentConfig {
+        driver: Driver::ScriptedGoToGoal,
+        collision_controller: false,
+        ..orca()
+    };
+    let o = run(Kind::Circle, 8, 1, &scripted, 400);
+    assert!(o.collisions >= 4, "{o:?}");
+    let a = run(Kind::Hall, 8, 5, &orca(), 300);
+    let b = run(Kind::Hall, 8, 5, &orca(), 300);
+    assert_eq!(format!("{a:?}"), format!("{b:?}"));
+}

@@ -83,3 +83,53 @@ fn render_writes_a_png_and_bad_maps_fail_with_the_file_named() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn every_scenario_kind_is_written_and_renders_with_orca() {
+    let dir = std::env::temp_dir().join(format!("sim-host-scenario-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for kind in ["circle", "doorway", "corridor", "hall", "warehouse"] {
+        let map = dir.join(format!("{kind}.toml"));
+        let png = dir.join(format!("{kind}.png"));
+        let out = bin()
+            .args([
+                "scenario", "--kind", kind, "--agents", "8", "--seed", "2", "--out",
+            ])
+            .arg(&map)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let out = bin()
+            .args([
+                "render", "--agents", "8", "--driver", "orca", "--steps", "20", "--map",
+            ])
+            .arg(&map)
+            .arg("--out")
+            .arg(&png)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let bytes = std::fs::read(&png).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG", "{kind}");
+    }
+    let out = bin()
+        .args(["scenario", "--kind", "plaza", "--out"])
+        .arg(dir.join("x.toml"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("circle, doorway, corridor, hall, warehouse"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -41,11 +41,11 @@ fn main() {
         episode_steps: max_steps as u32 + 1,
         ..SimConfig::default()
     };
-    println!("| scenario | robots | seeds | collisions | reached | last arrival (step) |");
-    println!("|---|---|---|---|---|---|");
+    println!("| scenario | robots | seeds | collisions | of them with a wall | reached | last arrival (step) |");
+    println!("|---|---|---|---|---|---|---|");
     for kind in Kind::ALL {
         for n in [4usize, 8, 16, 32, 64] {
-            let (mut coll, mut reached, mut last) = (0usize, 0usize, 0u64);
+            let (mut coll, mut wall, mut reached, mut last) = (0usize, 0usize, 0usize, 0u64);
             for seed in 1..=seeds {
                 let text = scenario::generate(kind, n, seed).expect("scenario");
                 let map = sim_host::map::toml_format::parse(Path::new("s.toml"), &text)
@@ -56,7 +56,10 @@ fn main() {
                     let out = sim.step::<&[u8]>(&[]);
                     for e in &out.events {
                         match e.kind {
-                            EventKind::Collision => coll += 1,
+                            EventKind::Collision => {
+                                coll += 1;
+                                wall += e.contact.is_some_and(|c| c.wall) as usize;
+                            }
                             EventKind::Goal => {
                                 first[e.robot as usize].get_or_insert(e.step);
                             }
@@ -77,7 +80,7 @@ fn main() {
                 format!("not all within {max_steps}")
             };
             println!(
-                "| {} | {n} | {seeds} | {coll} | {reached}/{total} | {last} |",
+                "| {} | {n} | {seeds} | {coll} | {wall} | {reached}/{total} | {last} |",
                 kind.name()
             );
         }

@@ -70,6 +70,8 @@ enum DriverArg {
     Scripted,
     Advice,
     Policy,
+    /// The host-side ORCA baseline.
+    Orca,
 }
 
 #[derive(Subcommand)]
@@ -113,6 +115,19 @@ enum Cmd {
         /// Width and height in metres, each from 4 to 30.
         #[arg(long, num_args = 2, value_names = ["W", "H"], required = true)]
         size: Vec<f32>,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Write a crowd scenario (walls, N start poses, a goal per robot) as a TOML map.
+    Scenario {
+        /// circle | doorway | corridor | hall | warehouse
+        #[arg(long)]
+        kind: sim_host::scenario::Kind,
+        #[arg(long, default_value_t = 8)]
+        agents: usize,
+        /// Moves the random starts and goals of `hall` and `warehouse`.
         #[arg(long, default_value_t = 1)]
         seed: u64,
         #[arg(long)]
@@ -213,6 +228,7 @@ fn run(cli: Cli) -> Result<()> {
                 DriverArg::Scripted => Some(agent_core::Driver::ScriptedGoToGoal),
                 DriverArg::Advice => Some(agent_core::Driver::Advice),
                 DriverArg::Policy => Some(agent_core::Driver::Policy),
+                DriverArg::Orca => Some(agent_core::Driver::Orca),
             };
             let img = match drv {
                 None => {
@@ -266,6 +282,18 @@ fn run(cli: Cli) -> Result<()> {
             for f in g.write(&out)? {
                 println!("wrote {}", f.display());
             }
+        }
+        Cmd::Scenario {
+            kind,
+            agents,
+            seed,
+            out,
+        } => {
+            let text =
+                sim_host::scenario::generate(kind, agents, seed).map_err(anyhow::Error::msg)?;
+            sim_host::scenario::write_atomic(&out, &text)
+                .with_context(|| format!("{}: cannot write", out.display()))?;
+            println!("wrote {} ({} {agents} robots)", out.display(), kind.name());
         }
         Cmd::Serve {
             world,

@@ -90,7 +90,7 @@ pub enum ActionSource {
     Advice,
     /// Driver `ScriptedGoToGoal`.
     Scripted,
-    /// Advice-guided exploration executed a^j.
+    /// Exploration executed a^j or a random action (and every action of `Driver::Random`).
     Exploration,
     /// The Phase 3 collision controller replaced the action.
     CollisionController,
@@ -616,6 +616,10 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B,
             },
             Driver::Advice => (advised, ActionSource::Advice),
             Driver::ScriptedGoToGoal => (scripted, ActionSource::Scripted),
+            Driver::Random => (
+                self.explore.random_action(shared::N_ACTIONS as u8),
+                ActionSource::Exploration,
+            ),
         };
         let chosen = action;
         let mut fl = 0u8;

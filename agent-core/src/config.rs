@@ -15,6 +15,9 @@ pub enum Driver {
     Advice,
     /// A simple go-to-goal controller that ignores obstacles and the policy (tests, benchmarks).
     ScriptedGoToGoal,
+    /// A uniformly random action every step, from the exploration RNG (seeded by `seed`): the
+    /// chance baseline of `host-trainer eval --driver random`.
+    Random,
 }
 
 /// What exploration executes, with probability eps, instead of the driver's action.

@@ -36,6 +36,47 @@ pub enum Process {
     InProcess,
 }
 
+/// Which checkpoint a test uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CheckpointChoice {
+    /// `checkpoint-best/`: the best validation score (the last checkpoint when the run has none).
+    #[default]
+    Best,
+    /// `checkpoint/`: the last one (the one `--resume` continues from).
+    Last,
+}
+
+impl CheckpointChoice {
+    /// The config / command-line spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            CheckpointChoice::Best => "best",
+            CheckpointChoice::Last => "last",
+        }
+    }
+}
+
+impl std::str::FromStr for CheckpointChoice {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        [CheckpointChoice::Best, CheckpointChoice::Last]
+            .into_iter()
+            .find(|c| c.name() == s)
+            .ok_or_else(|| {
+                format!(
+                    "{s:?}: `best` (the best validation score) or `last` (the last checkpoint) \
+                     accepted"
+                )
+            })
+    }
+}
+
+/// Validation seeds are `run.seed + VALIDATION_SEED_OFFSET + k`; the tests use `run.seed + 1000 +
+/// k` with `k < run.eval_runs`, so the two never share a seed (`validate` keeps
+/// `eval_runs` below the gap).
+pub const VALIDATION_SEED_OFFSET: u64 = 500_000;
+
 /// `[run]`: what, how long, and where.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -72,6 +113,18 @@ pub struct RunConfig {
     pub peer_timeout_s: f64,
     /// When the sim process dies: `true` waits for it to come back, `false` saves and exits.
     pub wait_for_sim: bool,
+    /// Validate every this many environment steps (0: never): a short in-process test of the
+    /// current quantised policy (`validate_runs` runs of `validate_minutes`, seeds disjoint from
+    /// the tests'); the best-scoring policy is kept in `checkpoint-best/` (docs/trainer.md).
+    pub validate_every_steps: u64,
+    /// Validation runs per map and validation.
+    pub validate_runs: u32,
+    /// Minutes of simulated time per validation run (0.25 s steps).
+    pub validate_minutes: f64,
+    /// Maps to validate on (relative paths like `map.path`); empty: the training map.
+    pub validate_maps: Vec<PathBuf>,
+    /// Which checkpoint the test at the end of training uses: `best` or `last`.
+    pub test_checkpoint: CheckpointChoice,
 }
 
 impl Default for RunConfig {
@@ -93,6 +146,11 @@ impl Default for RunConfig {
             progress_every_s: 5.0,
             peer_timeout_s: 1.0,
             wait_for_sim: false,
+            validate_every_steps: 2000,
+            validate_runs: 2,
+            validate_minutes: 2.0,
+            validate_maps: Vec::new(),
+            test_checkpoint: CheckpointChoice::Best,
         }
     }
 }
@@ -192,6 +250,22 @@ impl ExperimentConfig {
             .map_err(|e| anyhow::anyhow!("{}: cannot read the config: {e}", path.display()))?;
         let mut cfg = Self::parse(&path.display().to_string(), &text, overrides)?;
         cfg.map.path = resolve_relative(path, &cfg.map.path);
+        for (k, m) in cfg.run.validate_maps.iter_mut().enumerate() {
+            *m = resolve_relative(path, m);
+            if !m.exists() {
+                return Err(ConfigError {
+                    file: path.display().to_string(),
+                    line: find_key_line(&text, "run.validate_maps").unwrap_or(0),
+                    field: format!("run.validate_maps[{k}]"),
+                    message: format!(
+                        "{}: no such map file (a TOML map or ROS map_server YAML, relative to the \
+                         config file or the working directory)",
+                        m.display()
+                    ),
+                }
+                .into());
+            }
+        }
         Ok(cfg)
     }
 
@@ -254,6 +328,24 @@ impl ExperimentConfig {
         }
         if self.run.checkpoint_every_steps == 0 {
             return e("run.checkpoint_every_steps", "must be at least 1");
+        }
+        if self.run.validate_runs == 0 {
+            return e("run.validate_runs", "must be at least 1");
+        }
+        if !(self.run.validate_minutes.is_finite() && self.run.validate_minutes > 0.0) {
+            return e(
+                "run.validate_minutes",
+                "must be a positive number of minutes",
+            );
+        }
+        if self.run.eval_runs as u64 + 1000 >= VALIDATION_SEED_OFFSET
+            || self.run.validate_runs as u64 >= VALIDATION_SEED_OFFSET
+        {
+            return e(
+                "run.eval_runs",
+                "with run.validate_runs: must stay below 499000 so test and validation seeds \
+                 stay disjoint",
+            );
         }
         let p = &self.map.phase1;
         if !(p.cell_m.is_finite() && p.cell_m > 0.0) {
@@ -439,6 +531,57 @@ mod tests {
         assert!(
             e.starts_with("b.toml line 2, field robots.count: must be"),
             "{e}"
+        );
+    }
+
+    #[test]
+    fn validation_fields_are_checked() {
+        let c = ExperimentConfig::parse("v.toml", "", &[]).unwrap();
+        assert_eq!(
+            (
+                c.run.validate_every_steps,
+                c.run.validate_runs,
+                c.run.test_checkpoint
+            ),
+            (2000, 2, CheckpointChoice::Best)
+        );
+        let e = ExperimentConfig::parse("v.toml", "[run]\nvalidate_runs = 0\n", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("v.toml line 2, field run.validate_runs: must be"),
+            "{e}"
+        );
+        let e = ExperimentConfig::parse("v.toml", "[run]\n\nvalidate_minutes = -1.0\n", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("v.toml line 3, field run.validate_minutes: must be a positive"),
+            "{e}"
+        );
+        let e = ExperimentConfig::parse("v.toml", "[run]\ntest_checkpoint = \"first\"\n", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("line 2, field run.test_checkpoint") && e.contains("best"),
+            "{e}"
+        );
+        let e = ExperimentConfig::parse("v.toml", "[run]\nvalidate_every_steps = -5\n", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("field run.validate_every_steps"), "{e}");
+        // A validation map that does not exist names the field.
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("c.toml");
+        std::fs::write(&p, "[run]\nvalidate_maps = [\"nowhere.toml\"]\n").unwrap();
+        let e = ExperimentConfig::load(&p, &[]).unwrap_err().to_string();
+        assert!(
+            e.contains("line 2, field run.validate_maps[0]") && e.contains("nowhere.toml"),
+            "{e}"
+        );
+        assert_eq!(
+            "last".parse::<CheckpointChoice>(),
+            Ok(CheckpointChoice::Last)
         );
     }
 

@@ -16,7 +16,15 @@
 //! counted); team success = all robots' goals / all finished attempts; `lazy_index` = goals of the
 //! robot with the fewest goals / all goals (0.5 for two equally productive robots, 0 when one
 //! robot scores everything: STAPP's "lazy agent"); `mean_path_length` = mean metres driven per
-//! successful attempt.
+//! successful attempt. A rate with no finished attempt, and a ratio over no goals, is "no data"
+//! (`null` in the JSON), never 0; medians over runs take the runs with data (`null` when none).
+//!
+//! What drives ([`EvalDriver`]): the learned policy, its own advisor alone (the self-advice
+//! action a^j, `agent_core::Driver::Advice`) or chance (a uniformly random action every step,
+//! `agent_core::Driver::Random`); the collision controller acts on every driver's action as
+//! configured, and goals and seeds are the same, so the three compare one to one.
+//! [`EvalOptions::agents`] tests any number of robots with the shared policy (a per-robot
+//! learner, STAPP, has one policy per trained robot: at most that many).
 //!
 //! Collision accounting (why tests fail; docs/experiments.md, "Why tests fail"): every collision
 //! is logged with what the robot touched (`kind`: `wall`, `robot` or `wall+robot`, from the sim's
@@ -28,13 +36,13 @@
 
 use crate::broadcast::Broadcaster;
 use crate::calibration::{self, Calibration};
-use crate::config::ExperimentConfig;
+use crate::config::{CheckpointChoice, ExperimentConfig};
 use crate::learner::{make_learner, Learner};
 use crate::metrics::{Outcome, Tally};
 use crate::run_dir::{parse_key, RunDir};
 use serde::Serialize;
 use shared::{encode, AuthKey, Message, ALL_ROBOTS, MAX_FRAME, OBS_DIM};
-use sim_host::episode::LimitFrom;
+use sim_host::episode::{AttemptLimit, LimitFrom};
 use sim_host::world::EventKind;
 use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
@@ -54,6 +62,59 @@ pub struct EvalOptions {
     pub seed: Option<u64>,
     /// What the 500-step limit counts from in the tests (`attempt`: the test protocol).
     pub limit_from: LimitFrom,
+    /// Robots in the test; `None`: the run's `robots.count`.
+    pub agents: Option<usize>,
+    /// What chooses the robots' actions.
+    pub driver: EvalDriver,
+    /// How long an attempt may take; `None`: the run's `sim.attempt_limit`.
+    pub attempt_limit: Option<AttemptLimit>,
+}
+
+/// What drives the robots in a test.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum EvalDriver {
+    /// The learned policy, frozen and quantised (the paper's test).
+    #[default]
+    Policy,
+    /// The policy's own advisor alone: the self-advice action a^j (Phase 2).
+    Advice,
+    /// A uniformly random action every step (the robots' exploration RNG, seeded by the run).
+    Random,
+}
+
+impl EvalDriver {
+    /// The command-line spelling (as serde writes it).
+    pub fn name(self) -> &'static str {
+        match self {
+            EvalDriver::Policy => "policy",
+            EvalDriver::Advice => "advice",
+            EvalDriver::Random => "random",
+        }
+    }
+
+    fn agent_driver(self) -> agent_core::Driver {
+        match self {
+            EvalDriver::Policy => agent_core::Driver::Policy,
+            EvalDriver::Advice => agent_core::Driver::Advice,
+            EvalDriver::Random => agent_core::Driver::Random,
+        }
+    }
+}
+
+impl core::str::FromStr for EvalDriver {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        [EvalDriver::Policy, EvalDriver::Advice, EvalDriver::Random]
+            .into_iter()
+            .find(|d| d.name() == s)
+            .ok_or_else(|| {
+                format!(
+                    "{s:?}: `policy` (the learned policy), `advice` (its advisor alone) or \
+                     `random` (a uniformly random action) accepted"
+                )
+            })
+    }
 }
 
 /// One robot step as the collision log keeps it.
@@ -148,9 +209,10 @@ pub struct RunResult {
     pub steps: u32,
     pub per_agent: Vec<Tally>,
     pub team: Tally,
-    pub team_success: f64,
-    pub per_agent_success: Vec<f64>,
-    pub lazy_index: f64,
+    /// `None`: no attempt finished in this run (no data).
+    pub team_success: Option<f64>,
+    pub per_agent_success: Vec<Option<f64>>,
+    pub lazy_index: Option<f64>,
     pub path_length_sum: f64,
     /// Every collision of this run (in the JSON once, as `EvalResult::collision_log`).
     #[serde(skip)]
@@ -159,7 +221,7 @@ pub struct RunResult {
     pub cc_steps: u64,
     /// Team success when the attempts cut by the episode limit after a goal are not counted
     /// (see [`EvalResult::median_team_success_uncut`]).
-    pub team_success_uncut: f64,
+    pub team_success_uncut: Option<f64>,
     /// Each timeout: (robot, x, y, steps of the attempt it ended) (in the JSON as
     /// `EvalResult::timeout_log`).
     #[serde(skip)]
@@ -173,12 +235,20 @@ pub struct EvalResult {
     pub start_set: String,
     /// What the 500-step limit counted from: `attempt` or `episode` ([`EvalOptions::limit_from`]).
     pub limit_from: LimitFrom,
+    /// How long an attempt could take: `fixed` (500 steps) or `path` (scaled with the path).
+    pub attempt_limit: AttemptLimit,
+    /// What drove the robots: `policy`, `advice` or `random`.
+    pub driver: EvalDriver,
+    /// Robots in the test.
+    pub agents: usize,
     pub runs: u32,
     pub steps_per_run: u32,
-    pub median_team_success: f64,
-    pub team_success_per_run: Vec<f64>,
-    /// Success rate of each robot, pooled over the runs.
-    pub per_agent_success: Vec<f64>,
+    /// Median over the runs with data; `null`: no attempt finished in any run.
+    pub median_team_success: Option<f64>,
+    /// `null` for a run in which no attempt finished.
+    pub team_success_per_run: Vec<Option<f64>>,
+    /// Success rate of each robot, pooled over the runs (`null`: none of its attempts finished).
+    pub per_agent_success: Vec<Option<f64>>,
     pub collisions: u64,
     pub collisions_per_run: Vec<u64>,
     /// Collisions by what was touched: `wall`, `robot`, `wall+robot`.
@@ -207,39 +277,60 @@ pub struct EvalResult {
     /// 500-step episodes in 1200-step runs give every robot two cut attempts per run, which caps
     /// the team success at goals / (goals + 4) for two robots even without a single failure.
     /// Equal to `median_team_success` with `limit_from = attempt` (no attempt is cut).
-    pub median_team_success_uncut: f64,
+    pub median_team_success_uncut: Option<f64>,
     pub goals: u64,
-    pub lazy_index: f64,
-    pub mean_path_length: f64,
+    /// `null` without goals.
+    pub lazy_index: Option<f64>,
+    /// `null` without goals.
+    pub mean_path_length: Option<f64>,
     pub policy_accepted: bool,
+    /// The checkpoint tested (`eval --checkpoint`; `None` in-process).
+    pub checkpoint: Option<String>,
     pub per_run: Vec<RunResult>,
 }
 
-fn median(v: &[f64]) -> f64 {
-    if v.is_empty() {
-        return 0.0;
+/// The median of the values with data; `None` when there are none.
+fn median(v: &[Option<f64>]) -> Option<f64> {
+    let mut s: Vec<f64> = v.iter().flatten().copied().collect();
+    if s.is_empty() {
+        return None;
     }
-    let mut s = v.to_vec();
     s.sort_by(|a, b| a.total_cmp(b));
     let n = s.len();
-    if n % 2 == 1 {
+    Some(if n % 2 == 1 {
         s[n / 2]
     } else {
         0.5 * (s[n / 2 - 1] + s[n / 2])
-    }
+    })
 }
 
-/// The policy frames (header + chunks, authenticated) a robot team needs: one shared policy, or
-/// one per robot for STAPP.
+/// `num / den`, or no data when `den` is 0.
+fn ratio(num: f64, den: f64) -> Option<f64> {
+    (den > 0.0).then(|| num / den)
+}
+
+/// Goals / finished attempts; no data without a finished attempt.
+fn success(t: &Tally) -> Option<f64> {
+    ratio(t.successes as f64, t.attempts as f64)
+}
+
+/// A rate as text: percent with one decimal, or "no data".
+pub fn pct(v: Option<f64>) -> String {
+    v.map(|x| format!("{:.1}%", 100.0 * x))
+        .unwrap_or_else(|| "no data".into())
+}
+
+/// The policy frames (header + chunks, authenticated) a team of `n` robots needs: one shared
+/// policy, or one per robot for STAPP.
 /// Quantised like the trainer quantises (`Broadcaster::for_run`, calibrated on `calib`).
 pub fn policy_frames(
     learner: &dyn Learner,
     cfg: &ExperimentConfig,
+    n: usize,
     run_id: u64,
     key: AuthKey,
     calib: &[[f32; OBS_DIM]],
 ) -> anyhow::Result<Vec<Vec<u8>>> {
-    let n = cfg.robots.count;
     let mut bc = Broadcaster::for_run(cfg, run_id, key, 0);
     let targets: Vec<(u16, usize)> = if learner.name() == "stapp" {
         (0..n).map(|r| (r as u16, r)).collect()
@@ -277,9 +368,25 @@ pub fn evaluate(
     calib: Option<&[[f32; OBS_DIM]]>,
 ) -> anyhow::Result<EvalResult> {
     let map = sim_host::map::load(&opts.map).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let n = cfg.robots.count;
+    let n = opts.agents.unwrap_or(cfg.robots.count);
+    anyhow::ensure!(
+        n >= 1 && n <= u16::MAX as usize,
+        "--agents {n}: between 1 and {} robots accepted",
+        u16::MAX
+    );
+    anyhow::ensure!(
+        learner.name() != "stapp" || n <= cfg.robots.count,
+        "--agents {n}: this run's learner ({}) has one policy per robot, trained for {} robots; \
+         at most {} accepted (a shared-policy learner runs on any number)",
+        learner.name(),
+        cfg.robots.count,
+        cfg.robots.count
+    );
     let mut sim_cfg = cfg.sim.clone();
     sim_cfg.limit_from = opts.limit_from;
+    if let Some(l) = opts.attempt_limit {
+        sim_cfg.attempt_limit = l;
+    }
     if let Some(s) = &opts.start_set {
         anyhow::ensure!(
             map.start_set(s).is_some(),
@@ -303,23 +410,28 @@ pub fn evaluate(
     agent.auth_key = Some(key);
     agent.eval = true;
     agent.explore = false;
-    agent.driver = agent_core::Driver::Policy;
+    agent.driver = opts.driver.agent_driver();
     let base_seed = opts.seed.unwrap_or(cfg.run.seed + 1000);
-    let recorded;
-    let calib = match calib {
-        Some(c) if !c.is_empty() => c,
-        _ => {
-            let mut advisor = agent;
-            advisor.driver = agent_core::Driver::Advice;
-            let mut sim = sim_host::sim::Sim::new(&map, &sim_cfg, &advisor, n, base_seed ^ 0xCA11)
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
-            let steps = cfg.broadcast.calib_samples.div_ceil(n.max(1)).max(1) as u32;
-            recorded =
-                calibration::record(&mut sim, steps, cfg.broadcast.calib_samples, run_id, &key);
-            recorded.samples()
-        }
+    // Only the policy driver needs the policy (and the quantiser's calibration).
+    let frames = if opts.driver == EvalDriver::Policy {
+        let recorded;
+        let calib = match calib {
+            Some(c) if !c.is_empty() => c,
+            _ => {
+                let mut advisor = agent;
+                advisor.driver = agent_core::Driver::Advice;
+                let mut sim = sim_host::sim::Sim::new(&map, &sim_cfg, &advisor, n, base_seed ^ 0xCA11)
+                    .map_err(|e| anyhow::anyhow!("{e}"))?;
+                let steps = cfg.broadcast.calib_samples.div_ceil(n.max(1)).max(1) as u32;
+                recorded =
+                    calibration::record(&mut sim, steps, cfg.broadcast.calib_samples, run_id, &key);
+                recorded.samples()
+            }
+        };
+        policy_frames(learner, cfg, n, run_id, key, calib)?
+    } else {
+        Vec::new()
     };
-    let frames = policy_frames(learner, cfg, run_id, key, calib)?;
     let mut per_run = Vec::new();
     let mut accepted = true;
     for k in 0..opts.runs {
@@ -431,7 +543,7 @@ pub fn evaluate(
                 }
                 path[i] = 0.0;
             }
-            if t == 0 {
+            if t == 0 && opts.driver == EvalDriver::Policy {
                 accepted &= sim.agents().iter().all(|a| a.policy_version() > 0);
             }
         }
@@ -442,21 +554,13 @@ pub fn evaluate(
             .filter(|t| t.3 < cfg.sim.episode_steps)
             .count() as u64;
         let finished = team.attempts.saturating_sub(cut);
-        let uncut = if finished == 0 {
-            0.0
-        } else {
-            team.successes as f64 / finished as f64
-        };
-        let lazy = if total == 0 {
-            0.0
-        } else {
-            *goals.iter().min().unwrap_or(&0) as f64 / total as f64
-        };
+        let uncut = ratio(team.successes as f64, finished as f64);
+        let lazy = ratio(*goals.iter().min().unwrap_or(&0) as f64, total as f64);
         per_run.push(RunResult {
             seed,
             steps,
-            team_success: team.success_rate(),
-            per_agent_success: per_agent.iter().map(|t| t.success_rate()).collect(),
+            team_success: success(&team),
+            per_agent_success: per_agent.iter().map(success).collect(),
             per_agent,
             team,
             lazy_index: lazy,
@@ -467,7 +571,7 @@ pub fn evaluate(
             team_success_uncut: uncut,
         });
     }
-    let team_rates: Vec<f64> = per_run.iter().map(|r| r.team_success).collect();
+    let team_rates: Vec<Option<f64>> = per_run.iter().map(|r| r.team_success).collect();
     let mut pooled = vec![Tally::default(); n];
     for r in &per_run {
         for (p, t) in pooled.iter_mut().zip(&r.per_agent) {
@@ -488,11 +592,14 @@ pub fn evaluate(
         map: opts.map.display().to_string(),
         start_set: sim_cfg.start_set.clone(),
         limit_from: opts.limit_from,
+        attempt_limit: sim_cfg.attempt_limit,
+        driver: opts.driver,
+        agents: n,
         runs: opts.runs,
         steps_per_run: steps,
         median_team_success: median(&team_rates),
         team_success_per_run: team_rates,
-        per_agent_success: pooled.iter().map(|t| t.success_rate()).collect(),
+        per_agent_success: pooled.iter().map(success).collect(),
         collisions: pooled.iter().map(|t| t.collisions).sum(),
         collisions_per_run: per_run.iter().map(|r| r.team.collisions).collect(),
         collision_kinds: count_by(&log, |c| c.kind),
@@ -522,17 +629,10 @@ pub fn evaluate(
             })
             .collect(),
         goals,
-        lazy_index: if goals == 0 {
-            0.0
-        } else {
-            min_goals as f64 / goals as f64
-        },
-        mean_path_length: if goals == 0 {
-            0.0
-        } else {
-            path_sum / goals as f64
-        },
+        lazy_index: ratio(min_goals as f64, goals as f64),
+        mean_path_length: ratio(path_sum, goals as f64),
         policy_accepted: accepted,
+        checkpoint: None,
         per_run,
     })
 }
@@ -548,18 +648,36 @@ pub fn locate_checkpoint(p: &Path) -> anyhow::Result<(RunDir, PathBuf)> {
     Ok((run, dir))
 }
 
-/// `host-trainer eval`.
-pub fn eval_command(
-    checkpoint: &Path,
-    opts: &EvalOptions,
-    json: bool,
-    plot: Option<&Path>,
-) -> anyhow::Result<EvalResult> {
-    let (run, dir) = locate_checkpoint(checkpoint)?;
-    let cfg = ExperimentConfig::load(&run.config(), &[])?;
+/// The checkpoint a test of `p` uses: `p` itself when it is a checkpoint directory; for a run
+/// directory `checkpoint-best/` (`choice = best`, when the run has one) or `checkpoint/`.
+pub fn locate_test_checkpoint(
+    p: &Path,
+    choice: CheckpointChoice,
+) -> anyhow::Result<(RunDir, PathBuf)> {
+    if p.join("state.json").is_file() || choice == CheckpointChoice::Last {
+        return locate_checkpoint(p);
+    }
+    let run = RunDir::open(p);
+    match run.read_best_checkpoint() {
+        Some(best) => Ok((run, best?.0)),
+        None => {
+            eprintln!(
+                "note: {} has no {}/ (no validation ran): testing the last checkpoint",
+                p.display(),
+                crate::run_dir::BEST_CHECKPOINT
+            );
+            locate_checkpoint(p)
+        }
+    }
+}
+
+/// A checkpoint's learner and calibration set, as `evaluate` takes them.
+pub fn load_checkpoint(
+    cfg: &ExperimentConfig,
+    dir: &Path,
+) -> anyhow::Result<(Box<dyn Learner>, Option<Calibration>)> {
     let mut learner = make_learner(&cfg.learner, cfg.robots.count, cfg.run.seed)?;
     learner.load(&dir.join("learner"))?;
-    let _ = parse_key; // the eval uses its own run id and key: robots here are fresh.
     let calib = Calibration::load(&dir.join(calibration::FILE))?;
     if calib.is_none() {
         eprintln!(
@@ -568,22 +686,50 @@ pub fn eval_command(
             calibration::FILE
         );
     }
-    let r = evaluate(
+    Ok((learner, calib))
+}
+
+/// `host-trainer eval`.
+pub fn eval_command(
+    checkpoint: &Path,
+    choice: CheckpointChoice,
+    opts: &EvalOptions,
+    json: bool,
+    plot: Option<&Path>,
+) -> anyhow::Result<EvalResult> {
+    let (run, dir) = locate_test_checkpoint(checkpoint, choice)?;
+    let cfg = ExperimentConfig::load(&run.config(), &[])?;
+    let (learner, calib) = load_checkpoint(&cfg, &dir)?;
+    let _ = parse_key; // the eval uses its own run id and key: robots here are fresh.
+    let mut r = evaluate(
         learner.as_ref(),
         &cfg,
         opts,
         calib.as_ref().map(|c| c.samples()),
     )?;
+    r.checkpoint = Some(dir.display().to_string());
     if let Some(p) = plot {
-        let runs: Vec<(Vec<f64>, f64)> = r
-            .per_run
-            .iter()
-            .map(|x| (x.per_agent_success.clone(), x.team_success))
-            .collect();
-        crate::plots::eval_box(p, &runs, &cfg.run.name)?;
+        crate::plots::eval_box(p, &r.box_plot_runs(), &cfg.run.name)?;
     }
     print_result(&r, json)?;
     Ok(r)
+}
+
+impl EvalResult {
+    /// Each run's per-robot and team success for `plots::eval_box` (NaN: no data, left out of
+    /// the boxes).
+    pub fn box_plot_runs(&self) -> Vec<(Vec<f64>, f64)> {
+        let v = |x: Option<f64>| x.unwrap_or(f64::NAN);
+        self.per_run
+            .iter()
+            .map(|r| {
+                (
+                    r.per_agent_success.iter().map(|x| v(*x)).collect(),
+                    v(r.team_success),
+                )
+            })
+            .collect()
+    }
 }
 
 /// Prints the result as one JSON object or as lines.
@@ -592,27 +738,46 @@ pub fn print_result(r: &EvalResult, json: bool) -> anyhow::Result<()> {
         // `per_run` stays: `experiment` reads each run's per-robot success for its box plots.
         println!("{}", serde_json::to_string(r)?);
     } else {
+        let list = |v: &[Option<f64>]| v.iter().map(|x| pct(*x)).collect::<Vec<_>>().join(", ");
+        let num = |v: Option<f64>, unit: &str| {
+            v.map(|x| format!("{x:.3}{unit}"))
+                .unwrap_or_else(|| "no data".into())
+        };
         println!(
-            "map {} (start set {:?}), {} runs of {} steps, 500-step limit per {}",
+            "map {} (start set {:?}), {} robots driven by {}, {} runs of {} steps, attempt limit \
+             {} per {}",
             r.map,
             r.start_set,
+            r.agents,
+            r.driver.name(),
             r.runs,
             r.steps_per_run,
+            match r.attempt_limit {
+                AttemptLimit::Fixed => "500 steps (fixed)",
+                AttemptLimit::Path => "scaled with the path beyond 18.75 m (path)",
+            },
             r.limit_from.name()
         );
+        if let Some(c) = &r.checkpoint {
+            println!("checkpoint {c}");
+        }
         println!(
-            "median_team_success {:.3}  (per run {:?})",
-            r.median_team_success, r.team_success_per_run
+            "median_team_success {}  (per run {})",
+            pct(r.median_team_success),
+            list(&r.team_success_per_run)
         );
         println!(
-            "median_team_success_uncut {:.3}  (attempts cut by the episode limit after a goal \
+            "median_team_success_uncut {}  (attempts cut by the episode limit after a goal \
              not counted)",
-            r.median_team_success_uncut
+            pct(r.median_team_success_uncut)
         );
-        println!("per_agent_success {:?}", r.per_agent_success);
+        println!("per_agent_success {}", list(&r.per_agent_success));
         println!(
-            "collisions {}  goals {}  lazy_index {:.3}  mean_path_length {:.2} m",
-            r.collisions, r.goals, r.lazy_index, r.mean_path_length
+            "collisions {}  goals {}  lazy_index {}  mean_path_length {}",
+            r.collisions,
+            r.goals,
+            num(r.lazy_index, ""),
+            num(r.mean_path_length, " m")
         );
         println!(
             "collisions by kind {:?}  by the fatal step's action source {:?}  timeouts {} ({} after a goal)  \
@@ -632,10 +797,55 @@ mod tests {
     use super::*;
 
     #[test]
-    fn median_of_odd_and_even() {
-        assert_eq!(median(&[0.3, 0.1, 0.2]), 0.2);
-        assert_eq!(median(&[0.4, 0.1, 0.2, 0.3]), 0.25);
-        assert_eq!(median(&[]), 0.0);
+    fn median_of_odd_and_even_and_no_data() {
+        assert_eq!(median(&[Some(0.3), Some(0.1), Some(0.2)]), Some(0.2));
+        assert_eq!(
+            median(&[Some(0.4), Some(0.1), Some(0.2), Some(0.3)]),
+            Some(0.25)
+        );
+        // Runs without data are left out; none with data: no data, not 0.
+        assert_eq!(median(&[None, Some(0.5), None]), Some(0.5));
+        assert_eq!(median(&[None, None]), None);
+        assert_eq!(median(&[]), None);
+        assert_eq!(success(&Tally::default()), None);
+        assert_eq!(pct(None), "no data");
+        assert_eq!(pct(Some(0.267)), "26.7%");
+        assert_eq!("chance".parse::<EvalDriver>().is_err(), true);
+        assert_eq!("random".parse::<EvalDriver>(), Ok(EvalDriver::Random));
+    }
+
+    #[test]
+    fn per_robot_policies_refuse_more_robots_than_trained() {
+        let cfg = ExperimentConfig::parse(
+            "t.toml",
+            "[learner]\nalgorithm = \"stapp\"\nhidden = [8]\nbatch = 4\nmemory = 16\n",
+            &[],
+        )
+        .unwrap();
+        let learner = make_learner(&cfg.learner, cfg.robots.count, 1).unwrap();
+        let opts = EvalOptions {
+            map: Path::new(env!("CARGO_MANIFEST_DIR")).join("../maps/env1.toml"),
+            start_set: None,
+            runs: 1,
+            minutes: 0.01,
+            seed: None,
+            limit_from: LimitFrom::Attempt,
+            agents: Some(3),
+            driver: EvalDriver::Policy,
+            attempt_limit: None,
+        };
+        let e = evaluate(learner.as_ref(), &cfg, &opts, None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("--agents 3") && e.contains("at most 2"), "{e}");
+        // One robot (fewer than trained) runs, on policy 0.
+        let one = EvalOptions {
+            agents: Some(1),
+            ..opts
+        };
+        let r = evaluate(learner.as_ref(), &cfg, &one, None).unwrap();
+        assert_eq!((r.agents, r.per_agent_success.len()), (1, 1));
+        assert!(r.policy_accepted);
     }
 
     #[test]

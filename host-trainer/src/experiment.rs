@@ -101,8 +101,11 @@ pub struct Options {
 #[derive(Debug, Clone, Default, Deserialize, Serialize)]
 pub struct EvalRecord {
     pub start_set: String,
-    pub median_team_success: f64,
-    pub team_success_per_run: Vec<f64>,
+    /// `None`: no test attempt finished (eval's `null`, "no data").
+    #[serde(default)]
+    pub median_team_success: Option<f64>,
+    /// Per run; `None` for a run in which no attempt finished.
+    pub team_success_per_run: Vec<Option<f64>>,
     pub per_agent_success: Vec<f64>,
     /// Per run: each robot's success rate (for the box plots).
     pub per_run_agent_success: Vec<Vec<f64>>,
@@ -261,8 +264,12 @@ pub fn fill_from_summary(rec: &mut RunRecord, s: &Value) {
 pub fn eval_from_json(start_set: &str, v: &Value) -> EvalRecord {
     EvalRecord {
         start_set: start_set.to_string(),
-        median_team_success: f(v, "median_team_success"),
-        team_success_per_run: fvec(v, "team_success_per_run"),
+        median_team_success: v.get("median_team_success").and_then(Value::as_f64),
+        team_success_per_run: v
+            .get("team_success_per_run")
+            .and_then(Value::as_array)
+            .map(|a| a.iter().map(Value::as_f64).collect())
+            .unwrap_or_default(),
         per_agent_success: fvec(v, "per_agent_success"),
         per_run_agent_success: v
             .get("per_run")
@@ -606,7 +613,7 @@ fn median(v: &[f64]) -> Option<f64> {
 /// "median [min-max]" over seeds, as percent.
 fn pct_spread(v: &[f64]) -> String {
     match median(v) {
-        None => "-".into(),
+        None => "no data".into(),
         Some(m) if v.len() == 1 => format!("{:.1}%", 100.0 * m),
         Some(m) => {
             let lo = v.iter().cloned().fold(f64::INFINITY, f64::min);
@@ -642,7 +649,7 @@ fn group<'a>(r: &'a Results, env: &str, variant: &str) -> Vec<&'a RunRecord> {
 }
 
 fn test_medians(runs: &[&RunRecord], set: &str) -> Vec<f64> {
-    test_values(runs, set, |e| Some(e.median_team_success))
+    test_values(runs, set, |e| e.median_team_success)
 }
 
 fn test_values(
@@ -912,7 +919,11 @@ pub fn render_report(r: &Results, figs: &[String]) -> String {
                 let _ = write!(
                     row,
                     " {} ({}){} | {} |",
-                    pct_spread(&ev.iter().map(|e| e.median_team_success).collect::<Vec<_>>()),
+                    pct_spread(
+                        &ev.iter()
+                            .filter_map(|e| e.median_team_success)
+                            .collect::<Vec<_>>()
+                    ),
                     paper_pct(paper_value(&learner, &env, &format!("test:{set}"))),
                     if cut.is_empty() {
                         String::new()
@@ -1010,7 +1021,7 @@ fn write_figures(out: &Path, r: &Results) -> Vec<String> {
                     for (i, t) in e.team_success_per_run.iter().enumerate() {
                         runs.push((
                             e.per_run_agent_success.get(i).cloned().unwrap_or_default(),
-                            *t,
+                            t.unwrap_or(f64::NAN),
                         ));
                     }
                 }
@@ -1218,8 +1229,8 @@ mod tests {
                 .iter()
                 .map(|(set, m)| EvalRecord {
                     start_set: (*set).into(),
-                    median_team_success: *m,
-                    team_success_per_run: vec![*m; 5],
+                    median_team_success: Some(*m),
+                    team_success_per_run: vec![Some(*m); 5],
                     per_agent_success: vec![*m, *m],
                     per_run_agent_success: vec![vec![*m, *m]; 5],
                     collisions: 10,
@@ -1345,6 +1356,21 @@ mod tests {
         let ev = eval_from_json("centre", &e);
         assert_eq!(ev.goals, 7);
         assert_eq!(ev.per_run_agent_success[1], vec![0.4, 0.6]);
+        assert_eq!(ev.median_team_success, Some(0.4));
+        // A test in which no attempt finished is no data, not 0%.
+        let none: Value = serde_json::from_str(
+            r#"{"median_team_success":null,"team_success_per_run":[null,null],
+                "per_agent_success":[null,null],"goals":0,"lazy_index":null,
+                "mean_path_length":null,"per_run":[]}"#,
+        )
+        .unwrap();
+        let ev0 = eval_from_json("training", &none);
+        assert_eq!(ev0.median_team_success, None);
+        assert_eq!(ev0.team_success_per_run, vec![None, None]);
+        let mut run = RunRecord::default();
+        run.evals.push(ev0);
+        assert!(test_medians(&[&run], "training").is_empty());
+        assert_eq!(pct_spread(&[]), "no data");
         assert_eq!(paper_value("stapp", "env2", "test:training"), Some(0.0001));
         assert_eq!(paper_value("cma-sa-cc", "env2", "test:centre"), None);
     }

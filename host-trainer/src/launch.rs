@@ -110,13 +110,16 @@ pub fn train(
             let wall = t.wall_s().max(1e-6);
             b.set_position(t.state.env_step);
             b.set_message(format!(
-                "ep.attempts {}  success {:.1}% (recent {:.1}%)  updates {} ({:.0}/s)  policy v{}",
+                "ep.attempts {}  success {:.1}% (recent {:.1}%)  updates {} ({:.0}/s)  policy v{}  \
+                 validation {} (best {})",
                 t.team.attempts,
                 100.0 * t.team.success_rate(),
                 100.0 * t.recent_success(),
                 t.state.updates,
                 t.state.updates as f64 / wall,
-                t.state.policy_version
+                t.state.policy_version,
+                crate::eval::pct(t.state.validation_score),
+                crate::eval::pct(t.state.best_validation_score)
             ));
         }
     };
@@ -210,24 +213,57 @@ pub fn train(
             minutes: cfg.run.eval_minutes,
             seed: None,
             limit_from: sim_host::episode::LimitFrom::Attempt,
+            agents: None,
+            driver: crate::eval::EvalDriver::Policy,
+            attempt_limit: None,
         };
         eprintln!(
             "evaluating: {} runs of {} steps ...",
             opts.runs,
             cfg.eval_steps()
         );
-        match crate::eval::evaluate(
-            trainer.learner.as_ref(),
-            &cfg,
-            &opts,
-            Some(trainer.calibration()),
-        ) {
+        // The best-validated checkpoint (`run.test_checkpoint = "best"`), else the last policy.
+        let best = match cfg.run.test_checkpoint {
+            crate::config::CheckpointChoice::Best => run.read_best_checkpoint().transpose()?,
+            crate::config::CheckpointChoice::Last => None,
+        };
+        let loaded = match &best {
+            Some((dir, st)) => {
+                eprintln!(
+                    "testing {} (validation score {} at env step {})",
+                    dir.display(),
+                    crate::eval::pct(st.best_validation_score),
+                    st.best_validation_step
+                );
+                Some((crate::eval::load_checkpoint(&cfg, dir)?, dir.clone()))
+            }
+            None => None,
+        };
+        let tested = match &loaded {
+            Some(((learner, calib), dir)) => crate::eval::evaluate(
+                learner.as_ref(),
+                &cfg,
+                &opts,
+                calib.as_ref().map(|c| c.samples()),
+            )
+            .map(|mut r| {
+                r.checkpoint = Some(dir.display().to_string());
+                r
+            }),
+            None => crate::eval::evaluate(
+                trainer.learner.as_ref(),
+                &cfg,
+                &opts,
+                Some(trainer.calibration()),
+            )
+            .map(|mut r| {
+                r.checkpoint = Some(run.checkpoint().display().to_string());
+                r
+            }),
+        };
+        match tested {
             Ok(r) => {
-                eval_runs = r
-                    .per_run
-                    .iter()
-                    .map(|x| (x.per_agent_success.clone(), x.team_success))
-                    .collect();
+                eval_runs = r.box_plot_runs();
                 crate::eval::print_result(&r, false)?;
                 let mut v = serde_json::to_value(&r)?;
                 if let Some(o) = v.as_object_mut() {

@@ -1,7 +1,9 @@
 //! `host-trainer`: the cloud's command line. See `docs/trainer.md`.
 //!
 //! - `train --config PATH [--budget-minutes M] [--resume] [--name N]`: trains, evaluates, writes the report;
-//! - `eval --checkpoint DIR --map PATH [--start-set K] --runs 5 --minutes 5 [--json]`: the paper's test protocol;
+//! - `eval --checkpoint DIR --map PATH [--start-set K] --runs 5 --minutes 5 [--agents N]
+//!   [--driver policy|advice|random] [--attempt-limit fixed|path] [--use-checkpoint best|last]
+//!   [--json]`: the paper's test protocol;
 //! - `bench [--json]`: learner update throughput;
 //! - `bench-transport [--json]`: shared-memory transport latency and throughput;
 //! - `export-map --run DIR [--out DIR]`: the Phase 1 map as ROS map_server YAML + PGM;
@@ -63,6 +65,10 @@ enum Cmd {
         /// A checkpoint directory (runs/<name>/checkpoint) or a run directory.
         #[arg(long)]
         checkpoint: PathBuf,
+        /// For a run directory: `best` (checkpoint-best/, the best validation score; the last
+        /// checkpoint when the run has none) or `last` (checkpoint/).
+        #[arg(long, default_value = "best")]
+        use_checkpoint: host_trainer::config::CheckpointChoice,
         /// Map to evaluate on (any map; also one the policy was not trained on).
         #[arg(long)]
         map: PathBuf,
@@ -80,6 +86,19 @@ enum Cmd {
         /// are continuous runs) or `episode` (500-step episodes, the training rule; docs/sim.md).
         #[arg(long, default_value = "attempt")]
         limit_from: sim_host::episode::LimitFrom,
+        /// Robots in the test (default: the run's robots.count); a shared policy runs on any
+        /// number, a per-robot learner (STAPP) on at most the number it was trained for.
+        #[arg(long)]
+        agents: Option<usize>,
+        /// What drives the robots: `policy` (the learned policy), `advice` (its self-advice
+        /// alone) or `random` (a uniformly random action every step); same goals and seeds.
+        #[arg(long, default_value = "policy")]
+        driver: host_trainer::eval::EvalDriver,
+        /// Step limit of each goal attempt: `fixed` (500 steps, the paper's) or `path` (scaled
+        /// with the shortest free path to the goal beyond 18.75 m; docs/sim.md). Default: the
+        /// run's sim.attempt_limit.
+        #[arg(long)]
+        attempt_limit: Option<sim_host::episode::AttemptLimit>,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -157,12 +176,16 @@ fn main() -> ExitCode {
         }
         Cmd::Eval {
             checkpoint,
+            use_checkpoint,
             map,
             start_set,
             runs,
             minutes,
             seed,
             limit_from,
+            agents,
+            driver,
+            attempt_limit,
             json,
             plot,
         } => {
@@ -173,8 +196,18 @@ fn main() -> ExitCode {
                 minutes,
                 seed,
                 limit_from,
+                agents,
+                driver,
+                attempt_limit,
             };
-            host_trainer::eval::eval_command(&checkpoint, &opts, json, plot.as_deref()).map(|_| ())
+            host_trainer::eval::eval_command(
+                &checkpoint,
+                use_checkpoint,
+                &opts,
+                json,
+                plot.as_deref(),
+            )
+            .map(|_| ())
         }
         Cmd::Bench { json } => host_trainer::bench::run_bench(json).map(|_| ()),
         Cmd::BenchTransport { json } => transport::bench::run_bench_transport(json).map(|_| ()),

@@ -244,18 +244,25 @@ pub fn trajectories(path: &Path, map: &MapOutline, fp: &Footprint, title: &str) 
 }
 
 /// Fig. 11-13: box plot of success rate per evaluation run, per robot and team.
-/// `per_run[k]` holds one run's (per-robot rates, team rate).
+/// `per_run[k]` holds one run's (per-robot rates, team rate); NaN: no data, left out.
 pub fn eval_box(path: &Path, per_run: &[(Vec<f64>, f64)], title: &str) -> PlotResult {
     let n_robots = per_run.iter().map(|r| r.0.len()).max().unwrap_or(0);
     let mut groups: Vec<(String, Vec<f64>)> = (0..n_robots)
         .map(|r| {
             (
                 format!("robot {r}"),
-                per_run.iter().filter_map(|p| p.0.get(r).copied()).collect(),
+                per_run
+                    .iter()
+                    .filter_map(|p| p.0.get(r).copied())
+                    .filter(|v| v.is_finite())
+                    .collect(),
             )
         })
         .collect();
-    groups.push(("team".into(), per_run.iter().map(|p| p.1).collect()));
+    groups.push((
+        "team".into(),
+        per_run.iter().map(|p| p.1).filter(|v| v.is_finite()).collect(),
+    ));
     let root = BitMapBackend::new(path, (800, 600)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let labels: Vec<String> = groups.iter().map(|g| g.0.clone()).collect();

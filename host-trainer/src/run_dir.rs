@@ -7,16 +7,22 @@
 //! | `progress.csv` | wall-clock progress every few seconds (kept out of `metrics.csv` so lockstep runs give identical metrics) |
 //! | `summary.json` | totals and the evaluation, written atomically at the end (and at every checkpoint) |
 //! | `checkpoint/` | `state.json` (trainer counters, metrics position), `learner/` (Learner::save), `map.bin`, `footprint.json`, `calibration.json` (crate::calibration) |
+//! | `checkpoint-best/` | the same files, of the policy with the best validation score so far (`run.validate_every_steps`); its `state.json` holds that score |
 //! | `plots/` | PNG figures |
 //! | `map.yaml`, `map.pgm` | the Phase 1 map, ROS map_server format |
 //! | `auth.key` | the run's 32-byte HMAC key (hex), so a resumed trainer signs policies the robots accept |
 //!
-//! A checkpoint is written into `checkpoint.tmp/` and swapped in by renames, so a crash leaves
-//! either the old or the new checkpoint, never a mix.
+//! A checkpoint is written into `checkpoint.tmp/` (`checkpoint-best.tmp/`) and swapped in by
+//! renames, so a crash leaves either the old or the new checkpoint, never a mix.
 
 use anyhow::Context;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+
+/// The last checkpoint's directory (what `--resume` continues from).
+pub const CHECKPOINT: &str = "checkpoint";
+/// The best-validated checkpoint's directory.
+pub const BEST_CHECKPOINT: &str = "checkpoint-best";
 
 /// Writes `bytes` to `path` via a temporary file in the same directory and a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
@@ -61,6 +67,22 @@ pub struct TrainerState {
     pub wall_s: f64,
     /// Transitions dropped because they failed to decode or validate.
     pub dropped_frames: u64,
+    /// Environment step of the last validation (0: none yet).
+    #[serde(default)]
+    pub validation_step: u64,
+    /// Score of the last validation (`None`: none yet, or no validation attempt finished).
+    #[serde(default)]
+    pub validation_score: Option<f64>,
+    /// Best validation score so far and its environment step (in `checkpoint-best/`).
+    #[serde(default)]
+    pub best_validation_score: Option<f64>,
+    #[serde(default)]
+    pub best_validation_step: u64,
+    /// Validations done and their wall-clock seconds (summed over resumes).
+    #[serde(default)]
+    pub validations: u64,
+    #[serde(default)]
+    pub validation_wall_s: f64,
 }
 
 /// Paths of one run directory.
@@ -112,7 +134,10 @@ impl RunDir {
         self.root.join("auth.key")
     }
     pub fn checkpoint(&self) -> PathBuf {
-        self.root.join("checkpoint")
+        self.root.join(CHECKPOINT)
+    }
+    pub fn best_checkpoint(&self) -> PathBuf {
+        self.root.join(BEST_CHECKPOINT)
     }
 
     /// Whether a complete checkpoint exists.
@@ -132,9 +157,19 @@ impl RunDir {
         state: &TrainerState,
         fill: impl FnOnce(&Path) -> anyhow::Result<()>,
     ) -> anyhow::Result<()> {
-        let tmp = self.root.join("checkpoint.tmp");
-        let old = self.root.join("checkpoint.old");
-        let cur = self.checkpoint();
+        self.write_checkpoint_named(CHECKPOINT, state, fill)
+    }
+
+    /// [`RunDir::write_checkpoint`] into `name/` (`checkpoint` or `checkpoint-best`).
+    pub fn write_checkpoint_named(
+        &self,
+        name: &str,
+        state: &TrainerState,
+        fill: impl FnOnce(&Path) -> anyhow::Result<()>,
+    ) -> anyhow::Result<()> {
+        let tmp = self.root.join(format!("{name}.tmp"));
+        let old = self.root.join(format!("{name}.old"));
+        let cur = self.root.join(name);
         if tmp.exists() {
             std::fs::remove_dir_all(&tmp)?;
         }
@@ -160,7 +195,19 @@ impl RunDir {
     /// The checkpoint directory to resume from (the current one, or the previous one if a crash
     /// happened between the two renames) and its state.
     pub fn read_checkpoint(&self) -> anyhow::Result<(PathBuf, TrainerState)> {
-        for dir in [self.checkpoint(), self.root.join("checkpoint.old")] {
+        self.read_checkpoint_named(CHECKPOINT)
+    }
+
+    /// The best-validated checkpoint, if the run has one.
+    pub fn read_best_checkpoint(&self) -> Option<anyhow::Result<(PathBuf, TrainerState)>> {
+        let any = [BEST_CHECKPOINT, "checkpoint-best.old"]
+            .iter()
+            .any(|d| self.root.join(d).join("state.json").is_file());
+        any.then(|| self.read_checkpoint_named(BEST_CHECKPOINT))
+    }
+
+    fn read_checkpoint_named(&self, name: &str) -> anyhow::Result<(PathBuf, TrainerState)> {
+        for dir in [self.root.join(name), self.root.join(format!("{name}.old"))] {
             let p = dir.join("state.json");
             if p.is_file() {
                 let s = std::fs::read_to_string(&p)
@@ -226,6 +273,14 @@ mod tests {
         assert!(run
             .write_checkpoint(&st, |_| anyhow::bail!("disk full"))
             .is_err());
+        assert_eq!(run.read_checkpoint().unwrap().1.env_step, 20);
+        // The best checkpoint is a directory of its own.
+        assert!(run.read_best_checkpoint().is_none());
+        st.env_step = 15;
+        run.write_checkpoint_named(BEST_CHECKPOINT, &st, |d| write_atomic(&d.join("c"), b"3"))
+            .unwrap();
+        let (best, got) = run.read_best_checkpoint().unwrap().unwrap();
+        assert_eq!((got.env_step, best.join("c").exists()), (15, true));
         assert_eq!(run.read_checkpoint().unwrap().1.env_step, 20);
     }
 

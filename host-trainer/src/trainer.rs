@@ -15,6 +15,14 @@
 //!
 //! Free-running: groups are processed when every robot's transition arrived (or a newer step
 //! overtook them), heartbeats are only liveness.
+//!
+//! Validation (`run.validate_every_steps`, [`Trainer::validate`]): every so many environment
+//! steps a short in-process test of the current policy, quantised as broadcast, on the training
+//! map (or `run.validate_maps`) with seeds disjoint from the tests'; its score (goals / finished
+//! attempts, pooled over the validation runs and maps) goes to progress.csv and summary.json, and
+//! a new best score writes `checkpoint-best/`. Late-training collapse then costs the test
+//! nothing: the test at the end uses the best checkpoint (`run.test_checkpoint`). Validation
+//! time counts against the wall-clock budget.
 
 use crate::broadcast::Broadcaster;
 use crate::calibration::Calibration;
@@ -125,6 +133,17 @@ pub struct Trainer {
     last_ckpt_step: u64,
 }
 
+/// What one validation measured.
+#[derive(Debug, Clone, Serialize)]
+pub struct Validation {
+    pub env_step: u64,
+    /// Goals / finished attempts over every validation run and map; `None`: none finished.
+    pub score: Option<f64>,
+    /// Whether it beat every earlier score (and `checkpoint-best/` was written).
+    pub best: bool,
+    pub wall_s: f64,
+}
+
 /// Window of goal attempts for the "recent" success rate.
 const RECENT: usize = 200;
 
@@ -175,6 +194,16 @@ impl Trainer {
             push_recent(&mut recent, a);
         }
         let next_attempt = rows.last().map(|a| a.attempt + 1).unwrap_or(0);
+        if resume {
+            // The best checkpoint may be newer than the last one: its score is the bar.
+            if let Some(best) = run.read_best_checkpoint() {
+                let (_, b) = best?;
+                if better(b.best_validation_score, state.best_validation_score) {
+                    state.best_validation_score = b.best_validation_score;
+                    state.best_validation_step = b.best_validation_step;
+                }
+            }
+        }
         let wall_before = state.wall_s;
         let last_ckpt_step = state.env_step;
         let bc = Broadcaster::for_run(&cfg, run_id, key, state.policy_version);
@@ -495,6 +524,10 @@ impl Trainer {
             if self.state.env_step - self.last_ckpt_step >= self.cfg.run.checkpoint_every_steps {
                 self.checkpoint()?;
             }
+            let every = self.cfg.run.validate_every_steps;
+            if every > 0 && self.state.env_step >= self.state.validation_step + every {
+                self.validate()?;
+            }
             if last_progress.elapsed() >= Duration::from_millis(100) {
                 on_progress(self);
                 last_progress = Instant::now();
@@ -528,6 +561,14 @@ impl Trainer {
     /// Writes the checkpoint (learner with optimiser state, map, footprint, counters and the
     /// metrics position) and the summary.
     pub fn checkpoint(&mut self) -> anyhow::Result<()> {
+        self.save_checkpoint(crate::run_dir::CHECKPOINT)?;
+        self.last_ckpt_step = self.state.env_step;
+        self.write_summary(None, None)?;
+        Ok(())
+    }
+
+    /// Writes the checkpoint files into `runs/<name>/<dir>/` (atomically, `RunDir`).
+    fn save_checkpoint(&mut self, dir_name: &str) -> anyhow::Result<()> {
         self.state.wall_s = self.wall_s();
         self.state.metrics_rows = self.metrics.rows();
         self.state.metrics_bytes = self.metrics.bytes();
@@ -536,7 +577,7 @@ impl Trainer {
         let map = &self.map;
         let fp = &self.tracker.footprint;
         let calib = &self.calib;
-        self.run.write_checkpoint(&self.state, |dir| {
+        self.run.write_checkpoint_named(dir_name, &self.state, |dir| {
             learner.save(&dir.join("learner"))?;
             map.save(&dir.join("map.bin"))?;
             calib.save(&dir.join(crate::calibration::FILE))?;
@@ -545,10 +586,65 @@ impl Trainer {
                 serde_json::to_string(fp)?.as_bytes(),
             )?;
             Ok(())
-        })?;
-        self.last_ckpt_step = self.state.env_step;
-        self.write_summary(None, None)?;
-        Ok(())
+        })
+    }
+
+    /// One validation now: the current actor, quantised with the trainer's calibration set,
+    /// `run.validate_runs` runs of `run.validate_minutes` on each validation map (the test
+    /// protocol of `crate::eval`, seeds `run.seed + VALIDATION_SEED_OFFSET + k`). A better
+    /// score than every earlier one writes `checkpoint-best/`.
+    pub fn validate(&mut self) -> anyhow::Result<Validation> {
+        let t0 = Instant::now();
+        let run = &self.cfg.run;
+        let maps = if run.validate_maps.is_empty() {
+            vec![self.cfg.map.path.clone()]
+        } else {
+            run.validate_maps.clone()
+        };
+        let mut pooled = Tally::default();
+        for map in maps {
+            let opts = crate::eval::EvalOptions {
+                map,
+                start_set: None,
+                runs: run.validate_runs,
+                minutes: run.validate_minutes,
+                seed: Some(run.seed + crate::config::VALIDATION_SEED_OFFSET),
+                limit_from: sim_host::episode::LimitFrom::Attempt,
+                agents: None,
+                driver: crate::eval::EvalDriver::Policy,
+                attempt_limit: None,
+            };
+            let r = crate::eval::evaluate(
+                self.learner.as_ref(),
+                &self.cfg,
+                &opts,
+                Some(self.calib.samples()),
+            )?;
+            for x in &r.per_run {
+                pooled.attempts += x.team.attempts;
+                pooled.successes += x.team.successes;
+            }
+        }
+        let score =
+            (pooled.attempts > 0).then(|| pooled.successes as f64 / pooled.attempts as f64);
+        let env_step = self.state.env_step;
+        let best = better(score, self.state.best_validation_score);
+        self.state.validation_step = env_step;
+        self.state.validation_score = score;
+        let wall_s = t0.elapsed().as_secs_f64();
+        self.state.validations += 1;
+        self.state.validation_wall_s += wall_s;
+        if best {
+            self.state.best_validation_score = score;
+            self.state.best_validation_step = env_step;
+            self.save_checkpoint(crate::run_dir::BEST_CHECKPOINT)?;
+        }
+        Ok(Validation {
+            env_step,
+            score,
+            best,
+            wall_s,
+        })
     }
 
     /// `summary.json`: totals, rates, throughput, and the evaluation when there is one.
@@ -587,6 +683,22 @@ impl Trainer {
             "counters": self.counters,
             "policy_version": self.bc.version(),
             "metrics_rows": self.metrics.rows(),
+            "validation": {
+                "every_steps": self.cfg.run.validate_every_steps,
+                "count": self.state.validations,
+                "last_step": self.state.validation_step,
+                "last_score": self.state.validation_score,
+                "best_step": self.state.best_validation_step,
+                "best_score": self.state.best_validation_score,
+                "wall_s": self.state.validation_wall_s,
+                "wall_s_per_validation": (self.state.validations > 0)
+                    .then(|| self.state.validation_wall_s / self.state.validations as f64),
+                // Training's own wall time per 1000 env steps, validation excluded.
+                "train_wall_s_per_1000_steps": (self.state.env_step > 0).then(|| {
+                    1000.0 * (wall - self.state.validation_wall_s).max(0.0)
+                        / self.state.env_step as f64
+                }),
+            },
             "eval": eval,
         });
         write_atomic(
@@ -594,6 +706,15 @@ impl Trainer {
             serde_json::to_string_pretty(&v)?.as_bytes(),
         )?;
         Ok(v)
+    }
+}
+
+/// Whether validation score `a` beats `b` (a score beats none; no data never beats).
+fn better(a: Option<f64>, b: Option<f64>) -> bool {
+    match (a, b) {
+        (Some(a), Some(b)) => a > b,
+        (Some(_), None) => true,
+        (None, _) => false,
     }
 }
 
@@ -613,13 +734,18 @@ struct SimGoneError(String);
 #[error("{0}")]
 struct DivergedError(String);
 
+/// A score in progress.csv: 4 decimals, empty when there is none.
+fn csv_score(v: Option<f64>) -> String {
+    v.map(|x| format!("{x:.4}")).unwrap_or_default()
+}
+
 /// `progress.csv`: wall-clock progress (kept out of metrics.csv, which must not depend on time).
 struct ProgressLog {
     file: std::fs::File,
 }
 
 const PROGRESS_HEADER: &str =
-    "wall_s,env_step,trainer_step,updates,attempts,team_success_rate,recent_success_rate,replay_len,policy_version,dropped_frames";
+    "wall_s,env_step,trainer_step,updates,attempts,team_success_rate,recent_success_rate,replay_len,policy_version,dropped_frames,validation_score,best_validation_score";
 
 impl ProgressLog {
     fn open(path: &std::path::Path) -> anyhow::Result<ProgressLog> {
@@ -639,7 +765,7 @@ impl ProgressLog {
         let s = t.learner.stats();
         writeln!(
             self.file,
-            "{:.3},{},{},{},{},{:.4},{:.4},{},{},{}",
+            "{:.3},{},{},{},{},{:.4},{:.4},{},{},{},{},{}",
             t.wall_s(),
             t.state.env_step,
             t.state.trainer_step,
@@ -649,7 +775,9 @@ impl ProgressLog {
             t.recent_success(),
             s.replay_len,
             t.bc.version(),
-            t.state.dropped_frames
+            t.state.dropped_frames,
+            csv_score(t.state.validation_score),
+            csv_score(t.state.best_validation_score)
         )?;
         self.file.flush()?;
         Ok(())

@@ -287,3 +287,136 @@ fn ctrl_c_stops_both_processes_with_checkpoint_and_metrics() {
         transport::iox2::Side::Sim
     ));
 }
+
+/// `host-trainer eval --json` on a run, with extra flags.
+fn eval_json(run: &Path, extra: &[&str]) -> serde_json::Value {
+    let e = Command::new(exe())
+        .current_dir(root())
+        .args(["eval", "--checkpoint"])
+        .arg(run)
+        .args(["--map", "maps/env1.toml", "--runs", "1", "--json"])
+        .args(extra)
+        .output()
+        .unwrap();
+    ok(&e);
+    serde_json::from_slice(&e.stdout).unwrap()
+}
+
+#[test]
+fn validation_keeps_the_best_checkpoint_and_eval_uses_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = train(
+        dir.path(),
+        "v",
+        120,
+        &[
+            "--in-process",
+            "--set",
+            "run.validate_every_steps=40",
+            "--set",
+            "run.validate_runs=1",
+            "--set",
+            "run.validate_minutes=0.25",
+            "--set",
+            "run.eval_runs=1",
+        ],
+    );
+    ok(&a);
+    let run = dir.path().join("v");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    let val = &s["validation"];
+    assert!(val["count"].as_u64().unwrap() >= 2, "{val}");
+    assert!(val["wall_s_per_validation"].as_f64().unwrap() > 0.0, "{val}");
+    // progress.csv carries the scores.
+    let progress = std::fs::read_to_string(run.join("progress.csv")).unwrap();
+    assert!(
+        progress
+            .lines()
+            .next()
+            .unwrap()
+            .ends_with(",validation_score,best_validation_score"),
+        "{progress}"
+    );
+    if val["best_score"].is_null() {
+        // No validation attempt finished: nothing is best, the test used the last policy.
+        assert!(!run.join("checkpoint-best").exists());
+        return;
+    }
+    // The best checkpoint holds its score and step; the test at the end used it.
+    let best: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(run.join("checkpoint-best/state.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(best["best_validation_score"], val["best_score"]);
+    assert_eq!(best["env_step"], val["best_step"]);
+    assert!(val["best_score"].as_f64() >= val["last_score"].as_f64());
+    assert!(run.join("checkpoint-best/learner").exists());
+    assert!(
+        s["eval"]["checkpoint"]
+            .as_str()
+            .unwrap()
+            .ends_with("checkpoint-best"),
+        "{}",
+        s["eval"]
+    );
+    // eval on the run directory picks the best one, `--use-checkpoint last` the last.
+    let v = eval_json(&run, &["--minutes", "0.1"]);
+    assert!(v["checkpoint"].as_str().unwrap().ends_with("checkpoint-best"));
+    let v = eval_json(&run, &["--minutes", "0.1", "--use-checkpoint", "last"]);
+    assert!(v["checkpoint"].as_str().unwrap().ends_with("checkpoint"));
+}
+
+#[test]
+fn eval_drivers_agents_attempt_limit_and_no_data() {
+    let dir = tempfile::tempdir().unwrap();
+    ok(&train(dir.path(), "d", 40, &["--in-process", "--no-eval"]));
+    let run = dir.path().join("d");
+    // Chance on three robots (the run trained two), the path-scaled attempt limit.
+    let v = eval_json(
+        &run,
+        &[
+            "--minutes",
+            "0.25",
+            "--driver",
+            "random",
+            "--agents",
+            "3",
+            "--attempt-limit",
+            "path",
+        ],
+    );
+    assert_eq!(
+        (&v["driver"], &v["agents"], &v["attempt_limit"]),
+        (&"random".into(), &3.into(), &"path".into())
+    );
+    assert_eq!(v["per_agent_success"].as_array().unwrap().len(), 3);
+    let v = eval_json(&run, &["--minutes", "0.25", "--driver", "advice"]);
+    assert_eq!((&v["driver"], &v["attempt_limit"]), (&"advice".into(), &"fixed".into()));
+    // Five steps from the training starts: no attempt can finish, which is no data, not 0%.
+    let v = eval_json(&run, &["--minutes", "0.02"]);
+    assert_eq!(v["steps_per_run"], 5);
+    assert!(v["median_team_success"].is_null(), "{v}");
+    assert!(v["team_success_per_run"][0].is_null(), "{v}");
+    let text = Command::new(exe())
+        .current_dir(root())
+        .args(["eval", "--checkpoint"])
+        .arg(&run)
+        .args(["--map", "maps/env1.toml", "--runs", "1", "--minutes", "0.02"])
+        .output()
+        .unwrap();
+    ok(&text);
+    let out = String::from_utf8_lossy(&text.stdout);
+    assert!(out.contains("median_team_success no data"), "{out}");
+    // A bad driver says what is accepted.
+    let bad = Command::new(exe())
+        .current_dir(root())
+        .args(["eval", "--checkpoint"])
+        .arg(&run)
+        .args(["--map", "maps/env1.toml", "--driver", "chance"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("advice") && err.contains("random"), "{err}");
+}

@@ -1,7 +1,7 @@
 //! `SimConfig`: every number of the world, with its source. Embedded as the
 //! `[sim]` section of an experiment TOML (unknown keys are errors).
 
-use crate::episode::{LimitFrom, ResetRule};
+use crate::episode::{AttemptLimit, LimitFrom, ResetRule};
 use crate::lidar::LidarConfig;
 use crate::radio::RadioConfig;
 use serde::{Deserialize, Serialize};
@@ -14,6 +14,10 @@ pub struct SimConfig {
     /// What `episode_steps` counts from: `episode` (paper Sec. IV-A, training) or `attempt` (the
     /// current goal's assignment; `eval` uses it, see [`LimitFrom`]).
     pub limit_from: LimitFrom,
+    /// How long a goal attempt may take: `fixed` (`episode_steps`, paper Sec. IV-A) or `path`
+    /// (scaled with the shortest free path to the goal beyond 18.75 m; with `limit_from =
+    /// attempt` only; see [`AttemptLimit`]).
+    pub attempt_limit: AttemptLimit,
     /// A goal is reached when the robot's centre is closer than this (reference-facts: 0.3 m).
     pub goal_radius: f32,
     /// Collision when a wall or another robot's body is within this of the centre
@@ -39,6 +43,7 @@ impl Default for SimConfig {
         SimConfig {
             episode_steps: 500,
             limit_from: LimitFrom::Episode,
+            attempt_limit: AttemptLimit::Fixed,
             goal_radius: 0.3,
             collision_distance: 0.18,
             start_set: String::new(),

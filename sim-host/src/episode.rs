@@ -70,6 +70,72 @@ impl core::str::FromStr for LimitFrom {
     }
 }
 
+/// How many steps a goal attempt may take before it times out.
+///
+/// The paper's 500-step limit (Sec. IV-A) covers 500 x 0.25 s x 0.15 m/s = 18.75 m at full speed
+/// (the straight action's speed, `crate::body::ACTIONS`): enough in the 4.7 m arenas of the paper,
+/// but not for a goal 40 m away on a large map, where every such attempt would time out whatever
+/// the policy. `Path` scales the limit with the shortest collision-free path to the goal.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum AttemptLimit {
+    /// `episode_steps` for every attempt (paper Sec. IV-A).
+    #[default]
+    Fixed,
+    /// `episode_steps` where the shortest free path from the robot to its goal is at most the
+    /// distance `episode_steps` full-speed steps cover; beyond, the limit grows in proportion to
+    /// the path length (deviation, docs/sim.md). Applies to goal attempts (`limit_from =
+    /// attempt`); training's episodes (`limit_from = episode`) keep `episode_steps`.
+    Path,
+}
+
+impl AttemptLimit {
+    /// The config / command-line spelling (as serde writes it).
+    pub fn name(self) -> &'static str {
+        match self {
+            AttemptLimit::Fixed => "fixed",
+            AttemptLimit::Path => "path",
+        }
+    }
+
+    /// Metres `episode_steps` steps cover at full speed (18.75 m for 500 steps).
+    pub fn full_speed_distance(episode_steps: u32) -> f32 {
+        let v = crate::body::ACTIONS
+            .iter()
+            .map(|a| a.0)
+            .fold(0.0f32, f32::max);
+        episode_steps as f32 * v * crate::body::CONTROL_PERIOD
+    }
+
+    /// The step limit of an attempt whose shortest free path to the goal is `path_m` metres
+    /// (`None`: unknown, e.g. the goal is not reachable on the grid: `episode_steps`).
+    pub fn steps(self, episode_steps: u32, path_m: Option<f32>) -> u32 {
+        let full = Self::full_speed_distance(episode_steps);
+        match (self, path_m) {
+            (AttemptLimit::Path, Some(l)) if l.is_finite() && l > full && full > 0.0 => {
+                let scaled = (episode_steps as f64 * l as f64 / full as f64).ceil();
+                scaled.min(u32::MAX as f64) as u32
+            }
+            _ => episode_steps,
+        }
+    }
+}
+
+impl core::str::FromStr for AttemptLimit {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        [AttemptLimit::Fixed, AttemptLimit::Path]
+            .into_iter()
+            .find(|l| l.name() == s)
+            .ok_or_else(|| {
+                format!(
+                    "{s:?}: `fixed` (episode_steps for every attempt, the paper's rule) or `path` \
+                     (scaled with the shortest free path to the goal) accepted"
+                )
+            })
+    }
+}
+
 /// Where a robot's goals come from.
 #[derive(Debug, Clone)]
 pub struct GoalPicker {
@@ -124,6 +190,22 @@ impl GoalPicker {
 mod tests {
     use super::*;
     use crate::geometry::v2;
+
+    #[test]
+    fn attempt_limit_scales_only_beyond_the_full_speed_distance() {
+        // 500 steps x 0.25 s x 0.15 m/s.
+        assert!((AttemptLimit::full_speed_distance(500) - 18.75).abs() < 1e-4);
+        let p = AttemptLimit::Path;
+        assert_eq!(p.steps(500, Some(8.0)), 500);
+        assert_eq!(p.steps(500, Some(18.75)), 500);
+        // A 40 m path: 500 x 40 / 18.75 = 1066.7 steps.
+        assert_eq!(p.steps(500, Some(40.0)), 1067);
+        assert_eq!(p.steps(500, None), 500);
+        assert_eq!(p.steps(500, Some(f32::NAN)), 500);
+        assert_eq!(AttemptLimit::Fixed.steps(500, Some(40.0)), 500);
+        assert_eq!("path".parse::<AttemptLimit>(), Ok(AttemptLimit::Path));
+        assert!("paths".parse::<AttemptLimit>().unwrap_err().contains("fixed"));
+    }
 
     #[test]
     fn first_goal_then_uniform_never_twice_in_a_row() {

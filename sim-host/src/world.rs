@@ -6,13 +6,14 @@
 //! 1. every robot executes its action for 0.25 s (exact arc);
 //! 2. collision test against walls and other bodies (after all moved);
 //! 3. goal test (a colliding robot does not score); a reached goal is replaced;
-//! 4. episode end (collision, or `episode_steps` actions) resets per [`ResetRule`];
+//! 4. episode end (collision, or the step limit: `episode_steps` actions, or with
+//!    `attempt_limit = path` a limit scaled with the path to the goal) resets per [`ResetRule`];
 //! 5. lidar scan of every robot at its new pose.
 
 use crate::body::{self, Pose, CONTROL_PERIOD};
 use crate::collision::{contact, Contact};
 use crate::config::SimConfig;
-use crate::episode::{GoalPicker, LimitFrom, ResetRule};
+use crate::episode::{AttemptLimit, GoalPicker, LimitFrom, ResetRule};
 use crate::free_space::FreeSpace;
 use crate::geometry::{v2, Vec2};
 use crate::lidar::{self, StaticScene};
@@ -82,8 +83,11 @@ pub struct Robot {
     picker: GoalPicker,
     goal_rng: Rng,
     lidar_rng: Rng,
-    /// Actions executed in the current episode.
+    /// Actions executed in the current episode (or attempt, with `limit_from = attempt`).
     pub ep_steps: u32,
+    /// Steps the current episode or attempt may take before it times out (`episode_steps`, or
+    /// scaled with the path to the goal: [`AttemptLimit`]).
+    pub limit: u32,
     /// Robot-local control step (monotonic over episodes).
     pub local_step: u32,
     pub episode: u32,
@@ -208,6 +212,7 @@ impl World {
                 goal_rng: Rng::stream(seed, stream::GOALS, i as u64),
                 lidar_rng: Rng::stream(seed, stream::LIDAR, i as u64),
                 ep_steps: 0,
+                limit: cfg.episode_steps,
                 local_step: 0,
                 episode: 0,
                 ranges: [cfg.lidar.range; N_BEAMS],
@@ -216,6 +221,7 @@ impl World {
                 episode_start: true,
             };
             r.goal = draw_goal(&w.free, &w.allowed, cfg.goal_radius, &mut r);
+            r.limit = step_limit(&w.cfg, &w.free, &r);
             w.robots.push(r);
         }
         w.reindex();
@@ -292,6 +298,7 @@ impl World {
         if self.cfg.new_goal_on_reset {
             r.goal = draw_goal(&self.free, &self.allowed, self.cfg.goal_radius, r);
         }
+        r.limit = step_limit(&self.cfg, &self.free, r);
     }
 
     /// Advances every robot by one control period; `actions[i]` is robot i's
@@ -341,10 +348,11 @@ impl World {
                 r.goal = draw_goal(&self.free, &self.allowed, self.cfg.goal_radius, r);
                 if self.cfg.limit_from == LimitFrom::Attempt {
                     r.ep_steps = 0;
+                    r.limit = step_limit(&self.cfg, &self.free, r);
                 }
                 events.push(ev(EventKind::Goal));
             }
-            if !hit && self.robots[i].ep_steps >= self.cfg.episode_steps {
+            if !hit && self.robots[i].ep_steps >= self.robots[i].limit {
                 events.push(ev(EventKind::Timeout));
                 end = true;
             }
@@ -419,6 +427,16 @@ impl World {
         }
         h
     }
+}
+
+/// The step limit of the robot's attempt from where it stands to its goal (`sim.attempt_limit`;
+/// episodes, `limit_from = episode`, keep `episode_steps`).
+fn step_limit(cfg: &SimConfig, free: &FreeSpace, r: &Robot) -> u32 {
+    if cfg.attempt_limit == AttemptLimit::Fixed || cfg.limit_from != LimitFrom::Attempt {
+        return cfg.episode_steps;
+    }
+    let path = free.path_length(v2(r.pose.x, r.pose.y), r.goal);
+    cfg.attempt_limit.steps(cfg.episode_steps, path)
 }
 
 /// The robot's next goal: from its list, or (no list) a roomy point of its region

@@ -381,3 +381,80 @@ fn two_robots_driving_head_on_collide_with_each_other_in_the_same_step() {
         "both passed through the goal (0, 0) radius first"
     );
 }
+
+/// A 20 m U-shaped corridor: two 1 m wide lanes joined at the far end; the start and the goal are
+/// 1.2 m apart across the middle wall, about 39 m apart along the free path.
+const U_TURN: &str = r#"
+name = "u_turn"
+[[rect]]
+center = [10.0, -0.05]
+size = [20.2, 0.1]
+[[rect]]
+center = [10.0, 2.25]
+size = [20.2, 0.1]
+[[rect]]
+center = [-0.05, 1.1]
+size = [0.1, 2.4]
+[[rect]]
+center = [20.05, 1.1]
+size = [0.1, 2.4]
+[[rect]]
+center = [9.5, 1.1]
+size = [19.0, 0.2]
+[[start_set]]
+name = "lane"
+poses = [[0.55, 0.55, 0.0]]
+[goals]
+list = [[0.55, 1.75], [8.55, 0.55]]
+first = [0.55, 1.75]
+"#;
+
+#[test]
+fn path_attempt_limit_scales_with_the_detour_and_times_out_there() {
+    use sim_host::episode::AttemptLimit;
+    let m = map::toml_format::parse(std::path::Path::new("u_turn.toml"), U_TURN).unwrap();
+    let cfg = SimConfig {
+        limit_from: LimitFrom::Attempt,
+        attempt_limit: AttemptLimit::Path,
+        ..SimConfig::default()
+    };
+    let w = World::new(&m, &cfg, 1, 3).unwrap();
+    let limit = w.robots()[0].limit;
+    // ~39 m of path: 500 x 39 / 18.75 = ~1040 steps.
+    assert!((1000..1100).contains(&limit), "{limit}");
+    // The paper's rule, and `path` on training's episodes: 500.
+    for c in [
+        SimConfig {
+            attempt_limit: AttemptLimit::Fixed,
+            ..cfg.clone()
+        },
+        SimConfig {
+            limit_from: LimitFrom::Episode,
+            ..cfg.clone()
+        },
+    ] {
+        assert_eq!(World::new(&m, &c, 1, 3).unwrap().robots()[0].limit, 500);
+    }
+    // Turning on the spot never reaches the goal: the timeout comes at the scaled limit.
+    let mut w = World::new(&m, &cfg, 1, 3).unwrap();
+    let mut ev = Vec::new();
+    for _ in 0..limit {
+        w.step(&[0], &mut ev);
+    }
+    assert_eq!(ev.len(), 1, "{ev:?}");
+    assert_eq!((ev[0].kind, ev[0].step), (EventKind::Timeout, limit as u64));
+}
+
+#[test]
+fn path_attempt_limit_keeps_500_steps_on_a_short_straight_path() {
+    use sim_host::episode::AttemptLimit;
+    // Goal (8.55, 0.55) straight down the lower lane, 8 m away.
+    let text = U_TURN.replace("first = [0.55, 1.75]", "first = [8.55, 0.55]");
+    let m = map::toml_format::parse(std::path::Path::new("u_turn.toml"), &text).unwrap();
+    let cfg = SimConfig {
+        limit_from: LimitFrom::Attempt,
+        attempt_limit: AttemptLimit::Path,
+        ..SimConfig::default()
+    };
+    assert_eq!(World::new(&m, &cfg, 1, 3).unwrap().robots()[0].limit, 500);
+}

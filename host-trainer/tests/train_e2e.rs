@@ -98,7 +98,13 @@ fn resume_eval_and_export_map() {
     let run = dir.path().join("r");
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
-    assert!(s["eval"]["median_team_success"].is_number(), "{s}");
+    // No data (null) exactly when no test attempt finished.
+    let ev = &s["eval"];
+    let finished = ["goals", "collisions", "timeouts"]
+        .iter()
+        .map(|k| ev[k].as_u64().unwrap())
+        .sum::<u64>();
+    assert_eq!(ev["median_team_success"].is_null(), finished == 0, "{s}");
     assert!(run.join("plots/eval_box.png").is_file());
     // A second train of the same name without --resume is refused.
     let again = train(dir.path(), "r", 10, &["--in-process"]);
@@ -145,14 +151,17 @@ fn resume_eval_and_export_map() {
         .unwrap();
     ok(&e);
     let v: serde_json::Value = serde_json::from_slice(&e.stdout).unwrap();
-    for k in [
-        "median_team_success",
-        "per_agent_success",
-        "collisions",
-        "lazy_index",
-        "mean_path_length",
-    ] {
+    for k in ["per_agent_success", "collisions"] {
         assert!(!v[k].is_null(), "{k} in {v}");
+    }
+    // Rates are no data without a finished attempt, ratios over goals without goals.
+    let finished = ["goals", "collisions", "timeouts"]
+        .iter()
+        .map(|k| v[k].as_u64().unwrap())
+        .sum::<u64>();
+    assert_eq!(v["median_team_success"].is_null(), finished == 0, "{v}");
+    for k in ["lazy_index", "mean_path_length"] {
+        assert_eq!(v[k].is_null(), v["goals"] == 0, "{k} in {v}");
     }
     assert_eq!(v["runs"], 3);
     assert_eq!(v["steps_per_run"], 60);
@@ -302,9 +311,35 @@ fn eval_json(run: &Path, extra: &[&str]) -> serde_json::Value {
     serde_json::from_slice(&e.stdout).unwrap()
 }
 
+/// A validation map on which robot 0 starts 0.1 m from its first goal: every validation run
+/// finishes an attempt, so a score exists from the first validation on.
+const NEAR_GOAL_MAP: &str = r#"
+name = "near_goal"
+[[rect]]
+center = [0.0, -2.05]
+size = [4.2, 0.1]
+[[rect]]
+center = [0.0, 2.05]
+size = [4.2, 0.1]
+[[rect]]
+center = [-2.05, 0.0]
+size = [0.1, 4.2]
+[[rect]]
+center = [2.05, 0.0]
+size = [0.1, 4.2]
+[[start_set]]
+name = "near"
+poses = [[0.0, 0.0, 0.0], [0.0, 1.5, 0.0]]
+[goals]
+first = [0.1, 0.0]
+list = [[0.1, 0.0], [1.0, -1.0], [-1.0, -1.0]]
+"#;
+
 #[test]
 fn validation_keeps_the_best_checkpoint_and_eval_uses_it() {
     let dir = tempfile::tempdir().unwrap();
+    let vmap = dir.path().join("near_goal.toml");
+    std::fs::write(&vmap, NEAR_GOAL_MAP).unwrap();
     let a = train(
         dir.path(),
         "v",
@@ -317,6 +352,8 @@ fn validation_keeps_the_best_checkpoint_and_eval_uses_it() {
             "run.validate_runs=1",
             "--set",
             "run.validate_minutes=0.25",
+            "--set",
+            &format!("run.validate_maps=[\"{}\"]", vmap.display()),
             "--set",
             "run.eval_runs=1",
         ],
@@ -338,11 +375,7 @@ fn validation_keeps_the_best_checkpoint_and_eval_uses_it() {
             .ends_with(",validation_score,best_validation_score"),
         "{progress}"
     );
-    if val["best_score"].is_null() {
-        // No validation attempt finished: nothing is best, the test used the last policy.
-        assert!(!run.join("checkpoint-best").exists());
-        return;
-    }
+    assert!(val["best_score"].as_f64().unwrap() > 0.0, "{val}");
     // The best checkpoint holds its score and step; the test at the end used it.
     let best: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(run.join("checkpoint-best/state.json")).unwrap(),

@@ -147,7 +147,7 @@ impl Default for RunConfig {
             peer_timeout_s: 1.0,
             wait_for_sim: false,
             validate_every_steps: 2000,
-            validate_runs: 2,
+            validate_runs: 5,
             validate_minutes: 2.0,
             validate_maps: Vec::new(),
             test_checkpoint: CheckpointChoice::Best,
@@ -543,7 +543,7 @@ mod tests {
                 c.run.validate_runs,
                 c.run.test_checkpoint
             ),
-            (2000, 2, CheckpointChoice::Best)
+            (2000, 5, CheckpointChoice::Best)
         );
         let e = ExperimentConfig::parse("v.toml", "[run]\nvalidate_runs = 0\n", &[])
             .unwrap_err()

@@ -420,8 +420,9 @@ pub fn evaluate(
             _ => {
                 let mut advisor = agent;
                 advisor.driver = agent_core::Driver::Advice;
-                let mut sim = sim_host::sim::Sim::new(&map, &sim_cfg, &advisor, n, base_seed ^ 0xCA11)
-                    .map_err(|e| anyhow::anyhow!("{e}"))?;
+                let mut sim =
+                    sim_host::sim::Sim::new(&map, &sim_cfg, &advisor, n, base_seed ^ 0xCA11)
+                        .map_err(|e| anyhow::anyhow!("{e}"))?;
                 let steps = cfg.broadcast.calib_samples.div_ceil(n.max(1)).max(1) as u32;
                 recorded =
                     calibration::record(&mut sim, steps, cfg.broadcast.calib_samples, run_id, &key);

@@ -261,7 +261,11 @@ pub fn eval_box(path: &Path, per_run: &[(Vec<f64>, f64)], title: &str) -> PlotRe
         .collect();
     groups.push((
         "team".into(),
-        per_run.iter().map(|p| p.1).filter(|v| v.is_finite()).collect(),
+        per_run
+            .iter()
+            .map(|p| p.1)
+            .filter(|v| v.is_finite())
+            .collect(),
     ));
     let root = BitMapBackend::new(path, (800, 600)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;

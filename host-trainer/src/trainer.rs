@@ -577,16 +577,17 @@ impl Trainer {
         let map = &self.map;
         let fp = &self.tracker.footprint;
         let calib = &self.calib;
-        self.run.write_checkpoint_named(dir_name, &self.state, |dir| {
-            learner.save(&dir.join("learner"))?;
-            map.save(&dir.join("map.bin"))?;
-            calib.save(&dir.join(crate::calibration::FILE))?;
-            write_atomic(
-                &dir.join("footprint.json"),
-                serde_json::to_string(fp)?.as_bytes(),
-            )?;
-            Ok(())
-        })
+        self.run
+            .write_checkpoint_named(dir_name, &self.state, |dir| {
+                learner.save(&dir.join("learner"))?;
+                map.save(&dir.join("map.bin"))?;
+                calib.save(&dir.join(crate::calibration::FILE))?;
+                write_atomic(
+                    &dir.join("footprint.json"),
+                    serde_json::to_string(fp)?.as_bytes(),
+                )?;
+                Ok(())
+            })
     }
 
     /// One validation now: the current actor, quantised with the trainer's calibration set,
@@ -625,8 +626,7 @@ impl Trainer {
                 pooled.successes += x.team.successes;
             }
         }
-        let score =
-            (pooled.attempts > 0).then(|| pooled.successes as f64 / pooled.attempts as f64);
+        let score = (pooled.attempts > 0).then(|| pooled.successes as f64 / pooled.attempts as f64);
         let env_step = self.state.env_step;
         let best = better(score, self.state.best_validation_score);
         self.state.validation_step = env_step;

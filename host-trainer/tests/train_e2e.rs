@@ -364,7 +364,10 @@ fn validation_keeps_the_best_checkpoint_and_eval_uses_it() {
         serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
     let val = &s["validation"];
     assert!(val["count"].as_u64().unwrap() >= 2, "{val}");
-    assert!(val["wall_s_per_validation"].as_f64().unwrap() > 0.0, "{val}");
+    assert!(
+        val["wall_s_per_validation"].as_f64().unwrap() > 0.0,
+        "{val}"
+    );
     // progress.csv carries the scores.
     let progress = std::fs::read_to_string(run.join("progress.csv")).unwrap();
     assert!(
@@ -395,7 +398,10 @@ fn validation_keeps_the_best_checkpoint_and_eval_uses_it() {
     );
     // eval on the run directory picks the best one, `--use-checkpoint last` the last.
     let v = eval_json(&run, &["--minutes", "0.1"]);
-    assert!(v["checkpoint"].as_str().unwrap().ends_with("checkpoint-best"));
+    assert!(v["checkpoint"]
+        .as_str()
+        .unwrap()
+        .ends_with("checkpoint-best"));
     let v = eval_json(&run, &["--minutes", "0.1", "--use-checkpoint", "last"]);
     assert!(v["checkpoint"].as_str().unwrap().ends_with("checkpoint"));
 }
@@ -425,7 +431,10 @@ fn eval_drivers_agents_attempt_limit_and_no_data() {
     );
     assert_eq!(v["per_agent_success"].as_array().unwrap().len(), 3);
     let v = eval_json(&run, &["--minutes", "0.25", "--driver", "advice"]);
-    assert_eq!((&v["driver"], &v["attempt_limit"]), (&"advice".into(), &"fixed".into()));
+    assert_eq!(
+        (&v["driver"], &v["attempt_limit"]),
+        (&"advice".into(), &"fixed".into())
+    );
     // Five steps from the training starts: no attempt can finish, which is no data, not 0%.
     let v = eval_json(&run, &["--minutes", "0.02"]);
     assert_eq!(v["steps_per_run"], 5);
@@ -435,7 +444,14 @@ fn eval_drivers_agents_attempt_limit_and_no_data() {
         .current_dir(root())
         .args(["eval", "--checkpoint"])
         .arg(&run)
-        .args(["--map", "maps/env1.toml", "--runs", "1", "--minutes", "0.02"])
+        .args([
+            "--map",
+            "maps/env1.toml",
+            "--runs",
+            "1",
+            "--minutes",
+            "0.02",
+        ])
         .output()
         .unwrap();
     ok(&text);

@@ -204,7 +204,10 @@ mod tests {
         assert_eq!(p.steps(500, Some(f32::NAN)), 500);
         assert_eq!(AttemptLimit::Fixed.steps(500, Some(40.0)), 500);
         assert_eq!("path".parse::<AttemptLimit>(), Ok(AttemptLimit::Path));
-        assert!("paths".parse::<AttemptLimit>().unwrap_err().contains("fixed"));
+        assert!("paths"
+            .parse::<AttemptLimit>()
+            .unwrap_err()
+            .contains("fixed"));
     }
 
     #[test]

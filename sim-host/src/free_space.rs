@@ -118,9 +118,7 @@ impl FreeSpace {
 
     /// Region label at `p` (None where a robot cannot be).
     pub fn region(&self, p: Vec2) -> Option<u32> {
-        self.cell_of(p)
-            .map(|c| self.label[c])
-            .filter(|&l| l > 0)
+        self.cell_of(p).map(|c| self.label[c]).filter(|&l| l > 0)
     }
 
     /// Length (m) of the shortest path from `from` to `to` through cells a robot can be in
@@ -171,7 +169,8 @@ impl FreeSpace {
                 let diagonal = di != 0 && dj != 0;
                 if !free(n)
                     || (diagonal
-                        && !(free(j as usize * nx + a as usize) && free(b as usize * nx + i as usize)))
+                        && !(free(j as usize * nx + a as usize)
+                            && free(b as usize * nx + i as usize)))
                 {
                     continue;
                 }

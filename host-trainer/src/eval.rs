@@ -811,7 +811,7 @@ mod tests {
         assert_eq!(success(&Tally::default()), None);
         assert_eq!(pct(None), "no data");
         assert_eq!(pct(Some(0.267)), "26.7%");
-        assert_eq!("chance".parse::<EvalDriver>().is_err(), true);
+        assert!("chance".parse::<EvalDriver>().is_err());
         assert_eq!("random".parse::<EvalDriver>(), Ok(EvalDriver::Random));
     }
 

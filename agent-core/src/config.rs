@@ -19,6 +19,9 @@ pub enum Driver {
     /// baseline, not robot firmware: the host (sim-host `orca`) replaces the action with ORCA's;
     /// agent-core itself drives as `ScriptedGoToGoal` (what a robot running this firmware alone does).
     Orca,
+    /// A uniformly random action every step, from the exploration RNG (seeded by `seed`): the
+    /// chance baseline of `host-trainer eval --driver random`.
+    Random,
 }
 
 /// What exploration executes, with probability eps, instead of the driver's action.

@@ -37,7 +37,7 @@ pub const MAX_SIZE: f32 = 30.0;
 /// `spawn_clearance`, 0.3 m).
 pub const CLEARANCE: f32 = 0.35;
 /// The free space starts and goals must share is that of a robot this close to walls
-/// (the sim's default `collision_distance`, reference-facts: 0.18 m).
+/// (the sim's default `collision_distance`, docs/paper-facts.md#episodes: 0.18 m).
 pub const PASSABLE: f32 = 0.18;
 /// Least distance between two starts (the sim's default `spawn_separation` 0.6 m, plus margin).
 const START_SEPARATION: f32 = 0.8;

@@ -254,15 +254,16 @@ struct Pending {
 
 /// The robot. `P`: how the policy storage is held (`&'static mut PolicyStorage<B>` on the MCU,
 /// `Box<PolicyStorage<B>>` on a host; anything that `BorrowMut`s it); `B`: bytes per policy buffer;
-/// `S`: map patch side in cells.
-pub struct Agent<P, const B: usize = POLICY_BLOB_MAX, const S: usize = PATCH_SIDE>
+/// `S`: map patch side in cells; `C`: coarse global grid side (0: no global planning,
+/// [`crate::global_plan`]).
+pub struct Agent<P, const B: usize = POLICY_BLOB_MAX, const S: usize = PATCH_SIDE, const C: usize = 0>
 where
     P: BorrowMut<PolicyStorage<B>>,
 {
     cfg: AgentConfig,
     policy: P,
     mlp: Mlp,
-    advice: SelfAdvice<S>,
+    advice: SelfAdvice<S, C>,
     neighbours: Neighbours,
     tag: PriorityTag,
     explore: Exploration,
@@ -303,7 +304,9 @@ pub fn go_to_goal(pose: &Pose2, goal: (f32, f32)) -> u8 {
     }
 }
 
-impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B, S> {
+impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: usize>
+    Agent<P, B, S, C>
+{
     /// A robot with the policy `storage` (normally empty: no policy yet). `const`, so a firmware
     /// image can place the whole agent in a `static` (no stack copy of its ~20-70 KB at start-up).
     pub const fn new(cfg: AgentConfig, storage: P) -> Self {
@@ -364,7 +367,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B,
     pub fn neighbours(&self) -> &Neighbours {
         &self.neighbours
     }
-    pub fn self_advice(&self) -> &SelfAdvice<S> {
+    pub fn self_advice(&self) -> &SelfAdvice<S, C> {
         &self.advice
     }
 
@@ -434,7 +437,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B,
                 Message::PolicyHeader(h) => Some(self.policy.borrow_mut().on_header(h, me)),
                 Message::PolicyChunk(c) => Some(self.policy.borrow_mut().on_chunk(c, me)),
                 Message::MapTile(t) => {
-                    self.advice.on_tile(t);
+                    self.advice.on_tile(t, &self.cfg);
                     None
                 }
                 Message::PoseForecast(f) => {

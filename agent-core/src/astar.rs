@@ -45,6 +45,21 @@ pub struct Path {
     pub lookahead: (usize, usize),
 }
 
+/// What A* plans over: whether cell (x, y) of an `S x S` grid is blocked. Implemented for the
+/// byte grid of the map patch and for the bit-packed coarse grid
+/// ([`crate::coarse_grid::CoarseGrid`]), so both are searched by the same code.
+pub trait Grid<const S: usize> {
+    /// Cell (x, y) is blocked (callers pass x, y < S).
+    fn is_blocked(&self, x: usize, y: usize) -> bool;
+}
+
+impl<const S: usize> Grid<S> for [[u8; S]; S] {
+    #[inline(always)]
+    fn is_blocked(&self, x: usize, y: usize) -> bool {
+        self[y][x] != 0
+    }
+}
+
 /// Cells of the goal's free region explored to decide it is walled in (see [`Astar::plan`]).
 pub const GOAL_PROBE: usize = 9;
 
@@ -183,13 +198,19 @@ impl<const S: usize> Astar<S> {
     /// Whether a move from cell (x, y) by (dx, dy) stays on the grid and is legal: the target is
     /// free, and for a diagonal both side cells are free (no corner cutting). Symmetric.
     #[inline(always)]
-    fn can_move(blocked: &[[u8; S]; S], x: usize, y: usize, dx: isize, dy: isize) -> Option<usize> {
+    fn can_move<G: Grid<S> + ?Sized>(
+        blocked: &G,
+        x: usize,
+        y: usize,
+        dx: isize,
+        dy: isize,
+    ) -> Option<usize> {
         let nx = x.checked_add_signed(dx).filter(|v| *v < S)?;
         let ny = y.checked_add_signed(dy).filter(|v| *v < S)?;
-        if blocked[ny][nx] != 0 {
+        if blocked.is_blocked(nx, ny) {
             return None;
         }
-        if dx != 0 && dy != 0 && (blocked[y][nx] != 0 || blocked[ny][x] != 0) {
+        if dx != 0 && dy != 0 && (blocked.is_blocked(nx, y) || blocked.is_blocked(x, ny)) {
             return None;
         }
         Some(ny * S + nx)
@@ -212,7 +233,7 @@ impl<const S: usize> Astar<S> {
     /// walled in (a neighbour robot parked on it, a goal inside an inflated obstacle whose cell was
     /// cleared) would otherwise make A* expand everything reachable from the start before failing.
     /// Its own small scratch (a queue and a bit set on the stack), so A* can call it mid-search.
-    fn goal_walled_in(blocked: &[[u8; S]; S], start: usize, goal: usize) -> bool {
+    fn goal_walled_in<G: Grid<S> + ?Sized>(blocked: &G, start: usize, goal: usize) -> bool {
         let mut queue = [0u16; GOAL_PROBE];
         // One bit per cell, for patches up to 64 x 64 (larger ones skip the probe).
         let mut seen = [0u32; 128];
@@ -259,9 +280,9 @@ impl<const S: usize> Astar<S> {
     /// Diagonal steps may cut corners only when both side cells are free. A start without a legal
     /// move fails at once, and so does a goal whose free region is smaller than [`GOAL_PROBE`]
     /// cells and does not hold the start (probed before the search).
-    pub fn plan(
+    pub fn plan<G: Grid<S> + ?Sized>(
         &mut self,
-        blocked: &[[u8; S]; S],
+        blocked: &G,
         start: (usize, usize),
         goal: (usize, usize),
         lookahead: usize,
@@ -276,7 +297,7 @@ impl<const S: usize> Astar<S> {
         {
             return None;
         }
-        if blocked[start.1][start.0] != 0 || blocked[goal.1][goal.0] != 0 {
+        if blocked.is_blocked(start.0, start.1) || blocked.is_blocked(goal.0, goal.1) {
             return None;
         }
         let si = start.1 * S + start.0;
@@ -348,6 +369,47 @@ impl<const S: usize> Astar<S> {
     /// failed with [`Failure::Exhausted`] this is the start's whole free region.
     pub fn reached(&self, c: (usize, usize)) -> bool {
         c.0 < S && c.1 < S && self.state[c.1][c.0] != 0
+    }
+
+    /// After a successful [`Astar::plan`] from `start` to `goal`: the last cell of the path, counted
+    /// from the start, before the path first leaves the region where `inside` holds (the goal when
+    /// it never leaves). `None` when the start itself is outside, an endpoint is off the grid, or
+    /// the parent chain does not lead to `start`. Walks the chain back from the goal once.
+    pub fn last_inside(
+        &self,
+        start: (usize, usize),
+        goal: (usize, usize),
+        inside: impl Fn((usize, usize)) -> bool,
+    ) -> Option<(usize, usize)> {
+        if start.0 >= S || start.1 >= S || goal.0 >= S || goal.1 >= S {
+            return None;
+        }
+        let (si, gi) = (start.1 * S + start.0, goal.1 * S + goal.0);
+        let parent = self.parent.as_flattened();
+        // Walking back: every outside cell makes the next cell visited (its predecessor on the
+        // path) the answer; the last such assignment is the one nearest the start.
+        let (mut ans, mut pending) = (Some(goal), false);
+        let mut i = gi;
+        for _ in 0..=S * S {
+            let c = (i % S, i / S);
+            if pending {
+                ans = Some(c);
+                pending = false;
+            }
+            if !inside(c) {
+                ans = None;
+                pending = true;
+            }
+            if i == si {
+                return if pending { None } else { ans };
+            }
+            let p = *parent.get(i)?;
+            if p == NONE {
+                return None;
+            }
+            i = p as usize;
+        }
+        None
     }
 
     /// After a successful [`Astar::plan`] from `start` to `goal`: writes the path's cells (flat

@@ -186,6 +186,13 @@ pub struct AgentConfig {
     /// action moves forward, so turning toward a path point behind the robot near a wall hits
     /// it), docs/agent-core.md.
     pub advice_clearance_m: f32,
+    /// Self-advice: plan over the coarse global grid built from the received map tiles (the
+    /// known map), then over the patch toward where the coarse path leaves it
+    /// (`global_plan`). false = the paper: A* on the patch only, to the goal clamped into it.
+    /// Deviation (the patch, 2.4-4.8 m, cannot route around a longer wall), docs/agent-core.md.
+    pub global_plan: bool,
+    /// Map cells per side of a coarse global cell (4 x 0.075 m = 0.3 m); 0 = no coarse grid.
+    pub global_cell_cells: u8,
     /// Reward constants.
     pub reward: RewardConfig,
     // --- Phase 3 static-obstacle guard (collision controller owner; keep this block last). ---
@@ -249,6 +256,8 @@ impl AgentConfig {
         inflate_from_edge: true,
         line_clearance_m: 0.25,
         advice_clearance_m: 0.22,
+        global_plan: false,
+        global_cell_cells: 4,
         reward: RewardConfig::DEFAULT,
         cc_wall_clearance_m: 0.26,
         cc_wall_horizon_s: 0.5,

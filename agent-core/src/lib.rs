@@ -4,7 +4,8 @@
 //! - [`agent`]: the step of Algorithm 1 ([`Agent::step`]);
 //! - [`mlp`]: the fixed-point actor pi(s) (integer only); [`policy_update`]: the policy swap;
 //! - [`observation`], [`reward`], [`exploration`]: what is learned from;
-//! - [`self_advice`] (Phase 2) with [`map_patch`] and [`astar`];
+//! - [`self_advice`] (Phase 2) with [`map_patch`] and [`astar`]; with a known map also
+//!   [`global_plan`] over the [`coarse_grid`];
 //! - [`collision_controller`] (Phase 3) with [`pose_prediction`] (Eq. 11-23) and [`neighbours`];
 //! - [`config`]: every constant with its source.
 #![no_std]
@@ -13,9 +14,11 @@
 
 pub mod agent;
 pub mod astar;
+pub mod coarse_grid;
 pub mod collision_controller;
 pub mod config;
 pub mod exploration;
+pub mod global_plan;
 pub mod map_patch;
 pub mod mlp;
 // Built with `dsp` on any target (the portable fallback keeps the riscv32 firmware building);

@@ -16,6 +16,7 @@
 
 use crate::astar::{Astar, Path};
 use crate::config::{AgentConfig, ACTIONS};
+use crate::global_plan::GlobalPlan;
 use crate::map_patch::{MapPatch, PatchParams};
 use crate::observation::{goal_distance, heading_error, sanitize_range, wrap_angle};
 use shared::{MapTile, Pose2, N_BEAMS};
@@ -189,10 +190,13 @@ struct KeptPath {
     age: u16,
 }
 
-/// The self-advice module with its patch and planner storage (`S x S` cells).
-pub struct SelfAdvice<const S: usize> {
+/// The self-advice module with its patch and planner storage (`S x S` cells), and the coarse
+/// global grid with its planner (`C x C` coarse cells; `C = 0` leaves global planning out).
+pub struct SelfAdvice<const S: usize, const C: usize = 0> {
     pub patch: MapPatch<S>,
     astar: Astar<S>,
+    /// Global planning over the known map (`AgentConfig::global_plan`).
+    pub global: GlobalPlan<C>,
     pub state: AdviceState,
     /// Whether the last plan found a path (for tests and counters).
     pub last_plan_ok: bool,
@@ -209,17 +213,18 @@ pub struct SelfAdvice<const S: usize> {
     fail: FailMemo,
 }
 
-impl<const S: usize> Default for SelfAdvice<S> {
+impl<const S: usize, const C: usize> Default for SelfAdvice<S, C> {
     fn default() -> Self {
         Self::new()
     }
 }
 
-impl<const S: usize> SelfAdvice<S> {
+impl<const S: usize, const C: usize> SelfAdvice<S, C> {
     pub const fn new() -> Self {
         SelfAdvice {
             patch: MapPatch::new(),
             astar: Astar::new(),
+            global: GlobalPlan::new(),
             state: AdviceState::FollowThePath,
             last_plan_ok: false,
             replan_every: REPLAN_EVERY,
@@ -416,8 +421,13 @@ impl<const S: usize> SelfAdvice<S> {
         self.fail.valid = false;
     }
 
-    pub fn on_tile(&mut self, t: &MapTile) {
+    /// A received map tile: into the patch's base layer, and with `cfg.global_plan` into the
+    /// coarse global grid.
+    pub fn on_tile(&mut self, t: &MapTile, cfg: &AgentConfig) {
         self.patch.apply_tile(t);
+        if cfg.global_plan {
+            self.global.grid.on_tile(t, cfg.global_cell_cells);
+        }
     }
 
     fn params(cfg: &AgentConfig) -> PatchParams {
@@ -463,8 +473,18 @@ impl<const S: usize> SelfAdvice<S> {
             self.patch.follow(g);
             self.patch.add_scan(pose, ranges, &p);
             let start = self.patch.local(g);
+            // With a known map: plan to where the coarse global path leaves the patch.
+            let aim = match MapPatch::<S>::global(goal, cfg.cell_m) {
+                Some(gg) if cfg.global_plan => {
+                    let patch = &self.patch;
+                    self.global
+                        .aim(g, gg, goal, cfg.cell_m, |c| patch.local(c).is_some())
+                        .unwrap_or(goal)
+                }
+                _ => goal,
+            };
             let goal_cell =
-                MapPatch::<S>::global(goal, cfg.cell_m).and_then(|gg| self.clamp_into(gg));
+                MapPatch::<S>::global(aim, cfg.cell_m).and_then(|gg| self.clamp_into(gg));
             if let (Some(s), Some(t)) = (start, goal_cell) {
                 self.patch.build_blocked_with(
                     &p,
@@ -481,11 +501,11 @@ impl<const S: usize> SelfAdvice<S> {
                 };
                 if let Some(path) = planned {
                     self.last_plan_ok = true;
-                    let goal_inside = MapPatch::<S>::global(goal, cfg.cell_m)
+                    let aim_inside = MapPatch::<S>::global(aim, cfg.cell_m)
                         .and_then(|gg| self.patch.local(gg))
                         .is_some();
-                    let target = if path.steps <= cfg.lookahead_cells as usize && goal_inside {
-                        goal
+                    let target = if path.steps <= cfg.lookahead_cells as usize && aim_inside {
+                        aim
                     } else {
                         self.patch
                             .centre(path.lookahead, cfg.cell_m)

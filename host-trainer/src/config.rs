@@ -106,6 +106,10 @@ pub struct MapSection {
     pub path: PathBuf,
     /// Phase 1 parameters.
     pub phase1: MapConfig,
+    /// Send the known map (the map file's geometry, `crate::prior_map`) to the robots instead of
+    /// the learned Phase 1 map, and let them plan over it (`agent.global_plan` is then on).
+    /// false = the paper (the learned map). Deviation, docs/trainer.md.
+    pub prior: bool,
 }
 
 impl Default for MapSection {
@@ -113,6 +117,7 @@ impl Default for MapSection {
         MapSection {
             path: PathBuf::from("maps/env1.toml"),
             phase1: MapConfig::default(),
+            prior: false,
         }
     }
 }
@@ -210,7 +215,7 @@ impl ExperimentConfig {
         }
         // Without overrides, deserialise the file itself so spans point into it; with them, the
         // re-serialised merged table (errors then name that resolved text's lines).
-        let cfg: ExperimentConfig = if overrides.is_empty() {
+        let mut cfg: ExperimentConfig = if overrides.is_empty() {
             toml::from_str(text).map_err(|e| located(file, text, &e))?
         } else {
             let merged = toml::to_string(&value)?;
@@ -222,6 +227,8 @@ impl ExperimentConfig {
                 )
             })?
         };
+        // The known map is what the robots' global planning runs on.
+        cfg.agent.global_plan |= cfg.map.prior;
         cfg.validate().map_err(|(field, message)| ConfigError {
             file: file.into(),
             line: find_key_line(text, &field).unwrap_or(0),
@@ -404,6 +411,14 @@ mod tests {
         assert_eq!(c.eval_steps(), 1200);
         let s = c.to_toml().unwrap();
         assert_eq!(ExperimentConfig::parse("y.toml", &s, &[]).unwrap(), c);
+    }
+
+    #[test]
+    fn known_map_turns_on_global_planning() {
+        let c = ExperimentConfig::parse("x.toml", "", &["map.prior=true".into()]).unwrap();
+        assert!(c.map.prior && c.agent.global_plan);
+        let c = ExperimentConfig::parse("x.toml", "[map]\nprior = false\n", &[]).unwrap();
+        assert!(!c.map.prior && !c.agent.global_plan);
     }
 
     #[test]

@@ -54,6 +54,9 @@ pub struct EvalOptions {
     pub seed: Option<u64>,
     /// What the 500-step limit counts from in the tests (`attempt`: the test protocol).
     pub limit_from: LimitFrom,
+    /// Send the evaluation map as the known map in the first step and plan over it
+    /// (`crate::prior_map`); `None`: the run's `map.prior`.
+    pub prior_map: Option<bool>,
 }
 
 /// One robot step as the collision log keeps it.
@@ -304,6 +307,8 @@ pub fn evaluate(
     agent.eval = true;
     agent.explore = false;
     agent.driver = agent_core::Driver::Policy;
+    let prior = opts.prior_map.unwrap_or(cfg.map.prior);
+    agent.global_plan = prior || (opts.prior_map.is_none() && cfg.agent.global_plan);
     let base_seed = opts.seed.unwrap_or(cfg.run.seed + 1000);
     let recorded;
     let calib = match calib {
@@ -319,7 +324,15 @@ pub fn evaluate(
             recorded.samples()
         }
     };
-    let frames = policy_frames(learner, cfg, run_id, key, calib)?;
+    let mut frames = policy_frames(learner, cfg, run_id, key, calib)?;
+    if prior {
+        frames.extend(crate::prior_map::map_frames(
+            &map,
+            cfg.agent.cell_m,
+            run_id,
+            &key,
+        )?);
+    }
     let mut per_run = Vec::new();
     let mut accepted = true;
     for k in 0..opts.runs {

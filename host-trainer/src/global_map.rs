@@ -95,6 +95,29 @@ pub struct Counters {
     pub temporary: u8,
 }
 
+/// Tile `(tx, ty)` (lower-left cell at global index `(tx, ty) * TILE_CELLS`) packed for the wire,
+/// 2 bits per cell, LSB first; `cell(i)` is the state of cell `i`, row-major from the lower left.
+pub fn pack_tile(version: u32, tile: (i32, i32), cell: impl Fn(usize) -> Cell) -> MapTile {
+    let mut cells: heapless::Vec<u8, TILE_BYTES> = heapless::Vec::new();
+    let mut byte = 0u8;
+    for i in 0..TILE_CELLS * TILE_CELLS {
+        byte |= (cell(i) as u8) << ((i % 4) * 2);
+        if i % 4 == 3 {
+            // TILE_BYTES = TILE_CELLS^2 / 4, so this never overflows.
+            let _ = cells.push(byte);
+            byte = 0;
+        }
+    }
+    MapTile {
+        version,
+        origin_x: clamp_i16(tile.0 * TILE_CELLS as i32),
+        origin_y: clamp_i16(tile.1 * TILE_CELLS as i32),
+        width: TILE_CELLS as u8,
+        height: TILE_CELLS as u8,
+        cells,
+    }
+}
+
 fn tile_of(c: i32) -> (i32, usize) {
     let t = c.div_euclid(TILE_CELLS as i32);
     (t, c.rem_euclid(TILE_CELLS as i32) as usize)
@@ -269,29 +292,16 @@ impl GlobalMap {
         self.tiles
             .iter()
             .map(|(&(tx, ty), t)| {
-                let mut cells: heapless::Vec<u8, TILE_BYTES> = heapless::Vec::new();
-                let mut byte = 0u8;
-                for i in 0..TILE_CELLS * TILE_CELLS {
-                    let c = Counters {
-                        free: t.free[i],
-                        occupied: t.occ[i],
-                        temporary: t.temp[i],
-                    };
-                    byte |= (classify(&self.cfg, c) as u8) << ((i % 4) * 2);
-                    if i % 4 == 3 {
-                        // TILE_BYTES = TILE_CELLS^2 / 4, so this never overflows.
-                        let _ = cells.push(byte);
-                        byte = 0;
-                    }
-                }
-                MapTile {
-                    version: self.version,
-                    origin_x: clamp_i16(tx * TILE_CELLS as i32),
-                    origin_y: clamp_i16(ty * TILE_CELLS as i32),
-                    width: TILE_CELLS as u8,
-                    height: TILE_CELLS as u8,
-                    cells,
-                }
+                pack_tile(self.version, (tx, ty), |i| {
+                    classify(
+                        &self.cfg,
+                        Counters {
+                            free: t.free[i],
+                            occupied: t.occ[i],
+                            temporary: t.temp[i],
+                        },
+                    )
+                })
             })
             .collect()
     }

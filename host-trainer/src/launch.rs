@@ -210,6 +210,7 @@ pub fn train(
             minutes: cfg.run.eval_minutes,
             seed: None,
             limit_from: sim_host::episode::LimitFrom::Attempt,
+            prior_map: None,
         };
         eprintln!(
             "evaluating: {} runs of {} steps ...",

@@ -14,6 +14,7 @@ pub mod learners;
 pub mod metrics;
 pub mod nets;
 pub mod plots;
+pub mod prior_map;
 pub mod replay;
 pub mod run_dir;
 pub mod trainer;

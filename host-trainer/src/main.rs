@@ -53,6 +53,10 @@ enum Cmd {
         /// Skip the evaluation at the end.
         #[arg(long)]
         no_eval: bool,
+        /// `on`: send the map file's geometry to the robots as the known map and plan over it
+        /// (overrides map.prior; docs/trainer.md); `off`: the learned Phase 1 map (the paper).
+        #[arg(long, value_name = "on|off", value_parser = on_off)]
+        prior_map: Option<bool>,
         /// Any config value, `section.key=value` (repeatable), e.g. `--set learner.algorithm=stapp`.
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
@@ -80,6 +84,10 @@ enum Cmd {
         /// are continuous runs) or `episode` (500-step episodes, the training rule; docs/sim.md).
         #[arg(long, default_value = "attempt")]
         limit_from: sim_host::episode::LimitFrom,
+        /// `on`: send the evaluation map to the robots as the known map and plan over it;
+        /// `off`: no map (default: the run's map.prior).
+        #[arg(long, value_name = "on|off", value_parser = on_off)]
+        prior_map: Option<bool>,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -118,6 +126,15 @@ enum Cmd {
     },
 }
 
+/// `on` / `off` (also `true` / `false`).
+fn on_off(s: &str) -> Result<bool, String> {
+    match s {
+        "on" | "true" => Ok(true),
+        "off" | "false" => Ok(false),
+        _ => Err(format!("{s:?}: accepted are on and off")),
+    }
+}
+
 fn main() -> ExitCode {
     // The transport benchmark re-runs this executable as its second process.
     transport::bench::maybe_run_child();
@@ -132,6 +149,7 @@ fn main() -> ExitCode {
             resume,
             in_process,
             no_eval,
+            prior_map,
             sets,
         } => {
             let mut sets = sets;
@@ -153,6 +171,9 @@ fn main() -> ExitCode {
             if no_eval {
                 sets.push("run.eval_at_end=false".into());
             }
+            if let Some(p) = prior_map {
+                sets.push(format!("map.prior={p}"));
+            }
             host_trainer::launch::train_command(&config, &sets, resume).map(|_| ())
         }
         Cmd::Eval {
@@ -163,6 +184,7 @@ fn main() -> ExitCode {
             minutes,
             seed,
             limit_from,
+            prior_map,
             json,
             plot,
         } => {
@@ -173,6 +195,7 @@ fn main() -> ExitCode {
                 minutes,
                 seed,
                 limit_from,
+                prior_map,
             };
             host_trainer::eval::eval_command(&checkpoint, &opts, json, plot.as_deref()).map(|_| ())
         }

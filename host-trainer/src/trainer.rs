@@ -106,6 +106,8 @@ pub struct Trainer {
     fresh_sim: bool,
     pub learner: Box<dyn Learner>,
     pub map: GlobalMap,
+    /// The known map's tiles (`map.prior`): sent instead of the learned map's.
+    prior: Option<Vec<shared::MapTile>>,
     bc: Broadcaster,
     calib: Calibration,
     pub tracker: AttemptTracker,
@@ -178,8 +180,15 @@ impl Trainer {
         let wall_before = state.wall_s;
         let last_ckpt_step = state.env_step;
         let bc = Broadcaster::for_run(&cfg, run_id, key, state.policy_version);
+        let prior = if cfg.map.prior {
+            let m = sim_host::map::load(&cfg.map.path).map_err(|e| anyhow::anyhow!("{e}"))?;
+            Some(crate::prior_map::prior_tiles(&m, cfg.agent.cell_m, 0))
+        } else {
+            None
+        };
         Ok(Trainer {
             bc,
+            prior,
             calib: {
                 let mut c = Calibration::new(cfg.broadcast.calib_samples);
                 for o in resumed_calib.iter().flat_map(|r| r.samples()) {
@@ -329,11 +338,29 @@ impl Trainer {
         Ok(())
     }
 
-    /// Sends the map tiles now.
+    /// Sends the map tiles now: the known map's with `map.prior`, else the learned Phase 1 map's.
     pub fn send_map(&mut self, tx: &mut dyn FrameTx) -> anyhow::Result<()> {
-        let tiles = self.map.tiles();
+        let tiles = match &self.prior {
+            Some(t) => t.clone(),
+            None => self.map.tiles(),
+        };
         self.counters.map_tiles_sent += tiles.len() as u64;
         self.bc.send_map(tiles, tx)
+    }
+
+    /// The world changed (`map.prior`): its tiles replace the known map's and are sent at once
+    /// (version `version`, e.g. the world's generation). Without `map.prior` nothing is sent.
+    pub fn set_prior_map(
+        &mut self,
+        map: &sim_host::map::Map,
+        version: u32,
+        tx: &mut dyn FrameTx,
+    ) -> anyhow::Result<()> {
+        if self.prior.is_none() {
+            return Ok(());
+        }
+        self.prior = Some(crate::prior_map::prior_tiles(map, self.cfg.agent.cell_m, version));
+        self.send_map(tx)
     }
 
     /// Sends the current actor: to every robot (shared policy), or per robot for STAPP;
@@ -364,6 +391,10 @@ impl Trainer {
         let reqs = std::mem::take(&mut self.requests);
         if reqs.is_empty() || !self.cfg.broadcast.on_request {
             return Ok(());
+        }
+        // A robot that asked may have lost the known map too (a restarted robot has none).
+        if self.prior.is_some() {
+            self.send_map(tx)?;
         }
         if self.learner.name() == "stapp" {
             let mut robots: Vec<u16> = reqs.iter().map(|r| r.robot).collect();

@@ -22,8 +22,14 @@ use crate::rng::Rng;
 use crate::world::{stream, Event, World, WorldError};
 use agent_core::{Agent, AgentConfig, Outbox, PolicyStorage, SensorFrame, StepResult};
 
-/// The agent as the host runs it: policy storage on the heap.
-pub type HostAgent = Agent<Box<PolicyStorage>>;
+/// The agent as the host runs it: policy storage on the heap, the paper profile's 64-cell patch,
+/// and a coarse global grid of `GLOBAL_SIDE` cells (used with `AgentConfig::global_plan`).
+pub type HostAgent = Agent<
+    Box<PolicyStorage>,
+    { agent_core::POLICY_BLOB_MAX },
+    { agent_core::PATCH_SIDE },
+    { agent_core::global_plan::GLOBAL_SIDE },
+>;
 
 /// What one step produced.
 #[derive(Debug, Default, Clone)]

@@ -256,8 +256,12 @@ struct Pending {
 /// `Box<PolicyStorage<B>>` on a host; anything that `BorrowMut`s it); `B`: bytes per policy buffer;
 /// `S`: map patch side in cells; `C`: coarse global grid side (0: no global planning,
 /// [`crate::global_plan`]).
-pub struct Agent<P, const B: usize = POLICY_BLOB_MAX, const S: usize = PATCH_SIDE, const C: usize = 0>
-where
+pub struct Agent<
+    P,
+    const B: usize = POLICY_BLOB_MAX,
+    const S: usize = PATCH_SIDE,
+    const C: usize = 0,
+> where
     P: BorrowMut<PolicyStorage<B>>,
 {
     cfg: AgentConfig,

@@ -41,7 +41,11 @@ impl<const C: usize> Default for CoarseGrid<C> {
 
 impl<const C: usize> CoarseGrid<C> {
     /// Bits of the cells `0..C` of a row.
-    const MASK: u128 = if C >= 128 { u128::MAX } else { (1u128 << C) - 1 };
+    const MASK: u128 = if C >= 128 {
+        u128::MAX
+    } else {
+        (1u128 << C) - 1
+    };
 
     pub const fn new() -> Self {
         CoarseGrid {
@@ -170,7 +174,12 @@ impl<const C: usize> CoarseGrid<C> {
             self.extent = Some(union);
         } else if self.origin.is_none() {
             self.origin = Some((cx0, cy0));
-            self.extent = Some((cx0, cy0, (cx0 + side - 1).min(cx1), (cy0 + side - 1).min(cy1)));
+            self.extent = Some((
+                cx0,
+                cy0,
+                (cx0 + side - 1).min(cx1),
+                (cy0 + side - 1).min(cy1),
+            ));
         }
         let Some(o) = self.origin else {
             return;
@@ -190,7 +199,8 @@ impl<const C: usize> CoarseGrid<C> {
                         t.cell((fx - ox) as usize, (fy - oy) as usize) == Some(Cell::Occupied)
                     })
                 });
-                let whole = cx * k >= ox && cx * k + k - 1 <= ex && cy * k >= oy && cy * k + k - 1 <= ey;
+                let whole =
+                    cx * k >= ox && cx * k + k - 1 <= ex && cy * k >= oy && cy * k + k - 1 <= ey;
                 if whole || occupied {
                     self.put(lx as usize, ly as usize, occupied);
                 }
@@ -211,7 +221,13 @@ pub(crate) mod tests {
     use super::*;
 
     /// A `w x h` tile at map cell (ox, oy), occupied where `occ(x, y)`.
-    pub(crate) fn tile(ox: i16, oy: i16, w: u8, h: u8, occ: impl Fn(usize, usize) -> bool) -> MapTile {
+    pub(crate) fn tile(
+        ox: i16,
+        oy: i16,
+        w: u8,
+        h: u8,
+        occ: impl Fn(usize, usize) -> bool,
+    ) -> MapTile {
         let mut cells: heapless::Vec<u8, { shared::TILE_BYTES }> = heapless::Vec::new();
         let n = w as usize * h as usize;
         let mut byte = 0u8;

@@ -142,8 +142,15 @@ mod tests {
         fn bytes<const C: usize>() -> usize {
             core::mem::size_of::<GlobalPlan<C>>()
         }
-        for (c, n) in [(128, bytes::<128>()), (64, bytes::<64>()), (32, bytes::<32>())] {
-            assert!(n >= 15 * c * c + 16 * c && n <= 15 * c * c + 16 * c + 128, "C = {c}: {n} B");
+        for (c, n) in [
+            (128, bytes::<128>()),
+            (64, bytes::<64>()),
+            (32, bytes::<32>()),
+        ] {
+            assert!(
+                n >= 15 * c * c + 16 * c && n <= 15 * c * c + 16 * c + 128,
+                "C = {c}: {n} B"
+            );
         }
         assert!(bytes::<0>() <= 128);
     }
@@ -163,9 +170,15 @@ mod tests {
         let goal = (4.5, 0.2);
         let w = gp.aim((2, 2), (60, 2), goal, cell, inside).unwrap();
         assert_eq!(gp.last_found(), Some(true));
-        assert!(w != goal && w.1 > 0.9, "waypoint {w:?} must lead up, toward the gap");
+        assert!(
+            w != goal && w.1 > 0.9,
+            "waypoint {w:?} must lead up, toward the gap"
+        );
         // Goal inside the window, open line: the goal itself.
-        assert_eq!(gp.aim((2, 2), (20, 2), (1.5, 0.2), cell, inside), Some((1.5, 0.2)));
+        assert_eq!(
+            gp.aim((2, 2), (20, 2), (1.5, 0.2), cell, inside),
+            Some((1.5, 0.2))
+        );
         // The gap closed (the world changed, the tile re-sent): no path, no aim.
         gp.grid.on_tile(&tile(0, 0, 64, 64, |x, _| x == 32), 4);
         assert_eq!(gp.aim((2, 2), (60, 2), goal, cell, inside), None);

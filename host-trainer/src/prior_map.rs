@@ -132,7 +132,9 @@ mod tests {
         assert_eq!(frames.len(), tiles.len());
         for f in &frames {
             let (_, msg) = shared::decode(f, 9, Some(&key)).unwrap();
-            assert!(matches!(msg, shared::Message::MapTile(t) if tiles.iter().any(|u| u.cells == t.cells)));
+            assert!(
+                matches!(msg, shared::Message::MapTile(t) if tiles.iter().any(|u| u.cells == t.cells))
+            );
         }
     }
 }

@@ -359,7 +359,11 @@ impl Trainer {
         if self.prior.is_none() {
             return Ok(());
         }
-        self.prior = Some(crate::prior_map::prior_tiles(map, self.cfg.agent.cell_m, version));
+        self.prior = Some(crate::prior_map::prior_tiles(
+            map,
+            self.cfg.agent.cell_m,
+            version,
+        ));
         self.send_map(tx)
     }
 

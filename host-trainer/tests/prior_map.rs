@@ -51,6 +51,17 @@ struct Outcome {
 
 fn run(prior: bool) -> Outcome {
     let map = sim_host::map::toml_format::parse(Path::new("four-rooms.toml"), FLOOR).unwrap();
+    drive(&map, "corner", 1, STEPS, prior)
+}
+
+/// `steps` steps of `robots` advisor-driven robots on `map`, with or without its known map.
+fn drive(
+    map: &sim_host::map::Map,
+    starts: &str,
+    robots: usize,
+    steps: usize,
+    prior: bool,
+) -> Outcome {
     let key = AuthKey([7; 32]);
     let run_id = 77;
     let agent = AgentConfig {
@@ -62,14 +73,14 @@ fn run(prior: bool) -> Outcome {
     };
     // Room to room is up to 19 m (~600 steps): the limit measures planning, not speed.
     let sc = SimConfig {
-        start_set: "corner".into(),
+        start_set: starts.into(),
         episode_steps: 1500,
         limit_from: LimitFrom::Attempt,
         ..SimConfig::default()
     };
-    let mut sim = Sim::new(&map, &sc, &agent, 1, 3).unwrap();
+    let mut sim = Sim::new(map, &sc, &agent, robots, 3).unwrap();
     let frames = if prior {
-        map_frames(&map, agent.cell_m, run_id, &key).unwrap()
+        map_frames(map, agent.cell_m, run_id, &key).unwrap()
     } else {
         Vec::new()
     };
@@ -81,7 +92,7 @@ fn run(prior: bool) -> Outcome {
         plans: 0,
         plans_failed: 0,
     };
-    for t in 0..STEPS {
+    for t in 0..steps {
         let out = if t == 0 {
             sim.step(&frames)
         } else {
@@ -95,11 +106,13 @@ fn run(prior: bool) -> Outcome {
             }
         }
     }
-    let sa = sim.agents()[0].self_advice();
-    o.global_plans = sa.global.plans;
-    o.global_failed = sa.global.failed;
-    o.plans = sa.plans;
-    o.plans_failed = sa.reasons.failed;
+    for a in sim.agents() {
+        let sa = a.self_advice();
+        o.global_plans += sa.global.plans;
+        o.global_failed += sa.global.failed;
+        o.plans += sa.plans;
+        o.plans_failed += sa.reasons.failed;
+    }
     o
 }
 
@@ -134,4 +147,29 @@ fn known_map_reaches_goals_the_patch_alone_does_not() {
         with.goals,
         without.goals
     );
+}
+
+/// Env1 (4.7 m, inside the 4.8 m patch), 2 robots, 600 steps: every goal is reachable, so every
+/// coarse plan finds a path; prints the patch A*'s plans without a path with and without the map.
+#[test]
+fn env1_coarse_plans_all_find_a_path() {
+    let m = sim_host::map::load(concat!(env!("CARGO_MANIFEST_DIR"), "/../maps/env1.toml")).unwrap();
+    let with = drive(&m, "training", 2, 600, true);
+    let without = drive(&m, "training", 2, 600, false);
+    println!(
+        "env1 training starts, 2 robots, 600 steps: known map {} goals / {} collisions, patch A* \
+         {} plans, {} without a path ({} coarse plans); patch only {} goals / {} collisions, \
+         {} plans, {} without a path",
+        with.goals,
+        with.collisions,
+        with.plans,
+        with.plans_failed,
+        with.global_plans,
+        without.goals,
+        without.collisions,
+        without.plans,
+        without.plans_failed
+    );
+    assert!(with.global_plans > 0);
+    assert_eq!(with.global_failed, 0, "a coarse plan found no path on env1");
 }

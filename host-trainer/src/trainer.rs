@@ -859,6 +859,46 @@ mod tests {
         (trainer, reason, seen)
     }
 
+    /// With `map.prior` the map frames carry the map file's tiles (the learned map has none yet),
+    /// and `set_prior_map` sends another world's at once.
+    #[test]
+    fn known_map_tiles_replace_the_learned_map() {
+        struct Sink(Vec<Vec<u8>>);
+        impl transport::FrameTx for Sink {
+            fn send(&mut self, f: &[u8]) -> Result<(), transport::TransportError> {
+                self.0.push(f.to_vec());
+                Ok(())
+            }
+        }
+        let tiles = |sink: &Sink| -> Vec<shared::MapTile> {
+            sink.0
+                .iter()
+                .map(|f| match decode(f, RUN_ID, Some(&KEY)) {
+                    Ok((_, Message::MapTile(t))) => t,
+                    other => panic!("not a tile: {other:?}"),
+                })
+                .collect()
+        };
+        let maps = concat!(env!("CARGO_MANIFEST_DIR"), "/../maps/");
+        let a = tempfile::tempdir().unwrap();
+        let mut cfg = small_cfg(a.path(), 10);
+        cfg.map.prior = true;
+        cfg.map.path = format!("{maps}env1.toml").into();
+        let run = RunDir::create(a.path(), "t").unwrap();
+        let mut tr = Trainer::new(cfg, run, RUN_ID, KEY, false, true).unwrap();
+        let cell = tr.cfg.agent.cell_m;
+        let mut sink = Sink(Vec::new());
+        tr.send_map(&mut sink).unwrap();
+        let env1 = sim_host::map::load(format!("{maps}env1.toml")).unwrap();
+        let want = crate::prior_map::prior_tiles(&env1, cell, 0);
+        assert!(!want.is_empty());
+        assert_eq!(tiles(&sink), want);
+        let env2 = sim_host::map::load(format!("{maps}env2.toml")).unwrap();
+        sink.0.clear();
+        tr.set_prior_map(&env2, 1, &mut sink).unwrap();
+        assert_eq!(tiles(&sink), crate::prior_map::prior_tiles(&env2, cell, 1));
+    }
+
     #[test]
     fn algorithm2_schedule_metrics_and_lockstep_determinism() {
         let a = tempfile::tempdir().unwrap();

@@ -62,6 +62,9 @@ pub struct EvalOptions {
     pub seed: Option<u64>,
     /// What the 500-step limit counts from in the tests (`attempt`: the test protocol).
     pub limit_from: LimitFrom,
+    /// Send the evaluation map as the known map in the first step and plan over it
+    /// (`crate::prior_map`); `None`: the run's `map.prior`.
+    pub prior_map: Option<bool>,
     /// Robots in the test; `None`: the run's `robots.count`.
     pub agents: Option<usize>,
     /// What chooses the robots' actions.
@@ -411,9 +414,11 @@ pub fn evaluate(
     agent.eval = true;
     agent.explore = false;
     agent.driver = opts.driver.agent_driver();
+    let prior = opts.prior_map.unwrap_or(cfg.map.prior);
+    agent.global_plan = prior || (opts.prior_map.is_none() && cfg.agent.global_plan);
     let base_seed = opts.seed.unwrap_or(cfg.run.seed + 1000);
     // Only the policy driver needs the policy (and the quantiser's calibration).
-    let frames = if opts.driver == EvalDriver::Policy {
+    let mut frames = if opts.driver == EvalDriver::Policy {
         let recorded;
         let calib = match calib {
             Some(c) if !c.is_empty() => c,
@@ -433,6 +438,14 @@ pub fn evaluate(
     } else {
         Vec::new()
     };
+    if prior {
+        frames.extend(crate::prior_map::map_frames(
+            &map,
+            cfg.agent.cell_m,
+            run_id,
+            &key,
+        )?);
+    }
     let mut per_run = Vec::new();
     let mut accepted = true;
     for k in 0..opts.runs {
@@ -834,6 +847,7 @@ mod tests {
             agents: Some(3),
             driver: EvalDriver::Policy,
             attempt_limit: None,
+            prior_map: None,
         };
         let e = evaluate(learner.as_ref(), &cfg, &opts, None)
             .unwrap_err()

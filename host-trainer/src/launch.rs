@@ -216,6 +216,7 @@ pub fn train(
             agents: None,
             driver: crate::eval::EvalDriver::Policy,
             attempt_limit: None,
+            prior_map: None,
         };
         eprintln!(
             "evaluating: {} runs of {} steps ...",

@@ -56,6 +56,10 @@ enum Cmd {
         /// Skip the evaluation at the end.
         #[arg(long)]
         no_eval: bool,
+        /// `on`: send the map file's geometry to the robots as the known map and plan over it
+        /// (overrides map.prior; docs/trainer.md); `off`: the learned Phase 1 map (the paper).
+        #[arg(long, value_name = "on|off", value_parser = on_off)]
+        prior_map: Option<bool>,
         /// Any config value, `section.key=value` (repeatable), e.g. `--set learner.algorithm=stapp`.
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
@@ -100,6 +104,10 @@ enum Cmd {
         /// run's sim.attempt_limit.
         #[arg(long)]
         attempt_limit: Option<sim_host::episode::AttemptLimit>,
+        /// `on`: send the evaluation map to the robots as the known map and plan over it;
+        /// `off`: no map (default: the run's map.prior).
+        #[arg(long, value_name = "on|off", value_parser = on_off)]
+        prior_map: Option<bool>,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -138,6 +146,15 @@ enum Cmd {
     },
 }
 
+/// `on` / `off` (also `true` / `false`).
+fn on_off(s: &str) -> Result<bool, String> {
+    match s {
+        "on" | "true" => Ok(true),
+        "off" | "false" => Ok(false),
+        _ => Err(format!("{s:?}: accepted are on and off")),
+    }
+}
+
 fn main() -> ExitCode {
     // The transport benchmark re-runs this executable as its second process.
     transport::bench::maybe_run_child();
@@ -152,6 +169,7 @@ fn main() -> ExitCode {
             resume,
             in_process,
             no_eval,
+            prior_map,
             sets,
         } => {
             let mut sets = sets;
@@ -173,6 +191,9 @@ fn main() -> ExitCode {
             if no_eval {
                 sets.push("run.eval_at_end=false".into());
             }
+            if let Some(p) = prior_map {
+                sets.push(format!("map.prior={p}"));
+            }
             host_trainer::launch::train_command(&config, &sets, resume).map(|_| ())
         }
         Cmd::Eval {
@@ -187,6 +208,7 @@ fn main() -> ExitCode {
             agents,
             driver,
             attempt_limit,
+            prior_map,
             json,
             plot,
         } => {
@@ -200,6 +222,7 @@ fn main() -> ExitCode {
                 agents,
                 driver,
                 attempt_limit,
+                prior_map,
             };
             host_trainer::eval::eval_command(
                 &checkpoint,

@@ -118,6 +118,8 @@ pub struct Trainer {
     fresh_sim: bool,
     pub learner: Box<dyn Learner>,
     pub map: GlobalMap,
+    /// The known map's tiles (`map.prior`): sent instead of the learned map's.
+    prior: Option<Vec<shared::MapTile>>,
     bc: Broadcaster,
     calib: Calibration,
     pub tracker: AttemptTracker,
@@ -219,8 +221,19 @@ impl Trainer {
             // A fresh sim starts again at world 0: the checkpoint's map is of another world.
             map.clear();
         }
+        let prior = if cfg.map.prior {
+            // With generated worlds the robots start in world 0, else on the map file.
+            let m = match &worlds {
+                Some(w) => w.map(0).map_err(|e| anyhow::anyhow!("world 0: {e}"))?,
+                None => sim_host::map::load(&cfg.map.path).map_err(|e| anyhow::anyhow!("{e}"))?,
+            };
+            Some(crate::prior_map::prior_tiles(&m, cfg.agent.cell_m, 0))
+        } else {
+            None
+        };
         Ok(Trainer {
             bc,
+            prior,
             calib: {
                 let mut c = Calibration::new(cfg.broadcast.calib_samples);
                 for o in resumed_calib.iter().flat_map(|r| r.samples()) {
@@ -337,7 +350,7 @@ impl Trainer {
         }
         // Lines 4-5.
         self.learner.observe(&group);
-        self.follow_world(&group);
+        let world_changed = self.follow_world(&group)?;
         // Line 6: Phase 1.
         self.map
             .update(group.iter().map(|t| (&t.pose, &t.ranges_mm)));
@@ -353,7 +366,8 @@ impl Trainer {
         self.state.trainer_step += 1;
         let step = self.state.trainer_step;
         // Lines 15-16.
-        if step.is_multiple_of(self.cfg.broadcast.map_every_steps) {
+        // A new generated world's known map goes out at once (the robots forgot the old one).
+        if world_changed || step.is_multiple_of(self.cfg.broadcast.map_every_steps) {
             self.send_map(tx)?;
         }
         // Lines 17-18.
@@ -364,18 +378,30 @@ impl Trainer {
     }
 
     /// Generated worlds: the Phase 1 map restarts when the group's transitions (sensed at their
-    /// `step`) come from another world than the last ones.
-    fn follow_world(&mut self, group: &[Transition]) {
+    /// `step`) come from another world than the last ones; with `map.prior` the known map becomes
+    /// the new world's. Returns whether the world changed.
+    fn follow_world(&mut self, group: &[Transition]) -> anyhow::Result<bool> {
         let (Some(w), Some(t)) = (&self.worlds, group.first()) else {
-            return;
+            return Ok(false);
         };
         let k = w.world_at(t.step as u64);
-        if self.seen_world && k != self.counters.world {
+        let changed = self.seen_world && k != self.counters.world;
+        if changed {
             self.map.clear();
             self.counters.world_changes += 1;
+            if self.prior.is_some() {
+                let m = w.map(k).map_err(|e| anyhow::anyhow!("world {k}: {e}"))?;
+                let version = u32::try_from(k).unwrap_or(u32::MAX);
+                self.prior = Some(crate::prior_map::prior_tiles(
+                    &m,
+                    self.cfg.agent.cell_m,
+                    version,
+                ));
+            }
         }
         self.counters.world = k;
         self.seen_world = true;
+        Ok(changed)
     }
 
     /// The generated worlds of this run (`[map.generator]`), if any.
@@ -399,11 +425,33 @@ impl Trainer {
         Ok(())
     }
 
-    /// Sends the map tiles now.
+    /// Sends the map tiles now: the known map's with `map.prior`, else the learned Phase 1 map's.
     pub fn send_map(&mut self, tx: &mut dyn FrameTx) -> anyhow::Result<()> {
-        let tiles = self.map.tiles();
+        let tiles = match &self.prior {
+            Some(t) => t.clone(),
+            None => self.map.tiles(),
+        };
         self.counters.map_tiles_sent += tiles.len() as u64;
         self.bc.send_map(tiles, tx)
+    }
+
+    /// The world changed (`map.prior`): its tiles replace the known map's and are sent at once
+    /// (version `version`, e.g. the world's generation). Without `map.prior` nothing is sent.
+    pub fn set_prior_map(
+        &mut self,
+        map: &sim_host::map::Map,
+        version: u32,
+        tx: &mut dyn FrameTx,
+    ) -> anyhow::Result<()> {
+        if self.prior.is_none() {
+            return Ok(());
+        }
+        self.prior = Some(crate::prior_map::prior_tiles(
+            map,
+            self.cfg.agent.cell_m,
+            version,
+        ));
+        self.send_map(tx)
     }
 
     /// Sends the current actor: to every robot (shared policy), or per robot for STAPP;
@@ -434,6 +482,10 @@ impl Trainer {
         let reqs = std::mem::take(&mut self.requests);
         if reqs.is_empty() || !self.cfg.broadcast.on_request {
             return Ok(());
+        }
+        // A robot that asked may have lost the known map too (a restarted robot has none).
+        if self.prior.is_some() {
+            self.send_map(tx)?;
         }
         if self.learner.name() == "stapp" {
             let mut robots: Vec<u16> = reqs.iter().map(|r| r.robot).collect();
@@ -655,6 +707,7 @@ impl Trainer {
                 agents: None,
                 driver: crate::eval::EvalDriver::Policy,
                 attempt_limit: None,
+                prior_map: None,
             };
             let r = crate::eval::evaluate(
                 self.learner.as_ref(),
@@ -991,6 +1044,46 @@ mod tests {
         h.join().unwrap();
         let seen = std::mem::take(&mut *seen.lock().unwrap());
         (trainer, reason, seen)
+    }
+
+    /// With `map.prior` the map frames carry the map file's tiles (the learned map has none yet),
+    /// and `set_prior_map` sends another world's at once.
+    #[test]
+    fn known_map_tiles_replace_the_learned_map() {
+        struct Sink(Vec<Vec<u8>>);
+        impl transport::FrameTx for Sink {
+            fn send(&mut self, f: &[u8]) -> Result<(), transport::TransportError> {
+                self.0.push(f.to_vec());
+                Ok(())
+            }
+        }
+        let tiles = |sink: &Sink| -> Vec<shared::MapTile> {
+            sink.0
+                .iter()
+                .map(|f| match decode(f, RUN_ID, Some(&KEY)) {
+                    Ok((_, Message::MapTile(t))) => t,
+                    other => panic!("not a tile: {other:?}"),
+                })
+                .collect()
+        };
+        let maps = concat!(env!("CARGO_MANIFEST_DIR"), "/../maps/");
+        let a = tempfile::tempdir().unwrap();
+        let mut cfg = small_cfg(a.path(), 10);
+        cfg.map.prior = true;
+        cfg.map.path = format!("{maps}env1.toml").into();
+        let run = RunDir::create(a.path(), "t").unwrap();
+        let mut tr = Trainer::new(cfg, run, RUN_ID, KEY, false, true).unwrap();
+        let cell = tr.cfg.agent.cell_m;
+        let mut sink = Sink(Vec::new());
+        tr.send_map(&mut sink).unwrap();
+        let env1 = sim_host::map::load(format!("{maps}env1.toml")).unwrap();
+        let want = crate::prior_map::prior_tiles(&env1, cell, 0);
+        assert!(!want.is_empty());
+        assert_eq!(tiles(&sink), want);
+        let env2 = sim_host::map::load(format!("{maps}env2.toml")).unwrap();
+        sink.0.clear();
+        tr.set_prior_map(&env2, 1, &mut sink).unwrap();
+        assert_eq!(tiles(&sink), crate::prior_map::prior_tiles(&env2, cell, 1));
     }
 
     #[test]

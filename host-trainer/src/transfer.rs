@@ -213,19 +213,10 @@ pub fn load_plan(kind: &str) -> anyhow::Result<TransferPlan> {
 }
 
 /// The one place where a test's settings reach the evaluation. The robot count reaches it through
-/// the run's config (`robots.count`, set by the caller); the driver and the prior-map switch need
-/// `EvalOptions` fields that the evaluation does not have yet: until it does, such a test is
-/// refused here (recorded as an error: "no data" in the report), never run as something else.
+/// the run's config (`robots.count`, set by the caller); the driver and the known-map switch are
+/// `EvalOptions` fields.
 pub fn eval_options(t: &TestSpec) -> Result<EvalOptions, String> {
-    if t.driver != "policy" {
-        return Err(format!(
-            "driver {:?}: the evaluation has no driver switch yet (EvalOptions)",
-            t.driver
-        ));
-    }
-    if t.prior_map {
-        return Err("prior_map: the evaluation has no prior-map switch yet (EvalOptions)".into());
-    }
+    let driver: eval::EvalDriver = t.driver.parse()?;
     Ok(EvalOptions {
         map: t.map.map.clone(),
         start_set: t.start_set(),
@@ -233,6 +224,10 @@ pub fn eval_options(t: &TestSpec) -> Result<EvalOptions, String> {
         minutes: t.minutes,
         seed: None,
         limit_from: LimitFrom::Attempt,
+        agents: None,
+        driver,
+        attempt_limit: None,
+        prior_map: Some(t.prior_map),
     })
 }
 
@@ -241,15 +236,14 @@ pub fn record_from_eval(base: TestRecord, r: &EvalResult) -> TestRecord {
     let finished: Vec<f64> = r
         .per_run
         .iter()
-        .filter(|x| x.team.attempts > 0)
-        .map(|x| x.team_success)
+        .filter_map(|x| x.team_success)
         .collect();
     TestRecord {
         start_set: r.start_set.clone(),
         runs: r.runs,
         steps_per_run: r.steps_per_run,
         median_team_success: experiment::median(&finished),
-        team_success_per_run: r.team_success_per_run.clone(),
+        team_success_per_run: r.team_success_per_run.iter().flatten().copied().collect(),
         attempts: r.per_run.iter().map(|x| x.team.attempts).sum(),
         goals: r.goals,
         collisions: r.collisions,
@@ -943,7 +937,7 @@ mod tests {
     }
 
     #[test]
-    fn tests_pick_the_crowd_start_set_and_refuse_unwired_switches() {
+    fn tests_pick_the_crowd_start_set_and_pass_driver_and_known_map() {
         let m = MapSpec {
             name: "x".into(),
             map: "maps/x.toml".into(),
@@ -973,11 +967,16 @@ mod tests {
             driver: "advice".into(),
             ..t.clone()
         };
-        assert!(eval_options(&adv).unwrap_err().contains("driver"));
+        assert_eq!(eval_options(&adv).unwrap().driver, eval::EvalDriver::Advice);
+        let chance = TestSpec {
+            driver: "chance".into(),
+            ..t.clone()
+        };
+        assert!(eval_options(&chance).unwrap_err().contains("random"));
         let prior = TestSpec {
             prior_map: true,
             ..t
         };
-        assert!(eval_options(&prior).unwrap_err().contains("prior"));
+        assert_eq!(eval_options(&prior).unwrap().prior_map, Some(true));
     }
 }

@@ -9,7 +9,9 @@
 //!    a^j_{t-1}, s_t) to the cloud (line 13-14);
 //! 4. actor pi(s_t) (line 5), self-advice a^j (line 6), the driver's choice, advice-guided
 //!    exploration, then the collision controller (lines 7-12);
-//! 5. this robot's `PoseForecast` to the radio (Phase 3, line 9), and an `UpdateRequest` after a
+//! 5. the safety shield's check of the action to execute (a deviation, off by default:
+//!    [`crate::shield`]);
+//! 6. this robot's `PoseForecast` to the radio (Phase 3, line 9), and an `UpdateRequest` after a
 //!    collision (line 15-16) or at start-up without a policy.
 
 use crate::collision_controller::{self, Decision, PriorityTag, Situation};
@@ -22,6 +24,7 @@ use crate::policy_update::{PolicyEvent, PolicyStorage, POLICY_BLOB_MAX};
 use crate::pose_prediction::predict;
 use crate::reward::{reward, RewardInput};
 use crate::self_advice::{heading_action, SelfAdvice};
+use crate::shield;
 use core::borrow::{Borrow, BorrowMut};
 use shared::messages::flags;
 use shared::quant::MAX_INPUTS;
@@ -94,6 +97,8 @@ pub enum ActionSource {
     Exploration,
     /// The Phase 3 collision controller replaced the action.
     CollisionController,
+    /// The safety shield replaced the action (`AgentConfig::shield`).
+    Shield,
 }
 
 /// Counters of dropped or ignored inbox frames, by reason.
@@ -225,6 +230,8 @@ pub struct StepResult {
     pub advised_action: u8,
     /// The collision controller was triggered this step.
     pub cc_triggered: bool,
+    /// The safety shield replaced the action this step (`source` is then `Shield`).
+    pub shielded: bool,
     /// Reward of the previous step (sent in the transition), if there was one.
     pub prev_reward: Option<f32>,
     /// Frames dropped this step, by reason.
@@ -662,6 +669,19 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B,
         } else {
             2
         };
+        // Safety shield: the last check of the action to execute (deviation, `shield` module doc).
+        let shield_pick = shield::replace(
+            &cfg,
+            &pose,
+            &frame.ranges,
+            &self.neighbours,
+            frame.step,
+            action,
+        );
+        if shield_pick.is_some() {
+            source = ActionSource::Shield;
+        }
+        let action = shield_pick.unwrap_or(action);
 
         // Pose forecast to the neighbours (Phase 3, line 9).
         let pred = predict(pose, self.prev_action, action, cfg.t_a);
@@ -726,6 +746,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B,
             policy_action,
             advised_action: advised,
             cc_triggered,
+            shielded: shield_pick.is_some(),
             prev_reward,
             dropped,
             policy_version: Borrow::<PolicyStorage<B>>::borrow(&self.policy).version(),

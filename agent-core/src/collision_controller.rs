@@ -83,8 +83,14 @@ impl WallGuard {
         horizon_s: 0.5,
     };
 
-    /// The guard of a robot's configuration (`cc_wall_*`).
+    /// The guard of a robot's configuration (`cc_wall_*`). Off when the shield is on
+    /// (`AgentConfig::shield`): the shield checks every executed action against the same lidar
+    /// points (and the neighbours) along its arc, so the guard would only replace an action
+    /// earlier, by the one farthest from the walls instead of the safe one closest to the choice.
     pub fn of(cfg: &AgentConfig) -> WallGuard {
+        if cfg.shield {
+            return WallGuard::OFF;
+        }
         WallGuard {
             clearance_m: cfg.cc_wall_clearance_m,
             horizon_s: cfg.cc_wall_horizon_s,
@@ -177,17 +183,27 @@ fn knn_best(s: &Situation<'_>, hits: &[(f32, f32)], at: impl Fn(u8) -> Pose2) ->
     best.0
 }
 
-/// The lidar hit points (beams with a return) in world coordinates, computed once per decision.
+/// The lidar hit points of a decision, computed once per decision.
 fn hit_points(s: &Situation<'_>) -> ([(f32, f32); N_BEAMS], usize) {
+    lidar_points(&s.pose, s.ranges, s.max_range)
+}
+
+/// The lidar hit points (beams with a return, at their real angles) in world coordinates: the
+/// first `n` entries of the array. Shared with the shield (`crate::shield`).
+pub(crate) fn lidar_points(
+    pose: &Pose2,
+    ranges: &[f32; N_BEAMS],
+    max_range: f32,
+) -> ([(f32, f32); N_BEAMS], usize) {
     let mut hits = [(0f32, 0f32); N_BEAMS];
     let mut n = 0;
-    let sc = sin_cos(s.pose.yaw);
-    for (k, r) in s.ranges.iter().enumerate() {
-        let r = sanitize_range(*r, s.max_range);
-        if r >= s.max_range {
+    let sc = sin_cos(pose.yaw);
+    for (k, r) in ranges.iter().enumerate() {
+        let r = sanitize_range(*r, max_range);
+        if r >= max_range {
             continue; // no return: no obstacle on this beam
         }
-        hits[n] = beam_end(&s.pose, sc, k, r);
+        hits[n] = beam_end(pose, sc, k, r);
         n += 1;
     }
     (hits, n)
@@ -213,7 +229,7 @@ fn nearest(s: &Situation<'_>, hits: &[(f32, f32)], p: (f32, f32)) -> f32 {
 }
 
 /// Squared distance from `p` to the nearest of `hits` (infinity if none; `min` ignores a NaN).
-fn nearest_sq(hits: &[(f32, f32)], p: (f32, f32)) -> f32 {
+pub(crate) fn nearest_sq(hits: &[(f32, f32)], p: (f32, f32)) -> f32 {
     hits.iter().fold(f32::INFINITY, |d2, h| {
         let (dx, dy) = (p.0 - h.0, p.1 - h.1);
         d2.min(dx * dx + dy * dy)

@@ -202,6 +202,23 @@ pub struct AgentConfig {
     /// periods). The guard predicts with the action alone (the sim and the robot execute it
     /// alone), not with Eq. 11-12's average with the previous action.
     pub cc_wall_horizon_s: f32,
+    // --- Safety shield (`crate::shield`), checks the executed action last. ---
+    /// The shield: before the robot executes any action (policy, advice, exploration, collision
+    /// controller), it is checked against the lidar hit points and the neighbours' forecasts and
+    /// replaced by the safe action closest to it when it would come within `collision_range` plus
+    /// `shield_margin_m` (rule: `shield` module doc). false = the paper's behaviour. Deviation
+    /// (every collision of a trained policy on unseen maps was an action nothing checked),
+    /// docs/agent-core.md. With the shield on, the static-obstacle guard (`cc_wall_*`) is off.
+    pub shield: bool,
+    /// The shield's margin (m) on top of `collision_range` (default 0.04 m: covers the lidar's
+    /// 15-degree beam spacing, where a wall between two hit points is up to a few cm nearer than
+    /// both, and a neighbour turning off its forecast line).
+    pub shield_margin_m: f32,
+    /// How far ahead (s) the shield extrapolates the neighbours' forecasts: the action's arc is
+    /// checked against their positions at the same times, the escape circle after it against their
+    /// path up to this time (default 0.5 s, two control periods; at least one control period is
+    /// used).
+    pub shield_horizon_s: f32,
 }
 
 impl Default for AgentConfig {
@@ -252,5 +269,8 @@ impl AgentConfig {
         reward: RewardConfig::DEFAULT,
         cc_wall_clearance_m: 0.26,
         cc_wall_horizon_s: 0.5,
+        shield: false,
+        shield_margin_m: 0.04,
+        shield_horizon_s: 0.5,
     };
 }

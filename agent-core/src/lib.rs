@@ -6,6 +6,7 @@
 //! - [`observation`], [`reward`], [`exploration`]: what is learned from;
 //! - [`self_advice`] (Phase 2) with [`map_patch`] and [`astar`];
 //! - [`collision_controller`] (Phase 3) with [`pose_prediction`] (Eq. 11-23) and [`neighbours`];
+//! - [`shield`]: the last check of every executed action (a deviation, off by default);
 //! - [`config`]: every constant with its source.
 #![no_std]
 // `deny`, not `forbid`: the one exception is `mlp_smlad` (Cortex-M4 `asm!`), allowed there only.
@@ -29,6 +30,7 @@ pub mod policy_update;
 pub mod pose_prediction;
 pub mod reward;
 pub mod self_advice;
+pub mod shield;
 
 pub use agent::{
     go_to_goal, ActionSource, Agent, DropCounters, Frame, Outbox, SensorFrame, StepResult,

@@ -114,6 +114,7 @@ fn source_name(s: agent_core::ActionSource) -> &'static str {
         A::Scripted => "scripted",
         A::Exploration => "exploration",
         A::CollisionController => "collision_controller",
+        A::Shield => "shield",
     }
 }
 

@@ -41,6 +41,7 @@ pub fn source_code(s: ActionSource) -> u8 {
         ActionSource::Scripted => 3,
         ActionSource::Exploration => 4,
         ActionSource::CollisionController => 5,
+        ActionSource::Shield => 6,
     }
 }
 
@@ -122,6 +123,8 @@ pub struct Summary {
     pub cc_overrides: u32,
     /// Steps where the collision controller triggered.
     pub cc_triggered: u32,
+    /// Steps whose action the safety shield replaced.
+    pub shield_overrides: u32,
     /// Policy swaps.
     pub swaps: u32,
     /// Steps on which a policy chose the action.
@@ -197,7 +200,8 @@ pub fn write_record<O: Output>(
     head[7] = r.advised_action;
     head[8] = (r.cc_triggered as u8)
         | ((r.policy_swapped as u8) << 1)
-        | ((r.prev_reward.is_some() as u8) << 2);
+        | ((r.prev_reward.is_some() as u8) << 2)
+        | ((r.shielded as u8) << 3);
     head[9..13].copy_from_slice(&r.prev_reward.map(f32::to_bits).unwrap_or(0).to_le_bytes());
     head[13..17].copy_from_slice(&r.policy_version.to_le_bytes());
     for (k, c) in drop_counters(&r.dropped).iter().enumerate() {
@@ -248,6 +252,7 @@ where
         s.steps += 1;
         s.cc_overrides += (r.source == ActionSource::CollisionController) as u32;
         s.cc_triggered += r.cc_triggered as u32;
+        s.shield_overrides += r.shielded as u32;
         s.swaps += r.policy_swapped as u32;
         s.policy_steps += (r.source == ActionSource::Policy) as u32;
         s.frames_out += (outbox.to_cloud.len() + outbox.to_radio.len()) as u32;

@@ -64,8 +64,10 @@ impl Scenario {
     /// (collisions, resets), and receive two policies (a swap).
     pub fn crossing(steps: u32, hidden: usize) -> Scenario {
         let p = |x: f32, y: f32, yaw: f32| Pose2 { x, y, yaw };
+        // The safety shield on, so the figures include its cost.
         let config = AgentConfig {
             explore_eps0: 0.8,
+            shield: true,
             ..AgentConfig::default()
         };
         Scenario {

@@ -26,6 +26,8 @@ struct Figures {
     agent_bytes: u64,
     policy_storage_bytes: u64,
     cc_overrides: u64,
+    /// Steps whose action the safety shield replaced (host replay).
+    shield_overrides: u32,
     policy_swaps: u64,
     instr_per_step_median: u64,
     instr_per_step_p99: u64,
@@ -84,6 +86,7 @@ fn measure(profile: Profile, steps: u32, dir: &std::path::Path) -> Result<Figure
         agent_bytes: run.stats.one("agent_bytes")?,
         policy_storage_bytes: run.stats.one("policy_storage_bytes")?,
         cc_overrides: run.stats.one("cc_overrides")?,
+        shield_overrides: summary.shield_overrides,
         policy_swaps: run.stats.one("policy_swaps")?,
         instr_per_step_median: quantile(&per_step, 0.5),
         instr_per_step_p99: quantile(&per_step, 0.99),
@@ -139,7 +142,7 @@ fn json(fs: &[Figures], qemu: &str, rv: &Option<Riscv>) -> String {
              \"instr_per_mac\": {:.3}, \"instr_per_mac_scope\": \"whole forward pass of agent-core's Mlp::act (all layers, requantisation, argmax)\", \
              \"instr_per_mac_hidden_layer\": {:.3}, \"instr_per_mac_smlad\": {:.3}, \"inner_loop_instr_per_mac_smlad\": {:.3}, \
              \"forward_instr\": {:.0}, \"forward_instr_smlad\": {:.0}, \"flash_bytes\": {}, \"ram_bytes\": {}, \
-             \"stack_bytes\": {}, \"stack_step_bytes\": {}, \"agent_bytes\": {}, \"policy_storage_bytes\": {}, \"cc_overrides\": {}, \"policy_swaps\": {}, \
+             \"stack_bytes\": {}, \"stack_step_bytes\": {}, \"agent_bytes\": {}, \"policy_storage_bytes\": {}, \"cc_overrides\": {}, \"shield_overrides\": {}, \"policy_swaps\": {}, \
              \"instr_per_step_median\": {}, \"instr_per_step_p99\": {}, \"astar_plans\": {}, \"astar_expansions\": {}, \"astar_plan_reasons\": {}}}{}\n",
             f.profile.name(),
             f.steps,
@@ -159,6 +162,7 @@ fn json(fs: &[Figures], qemu: &str, rv: &Option<Riscv>) -> String {
             f.agent_bytes,
             f.policy_storage_bytes,
             f.cc_overrides,
+            f.shield_overrides,
             f.policy_swaps,
             f.instr_per_step_median,
             f.instr_per_step_p99,

@@ -1,0 +1,464 @@
+//! The safety shield (deviation, off in the paper; `AgentConfig::shield`): the last check of the
+//! action the robot is about to execute, whoever chose it (policy, advisor, exploration, collision
+//! controller). It never lets the robot drive into what it can see.
+//!
+//! # What it checks
+//! Obstacles are the frame's lidar hit points at their real beam angles (the collision
+//! controller's [`lidar_points`]) and every heard neighbour, moving along its forecast line: at
+//! time t from now a neighbour is at `pos + (pred - pos) (age + t) / t_a`, where `age` is one
+//! control period more than the steps since it was heard (a forecast is sent the step before it
+//! arrives). The clearance of a point is the smaller of its distance to the nearest hit point and
+//! its distance to each neighbour's centre minus the body radius (`neighbour_radius_m`). The
+//! limit is `collision_range + shield_margin_m`.
+//!
+//! For an action a (its own velocity, as executed; Eq. 11-23 with a as both the previous and the
+//! chosen action):
+//! - *arc-clear*: its positions at half and at the end of the control period keep the limit;
+//! - *recoverable*: from its end pose, one of the two sharpest-turn circles (actions 0 and 4,
+//!   radius v / w = 0.08 m) keeps the limit, against the hit points and the neighbours' paths from
+//!   the end of the period up to `shield_horizon_s`. On such a circle the robot can turn for as
+//!   long as it needs (Table I has no zero-speed action; the sharpest turn is the nearest it has to
+//!   rotating in place), so from a recoverable pose some action is always safe next step while
+//!   the scene stands still.
+//!
+//! An action is *safe* when it is both.
+//!
+//! # What it executes (deterministic)
+//! 1. The chosen action when it is safe (one assessment: the common case costs little).
+//! 2. Else the safe action nearest to it in Table I's turn-rate order (|a - chosen|), ties by the
+//!    larger arc clearance, then the lower index.
+//! 3. Else (nothing recoverable) the arc-clear action with the largest escape clearance, then the
+//!    lower index.
+//! 4. Else (nothing arc-clear) the sharpest turn (0 or 4) with the larger arc clearance, left on
+//!    ties: rotating as nearly in place as the action set allows.
+//!
+//! A non-finite pose, or a configuration with non-finite or non-positive values, leaves the action
+//! as it is (nothing to check against).
+
+use crate::collision_controller::{lidar_points, nearest_sq};
+use crate::config::{AgentConfig, ACTIONS};
+use crate::neighbours::{Neighbour, Neighbours};
+use crate::observation::{hypot, sin_cos};
+use crate::pose_prediction::predict;
+use shared::{Pose2, N_ACTIONS, N_BEAMS};
+
+/// The left sharpest turn (Table I, action 0).
+const HARD_LEFT: u8 = 0;
+/// The right sharpest turn (Table I, action 4).
+const HARD_RIGHT: u8 = (N_ACTIONS - 1) as u8;
+
+/// The shield's parameters, from [`AgentConfig`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Shield {
+    /// Smallest allowed clearance (m): `collision_range + shield_margin_m`.
+    pub limit_m: f32,
+    /// Control period (s): how long the action is executed.
+    pub period_s: f32,
+    /// End of the neighbours' extrapolated path for the escape circle (s from now, at least
+    /// `period_s`).
+    pub horizon_s: f32,
+    /// A neighbour's body radius (m).
+    pub body_m: f32,
+    /// Horizon of the neighbours' forecasts (t_a, s; Eq. 16, 20).
+    pub t_a: f32,
+}
+
+/// How one action fares (m; infinity when nothing is in sight, NaN for a non-finite pose).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Assessment {
+    /// Smallest clearance of its positions at half and at the end of the control period.
+    pub arc_m: f32,
+    /// Clearance of the better of the two sharpest-turn circles from its end pose.
+    pub escape_m: f32,
+}
+
+impl Assessment {
+    /// Its arc keeps the limit.
+    pub fn arc_clear(&self, limit_m: f32) -> bool {
+        self.arc_m >= limit_m
+    }
+    /// Its arc keeps the limit and it ends on a pose it can turn clear from.
+    pub fn safe(&self, limit_m: f32) -> bool {
+        self.arc_clear(limit_m) && self.escape_m >= limit_m
+    }
+}
+
+/// What the shield sees in one step: the lidar hit points (computed once) and the neighbours.
+pub struct Scene<'a> {
+    pose: Pose2,
+    hits: [(f32, f32); N_BEAMS],
+    n_hits: usize,
+    neighbours: &'a Neighbours,
+    now: u32,
+}
+
+impl<'a> Scene<'a> {
+    /// The scene of a frame (`ranges` at their beam angles from `pose`) at the robot's step `now`.
+    pub fn new(
+        pose: Pose2,
+        ranges: &[f32; N_BEAMS],
+        max_range: f32,
+        neighbours: &'a Neighbours,
+        now: u32,
+    ) -> Scene<'a> {
+        let (hits, n_hits) = lidar_points(&pose, ranges, max_range);
+        Scene {
+            pose,
+            hits,
+            n_hits,
+            neighbours,
+            now,
+        }
+    }
+}
+
+/// Radius of a sharpest-turn circle (v / |w| of action 0, 0.08 m).
+fn turn_radius() -> f32 {
+    let (v, w) = ACTIONS[HARD_LEFT as usize];
+    v / libm::fabsf(w)
+}
+
+/// Distance from `p` to the segment `a`-`b` (a point when they coincide).
+fn segment_distance(p: (f32, f32), a: (f32, f32), b: (f32, f32)) -> f32 {
+    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+    let l2 = dx * dx + dy * dy;
+    let u = if l2 > 0.0 {
+        (((p.0 - a.0) * dx + (p.1 - a.1) * dy) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    hypot(p.0 - (a.0 + u * dx), p.1 - (a.1 + u * dy))
+}
+
+impl Shield {
+    /// The shield of a robot's configuration; `None` when it is off or a parameter is unusable.
+    pub fn of(cfg: &AgentConfig) -> Option<Shield> {
+        let s = Shield {
+            limit_m: cfg.collision_range + cfg.shield_margin_m,
+            period_s: cfg.control_period_s,
+            horizon_s: cfg.shield_horizon_s.max(cfg.control_period_s),
+            body_m: cfg.neighbour_radius_m,
+            t_a: cfg.t_a,
+        };
+        let ok = [s.limit_m, s.period_s, s.horizon_s, s.t_a]
+            .iter()
+            .all(|v| v.is_finite() && *v > 0.0)
+            && s.body_m.is_finite()
+            && s.body_m >= 0.0;
+        (cfg.shield && ok).then_some(s)
+    }
+
+    /// Where neighbour `n` is `t` seconds from now (on its forecast line).
+    fn neighbour_at(&self, n: &Neighbour, now: u32, t: f32) -> (f32, f32) {
+        let age_steps = now.saturating_sub(n.heard_at).saturating_add(1);
+        let k = (age_steps as f32 * self.period_s + t) / self.t_a;
+        (
+            n.pos.0 + (n.pred.0 - n.pos.0) * k,
+            n.pos.1 + (n.pred.1 - n.pos.1) * k,
+        )
+    }
+
+    /// Clearance of `p` against the hit points and the neighbours' paths from `t0` to `t1` s.
+    fn clearance(&self, sc: &Scene<'_>, p: (f32, f32), t0: f32, t1: f32) -> f32 {
+        let mut c = libm::sqrtf(nearest_sq(&sc.hits[..sc.n_hits], p));
+        for n in sc.neighbours.iter() {
+            let (a, b) = (
+                self.neighbour_at(n, sc.now, t0),
+                self.neighbour_at(n, sc.now, t1),
+            );
+            // `min` ignores a NaN (a forecast that extrapolates to nothing usable).
+            c = c.min(segment_distance(p, a, b) - self.body_m);
+        }
+        c
+    }
+
+    /// Clearance of the better sharpest-turn circle from `q` (its centre's clearance minus the
+    /// radius: the circle's nearest point to an obstacle point).
+    fn escape(&self, sc: &Scene<'_>, q: Pose2) -> f32 {
+        let r = turn_radius();
+        let (s, c) = sin_cos(q.yaw);
+        let (t0, t1) = (self.period_s, self.horizon_s);
+        let left = self.clearance(sc, (q.x - r * s, q.y + r * c), t0, t1);
+        let right = self.clearance(sc, (q.x + r * s, q.y - r * c), t0, t1);
+        left.max(right) - r
+    }
+
+    /// How action `a` fares in the scene (the escape is computed only when the arc is clear; it
+    /// reads NaN otherwise).
+    pub fn assess(&self, sc: &Scene<'_>, a: u8) -> Assessment {
+        let half = 0.5 * self.period_s;
+        let mid = predict(sc.pose, a, a, half);
+        let end = predict(sc.pose, a, a, self.period_s);
+        let arc_m = self
+            .clearance(sc, (mid.x, mid.y), half, half)
+            .min(self.clearance(sc, (end.x, end.y), self.period_s, self.period_s));
+        let escape_m = if arc_m >= self.limit_m {
+            self.escape(sc, end)
+        } else {
+            f32::NAN
+        };
+        Assessment { arc_m, escape_m }
+    }
+
+    /// The action to execute instead of `chosen` (module doc, "What it executes").
+    pub fn choose(&self, sc: &Scene<'_>, chosen: u8) -> u8 {
+        let chosen = if (chosen as usize) < N_ACTIONS {
+            chosen
+        } else {
+            2
+        };
+        if !sc.pose.is_finite() {
+            return chosen;
+        }
+        let lim = self.limit_m;
+        let first = self.assess(sc, chosen);
+        if first.safe(lim) {
+            return chosen;
+        }
+        let mut all = [first; N_ACTIONS];
+        for (a, slot) in all.iter_mut().enumerate() {
+            if a != chosen as usize {
+                *slot = self.assess(sc, a as u8);
+            }
+        }
+        // 2. The safe action nearest to the chosen one, then the larger arc clearance.
+        let mut best: Option<(usize, u8, f32)> = None;
+        for (a, s) in all.iter().enumerate() {
+            if !s.safe(lim) {
+                continue;
+            }
+            let gap = a.abs_diff(chosen as usize);
+            if best.is_none_or(|(g, _, c)| gap < g || (gap == g && s.arc_m > c)) {
+                best = Some((gap, a as u8, s.arc_m));
+            }
+        }
+        if let Some((_, a, _)) = best {
+            return a;
+        }
+        // 3. The arc-clear action with the largest escape clearance.
+        let mut best: Option<(u8, f32)> = None;
+        for (a, s) in all.iter().enumerate() {
+            if s.arc_clear(lim) && best.is_none_or(|(_, e)| s.escape_m > e) {
+                best = Some((a as u8, s.escape_m));
+            }
+        }
+        if let Some((a, _)) = best {
+            return a;
+        }
+        // 4. Rotate: the sharpest turn with the larger arc clearance (left on ties).
+        if all[HARD_RIGHT as usize].arc_m > all[HARD_LEFT as usize].arc_m {
+            HARD_RIGHT
+        } else {
+            HARD_LEFT
+        }
+    }
+}
+
+/// The step's shield call: `Some(action)` when the shield (on in `cfg`) replaces `chosen`, `None`
+/// when it is off or keeps it. Not inlined, so its scene (the hit points) is on the stack only
+/// while it runs, never together with the planner's frames.
+#[inline(never)]
+pub fn replace(
+    cfg: &AgentConfig,
+    pose: &Pose2,
+    ranges: &[f32; N_BEAMS],
+    neighbours: &Neighbours,
+    now: u32,
+    chosen: u8,
+) -> Option<u8> {
+    let sh = Shield::of(cfg)?;
+    let sc = Scene::new(*pose, ranges, cfg.max_range, neighbours, now);
+    let a = sh.choose(&sc, chosen);
+    (a != chosen).then_some(a)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::observation::BEAM_DIRS;
+    use shared::PoseForecast;
+
+    const ORIGIN: Pose2 = Pose2 {
+        x: 0.0,
+        y: 0.0,
+        yaw: 0.0,
+    };
+
+    fn on() -> AgentConfig {
+        AgentConfig {
+            shield: true,
+            ..AgentConfig::default()
+        }
+    }
+
+    /// The ranges of a straight wall across the heading at `d` m (beams within 75 degrees).
+    fn wall_ahead(d: f32) -> [f32; N_BEAMS] {
+        core::array::from_fn(|k| {
+            let c = BEAM_DIRS[k].0;
+            if c > 0.25 {
+                d / c
+            } else {
+                3.5
+            }
+        })
+    }
+
+    fn run(ranges: &[f32; N_BEAMS], n: &Neighbours, chosen: u8) -> Option<u8> {
+        replace(&on(), &ORIGIN, ranges, n, 1, chosen)
+    }
+
+    #[test]
+    fn wall_ahead_at_0_3_m_replaces_forward_by_a_rotation() {
+        let n = Neighbours::new();
+        // Straight on keeps 0.26 m > 0.22 m, but from there no turning circle stays clear; the
+        // soft turns neither: only the sharpest turns (symmetric scene: either).
+        let a = run(&wall_ahead(0.3), &n, 2);
+        assert!(matches!(a, Some(HARD_LEFT | HARD_RIGHT)), "{a:?}");
+        // At 0.325 m the soft turns are safe again: the nearest to straight on.
+        let a = run(&wall_ahead(0.325), &n, 2);
+        assert!(matches!(a, Some(1 | 3)), "{a:?}");
+        // The same chosen action 1.5 m from the wall is kept.
+        assert_eq!(run(&wall_ahead(1.5), &n, 2), None);
+    }
+
+    #[test]
+    fn open_space_keeps_every_action_and_off_does_nothing() {
+        let n = Neighbours::new();
+        let open = [3.5f32; N_BEAMS];
+        for a in 0..N_ACTIONS as u8 {
+            assert_eq!(run(&open, &n, a), None);
+        }
+        let off = AgentConfig::default();
+        assert_eq!(replace(&off, &ORIGIN, &wall_ahead(0.2), &n, 1, 2), None);
+    }
+
+    #[test]
+    fn everything_blocked_rotates_in_place() {
+        let n = Neighbours::new();
+        // A ring of obstacles 0.2 m around the robot: no position is 0.22 m clear.
+        let ring = [0.2f32; N_BEAMS];
+        assert_eq!(run(&ring, &n, 2), Some(HARD_LEFT));
+        assert_eq!(run(&ring, &n, HARD_LEFT), None);
+        // Blocked more on the left: rotate right.
+        let mut ranges = ring;
+        ranges[5] = 0.15;
+        ranges[6] = 0.12;
+        ranges[7] = 0.15;
+        assert_eq!(run(&ranges, &n, 2), Some(HARD_RIGHT));
+    }
+
+    #[test]
+    fn wall_on_the_left() {
+        let left = |d: f32| -> [f32; N_BEAMS] {
+            core::array::from_fn(|k| {
+                let s = BEAM_DIRS[k].1;
+                if s > 0.25 {
+                    d / s
+                } else {
+                    3.5
+                }
+            })
+        };
+        let n = Neighbours::new();
+        // 0.3 m away: straight along it and even the hard left are safe (a right circle stays
+        // clear) and kept.
+        assert_eq!(run(&left(0.3), &n, 2), None);
+        assert_eq!(run(&left(0.3), &n, HARD_LEFT), None);
+        // 0.2 m away (inside the limit): nothing is clear; rotate away from it.
+        assert_eq!(run(&left(0.2), &n, 2), Some(HARD_RIGHT));
+        assert_eq!(run(&left(0.2), &n, HARD_LEFT), Some(HARD_RIGHT));
+    }
+
+    #[test]
+    fn a_neighbour_closing_in_head_on_stops_forward() {
+        let open = [3.5f32; N_BEAMS];
+        let mut n = Neighbours::new();
+        // Heard this step; 0.45 m ahead, coming at 0.15 m/s (0.03 m per t_a = 0.2 s).
+        n.hear(
+            &PoseForecast {
+                robot: 3,
+                step: 7,
+                x: 0.45,
+                y: 0.0,
+                pred_x: 0.42,
+                pred_y: 0.0,
+                priority: true,
+            },
+            0,
+            1,
+        );
+        let a = run(&open, &n, 2);
+        assert!(matches!(a, Some(0 | 1 | 3 | 4)), "{a:?}");
+        // The same neighbour driving away: forward is kept.
+        let mut n = Neighbours::new();
+        n.hear(
+            &PoseForecast {
+                robot: 3,
+                step: 7,
+                x: 0.45,
+                y: 0.0,
+                pred_x: 0.48,
+                pred_y: 0.0,
+                priority: true,
+            },
+            0,
+            1,
+        );
+        assert_eq!(run(&open, &n, 2), None);
+    }
+
+    #[test]
+    fn garbage_never_panics_and_gives_an_action() {
+        let mut n = Neighbours::new();
+        for (r, v) in [f32::NAN, f32::INFINITY, -f32::INFINITY, 1e30]
+            .into_iter()
+            .enumerate()
+        {
+            n.hear(
+                &PoseForecast {
+                    robot: r as u16 + 1,
+                    step: u32::MAX,
+                    x: v,
+                    y: 0.1,
+                    pred_x: -v,
+                    pred_y: v,
+                    priority: false,
+                },
+                0,
+                u32::MAX,
+            );
+        }
+        let ranges = [f32::NAN, -1.0, 0.0, f32::INFINITY, 0.1, 3.5, 9.0, 0.3]
+            .iter()
+            .cycle()
+            .take(N_BEAMS)
+            .copied()
+            .collect::<heapless::Vec<f32, N_BEAMS>>();
+        let mut r = [0f32; N_BEAMS];
+        r.copy_from_slice(&ranges);
+        for pose in [
+            ORIGIN,
+            Pose2 {
+                x: f32::NAN,
+                y: 0.0,
+                yaw: 0.0,
+            },
+            Pose2 {
+                x: 1e30,
+                y: -1e30,
+                yaw: 1e20,
+            },
+        ] {
+            for chosen in [0u8, 2, 4, 5, 255] {
+                for now in [0u32, 1, u32::MAX] {
+                    if let Some(a) = replace(&on(), &pose, &r, &n, now, chosen) {
+                        assert!(a < N_ACTIONS as u8 && a != chosen);
+                    }
+                }
+            }
+        }
+        let mut bad = on();
+        bad.shield_margin_m = f32::NAN;
+        assert_eq!(Shield::of(&bad), None);
+    }
+}

@@ -17,7 +17,6 @@
 use agent_core::pose_prediction::predict;
 use agent_core::shield::{Scene, Shield};
 use agent_core::AgentConfig;
-use std::f32::consts::PI;
 use shared::{Pose2, PoseForecast, N_ACTIONS, N_BEAMS};
 use sim_host::body::{action_velocity, integrate, Pose, CONTROL_PERIOD, ROBOT_RADIUS};
 use sim_host::collision::collides;
@@ -28,6 +27,7 @@ use sim_host::ray_candidates::{Prepared, RayCandidates, CAND_CELL};
 use sim_host::rng::Rng;
 use sim_host::spatial_index::{RobotIndex, ROBOT_CELL};
 use sim_host::wall_index::{WallIndex, WALL_CELL};
+use std::f32::consts::PI;
 
 /// Scenes checked (about 100 per map).
 const SCENES: usize = 100_000;

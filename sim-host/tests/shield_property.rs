@@ -300,7 +300,7 @@ fn the_shield_never_drives_into_what_it_can_see() {
     }
     println!(
         "{} scenes: {} with an arc-clear action (0 collisions), {} actions changed by the shield \
-         (of those, {} chosen actions would have collided in the next step); {} scenes without an \
+         (of those, {} intended actions would have collided in the next step); {} scenes without an \
          arc-clear action, {} of them collided",
         tally.scenes,
         tally.with_clear_action,

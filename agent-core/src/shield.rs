@@ -369,42 +369,33 @@ mod tests {
         assert_eq!(run(&left(0.2), &n, HARD_LEFT), Some(HARD_RIGHT));
     }
 
+    /// A neighbour heard at step 1 on the x axis at `x`, forecast at `pred_x` after t_a.
+    fn on_the_axis(x: f32, pred_x: f32) -> Neighbours {
+        let mut n = Neighbours::new();
+        n.hear(
+            &PoseForecast {
+                robot: 3,
+                step: 7,
+                x,
+                y: 0.0,
+                pred_x,
+                pred_y: 0.0,
+                priority: true,
+            },
+            0,
+            1,
+        );
+        n
+    }
+
     #[test]
     fn a_neighbour_closing_in_head_on_stops_forward() {
         let open = [3.5f32; N_BEAMS];
-        let mut n = Neighbours::new();
-        // Heard this step; 0.45 m ahead, coming at 0.15 m/s (0.03 m per t_a = 0.2 s).
-        n.hear(
-            &PoseForecast {
-                robot: 3,
-                step: 7,
-                x: 0.45,
-                y: 0.0,
-                pred_x: 0.42,
-                pred_y: 0.0,
-                priority: true,
-            },
-            0,
-            1,
-        );
-        let a = run(&open, &n, 2);
+        // 0.45 m ahead, coming at 0.15 m/s (0.03 m per t_a = 0.2 s).
+        let a = run(&open, &on_the_axis(0.45, 0.42), 2);
         assert!(matches!(a, Some(0 | 1 | 3 | 4)), "{a:?}");
         // The same neighbour driving away: forward is kept.
-        let mut n = Neighbours::new();
-        n.hear(
-            &PoseForecast {
-                robot: 3,
-                step: 7,
-                x: 0.45,
-                y: 0.0,
-                pred_x: 0.48,
-                pred_y: 0.0,
-                priority: true,
-            },
-            0,
-            1,
-        );
-        assert_eq!(run(&open, &n, 2), None);
+        assert_eq!(run(&open, &on_the_axis(0.45, 0.48), 2), None);
     }
 
     #[test]

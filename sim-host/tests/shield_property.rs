@@ -139,7 +139,7 @@ fn the_shield_never_drives_into_what_it_can_see() {
     let offsets = beam_offsets();
     let lidar_cfg = LidarConfig::default();
     let mut prep = Box::<Prepared>::default();
-    let mut rng = Rng::new(0x5A1E_1D);
+    let mut rng = Rng::new(0x005A_1E1D);
     let mut noise = Rng::new(1);
     let mut tally = Tally::default();
     let mut m = 0usize;

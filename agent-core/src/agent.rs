@@ -15,6 +15,7 @@
 use crate::collision_controller::{self, Decision, PriorityTag, Situation};
 use crate::config::{AgentConfig, Driver, ExploreWith};
 use crate::exploration::Exploration;
+use crate::inbox_seqs::InboxSeqs;
 use crate::mlp::Mlp;
 use crate::neighbours::{Heard, Neighbours, MAX_NEIGHBOURS};
 use crate::observation::{self, goal_distance, heading_error, sanitize_range};
@@ -104,7 +105,7 @@ pub struct DropCounters {
     pub bad_kind: u32,
     pub wrong_run: u32,
     pub bad_length: u32,
-    pub bad_crc: u32,
+    /// Tag under another key (forged, or corrupted).
     pub bad_auth: u32,
     pub bad_payload: u32,
     pub bad_value: u32,
@@ -122,8 +123,11 @@ pub struct DropCounters {
     pub bad_blob: u32,
     /// Forecast older than the one held, or the table is full.
     pub stale_forecast: u32,
-    /// Our own frames could not be encoded (should stay 0).
+    /// Our own frames could not be encoded (should stay 0; no key configured counts here).
     pub encode_failed: u32,
+    /// Sequence number not newer than the last taken from its sender (a replay), or a
+    /// forecast from a robot beyond the `inbox_seqs` table.
+    pub replayed: u32,
 }
 
 impl DropCounters {
@@ -134,7 +138,6 @@ impl DropCounters {
         bad_kind: 0,
         wrong_run: 0,
         bad_length: 0,
-        bad_crc: 0,
         bad_auth: 0,
         bad_payload: 0,
         bad_value: 0,
@@ -146,6 +149,7 @@ impl DropCounters {
         bad_blob: 0,
         stale_forecast: 0,
         encode_failed: 0,
+        replayed: 0,
     };
 
     fn wire(&mut self, e: WireError) {
@@ -155,13 +159,30 @@ impl DropCounters {
             WireError::BadKind(_) => &mut self.bad_kind,
             WireError::WrongRun => &mut self.wrong_run,
             WireError::BadLength => &mut self.bad_length,
-            WireError::BadCrc => &mut self.bad_crc,
             WireError::BadAuth => &mut self.bad_auth,
             WireError::BadPayload => &mut self.bad_payload,
             WireError::BadValue => &mut self.bad_value,
             WireError::BufferTooSmall => &mut self.encode_failed,
         };
         *c = c.saturating_add(1);
+    }
+
+    /// Frames rejected as not genuine or not current: every wire error and every replay
+    /// (the counts a run reports; `other_target`, `stale_*` and the like are normal traffic).
+    pub fn rejected(&self) -> u32 {
+        [
+            self.truncated,
+            self.bad_version,
+            self.bad_kind,
+            self.wrong_run,
+            self.bad_length,
+            self.bad_auth,
+            self.bad_payload,
+            self.bad_value,
+            self.replayed,
+        ]
+        .iter()
+        .fold(0u32, |a, b| a.saturating_add(*b))
     }
 
     /// Total of all counters.
@@ -172,7 +193,6 @@ impl DropCounters {
             self.bad_kind,
             self.wrong_run,
             self.bad_length,
-            self.bad_crc,
             self.bad_auth,
             self.bad_payload,
             self.bad_value,
@@ -184,6 +204,7 @@ impl DropCounters {
             self.bad_blob,
             self.stale_forecast,
             self.encode_failed,
+            self.replayed,
         ]
         .iter()
         .fold(0u32, |a, b| a.saturating_add(*b))
@@ -197,7 +218,6 @@ impl DropCounters {
             bad_kind,
             wrong_run,
             bad_length,
-            bad_crc,
             bad_auth,
             bad_payload,
             bad_value,
@@ -208,7 +228,8 @@ impl DropCounters {
             malformed_policy,
             bad_blob,
             stale_forecast,
-            encode_failed
+            encode_failed,
+            replayed
         );
     }
 }
@@ -273,7 +294,9 @@ where
     started: bool,
     goal: (f32, f32),
     goal_dist0: f32,
-    seq: u32,
+    /// The envelope counter of this robot's frames (from 1 at boot).
+    seq: u64,
+    inbox_seqs: InboxSeqs,
     asked_startup: bool,
     totals: DropCounters,
 }
@@ -330,6 +353,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B,
             goal: (0.0, 0.0),
             goal_dist0: 1.0,
             seq: 0,
+            inbox_seqs: InboxSeqs::new(),
             asked_startup: false,
             totals: DropCounters::ZERO,
         }
@@ -368,8 +392,8 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B,
         &self.advice
     }
 
-    fn next_seq(&mut self) -> u32 {
-        self.seq = self.seq.wrapping_add(1);
+    fn next_seq(&mut self) -> u64 {
+        self.seq = self.seq.saturating_add(1);
         self.seq
     }
 
@@ -390,15 +414,15 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B,
             return;
         }
         let (run_id, key) = (self.cfg.run_id, self.cfg.auth_key);
-        let ok = match dst.last_mut() {
-            Some(f) => {
+        let ok = match (dst.last_mut(), key.as_ref()) {
+            (Some(f), Some(key)) => {
                 let mut res = Err(WireError::BufferTooSmall);
                 for size in [FIRST_TRY.min(MAX_FRAME), MAX_FRAME] {
                     f.clear();
                     if f.resize(size, 0).is_err() {
                         break;
                     }
-                    res = shared::encode(msg, run_id, seq, key.as_ref(), f);
+                    res = shared::encode(msg, run_id, seq, key, f);
                     if res != Err(WireError::BufferTooSmall) {
                         break;
                     }
@@ -411,7 +435,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B,
                     Err(_) => false,
                 }
             }
-            None => false,
+            _ => false,
         };
         if !ok {
             dst.pop();
@@ -423,8 +447,16 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize> Agent<P, B,
         let me = self.cfg.robot_id;
         let mut swapped = false;
         for bytes in inbox {
-            let msg = match shared::decode(bytes, self.cfg.run_id, self.cfg.auth_key.as_ref()) {
-                Ok((_, m)) => m,
+            let Some(key) = self.cfg.auth_key.as_ref() else {
+                d.wire(WireError::BadAuth);
+                continue;
+            };
+            let msg = match shared::decode(bytes, self.cfg.run_id, key) {
+                Ok((h, m)) if self.inbox_seqs.fresh(&h, &m) => m,
+                Ok(_) => {
+                    d.replayed = d.replayed.saturating_add(1);
+                    continue;
+                }
                 Err(e) => {
                     d.wire(e);
                     continue;

@@ -6,7 +6,7 @@
 //! - [`observation`], [`reward`], [`exploration`]: what is learned from;
 //! - [`self_advice`] (Phase 2) with [`map_patch`] and [`astar`];
 //! - [`collision_controller`] (Phase 3) with [`pose_prediction`] (Eq. 11-23) and [`neighbours`];
-//! - [`config`]: every constant with its source.
+//! - [`config`]: every constant with its source; [`inbox_seqs`]: the inbox's replay check.
 #![no_std]
 // `deny`, not `forbid`: the one exception is `mlp_smlad` (Cortex-M4 `asm!`), allowed there only.
 #![deny(unsafe_code)]
@@ -16,6 +16,7 @@ pub mod astar;
 pub mod collision_controller;
 pub mod config;
 pub mod exploration;
+pub mod inbox_seqs;
 pub mod map_patch;
 pub mod mlp;
 // Built with `dsp` on any target (the portable fallback keeps the riscv32 firmware building);

@@ -8,16 +8,17 @@ use agent_core::{
 };
 use proptest::prelude::*;
 use shared::messages::flags;
+use shared::envelope::HEADER_LEN;
 use shared::{AuthKey, Message, Pose2, PoseForecast, ALL_ROBOTS, MAX_FRAME, N_ACTIONS, N_BEAMS};
 
 const RUN: u64 = 77;
-const KEY: AuthKey = AuthKey([9; 32]);
+static KEY: std::sync::LazyLock<AuthKey> = std::sync::LazyLock::new(|| AuthKey::new([9; 32]));
 type SmallAgent<'a> = Agent<&'a mut PolicyStorage<POLICY_BLOB_SMALL>, POLICY_BLOB_SMALL, 32>;
 
 fn cfg(driver: Driver) -> AgentConfig {
     AgentConfig {
         run_id: RUN,
-        auth_key: Some(KEY),
+        auth_key: Some(*KEY),
         driver,
         robot_id: 1,
         ..AgentConfig::default()
@@ -36,15 +37,15 @@ fn frame(step: u32, x: f32, y: f32, yaw: f32) -> SensorFrame {
     }
 }
 
-fn enc(m: &Message, key: Option<&AuthKey>) -> Vec<u8> {
-    common::encode(m, RUN, key)
+fn enc(m: &Message) -> Vec<u8> {
+    common::encode(m, RUN, &KEY)
 }
 
 fn decode_all(out: &Outbox) -> Vec<Message> {
     out.to_cloud
         .iter()
         .chain(out.to_radio.iter())
-        .map(|f| shared::decode(f, RUN, Some(&KEY)).unwrap().1)
+        .map(|f| shared::decode(f, RUN, &KEY).unwrap().1)
         .collect()
 }
 
@@ -55,7 +56,7 @@ fn policy_frames(version: u32, favourite: usize, target: u16) -> Vec<Vec<u8>> {
         version,
         target,
         RUN,
-        Some(&KEY),
+        &KEY,
     )
 }
 
@@ -188,7 +189,6 @@ fn neighbour_forecast_triggers_the_controller_for_the_yielding_robot() {
             pred_y: 0.0,
             priority: true,
         }),
-        None,
     );
     let r = a.step(&frame(0, 0.0, 0.0, 0.0), &[&f0], &mut out);
     assert!(r.cc_triggered);
@@ -212,10 +212,9 @@ fn garbage_frames_are_counted_by_reason() {
             pred_y: 3.0,
             priority: true,
         }),
-        None,
     );
-    let mut bad_crc = good.clone();
-    bad_crc[20] ^= 0xFF;
+    let mut bad_tag = good.clone();
+    bad_tag[HEADER_LEN] ^= 0xFF;
     let mut other_run = vec![0u8; MAX_FRAME];
     let n = shared::encode(
         &Message::PoseForecast(PoseForecast {
@@ -228,19 +227,82 @@ fn garbage_frames_are_counted_by_reason() {
             priority: true,
         }),
         RUN + 1,
-        1,
-        None,
+        common::next_seq(),
+        &KEY,
         &mut other_run,
     )
     .unwrap();
     other_run.truncate(n);
-    let inbox: Vec<&[u8]> = vec![&[], &[1, 2, 3], &bad_crc, &other_run, &good];
+    let inbox: Vec<&[u8]> = vec![&[], &[1, 2, 3], &bad_tag, &other_run, &good];
     let r = a.step(&frame(0, 0.0, 0.0, 0.0), &inbox, &mut out);
     assert_eq!(r.dropped.truncated, 2);
-    assert_eq!(r.dropped.bad_crc, 1);
+    assert_eq!(r.dropped.bad_auth, 1);
     assert_eq!(r.dropped.wrong_run, 1);
     assert_eq!(r.dropped.total(), 4);
+    assert_eq!(r.dropped.rejected(), 4);
     assert_eq!(a.neighbours().len(), 1);
+}
+
+/// A recorded frame sent again, an older frame of the same sender, and frames under another
+/// key change nothing and are counted; each sender (neighbour robot, cloud kind) has its own
+/// count, so one sender's numbers do not shadow another's.
+#[test]
+fn replayed_and_forged_frames_change_nothing_and_are_counted() {
+    let mut st = PolicyStorage::<POLICY_BLOB_SMALL>::new();
+    let mut a: SmallAgent = Agent::new(cfg(Driver::Policy), &mut st);
+    let mut out = Outbox::new();
+    let fc = |robot: u16, x: f32| {
+        Message::PoseForecast(PoseForecast {
+            robot,
+            step: (x * 10.0) as u32,
+            x,
+            y: 3.0,
+            pred_x: x,
+            pred_y: 3.0,
+            priority: true,
+        })
+    };
+    let at = |seq: u64, m: &Message, key: &AuthKey| {
+        let mut b = vec![0u8; MAX_FRAME];
+        let n = shared::encode(m, RUN, seq, key, &mut b).unwrap();
+        b.truncate(n);
+        b
+    };
+    let held = |a: &SmallAgent| a.neighbours().iter().map(|n| (n.robot, n.pos.0)).collect::<Vec<_>>();
+    let first = at(u64::MAX - 1, &fc(0, 3.0), &KEY);
+    let r = a.step(&frame(0, 0.0, 0.0, 0.0), &[&first], &mut out);
+    assert_eq!(r.dropped.total(), 0);
+    assert_eq!(held(&a), vec![(0, 3.0)]);
+    // The same bytes again, then robot 0 at lower numbers (0 included): replays.
+    let older = at(0, &fc(0, 1.0), &KEY);
+    let same = at(u64::MAX - 1, &fc(0, 1.5), &KEY);
+    let r = a.step(&frame(1, 0.0, 0.0, 0.0), &[&first, &older, &same], &mut out);
+    assert_eq!(r.dropped.replayed, 3);
+    assert_eq!(r.dropped.rejected(), 3);
+    assert_eq!(held(&a), vec![(0, 3.0)], "no replay moved the neighbour");
+    // Robot 2 has its own count (0 is its first); robot 0 goes on above its last.
+    let r2 = at(0, &fc(2, 4.0), &KEY);
+    let next = at(u64::MAX, &fc(0, 3.5), &KEY);
+    let r = a.step(&frame(2, 0.0, 0.0, 0.0), &[&r2, &next], &mut out);
+    assert_eq!(r.dropped.total(), 0);
+    assert_eq!(held(&a), vec![(0, 3.5), (2, 4.0)]);
+    // Nothing is newer than u64::MAX.
+    let r = a.step(&frame(3, 0.0, 0.0, 0.0), &[&at(u64::MAX, &fc(0, 9.0), &KEY)], &mut out);
+    assert_eq!(r.dropped.replayed, 1);
+    // Forged: a fresh number under another key.
+    let forged = at(1, &fc(5, 1.0), &AuthKey::new([1; 32]));
+    let r = a.step(&frame(4, 0.0, 0.0, 0.0), &[&forged], &mut out);
+    assert_eq!(r.dropped.bad_auth, 1);
+    assert_eq!(a.neighbours().len(), 2);
+    // A policy, then its recorded frames again (policy header and chunks): counted, no swap.
+    let pol = policy_frames(3, 1, ALL_ROBOTS);
+    let refs: Vec<&[u8]> = pol.iter().map(|v| v.as_slice()).collect();
+    a.step(&frame(5, 0.0, 0.0, 0.0), &refs, &mut out);
+    assert_eq!(a.policy_version(), 3);
+    let r = a.step(&frame(6, 0.0, 0.0, 0.0), &refs, &mut out);
+    assert_eq!(r.dropped.replayed as usize, pol.len());
+    assert_eq!(a.policy_version(), 3);
+    assert_eq!(a.dropped_total().replayed as usize, 3 + 1 + pol.len());
 }
 
 fn any_f32() -> impl Strategy<Value = f32> {
@@ -274,7 +336,7 @@ proptest! {
         let refs: Vec<&[u8]> = pol.iter().map(|v| v.as_slice()).collect();
         a.step(&frame(0, 0.0, 0.0, 0.0), &refs, &mut out);
         let mut frames: Vec<Vec<u8>> = inbox.clone();
-        let mut f = enc(&Message::PoseForecast(PoseForecast { robot: 2, step: 1, x: 0.2, y: 0.0, pred_x: 0.2, pred_y: 0.0, priority: false }), None);
+        let mut f = enc(&Message::PoseForecast(PoseForecast { robot: 2, step: 1, x: 0.2, y: 0.0, pred_x: 0.2, pred_y: 0.0, priority: false }));
         for (i, b) in &mutate {
             let n = f.len();
             f[i % n] = *b;

@@ -20,7 +20,10 @@ use transport::FrameTx;
 pub struct Broadcaster {
     run_id: u64,
     key: AuthKey,
-    seq: u32,
+    /// The envelope counter of every frame sent (policy, map, heartbeat), from
+    /// [`transport::host_seq_start`], so a resumed trainer's frames are newer than
+    /// its predecessor's at robots that kept running.
+    seq: u64,
     version: u32,
     blob: Vec<u8>,
     frame: Vec<u8>,
@@ -38,7 +41,7 @@ impl Broadcaster {
         Broadcaster {
             run_id,
             key,
-            seq: 0,
+            seq: transport::host_seq_start(),
             version: last_version,
             blob: Vec::new(),
             frame: vec![0; MAX_FRAME],
@@ -77,9 +80,9 @@ impl Broadcaster {
     }
 
     fn send(&mut self, msg: &Message, tx: &mut dyn FrameTx) -> anyhow::Result<()> {
-        let n = encode(msg, self.run_id, self.seq, Some(&self.key), &mut self.frame)
+        let n = encode(msg, self.run_id, self.seq, &self.key, &mut self.frame)
             .map_err(|e| anyhow::anyhow!("encoding a {:?} frame: {e:?}", shared::Kind::of(msg)))?;
-        self.seq = self.seq.wrapping_add(1);
+        self.seq = self.seq.saturating_add(1);
         tx.send(&self.frame[..n])?;
         Ok(())
     }
@@ -190,6 +193,7 @@ impl Broadcaster {
                 role: Role::Trainer,
                 step,
                 time_ms,
+                rejected: 0,
             }),
             tx,
         )
@@ -218,7 +222,7 @@ mod tests {
 
     #[test]
     fn chunks_reassemble_to_a_blob_the_robot_runs_like_the_float_actor() {
-        let key = AuthKey([3; 32]);
+        let key = AuthKey::new([3; 32]);
         let mut b = Broadcaster::new(42, key, 0);
         let ls = layers(7);
         let mut calib = Calibration::new(64);
@@ -275,31 +279,35 @@ mod tests {
                 Ok(())
             }
         }
-        let key = AuthKey([9; 32]);
+        let key = AuthKey::new([9; 32]);
         let mut b = Broadcaster::new(5, key, 10);
         let mut sink = Sink(Vec::new());
         let v = b.send_policy(&layers(1), 1, &[], &mut sink).unwrap();
         assert_eq!(v, 11);
         let n = sink.0.len();
         assert!(n >= 2);
+        let mut last = shared::replay::LastSeq::NEW;
         for f in &sink.0 {
-            let (_, m) = shared::decode(f, 5, Some(&key)).unwrap();
+            let (h, m) = shared::decode(f, 5, &key).unwrap();
+            assert!(last.accept(h.seq), "every frame newer than the one before");
             match m {
                 Message::PolicyHeader(h) => assert_eq!((h.target, h.version), (1, 11)),
                 Message::PolicyChunk(c) => assert_eq!((c.target, c.version), (1, 11)),
                 other => panic!("unexpected {other:?}"),
             }
-            assert!(shared::decode(f, 5, Some(&AuthKey([8; 32]))).is_err());
-            assert!(shared::decode(f, 6, Some(&key)).is_err());
+            assert!(shared::decode(f, 5, &AuthKey::new([8; 32])).is_err());
+            assert!(shared::decode(f, 6, &key).is_err());
         }
         b.send_heartbeat(3, 0, &mut sink).unwrap();
-        let (_, m) = shared::decode(sink.0.last().unwrap(), 5, Some(&key)).unwrap();
+        let (h, m) = shared::decode(sink.0.last().unwrap(), 5, &key).unwrap();
+        assert!(last.accept(h.seq));
         assert_eq!(
             m,
             Message::Heartbeat(Heartbeat {
                 role: Role::Trainer,
                 step: 3,
-                time_ms: 0
+                time_ms: 0,
+                rejected: 0
             })
         );
     }

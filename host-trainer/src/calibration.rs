@@ -96,7 +96,7 @@ pub fn record(
     for _ in 0..steps {
         let out = sim.step(&none);
         for f in out.to_cloud.iter() {
-            if let Ok((_, Message::Transition(t))) = decode(f, run_id, Some(key)) {
+            if let Ok((_, Message::Transition(t))) = decode(f, run_id, key) {
                 c.push(&t.obs);
             }
         }
@@ -128,7 +128,7 @@ mod tests {
             "/../maps/env1.toml"
         )))
         .unwrap();
-        let key = AuthKey([7; 32]);
+        let key = AuthKey::new([7; 32]);
         let mut agent = agent_core::AgentConfig {
             run_id: 9,
             auth_key: Some(key),

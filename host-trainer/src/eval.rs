@@ -248,12 +248,13 @@ pub fn policy_frames(
     };
     let mut frames = Vec::new();
     let mut buf = vec![0u8; MAX_FRAME];
+    // One counter over all targets: a robot takes a frame only if it is newer than the last.
+    let mut seq = 0u64;
     for (target, robot) in targets {
         let layers = learner.actor_layers(robot);
         let (h, chunks) = bc.build_policy(&layers, target, 1, calib)?;
-        let mut seq = 0u32;
         let mut push = |m: Message, frames: &mut Vec<Vec<u8>>| -> anyhow::Result<()> {
-            let n = encode(&m, run_id, seq, Some(&key), &mut buf)
+            let n = encode(&m, run_id, seq, &key, &mut buf)
                 .map_err(|e| anyhow::anyhow!("encode: {e:?}"))?;
             seq += 1;
             frames.push(buf[..n].to_vec());
@@ -297,7 +298,7 @@ pub fn evaluate(
     }
     let steps = (opts.minutes * 60.0 / 0.25).round().max(1.0) as u32;
     let run_id = 0xE7A1;
-    let key = AuthKey([0x5A; 32]);
+    let key = AuthKey::new([0x5A; 32]);
     let mut agent = cfg.agent;
     agent.run_id = run_id;
     agent.auth_key = Some(key);

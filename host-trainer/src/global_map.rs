@@ -600,10 +600,10 @@ mod tests {
         }
         assert!(checked > 100);
         // A tile fits one wire frame.
-        let key = shared::AuthKey([7; 32]);
+        let key = shared::AuthKey::new([7; 32]);
         let mut buf = [0u8; shared::MAX_FRAME];
         for t in tiles {
-            shared::encode(&shared::Message::MapTile(t), 1, 0, Some(&key), &mut buf).unwrap();
+            shared::encode(&shared::Message::MapTile(t), 1, 0, &key, &mut buf).unwrap();
         }
     }
 

@@ -17,3 +17,4 @@ pub mod plots;
 pub mod replay;
 pub mod run_dir;
 pub mod trainer;
+pub mod up_seqs;

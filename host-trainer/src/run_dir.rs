@@ -9,7 +9,7 @@
 //! | `checkpoint/` | `state.json` (trainer counters, metrics position), `learner/` (Learner::save), `map.bin`, `footprint.json`, `calibration.json` (crate::calibration) |
 //! | `plots/` | PNG figures |
 //! | `map.yaml`, `map.pgm` | the Phase 1 map, ROS map_server format |
-//! | `auth.key` | the run's 32-byte HMAC key (hex), so a resumed trainer signs policies the robots accept |
+//! | `auth.key` | the run's 32-byte key (hex, mode 0600) under which every frame is authenticated (`docs/wire.md`), so a resumed trainer signs frames the robots accept |
 //!
 //! A checkpoint is written into `checkpoint.tmp/` and swapped in by renames, so a crash leaves
 //! either the old or the new checkpoint, never a mix.
@@ -20,7 +20,14 @@ use std::path::{Path, PathBuf};
 
 /// Writes `bytes` to `path` via a temporary file in the same directory and a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    write_atomic_mode(path, bytes, 0o666)
+}
+
+/// [`write_atomic`] with the file created under Unix `mode` (less the umask) from the
+/// start, so a secret is never readable by others, not even before the rename.
+fn write_atomic_mode(path: &Path, bytes: &[u8], mode: u32) -> anyhow::Result<()> {
     use std::io::Write;
+    use std::os::unix::fs::OpenOptionsExt;
     let dir = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -32,8 +39,13 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
         .unwrap_or_default();
     let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
     {
-        let mut f =
-            std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+        let mut f = std::fs::OpenOptions::new()
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .mode(mode)
+            .open(&tmp)
+            .with_context(|| format!("creating {}", tmp.display()))?;
         f.write_all(bytes)
             .with_context(|| format!("writing {}", tmp.display()))?;
         f.sync_all().ok();
@@ -173,7 +185,8 @@ impl RunDir {
         anyhow::bail!("{}: no checkpoint to resume from", self.root.display())
     }
 
-    /// The run's HMAC key: read from `auth.key`, or created from the OS's random source.
+    /// The run's key (every frame's MAC, `docs/wire.md`): read from `auth.key`, or created
+    /// from the OS's random source, as a file only its owner can read or write (mode 0600).
     pub fn auth_key_or_create(&self) -> anyhow::Result<shared::AuthKey> {
         let p = self.auth_key();
         if let Ok(s) = std::fs::read_to_string(&p) {
@@ -186,8 +199,8 @@ impl RunDir {
             .and_then(|mut f| f.read_exact(&mut key))
             .context("reading /dev/urandom for the run's key")?;
         let hex: String = key.iter().map(|b| format!("{b:02x}")).collect();
-        write_atomic(&p, format!("{hex}\n").as_bytes())?;
-        Ok(shared::AuthKey(key))
+        write_atomic_mode(&p, format!("{hex}\n").as_bytes(), 0o600)?;
+        Ok(shared::AuthKey::new(key))
     }
 }
 
@@ -198,7 +211,7 @@ pub fn parse_key(s: &str) -> anyhow::Result<shared::AuthKey> {
     for (i, b) in key.iter_mut().enumerate() {
         *b = u8::from_str_radix(&s[2 * i..2 * i + 2], 16)?;
     }
-    Ok(shared::AuthKey(key))
+    Ok(shared::AuthKey::new(key))
 }
 
 #[cfg(test)]
@@ -237,6 +250,9 @@ mod tests {
         let b = run.auth_key_or_create().unwrap();
         assert_eq!(a, b);
         assert!(parse_key("zz").is_err());
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(run.auth_key()).unwrap().permissions().mode();
+        assert_eq!(mode & 0o777, 0o600, "only the owner reads the run key");
     }
 
     #[test]

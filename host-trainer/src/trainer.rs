@@ -23,6 +23,7 @@ use crate::global_map::GlobalMap;
 use crate::learner::{make_learner, Learner, Losses};
 use crate::metrics::{Attempt, AttemptTracker, Footprint, MetricsWriter, Tally};
 use crate::run_dir::{write_atomic, RunDir, TrainerState};
+use crate::up_seqs::UpSeqs;
 use serde::Serialize;
 use shared::{
     decode, decode_transition, AuthKey, Message, Role, Transition, UpdateRequest, WireError,
@@ -68,6 +69,9 @@ impl FrameRx for ThreadRx {
     fn drain(&mut self, f: &mut dyn FnMut(&[u8])) -> Result<usize, transport::TransportError> {
         self.rx.drain(f)
     }
+    fn counts(&self) -> transport::RxCounts {
+        self.rx.counts()
+    }
 }
 
 impl SimRx for ThreadRx {
@@ -94,6 +98,14 @@ pub struct Counters {
     pub incomplete_groups: u64,
     pub policies_sent: u64,
     pub map_tiles_sent: u64,
+    /// Genuine frames whose sequence number was not newer than the last from their sender
+    /// (replays; also in `dropped_frames`).
+    pub replayed_frames: u64,
+    /// What the transport lost or refused before decoding (`transport::RxCounts`).
+    pub transport: transport::RxCounts,
+    /// Frames the robots' side rejected (bad tag, wrong run, replays...): the robots' and the
+    /// sim's own, as the last sim heartbeat reported them.
+    pub robots_rejected: u64,
     pub last_losses: Option<Losses>,
 }
 
@@ -114,6 +126,7 @@ pub struct Trainer {
     /// Transitions waiting for the rest of their step, by robot-local step.
     pending: BTreeMap<u32, Vec<Transition>>,
     requests: Vec<UpdateRequest>,
+    up_seqs: UpSeqs,
     pub counters: Counters,
     /// Outcome tallies (whole run, including rows before a resume).
     pub per_robot: Vec<Tally>,
@@ -194,6 +207,7 @@ impl Trainer {
             state,
             pending: BTreeMap::new(),
             requests: Vec::new(),
+            up_seqs: UpSeqs::new(n),
             counters: Counters::default(),
             per_robot,
             team,
@@ -237,13 +251,15 @@ impl Trainer {
         self.counters.frames += 1;
         // Transitions (every robot, every step) take the fixed-layout decoder, which returns the
         // transition itself instead of a ~1 KB `Message`; the other kinds are rare.
-        match decode_transition(frame, self.run_id, Some(&self.key)) {
-            Ok((_, t)) => {
-                if (t.robot as usize) < self.cfg.robots.count {
+        match decode_transition(frame, self.run_id, &self.key) {
+            Ok((h, t)) => {
+                if (t.robot as usize) >= self.cfg.robots.count {
+                    self.counters.invalid_transitions += 1;
+                } else if !self.up_seqs.transition(t.robot, h.seq) {
+                    self.replayed();
+                } else {
                     self.counters.transitions += 1;
                     self.pending.entry(t.step).or_default().push(t);
-                } else {
-                    self.counters.invalid_transitions += 1;
                 }
                 return None;
             }
@@ -253,18 +269,35 @@ impl Trainer {
                 return None;
             }
         }
-        match decode(frame, self.run_id, Some(&self.key)) {
-            Ok((_, Message::UpdateRequest(r))) => {
-                self.counters.update_requests += 1;
+        match decode(frame, self.run_id, &self.key) {
+            Ok((h, Message::UpdateRequest(r))) => {
                 if (r.robot as usize) < self.cfg.robots.count {
-                    self.requests.push(r);
+                    if self.up_seqs.request(r.robot, h.seq) {
+                        self.counters.update_requests += 1;
+                        self.requests.push(r);
+                    } else {
+                        self.replayed();
+                    }
+                } else {
+                    self.counters.update_requests += 1;
                 }
             }
-            Ok((_, Message::Heartbeat(h))) if h.role == Role::Sim => return Some(h.step),
+            Ok((h, Message::Heartbeat(b))) if b.role == Role::Sim => {
+                if self.up_seqs.sim_heartbeat(h.seq) {
+                    self.counters.robots_rejected = b.rejected;
+                    return Some(b.step);
+                }
+                self.replayed();
+            }
             Ok(_) => self.counters.unexpected_kinds += 1,
             Err(_) => self.drop_frame(),
         }
         None
+    }
+
+    fn replayed(&mut self) {
+        self.counters.replayed_frames += 1;
+        self.drop_frame();
     }
 
     fn drop_frame(&mut self) {
@@ -403,6 +436,7 @@ impl Trainer {
                 beats.push(s);
             }
         });
+        self.counters.transport = link.rx.counts();
         if let Err(e) = res {
             return Err(SimGoneError(e.to_string()).into());
         }
@@ -619,7 +653,7 @@ struct ProgressLog {
 }
 
 const PROGRESS_HEADER: &str =
-    "wall_s,env_step,trainer_step,updates,attempts,team_success_rate,recent_success_rate,replay_len,policy_version,dropped_frames";
+    "wall_s,env_step,trainer_step,updates,attempts,team_success_rate,recent_success_rate,replay_len,policy_version,dropped_frames,replayed_frames,transport_lost,transport_reordered,transport_malformed,transport_oversize,robots_rejected";
 
 impl ProgressLog {
     fn open(path: &std::path::Path) -> anyhow::Result<ProgressLog> {
@@ -639,7 +673,7 @@ impl ProgressLog {
         let s = t.learner.stats();
         writeln!(
             self.file,
-            "{:.3},{},{},{},{},{:.4},{:.4},{},{},{}",
+            "{:.3},{},{},{},{},{:.4},{:.4},{},{},{},{},{},{},{},{},{}",
             t.wall_s(),
             t.state.env_step,
             t.state.trainer_step,
@@ -649,7 +683,13 @@ impl ProgressLog {
             t.recent_success(),
             s.replay_len,
             t.bc.version(),
-            t.state.dropped_frames
+            t.state.dropped_frames,
+            t.counters.replayed_frames,
+            t.counters.transport.lost,
+            t.counters.transport.reordered,
+            t.counters.transport.malformed,
+            t.counters.transport.oversize,
+            t.counters.robots_rejected
         )?;
         self.file.flush()?;
         Ok(())
@@ -665,7 +705,8 @@ mod tests {
     use std::sync::{Arc, Mutex};
 
     const RUN_ID: u64 = 77;
-    const KEY: AuthKey = AuthKey([4; 32]);
+    static KEY: std::sync::LazyLock<AuthKey> =
+        std::sync::LazyLock::new(|| AuthKey::new([4; 32]));
 
     /// What the scripted robots saw from the trainer.
     #[derive(Default, Debug, PartialEq)]
@@ -677,25 +718,35 @@ mod tests {
     }
 
     /// A scripted two-robot "sim" in lockstep: robot 0 reaches a goal every 7 steps and times out
-    /// every 50, robot 1 collides every 11 and then asks for an update.
+    /// every 50, robot 1 collides every 11 and then asks for an update. `hostile`: every step it
+    /// also sends what a process without the key, or one that recorded the run, could: forged
+    /// transitions (a goal), update requests and heartbeats (a step far ahead), its previous
+    /// transition, request and heartbeat again, and a transition of another run.
     fn fake_sim(
         mut up: transport::MemTx,
         mut down: transport::MemRx,
         stop: Arc<AtomicBool>,
         seen: Arc<Mutex<Seen>>,
+        hostile: bool,
     ) {
+        let forger = AuthKey::new([0xF0; 32]);
+        let mut recorded: Vec<Vec<u8>> = Vec::new();
+        let mut hostile_buf = vec![0u8; MAX_FRAME];
         let mut buf = vec![0u8; MAX_FRAME];
         let mut queue: std::collections::VecDeque<Option<Vec<u8>>> = Default::default();
         // As sim-host's serve: the first step does not wait for the trainer.
         queue.push_back(None);
         let mut t: u64 = 0;
+        let mut seq = 0u64;
+        // Sends `m` as the next genuine frame; returns its bytes (None: the trainer is gone).
         let mut send = |m: Message, up: &mut transport::MemTx| {
-            let n = encode(&m, RUN_ID, 0, None, &mut buf).unwrap();
-            up.send(&buf[..n]).is_ok()
+            seq += 1;
+            let n = encode(&m, RUN_ID, seq, &KEY, &mut buf).unwrap();
+            up.send(&buf[..n]).ok().map(|_| buf[..n].to_vec())
         };
         while !stop.load(Ordering::SeqCst) {
             if down
-                .drain(&mut |f| match decode(f, RUN_ID, Some(&KEY)) {
+                .drain(&mut |f| match decode(f, RUN_ID, &KEY) {
                     Ok((_, Message::Heartbeat(_))) => queue.push_back(None),
                     Ok(_) => queue.push_back(Some(f.to_vec())),
                     Err(_) => seen.lock().unwrap().bad += 1,
@@ -709,7 +760,7 @@ mod tests {
                 continue;
             };
             for f in queue.drain(..hb).flatten() {
-                match decode(&f, RUN_ID, Some(&KEY)) {
+                match decode(&f, RUN_ID, &KEY) {
                     Ok((_, Message::PolicyHeader(h))) => {
                         seen.lock().unwrap().policies.push((t, h.version))
                     }
@@ -753,8 +804,47 @@ mod tests {
                         ranges_mm: [1000; N_BEAMS],
                         policy_version: 0,
                     };
-                    if !send(Message::Transition(tr), &mut up) {
+                    if hostile {
+                        let mut forged = tr.clone();
+                        forged.flags |= flags::GOAL | flags::DONE;
+                        forged.reward = 100.0;
+                        let frames = [
+                            (Message::Transition(forged.clone()), RUN_ID, &forger),
+                            (Message::Transition(forged), RUN_ID + 1, &*KEY),
+                            (
+                                Message::UpdateRequest(UpdateRequest {
+                                    robot: r,
+                                    reason: UpdateReason::Collision,
+                                    have_version: 0,
+                                }),
+                                RUN_ID,
+                                &forger,
+                            ),
+                            (
+                                Message::Heartbeat(Heartbeat {
+                                    role: Role::Sim,
+                                    step: t + 5,
+                                    time_ms: 0,
+                                    rejected: 0,
+                                }),
+                                RUN_ID,
+                                &forger,
+                            ),
+                        ];
+                        for (m, run, key) in frames {
+                            let n = encode(&m, run, u64::MAX, key, &mut hostile_buf).unwrap();
+                            let _ = up.send(&hostile_buf[..n]);
+                        }
+                        for f in &recorded {
+                            let _ = up.send(f);
+                        }
+                        recorded.clear();
+                    }
+                    let Some(f) = send(Message::Transition(tr), &mut up) else {
                         return;
+                    };
+                    if hostile {
+                        recorded.push(f);
                     }
                     if fl & flags::COLLISION != 0 {
                         let q = UpdateRequest {
@@ -762,7 +852,11 @@ mod tests {
                             reason: UpdateReason::Collision,
                             have_version: 0,
                         };
-                        send(Message::UpdateRequest(q), &mut up);
+                        if let Some(f) = send(Message::UpdateRequest(q), &mut up) {
+                            if hostile {
+                                recorded.push(f);
+                            }
+                        }
                     }
                 }
                 // Garbage on the wire is counted and dropped.
@@ -775,9 +869,13 @@ mod tests {
                 role: Role::Sim,
                 step: t,
                 time_ms: 0,
+                rejected: 0,
             };
-            if !send(Message::Heartbeat(hb), &mut up) {
+            let Some(f) = send(Message::Heartbeat(hb), &mut up) else {
                 return;
+            };
+            if hostile {
+                recorded.push(f);
             }
         }
     }
@@ -794,9 +892,18 @@ mod tests {
     }
 
     fn train_once(base: &std::path::Path, steps: u64, resume: bool) -> (Trainer, StopReason, Seen) {
+        train_with(base, steps, resume, false)
+    }
+
+    fn train_with(
+        base: &std::path::Path,
+        steps: u64,
+        resume: bool,
+        hostile: bool,
+    ) -> (Trainer, StopReason, Seen) {
         let cfg = small_cfg(base, steps);
         let run = RunDir::create(base, "t").unwrap();
-        let mut trainer = Trainer::new(cfg, run, RUN_ID, KEY, resume, true).unwrap();
+        let mut trainer = Trainer::new(cfg, run, RUN_ID, *KEY, resume, true).unwrap();
         let (mut down_tx, down_rx) = transport::mem_pair();
         let (up_tx, up_rx) = transport::mem_pair();
         let stop = Arc::new(AtomicBool::new(false));
@@ -804,7 +911,7 @@ mod tests {
         let seen = Arc::new(Mutex::new(Seen::default()));
         let h = {
             let (stop, seen) = (stop.clone(), seen.clone());
-            std::thread::spawn(move || fake_sim(up_tx, down_rx, stop, seen))
+            std::thread::spawn(move || fake_sim(up_tx, down_rx, stop, seen, hostile))
         };
         let mut rx = ThreadRx { rx: up_rx, running };
         let reason = trainer
@@ -869,6 +976,48 @@ mod tests {
         let m2 = std::fs::read(tr2.run.metrics()).unwrap();
         assert_eq!(m1, m2);
         assert_eq!(seen.policies, seen2.policies);
+    }
+
+    /// Forged transitions, update requests and heartbeats (no key), replays of every up kind
+    /// and frames of another run change nothing: the same metrics.csv byte for byte, the same
+    /// policies at the same steps; each is counted, and the counts reach progress.csv and
+    /// summary.json.
+    #[test]
+    fn forged_replayed_and_foreign_run_frames_change_nothing() {
+        let a = tempfile::tempdir().unwrap();
+        let (clean, _, seen) = train_with(a.path(), 60, false, false);
+        let b = tempfile::tempdir().unwrap();
+        let (hostile, reason, seen_h) = train_with(b.path(), 60, false, true);
+        assert_eq!(reason, StopReason::Budget);
+        assert_eq!(hostile.state.env_step, 60);
+        assert_eq!(
+            std::fs::read(clean.run.metrics()).unwrap(),
+            std::fs::read(hostile.run.metrics()).unwrap()
+        );
+        assert_eq!(seen.policies, seen_h.policies, "no forged request made a policy");
+        assert_eq!(clean.counters.update_requests, hostile.counters.update_requests);
+        assert_eq!(clean.counters.transitions, hostile.counters.transitions);
+        assert_eq!(clean.counters.replayed_frames, 0);
+        // Per step 2 x 4 forged or foreign frames; replays: 2 transitions and a heartbeat of
+        // every step before, and every update request.
+        let requests = clean.counters.update_requests;
+        let c = &hostile.counters;
+        assert_eq!(c.replayed_frames, 59 * 3 + requests - 1, "{c:?}");
+        assert_eq!(
+            c.dropped_frames - clean.counters.dropped_frames,
+            c.replayed_frames + 59 * 8,
+            "{c:?}"
+        );
+        let progress = std::fs::read_to_string(hostile.run.progress()).unwrap();
+        let mut lines = progress.lines();
+        assert_eq!(lines.next(), Some(PROGRESS_HEADER));
+        let last: Vec<&str> = lines.last().unwrap().split(',').collect();
+        let col = |name: &str| PROGRESS_HEADER.split(',').position(|h| h == name).unwrap();
+        assert_eq!(last[col("replayed_frames")], c.replayed_frames.to_string());
+        let summary: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(hostile.run.summary()).unwrap()).unwrap();
+        assert_eq!(summary["counters"]["replayed_frames"], c.replayed_frames);
+        assert_eq!(summary["counters"]["transport"]["oversize"], 0);
     }
 
     #[test]

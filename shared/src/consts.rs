@@ -19,6 +19,9 @@ pub const TILE_BYTES: usize = TILE_CELLS * TILE_CELLS / 4;
 pub const MAX_LAYERS: usize = 4;
 /// Protocol version written into every envelope. 2: the `Transition` payload
 /// is a fixed little-endian layout (`transition_wire`) instead of postcard.
-pub const PROTOCOL_VERSION: u8 = 2;
+/// 3: every kind is authenticated (SipHash-2-4-128 replaces CRC-32), the
+/// sequence number is a u64 (header 20 bytes), and `Heartbeat` carries the
+/// sender's count of rejected frames.
+pub const PROTOCOL_VERSION: u8 = 3;
 /// `target` of a policy meant for every robot (the shared CMA-SA&CC / MADPG-TDEC policy).
 pub const ALL_ROBOTS: u16 = u16::MAX;

@@ -7,50 +7,60 @@
 //! | 0 | 1 | protocol version ([`crate::PROTOCOL_VERSION`]) |
 //! | 1 | 1 | kind ([`Kind`]) |
 //! | 2 | 8 | run id |
-//! | 10 | 4 | sequence number |
-//! | 14 | 2 | payload length n |
-//! | 16 | n | payload (postcard of the kind's struct; `Transition`: the fixed layout of [`crate::transition_wire`]) |
-//! | 16+n | 4 or 32 | tag over bytes 0..16+n |
+//! | 10 | 8 | sequence number (u64) |
+//! | 18 | 2 | payload length n |
+//! | 20 | n | payload (postcard of the kind's struct; `Transition`: the fixed layout of [`crate::transition_wire`]) |
+//! | 20+n | 16 or 32 | tag over bytes 0..20+n |
 //!
-//! The tag is HMAC-SHA256 under the run's [`AuthKey`] for `PolicyHeader`,
-//! `PolicyChunk` and `MapTile` (so only the run's trainer can put a policy or a
-//! map into a robot), and CRC-32 (ISO-HDLC, the zlib/Ethernet CRC) for every
-//! other kind. The full layout and every message's size are in `docs/wire.md`.
+//! Every kind is authenticated under the run's [`AuthKey`]: HMAC-SHA256 (32
+//! bytes) for `PolicyHeader`, `PolicyChunk` and `MapTile`, SipHash-2-4 with
+//! 128-bit output (16 bytes) for the every-step kinds (`Transition`,
+//! `UpdateRequest`, `PoseForecast`, `Heartbeat`), whose cost HMAC would
+//! multiply on the robot and on the host's shared-memory hop. The full layout,
+//! the measured costs and every message's size are in `docs/wire.md`.
 
 use crate::error::WireError;
 use crate::messages::*;
 use crate::transition_wire::{read_transition, write_transition};
 use crate::PROTOCOL_VERSION;
+use core::hash::Hasher as _;
 use hmac::{Hmac, Mac};
 use sha2::Sha256;
+use siphasher::sip128::{Hasher128 as _, SipHasher24};
 
 /// Fixed header length in bytes.
-pub const HEADER_LEN: usize = 16;
+pub const HEADER_LEN: usize = 20;
 /// Buffer size enough for any frame. The largest frame a valid message makes
-/// is a full policy chunk, 1088 bytes (`docs/wire.md`, checked by a test); the
+/// is a full policy chunk, 1092 bytes (`docs/wire.md`, checked by a test); the
 /// rest is headroom.
 pub const MAX_FRAME: usize = 1152;
-/// The bytewise 256-entry CRC-32 table (1 KiB of MCU flash). A `static`, not a
-/// `const`: the table must exist once, not be copied per use.
-#[cfg(any(not(feature = "fast-crc"), test))]
-static CRC32: crc::Crc<u32, crc::Table<1>> =
-    crc::Crc::<u32, crc::Table<1>>::new(&crc::CRC_32_ISO_HDLC);
+/// Label of the SipHash key derivation: the SipHash key is the first 16 bytes
+/// of HMAC-SHA256(run key, this label), so the two MACs never share key bytes.
+pub const SIP_KEY_LABEL: &[u8] = b"cma-sa-cc wire v3 siphash-2-4-128";
 
-/// CRC-32 (ISO-HDLC, the zlib CRC) of `data`: by `crc32fast` with the
-/// `fast-crc` feature (hosts: PCLMULQDQ), by the bytewise table otherwise
-/// (MCU flash). Same checksums (a test compares both).
-#[cfg(feature = "fast-crc")]
-fn crc32(data: &[u8]) -> u32 {
-    crc32fast::hash(data)
-}
-#[cfg(not(feature = "fast-crc"))]
-fn crc32(data: &[u8]) -> u32 {
-    CRC32.checksum(data)
-}
-
-/// The per-run 256-bit key for HMAC-SHA256 on policy and map messages.
+/// The per-run 256-bit key: HMAC-SHA256 on policy and map messages, and (through
+/// a 128-bit key derived from it once, in [`AuthKey::new`]) SipHash-2-4-128 on
+/// every other kind.
 #[derive(Clone, Copy, PartialEq, Eq)]
-pub struct AuthKey(pub [u8; 32]);
+pub struct AuthKey {
+    key: [u8; 32],
+    sip: [u8; 16],
+}
+
+impl AuthKey {
+    /// The run key `key`, and the SipHash key derived from it
+    /// (HMAC-SHA256(key, [`SIP_KEY_LABEL`]), first 16 bytes).
+    pub fn new(key: [u8; 32]) -> AuthKey {
+        let full = hmac_tag(&key, &[SIP_KEY_LABEL]);
+        let mut sip = [0u8; 16];
+        sip.copy_from_slice(&full[..16]);
+        AuthKey { key, sip }
+    }
+    /// The 32 bytes of the run key (to write the key file).
+    pub fn bytes(&self) -> &[u8; 32] {
+        &self.key
+    }
+}
 
 impl core::fmt::Debug for AuthKey {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
@@ -96,16 +106,17 @@ impl Kind {
             other => return Err(WireError::BadKind(other)),
         })
     }
-    /// Kinds that carry an HMAC-SHA256 tag instead of a CRC-32.
-    pub fn authenticated(self) -> bool {
+    /// Kinds tagged with HMAC-SHA256 (policy and map, cloud to robot) rather
+    /// than SipHash-2-4-128.
+    pub fn hmac_tagged(self) -> bool {
         matches!(self, Kind::PolicyHeader | Kind::PolicyChunk | Kind::MapTile)
     }
-    /// Bytes of the tag after the payload: 32 (HMAC-SHA256) or 4 (CRC-32).
+    /// Bytes of the tag after the payload: 32 (HMAC-SHA256) or 16 (SipHash-2-4-128).
     pub fn tag_len(self) -> usize {
-        if self.authenticated() {
+        if self.hmac_tagged() {
             32
         } else {
-            4
+            16
         }
     }
     /// The kind of a message.
@@ -126,32 +137,63 @@ impl Kind {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Header {
     pub run_id: u64,
-    pub seq: u32,
+    /// The sender's counter: a receiver drops a frame whose `seq` is not newer
+    /// than the last it accepted from that sender ([`crate::replay`]).
+    pub seq: u64,
     pub kind: Kind,
 }
 
-fn hmac_tag(key: &AuthKey, data: &[u8]) -> [u8; 32] {
+/// HMAC-SHA256 under `key` of the concatenated `parts`.
+fn hmac_tag(key: &[u8; 32], parts: &[&[u8]]) -> [u8; 32] {
     let mut mac = new_mac(key);
-    mac.update(data);
+    for p in parts {
+        mac.update(p);
+    }
     mac.finalize().into_bytes().into()
 }
 
 /// HMAC-SHA256 keyed with the run key. HMAC accepts keys of any length, so
 /// `new_from_slice` cannot fail for 32 bytes; the fallback (an all-zero key)
 /// is unreachable and still gives a valid, if useless, MAC rather than a panic.
-fn new_mac(key: &AuthKey) -> Hmac<Sha256> {
-    match <Hmac<Sha256> as Mac>::new_from_slice(&key.0) {
+fn new_mac(key: &[u8; 32]) -> Hmac<Sha256> {
+    match <Hmac<Sha256> as Mac>::new_from_slice(key) {
         Ok(m) => m,
         Err(_) => <Hmac<Sha256> as Mac>::new(&Default::default()),
     }
 }
 
-/// Constant-time tag check (`Mac::verify_slice`), so a forger learns nothing
-/// from how long the comparison took.
-fn verify_hmac(key: &AuthKey, data: &[u8], tag: &[u8]) -> bool {
-    let mut mac = new_mac(key);
-    mac.update(data);
-    mac.verify_slice(tag).is_ok()
+/// SipHash-2-4 with 128-bit output under the derived key.
+fn sip_tag(key: &AuthKey, data: &[u8]) -> [u8; 16] {
+    let mut h = SipHasher24::new_with_key(&key.sip);
+    h.write(data);
+    h.finish128().as_bytes()
+}
+
+/// Writes `kind`'s tag over `body` into `tag` (exactly `kind.tag_len()` bytes).
+fn write_tag(kind: Kind, key: &AuthKey, body: &[u8], tag: &mut [u8]) {
+    if kind.hmac_tagged() {
+        tag.copy_from_slice(&hmac_tag(&key.key, &[body]));
+    } else {
+        tag.copy_from_slice(&sip_tag(key, body));
+    }
+}
+
+/// Constant-time tag check (`Mac::verify_slice`; for SipHash an OR of the
+/// XORed bytes), so a forger learns nothing from how long the comparison took.
+fn tag_ok(kind: Kind, key: &AuthKey, body: &[u8], tag: &[u8]) -> bool {
+    if kind.hmac_tagged() {
+        let mut mac = new_mac(&key.key);
+        mac.update(body);
+        mac.verify_slice(tag).is_ok()
+    } else {
+        let want = sip_tag(key, body);
+        tag.len() == want.len()
+            && want
+                .iter()
+                .zip(tag)
+                .fold(0u8, |acc, (a, b)| acc | (a ^ b))
+                == 0
+    }
 }
 
 fn serialize(msg: &Message, buf: &mut [u8]) -> Result<usize, WireError> {
@@ -174,9 +216,9 @@ fn serialize(msg: &Message, buf: &mut [u8]) -> Result<usize, WireError> {
 fn seal_in_place(
     kind: Kind,
     run_id: u64,
-    seq: u32,
+    seq: u64,
     n: usize,
-    key: Option<&AuthKey>,
+    key: &AuthKey,
     out: &mut [u8],
 ) -> Result<usize, WireError> {
     let n16 = u16::try_from(n).map_err(|_| WireError::BufferTooSmall)?;
@@ -205,15 +247,14 @@ fn seal_in_place(
         sq[1],
         sq[2],
         sq[3],
+        sq[4],
+        sq[5],
+        sq[6],
+        sq[7],
         len[0],
         len[1],
     ];
-    if kind.authenticated() {
-        let key = key.ok_or(WireError::BadAuth)?;
-        tag.copy_from_slice(&hmac_tag(key, head_body));
-    } else {
-        tag.copy_from_slice(&crc32(head_body).to_le_bytes());
-    }
+    write_tag(kind, key, head_body, tag);
     Ok(total)
 }
 
@@ -221,22 +262,18 @@ fn seal_in_place(
 ///
 /// The message must pass [`Message::validate`] ([`WireError::BadValue`]
 /// otherwise), so every frame this writes is one [`decode`] accepts.
-/// `key` is needed only for authenticated kinds (policy and map messages);
-/// without one they fail with [`WireError::BadAuth`]. A buffer of
-/// [`MAX_FRAME`] bytes always suffices.
+/// Every kind is tagged under `key`. A buffer of [`MAX_FRAME`] bytes always
+/// suffices.
 pub fn encode(
     msg: &Message,
     run_id: u64,
-    seq: u32,
-    key: Option<&AuthKey>,
+    seq: u64,
+    key: &AuthKey,
     out: &mut [u8],
 ) -> Result<usize, WireError> {
     let kind = Kind::of(msg);
     if !msg.validate() {
         return Err(WireError::BadValue);
-    }
-    if kind.authenticated() && key.is_none() {
-        return Err(WireError::BadAuth);
     }
     let payload_end = out
         .len()
@@ -253,18 +290,15 @@ pub fn encode(
 /// checking them; returns the frame length.
 ///
 /// For tests, fuzzing and tools that must produce frames [`encode`] refuses
-/// (a receiver still validates everything). Authenticated kinds need `key`.
+/// (a receiver still validates everything).
 pub fn seal(
     kind: Kind,
     run_id: u64,
-    seq: u32,
+    seq: u64,
     payload: &[u8],
-    key: Option<&AuthKey>,
+    key: &AuthKey,
     out: &mut [u8],
 ) -> Result<usize, WireError> {
-    if kind.authenticated() && key.is_none() {
-        return Err(WireError::BadAuth);
-    }
     let end = HEADER_LEN
         .checked_add(payload.len())
         .ok_or(WireError::BufferTooSmall)?;
@@ -282,23 +316,23 @@ fn payload<'de, T: serde::Deserialize<'de>>(bytes: &'de [u8]) -> Result<T, WireE
     }
 }
 
-/// The fixed header's fields, parsed from its 16 bytes (version not yet checked).
+/// The fixed header's fields, parsed from its 20 bytes (version not yet checked).
 struct RawHeader {
     version: u8,
     kind: u8,
     run_id: u64,
-    seq: u32,
+    seq: u64,
     len: u16,
 }
 
 impl RawHeader {
     fn parse(h: &[u8; HEADER_LEN]) -> RawHeader {
-        let [v, k, r0, r1, r2, r3, r4, r5, r6, r7, s0, s1, s2, s3, l0, l1] = *h;
+        let [v, k, r0, r1, r2, r3, r4, r5, r6, r7, s0, s1, s2, s3, s4, s5, s6, s7, l0, l1] = *h;
         RawHeader {
             version: v,
             kind: k,
             run_id: u64::from_le_bytes([r0, r1, r2, r3, r4, r5, r6, r7]),
-            seq: u32::from_le_bytes([s0, s1, s2, s3]),
+            seq: u64::from_le_bytes([s0, s1, s2, s3, s4, s5, s6, s7]),
             len: u16::from_le_bytes([l0, l1]),
         }
     }
@@ -306,12 +340,12 @@ impl RawHeader {
 
 /// Checks a frame's envelope, in this order: length of the fixed header,
 /// version, kind, frame length against the length field and the kind's tag,
-/// run id, the tag (CRC-32, or HMAC-SHA256 under `key` for authenticated
-/// kinds). Returns the header and the payload bytes, still to be parsed.
+/// run id, the tag (HMAC-SHA256 or SipHash-2-4-128 under `key`). Returns the
+/// header and the payload bytes, still to be parsed.
 fn open<'a>(
     bytes: &'a [u8],
     expected_run: u64,
-    key: Option<&AuthKey>,
+    key: &AuthKey,
 ) -> Result<(Header, &'a [u8]), WireError> {
     let head = bytes
         .first_chunk::<HEADER_LEN>()
@@ -334,13 +368,8 @@ fn open<'a>(
     let (body, tag) = bytes
         .split_at_checked(body_len)
         .ok_or(WireError::BadLength)?;
-    if kind.authenticated() {
-        let key = key.ok_or(WireError::BadAuth)?;
-        if !verify_hmac(key, body, tag) {
-            return Err(WireError::BadAuth);
-        }
-    } else if crc32(body).to_le_bytes() != tag {
-        return Err(WireError::BadCrc);
+    if !tag_ok(kind, key, body, tag) {
+        return Err(WireError::BadAuth);
     }
     let p = body.get(HEADER_LEN..).ok_or(WireError::BadLength)?;
     let header = Header {
@@ -353,15 +382,15 @@ fn open<'a>(
 
 /// Reads one frame. Checks, in this order: length of the fixed header,
 /// version, kind, frame length against the length field and the kind's tag,
-/// run id, the tag (CRC-32, or HMAC-SHA256 under `key` for authenticated
-/// kinds), then the payload (postcard, no trailing bytes; a transition's fixed
-/// layout) and its value ranges ([`Message::validate`]). Never panics; every
-/// byte string gives a message or a [`WireError`]. Authenticated kinds without
-/// `key` are [`WireError::BadAuth`].
+/// run id, the tag (HMAC-SHA256 or SipHash-2-4-128 under `key`), then the
+/// payload (postcard, no trailing bytes; a transition's fixed layout) and its
+/// value ranges ([`Message::validate`]). Never panics; every byte string gives
+/// a message or a [`WireError`]. Replays are the receiver's check
+/// ([`crate::replay`]): `decode` returns the sequence number in the header.
 pub fn decode(
     bytes: &[u8],
     expected_run: u64,
-    key: Option<&AuthKey>,
+    key: &AuthKey,
 ) -> Result<(Header, Message), WireError> {
     let (header, p) = open(bytes, expected_run, key)?;
     // Each value is range-checked before it becomes a `Message`, so the ~1 KB
@@ -399,7 +428,7 @@ fn valid<T>(v: T, ok: fn(&T) -> bool) -> Result<T, WireError> {
 pub fn decode_transition(
     bytes: &[u8],
     expected_run: u64,
-    key: Option<&AuthKey>,
+    key: &AuthKey,
 ) -> Result<(Header, Transition), WireError> {
     let (header, p) = open(bytes, expected_run, key)?;
     if header.kind != Kind::Transition {
@@ -414,48 +443,94 @@ pub fn decode_transition(
 
 #[cfg(test)]
 mod tests {
-    //! Literal frames; the CRC-32 and HMAC bytes were computed independently
-    //! (Python `zlib.crc32`, `hmac.new(key, frame, sha256)`).
+    //! Literal frames; the tags were computed independently in Python:
+    //! `hmac.new(key, frame, sha256)` for HMAC and the derived SipHash key, and
+    //! a SipHash-2-4-128 written from the paper's pseudo-code, checked against
+    //! the reference implementation's test vectors (`fuzz/seeds/make_seeds.py`).
     use super::*;
 
     const RUN: u64 = 0x0102_0304_0506_0708;
-    const KEY: AuthKey = AuthKey([
+    const KEY_BYTES: [u8; 32] = [
         0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24,
         25, 26, 27, 28, 29, 30, 31,
-    ]);
+    ];
+    fn key() -> AuthKey {
+        AuthKey::new(KEY_BYTES)
+    }
 
-    /// Heartbeat { Trainer, step 7, time_ms 300 }, run RUN, seq 9.
-    const HEARTBEAT: [u8; 24] = [
-        0x02, 0x07, // version 2, kind Heartbeat
+    /// Heartbeat { Trainer, step 7, time_ms 300, rejected 0 }, run RUN, seq 9.
+    const HEARTBEAT: [u8; 41] = [
+        0x03, 0x07, // version 3, kind Heartbeat
         0x08, 0x07, 0x06, 0x05, 0x04, 0x03, 0x02, 0x01, // run id LE
-        0x09, 0x00, 0x00, 0x00, // seq 9
-        0x04, 0x00, // payload length 4
-        0x01, 0x07, 0xac, 0x02, // Trainer, 7, varint 300
-        0x1d, 0x4b, 0xe8, 0x67, // CRC-32 LE
+        0x09, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, // seq 9 (u64 LE)
+        0x05, 0x00, // payload length 5
+        0x01, 0x07, 0xac, 0x02, 0x00, // Trainer, 7, varint 300, 0
+        0x16, 0x4a, 0x78, 0x1c, 0xa3, 0x7c, 0xe9, 0xa0, 0x92, 0xb6, 0xf9, 0xbe, 0xa8, 0xfd, 0xd2,
+        0xdf, // SipHash-2-4-128
     ];
 
     /// PolicyChunk { target ALL_ROBOTS, version 2, index 0, count 1, [de ad] },
     /// run RUN, seq 5, HMAC-SHA256 under KEY.
-    const CHUNK: [u8; 57] = [
-        0x02, 0x03, 0x08, 0x07, 0x06, 0x05, 0x04, 0x03, 0x02, 0x01, 0x05, 0x00, 0x00, 0x00, 0x09,
-        0x00, // header (version 2), payload length 9
+    const CHUNK: [u8; 61] = [
+        0x03, 0x03, 0x08, 0x07, 0x06, 0x05, 0x04, 0x03, 0x02, 0x01, 0x05, 0x00, 0x00, 0x00, 0x00,
+        0x00, 0x00, 0x00, 0x09, 0x00, // header (version 3), payload length 9
         0xff, 0xff, 0x03, 0x02, 0x00, 0x01, 0x02, 0xde, 0xad, // payload
-        0x4b, 0x2c, 0x9a, 0xad, 0x67, 0x52, 0x1f, 0xc0, 0x2d, 0xb0, 0xeb, 0x85, 0xf9, 0x1d, 0x5b,
-        0x4c, 0xc9, 0x2c, 0xaa, 0xdd, 0x6b, 0x43, 0xa4, 0x55, 0x85, 0xa1, 0xad, 0x12, 0x93, 0xa8,
-        0x6d, 0xd8, // HMAC-SHA256
+        0x26, 0x0e, 0x17, 0xd0, 0x70, 0xd6, 0xf4, 0xa0, 0x7c, 0x3b, 0x2d, 0xab, 0x3c, 0x0d, 0xc4,
+        0xac, 0x95, 0xd6, 0xac, 0xb4, 0x78, 0xff, 0xa1, 0xbe, 0x02, 0x05, 0xdc, 0x22, 0x79, 0x4e,
+        0xa1, 0xed, // HMAC-SHA256
     ];
 
     /// UpdateRequest { robot 3, Collision, have_version 300 }, seq 1.
-    const UPDATE: [u8; 24] = [
-        0x02, 0x05, 0x08, 0x07, 0x06, 0x05, 0x04, 0x03, 0x02, 0x01, 0x01, 0x00, 0x00, 0x00, 0x04,
-        0x00, 0x03, 0x00, 0xac, 0x02, 0x16, 0xd3, 0xcd, 0xaf,
+    const UPDATE: [u8; 40] = [
+        0x03, 0x05, 0x08, 0x07, 0x06, 0x05, 0x04, 0x03, 0x02, 0x01, 0x01, 0x00, 0x00, 0x00, 0x00,
+        0x00, 0x00, 0x00, 0x04, 0x00, 0x03, 0x00, 0xac, 0x02, 0x2a, 0x74, 0x26, 0xab, 0xde, 0x8e,
+        0xe9, 0xbc, 0xa4, 0x65, 0x30, 0x6d, 0xa9, 0xdf, 0xe8, 0x13,
     ];
+
+    /// The derived SipHash key of KEY: HMAC-SHA256(KEY, label)[..16] (Python).
+    #[test]
+    fn sip_key_is_derived_by_hmac() {
+        assert_eq!(
+            key().sip,
+            [
+                0xda, 0x7d, 0x29, 0x5b, 0x4a, 0x38, 0xb0, 0x4b, 0x95, 0x68, 0x0f, 0x7a, 0xd1, 0xe0,
+                0x63, 0x1f
+            ]
+        );
+        assert_eq!(key().bytes(), &KEY_BYTES);
+    }
+
+    /// siphasher's SipHash-2-4-128 against the reference implementation's
+    /// vectors (key 00..0f; messages 00..len-1 for len 0 and 15).
+    #[test]
+    fn siphash_matches_reference_vectors() {
+        let k = AuthKey {
+            key: [0; 32],
+            sip: core::array::from_fn(|i| i as u8),
+        };
+        let msg: [u8; 15] = core::array::from_fn(|i| i as u8);
+        assert_eq!(
+            sip_tag(&k, &[]),
+            [
+                0xa3, 0x81, 0x7f, 0x04, 0xba, 0x25, 0xa8, 0xe6, 0x6d, 0xf6, 0x72, 0x14, 0xc7, 0x55,
+                0x02, 0x93
+            ]
+        );
+        assert_eq!(
+            sip_tag(&k, &msg),
+            [
+                0x54, 0x93, 0xe9, 0x99, 0x33, 0xb0, 0xa8, 0x11, 0x7e, 0x08, 0xec, 0x0f, 0x97, 0xcf,
+                0xc3, 0xd9
+            ]
+        );
+    }
 
     fn heartbeat() -> Message {
         Message::Heartbeat(Heartbeat {
             role: Role::Trainer,
             step: 7,
             time_ms: 300,
+            rejected: 0,
         })
     }
 
@@ -474,13 +549,13 @@ mod tests {
     #[test]
     fn heartbeat_encodes_to_known_bytes() {
         let mut buf = [0u8; MAX_FRAME];
-        let n = encode(&heartbeat(), RUN, 9, None, &mut buf).unwrap();
+        let n = encode(&heartbeat(), RUN, 9, &key(), &mut buf).unwrap();
         assert_eq!(&buf[..n], &HEARTBEAT[..]);
     }
 
     #[test]
     fn heartbeat_decodes_from_known_bytes() {
-        let (h, m) = decode(&HEARTBEAT, RUN, None).unwrap();
+        let (h, m) = decode(&HEARTBEAT, RUN, &key()).unwrap();
         assert_eq!(
             h,
             Header {
@@ -500,25 +575,25 @@ mod tests {
             have_version: 300,
         });
         let mut buf = [0u8; 64];
-        let n = encode(&msg, RUN, 1, None, &mut buf).unwrap();
+        let n = encode(&msg, RUN, 1, &key(), &mut buf).unwrap();
         assert_eq!(&buf[..n], &UPDATE[..]);
-        assert_eq!(decode(&UPDATE, RUN, None).unwrap().1, msg);
+        assert_eq!(decode(&UPDATE, RUN, &key()).unwrap().1, msg);
     }
 
     #[test]
     fn policy_chunk_hmac_matches_reference() {
         let mut buf = [0u8; MAX_FRAME];
-        let n = encode(&chunk(), RUN, 5, Some(&KEY), &mut buf).unwrap();
+        let n = encode(&chunk(), RUN, 5, &key(), &mut buf).unwrap();
         assert_eq!(&buf[..n], &CHUNK[..]);
-        let (h, m) = decode(&CHUNK, RUN, Some(&KEY)).unwrap();
+        let (h, m) = decode(&CHUNK, RUN, &key()).unwrap();
         assert_eq!(h.kind, Kind::PolicyChunk);
         assert_eq!(m, chunk());
     }
 
     /// A transition frame is the header, [`write_transition`]'s 314 bytes, and
-    /// the CRC-32 (zlib) of everything before it.
+    /// the SipHash-2-4-128 of everything before it.
     #[test]
-    fn transition_frame_is_header_fixed_payload_crc() {
+    fn transition_frame_is_header_fixed_payload_tag() {
         let t = Transition {
             robot: 2,
             step: 3,
@@ -539,16 +614,18 @@ mod tests {
             policy_version: 5,
         };
         let mut buf = [0u8; MAX_FRAME];
-        let n = encode(&Message::Transition(t.clone()), RUN, 9, None, &mut buf).unwrap();
-        assert_eq!(n, HEADER_LEN + crate::transition_wire::TRANSITION_BYTES + 4);
+        let n = encode(&Message::Transition(t.clone()), RUN, 9, &key(), &mut buf).unwrap();
+        assert_eq!(n, HEADER_LEN + crate::transition_wire::TRANSITION_BYTES + 16);
+        assert_eq!(n, 350);
         assert_eq!(&buf[..2], &[PROTOCOL_VERSION, Kind::Transition as u8]);
-        assert_eq!(&buf[14..16], &314u16.to_le_bytes());
+        assert_eq!(&buf[10..18], &9u64.to_le_bytes());
+        assert_eq!(&buf[18..20], &314u16.to_le_bytes());
         let mut payload = [0u8; crate::transition_wire::TRANSITION_BYTES];
         write_transition(&t, &mut payload).unwrap();
-        assert_eq!(&buf[HEADER_LEN..n - 4], &payload[..]);
-        assert_eq!(&buf[n - 4..n], &CRC32.checksum(&buf[..n - 4]).to_le_bytes());
+        assert_eq!(&buf[HEADER_LEN..n - 16], &payload[..]);
+        assert_eq!(&buf[n - 16..n], &sip_tag(&key(), &buf[..n - 16]));
         assert_eq!(
-            decode(&buf[..n], RUN, None),
+            decode(&buf[..n], RUN, &key()),
             Ok((
                 Header {
                     run_id: RUN,
@@ -559,19 +636,19 @@ mod tests {
             ))
         );
         // A payload one byte short or long is not a transition; a NaN in it is out of range.
-        let p = &buf[HEADER_LEN..n - 4].to_vec();
+        let p = &buf[HEADER_LEN..n - 16].to_vec();
         let mut out = [0u8; MAX_FRAME];
         for bad in [&p[..p.len() - 1], &[p.as_slice(), &[0]].concat()[..]] {
-            let k = seal(Kind::Transition, RUN, 0, bad, None, &mut out).unwrap();
-            assert_eq!(decode(&out[..k], RUN, None), Err(WireError::BadPayload));
+            let k = seal(Kind::Transition, RUN, 0, bad, &key(), &mut out).unwrap();
+            assert_eq!(decode(&out[..k], RUN, &key()), Err(WireError::BadPayload));
         }
         let mut nan = p.clone();
         nan[10..14].copy_from_slice(&f32::NAN.to_le_bytes());
-        let k = seal(Kind::Transition, RUN, 0, &nan, None, &mut out).unwrap();
-        assert_eq!(decode(&out[..k], RUN, None), Err(WireError::BadValue));
+        let k = seal(Kind::Transition, RUN, 0, &nan, &key(), &mut out).unwrap();
+        assert_eq!(decode(&out[..k], RUN, &key()), Err(WireError::BadValue));
         // decode_transition: the same transition, the same errors, BadKind for other kinds.
         assert_eq!(
-            decode_transition(&buf[..n], RUN, None),
+            decode_transition(&buf[..n], RUN, &key()),
             Ok((
                 Header {
                     run_id: RUN,
@@ -582,59 +659,77 @@ mod tests {
             ))
         );
         assert_eq!(
-            decode_transition(&out[..k], RUN, None),
+            decode_transition(&out[..k], RUN, &key()),
             Err(WireError::BadValue)
         );
         assert_eq!(
-            decode_transition(&buf[..n], RUN + 1, None),
+            decode_transition(&buf[..n], RUN + 1, &key()),
             Err(WireError::WrongRun)
         );
         assert_eq!(
-            decode_transition(&HEARTBEAT, RUN, None),
+            decode_transition(&HEARTBEAT, RUN, &key()),
             Err(WireError::BadKind(Kind::Heartbeat as u8))
         );
         assert_eq!(
-            decode_transition(&buf[..n - 1], RUN, None),
+            decode_transition(&buf[..n - 1], RUN, &key()),
             Err(WireError::BadLength)
         );
         // A buffer that cannot hold the frame.
         assert_eq!(
-            encode(&Message::Transition(t), RUN, 9, None, &mut buf[..n - 1]),
+            encode(&Message::Transition(t), RUN, 9, &key(), &mut buf[..n - 1]),
             Err(WireError::BufferTooSmall)
         );
     }
 
     #[test]
-    fn crc_flip_rejected() {
-        let mut f = HEARTBEAT;
-        f[23] ^= 0x01;
-        assert_eq!(decode(&f, RUN, None), Err(WireError::BadCrc));
-        let mut f = HEARTBEAT;
-        f[18] ^= 0x80; // payload byte
-        assert_eq!(decode(&f, RUN, None), Err(WireError::BadCrc));
+    fn sip_tag_flip_rejected() {
+        for i in 0..HEARTBEAT.len() {
+            let mut f = HEARTBEAT;
+            f[i] ^= 0x01;
+            let r = decode(&f, RUN, &key());
+            match i {
+                0 => assert_eq!(r, Err(WireError::BadVersion(2))),
+                2..=9 => assert_eq!(r, Err(WireError::WrongRun), "byte {i}"),
+                18 | 19 => assert_eq!(r, Err(WireError::BadLength), "byte {i}"),
+                _ => assert_eq!(r, Err(WireError::BadAuth), "byte {i}"),
+            }
+        }
+    }
+
+    /// A frame without the key: every kind under another key is `BadAuth`,
+    /// including the every-step kinds that CRC-32 did not protect before
+    /// protocol version 3.
+    #[test]
+    fn every_kind_under_another_key_rejected() {
+        let other = AuthKey::new([7; 32]);
+        let mut buf = [0u8; MAX_FRAME];
+        let forged = [
+            heartbeat(),
+            Message::UpdateRequest(UpdateRequest {
+                robot: 3,
+                reason: UpdateReason::Collision,
+                have_version: 300,
+            }),
+            chunk(),
+        ];
+        for m in forged {
+            let n = encode(&m, RUN, 9, &other, &mut buf).unwrap();
+            assert_eq!(decode(&buf[..n], RUN, &key()), Err(WireError::BadAuth));
+        }
     }
 
     #[test]
     fn wrong_run_rejected() {
-        assert_eq!(decode(&HEARTBEAT, RUN + 1, None), Err(WireError::WrongRun));
-        assert_eq!(decode(&CHUNK, 0, Some(&KEY)), Err(WireError::WrongRun));
+        assert_eq!(decode(&HEARTBEAT, RUN + 1, &key()), Err(WireError::WrongRun));
+        assert_eq!(decode(&CHUNK, 0, &key()), Err(WireError::WrongRun));
     }
 
     #[test]
     fn hmac_under_wrong_key_rejected() {
-        let mut other = KEY;
-        other.0[31] ^= 1;
-        assert_eq!(decode(&CHUNK, RUN, Some(&other)), Err(WireError::BadAuth));
-    }
-
-    #[test]
-    fn authenticated_kind_without_key_rejected() {
-        assert_eq!(decode(&CHUNK, RUN, None), Err(WireError::BadAuth));
-        let mut buf = [0u8; MAX_FRAME];
-        assert_eq!(
-            encode(&chunk(), RUN, 5, None, &mut buf),
-            Err(WireError::BadAuth)
-        );
+        let mut k = KEY_BYTES;
+        k[31] ^= 1;
+        let other = AuthKey::new(k);
+        assert_eq!(decode(&CHUNK, RUN, &other), Err(WireError::BadAuth));
     }
 
     #[test]
@@ -643,7 +738,7 @@ mod tests {
             let mut f = CHUNK;
             f[i] ^= 0x10;
             assert_eq!(
-                decode(&f, RUN, Some(&KEY)),
+                decode(&f, RUN, &key()),
                 Err(WireError::BadAuth),
                 "byte {i}"
             );
@@ -651,35 +746,30 @@ mod tests {
     }
 
     #[test]
-    fn crc_kind_decodes_with_a_key_too() {
-        assert_eq!(decode(&HEARTBEAT, RUN, Some(&KEY)).unwrap().1, heartbeat());
-    }
-
-    #[test]
     fn header_errors() {
-        assert_eq!(decode(&[], RUN, None), Err(WireError::Truncated));
+        assert_eq!(decode(&[], RUN, &key()), Err(WireError::Truncated));
         assert_eq!(
-            decode(&HEARTBEAT[..15], RUN, None),
+            decode(&HEARTBEAT[..19], RUN, &key()),
             Err(WireError::Truncated)
         );
-        // Version 1 (postcard transitions) and an unknown one.
-        for v in [1u8, 3] {
+        // Version 1 (postcard transitions), 2 (CRC-32 tags) and an unknown one.
+        for v in [1u8, 2, 4] {
             let mut f = HEARTBEAT;
             f[0] = v;
-            assert_eq!(decode(&f, RUN, None), Err(WireError::BadVersion(v)));
+            assert_eq!(decode(&f, RUN, &key()), Err(WireError::BadVersion(v)));
         }
         for k in [0u8, 8, 0xff] {
             let mut f = HEARTBEAT;
             f[1] = k;
-            assert_eq!(decode(&f, RUN, None), Err(WireError::BadKind(k)));
+            assert_eq!(decode(&f, RUN, &key()), Err(WireError::BadKind(k)));
         }
         // Header complete but no room for the tag.
         assert_eq!(
-            decode(&HEARTBEAT[..19], RUN, None),
+            decode(&HEARTBEAT[..35], RUN, &key()),
             Err(WireError::Truncated)
         );
         assert_eq!(
-            decode(&CHUNK[..40], RUN, Some(&KEY)),
+            decode(&CHUNK[..40], RUN, &key()),
             Err(WireError::Truncated)
         );
     }
@@ -687,61 +777,61 @@ mod tests {
     #[test]
     fn length_mismatch_rejected() {
         assert_eq!(
-            decode(&HEARTBEAT[..23], RUN, None),
+            decode(&HEARTBEAT[..40], RUN, &key()),
             Err(WireError::BadLength)
         );
-        let mut long = [0u8; 25];
-        long[..24].copy_from_slice(&HEARTBEAT);
-        assert_eq!(decode(&long, RUN, None), Err(WireError::BadLength));
+        let mut long = [0u8; 42];
+        long[..41].copy_from_slice(&HEARTBEAT);
+        assert_eq!(decode(&long, RUN, &key()), Err(WireError::BadLength));
         let mut f = HEARTBEAT;
-        f[14] = 0xff;
-        f[15] = 0xff; // claims a 65535-byte payload
-        assert_eq!(decode(&f, RUN, None), Err(WireError::BadLength));
+        f[18] = 0xff;
+        f[19] = 0xff; // claims a 65535-byte payload
+        assert_eq!(decode(&f, RUN, &key()), Err(WireError::BadLength));
     }
 
     #[test]
     fn swapped_kind_rejected() {
-        // Same length class (CRC kinds): the CRC covers the kind byte.
+        // Same tag length (SipHash kinds): the tag covers the kind byte.
         let mut f = HEARTBEAT;
         f[1] = Kind::UpdateRequest as u8;
-        assert_eq!(decode(&f, RUN, None), Err(WireError::BadCrc));
+        assert_eq!(decode(&f, RUN, &key()), Err(WireError::BadAuth));
         // To an authenticated kind: the tag length no longer fits.
         let mut f = HEARTBEAT;
         f[1] = Kind::MapTile as u8;
-        assert_eq!(decode(&f, RUN, Some(&KEY)), Err(WireError::Truncated));
+        assert_eq!(decode(&f, RUN, &key()), Err(WireError::Truncated));
     }
 
     #[test]
     fn resealed_bad_payloads_rejected() {
         let mut buf = [0u8; 64];
         // Trailing byte after a valid Heartbeat payload.
-        let n = seal(Kind::Heartbeat, RUN, 0, &[1, 7, 0xac, 2, 0], None, &mut buf).unwrap();
-        assert_eq!(decode(&buf[..n], RUN, None), Err(WireError::BadPayload));
+        let n = seal(Kind::Heartbeat, RUN, 0, &[1, 7, 0xac, 2, 0, 0], &key(), &mut buf).unwrap();
+        assert_eq!(decode(&buf[..n], RUN, &key()), Err(WireError::BadPayload));
         // Unknown Role variant 2.
-        let n = seal(Kind::Heartbeat, RUN, 0, &[2, 7, 0xac, 2], None, &mut buf).unwrap();
-        assert_eq!(decode(&buf[..n], RUN, None), Err(WireError::BadPayload));
+        let n = seal(Kind::Heartbeat, RUN, 0, &[2, 7, 0xac, 2, 0], &key(), &mut buf).unwrap();
+        assert_eq!(decode(&buf[..n], RUN, &key()), Err(WireError::BadPayload));
         // Truncated payload.
-        let n = seal(Kind::Heartbeat, RUN, 0, &[1, 7], None, &mut buf).unwrap();
-        assert_eq!(decode(&buf[..n], RUN, None), Err(WireError::BadPayload));
+        let n = seal(Kind::Heartbeat, RUN, 0, &[1, 7], &key(), &mut buf).unwrap();
+        assert_eq!(decode(&buf[..n], RUN, &key()), Err(WireError::BadPayload));
         // Overlong varint for a u16 (robot id 0x1_0000).
         let n = seal(
             Kind::UpdateRequest,
             RUN,
             0,
             &[0x80, 0x80, 0x04, 0, 0],
-            None,
+            &key(),
             &mut buf,
         )
         .unwrap();
-        assert_eq!(decode(&buf[..n], RUN, None), Err(WireError::BadPayload));
+        assert_eq!(decode(&buf[..n], RUN, &key()), Err(WireError::BadPayload));
         // PoseForecast with a non-bool priority byte.
         let mut p = [0u8; 1 + 1 + 16 + 1];
         p[18] = 2;
-        let n = seal(Kind::PoseForecast, RUN, 0, &p, None, &mut buf).unwrap();
-        assert_eq!(decode(&buf[..n], RUN, None), Err(WireError::BadPayload));
+        let n = seal(Kind::PoseForecast, RUN, 0, &p, &key(), &mut buf).unwrap();
+        assert_eq!(decode(&buf[..n], RUN, &key()), Err(WireError::BadPayload));
         p[18] = 1;
-        let n = seal(Kind::PoseForecast, RUN, 0, &p, None, &mut buf).unwrap();
-        assert!(decode(&buf[..n], RUN, None).is_ok());
+        let n = seal(Kind::PoseForecast, RUN, 0, &p, &key(), &mut buf).unwrap();
+        assert!(decode(&buf[..n], RUN, &key()).is_ok());
     }
 
     #[test]
@@ -750,50 +840,50 @@ mod tests {
         // PoseForecast with x = NaN (0x7fc00000 LE).
         let mut p = [0u8; 19];
         p[2..6].copy_from_slice(&f32::NAN.to_le_bytes());
-        let n = seal(Kind::PoseForecast, RUN, 0, &p, None, &mut buf).unwrap();
-        assert_eq!(decode(&buf[..n], RUN, None), Err(WireError::BadValue));
+        let n = seal(Kind::PoseForecast, RUN, 0, &p, &key(), &mut buf).unwrap();
+        assert_eq!(decode(&buf[..n], RUN, &key()), Err(WireError::BadValue));
         // PolicyChunk index 1 of count 1.
         let mut buf = [0u8; 128];
         let p = [0xff, 0xff, 0x03, 2, 1, 1, 1, 0xaa];
-        let n = seal(Kind::PolicyChunk, RUN, 0, &p, Some(&KEY), &mut buf).unwrap();
-        assert_eq!(decode(&buf[..n], RUN, Some(&KEY)), Err(WireError::BadValue));
+        let n = seal(Kind::PolicyChunk, RUN, 0, &p, &key(), &mut buf).unwrap();
+        assert_eq!(decode(&buf[..n], RUN, &key()), Err(WireError::BadValue));
         // PolicyChunk with count 0.
         let p = [0xff, 0xff, 0x03, 2, 0, 0, 1, 0xaa];
-        let n = seal(Kind::PolicyChunk, RUN, 0, &p, Some(&KEY), &mut buf).unwrap();
-        assert_eq!(decode(&buf[..n], RUN, Some(&KEY)), Err(WireError::BadValue));
+        let n = seal(Kind::PolicyChunk, RUN, 0, &p, &key(), &mut buf).unwrap();
+        assert_eq!(decode(&buf[..n], RUN, &key()), Err(WireError::BadValue));
         // PolicyChunk claiming more than CHUNK_BYTES bytes (length varint 1025).
         let p = [0xff, 0xff, 0x03, 2, 0, 1, 0x81, 0x08, 0xaa];
-        let n = seal(Kind::PolicyChunk, RUN, 0, &p, Some(&KEY), &mut buf).unwrap();
+        let n = seal(Kind::PolicyChunk, RUN, 0, &p, &key(), &mut buf).unwrap();
         assert_eq!(
-            decode(&buf[..n], RUN, Some(&KEY)),
+            decode(&buf[..n], RUN, &key()),
             Err(WireError::BadPayload)
         );
         // MapTile 0 x 0.
         let p = [1, 0, 0, 0, 0, 0];
-        let n = seal(Kind::MapTile, RUN, 0, &p, Some(&KEY), &mut buf).unwrap();
-        assert_eq!(decode(&buf[..n], RUN, Some(&KEY)), Err(WireError::BadValue));
+        let n = seal(Kind::MapTile, RUN, 0, &p, &key(), &mut buf).unwrap();
+        assert_eq!(decode(&buf[..n], RUN, &key()), Err(WireError::BadValue));
         // MapTile 65 x 1.
         let mut p = [0u8; 6 + 17];
         p[3] = 65;
         p[4] = 1;
         p[5] = 17;
-        let n = seal(Kind::MapTile, RUN, 0, &p, Some(&KEY), &mut buf).unwrap();
-        assert_eq!(decode(&buf[..n], RUN, Some(&KEY)), Err(WireError::BadValue));
+        let n = seal(Kind::MapTile, RUN, 0, &p, &key(), &mut buf).unwrap();
+        assert_eq!(decode(&buf[..n], RUN, &key()), Err(WireError::BadValue));
         // MapTile 2 x 2 with cell code 3, then with the right codes.
         let p = [1, 0, 0, 2, 2, 1, 0b11_00_01_00];
-        let n = seal(Kind::MapTile, RUN, 0, &p, Some(&KEY), &mut buf).unwrap();
-        assert_eq!(decode(&buf[..n], RUN, Some(&KEY)), Err(WireError::BadValue));
+        let n = seal(Kind::MapTile, RUN, 0, &p, &key(), &mut buf).unwrap();
+        assert_eq!(decode(&buf[..n], RUN, &key()), Err(WireError::BadValue));
         let p = [1, 0, 0, 2, 2, 1, 0b10_00_01_00];
-        let n = seal(Kind::MapTile, RUN, 0, &p, Some(&KEY), &mut buf).unwrap();
-        let Ok((_, Message::MapTile(t))) = decode(&buf[..n], RUN, Some(&KEY)) else {
+        let n = seal(Kind::MapTile, RUN, 0, &p, &key(), &mut buf).unwrap();
+        let Ok((_, Message::MapTile(t))) = decode(&buf[..n], RUN, &key()) else {
             panic!("valid tile rejected");
         };
         assert_eq!(t.cell(1, 0), Some(crate::Cell::Free));
         assert_eq!(t.cell(1, 1), Some(crate::Cell::Occupied));
         // MapTile 1 x 1 with nonzero padding bits.
         let p = [1, 0, 0, 1, 1, 1, 0b0100_0001];
-        let n = seal(Kind::MapTile, RUN, 0, &p, Some(&KEY), &mut buf).unwrap();
-        assert_eq!(decode(&buf[..n], RUN, Some(&KEY)), Err(WireError::BadValue));
+        let n = seal(Kind::MapTile, RUN, 0, &p, &key(), &mut buf).unwrap();
+        assert_eq!(decode(&buf[..n], RUN, &key()), Err(WireError::BadValue));
     }
 
     #[test]
@@ -809,38 +899,23 @@ mod tests {
         });
         let mut buf = [0u8; MAX_FRAME];
         assert_eq!(
-            encode(&bad, RUN, 0, None, &mut buf),
+            encode(&bad, RUN, 0, &key(), &mut buf),
             Err(WireError::BadValue)
         );
         for len in 0..HEARTBEAT.len() {
-            let mut small = [0u8; 24];
+            let mut small = [0u8; 41];
             assert_eq!(
-                encode(&heartbeat(), RUN, 9, None, &mut small[..len]),
+                encode(&heartbeat(), RUN, 9, &key(), &mut small[..len]),
                 Err(WireError::BufferTooSmall),
                 "len {len}"
             );
         }
-        let mut exact = [0u8; 24];
-        assert_eq!(encode(&heartbeat(), RUN, 9, None, &mut exact), Ok(24));
+        let mut exact = [0u8; 41];
+        assert_eq!(encode(&heartbeat(), RUN, 9, &key(), &mut exact), Ok(41));
         assert_eq!(
-            seal(Kind::Heartbeat, RUN, 0, &[0; 2000], None, &mut buf),
+            seal(Kind::Heartbeat, RUN, 0, &[0; 2000], &key(), &mut buf),
             Err(WireError::BufferTooSmall)
         );
-    }
-
-    /// The CRC in use (crc32fast with `fast-crc`) equals the bytewise table on
-    /// every length 0..=1200 (all of crc32fast's fold widths and tails) and on
-    /// the zlib check value of "123456789".
-    #[test]
-    fn crc32_matches_the_bytewise_table() {
-        assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
-        let data: [u8; 1200] = core::array::from_fn(|i| (i * 131 + i / 7) as u8);
-        for len in 0..=data.len() {
-            for start in [0, 1, 3] {
-                let d = &data[start.min(len)..len];
-                assert_eq!(crc32(d), CRC32.checksum(d), "len {len} start {start}");
-            }
-        }
     }
 
     #[test]

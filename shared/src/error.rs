@@ -15,9 +15,7 @@ pub enum WireError {
     WrongRun,
     /// The declared payload length disagrees with the frame length.
     BadLength,
-    /// CRC-32 mismatch (unauthenticated kinds).
-    BadCrc,
-    /// HMAC-SHA256 mismatch, or an authenticated kind decoded without a key.
+    /// Tag mismatch (HMAC-SHA256 or SipHash-2-4-128): not sent under the run's key, or corrupted.
     BadAuth,
     /// The payload did not decode as the kind's struct (or had trailing bytes).
     BadPayload,
@@ -39,8 +37,7 @@ impl core::fmt::Display for WireError {
             WireError::BadKind(k) => write!(f, "unknown message kind {k}"),
             WireError::WrongRun => write!(f, "frame belongs to another run"),
             WireError::BadLength => write!(f, "payload length field disagrees with frame length"),
-            WireError::BadCrc => write!(f, "CRC-32 mismatch"),
-            WireError::BadAuth => write!(f, "HMAC-SHA256 tag mismatch or missing key"),
+            WireError::BadAuth => write!(f, "tag mismatch (not under the run's key, or corrupted)"),
             WireError::BadPayload => write!(f, "payload does not decode"),
             WireError::BadValue => write!(f, "decoded value out of range"),
             WireError::BufferTooSmall => write!(f, "output buffer too small"),
@@ -58,7 +55,7 @@ mod tests {
     fn messages_name_the_value() {
         assert_eq!(
             WireError::BadVersion(9).to_string(),
-            "protocol version 9 (expected 2)"
+            "protocol version 9 (expected 3)"
         );
         assert_eq!(
             WireError::BadKind(200).to_string(),

@@ -2,14 +2,13 @@
 //!
 //! `#![no_std]`, no allocation. Every message is a plain `Repr` struct in
 //! [`messages`]; [`envelope`] frames it with protocol version, run id, sequence
-//! number and an integrity tag (CRC-32, or HMAC-SHA256 for policy and map
-//! messages). Decoding any byte string returns a typed [`WireError`]; it never
-//! panics and never reads past the buffer.
+//! number and a tag under the run's key (HMAC-SHA256 for policy and map
+//! messages, SipHash-2-4-128 for the rest); [`replay`] is the receivers'
+//! per-sender sequence check. Decoding any byte string returns a typed
+//! [`WireError`]; it never panics and never reads past the buffer.
 //!
 //! The layout, every message's fields and valid ranges, and a size table that
-//! a test checks against real encodes are in `docs/wire.md`. Feature
-//! `fast-crc`: CRC-32 by `crc32fast` (PCLMULQDQ) for hosts, same checksums;
-//! `std`: its run-time CPU detection (the crate itself stays `no_std`).
+//! a test checks against real encodes are in `docs/wire.md`.
 #![no_std]
 #![forbid(unsafe_code)]
 
@@ -18,6 +17,7 @@ pub mod envelope;
 pub mod error;
 pub mod messages;
 pub mod quant;
+pub mod replay;
 pub mod transition_wire;
 
 pub use consts::*;

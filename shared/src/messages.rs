@@ -344,6 +344,10 @@ pub struct Heartbeat {
     pub role: Role,
     pub step: u64,
     pub time_ms: u64,
+    /// Frames the sender's side has rejected so far (bad tag, wrong run,
+    /// replay, ...): for `Sim`, the sim's own and all its robots' drop counts,
+    /// so the trainer can report them (`progress.csv`, `summary.json`).
+    pub rejected: u64,
 }
 
 impl Heartbeat {

@@ -1,6 +1,6 @@
 //! Property tests of the wire: every message kind round-trips; random and
 //! mutated bytes give an error or an equal message, never a panic; any single
-//! bit flip of an authenticated frame is rejected.
+//! bit flip of any frame, and any frame under another key, is rejected.
 
 mod common;
 
@@ -8,7 +8,12 @@ use proptest::prelude::*;
 use shared::envelope::{seal, HEADER_LEN};
 use shared::*;
 
-const KEY: AuthKey = AuthKey([0x42; 32]);
+const KEY_BYTES: [u8; 32] = [0x42; 32];
+
+fn key() -> &'static AuthKey {
+    static K: std::sync::OnceLock<AuthKey> = std::sync::OnceLock::new();
+    K.get_or_init(|| AuthKey::new(KEY_BYTES))
+}
 
 fn finite() -> impl Strategy<Value = f32> {
     use proptest::num::f32 as f;
@@ -206,11 +211,13 @@ fn arb_heartbeat() -> impl Strategy<Value = Heartbeat> {
         prop_oneof![Just(Role::Sim), Just(Role::Trainer)],
         any::<u64>(),
         any::<u64>(),
+        any::<u64>(),
     )
-        .prop_map(|(role, step, time_ms)| Heartbeat {
+        .prop_map(|(role, step, time_ms, rejected)| Heartbeat {
             role,
             step,
             time_ms,
+            rejected,
         })
 }
 
@@ -226,29 +233,29 @@ fn arb_message() -> impl Strategy<Value = Message> {
     ]
 }
 
-fn frame(m: &Message, run: u64, seq: u32) -> Vec<u8> {
+fn frame(m: &Message, run: u64, seq: u64) -> Vec<u8> {
     let mut buf = [0u8; MAX_FRAME];
-    let n = encode(m, run, seq, Some(&KEY), &mut buf).expect("valid message encodes");
+    let n = encode(m, run, seq, key(), &mut buf).expect("valid message encodes");
     buf[..n].to_vec()
 }
 
 /// Decoding must either fail or give a message that validates and survives
 /// encode -> decode unchanged (decode accepts nothing encode would not send).
-fn check_decode(bytes: &[u8], run: u64, key: Option<&AuthKey>) -> Option<(Header, Message)> {
-    check_decode_transition_agrees(bytes, run, key);
-    let (h, m) = decode(bytes, run, key).ok()?;
+fn check_decode(bytes: &[u8], run: u64, k: &AuthKey) -> Option<(Header, Message)> {
+    check_decode_transition_agrees(bytes, run, k);
+    let (h, m) = decode(bytes, run, k).ok()?;
     assert!(m.validate());
     assert_eq!(Kind::of(&m), h.kind);
     assert_eq!(h.run_id, run);
     let again = frame(&m, run, h.seq);
-    assert_eq!(decode(&again, run, Some(&KEY)), Ok((h, m.clone())));
+    assert_eq!(decode(&again, run, key()), Ok((h, m.clone())));
     Some((h, m))
 }
 
 /// `decode_transition` gives exactly what `decode` gives for transition frames
 /// (message or error) and for every frame whose envelope (header, length, run,
 /// tag) is rejected; a frame of another kind with a sound envelope is `BadKind`.
-fn check_decode_transition_agrees(bytes: &[u8], run: u64, key: Option<&AuthKey>) {
+fn check_decode_transition_agrees(bytes: &[u8], run: u64, key: &AuthKey) {
     let fast = decode_transition(bytes, run, key);
     let is_transition = bytes.get(1) == Some(&(Kind::Transition as u8));
     match decode(bytes, run, key) {
@@ -265,25 +272,19 @@ proptest! {
     #![proptest_config(ProptestConfig { cases: 1024, ..ProptestConfig::default() })]
 
     #[test]
-    fn every_kind_round_trips(m in arb_message(), run in any::<u64>(), seq in any::<u32>()) {
+    fn every_kind_round_trips(m in arb_message(), run in any::<u64>(), seq in any::<u64>()) {
         let kind = Kind::of(&m);
         let f = frame(&m, run, seq);
-        let (h, back) = decode(&f, run, Some(&KEY)).unwrap();
+        let (h, back) = decode(&f, run, key()).unwrap();
         prop_assert_eq!(h, Header { run_id: run, seq, kind });
-        check_decode_transition_agrees(&f, run, Some(&KEY));
+        check_decode_transition_agrees(&f, run, key());
         prop_assert_eq!(&back, &m);
         // The frame size lies within the docs/wire.md table's bounds.
         let r = common::row(kind);
         prop_assert!((r.frame_min..=r.frame_max).contains(&f.len()), "{:?} {} not in {:?}", kind, f.len(), r);
-        // CRC kinds need no key and give the same bytes without one.
-        if !kind.authenticated() {
-            let mut buf = [0u8; MAX_FRAME];
-            let n = encode(&m, run, seq, None, &mut buf).unwrap();
-            prop_assert_eq!(&buf[..n], &f[..]);
-            prop_assert_eq!(decode(&f, run, None), Ok((h, m)));
-        } else {
-            prop_assert_eq!(decode(&f, run, None), Err(WireError::BadAuth));
-        }
+        // Every kind is tagged under the key: under another key it is BadAuth.
+        let other = AuthKey::new([0x43; 32]);
+        prop_assert_eq!(decode(&f, run, &other), Err(WireError::BadAuth));
     }
 
     #[test]
@@ -295,10 +296,10 @@ proptest! {
         prop_assert_eq!(write_transition(&t, &mut buf), Some(TRANSITION_BYTES));
         prop_assert_eq!(&buf[..], &want[..]);
         prop_assert_eq!(read_transition(&buf), Some(t.clone()));
-        // And inside the envelope: exactly those bytes between header and CRC.
+        // And inside the envelope: exactly those bytes between header and tag.
         let f = frame(&Message::Transition(t.clone()), run, 1);
-        prop_assert_eq!(&f[HEADER_LEN..f.len() - 4], &want[..]);
-        prop_assert_eq!(decode(&f, run, None).map(|(_, m)| m), Ok(Message::Transition(t)));
+        prop_assert_eq!(&f[HEADER_LEN..f.len() - 16], &want[..]);
+        prop_assert_eq!(decode(&f, run, key()).map(|(_, m)| m), Ok(Message::Transition(t)));
     }
 
     #[test]
@@ -314,8 +315,8 @@ proptest! {
         prop_assert_eq!(&back[..], &bytes[..]);
         // Framed, it decodes exactly when it validates.
         let mut buf = [0u8; MAX_FRAME];
-        let n = seal(Kind::Transition, 1, 0, &bytes, None, &mut buf).unwrap();
-        match decode(&buf[..n], 1, None) {
+        let n = seal(Kind::Transition, 1, 0, &bytes, key(), &mut buf).unwrap();
+        match decode(&buf[..n], 1, key()) {
             Ok((_, Message::Transition(d))) => {
                 prop_assert!(t.validate());
                 prop_assert_eq!(reference_transition_payload(&d), bytes);
@@ -330,8 +331,7 @@ proptest! {
 
     #[test]
     fn random_bytes_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..1200), run in any::<u64>()) {
-        check_decode(&bytes, run, None);
-        check_decode(&bytes, run, Some(&KEY));
+        check_decode(&bytes, run, key());
     }
 
     #[test]
@@ -345,10 +345,10 @@ proptest! {
         let n = body.len().saturating_sub(kind.tag_len());
         let mut f = vec![PROTOCOL_VERSION, kind as u8];
         f.extend_from_slice(&run.to_le_bytes());
-        f.extend_from_slice(&[0; 4]);
+        f.extend_from_slice(&[0; 8]);
         f.extend_from_slice(&(n as u16).to_le_bytes());
         f.extend_from_slice(&body);
-        prop_assert!(decode(&f, run, Some(&KEY)).is_err());
+        prop_assert!(decode(&f, run, key()).is_err());
     }
 
     #[test]
@@ -360,8 +360,8 @@ proptest! {
         // parser (postcard, or the fixed transition layout) and the value
         // checks are what stands between bytes and a message.
         let mut buf = vec![0u8; 2048];
-        let n = seal(kind, 9, 1, &payload, Some(&KEY), &mut buf).unwrap();
-        check_decode(&buf[..n], 9, Some(&KEY));
+        let n = seal(kind, 9, 1, &payload, key(), &mut buf).unwrap();
+        check_decode(&buf[..n], 9, key());
     }
 
     #[test]
@@ -382,18 +382,21 @@ proptest! {
             }
         }
         let mut buf = vec![0u8; 2048];
-        let n = seal(kind, 5, 0, &p, Some(&KEY), &mut buf).unwrap();
-        check_decode(&buf[..n], 5, Some(&KEY));
+        let n = seal(kind, 5, 0, &p, key(), &mut buf).unwrap();
+        check_decode(&buf[..n], 5, key());
     }
 
     #[test]
     fn any_single_bit_flip_is_rejected(m in arb_message(), bit in any::<prop::sample::Index>()) {
-        // CRC-32 detects every single-bit error; HMAC-SHA256 every change.
+        // Both MACs reject every change (a forgery succeeds with probability
+        // 2^-128 or less); past the header a flip only breaks the tag.
         let mut f = frame(&m, 3, 4);
         let b = bit.index(f.len() * 8);
         f[b / 8] ^= 1 << (b % 8);
-        prop_assert!(decode(&f, 3, Some(&KEY)).is_err());
-        prop_assert!(decode(&f, 3, None).is_err());
+        prop_assert!(decode(&f, 3, key()).is_err());
+        if b / 8 >= HEADER_LEN {
+            prop_assert_eq!(decode(&f, 3, key()), Err(WireError::BadAuth));
+        }
     }
 
     #[test]
@@ -408,18 +411,18 @@ proptest! {
         let mut f = frame(&m, 3, 4);
         let b = bit.index(f.len() * 8);
         f[b / 8] ^= 1 << (b % 8);
-        prop_assert!(decode(&f, 3, Some(&KEY)).is_err());
+        prop_assert!(decode(&f, 3, key()).is_err());
         // Past the header (where a flip only breaks the tag), always BadAuth.
         if b / 8 >= HEADER_LEN {
-            prop_assert_eq!(decode(&f, 3, Some(&KEY)), Err(WireError::BadAuth));
+            prop_assert_eq!(decode(&f, 3, key()), Err(WireError::BadAuth));
         }
     }
 
     #[test]
-    fn authenticated_frames_reject_other_keys(m in arb_map_tile(), key in any::<[u8; 32]>()) {
-        prop_assume!(key != KEY.0);
-        let f = frame(&Message::MapTile(m), 3, 4);
-        prop_assert_eq!(decode(&f, 3, Some(&AuthKey(key))), Err(WireError::BadAuth));
+    fn every_kind_rejects_other_keys(m in arb_message(), k in any::<[u8; 32]>()) {
+        prop_assume!(k != KEY_BYTES);
+        let f = frame(&m, 3, 4);
+        prop_assert_eq!(decode(&f, 3, &AuthKey::new(k)), Err(WireError::BadAuth));
     }
 
     #[test]
@@ -430,10 +433,10 @@ proptest! {
     ) {
         let f = frame(&m, 1, 1);
         let short = &f[..cut.index(f.len())];
-        prop_assert!(decode(short, 1, Some(&KEY)).is_err());
+        prop_assert!(decode(short, 1, key()).is_err());
         let mut long = f.clone();
         long.extend_from_slice(&extra);
-        prop_assert_eq!(decode(&long, 1, Some(&KEY)), Err(WireError::BadLength));
+        prop_assert_eq!(decode(&long, 1, key()), Err(WireError::BadLength));
     }
 
     #[test]
@@ -441,7 +444,7 @@ proptest! {
         let mut f = frame(&m, 1, 1);
         prop_assume!(k != f[1]);
         f[1] = k;
-        prop_assert!(decode(&f, 1, Some(&KEY)).is_err());
+        prop_assert!(decode(&f, 1, key()).is_err());
     }
 
     #[test]
@@ -455,7 +458,7 @@ proptest! {
             let i = at.index(g.len());
             g[i] = byte;
         }
-        match decode(&g, 1, Some(&KEY)) {
+        match decode(&g, 1, key()) {
             Err(_) => {}
             Ok((_, back)) => {
                 prop_assert_eq!(&g, &f, "an edited frame decoded");
@@ -468,6 +471,6 @@ proptest! {
     fn wrong_run_is_rejected(m in arb_message(), run in any::<u64>(), other in any::<u64>()) {
         prop_assume!(run != other);
         let f = frame(&m, run, 0);
-        prop_assert_eq!(decode(&f, other, Some(&KEY)), Err(WireError::WrongRun));
+        prop_assert_eq!(decode(&f, other, key()), Err(WireError::WrongRun));
     }
 }

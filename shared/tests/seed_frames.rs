@@ -1,13 +1,12 @@
 //! The fuzz seeds in `fuzz/seeds/decode/` were written by an independent
-//! Python encoder (postcard varints, f32 LE, the fixed transition layout, zlib
-//! CRC-32, HMAC-SHA256; `fuzz/seeds/make_seeds.py` frames them for protocol
-//! version 2). Each
+//! Python encoder (postcard varints, f32 LE, the fixed transition layout,
+//! HMAC-SHA256 and its own SipHash-2-4-128; `fuzz/seeds/make_seeds.py` frames
+//! them for protocol version 3). Each
 //! must decode here to the message it was built from: a cross-check of the
 //! payload layout of every kind, and proof the fuzzer starts from valid frames.
 
 use shared::*;
 
-const KEY: AuthKey = AuthKey([0x5a; 32]);
 const RUN: u64 = 42;
 
 macro_rules! seed {
@@ -17,7 +16,7 @@ macro_rules! seed {
 }
 
 fn dec(bytes: &[u8]) -> Message {
-    let (h, m) = decode(bytes, RUN, Some(&KEY)).expect("seed frame decodes");
+    let (h, m) = decode(bytes, RUN, &AuthKey::new([0x5a; 32])).expect("seed frame decodes");
     assert_eq!(h.seq, 7);
     m
 }
@@ -25,7 +24,7 @@ fn dec(bytes: &[u8]) -> Message {
 /// The `payload_*` seed is the frame's payload behind its kind byte.
 fn payload_matches(frame: &[u8], payload: &[u8]) {
     assert_eq!(payload.first(), frame.get(1), "kind byte");
-    let body = &frame[16..frame.len() - Kind::from_u8(frame[1]).unwrap().tag_len()];
+    let body = &frame[envelope::HEADER_LEN..frame.len() - Kind::from_u8(frame[1]).unwrap().tag_len()];
     assert_eq!(body, &payload[1..]);
 }
 
@@ -162,7 +161,8 @@ fn heartbeat_seed() {
         Heartbeat {
             role: Role::Sim,
             step: 5,
-            time_ms: 100
+            time_ms: 100,
+            rejected: 0
         }
     );
 }

@@ -9,12 +9,12 @@ use common::{doc_sizes, row};
 use shared::envelope::HEADER_LEN;
 use shared::*;
 
-const KEY: AuthKey = AuthKey([7; 32]);
 
 fn frame_len(m: &Message) -> usize {
     let mut buf = [0u8; MAX_FRAME];
-    let n = encode(m, u64::MAX, u32::MAX, Some(&KEY), &mut buf).expect("encode");
-    let (_, back) = decode(&buf[..n], u64::MAX, Some(&KEY)).expect("decode");
+    let key = AuthKey::new([7; 32]);
+    let n = encode(m, u64::MAX, u64::MAX, &key, &mut buf).expect("encode");
+    let (_, back) = decode(&buf[..n], u64::MAX, &key).expect("decode");
     assert_eq!(&back, m);
     n
 }
@@ -136,14 +136,15 @@ fn extremes(kind: Kind) -> (Message, Message) {
             )
         }
         Kind::Heartbeat => {
-            let h = |step, time_ms| Heartbeat {
+            let h = |v| Heartbeat {
                 role: Role::Trainer,
-                step,
-                time_ms,
+                step: v,
+                time_ms: v,
+                rejected: v,
             };
             (
-                Message::Heartbeat(h(0, 0)),
-                Message::Heartbeat(h(u64::MAX, u64::MAX)),
+                Message::Heartbeat(h(0)),
+                Message::Heartbeat(h(u64::MAX)),
             )
         }
     }

@@ -22,6 +22,7 @@ fn main() {
     let m = map::load(&map_path).unwrap();
     let mut a = AgentConfig {
         driver,
+        auth_key: Some(sim_host::standalone_key()),
         ..AgentConfig::default()
     };
     if std::env::var("PAPER_ADVICE").is_ok() {

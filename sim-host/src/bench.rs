@@ -127,6 +127,10 @@ pub fn full(
 ) -> Result<(f64, f64), WorldError> {
     let none: [&[u8]; 0] = [];
     let mut best = f64::INFINITY;
+    // Robots without a key send nothing; the bench measures them with their radio and uplink.
+    let mut keyed = *agent;
+    keyed.auth_key = keyed.auth_key.or_else(|| Some(crate::standalone_key()));
+    let agent = &keyed;
     for _ in 0..repeat.max(1) {
         let mut sim = crate::Sim::new(map, cfg, agent, n, seed)?;
         let mut out = crate::StepOutput::default();

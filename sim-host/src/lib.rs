@@ -20,5 +20,5 @@ pub mod wall_index;
 pub mod world;
 
 pub use config::SimConfig;
-pub use sim::{Sim, StepOutput, StepRecord};
+pub use sim::{standalone_key, Sim, StepOutput, StepRecord};
 pub use world::{Event, EventKind, World};

@@ -123,7 +123,8 @@ enum Cmd {
         /// agent-core settings TOML (AgentConfig keys at top level).
         #[arg(long)]
         agent_config: Option<PathBuf>,
-        /// File with the run's 256-bit policy/map key as 64 hex digits.
+        /// File with the run's 256-bit key as 64 hex digits (every frame is authenticated
+        /// under it, docs/wire.md); without one the robots can neither send nor take a frame.
         #[arg(long)]
         auth_key_file: Option<PathBuf>,
         /// Lockstep: seconds to wait for a trainer heartbeat.
@@ -154,7 +155,7 @@ fn read_key(p: &Path) -> Result<shared::AuthKey> {
     for (i, b) in k.iter_mut().enumerate() {
         *b = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16)?;
     }
-    Ok(shared::AuthKey(k))
+    Ok(shared::AuthKey::new(k))
 }
 
 fn run(cli: Cli) -> Result<()> {
@@ -215,6 +216,7 @@ fn run(cli: Cli) -> Result<()> {
                 Some(d) => {
                     let a = agent_core::AgentConfig {
                         driver: d,
+                        auth_key: Some(sim_host::standalone_key()),
                         ..Default::default()
                     };
                     let mut sim = Sim::new(&m, &cfg, &a, world.agents, world.seed)?;

@@ -10,9 +10,17 @@
 //! Free-running: the sim steps at a fixed pace (or as fast as it can) without
 //! waiting; whatever the trainer sent since the last step is delivered in the
 //! next one (the paper's asynchronous cloud).
+//!
+//! Every frame is authenticated under the run key (`docs/wire.md`). The sim
+//! takes a trainer heartbeat only if its tag is good and its sequence number is
+//! newer than the last one taken (a recorded heartbeat sent again is dropped and
+//! counted); every other down frame goes to the robots, which check it
+//! themselves. The sim's heartbeat carries the frames rejected so far (the
+//! robots' and its own), which the trainer reports.
 
 use crate::sim::{Sim, StepOutput};
-use shared::{Heartbeat, Kind, Message, Role, MAX_FRAME};
+use shared::replay::LastSeq;
+use shared::{AuthKey, Heartbeat, Kind, Message, Role, MAX_FRAME};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use transport::{FrameRx, FrameTx, TransportError};
@@ -61,6 +69,8 @@ pub struct ServeStats {
     pub goals: u64,
     pub collisions: u64,
     pub timeouts: u64,
+    /// Frames of heartbeat kind the sim rejected (bad tag, wrong run, replayed, malformed).
+    pub rejected_heartbeats: u64,
 }
 
 #[cfg(test)]
@@ -81,6 +91,8 @@ pub enum ServeError {
     TrainerTimeout { step: u64, timeout: Duration },
     #[error("cannot encode the sim heartbeat: {0:?}")]
     Encode(shared::WireError),
+    #[error("the robots have no run key (pass --auth-key-file): every frame is authenticated")]
+    NoKey,
 }
 
 /// The envelope run id of a run named `run_id`: the name parsed as a decimal
@@ -93,14 +105,24 @@ pub fn wire_run_id(run_id: &str) -> u64 {
     })
 }
 
-/// If `f` is a heartbeat of this run, its contents.
-fn heartbeat(f: &[u8], run_id: u64) -> Option<Heartbeat> {
+/// What a down frame is to the sim.
+enum Down {
+    /// A genuine, fresh trainer (or sim) heartbeat.
+    Beat(Heartbeat),
+    /// Heartbeat kind byte but forged, of another run, replayed or malformed.
+    Rejected,
+    /// Anything else: for the robots.
+    Other,
+}
+
+/// Sorts one down frame; `last` is the sequence number of the last heartbeat taken.
+fn classify(f: &[u8], run_id: u64, key: &AuthKey, last: &mut LastSeq) -> Down {
     if f.get(1) != Some(&(Kind::Heartbeat as u8)) {
-        return None;
+        return Down::Other;
     }
-    match shared::decode(f, run_id, None) {
-        Ok((_, Message::Heartbeat(h))) => Some(h),
-        _ => None,
+    match shared::decode(f, run_id, key) {
+        Ok((h, Message::Heartbeat(b))) if last.accept(h.seq) => Down::Beat(b),
+        _ => Down::Rejected,
     }
 }
 
@@ -118,6 +140,8 @@ pub fn run(
 ) -> Result<ServeStats, ServeError> {
     let t0 = Instant::now();
     let run_id = sim.run_id();
+    let key = sim.auth_key().ok_or(ServeError::NoKey)?;
+    let mut last_beat = LastSeq::NEW;
     let timeout = budget.trainer_timeout.unwrap_or(Duration::from_secs(60));
     let mut stats = ServeStats::default();
     let mut out = StepOutput::default();
@@ -125,7 +149,7 @@ pub fn run(
     let mut pending: Vec<Vec<u8>> = Vec::new();
     let mut early: Vec<Vec<u8>> = Vec::new();
     let mut buf = [0u8; MAX_FRAME];
-    let mut seq = 0u32;
+    let mut seq = transport::host_seq_start();
     let mut next_tick = Instant::now();
     loop {
         if budget.steps.is_some_and(|n| stats.steps >= n)
@@ -145,13 +169,14 @@ pub fn run(
                 crate::EventKind::Timeout => stats.timeouts += 1,
             }
         }
-        seq = seq.wrapping_add(1);
+        seq = seq.saturating_add(1);
         let hb = Message::Heartbeat(Heartbeat {
             role: Role::Sim,
             step: out.step,
             time_ms: now_ms(t0),
+            rejected: sim.rejected().saturating_add(stats.rejected_heartbeats),
         });
-        let n = shared::encode(&hb, run_id, seq, None, &mut buf).map_err(ServeError::Encode)?;
+        let n = shared::encode(&hb, run_id, seq, &key, &mut buf).map_err(ServeError::Encode)?;
         // The step's frames, then its heartbeat, in one batch: over iceoryx2 one
         // shared-memory sample per step instead of one per robot (the receiver
         // still drains them one by one, in this order).
@@ -173,13 +198,14 @@ pub fn run(
                             early.push(f.to_vec());
                             return;
                         }
-                        match heartbeat(f, run_id) {
-                            Some(h) if h.role == Role::Trainer => {
+                        match classify(f, run_id, &key, &mut last_beat) {
+                            Down::Beat(h) if h.role == Role::Trainer => {
                                 stats.trainer_heartbeats += 1;
                                 got |= h.step >= step;
                             }
-                            Some(_) => {}
-                            None => {
+                            Down::Beat(_) => {}
+                            Down::Rejected => stats.rejected_heartbeats += 1,
+                            Down::Other => {
                                 pending.push(f.to_vec());
                                 stats.frames_down += 1;
                             }
@@ -204,9 +230,10 @@ pub fn run(
                 stats.frames_down += early.len() as u64;
             }
             Mode::FreeRunning { period } => {
-                rx.drain(&mut |f| match heartbeat(f, run_id) {
-                    Some(_) => stats.trainer_heartbeats += 1,
-                    None => {
+                rx.drain(&mut |f| match classify(f, run_id, &key, &mut last_beat) {
+                    Down::Beat(_) => stats.trainer_heartbeats += 1,
+                    Down::Rejected => stats.rejected_heartbeats += 1,
+                    Down::Other => {
                         pending.push(f.to_vec());
                         stats.frames_down += 1;
                     }

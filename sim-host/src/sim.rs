@@ -22,6 +22,25 @@ use crate::rng::Rng;
 use crate::world::{stream, Event, World, WorldError};
 use agent_core::{Agent, AgentConfig, Outbox, PolicyStorage, SensorFrame, StepResult};
 
+/// A run key for a sim that talks to no trainer (renders, benchmarks, tests): every frame is
+/// authenticated (`docs/wire.md`), the robots' radio included, so robots without a key are
+/// mute. 32 bytes from the OS's random source (from the clock and process id where that
+/// cannot be read: such a key protects nothing a trainer sends).
+pub fn standalone_key() -> shared::AuthKey {
+    use std::io::Read;
+    let mut k = [0u8; 32];
+    let read = std::fs::File::open("/dev/urandom").and_then(|mut f| f.read_exact(&mut k));
+    if read.is_err() {
+        let t = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos())
+            .unwrap_or(0);
+        k[..16].copy_from_slice(&t.to_le_bytes());
+        k[16..20].copy_from_slice(&std::process::id().to_le_bytes());
+    }
+    shared::AuthKey::new(k)
+}
+
 /// The agent as the host runs it: policy storage on the heap.
 pub type HostAgent = Agent<Box<PolicyStorage>>;
 
@@ -59,6 +78,8 @@ pub struct Sim {
     results: Vec<Option<StepResult>>,
     recorder: Option<Recorder>,
     run_id: u64,
+    /// Frames all robots rejected so far (`DropCounters::rejected`).
+    rejected: u64,
 }
 
 /// The frame robot `i` senses now.
@@ -114,6 +135,7 @@ impl Sim {
             results: vec![None; n],
             recorder: None,
             run_id: agent.run_id,
+            rejected: 0,
         })
     }
 
@@ -149,6 +171,9 @@ impl Sim {
             inbox.extend(slots.inbox(t, i).iter());
             let res = self.agents[i].step(&frame, &inbox, &mut self.outbox);
             self.actions[i] = res.action;
+            self.rejected = self
+                .rejected
+                .saturating_add(u64::from(res.dropped.rejected()));
             for f in &self.outbox.to_cloud {
                 out.to_cloud.push(f);
             }
@@ -199,6 +224,18 @@ impl Sim {
     /// The run id in every envelope (the agents' `run_id`).
     pub fn run_id(&self) -> u64 {
         self.run_id
+    }
+
+    /// The run key of every envelope (the agents' `auth_key`; `None`: the robots can
+    /// neither send nor take a frame).
+    pub fn auth_key(&self) -> Option<shared::AuthKey> {
+        self.agents.first().and_then(|a| a.config().auth_key)
+    }
+
+    /// Frames the robots rejected so far (bad tag, wrong run, replay, ...; the sum of
+    /// their `DropCounters::rejected`), for the sim heartbeat.
+    pub fn rejected(&self) -> u64 {
+        self.rejected
     }
 
     pub fn n_robots(&self) -> usize {

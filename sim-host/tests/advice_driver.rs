@@ -19,6 +19,7 @@ fn run(map_file: &str, start_set: &str, steps: usize, paper_rules: bool) -> Tall
         .unwrap_or_else(|e| panic!("{map_file}: {e}"));
     let mut a = AgentConfig {
         driver: Driver::Advice,
+        auth_key: Some(sim_host::standalone_key()),
         ..AgentConfig::default()
     };
     if paper_rules {

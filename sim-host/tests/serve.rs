@@ -1,6 +1,6 @@
 //! serve::run against a fake trainer thread over transport::mem_pair.
 use agent_core::{AgentConfig, Driver};
-use shared::{Heartbeat, Message, Role};
+use shared::{AuthKey, Heartbeat, Message, Role};
 use sim_host::serve::{self, Budget, Mode};
 use sim_host::{map, Sim, SimConfig};
 use std::time::Duration;
@@ -8,25 +8,31 @@ use transport::{mem_pair, FrameRx, FrameTx};
 
 const RUN: u64 = 42;
 
+fn key() -> AuthKey {
+    AuthKey::new([0x42; 32])
+}
+
 fn sim(n: usize) -> Sim {
     let m = map::load(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../maps/env1.toml"))
         .unwrap();
     let a = AgentConfig {
         driver: Driver::ScriptedGoToGoal,
         run_id: RUN,
+        auth_key: Some(key()),
         ..AgentConfig::default()
     };
     Sim::new(&m, &SimConfig::default(), &a, n, 1).unwrap()
 }
 
-fn hb(step: u64, seq: u32) -> Vec<u8> {
+fn hb(step: u64, seq: u64, key: &AuthKey) -> Vec<u8> {
     let mut b = [0u8; shared::MAX_FRAME];
     let m = Message::Heartbeat(Heartbeat {
         role: Role::Trainer,
         step,
         time_ms: 0,
+        rejected: 0,
     });
-    let n = shared::encode(&m, RUN, seq, None, &mut b).unwrap();
+    let n = shared::encode(&m, RUN, seq, key, &mut b).unwrap();
     b[..n].to_vec()
 }
 
@@ -39,12 +45,15 @@ fn lockstep_waits_for_the_trainer_and_delivers_its_frames_next_step() {
         let mut last_acked = 0u64;
         let mut transitions_per_step = Vec::new();
         let mut count = 0;
+        let mut reported = Vec::new();
+        let mut last_hb: Option<Vec<u8>> = None;
         while last_acked < steps {
             let mut sim_hb = None;
             up_rx
-                .drain(&mut |f| match shared::decode(f, RUN, None) {
+                .drain(&mut |f| match shared::decode(f, RUN, &key()) {
                     Ok((_, Message::Heartbeat(h))) => {
                         assert_eq!(h.role, Role::Sim);
+                        reported.push(h.rejected);
                         // The sim never runs ahead of the trainer.
                         assert_eq!(h.step, last_acked + 1);
                         sim_hb = Some(h.step);
@@ -56,16 +65,24 @@ fn lockstep_waits_for_the_trainer_and_delivers_its_frames_next_step() {
             if let Some(s) = sim_hb {
                 transitions_per_step.push(count);
                 count = 0;
+                // A forger without the key releasing every step at once, and the last
+                // genuine heartbeat replayed: neither may move the sim.
+                down_tx.send(&hb(u64::MAX, s + 100, &AuthKey::new([1; 32]))).unwrap();
+                if let Some(old) = &last_hb {
+                    down_tx.send(old).unwrap();
+                }
                 // A slow trainer: the sim must wait.
                 std::thread::sleep(Duration::from_millis(2));
                 down_tx.send(&[0xde, 0xad]).unwrap(); // garbage "policy" frame
-                down_tx.send(&hb(s, s as u32)).unwrap();
+                let real = hb(s, s, &key());
+                down_tx.send(&real).unwrap();
+                last_hb = Some(real);
                 last_acked = s;
             } else {
                 std::thread::yield_now();
             }
         }
-        transitions_per_step
+        (transitions_per_step, reported)
     });
     let mut s = sim(2);
     let stats = serve::run(
@@ -80,10 +97,17 @@ fn lockstep_waits_for_the_trainer_and_delivers_its_frames_next_step() {
         },
     )
     .unwrap();
-    let per_step = trainer.join().unwrap();
+    let (per_step, reported) = trainer.join().unwrap();
     assert_eq!(stats.steps, steps);
     assert_eq!(stats.trainer_heartbeats, steps);
     assert_eq!(stats.frames_down, steps);
+    // Every forged and every replayed heartbeat was refused and counted.
+    assert_eq!(stats.rejected_heartbeats, steps + (steps - 1));
+    // The sim heartbeats carried the totals: never falling, and at step t at least the robots'
+    // garbage frames and the sim's refused heartbeats of the steps before.
+    assert!(reported.windows(2).all(|w| w[0] <= w[1]), "{reported:?}");
+    let last = *reported.last().unwrap();
+    assert!(last >= 2 * (steps - 2) + 2 * (steps - 2), "{reported:?}");
     // First step: no previous transition; then one per robot per step, all before the heartbeat.
     assert_eq!(per_step[0], 0);
     assert!(per_step[1..].iter().all(|&c| c == 2), "{per_step:?}");

@@ -11,6 +11,9 @@ fn serve_runs_lockstep_against_a_trainer_process() {
     let wire = sim_host::serve::wire_run_id(&id);
     let (mut tx, mut rx) = open_trainer_side(&id).unwrap();
     let map = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../maps/env1.toml");
+    let key = shared::AuthKey::new([0x3a; 32]);
+    let key_file = std::env::temp_dir().join(format!("{id}.key"));
+    std::fs::write(&key_file, format!("{}\n", "3a".repeat(32))).unwrap();
     let mut child = Command::new(env!("CARGO_BIN_EXE_sim-host"))
         .args([
             "serve",
@@ -25,6 +28,8 @@ fn serve_runs_lockstep_against_a_trainer_process() {
             "--map",
         ])
         .arg(&map)
+        .arg("--auth-key-file")
+        .arg(&key_file)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -35,7 +40,7 @@ fn serve_runs_lockstep_against_a_trainer_process() {
     let mut buf = [0u8; shared::MAX_FRAME];
     while acked < 6 && start.elapsed() < Duration::from_secs(60) {
         let mut hb = None;
-        rx.drain(&mut |f| match shared::decode(f, wire, None) {
+        rx.drain(&mut |f| match shared::decode(f, wire, &key) {
             Ok((_, Message::Heartbeat(h))) if h.role == Role::Sim => hb = Some(h.step),
             Ok((_, Message::Transition(_))) => transitions += 1,
             _ => {}
@@ -47,8 +52,9 @@ fn serve_runs_lockstep_against_a_trainer_process() {
                 role: Role::Trainer,
                 step: s,
                 time_ms: 0,
+                rejected: 0,
             });
-            let n = shared::encode(&m, wire, s as u32, None, &mut buf).unwrap();
+            let n = shared::encode(&m, wire, s, &key, &mut buf).unwrap();
             tx.send(&buf[..n]).unwrap();
             acked = s;
         } else {
@@ -59,6 +65,7 @@ fn serve_runs_lockstep_against_a_trainer_process() {
         child.kill().ok(); // do not hang the suite on a stuck child
     }
     let out = child.wait_with_output().unwrap();
+    std::fs::remove_file(&key_file).ok();
     assert!(
         out.status.success(),
         "{}",

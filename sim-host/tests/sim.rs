@@ -8,10 +8,15 @@ fn env1() -> map::Map {
     map::load(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../maps/env1.toml")).unwrap()
 }
 
+fn key() -> shared::AuthKey {
+    shared::AuthKey::new([0x77; 32])
+}
+
 fn agent(driver: Driver) -> AgentConfig {
     AgentConfig {
         driver,
         run_id: 7,
+        auth_key: Some(key()),
         ..AgentConfig::default()
     }
 }
@@ -68,7 +73,7 @@ fn transitions_reach_the_cloud_and_forecasts_reach_neighbours() {
     for _ in 0..5 {
         let out = sim.step::<&[u8]>(&[]);
         for f in out.to_cloud.iter() {
-            if let Ok((_, shared::Message::Transition(t))) = shared::decode(f, 7, None) {
+            if let Ok((_, shared::Message::Transition(t))) = shared::decode(f, 7, &key()) {
                 robots_seen[t.robot as usize] = true;
             }
         }

@@ -125,6 +125,7 @@ fn run_with(
         collision_controller: cc,
         self_advice: false,
         explore: false,
+        auth_key: Some(sim_host::standalone_key()),
         ..AgentConfig::default()
     };
     if let Some(c) = wall_clearance {

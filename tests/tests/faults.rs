@@ -19,9 +19,19 @@ use transport::process::ChildGuard;
 use transport::{FrameRx, FrameTx};
 
 /// The run's real key (the trainer and the robots share it).
-const KEY: AuthKey = AuthKey([0x5A; 32]);
+static KEY: std::sync::LazyLock<AuthKey> = std::sync::LazyLock::new(|| AuthKey::new([0x5A; 32]));
 /// What a foreign process might sign with: not the run's key.
-const FOREIGN_KEY: AuthKey = AuthKey([0xA5; 32]);
+static FOREIGN_KEY: std::sync::LazyLock<AuthKey> =
+    std::sync::LazyLock::new(|| AuthKey::new([0xA5; 32]));
+
+/// The next envelope sequence number of this process: from its start time in ns, as the host
+/// processes count (`transport::host_seq_start`), so a restarted trainer process is newer.
+fn next_seq() -> u64 {
+    static BASE: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
+    static N: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let base = *BASE.get_or_init(transport::host_seq_start);
+    base + N.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+}
 
 fn run_u64(run: &str) -> u64 {
     run.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
@@ -29,9 +39,9 @@ fn run_u64(run: &str) -> u64 {
     })
 }
 
-fn enc(m: &Message, run: u64, key: Option<&AuthKey>) -> Vec<u8> {
+fn enc(m: &Message, run: u64, key: &AuthKey) -> Vec<u8> {
     let mut b = vec![0u8; MAX_FRAME];
-    let n = shared::encode(m, run, 1, key, &mut b).unwrap();
+    let n = shared::encode(m, run, next_seq(), key, &mut b).unwrap();
     b.truncate(n);
     b
 }
@@ -76,7 +86,7 @@ fn policy_frames(run: u64, version: u32, favourite: usize, key: &AuthKey) -> Vec
             blob_sha256: Sha256::digest(&blob).into(),
         }),
         run,
-        Some(key),
+        key,
     )];
     for i in 0..count {
         let s = i * CHUNK_BYTES;
@@ -90,7 +100,7 @@ fn policy_frames(run: u64, version: u32, favourite: usize, key: &AuthKey) -> Vec
                     .unwrap(),
             }),
             run,
-            Some(key),
+            key,
         ));
     }
     v
@@ -145,15 +155,31 @@ fn foreign_frames(run: u64) -> Vec<Vec<u8>> {
         f[last] ^= 0x80;
     }
     v.extend(flipped);
-    // A valid trainer heartbeat of another run (CRC fine, run id wrong).
+    // A valid trainer heartbeat of another run (tag fine, run id wrong).
     v.push(enc(
         &Message::Heartbeat(Heartbeat {
             role: Role::Trainer,
             step: 3,
             time_ms: 0,
+            rejected: 0,
         }),
         run ^ 2,
-        None,
+        &KEY,
+    ));
+    // Forged every-step kinds (no key): a neighbour's forecast, which the robot would yield
+    // to; before protocol version 3 these carried only a CRC-32.
+    v.push(enc(
+        &Message::PoseForecast(shared::PoseForecast {
+            robot: 3,
+            step: 1,
+            x: 0.3,
+            y: 0.0,
+            pred_x: 0.2,
+            pred_y: 0.0,
+            priority: true,
+        }),
+        run,
+        &FOREIGN_KEY,
     ));
     v
 }
@@ -208,7 +234,7 @@ fn a_foreign_publisher_changes_nothing() {
     let mut storage = Box::new(PolicyStorage::new());
     let cfg = AgentConfig {
         run_id,
-        auth_key: Some(KEY),
+        auth_key: Some(*KEY),
         driver: Driver::Policy,
         explore: false,
         collision_controller: false,
@@ -289,7 +315,14 @@ fn a_foreign_publisher_changes_nothing() {
     );
     // Every forged/flipped policy header fails authentication.
     assert!(bad_auth >= 2, "bad_auth = {bad_auth}");
+    assert_eq!(robot.neighbours().len(), 0, "no forged forecast was heard");
     assert_eq!(sim_rx.lost(), 0);
+    // The real trainer's frames, recorded off the wire and sent again: every one a replay.
+    let inbox: Vec<&[u8]> = got.iter().map(|f| f.as_slice()).collect();
+    let r = robot.step(&sensor(1000), &inbox, &mut out);
+    assert_eq!(r.dropped.replayed as usize, got.len());
+    assert!(!r.policy_swapped);
+    assert_eq!((r.policy_version, r.action), (2, 4));
 }
 
 /// Entry of a trainer process (started by `a_sigkilled_trainer_leaves_the_robots_driving`):
@@ -322,7 +355,7 @@ fn trainer_process() {
     loop {
         let before = transitions;
         rx.drain(&mut |f| {
-            if let Ok((_, Message::Transition(_))) = shared::decode(f, run_id, Some(&KEY)) {
+            if let Ok((_, Message::Transition(_))) = shared::decode(f, run_id, &KEY) {
                 transitions += 1;
             }
         })
@@ -420,7 +453,7 @@ fn a_sigkilled_trainer_leaves_the_robots_driving() {
     let mut storage = Box::new(PolicyStorage::new());
     let cfg = AgentConfig {
         run_id,
-        auth_key: Some(KEY),
+        auth_key: Some(*KEY),
         driver: Driver::Policy,
         explore: false,
         collision_controller: false,

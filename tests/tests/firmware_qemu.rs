@@ -174,7 +174,7 @@ fn record_in_sim_host(steps: u32, robots: usize, hidden: usize) -> (Vec<u8>, Vec
     let map_path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../maps/env1.toml");
     let map =
         sim_host::map::load(&map_path).unwrap_or_else(|e| panic!("{}: {e}", map_path.display()));
-    let (run_id, key) = (0x5151_0001u64, shared::AuthKey([0x3C; 32]));
+    let (run_id, key) = (0x5151_0001u64, shared::AuthKey::new([0x3C; 32]));
     let agent = AgentConfig {
         run_id,
         auth_key: Some(key),

@@ -36,9 +36,11 @@ fn recording() -> &'static Recording {
 fn record_observations(min: usize) -> Recording {
     let map = sim_host::map::load(concat!(env!("CARGO_MANIFEST_DIR"), "/../maps/env1.toml"))
         .expect("env1 map");
+    let key = shared::AuthKey::new([0x11; 32]);
     let agent = AgentConfig {
         driver: Driver::Advice,
         explore: false,
+        auth_key: Some(key),
         ..AgentConfig::default()
     };
     let mut sim = Sim::new(&map, &SimConfig::default(), &agent, 2, 7).expect("sim");
@@ -49,7 +51,7 @@ fn record_observations(min: usize) -> Recording {
     while rec.obs.len() < min {
         let out = sim.step::<&[u8]>(&[]);
         for f in out.to_cloud.iter() {
-            if let Ok((_, Message::Transition(t))) = shared::decode(f, agent.run_id, None) {
+            if let Ok((_, Message::Transition(t))) = shared::decode(f, agent.run_id, &key) {
                 rec.obs.push(t.obs);
                 rec.advised.push(t.advised_action);
             }

@@ -15,20 +15,21 @@ fn median_ns(f: impl FnMut(usize)) -> f64 {
 }
 
 fn main() {
+    let key = shared::AuthKey::new([0x5a; 32]);
     let mut buf = [0u8; shared::MAX_FRAME];
     let msgs: Vec<Message> = (0..1000)
         .map(|i| Message::Transition(transport::bench::sample_transition(i)))
         .collect();
     let enc = median_ns(|i| {
-        black_box(shared::encode(black_box(&msgs[i % 1000]), 1, i as u32, None, &mut buf).unwrap());
+        black_box(shared::encode(black_box(&msgs[i % 1000]), 1, i as u64, &key, &mut buf).unwrap());
     });
-    let n = shared::encode(&msgs[0], 1, 0, None, &mut buf).unwrap();
+    let n = shared::encode(&msgs[0], 1, 0, &key, &mut buf).unwrap();
     let frame = buf[..n].to_vec();
     let dec = median_ns(|_| {
-        black_box(shared::decode(black_box(&frame), 1, None).unwrap());
+        black_box(shared::decode(black_box(&frame), 1, &key).unwrap());
     });
     let dec_t = median_ns(|_| {
-        black_box(shared::decode_transition(black_box(&frame), 1, None).unwrap());
+        black_box(shared::decode_transition(black_box(&frame), 1, &key).unwrap());
     });
     let crc16 = crc::Crc::<u32, crc::Table<16>>::new(&crc::CRC_32_ISO_HDLC);
     let c16 = median_ns(|_| {
@@ -38,6 +39,23 @@ fn main() {
         black_box(crc32fast::hash(black_box(&frame)));
     });
     assert_eq!(crc16.checksum(&frame), crc32fast::hash(&frame));
+    // The two MACs over a transition frame's tagged bytes (header + payload), as
+    // `shared::envelope` computes them: HMAC-SHA256 (sha2 uses SHA-NI where the CPU
+    // has it) and SipHash-2-4-128.
+    let body = &frame[..n - 16];
+    let hmac = median_ns(|_| {
+        use hmac::Mac;
+        let mut m = <hmac::Hmac<sha2::Sha256> as Mac>::new_from_slice(&[0x5a; 32]).unwrap();
+        m.update(black_box(body));
+        black_box(m.finalize().into_bytes());
+    });
+    let sip = median_ns(|_| {
+        use core::hash::Hasher;
+        use siphasher::sip128::Hasher128;
+        let mut h = siphasher::sip128::SipHasher24::new_with_key(&[0x5a; 16]);
+        h.write(black_box(body));
+        black_box(h.finish128());
+    });
     let t0 = transport::bench::sample_transition(5);
     // The payload alone: protocol version 1's postcard (serde, element by element)
     // against version 2's fixed layout (shared::transition_wire).
@@ -83,6 +101,8 @@ fn main() {
         "crc32_slice16_ns": c16,
         "crc32_pclmul_crc32fast_ns": c_fast,
         "memcpy_frame_ns": copy,
+        "mac_hmac_sha256_ns": hmac,
+        "mac_siphash24_128_ns": sip,
         "loadavg": std::fs::read_to_string("/proc/loadavg").unwrap_or_default().trim(),
         "method": "median over 2000 blocks of 64 operations, ns per operation",
     });

@@ -5,9 +5,9 @@
 //! Method. Latency is a round-trip echo halved, timed with one monotonic clock
 //! (`Instant`) in the measuring (trainer) process, so no clock is shared across
 //! processes. Per hop, the envelope variants include everything a real frame
-//! costs: `shared::encode` of a real `Transition` (CRC-32 included) straight into
+//! costs: `shared::encode` of a real `Transition` (its SipHash-2-4-128 tag included) straight into
 //! the loaned shared-memory sample ([`crate::iox2::Iox2Tx::send_with`]), the
-//! transfer, and `shared::decode_transition` (CRC check, payload, range checks) in place in
+//! transfer, and `shared::decode_transition` (tag check, payload, range checks) in place in
 //! shared memory on the other side; the echo side decodes and re-encodes from
 //! inside its `drain` callback. A frame counts as received when the callback that
 //! decoded it returns. iceoryx2 sides busy-poll, as a latency-critical loop would;
@@ -122,14 +122,20 @@ pub fn sample_transition(i: u32) -> Transition {
     }
 }
 
+/// The benchmark's run key (every frame is authenticated, `docs/wire.md`).
+fn key() -> &'static shared::AuthKey {
+    static KEY: std::sync::OnceLock<shared::AuthKey> = std::sync::OnceLock::new();
+    KEY.get_or_init(|| shared::AuthKey::new([0xB7; 32]))
+}
+
 fn encode_message(m: &Message, seq: u32, buf: &mut [u8]) -> anyhow::Result<usize> {
-    shared::encode(m, RUN, seq, None, buf).map_err(|e| anyhow!("encode failed: {e:?}"))
+    shared::encode(m, RUN, u64::from(seq), key(), buf).map_err(|e| anyhow!("encode failed: {e:?}"))
 }
 
 /// Decodes and checks a transition frame (`shared::decode_transition`: every check
 /// of `shared::decode`, range checks included); returns its step.
 fn decode_transition(frame: &[u8]) -> Option<u32> {
-    shared::decode_transition(frame, RUN, None)
+    shared::decode_transition(frame, RUN, key())
         .ok()
         .map(|(_, t)| t.step)
 }
@@ -956,7 +962,7 @@ fn child_iox2_echo(id: &str) -> anyhow::Result<()> {
         rx.drain(&mut |f| {
             if f.is_empty() {
                 quit = true;
-            } else if let Ok((_, t)) = shared::decode_transition(f, RUN, None) {
+            } else if let Ok((_, t)) = shared::decode_transition(f, RUN, key()) {
                 seq += 1;
                 let m = Message::Transition(t);
                 if let Err(e) = tx.send_with(|buf| encode_message(&m, seq, buf)) {
@@ -1129,7 +1135,7 @@ fn child_uds_echo(path: &str) -> anyhow::Result<()> {
             return Ok(());
         }
         let frame = &buf[UDS_PREFIX..UDS_PREFIX + n];
-        if let Ok((_, t)) = shared::decode_transition(frame, RUN, None) {
+        if let Ok((_, t)) = shared::decode_transition(frame, RUN, key()) {
             seq += 1;
             uds_send(&mut s, &mut out, &Message::Transition(t), seq)?;
         }

@@ -19,7 +19,7 @@
 //! of every dead node ([`cleanup_stale`]), so shared memory left by killed
 //! processes never blocks a new run.
 
-use crate::{FrameRx, FrameTx, TransportError};
+use crate::{FrameRx, FrameTx, RxCounts, TransportError};
 use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::node::NodeView;
 use iceoryx2::port::publisher::Publisher;
@@ -248,8 +248,9 @@ pub struct Iox2Rx {
     subscriber: Subscriber<ipc::Service, [u8], FrameMeta>,
     /// Last sequence number seen per publisher.
     last_seq: Vec<(UniquePublisherId, u64)>,
-    lost: u64,
-    malformed: u64,
+    /// Samples longer than this are refused before anyone reads them.
+    max_frame: usize,
+    counts: RxCounts,
 }
 
 /// Opens the sim's side of run `run_id`: publishes on `cma/<run_id>/up`,
@@ -326,8 +327,8 @@ pub fn open_side(
             link,
             subscriber,
             last_seq: Vec::new(),
-            lost: 0,
-            malformed: 0,
+            max_frame: cfg.max_frame,
+            counts: RxCounts::default(),
         },
     ))
 }
@@ -467,7 +468,7 @@ impl Iox2Tx {
         if n > cap || n > u16::MAX as usize {
             return Err(TransportError::TooLarge { len: n, max: cap }.into());
         }
-        self.seq += 1;
+        self.seq = self.seq.wrapping_add(1);
         *sample.user_header_mut() = [self.seq, 1, n as u64];
         // SAFETY: all `cap` bytes are initialised (see above); `write` set the first `n`,
         // the receiver reads only those (header field 2).
@@ -507,7 +508,7 @@ impl FrameTx for Iox2Tx {
                     .publisher
                     .loan_slice_uninit(len)
                     .map_err(|e| TransportError::Disconnected(format!("loan failed: {e:?}")))?;
-                self.seq += 1;
+                self.seq = self.seq.wrapping_add(1);
                 *sample.user_header_mut() = [self.seq, (j - i) as u64, len as u64];
                 let buf = sample.payload_mut();
                 let mut at = 0;
@@ -543,7 +544,7 @@ impl FrameTx for Iox2Tx {
             .publisher
             .loan_slice_uninit(frame.len())
             .map_err(|e| TransportError::Disconnected(format!("loan failed: {e:?}")))?;
-        self.seq += 1;
+        self.seq = self.seq.wrapping_add(1);
         *sample.user_header_mut() = [self.seq, 1, frame.len() as u64];
         sample
             .write_from_slice(frame)
@@ -568,22 +569,28 @@ impl Iox2Rx {
 
     /// Samples dropped by the bounded subscriber queue so far (sequence gaps).
     pub fn lost(&self) -> u64 {
-        self.lost
+        self.counts.lost
     }
 
     /// Batched samples whose length prefixes did not add up (passed on as one frame each).
     pub fn malformed(&self) -> u64 {
-        self.malformed
+        self.counts.malformed
     }
 
+    /// Counts the sample sequence number `seq` of `publisher`. The number is
+    /// the sender's, unauthenticated: only checked arithmetic on it. A gap adds
+    /// to `lost` (saturating); a number not above the last one is `reordered`
+    /// and moves nothing back.
     fn note_seq(&mut self, publisher: UniquePublisherId, seq: u64) {
+        let c = &mut self.counts;
         match self.last_seq.iter_mut().find(|(p, _)| *p == publisher) {
             Some((_, last)) => {
-                if seq > *last + 1 {
-                    self.lost += seq - *last - 1;
-                }
-                if seq > *last {
-                    *last = seq;
+                match seq.checked_sub(*last).and_then(|d| d.checked_sub(1)) {
+                    Some(gap) => {
+                        c.lost = c.lost.saturating_add(gap);
+                        *last = seq;
+                    }
+                    None => c.reordered = c.reordered.saturating_add(1),
                 }
             }
             None => {
@@ -599,6 +606,10 @@ impl Iox2Rx {
 }
 
 impl FrameRx for Iox2Rx {
+    fn counts(&self) -> RxCounts {
+        self.counts
+    }
+
     fn drain(&mut self, f: &mut dyn FnMut(&[u8])) -> Result<usize, TransportError> {
         let mut n = 0;
         loop {
@@ -617,6 +628,11 @@ impl FrameRx for Iox2Rx {
             let [seq, count, _] = meta;
             self.note_seq(sample.header().publisher_id(), seq);
             let payload = used(sample.payload(), &meta);
+            if payload.len() > self.max_frame {
+                // Longer than any sample our sender makes: refused unread.
+                self.counts.oversize = self.counts.oversize.saturating_add(1);
+                continue;
+            }
             if count <= 1 {
                 f(payload);
                 n += 1;
@@ -639,7 +655,7 @@ impl FrameRx for Iox2Rx {
             }
             if got < count || !rest.is_empty() {
                 // A foreign or broken publisher: hand the remainder on whole, the decoder rejects it.
-                self.malformed += 1;
+                self.counts.malformed = self.counts.malformed.saturating_add(1);
                 if !rest.is_empty() {
                     f(rest);
                     n += 1;
@@ -820,5 +836,53 @@ mod tests {
         srx.drain(&mut |f| got.push(f.to_vec())).unwrap();
         assert_eq!(got, vec![vec![1, 2, 3], vec![200, 9]]);
         assert_eq!(srx.malformed(), 1);
+    }
+
+    /// Sample sequence numbers are the sender's: u64::MAX, a wrap to 0 and
+    /// decreasing numbers neither overflow nor move the loss count.
+    #[test]
+    fn hostile_sample_sequence_numbers_use_checked_arithmetic() {
+        let id = run_id("seqs");
+        let (_stx, mut srx) = open_sim_side(&id).unwrap();
+        let (ttx, _trx) = open_trainer_side(&id).unwrap();
+        let send = |seq: u64| {
+            let s = ttx.publisher.loan_slice_uninit(1).unwrap();
+            let mut s = s.write_from_slice(&[seq as u8]);
+            *s.user_header_mut() = [seq, 1, 1];
+            s.send().unwrap();
+        };
+        let mut n = 0;
+        for seq in [5, 7, u64::MAX, 0, u64::MAX, 9, 8, 3] {
+            send(seq);
+        }
+        srx.drain(&mut |_| n += 1).unwrap();
+        assert_eq!(n, 8, "every sample is still handed to the decoder");
+        let c = srx.counts();
+        // 5 -> 7 lost one; 7 -> MAX lost MAX - 8; the rest go backwards or repeat.
+        assert_eq!(c.lost, 1 + (u64::MAX - 8));
+        assert_eq!(c.reordered, 5);
+        send(u64::MAX);
+        srx.drain(&mut |_| {}).unwrap();
+        assert_eq!(srx.counts().lost, 1 + (u64::MAX - 8), "no wrap past u64::MAX");
+        assert_eq!(srx.counts().reordered, 6);
+    }
+
+    /// A publisher with a larger loan than the service's frames: its long
+    /// samples are counted and never reach the decoder.
+    #[test]
+    fn oversize_samples_are_refused_before_decoding() {
+        let id = run_id("oversize");
+        let (_stx, mut srx) = open_sim_side(&id).unwrap();
+        let big = Iox2Config {
+            max_frame: 4 * shared::MAX_FRAME,
+            ..Iox2Config::default()
+        };
+        let mut foreign = open_tx(&id, Direction::Down, "foreign-oversize", &big).unwrap();
+        foreign.send(&vec![1; shared::MAX_FRAME + 1]).unwrap();
+        foreign.send(&[2; 10]).unwrap();
+        let mut got = Vec::new();
+        srx.drain(&mut |f| got.push(f.len())).unwrap();
+        assert_eq!(got, vec![10]);
+        assert_eq!(srx.counts().oversize, 1);
     }
 }

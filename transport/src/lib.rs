@@ -42,8 +42,42 @@ pub trait FrameTx {
     }
 }
 
+/// The first envelope sequence number of a host process (sim heartbeats, the
+/// trainer's frames): nanoseconds since the UNIX epoch at the call. Receivers
+/// drop frames not newer than the last from the same sender (`docs/wire.md`,
+/// "Replays"), so a restarted process must start above everything it sent
+/// before; a clock reading does, as long as the clock does not step back and
+/// no process sent more than one frame per nanosecond.
+pub fn host_seq_start() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX / 2))
+        .unwrap_or(0)
+}
+
+/// What a receiver lost or refused before any frame reached the decoder
+/// (`progress.csv` and `summary.json` report them, `docs/transport.md`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct RxCounts {
+    /// Samples the bounded queue dropped (gaps in the sample sequence numbers).
+    pub lost: u64,
+    /// Samples whose sequence number was not above the last from the same
+    /// publisher (a foreign or restarted publisher; nothing is undone).
+    pub reordered: u64,
+    /// Batched samples whose length prefixes did not add up.
+    pub malformed: u64,
+    /// Samples longer than the configured maximum frame, refused unread.
+    pub oversize: u64,
+}
+
 /// Receives whole frames.
 pub trait FrameRx {
     /// Calls `f` for every frame received since the last call; returns how many.
     fn drain(&mut self, f: &mut dyn FnMut(&[u8])) -> Result<usize, TransportError>;
+
+    /// Totals so far of what this receiver lost or refused (zero for in-process
+    /// channels, which lose nothing).
+    fn counts(&self) -> RxCounts {
+        RxCounts::default()
+    }
 }

@@ -89,10 +89,17 @@ pub fn chunk(b: &[u8], version: u32, index: usize, target: u16) -> PolicyChunk {
     }
 }
 
-/// `m` as one wire frame of run `run`, sequence 1.
-pub fn encode(m: &Message, run: u64, key: Option<&AuthKey>) -> Vec<u8> {
+/// The next sequence number: one counter for the whole test binary, so every frame a test
+/// builds is newer than the ones before (robots drop replays, `agent_core::inbox_seqs`).
+pub fn next_seq() -> u64 {
+    static SEQ: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+    SEQ.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+}
+
+/// `m` as one wire frame of run `run`, with the next sequence number.
+pub fn encode(m: &Message, run: u64, key: &AuthKey) -> Vec<u8> {
     let mut b = vec![0u8; MAX_FRAME];
-    let n = shared::encode(m, run, 1, key, &mut b).unwrap();
+    let n = shared::encode(m, run, next_seq(), key, &mut b).unwrap();
     b.truncate(n);
     b
 }
@@ -103,7 +110,7 @@ pub fn policy_frames(
     version: u32,
     target: u16,
     run: u64,
-    key: Option<&AuthKey>,
+    key: &AuthKey,
 ) -> Vec<Vec<u8>> {
     let mut v = vec![encode(
         &Message::PolicyHeader(header(b, version, target)),

@@ -432,7 +432,7 @@ pub fn policy_frames(
     target: u16,
     run_id: u64,
     key: &shared::AuthKey,
-    seq: u32,
+    seq: u64,
 ) -> Result<Vec<Vec<u8>>, String> {
     use sha2::{Digest, Sha256};
     use shared::quant::BlobView;
@@ -455,8 +455,8 @@ pub fn policy_frames(
     };
     let mut frames = Vec::new();
     let mut buf = [0u8; MAX_FRAME];
-    let mut put = |m: &Message, seq: u32| -> Result<(), String> {
-        let n = encode(m, run_id, seq, Some(key), &mut buf)
+    let mut put = |m: &Message, seq: u64| -> Result<(), String> {
+        let n = encode(m, run_id, seq, key, &mut buf)
             .map_err(|e| format!("encoding a policy frame: {e}"))?;
         frames.push(buf[..n].to_vec());
         Ok(())
@@ -474,7 +474,7 @@ pub fn policy_frames(
             count,
             bytes,
         };
-        put(&Message::PolicyChunk(chunk), seq + 1 + i as u32)?;
+        put(&Message::PolicyChunk(chunk), seq + 1 + i as u64)?;
     }
     Ok(frames)
 }

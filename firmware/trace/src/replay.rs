@@ -55,7 +55,7 @@ pub fn drop_counters(d: &DropCounters) -> [u32; DROP_FIELDS] {
         d.bad_kind,
         d.wrong_run,
         d.bad_length,
-        d.bad_crc,
+        d.replayed,
         d.bad_auth,
         d.bad_payload,
         d.bad_value,
@@ -100,7 +100,7 @@ pub fn read_start<I: Input>(
         postcard::from_bytes(&buf[..len]).map_err(|_| TraceError::BadConfig { at })?;
     cfg.robot_id = header.robot;
     cfg.run_id = header.run_id;
-    cfg.auth_key = Some(AuthKey(header.key));
+    cfg.auth_key = Some(AuthKey::new(header.key));
     Ok((header, cfg))
 }
 

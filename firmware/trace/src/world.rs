@@ -265,7 +265,7 @@ fn libm_wrap(a: f32) -> f32 {
 /// Runs the scenario with every robot's agent-core (`B`, `S` as the replay's
 /// profile) and records robot `sc.robot`'s frames and inbox.
 pub fn record<const B: usize, const S: usize>(sc: &Scenario) -> Result<Vec<u8>, String> {
-    let key = AuthKey(sc.key);
+    let key = AuthKey::new(sc.key);
     let mut agents: Vec<Box<Agent<Box<PolicyStorage<B>>, B, S>>> = Vec::new();
     let mut bodies = Vec::new();
     for (i, (start, goal)) in sc.robots.iter().enumerate() {
@@ -303,14 +303,14 @@ pub fn record<const B: usize, const S: usize>(sc: &Scenario) -> Result<Vec<u8>, 
     let mut w = TraceWriter::new(&header, &rec_cfg)?;
     // Cloud frames waiting to be delivered, in order.
     let mut pending: std::collections::VecDeque<Vec<u8>> = Default::default();
-    let mut seq = 1u32;
+    let mut seq = 1u64;
     let mut radio: Vec<Vec<Vec<u8>>> = std::vec![Vec::new(); sc.robots.len()];
     let mut outbox = Outbox::new();
     for t in 0..sc.steps {
         for p in sc.policies.iter().filter(|p| p.step == t) {
             let blob = random_policy_blob(sc.hidden, p.seed)?;
             let frames = policy_frames(&blob, p.version, shared::ALL_ROBOTS, sc.run_id, &key, seq)?;
-            seq += frames.len() as u32;
+            seq += frames.len() as u64;
             pending.extend(frames);
         }
         let n = pending.len().min(sc.chunks_per_step);

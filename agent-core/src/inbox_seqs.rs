@@ -1,0 +1,58 @@
+//! Replay protection of a robot's inbox (`docs/wire.md`, "Replays"): a frame is
+//! taken only if its envelope sequence number is newer than the last one taken
+//! from the same sender and kind. Senders: the cloud (policy headers, policy
+//! chunks, map tiles: one count per kind) and every neighbour robot (its
+//! `PoseForecast`s, by the robot id inside the authenticated payload).
+//!
+//! Fixed size, no heap; comparisons only on the received numbers. The state
+//! lives as long as the robot runs: a sender that restarts must count on from
+//! above its last number (the host processes start their counters at their
+//! start time in nanoseconds, so a restarted trainer is always newer).
+
+use shared::replay::{LastSeq, SenderSeqs, Verdict};
+use shared::{Header, Kind, Message};
+
+/// Neighbour robots whose forecast counts are kept. Never freed (a forgotten
+/// neighbour's recorded frames would be fresh again); a team larger than this
+/// loses the radio of the robots beyond it, counted as `replayed`.
+pub const MAX_RADIO_PEERS: usize = 32;
+
+/// The last accepted sequence numbers of the inbox's senders.
+#[derive(Debug, Clone, Copy)]
+pub struct InboxSeqs {
+    policy_header: LastSeq,
+    policy_chunk: LastSeq,
+    map_tile: LastSeq,
+    forecasts: SenderSeqs<MAX_RADIO_PEERS>,
+}
+
+impl Default for InboxSeqs {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl InboxSeqs {
+    /// Nothing heard yet (`const`).
+    pub const fn new() -> Self {
+        InboxSeqs {
+            policy_header: LastSeq::NEW,
+            policy_chunk: LastSeq::NEW,
+            map_tile: LastSeq::NEW,
+            forecasts: SenderSeqs::new(),
+        }
+    }
+
+    /// Whether the decoded frame `h`, `m` is newer than the last one of its
+    /// sender and kind (and if so, remembers it). Kinds a robot does not take
+    /// are passed (they are counted as unexpected afterwards).
+    pub fn fresh(&mut self, h: &Header, m: &Message) -> bool {
+        match (h.kind, m) {
+            (Kind::PolicyHeader, _) => self.policy_header.accept(h.seq),
+            (Kind::PolicyChunk, _) => self.policy_chunk.accept(h.seq),
+            (Kind::MapTile, _) => self.map_tile.accept(h.seq),
+            (_, Message::PoseForecast(f)) => self.forecasts.accept(f.robot, h.seq) == Verdict::Fresh,
+            _ => true,
+        }
+    }
+}

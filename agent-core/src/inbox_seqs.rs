@@ -51,7 +51,9 @@ impl InboxSeqs {
             (Kind::PolicyHeader, _) => self.policy_header.accept(h.seq),
             (Kind::PolicyChunk, _) => self.policy_chunk.accept(h.seq),
             (Kind::MapTile, _) => self.map_tile.accept(h.seq),
-            (_, Message::PoseForecast(f)) => self.forecasts.accept(f.robot, h.seq) == Verdict::Fresh,
+            (_, Message::PoseForecast(f)) => {
+                self.forecasts.accept(f.robot, h.seq) == Verdict::Fresh
+            }
             _ => true,
         }
     }

@@ -7,8 +7,8 @@ use agent_core::{
     ActionSource, Agent, AgentConfig, Driver, Outbox, PolicyStorage, SensorFrame, POLICY_BLOB_SMALL,
 };
 use proptest::prelude::*;
-use shared::messages::flags;
 use shared::envelope::HEADER_LEN;
+use shared::messages::flags;
 use shared::{AuthKey, Message, Pose2, PoseForecast, ALL_ROBOTS, MAX_FRAME, N_ACTIONS, N_BEAMS};
 
 const RUN: u64 = 77;
@@ -179,17 +179,15 @@ fn neighbour_forecast_triggers_the_controller_for_the_yielding_robot() {
     let mut a: SmallAgent = Agent::new(cfg(Driver::ScriptedGoToGoal), &mut st);
     let mut out = Outbox::new();
     // Robot 0 (lower id, same tag) right ahead: robot 1 yields.
-    let f0 = enc(
-        &Message::PoseForecast(PoseForecast {
-            robot: 0,
-            step: 0,
-            x: 0.5,
-            y: 0.0,
-            pred_x: 0.47,
-            pred_y: 0.0,
-            priority: true,
-        }),
-    );
+    let f0 = enc(&Message::PoseForecast(PoseForecast {
+        robot: 0,
+        step: 0,
+        x: 0.5,
+        y: 0.0,
+        pred_x: 0.47,
+        pred_y: 0.0,
+        priority: true,
+    }));
     let r = a.step(&frame(0, 0.0, 0.0, 0.0), &[&f0], &mut out);
     assert!(r.cc_triggered);
     assert_eq!(r.source, ActionSource::CollisionController);
@@ -202,17 +200,15 @@ fn garbage_frames_are_counted_by_reason() {
     let mut st = PolicyStorage::<POLICY_BLOB_SMALL>::new();
     let mut a: SmallAgent = Agent::new(cfg(Driver::Advice), &mut st);
     let mut out = Outbox::new();
-    let good = enc(
-        &Message::PoseForecast(PoseForecast {
-            robot: 0,
-            step: 0,
-            x: 3.0,
-            y: 3.0,
-            pred_x: 3.0,
-            pred_y: 3.0,
-            priority: true,
-        }),
-    );
+    let good = enc(&Message::PoseForecast(PoseForecast {
+        robot: 0,
+        step: 0,
+        x: 3.0,
+        y: 3.0,
+        pred_x: 3.0,
+        pred_y: 3.0,
+        priority: true,
+    }));
     let mut bad_tag = good.clone();
     bad_tag[HEADER_LEN] ^= 0xFF;
     let mut other_run = vec![0u8; MAX_FRAME];
@@ -268,7 +264,12 @@ fn replayed_and_forged_frames_change_nothing_and_are_counted() {
         b.truncate(n);
         b
     };
-    let held = |a: &SmallAgent| a.neighbours().iter().map(|n| (n.robot, n.pos.0)).collect::<Vec<_>>();
+    let held = |a: &SmallAgent| {
+        a.neighbours()
+            .iter()
+            .map(|n| (n.robot, n.pos.0))
+            .collect::<Vec<_>>()
+    };
     let first = at(u64::MAX - 1, &fc(0, 3.0), &KEY);
     let r = a.step(&frame(0, 0.0, 0.0, 0.0), &[&first], &mut out);
     assert_eq!(r.dropped.total(), 0);
@@ -287,7 +288,11 @@ fn replayed_and_forged_frames_change_nothing_and_are_counted() {
     assert_eq!(r.dropped.total(), 0);
     assert_eq!(held(&a), vec![(0, 3.5), (2, 4.0)]);
     // Nothing is newer than u64::MAX.
-    let r = a.step(&frame(3, 0.0, 0.0, 0.0), &[&at(u64::MAX, &fc(0, 9.0), &KEY)], &mut out);
+    let r = a.step(
+        &frame(3, 0.0, 0.0, 0.0),
+        &[&at(u64::MAX, &fc(0, 9.0), &KEY)],
+        &mut out,
+    );
     assert_eq!(r.dropped.replayed, 1);
     // Forged: a fresh number under another key.
     let forged = at(1, &fc(5, 1.0), &AuthKey::new([1; 32]));

@@ -251,7 +251,10 @@ mod tests {
         assert_eq!(a, b);
         assert!(parse_key("zz").is_err());
         use std::os::unix::fs::PermissionsExt;
-        let mode = std::fs::metadata(run.auth_key()).unwrap().permissions().mode();
+        let mode = std::fs::metadata(run.auth_key())
+            .unwrap()
+            .permissions()
+            .mode();
         assert_eq!(mode & 0o777, 0o600, "only the owner reads the run key");
     }
 

@@ -705,8 +705,7 @@ mod tests {
     use std::sync::{Arc, Mutex};
 
     const RUN_ID: u64 = 77;
-    static KEY: std::sync::LazyLock<AuthKey> =
-        std::sync::LazyLock::new(|| AuthKey::new([4; 32]));
+    static KEY: std::sync::LazyLock<AuthKey> = std::sync::LazyLock::new(|| AuthKey::new([4; 32]));
 
     /// What the scripted robots saw from the trainer.
     #[derive(Default, Debug, PartialEq)]
@@ -994,8 +993,14 @@ mod tests {
             std::fs::read(clean.run.metrics()).unwrap(),
             std::fs::read(hostile.run.metrics()).unwrap()
         );
-        assert_eq!(seen.policies, seen_h.policies, "no forged request made a policy");
-        assert_eq!(clean.counters.update_requests, hostile.counters.update_requests);
+        assert_eq!(
+            seen.policies, seen_h.policies,
+            "no forged request made a policy"
+        );
+        assert_eq!(
+            clean.counters.update_requests,
+            hostile.counters.update_requests
+        );
         assert_eq!(clean.counters.transitions, hostile.counters.transitions);
         assert_eq!(clean.counters.replayed_frames, 0);
         // Per step 2 x 4 forged or foreign frames; replays: 2 transitions and a heartbeat of

@@ -187,12 +187,7 @@ fn tag_ok(kind: Kind, key: &AuthKey, body: &[u8], tag: &[u8]) -> bool {
         mac.verify_slice(tag).is_ok()
     } else {
         let want = sip_tag(key, body);
-        tag.len() == want.len()
-            && want
-                .iter()
-                .zip(tag)
-                .fold(0u8, |acc, (a, b)| acc | (a ^ b))
-                == 0
+        tag.len() == want.len() && want.iter().zip(tag).fold(0u8, |acc, (a, b)| acc | (a ^ b)) == 0
     }
 }
 
@@ -615,7 +610,10 @@ mod tests {
         };
         let mut buf = [0u8; MAX_FRAME];
         let n = encode(&Message::Transition(t.clone()), RUN, 9, &key(), &mut buf).unwrap();
-        assert_eq!(n, HEADER_LEN + crate::transition_wire::TRANSITION_BYTES + 16);
+        assert_eq!(
+            n,
+            HEADER_LEN + crate::transition_wire::TRANSITION_BYTES + 16
+        );
         assert_eq!(n, 350);
         assert_eq!(&buf[..2], &[PROTOCOL_VERSION, Kind::Transition as u8]);
         assert_eq!(&buf[10..18], &9u64.to_le_bytes());
@@ -720,7 +718,10 @@ mod tests {
 
     #[test]
     fn wrong_run_rejected() {
-        assert_eq!(decode(&HEARTBEAT, RUN + 1, &key()), Err(WireError::WrongRun));
+        assert_eq!(
+            decode(&HEARTBEAT, RUN + 1, &key()),
+            Err(WireError::WrongRun)
+        );
         assert_eq!(decode(&CHUNK, 0, &key()), Err(WireError::WrongRun));
     }
 
@@ -737,11 +738,7 @@ mod tests {
         for i in HEADER_LEN..CHUNK.len() {
             let mut f = CHUNK;
             f[i] ^= 0x10;
-            assert_eq!(
-                decode(&f, RUN, &key()),
-                Err(WireError::BadAuth),
-                "byte {i}"
-            );
+            assert_eq!(decode(&f, RUN, &key()), Err(WireError::BadAuth), "byte {i}");
         }
     }
 
@@ -768,10 +765,7 @@ mod tests {
             decode(&HEARTBEAT[..35], RUN, &key()),
             Err(WireError::Truncated)
         );
-        assert_eq!(
-            decode(&CHUNK[..40], RUN, &key()),
-            Err(WireError::Truncated)
-        );
+        assert_eq!(decode(&CHUNK[..40], RUN, &key()), Err(WireError::Truncated));
     }
 
     #[test]
@@ -805,10 +799,26 @@ mod tests {
     fn resealed_bad_payloads_rejected() {
         let mut buf = [0u8; 64];
         // Trailing byte after a valid Heartbeat payload.
-        let n = seal(Kind::Heartbeat, RUN, 0, &[1, 7, 0xac, 2, 0, 0], &key(), &mut buf).unwrap();
+        let n = seal(
+            Kind::Heartbeat,
+            RUN,
+            0,
+            &[1, 7, 0xac, 2, 0, 0],
+            &key(),
+            &mut buf,
+        )
+        .unwrap();
         assert_eq!(decode(&buf[..n], RUN, &key()), Err(WireError::BadPayload));
         // Unknown Role variant 2.
-        let n = seal(Kind::Heartbeat, RUN, 0, &[2, 7, 0xac, 2, 0], &key(), &mut buf).unwrap();
+        let n = seal(
+            Kind::Heartbeat,
+            RUN,
+            0,
+            &[2, 7, 0xac, 2, 0],
+            &key(),
+            &mut buf,
+        )
+        .unwrap();
         assert_eq!(decode(&buf[..n], RUN, &key()), Err(WireError::BadPayload));
         // Truncated payload.
         let n = seal(Kind::Heartbeat, RUN, 0, &[1, 7], &key(), &mut buf).unwrap();
@@ -854,10 +864,7 @@ mod tests {
         // PolicyChunk claiming more than CHUNK_BYTES bytes (length varint 1025).
         let p = [0xff, 0xff, 0x03, 2, 0, 1, 0x81, 0x08, 0xaa];
         let n = seal(Kind::PolicyChunk, RUN, 0, &p, &key(), &mut buf).unwrap();
-        assert_eq!(
-            decode(&buf[..n], RUN, &key()),
-            Err(WireError::BadPayload)
-        );
+        assert_eq!(decode(&buf[..n], RUN, &key()), Err(WireError::BadPayload));
         // MapTile 0 x 0.
         let p = [1, 0, 0, 0, 0, 0];
         let n = seal(Kind::MapTile, RUN, 0, &p, &key(), &mut buf).unwrap();

@@ -135,7 +135,11 @@ mod tests {
     fn sender_seqs_are_per_sender_and_bounded() {
         let mut s = SenderSeqs::<2>::new();
         assert_eq!(s.accept(7, 10), Verdict::Fresh);
-        assert_eq!(s.accept(8, 3), Verdict::Fresh, "another sender has its own count");
+        assert_eq!(
+            s.accept(8, 3),
+            Verdict::Fresh,
+            "another sender has its own count"
+        );
         assert_eq!(s.accept(7, 10), Verdict::Replayed);
         assert_eq!(s.accept(7, 9), Verdict::Replayed);
         assert_eq!(s.accept(8, 4), Verdict::Fresh);

@@ -24,7 +24,8 @@ fn dec(bytes: &[u8]) -> Message {
 /// The `payload_*` seed is the frame's payload behind its kind byte.
 fn payload_matches(frame: &[u8], payload: &[u8]) {
     assert_eq!(payload.first(), frame.get(1), "kind byte");
-    let body = &frame[envelope::HEADER_LEN..frame.len() - Kind::from_u8(frame[1]).unwrap().tag_len()];
+    let body =
+        &frame[envelope::HEADER_LEN..frame.len() - Kind::from_u8(frame[1]).unwrap().tag_len()];
     assert_eq!(body, &payload[1..]);
 }
 

@@ -9,7 +9,6 @@ use common::{doc_sizes, row};
 use shared::envelope::HEADER_LEN;
 use shared::*;
 
-
 fn frame_len(m: &Message) -> usize {
     let mut buf = [0u8; MAX_FRAME];
     let key = AuthKey::new([7; 32]);
@@ -142,10 +141,7 @@ fn extremes(kind: Kind) -> (Message, Message) {
                 time_ms: v,
                 rejected: v,
             };
-            (
-                Message::Heartbeat(h(0)),
-                Message::Heartbeat(h(u64::MAX)),
-            )
+            (Message::Heartbeat(h(0)), Message::Heartbeat(h(u64::MAX)))
         }
     }
 }

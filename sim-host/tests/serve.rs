@@ -67,7 +67,9 @@ fn lockstep_waits_for_the_trainer_and_delivers_its_frames_next_step() {
                 count = 0;
                 // A forger without the key releasing every step at once, and the last
                 // genuine heartbeat replayed: neither may move the sim.
-                down_tx.send(&hb(u64::MAX, s + 100, &AuthKey::new([1; 32]))).unwrap();
+                down_tx
+                    .send(&hb(u64::MAX, s + 100, &AuthKey::new([1; 32])))
+                    .unwrap();
                 if let Some(old) = &last_hb {
                     down_tx.send(old).unwrap();
                 }

@@ -584,15 +584,13 @@ impl Iox2Rx {
     fn note_seq(&mut self, publisher: UniquePublisherId, seq: u64) {
         let c = &mut self.counts;
         match self.last_seq.iter_mut().find(|(p, _)| *p == publisher) {
-            Some((_, last)) => {
-                match seq.checked_sub(*last).and_then(|d| d.checked_sub(1)) {
-                    Some(gap) => {
-                        c.lost = c.lost.saturating_add(gap);
-                        *last = seq;
-                    }
-                    None => c.reordered = c.reordered.saturating_add(1),
+            Some((_, last)) => match seq.checked_sub(*last).and_then(|d| d.checked_sub(1)) {
+                Some(gap) => {
+                    c.lost = c.lost.saturating_add(gap);
+                    *last = seq;
                 }
-            }
+                None => c.reordered = c.reordered.saturating_add(1),
+            },
             None => {
                 // Samples before the first one we saw were sent before we subscribed:
                 // not a loss of this queue.
@@ -863,7 +861,11 @@ mod tests {
         assert_eq!(c.reordered, 5);
         send(u64::MAX);
         srx.drain(&mut |_| {}).unwrap();
-        assert_eq!(srx.counts().lost, 1 + (u64::MAX - 8), "no wrap past u64::MAX");
+        assert_eq!(
+            srx.counts().lost,
+            1 + (u64::MAX - 8),
+            "no wrap past u64::MAX"
+        );
         assert_eq!(srx.counts().reordered, 6);
     }
 

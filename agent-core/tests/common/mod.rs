@@ -105,13 +105,7 @@ pub fn encode(m: &Message, run: u64, key: &AuthKey) -> Vec<u8> {
 }
 
 /// Header and every chunk of `b` as wire frames, in order.
-pub fn policy_frames(
-    b: &[u8],
-    version: u32,
-    target: u16,
-    run: u64,
-    key: &AuthKey,
-) -> Vec<Vec<u8>> {
+pub fn policy_frames(b: &[u8], version: u32, target: u16, run: u64, key: &AuthKey) -> Vec<Vec<u8>> {
     let mut v = vec![encode(
         &Message::PolicyHeader(header(b, version, target)),
         run,

@@ -1003,14 +1003,15 @@ mod tests {
         );
         assert_eq!(clean.counters.transitions, hostile.counters.transitions);
         assert_eq!(clean.counters.replayed_frames, 0);
-        // Per step 2 x 4 forged or foreign frames; replays: 2 transitions and a heartbeat of
-        // every step before, and every update request.
+        // Each of the 60 steps: 2 x 4 forged or foreign frames, and replays of the frames sent
+        // since the last robot's turn: robot 0's transition (60), the heartbeat before (60), robot
+        // 1's transition of the step before (59) and every update request.
         let requests = clean.counters.update_requests;
         let c = &hostile.counters;
-        assert_eq!(c.replayed_frames, 59 * 3 + requests - 1, "{c:?}");
+        assert_eq!(c.replayed_frames, 60 + 60 + 59 + requests, "{c:?}");
         assert_eq!(
             c.dropped_frames - clean.counters.dropped_frames,
-            c.replayed_frames + 59 * 8,
+            c.replayed_frames + 60 * 8,
             "{c:?}"
         );
         let progress = std::fs::read_to_string(hostile.run.progress()).unwrap();

@@ -189,7 +189,7 @@ fn record_in_sim_host(steps: u32, robots: usize, hidden: usize) -> (Vec<u8>, Vec
         robot: 0,
         n_robots: robots as u16,
         run_id,
-        key: key.0,
+        key: *key.bytes(),
         n_steps: 0,
         seed: seed as u32,
     };
@@ -217,7 +217,7 @@ fn record_in_sim_host(steps: u32, robots: usize, hidden: usize) -> (Vec<u8>, Vec
                 let blob = random_policy_blob(hidden, pseed).unwrap_or_else(|e| panic!("{e}"));
                 let frames = policy_frames(&blob, version, shared::ALL_ROBOTS, run_id, &key, seq)
                     .unwrap_or_else(|e| panic!("{e}"));
-                seq += frames.len() as u32;
+                seq += frames.len() as u64;
                 pending.extend(frames);
             }
         }

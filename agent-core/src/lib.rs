@@ -9,6 +9,7 @@
 //! - [`collision_controller`] (Phase 3) with [`pose_prediction`] (Eq. 11-23) and [`neighbours`];
 //! - [`shield`]: the last check of every executed action (a deviation, off by default);
 //! - [`config`]: every constant with its source.
+//! - [`config`]: every constant with its source; [`inbox_seqs`]: the inbox's replay check.
 #![no_std]
 // `deny`, not `forbid`: the one exception is `mlp_smlad` (Cortex-M4 `asm!`), allowed there only.
 #![deny(unsafe_code)]
@@ -20,6 +21,7 @@ pub mod collision_controller;
 pub mod config;
 pub mod exploration;
 pub mod global_plan;
+pub mod inbox_seqs;
 pub mod map_patch;
 pub mod mlp;
 // Built with `dsp` on any target (the portable fallback keeps the riscv32 firmware building);

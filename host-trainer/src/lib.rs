@@ -18,3 +18,4 @@ pub mod prior_map;
 pub mod replay;
 pub mod run_dir;
 pub mod trainer;
+pub mod up_seqs;

@@ -127,11 +127,11 @@ mod tests {
         assert!(tiles.iter().all(|t| t.version == 7));
         assert!(prior_tiles(&m, 0.0, 0).is_empty());
         // As frames: each decodes under the run's key to one of the tiles.
-        let key = AuthKey([4; 32]);
+        let key = AuthKey::new([4; 32]);
         let frames = map_frames(&m, c, 9, &key).unwrap();
         assert_eq!(frames.len(), tiles.len());
         for f in &frames {
-            let (_, msg) = shared::decode(f, 9, Some(&key)).unwrap();
+            let (_, msg) = shared::decode(f, 9, &key).unwrap();
             assert!(
                 matches!(msg, shared::Message::MapTile(t) if tiles.iter().any(|u| u.cells == t.cells))
             );

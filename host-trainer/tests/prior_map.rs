@@ -62,7 +62,7 @@ fn drive(
     steps: usize,
     prior: bool,
 ) -> Outcome {
-    let key = AuthKey([7; 32]);
+    let key = AuthKey::new([7; 32]);
     let run_id = 77;
     let agent = AgentConfig {
         driver: Driver::Advice,

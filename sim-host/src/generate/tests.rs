@@ -190,7 +190,11 @@ fn the_sim_moves_every_robot_into_the_next_world() {
     };
     let schedule = WorldSchedule::new(&cfg, sim_cfg.episode_steps).unwrap();
     let (m0, m1) = (schedule.map(0).unwrap(), schedule.map(1).unwrap());
-    let agent = agent_core::AgentConfig::default();
+    let key = crate::sim::standalone_key();
+    let agent = agent_core::AgentConfig {
+        auth_key: Some(key),
+        ..Default::default()
+    };
     let mut sim = Sim::new(&m0, &sim_cfg, &agent, 3, 1).unwrap();
     sim.set_worlds(schedule);
     /// (step, robot, x, y, episode_start) of every robot's frame.
@@ -228,7 +232,7 @@ fn the_sim_moves_every_robot_into_the_next_world() {
     let transitions: Vec<_> = out
         .to_cloud
         .iter()
-        .filter_map(|f| match shared::decode(f, sim.run_id(), None) {
+        .filter_map(|f| match shared::decode(f, sim.run_id(), &key) {
             Ok((_, shared::Message::Transition(t))) => Some(t),
             _ => None,
         })

@@ -233,11 +233,7 @@ pub fn eval_options(t: &TestSpec) -> Result<EvalOptions, String> {
 
 /// Reads an evaluation into a test record (team success over the runs where an attempt finished).
 pub fn record_from_eval(base: TestRecord, r: &EvalResult) -> TestRecord {
-    let finished: Vec<f64> = r
-        .per_run
-        .iter()
-        .filter_map(|x| x.team_success)
-        .collect();
+    let finished: Vec<f64> = r.per_run.iter().filter_map(|x| x.team_success).collect();
     TestRecord {
         start_set: r.start_set.clone(),
         runs: r.runs,

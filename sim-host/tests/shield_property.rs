@@ -32,7 +32,7 @@ use std::f32::consts::PI;
 /// Scenes checked (about 100 per map).
 const SCENES: usize = 100_000;
 const SCENES_PER_MAP: usize = 100;
-/// The sim's collision distance (reference-facts 0.18 m; `SimConfig::collision_distance`).
+/// The sim's collision distance (docs/paper-facts.md#episodes: 0.18 m; `SimConfig::collision_distance`).
 const COLLISION: f32 = 0.18;
 /// Slack of the completeness check for the neighbours' straight-line extrapolation (m).
 const SLACK: f32 = 0.02;

@@ -126,6 +126,10 @@ pub struct RunConfig {
     pub validate_maps: Vec<PathBuf>,
     /// Which checkpoint the test at the end of training uses: `best` or `last`.
     pub test_checkpoint: CheckpointChoice,
+    /// Start a fresh run's learner from a trained model (a run directory, e.g. `models/general`,
+    /// or a checkpoint directory; relative to the working directory): fine-tuning.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub init_from: Option<PathBuf>,
 }
 
 impl Default for RunConfig {
@@ -152,6 +156,7 @@ impl Default for RunConfig {
             validate_minutes: 2.0,
             validate_maps: Vec::new(),
             test_checkpoint: CheckpointChoice::Best,
+            init_from: None,
         }
     }
 }

@@ -60,6 +60,10 @@ enum Cmd {
         /// (overrides map.prior; docs/trainer.md); `off`: the learned Phase 1 map (the paper).
         #[arg(long, value_name = "on|off", value_parser = on_off)]
         prior_map: Option<bool>,
+        /// Fine-tune: start the learner from a trained model (e.g. models/general, a run or
+        /// checkpoint directory) instead of fresh networks (overrides run.init_from).
+        #[arg(long, value_name = "DIR")]
+        init_from: Option<PathBuf>,
         /// Any config value, `section.key=value` (repeatable), e.g. `--set learner.algorithm=stapp`.
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
@@ -170,6 +174,7 @@ fn main() -> ExitCode {
             in_process,
             no_eval,
             prior_map,
+            init_from,
             sets,
         } => {
             let mut sets = sets;
@@ -194,7 +199,18 @@ fn main() -> ExitCode {
             if let Some(p) = prior_map {
                 sets.push(format!("map.prior={p}"));
             }
-            host_trainer::launch::train_command(&config, &sets, resume).map(|_| ())
+            if let Some(d) = &init_from {
+                let d = d.display().to_string().replace('\\', "/");
+                sets.push(format!("run.init_from={d:?}"));
+            }
+            match init_from.filter(|d| !d.is_dir()) {
+                Some(d) => Err(anyhow::anyhow!(
+                    "--init-from {}: no such directory (a run directory such as models/general, \
+                     or a checkpoint directory)",
+                    d.display()
+                )),
+                None => host_trainer::launch::train_command(&config, &sets, resume).map(|_| ()),
+            }
         }
         Cmd::Eval {
             checkpoint,

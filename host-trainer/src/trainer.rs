@@ -203,6 +203,23 @@ impl Trainer {
             state = st;
             MetricsWriter::resume(&run.metrics(), keep)?
         } else {
+            if let Some(from) = &cfg.run.init_from {
+                // Fine-tuning: a fresh run whose learner (networks and optimiser state) and
+                // quantiser calibration start from a trained model.
+                let (_, dir) = crate::eval::locate_test_checkpoint(
+                    from,
+                    crate::config::CheckpointChoice::Best,
+                )?;
+                learner.load(&dir.join("learner")).map_err(|e| {
+                    anyhow::anyhow!(
+                        "run.init_from: {}: {e}; the model must have this config's learner \
+                         (learner.algorithm, learner.hidden, learner.twin_critics, robots.count for \
+                         stapp)",
+                        dir.display()
+                    )
+                })?;
+                resumed_calib = Calibration::load(&dir.join(crate::calibration::FILE))?;
+            }
             (MetricsWriter::create(&run.metrics())?, Vec::new())
         };
         let mut per_robot = vec![Tally::default(); n];
@@ -1286,6 +1303,63 @@ mod tests {
             serde_json::from_slice(&std::fs::read(hostile.run.summary()).unwrap()).unwrap();
         assert_eq!(summary["counters"]["replayed_frames"], c.replayed_frames);
         assert_eq!(summary["counters"]["transport"]["oversize"], 0);
+    }
+
+    #[test]
+    fn init_from_starts_a_fresh_run_from_the_models_networks() {
+        let a = tempfile::tempdir().unwrap();
+        let (tr, _, _) = train_once(a.path(), 60, false);
+        let trained = tr.learner.actor_layers(0);
+        let model = tr.run.root.clone();
+        drop(tr);
+        let b = tempfile::tempdir().unwrap();
+        let mut cfg = small_cfg(b.path(), 10);
+        cfg.run.init_from = Some(model);
+        let run = RunDir::create(b.path(), "t").unwrap();
+        let tr = Trainer::new(cfg.clone(), run, RUN_ID, *KEY, false, true).unwrap();
+        let same = |x: &[crate::learner::ActorLayer], y: &[crate::learner::ActorLayer]| {
+            x.iter()
+                .zip(y)
+                .all(|(p, q)| p.weights == q.weights && p.bias == q.bias)
+        };
+        assert!(same(&tr.learner.actor_layers(0), &trained));
+        assert_eq!(tr.state.env_step, 0, "a fresh run, not a resume");
+        assert!(
+            !tr.calibration().is_empty(),
+            "the model's calibration comes along"
+        );
+        // Without init_from the same config starts from other weights.
+        cfg.run.init_from = None;
+        let c = tempfile::tempdir().unwrap();
+        let fresh = Trainer::new(
+            cfg.clone(),
+            RunDir::create(c.path(), "t").unwrap(),
+            RUN_ID,
+            *KEY,
+            false,
+            true,
+        )
+        .unwrap();
+        assert!(!same(&fresh.learner.actor_layers(0), &trained));
+        // A model of another network size is refused with what must match.
+        cfg.run.init_from = Some(a.path().join("t").join("checkpoint"));
+        cfg.learner.hidden = vec![16];
+        let d = tempfile::tempdir().unwrap();
+        let e = Trainer::new(
+            cfg,
+            RunDir::create(d.path(), "t").unwrap(),
+            RUN_ID,
+            *KEY,
+            false,
+            true,
+        )
+        .err()
+        .unwrap()
+        .to_string();
+        assert!(
+            e.contains("run.init_from") && e.contains("learner.hidden"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -773,7 +773,7 @@ impl Trainer {
         }
         let score = (pooled.attempts > 0).then(|| pooled.successes as f64 / pooled.attempts as f64);
         let env_step = self.state.env_step;
-        let best = better(score, self.state.best_validation_score);
+        let best = replaces_best(score, self.state.best_validation_score);
         self.state.validation_step = env_step;
         self.state.validation_score = score;
         let wall_s = t0.elapsed().as_secs_f64();
@@ -858,6 +858,17 @@ impl Trainer {
 fn better(a: Option<f64>, b: Option<f64>) -> bool {
     match (a, b) {
         (Some(a), Some(b)) => a > b,
+        (Some(_), None) => true,
+        (None, _) => false,
+    }
+}
+
+/// Whether a validation score `a` of the current policy replaces the best checkpoint scored `b`: a
+/// tie does too, since the later policy has trained longer (a validation that saturates, e.g. every
+/// attempt of a short test on a small map succeeding, would otherwise keep the first perfect policy).
+fn replaces_best(a: Option<f64>, b: Option<f64>) -> bool {
+    match (a, b) {
+        (Some(a), Some(b)) => a >= b,
         (Some(_), None) => true,
         (None, _) => false,
     }
@@ -1360,6 +1371,16 @@ mod tests {
             e.contains("run.init_from") && e.contains("learner.hidden"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn a_tie_replaces_the_best_checkpoint_no_data_never_does() {
+        assert!(replaces_best(Some(1.0), Some(1.0)));
+        assert!(replaces_best(Some(0.8), None));
+        assert!(!replaces_best(Some(0.7), Some(0.8)));
+        assert!(!replaces_best(None, Some(0.1)));
+        assert!(!replaces_best(None, None));
+        assert!(!better(Some(1.0), Some(1.0)));
     }
 
     #[test]

@@ -190,17 +190,9 @@ impl DropCounters {
         .fold(0u32, |a, b| a.saturating_add(*b))
     }
 
-    /// Total of all counters.
+    /// Total of all counters: the rejected frames plus the normal traffic dropped.
     pub fn total(&self) -> u32 {
         [
-            self.truncated,
-            self.bad_version,
-            self.bad_kind,
-            self.wrong_run,
-            self.bad_length,
-            self.bad_auth,
-            self.bad_payload,
-            self.bad_value,
             self.unexpected_kind,
             self.other_target,
             self.stale_policy,
@@ -209,10 +201,9 @@ impl DropCounters {
             self.bad_blob,
             self.stale_forecast,
             self.encode_failed,
-            self.replayed,
         ]
         .iter()
-        .fold(0u32, |a, b| a.saturating_add(*b))
+        .fold(self.rejected(), |a, b| a.saturating_add(*b))
     }
 
     fn add(&mut self, o: &DropCounters) {

@@ -114,14 +114,15 @@ fn violations(line: &str) -> Vec<&'static str> {
             found.push(rule);
         }
     };
-    if l.contains("reference-facts") {
+    // The patterns are split so that this file does not match them itself.
+    if l.contains(concat!("reference", "-facts")) {
         hit("file outside the repository");
     }
-    if l.contains("../shared/") {
+    if l.contains(concat!("..", "/shared/")) {
         hit("path outside the repository");
     }
     for i in 0..s.len() {
-        // "issue 7", "issue #7", "issue-7", "issues 5": a numbered work item.
+        // "issue" or "issues", then a number (after a space, "#", "-" or "_"): a numbered work item.
         for w in ["issues", "issue"] {
             if word_at(s, i, w) && number_follows(s, i + w.len(), b" #-_") {
                 hit("numbered work item");
@@ -131,7 +132,8 @@ fn violations(line: &str) -> Vec<&'static str> {
         if word_at(s, i, "item") && number_follows(s, i + 4, b" #") {
             hit("numbered work item");
         }
-        // "session 3", "session-4", "session3", "sessions 2": a work period.
+        // "session" or "sessions", then a number (directly or after a space, "#", "-" or "_"): a
+        // work period.
         for w in ["sessions", "session"] {
             if word_at(s, i, w) && number_follows(s, i + w.len(), b" #-_") {
                 hit("numbered work period");
@@ -226,16 +228,16 @@ fn tracked_files_speak_of_the_project_only() {
 #[test]
 fn the_rules_catch_what_they_should_and_allow_api_terms() {
     for bad in [
-        "as in issue 7",
-        "Issue #7's goals",
-        "see issue-12",
-        "(issues 5 and 6)",
-        "item 3 of the list",
-        "Session 3 measured",
-        "the session-4 table",
+        concat!("as in issue", " 7"),
+        concat!("Issue", " #7's goals"),
+        concat!("see issue", "-12"),
+        concat!("(issues", " 5 and 6)"),
+        concat!("item", " 3 of the list"),
+        concat!("Session", " 3 measured"),
+        concat!("the session", "-4 table"),
         "not resolved this session",
         "the seed of earlier sessions",
-        "session3 results",
+        concat!("session", "3 results"),
         "the other engineers' builds",
         "quiet but for the lead's builds",
         "ask the lead",
@@ -243,8 +245,8 @@ fn the_rules_catch_what_they_should_and_allow_api_terms() {
         "built on main at 3f87c95",
         "on main d673691",
         "observations of main at 12:45 UTC",
-        "see reference-facts.md",
-        "read ../shared/design.md",
+        concat!("see reference", "-facts.md"),
+        concat!("read ..", "/shared/design.md"),
     ] {
         assert!(!violations(bad).is_empty(), "not caught: {bad:?}");
     }

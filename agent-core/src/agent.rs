@@ -712,14 +712,19 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             2
         };
         // Safety shield: the last check of the action to execute (deviation, `shield` module doc).
-        let shield_pick = shield::replace(
-            &cfg,
-            &pose,
-            &frame.ranges,
-            &self.neighbours,
-            frame.step,
-            action,
-        );
+        let known = shield::PatchObstacles {
+            patch: &self.advice.patch,
+            cell_m: cfg.cell_m,
+            occ_ratio: cfg.occ_ratio,
+        };
+        let sensed = shield::Sensed {
+            pose,
+            ranges: &frame.ranges,
+            neighbours: &self.neighbours,
+            now: frame.step,
+            known: Some(&known),
+        };
+        let shield_pick = shield::replace(&cfg, &sensed, action, self.prev_action);
         if shield_pick.is_some() {
             source = ActionSource::Shield;
         }
@@ -767,7 +772,8 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             Some(Pending {
                 step: frame.step,
                 obs,
-                action,
+                // A rotation in place is not an action of the policy (`shared::actions`).
+                action: shared::actions::learner_action(action),
                 policy_action: policy_action.unwrap_or(chosen),
                 advised,
                 flags: fl,

@@ -25,7 +25,7 @@
 //! models inertia the robot does not have), and runs only when no robot-robot conflict
 //! triggered the paper's rule first.
 
-use crate::config::{AgentConfig, ACTIONS};
+use crate::config::AgentConfig;
 use crate::neighbours::Neighbours;
 use crate::observation::{beam_end, hypot, sanitize_range, sin_cos};
 use crate::pose_prediction::predict;
@@ -242,9 +242,9 @@ pub fn nearest_point_distance(s: &Situation<'_>, p: (f32, f32)) -> f32 {
     nearest(s, &hits[..n], p)
 }
 
-/// Velocity of an action (Table I, docs/paper-facts.md#robot speeds); used in docs and tests.
+/// Velocity of an action (Table I and the shield's rotations: [`shared::actions::velocity`]).
 pub fn action_velocity(a: u8) -> (f32, f32) {
-    ACTIONS.get(a as usize).copied().unwrap_or(ACTIONS[2])
+    shared::actions::velocity(a)
 }
 
 #[cfg(test)]

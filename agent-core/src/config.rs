@@ -35,15 +35,8 @@ pub enum ExploreWith {
     Random,
 }
 
-/// Linear and angular velocity of each action (Table I; docs/paper-facts.md#robot: 0.12 / 0.15 m/s, not
-/// Table I's 1.2 / 1.5 m/s, which do not fit a 4.7 m arena at 0.25 s steps).
-pub const ACTIONS: [(f32, f32); shared::N_ACTIONS] = [
-    (0.12, 1.5),
-    (0.12, 0.75),
-    (0.15, 0.0),
-    (0.12, -0.75),
-    (0.12, -1.5),
-];
+/// Linear and angular velocity of each Table I action (one definition: [`shared::actions`]).
+pub use shared::actions::ACTIONS;
 
 /// Reward constants (docs/paper-facts.md#reward).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -233,6 +226,15 @@ pub struct AgentConfig {
     /// path up to this time (default 0.5 s, two control periods; at least one control period is
     /// used).
     pub shield_horizon_s: f32,
+    /// The shield counts the map patch's occupied cells (earlier scans' hits, the known map's
+    /// tiles) as obstacles beside the current scan's hit points (default true; `shield` module
+    /// doc). false: the scan's hit points alone (a smaller step on the MCU).
+    pub shield_map: bool,
+    /// The shield may rotate the robot in place (v = 0 at Table I's sharpest turn rate) where no
+    /// Table I action is safe (default true; `shield` module doc). Table I has no zero-speed
+    /// action: without it the sharpest turn (0.12 m/s) is the nearest to stopping, and a robot
+    /// boxed in by walls or neighbours keeps moving. false: Table I actions only.
+    pub shield_rotate: bool,
 }
 
 impl Default for AgentConfig {
@@ -288,5 +290,7 @@ impl AgentConfig {
         shield: false,
         shield_margin_m: 0.04,
         shield_horizon_s: 0.5,
+        shield_map: true,
+        shield_rotate: true,
     };
 }

@@ -100,6 +100,16 @@ const fn row_mask(s: usize) -> Row {
     }
 }
 
+/// Bits x0..=x1 of a 64-bit row (both within 0..64, x0 <= x1).
+fn span_mask(x0: i64, x1: i64) -> u64 {
+    let hi = if x1 >= 63 {
+        u64::MAX
+    } else {
+        (1u64 << (x1 + 1)) - 1
+    };
+    hi & !((1u64 << x0.clamp(0, 63)) - 1)
+}
+
 /// Cells x0..=x1 of a row set.
 fn row_run(x0: usize, x1: usize) -> Row {
     let mut r = [0u32; 2];
@@ -424,6 +434,75 @@ impl<const S: usize> MapPatch<S> {
                 _ => Cell::Unknown,
             }
         }
+    }
+
+    /// Distance (m) from `p` to the nearest occupied cell (the cell's square, so an obstacle
+    /// anywhere in it is at least this far) among the cells within `reach` cells of `p`'s cell;
+    /// infinity when there is none, `p` is outside the window or not finite. Rows farther than
+    /// `max_m` are not searched (a caller that already knows an obstacle that near). Reads the
+    /// occupancy bit rows when they are current (two bit scans per row), else the counters.
+    /// Used by the safety shield: the patch holds what the robot's beams hit in earlier steps
+    /// and the known map's tiles, where one scan's 24 hit points leave gaps.
+    pub fn occupied_distance(
+        &self,
+        p: (f32, f32),
+        cell_m: f32,
+        reach: usize,
+        occ_ratio: u16,
+        max_m: f32,
+    ) -> f32 {
+        let (Some(o), Some(g)) = (self.origin, Self::global(p, cell_m)) else {
+            return f32::INFINITY;
+        };
+        let (cx, cy) = (g.0 as i64 - o.0 as i64, g.1 as i64 - o.1 as i64);
+        let (r, s) = (reach.min(S) as i64, S as i64);
+        if cx < -r || cy < -r || cx >= s + r || cy >= s + r {
+            return f32::INFINITY;
+        }
+        // Distance along one axis from coordinate `v` to cell `i`'s interval.
+        let axis = |v: f32, i: i64, origin: i32| {
+            let lo = (origin as i64 + i) as f32 * cell_m;
+            (lo - v).max(v - (lo + cell_m)).max(0.0)
+        };
+        let mut best = f32::INFINITY;
+        let (x0, x1) = ((cx - r).max(0), (cx + r).min(s - 1));
+        if x0 > x1 {
+            return best;
+        }
+        for y in (cy - r).max(0)..=(cy + r).min(s - 1) {
+            let dy = axis(p.1, y, o.1);
+            if dy >= best || dy >= max_m {
+                continue;
+            }
+            let mut consider = |x: i64| {
+                let dx = axis(p.0, x, o.0);
+                best = best.min(libm::sqrtf(dx * dx + dy * dy));
+            };
+            if Self::BITS && !self.bits_stale {
+                let row = self.occ_bits[y as usize];
+                let bits = ((row[1] as u64) << 32 | row[0] as u64) & span_mask(x0, x1);
+                if bits == 0 {
+                    continue;
+                }
+                // The nearest set bit at or left of cx, and at or right of it.
+                let at = cx.clamp(x0, x1);
+                let left = bits & span_mask(0, at);
+                if left != 0 {
+                    consider(63 - left.leading_zeros() as i64);
+                }
+                let right = bits & !span_mask(0, at);
+                if right != 0 {
+                    consider(right.trailing_zeros() as i64);
+                }
+            } else {
+                for x in x0..=x1 {
+                    if self.cell(x as usize, y as usize, occ_ratio) == Cell::Occupied {
+                        consider(x);
+                    }
+                }
+            }
+        }
+        best
     }
 
     /// Builds the inflated blocked grid: occupied and temporarily occupied cells, plus discs of
@@ -1052,6 +1131,93 @@ mod tests {
         assert_eq!(m.occ[c2.1][c2.0], 50);
         m.follow((-40, -40));
         assert!(m.occ.iter().all(|r| r.iter().all(|v| *v == 0)));
+    }
+
+    /// Brute force: the nearest occupied cell square within `reach` cells of `p`'s cell.
+    fn nearest_brute<const N: usize>(m: &MapPatch<N>, p: (f32, f32), reach: i32) -> f32 {
+        let cell = 0.075;
+        let g = MapPatch::<N>::global(p, cell).unwrap();
+        let mut best = f32::INFINITY;
+        for gy in g.1 - reach..=g.1 + reach {
+            for gx in g.0 - reach..=g.0 + reach {
+                let Some((x, y)) = m.local((gx, gy)) else {
+                    continue;
+                };
+                if m.cell(x, y, 7) != Cell::Occupied {
+                    continue;
+                }
+                let d = |v: f32, i: i32| {
+                    let lo = i as f32 * cell;
+                    (lo - v).max(v - (lo + cell)).max(0.0)
+                };
+                best = best.min(d(p.0, gx).hypot(d(p.1, gy)));
+            }
+        }
+        best
+    }
+
+    fn occupied_distance_matches_brute_force<const N: usize>() {
+        let mut m = MapPatch::<N>::new();
+        m.follow((100, -40));
+        let mut rng = 0x2545_f491_u32;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 17;
+            rng ^= rng << 5;
+            rng
+        };
+        for y in 0..N {
+            for x in 0..N {
+                if next() % 23 == 0 {
+                    m.occ[y][x] = 50;
+                }
+            }
+        }
+        m.refresh_all(7);
+        m.bits_stale = false;
+        let o = m.origin().unwrap();
+        let mut found = 0;
+        for _ in 0..3000 {
+            // Points over the window and a little beyond its edges.
+            let u = (next() % 10_000) as f32 / 10_000.0;
+            let v = (next() % 10_000) as f32 / 10_000.0;
+            let span = (N as f32 + 8.0) * 0.075;
+            let p = (
+                (o.0 as f32 - 4.0) * 0.075 + u * span,
+                (o.1 as f32 - 4.0) * 0.075 + v * span,
+            );
+            let reach = (next() % 8) as usize;
+            let want = nearest_brute(&m, p, reach as i32);
+            let got = m.occupied_distance(p, 0.075, reach, 7, f32::INFINITY);
+            // A bound prunes rows but keeps every distance below it.
+            let bounded = m.occupied_distance(p, 0.075, reach, 7, 0.1);
+            assert!(
+                bounded >= 0.1 || bounded == got,
+                "{p:?}: {bounded} vs {got}"
+            );
+            assert!(got >= 0.1 || bounded == got, "{p:?}: {bounded} vs {got}");
+            assert!(
+                (want == got) || (want - got).abs() < 1e-5,
+                "{p:?} reach {reach}: {got} vs {want}"
+            );
+            found += want.is_finite() as usize;
+            // The counters' path gives the same answer.
+            m.bits_stale = true;
+            let counted = m.occupied_distance(p, 0.075, reach, 7, f32::INFINITY);
+            assert_eq!(counted.to_bits(), got.to_bits());
+            m.bits_stale = false;
+        }
+        assert!(found > 1000, "{found}");
+        let nan = m.occupied_distance((f32::NAN, 0.0), 0.075, 4, 7, f32::INFINITY);
+        assert_eq!(nan, f32::INFINITY);
+    }
+
+    #[test]
+    fn occupied_distance_is_the_nearest_occupied_square() {
+        occupied_distance_matches_brute_force::<64>();
+        occupied_distance_matches_brute_force::<40>();
+        // Wider than the bit rows: the counters' path alone.
+        occupied_distance_matches_brute_force::<80>();
     }
 
     #[test]

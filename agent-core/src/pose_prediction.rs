@@ -13,20 +13,20 @@
 //! (The paper writes theta = -psi and zeta = -w t_a for its rotation-matrix convention; the signs
 //! cancel, and the result is the same point.)
 
-use crate::config::ACTIONS;
 use crate::observation::sin_cos;
+use shared::actions::velocity;
 use shared::Pose2;
 
 /// Below this |w| (rad/s) the straight formula (Eq. 18) is used; the arc formula's v / w would lose
 /// precision. At 1e-6 rad/s over 0.2 s the two differ by < 1e-12 m.
 pub const STRAIGHT_EPS: f32 = 1e-6;
 
-/// Averaged (v, w) of the previous and the chosen action (Eq. 11, 12). Out-of-range indices read
-/// as action 2 (straight), the safest assumption for prediction.
+/// Averaged (v, w) of the previous and the chosen action (Eq. 11, 12); the shield's rotations in
+/// place have v = 0. Unknown indices read as action 2 (straight), the safest assumption for
+/// prediction.
 pub fn averaged_velocity(prev_action: u8, action: u8) -> (f32, f32) {
-    let get = |a: u8| ACTIONS.get(a as usize).copied().unwrap_or(ACTIONS[2]);
-    let (v0, w0) = get(prev_action);
-    let (v1, w1) = get(action);
+    let (v0, w0) = velocity(prev_action);
+    let (v1, w1) = velocity(action);
     ((v0 + v1) * 0.5, (w0 + w1) * 0.5)
 }
 

@@ -11,6 +11,13 @@
 //! its distance to each neighbour's centre minus the body radius (`neighbour_radius_m`). The
 //! limit is `collision_range + shield_margin_m`.
 //!
+//! With `shield_map` (the default when the shield is on) the occupied cells of the robot's map
+//! patch count as obstacles too (their squares, [`KnownObstacles`]): what earlier scans hit and
+//! the known map's tiles. One scan's 24 beams are 15 degrees apart, so a corner or a small
+//! obstacle can sit between two hit points; a pose judged recoverable on the hit points alone
+//! could then hold no safe action a step later (seen on a public depot map: a robot in a 1.4 m
+//! pocket turned on its escape circle into a shelf corner the beams had missed).
+//!
 //! For an action a (its own velocity, as executed; Eq. 11-23 with a as both the previous and the
 //! chosen action):
 //! - *arc-clear*: its positions at half and at the end of the control period keep the limit;
@@ -19,27 +26,41 @@
 //!   the end of the period up to `shield_horizon_s`. On such a circle the robot can turn for as
 //!   long as it needs (Table I has no zero-speed action; the sharpest turn is the nearest it has to
 //!   rotating in place), so from a recoverable pose some action is always safe next step while
-//!   the scene stands still.
+//!   the scene stands still. (A pose from which only a rotation in place is safe does not count:
+//!   a policy let into such poses meets states it never learned; the shipped general policy's
+//!   validation score on generated worlds fell from 0.76 to 0.40 with it.)
 //!
 //! An action is *safe* when it is both.
 //!
+//! With `shield_rotate` (the default when the shield is on) the shield may also execute a rotation
+//! in place ([`shared::actions::ROTATE_LEFT`] / `ROTATE_RIGHT`, v = 0, Table I's sharpest turn
+//! rate; not an action of the policy). A rotation's arc is the spot the robot stands on, its escape
+//! the same spot against the neighbours' paths up to `shield_horizon_s`: while the spot keeps the
+//! limit, the robot can turn there for as long as it needs.
+//!
 //! # What it executes (deterministic)
 //! 1. The chosen action when it is safe (one assessment: the common case costs little).
-//! 2. Else the safe action nearest to it in Table I's turn-rate order (|a - chosen|), ties by the
-//!    larger arc clearance, then the lower index.
-//! 3. Else (nothing recoverable) the arc-clear action with the largest escape clearance, then the
-//!    lower index.
-//! 4. Else (nothing arc-clear) the sharpest turn (0 or 4) with the larger arc clearance, left on
-//!    ties: rotating as nearly in place as the action set allows.
+//! 2. Else the safe Table I action nearest to it in Table I's turn-rate order (|a - chosen|), ties
+//!    by the larger arc clearance, then the lower index.
+//! 3. Else (with rotations) a safe rotation: the same way as the previous step's when that was a
+//!    rotation (no left-right dithering while the chosen action changes), else to the side the
+//!    chosen action turns to (straight on: the side whose sharpest turn has the larger arc
+//!    clearance, left on ties).
+//! 4. Else (nothing recoverable) the arc-clear Table I action with the largest escape clearance,
+//!    then the lower index.
+//! 5. Else (nothing arc-clear) of the sharpest turns (0, 4) and, with rotations, the two
+//!    rotations, the one with the largest arc clearance (in that order on ties).
 //!
 //! A non-finite pose, or a configuration with non-finite or non-positive values, leaves the action
 //! as it is (nothing to check against).
 
 use crate::collision_controller::{lidar_points, nearest_sq};
 use crate::config::{AgentConfig, ACTIONS};
+use crate::map_patch::MapPatch;
 use crate::neighbours::{Neighbour, Neighbours};
 use crate::observation::{hypot, sin_cos};
 use crate::pose_prediction::predict;
+use shared::actions::{ROTATE_LEFT, ROTATE_RIGHT, STRAIGHT};
 use shared::{Pose2, N_ACTIONS, N_BEAMS};
 
 /// The left sharpest turn (Table I, action 0).
@@ -61,6 +82,8 @@ pub struct Shield {
     pub body_m: f32,
     /// Horizon of the neighbours' forecasts (t_a, s; Eq. 16, 20).
     pub t_a: f32,
+    /// Rotations in place may be executed (`shield_rotate`).
+    pub rotate: bool,
 }
 
 /// How one action fares (m; infinity when nothing is in sight, NaN for a non-finite pose).
@@ -83,13 +106,40 @@ impl Assessment {
     }
 }
 
-/// What the shield sees in one step: the lidar hit points (computed once) and the neighbours.
+/// Obstacles the robot remembers beside the current scan.
+pub trait KnownObstacles {
+    /// Distance (m) from `p` to the nearest obstacle within `reach_m` of it; infinity when none
+    /// is known there (a value at or above `reach_m` may also be returned: the caller takes the
+    /// smaller of it and what it knows).
+    fn distance(&self, p: (f32, f32), reach_m: f32) -> f32;
+}
+
+/// The map patch's occupied cells as [`KnownObstacles`].
+pub struct PatchObstacles<'a, const S: usize> {
+    pub patch: &'a MapPatch<S>,
+    pub cell_m: f32,
+    pub occ_ratio: u16,
+}
+
+impl<const S: usize> KnownObstacles for PatchObstacles<'_, S> {
+    fn distance(&self, p: (f32, f32), reach_m: f32) -> f32 {
+        // A cell k cells from p's cell is at least (k - 1) cells away; at most 8 cells around
+        // (0.6 m at 0.075 m cells): the shield needs no more.
+        let reach = (libm::floorf(reach_m / self.cell_m) + 1.0).clamp(0.0, 8.0) as usize;
+        self.patch
+            .occupied_distance(p, self.cell_m, reach, self.occ_ratio, reach_m)
+    }
+}
+
+/// What the shield sees in one step: the lidar hit points (computed once), the neighbours and,
+/// optionally, the obstacles the robot remembers.
 pub struct Scene<'a> {
     pose: Pose2,
     hits: [(f32, f32); N_BEAMS],
     n_hits: usize,
     neighbours: &'a Neighbours,
     now: u32,
+    known: Option<&'a dyn KnownObstacles>,
 }
 
 impl<'a> Scene<'a> {
@@ -108,6 +158,15 @@ impl<'a> Scene<'a> {
             n_hits,
             neighbours,
             now,
+            known: None,
+        }
+    }
+
+    /// The same scene with remembered obstacles as well.
+    pub fn with_known(self, known: &'a dyn KnownObstacles) -> Scene<'a> {
+        Scene {
+            known: Some(known),
+            ..self
         }
     }
 }
@@ -139,6 +198,7 @@ impl Shield {
             horizon_s: cfg.shield_horizon_s.max(cfg.control_period_s),
             body_m: cfg.neighbour_radius_m,
             t_a: cfg.t_a,
+            rotate: cfg.shield_rotate,
         };
         let ok = [s.limit_m, s.period_s, s.horizon_s, s.t_a]
             .iter()
@@ -161,6 +221,11 @@ impl Shield {
     /// Clearance of `p` against the hit points and the neighbours' paths from `t0` to `t1` s.
     fn clearance(&self, sc: &Scene<'_>, p: (f32, f32), t0: f32, t1: f32) -> f32 {
         let mut c = libm::sqrtf(nearest_sq(&sc.hits[..sc.n_hits], p));
+        if let Some(k) = sc.known {
+            // Far enough to tell whether an escape circle's centre keeps the limit, and no
+            // farther than a hit point already is.
+            c = c.min(k.distance(p, c.min(self.limit_m + 2.0 * turn_radius())));
+        }
         for n in sc.neighbours.iter() {
             let (a, b) = (
                 self.neighbour_at(n, sc.now, t0),
@@ -184,9 +249,19 @@ impl Shield {
     }
 
     /// How action `a` fares in the scene (the escape is computed only when the arc is clear; it
-    /// reads NaN otherwise).
+    /// reads NaN otherwise). A rotation in place is assessed on the spot it turns on.
     pub fn assess(&self, sc: &Scene<'_>, a: u8) -> Assessment {
         let half = 0.5 * self.period_s;
+        if a == ROTATE_LEFT || a == ROTATE_RIGHT {
+            let p = (sc.pose.x, sc.pose.y);
+            let arc_m = self.clearance(sc, p, 0.0, self.period_s);
+            let escape_m = if arc_m >= self.limit_m {
+                self.clearance(sc, p, self.period_s, self.horizon_s)
+            } else {
+                f32::NAN
+            };
+            return Assessment { arc_m, escape_m };
+        }
         let mid = predict(sc.pose, a, a, half);
         let end = predict(sc.pose, a, a, self.period_s);
         let arc_m = self
@@ -200,8 +275,9 @@ impl Shield {
         Assessment { arc_m, escape_m }
     }
 
-    /// The action to execute instead of `chosen` (module doc, "What it executes").
-    pub fn choose(&self, sc: &Scene<'_>, chosen: u8) -> u8 {
+    /// The action to execute instead of `chosen` (module doc, "What it executes"); `prev` is the
+    /// action executed in the previous step.
+    pub fn choose(&self, sc: &Scene<'_>, chosen: u8, prev: u8) -> u8 {
         let chosen = if (chosen as usize) < N_ACTIONS {
             chosen
         } else {
@@ -235,7 +311,31 @@ impl Shield {
         if let Some((_, a, _)) = best {
             return a;
         }
-        // 3. The arc-clear action with the largest escape clearance.
+        // 3. A safe rotation in place, to the chosen action's side.
+        let (hl, hr) = (HARD_LEFT as usize, HARD_RIGHT as usize);
+        let rot = if self.rotate {
+            let side = match chosen.cmp(&STRAIGHT) {
+                _ if prev == ROTATE_LEFT || prev == ROTATE_RIGHT => prev,
+                core::cmp::Ordering::Less => ROTATE_LEFT,
+                core::cmp::Ordering::Greater => ROTATE_RIGHT,
+                core::cmp::Ordering::Equal if all[hr].arc_m > all[hl].arc_m => ROTATE_RIGHT,
+                core::cmp::Ordering::Equal => ROTATE_LEFT,
+            };
+            let other = if side == ROTATE_LEFT {
+                ROTATE_RIGHT
+            } else {
+                ROTATE_LEFT
+            };
+            // Both rotations stand on the same spot: one assessment serves both.
+            let here = self.assess(sc, side);
+            if here.safe(lim) {
+                return side;
+            }
+            Some([(side, here), (other, here)])
+        } else {
+            None
+        };
+        // 4. The arc-clear action with the largest escape clearance.
         let mut best: Option<(u8, f32)> = None;
         for (a, s) in all.iter().enumerate() {
             if s.arc_clear(lim) && best.is_none_or(|(_, e)| s.escape_m > e) {
@@ -245,30 +345,45 @@ impl Shield {
         if let Some((a, _)) = best {
             return a;
         }
-        // 4. Rotate: the sharpest turn with the larger arc clearance (left on ties).
-        if all[HARD_RIGHT as usize].arc_m > all[HARD_LEFT as usize].arc_m {
-            HARD_RIGHT
-        } else {
-            HARD_LEFT
+        // 5. The sharpest turn or rotation with the largest arc clearance.
+        let mut pick = (HARD_LEFT, all[hl].arc_m);
+        let mut offer = |a: u8, arc: f32| {
+            if arc > pick.1 {
+                pick = (a, arc);
+            }
+        };
+        offer(HARD_RIGHT, all[hr].arc_m);
+        for (a, s) in rot.iter().flatten() {
+            offer(*a, s.arc_m);
         }
+        pick.0
     }
 }
 
+/// What the robot knows in the step the shield runs in.
+pub struct Sensed<'a> {
+    pub pose: Pose2,
+    pub ranges: &'a [f32; N_BEAMS],
+    pub neighbours: &'a Neighbours,
+    /// The robot's step (the neighbours' ages count from it).
+    pub now: u32,
+    /// Remembered obstacles, read when `shield_map` is on.
+    pub known: Option<&'a dyn KnownObstacles>,
+}
+
 /// The step's shield call: `Some(action)` when the shield (on in `cfg`) replaces `chosen`, `None`
-/// when it is off or keeps it. Not inlined, so its scene (the hit points) is on the stack only
-/// while it runs, never together with the planner's frames.
+/// when it is off or keeps it; `prev` is the previous step's executed action. Not inlined, so its
+/// scene (the hit points) is on the stack only while it runs, never together with the planner's
+/// frames.
 #[inline(never)]
-pub fn replace(
-    cfg: &AgentConfig,
-    pose: &Pose2,
-    ranges: &[f32; N_BEAMS],
-    neighbours: &Neighbours,
-    now: u32,
-    chosen: u8,
-) -> Option<u8> {
+pub fn replace(cfg: &AgentConfig, s: &Sensed<'_>, chosen: u8, prev: u8) -> Option<u8> {
     let sh = Shield::of(cfg)?;
-    let sc = Scene::new(*pose, ranges, cfg.max_range, neighbours, now);
-    let a = sh.choose(&sc, chosen);
+    let sc = Scene::new(s.pose, s.ranges, cfg.max_range, s.neighbours, s.now);
+    let sc = match s.known {
+        Some(k) if cfg.shield_map => sc.with_known(k),
+        _ => sc,
+    };
+    let a = sh.choose(&sc, chosen, prev);
     (a != chosen).then_some(a)
 }
 
@@ -277,6 +392,22 @@ mod tests {
     use super::*;
     use crate::observation::BEAM_DIRS;
     use shared::PoseForecast;
+
+    fn sensed<'a>(
+        pose: &Pose2,
+        ranges: &'a [f32; N_BEAMS],
+        neighbours: &'a Neighbours,
+        now: u32,
+        known: Option<&'a dyn KnownObstacles>,
+    ) -> Sensed<'a> {
+        Sensed {
+            pose: *pose,
+            ranges,
+            neighbours,
+            now,
+            known,
+        }
+    }
 
     const ORIGIN: Pose2 = Pose2 {
         x: 0.0,
@@ -304,7 +435,7 @@ mod tests {
     }
 
     fn run(ranges: &[f32; N_BEAMS], n: &Neighbours, chosen: u8) -> Option<u8> {
-        replace(&on(), &ORIGIN, ranges, n, 1, chosen)
+        replace(&on(), &sensed(&ORIGIN, ranges, n, 1, None), chosen, 2)
     }
 
     #[test]
@@ -329,22 +460,98 @@ mod tests {
             assert_eq!(run(&open, &n, a), None);
         }
         let off = AgentConfig::default();
-        assert_eq!(replace(&off, &ORIGIN, &wall_ahead(0.2), &n, 1, 2), None);
+        assert_eq!(
+            replace(&off, &sensed(&ORIGIN, &wall_ahead(0.2), &n, 1, None), 2, 2),
+            None
+        );
+    }
+
+    /// A wall across the heading at x = `.0` m that the scan does not show.
+    struct WallAt(f32);
+    impl KnownObstacles for WallAt {
+        fn distance(&self, p: (f32, f32), reach_m: f32) -> f32 {
+            let d = (self.0 - p.0).max(0.0);
+            if d <= reach_m {
+                d
+            } else {
+                f32::INFINITY
+            }
+        }
+    }
+
+    #[test]
+    fn a_remembered_obstacle_between_the_beams_counts() {
+        let n = Neighbours::new();
+        let open = [3.5f32; N_BEAMS];
+        let wall = WallAt(0.3);
+        // The scan sees nothing; the map knows a wall 0.3 m ahead: forward is replaced.
+        let a = replace(&on(), &sensed(&ORIGIN, &open, &n, 1, Some(&wall)), 2, 2);
+        assert!(a.is_some_and(|a| a != 2), "{a:?}");
+        // Without `shield_map` the map is not read.
+        let no_map = AgentConfig {
+            shield_map: false,
+            ..on()
+        };
+        assert_eq!(
+            replace(&no_map, &sensed(&ORIGIN, &open, &n, 1, Some(&wall)), 2, 2),
+            None
+        );
+        // Far away it changes nothing.
+        assert_eq!(
+            replace(
+                &on(),
+                &sensed(&ORIGIN, &open, &n, 1, Some(&WallAt(2.0))),
+                2,
+                2
+            ),
+            None
+        );
     }
 
     #[test]
     fn everything_blocked_rotates_in_place() {
         let n = Neighbours::new();
-        // A ring of obstacles 0.2 m around the robot: no position is 0.22 m clear.
+        // A ring of obstacles 0.2 m around the robot: no position is 0.22 m clear; every move
+        // comes nearer to some hit point, turning on the spot keeps 0.2 m.
         let ring = [0.2f32; N_BEAMS];
-        assert_eq!(run(&ring, &n, 2), Some(HARD_LEFT));
-        assert_eq!(run(&ring, &n, HARD_LEFT), None);
-        // Blocked more on the left: rotate right.
+        assert_eq!(run(&ring, &n, 2), Some(ROTATE_LEFT));
+        assert_eq!(run(&ring, &n, HARD_LEFT), Some(ROTATE_LEFT));
+        // Blocked more on the left (0.12 m): the spot is worse than the hard right turn away.
         let mut ranges = ring;
         ranges[5] = 0.15;
         ranges[6] = 0.12;
         ranges[7] = 0.15;
         assert_eq!(run(&ranges, &n, 2), Some(HARD_RIGHT));
+        // Without rotations: the sharpest turns only.
+        let no_rot = AgentConfig {
+            shield_rotate: false,
+            ..on()
+        };
+        assert_eq!(
+            replace(&no_rot, &sensed(&ORIGIN, &ring, &n, 1, None), 2, 2),
+            Some(HARD_LEFT)
+        );
+        assert_eq!(
+            replace(&no_rot, &sensed(&ORIGIN, &ring, &n, 1, None), HARD_LEFT, 2),
+            None
+        );
+        assert_eq!(
+            replace(&no_rot, &sensed(&ORIGIN, &ranges, &n, 1, None), 2, 2),
+            Some(HARD_RIGHT)
+        );
+    }
+
+    #[test]
+    fn boxed_in_but_on_a_clear_spot_rotates_toward_the_chosen_side() {
+        let n = Neighbours::new();
+        // A ring at 0.27 m: the spot keeps 0.22 m, but every Table I action ends where no
+        // sharpest-turn circle stays clear. The rotation follows the chosen action's side.
+        let ring = [0.27f32; N_BEAMS];
+        assert_eq!(run(&ring, &n, 1), Some(ROTATE_LEFT));
+        assert_eq!(run(&ring, &n, 3), Some(ROTATE_RIGHT));
+        // A rotation keeps its way while the chosen action changes side.
+        let keep = replace(&on(), &sensed(&ORIGIN, &ring, &n, 1, None), 1, ROTATE_RIGHT);
+        assert_eq!(keep, Some(ROTATE_RIGHT));
     }
 
     #[test]
@@ -393,6 +600,20 @@ mod tests {
         let open = [3.5f32; N_BEAMS];
         // 0.45 m ahead, coming at 0.15 m/s (0.03 m per t_a = 0.2 s).
         let a = run(&open, &on_the_axis(0.45, 0.42), 2);
+        assert!(
+            matches!(a, Some(0 | 1 | 3 | 4 | ROTATE_LEFT | ROTATE_RIGHT)),
+            "{a:?}"
+        );
+        let no_rot = AgentConfig {
+            shield_rotate: false,
+            ..on()
+        };
+        let a = replace(
+            &no_rot,
+            &sensed(&ORIGIN, &open, &on_the_axis(0.45, 0.42), 1, None),
+            2,
+            2,
+        );
         assert!(matches!(a, Some(0 | 1 | 3 | 4)), "{a:?}");
         // The same neighbour driving away: forward is kept.
         assert_eq!(run(&open, &on_the_axis(0.45, 0.48), 2), None);
@@ -442,7 +663,7 @@ mod tests {
         ] {
             for chosen in [0u8, 2, 4, 5, 255] {
                 for now in [0u32, 1, u32::MAX] {
-                    if let Some(a) = replace(&on(), &pose, &r, &n, now, chosen) {
+                    if let Some(a) = replace(&on(), &sensed(&pose, &r, &n, now, None), chosen, 2) {
                         assert!(a < N_ACTIONS as u8 && a != chosen);
                     }
                 }

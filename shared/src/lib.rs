@@ -12,6 +12,7 @@
 #![no_std]
 #![forbid(unsafe_code)]
 
+pub mod actions;
 pub mod consts;
 pub mod envelope;
 pub mod error;

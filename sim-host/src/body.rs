@@ -11,13 +11,8 @@ pub const CONTROL_PERIOD: f32 = 0.25;
 /// Linear and angular speed of each action, (v m/s, w rad/s), paper Table I
 /// with the speeds of the authors' code (Table I prints 1.2 / 1.5 m/s; the code
 /// drives 0.12 / 0.15 m/s, which fits a 4.7 m arena: see docs/sim.md Deviations).
-pub const ACTIONS: [(f32, f32); shared::N_ACTIONS] = [
-    (0.12, 1.5),
-    (0.12, 0.75),
-    (0.15, 0.0),
-    (0.12, -0.75),
-    (0.12, -1.5),
-];
+/// One definition with the robots': [`shared::actions`].
+pub use shared::actions::ACTIONS;
 
 /// World-frame pose of a body, yaw wrapped to (-pi, pi].
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -40,10 +35,11 @@ impl Pose {
     }
 }
 
-/// (v, w) of action `a`; an out-of-range index is treated as "drive straight"
-/// (action 2) so a faulty agent cannot crash the world.
+/// (v, w) of action `a` (Table I, and the safety shield's two rotations in
+/// place); an unknown index is treated as "drive straight" (action 2) so a
+/// faulty agent cannot crash the world.
 pub fn action_velocity(a: u8) -> (f32, f32) {
-    ACTIONS.get(a as usize).copied().unwrap_or(ACTIONS[2])
+    shared::actions::velocity(a)
 }
 
 /// Exact unicycle motion: constant (v, w) for `dt` seconds from `p`.

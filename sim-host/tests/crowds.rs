@@ -1,5 +1,6 @@
 //! Crowd scenarios (`sim_host::scenario`) driven by the host-side ORCA baseline
-//! (`agent_core::Driver::Orca`, `sim_host::orca`): collisions and arrivals.
+//! (`agent_core::Driver::Orca`, `sim_host::orca`) and by the shielded advisor: collisions and
+//! arrivals.
 
 use agent_core::{AgentConfig, Driver};
 use sim_host::scenario::{self, Kind};
@@ -96,4 +97,37 @@ fn go_to_goal_without_avoidance_collides_on_the_circle_and_orca_is_deterministic
     let a = run(Kind::Hall, 8, 5, &orca(), 300);
     let b = run(Kind::Hall, 8, 5, &orca(), 300);
     assert_eq!(format!("{a:?}"), format!("{b:?}"));
+}
+
+/// The self-advice robot with the collision controller and the safety shield (map patch and
+/// rotations in place): the configuration the shipped general policy's advisor runs.
+fn advisor_shielded() -> AgentConfig {
+    AgentConfig {
+        driver: Driver::Advice,
+        explore: false,
+        shield: true,
+        ..AgentConfig::default()
+    }
+}
+
+#[test]
+fn the_shielded_advisor_crosses_a_circle_of_8_without_collisions_and_all_arrive() {
+    let o = run(Kind::Circle, 8, 1, &advisor_shielded(), 1500);
+    eprintln!("{o:?}");
+    assert_eq!(o.collisions, 0, "{o:?}");
+    assert_eq!(o.timeouts, 0, "{o:?}");
+    // Measured: every robot there by step 472 (ORCA: 126).
+    assert!(
+        o.first_goal.iter().all(|g| g.is_some_and(|s| s <= 600)),
+        "{o:?}"
+    );
+    // The same robots with Table I actions only (no rotation in place): boxed in at the centre,
+    // their sharpest turns still move them into each other (measured: 20 collisions).
+    let no_rot = AgentConfig {
+        shield_rotate: false,
+        ..advisor_shielded()
+    };
+    let r = run(Kind::Circle, 8, 1, &no_rot, 1500);
+    eprintln!("without rotations: {r:?}");
+    assert!(r.collisions > 0, "{r:?}");
 }

@@ -17,6 +17,7 @@
 use agent_core::pose_prediction::predict;
 use agent_core::shield::{Scene, Shield};
 use agent_core::AgentConfig;
+use shared::actions::N_EXECUTED;
 use shared::{Pose2, PoseForecast, N_ACTIONS, N_BEAMS};
 use sim_host::body::{action_velocity, integrate, Pose, CONTROL_PERIOD, ROBOT_RADIUS};
 use sim_host::collision::collides;
@@ -227,12 +228,13 @@ fn the_shield_never_drives_into_what_it_can_see() {
             }
             let pose: Pose2 = me.to_shared();
             let sc = Scene::new(pose, &ranges, cfg.max_range, &table, NOW);
-            let marks: Vec<_> = (0..N_ACTIONS as u8)
+            // Table I and the shield's two rotations in place.
+            let marks: Vec<_> = (0..N_EXECUTED as u8)
                 .map(|a| shield.assess(&sc, a))
                 .collect();
             let intended = rng.below(N_ACTIONS) as u8;
-            let chosen = shield.choose(&sc, intended);
-            assert!((chosen as usize) < N_ACTIONS);
+            let chosen = shield.choose(&sc, intended, 2);
+            assert!((chosen as usize) < N_EXECUTED);
 
             // The sim's next step: every body executes its action, then the collision test.
             let after = |t: f32, a: u8, from: Pose| {

@@ -64,10 +64,14 @@ impl Scenario {
     /// (collisions, resets), and receive two policies (a swap).
     pub fn crossing(steps: u32, hidden: usize) -> Scenario {
         let p = |x: f32, y: f32, yaw: f32| Pose2 { x, y, yaw };
-        // The safety shield on, so the figures include its cost.
+        // The safety shield on, so the figures include its cost; on the small profile it reads
+        // the scan alone (`shield_map` off: the map patch lookups cost about 4,500 instructions
+        // per step, the median of a 1,200-step trace, which the 100,000-instruction budget does
+        // not hold; docs/firmware.md), and may rotate in place.
         let config = AgentConfig {
             explore_eps0: 0.8,
             shield: true,
+            shield_map: false,
             ..AgentConfig::default()
         };
         Scenario {

@@ -1,4 +1,5 @@
 //! sim-host: the 2D multi-robot world. See `docs/sim.md`.
+pub mod atomic;
 pub mod bench;
 pub mod body;
 pub mod collision;

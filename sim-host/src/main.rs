@@ -293,7 +293,7 @@ fn run(cli: Cli) -> Result<()> {
         } => {
             let text =
                 sim_host::scenario::generate(kind, agents, seed).map_err(anyhow::Error::msg)?;
-            sim_host::scenario::write_atomic(&out, &text)
+            sim_host::atomic::write_atomic(&out, text.as_bytes())
                 .with_context(|| format!("{}: cannot write", out.display()))?;
             println!("wrote {} ({} {agents} robots)", out.display(), kind.name());
         }

@@ -266,13 +266,6 @@ pub fn generate(kind: Kind, n: usize, seed: u64) -> Result<String, String> {
     Ok(text)
 }
 
-/// Writes `text` to `path` through a temporary file and a rename (a reader never sees half a map).
-pub fn write_atomic(path: &Path, text: &str) -> std::io::Result<()> {
-    let tmp = path.with_extension("toml.tmp");
-    std::fs::write(&tmp, text)?;
-    std::fs::rename(&tmp, path)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -78,13 +78,9 @@ fn io(path: &Path, e: std::io::Error) -> GenError {
     }
 }
 
-/// Writes `bytes` to `path` through a temporary file and a rename (nothing half-written).
+/// Writes `bytes` to `path` whole or not at all ([`crate::atomic::write_atomic`]).
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), GenError> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, bytes).map_err(|e| io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| io(path, e))
+    crate::atomic::write_atomic(path, bytes).map_err(|e| io(path, e))
 }
 
 pub(super) fn write(g: &Generated, out: &Path) -> Result<Vec<PathBuf>, GenError> {

@@ -9,7 +9,7 @@
 use firmware_trace::host::*;
 use std::path::PathBuf;
 
-/// Steps recorded (the issue asks for at least 500).
+/// Steps recorded (the firmware check wants at least 500).
 const STEPS: u32 = 600;
 
 fn work_dir(name: &str) -> PathBuf {

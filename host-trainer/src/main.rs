@@ -123,6 +123,9 @@ enum Cmd {
     Bench {
         #[arg(long)]
         json: bool,
+        /// Robot counts to measure, comma-separated (default 2), e.g. `--robots 2,4,8,16`
+        #[arg(long, value_delimiter = ',')]
+        robots: Vec<usize>,
     },
     /// Transport benchmark: p50/p99 latency and samples/s over iceoryx2, vs UDS and raw.
     BenchTransport {
@@ -249,7 +252,7 @@ fn main() -> ExitCode {
             )
             .map(|_| ())
         }
-        Cmd::Bench { json } => host_trainer::bench::run_bench(json).map(|_| ()),
+        Cmd::Bench { json, robots } => host_trainer::bench::run_bench(json, &robots).map(|_| ()),
         Cmd::BenchTransport { json } => transport::bench::run_bench_transport(json).map(|_| ()),
         Cmd::Experiment(opts) if transfer::is_transfer(&opts.kind) => transfer::run(&opts),
         Cmd::Experiment(opts) => experiment::run(&opts),

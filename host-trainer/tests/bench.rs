@@ -13,7 +13,7 @@ fn bench_reports_every_learner() {
         batch: 16,
         ..Default::default()
     };
-    let v = measure(&cfg, Duration::from_millis(20)).unwrap();
+    let v = measure(&cfg, Duration::from_millis(20), 2).unwrap();
     for name in ["cma-sa-cc", "madpg-tdec", "stapp"] {
         let r = &v["learners"][name];
         let ups = r["updates_per_s"].as_f64().unwrap_or(0.0);
@@ -21,10 +21,17 @@ fn bench_reports_every_learner() {
         assert!(r["updates"].as_u64().unwrap_or(0) >= 3, "{name}: {r}");
     }
     assert_eq!(v["batch"], 16);
+    // Any robot count: STAPP keeps one actor per robot.
+    let v = measure(&cfg, Duration::from_millis(20), 5).unwrap();
+    assert_eq!(v["robots"], 5);
+    assert!(
+        v["learners"]["stapp"]["updates"].as_u64().unwrap_or(0) >= 3,
+        "{v}"
+    );
 }
 
 #[test]
 #[ignore = "measurement (seconds per learner); run with --release -- --ignored --nocapture"]
 fn bench_default_config() {
-    host_trainer::bench::run_bench(true).unwrap();
+    host_trainer::bench::run_bench(true, &[2]).unwrap();
 }

@@ -272,16 +272,9 @@ mod tests {
 
     #[test]
     fn sent_frames_verify_only_under_the_runs_key() {
-        struct Sink(Vec<Vec<u8>>);
-        impl FrameTx for Sink {
-            fn send(&mut self, f: &[u8]) -> Result<(), transport::TransportError> {
-                self.0.push(f.to_vec());
-                Ok(())
-            }
-        }
         let key = AuthKey::new([9; 32]);
         let mut b = Broadcaster::new(5, key, 10);
-        let mut sink = Sink(Vec::new());
+        let mut sink = transport::mem::Collected::default();
         let v = b.send_policy(&layers(1), 1, &[], &mut sink).unwrap();
         assert_eq!(v, 11);
         let n = sink.0.len();

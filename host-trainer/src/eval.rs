@@ -41,7 +41,7 @@ use crate::learner::{make_learner, Learner};
 use crate::metrics::{Outcome, Tally};
 use crate::run_dir::{parse_key, RunDir};
 use serde::Serialize;
-use shared::{encode, AuthKey, Message, ALL_ROBOTS, MAX_FRAME, OBS_DIM};
+use shared::{AuthKey, ALL_ROBOTS, OBS_DIM};
 use sim_host::episode::{AttemptLimit, LimitFrom};
 use sim_host::world::EventKind;
 use std::collections::{BTreeMap, VecDeque};
@@ -335,32 +335,19 @@ pub fn policy_frames(
     key: AuthKey,
     calib: &[[f32; OBS_DIM]],
 ) -> anyhow::Result<Vec<Vec<u8>>> {
+    // The trainer's framing: one sequence counter over all targets (a robot takes a frame only if
+    // it is newer than the last it took).
     let mut bc = Broadcaster::for_run(cfg, run_id, key, 0);
     let targets: Vec<(u16, usize)> = if learner.name() == "stapp" {
         (0..n).map(|r| (r as u16, r)).collect()
     } else {
         vec![(ALL_ROBOTS, 0)]
     };
-    let mut frames = Vec::new();
-    let mut buf = vec![0u8; MAX_FRAME];
-    // One counter over all targets: a robot takes a frame only if it is newer than the last.
-    let mut seq = 0u64;
+    let mut frames = transport::mem::Collected::default();
     for (target, robot) in targets {
-        let layers = learner.actor_layers(robot);
-        let (h, chunks) = bc.build_policy(&layers, target, 1, calib)?;
-        let mut push = |m: Message, frames: &mut Vec<Vec<u8>>| -> anyhow::Result<()> {
-            let n = encode(&m, run_id, seq, &key, &mut buf)
-                .map_err(|e| anyhow::anyhow!("encode: {e:?}"))?;
-            seq += 1;
-            frames.push(buf[..n].to_vec());
-            Ok(())
-        };
-        push(Message::PolicyHeader(h), &mut frames)?;
-        for c in chunks {
-            push(Message::PolicyChunk(c), &mut frames)?;
-        }
+        bc.send_policy(&learner.actor_layers(robot), target, calib, &mut frames)?;
     }
-    Ok(frames)
+    Ok(frames.0)
 }
 
 /// Runs the protocol with `learner`'s current actor, quantised with the calibration set `calib`

@@ -17,7 +17,6 @@ use shared::{AuthKey, Cell, MapTile, TILE_CELLS};
 use sim_host::geometry::v2;
 use sim_host::map::Map;
 use std::collections::BTreeSet;
-use transport::FrameTx;
 
 /// The tiles of `map` at `cell_m` metres per cell, version `version` (row-major tile order).
 /// Empty for a map without bounds or a non-positive cell size.
@@ -74,14 +73,7 @@ pub fn map_frames(
     run_id: u64,
     key: &AuthKey,
 ) -> anyhow::Result<Vec<Vec<u8>>> {
-    struct Frames(Vec<Vec<u8>>);
-    impl FrameTx for Frames {
-        fn send(&mut self, f: &[u8]) -> Result<(), transport::TransportError> {
-            self.0.push(f.to_vec());
-            Ok(())
-        }
-    }
-    let mut out = Frames(Vec::new());
+    let mut out = transport::mem::Collected::default();
     crate::broadcast::Broadcaster::new(run_id, *key, 0)
         .send_map(prior_tiles(map, cell_m, 0), &mut out)?;
     Ok(out.0)

@@ -1184,13 +1184,7 @@ mod tests {
     /// and `set_prior_map` sends another world's at once.
     #[test]
     fn known_map_tiles_replace_the_learned_map() {
-        struct Sink(Vec<Vec<u8>>);
-        impl transport::FrameTx for Sink {
-            fn send(&mut self, f: &[u8]) -> Result<(), transport::TransportError> {
-                self.0.push(f.to_vec());
-                Ok(())
-            }
-        }
+        use transport::mem::Collected as Sink;
         let tiles = |sink: &Sink| -> Vec<shared::MapTile> {
             sink.0
                 .iter()
@@ -1208,7 +1202,7 @@ mod tests {
         let run = RunDir::create(a.path(), "t").unwrap();
         let mut tr = Trainer::new(cfg, run, RUN_ID, *KEY, false, true).unwrap();
         let cell = tr.cfg.agent.cell_m;
-        let mut sink = Sink(Vec::new());
+        let mut sink = Sink::default();
         tr.send_map(&mut sink).unwrap();
         let env1 = sim_host::map::load(format!("{maps}env1.toml")).unwrap();
         let want = crate::prior_map::prior_tiles(&env1, cell, 0);

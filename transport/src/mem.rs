@@ -42,6 +42,18 @@ impl FrameRx for MemRx {
     }
 }
 
+/// A sender that keeps every frame it is given, in order: for handing a component frames instead
+/// of a link (eval gives the robots the trainer's policy and map frames this way) and for tests.
+#[derive(Debug, Default)]
+pub struct Collected(pub Vec<Vec<u8>>);
+
+impl FrameTx for Collected {
+    fn send(&mut self, frame: &[u8]) -> Result<(), TransportError> {
+        self.0.push(frame.to_vec());
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -61,5 +73,9 @@ mod tests {
         assert_eq!(got, vec![vec![5], vec![6, 7]]);
         drop(tx);
         assert!(rx.drain(&mut |_| {}).is_err());
+        let mut c = Collected::default();
+        c.send(&[8]).unwrap();
+        c.send_batch(&[&[9], &[]]).unwrap();
+        assert_eq!(c.0, vec![vec![8], vec![9], vec![]]);
     }
 }

@@ -317,6 +317,17 @@ pub(crate) fn run_settings(
     Ok((seeds, budget, out.canonicalize()?))
 }
 
+/// The results file an earlier run of a plan left in its output folder (the experiment goes on
+/// from it), or empty results when there is none.
+pub fn load_results<T: serde::de::DeserializeOwned + Default>(path: &Path) -> anyhow::Result<T> {
+    match std::fs::read(path) {
+        Ok(b) => serde_json::from_slice(&b)
+            .with_context(|| format!("{}: not a results file", path.display())),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(T::default()),
+        Err(e) => Err(e).with_context(|| format!("reading {}", path.display())),
+    }
+}
+
 /// `host-trainer experiment ...`.
 pub fn run(opts: &Options) -> anyhow::Result<()> {
     let plan = load_plan(&opts.kind)?;
@@ -330,11 +341,7 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
     let runs_dir = out.join("runs");
     let exe = std::env::current_exe().context("locating host-trainer")?;
     let results_path = out.join("results.json");
-    let mut results: Results = match std::fs::read(&results_path) {
-        Ok(b) => serde_json::from_slice(&b)
-            .with_context(|| format!("{}: not a results file", results_path.display()))?,
-        Err(_) => Results::default(),
-    };
+    let mut results: Results = load_results(&results_path)?;
     results.plan = plan.name.clone();
     results.title = plan.title.clone();
     let seeds = if opts.re_eval {

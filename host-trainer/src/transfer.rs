@@ -338,11 +338,7 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
     let runs_dir = out.join("runs");
     let exe = std::env::current_exe().context("locating host-trainer")?;
     let results_path = out.join("results.json");
-    let mut results: TransferResults = match std::fs::read(&results_path) {
-        Ok(b) => serde_json::from_slice(&b)
-            .with_context(|| format!("{}: not a results file", results_path.display()))?,
-        Err(_) => TransferResults::default(),
-    };
+    let mut results: TransferResults = experiment::load_results(&results_path)?;
     results.plan = plan.name.clone();
     results.title = plan.title.clone();
     results.methods = plan

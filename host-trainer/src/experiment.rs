@@ -1223,6 +1223,23 @@ fn scaling_plot(path: &Path, r: &Results) -> anyhow::Result<()> {
 mod tests {
     use super::*;
 
+    #[test]
+    fn load_results_starts_fresh_only_when_there_is_no_file() {
+        let dir = std::env::temp_dir().join(format!("load-results-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("results.json");
+        let fresh: Results = load_results(&p).unwrap();
+        assert!(fresh.runs.is_empty());
+        std::fs::write(&p, b"not json").unwrap();
+        let e = load_results::<Results>(&p).unwrap_err();
+        assert!(format!("{e:#}").contains("not a results file"), "{e:#}");
+        // A folder where the file should be: a read error, not fresh results.
+        std::fs::remove_file(&p).unwrap();
+        std::fs::create_dir(&p).unwrap();
+        assert!(load_results::<Results>(&p).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
     fn run(
         env: &str,
         var: &str,

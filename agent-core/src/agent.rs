@@ -456,7 +456,13 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
         }
     }
 
-    fn handle_inbox(&mut self, step: u32, inbox: &[&[u8]], d: &mut DropCounters) -> bool {
+    fn handle_inbox(
+        &mut self,
+        step: u32,
+        here: (f32, f32),
+        inbox: &[&[u8]],
+        d: &mut DropCounters,
+    ) -> bool {
         let me = self.cfg.robot_id;
         let mut swapped = false;
         for bytes in inbox {
@@ -483,7 +489,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
                     None
                 }
                 Message::PoseForecast(f) => {
-                    match self.neighbours.hear(f, me, step) {
+                    match self.neighbours.hear(f, me, step, here) {
                         Heard::Updated { flipped_off: true } => self.tag.on_neighbour_gave_up(),
                         Heard::Updated { .. } => {}
                         Heard::Ignored | Heard::Full => {
@@ -517,7 +523,12 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
         out.clear();
         let cfg = self.cfg;
         let mut dropped = DropCounters::default();
-        let swapped = self.handle_inbox(frame.step, inbox, &mut dropped);
+        let swapped = self.handle_inbox(
+            frame.step,
+            (frame.pose.x, frame.pose.y),
+            inbox,
+            &mut dropped,
+        );
         self.neighbours
             .expire(frame.step, cfg.neighbour_timeout_steps);
 

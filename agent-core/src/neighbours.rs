@@ -1,5 +1,10 @@
 //! Neighbours heard over the radio (their `PoseForecast`s): a fixed-size table, newest forecast per
 //! robot, forgotten after `timeout` steps of silence.
+//!
+//! In a crowd more robots are heard than the table holds; it keeps the nearest ones (by current
+//! position), because only a near neighbour can reach the robot within the prediction horizon
+//! (the collision controller's and the shield's concern). A table that kept the first ones heard
+//! would keep the same low robot ids every step and miss a robot next to it.
 
 use shared::PoseForecast;
 
@@ -63,8 +68,10 @@ impl Neighbours {
         self.slots.clear();
     }
 
-    /// Inserts a validated forecast heard at our step `now`.
-    pub fn hear(&mut self, f: &PoseForecast, me: u16, now: u32) -> Heard {
+    /// Inserts a validated forecast heard at our step `now`, the robot being at `here`. When the
+    /// table is full the forecast replaces the entry farthest from `here` if it is nearer (a
+    /// position that is not finite counts as farthest; ties keep the entry).
+    pub fn hear(&mut self, f: &PoseForecast, me: u16, now: u32, here: (f32, f32)) -> Heard {
         if f.robot == me {
             return Heard::Ignored;
         }
@@ -87,14 +94,23 @@ impl Neighbours {
         match self.slots.push(n) {
             Ok(()) => Heard::Updated { flipped_off: false },
             Err(_) => {
-                // Replace the stalest entry if it is older than this one.
+                let far = |p: (f32, f32)| {
+                    let d = crate::observation::hypot(p.0 - here.0, p.1 - here.1);
+                    if d.is_nan() {
+                        f32::INFINITY
+                    } else {
+                        d
+                    }
+                };
                 let mut idx = 0;
+                let mut worst = f32::NEG_INFINITY;
                 for (i, s) in self.slots.iter().enumerate() {
-                    if s.heard_at < self.slots[idx].heard_at {
-                        idx = i;
+                    let d = far(s.pos);
+                    if d > worst {
+                        (idx, worst) = (i, d);
                     }
                 }
-                if self.slots[idx].heard_at < now {
+                if far(n.pos) < worst {
                     self.slots[idx] = n;
                     Heard::Updated { flipped_off: false }
                 } else {
@@ -144,27 +160,51 @@ mod tests {
     fn newest_forecast_wins_and_flip_is_seen() {
         let mut n = Neighbours::new();
         assert_eq!(
-            n.hear(&f(1, 5, true), 0, 10),
+            n.hear(&f(1, 5, true), 0, 10, (0.0, 0.0)),
             Heard::Updated { flipped_off: false }
         );
-        assert_eq!(n.hear(&f(1, 4, false), 0, 11), Heard::Ignored);
+        assert_eq!(n.hear(&f(1, 4, false), 0, 11, (0.0, 0.0)), Heard::Ignored);
         assert_eq!(
-            n.hear(&f(1, 6, false), 0, 11),
+            n.hear(&f(1, 6, false), 0, 11, (0.0, 0.0)),
             Heard::Updated { flipped_off: true }
         );
-        assert_eq!(n.hear(&f(0, 6, false), 0, 11), Heard::Ignored);
+        assert_eq!(n.hear(&f(0, 6, false), 0, 11, (0.0, 0.0)), Heard::Ignored);
         assert_eq!(n.len(), 1);
         n.expire(20, 4);
         assert!(n.is_empty());
     }
 
     #[test]
-    fn table_is_bounded() {
+    fn table_is_bounded_and_keeps_the_nearest() {
+        // Robot r at (r, 0); we are at (20, 0): the nearest are robots 12..=19.
         let mut n = Neighbours::new();
-        for r in 1..=20u16 {
-            n.hear(&f(r, 1, true), 0, r as u32);
+        for r in 1..=19u16 {
+            n.hear(&f(r, 1, true), 0, 1, (20.0, 0.0));
         }
         assert_eq!(n.len(), MAX_NEIGHBOURS);
-        assert_eq!(n.nearest_pred((20.0, 0.0)), Some((20.0, 0.1)));
+        let mut kept: heapless::Vec<u16, MAX_NEIGHBOURS> = n.iter().map(|s| s.robot).collect();
+        kept.sort_unstable();
+        assert_eq!(&kept[..], &[12, 13, 14, 15, 16, 17, 18, 19]);
+        assert_eq!(n.nearest_pred((20.0, 0.0)), Some((19.0, 0.1)));
+        // A far robot heard later does not push a near one out; a nearer one pushes the farthest.
+        assert_eq!(n.hear(&f(1, 2, true), 0, 2, (20.0, 0.0)), Heard::Full);
+        let near = PoseForecast {
+            x: 20.5,
+            ..f(30, 2, true)
+        };
+        assert_eq!(
+            n.hear(&near, 0, 2, (20.0, 0.0)),
+            Heard::Updated { flipped_off: false }
+        );
+        assert!(n.iter().any(|s| s.robot == 30));
+        assert!(!n.iter().any(|s| s.robot == 12));
+        // A position that is not finite never displaces a finite one; a garbage `here` never panics.
+        let nan = PoseForecast {
+            x: f32::NAN,
+            ..f(31, 2, true)
+        };
+        assert_eq!(n.hear(&nan, 0, 2, (20.0, 0.0)), Heard::Full);
+        let _ = n.hear(&f(32, 2, true), 0, 2, (f32::NAN, f32::INFINITY));
+        assert_eq!(n.len(), MAX_NEIGHBOURS);
     }
 }

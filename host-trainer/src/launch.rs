@@ -23,19 +23,21 @@ pub struct TrainOutcome {
     pub summary: serde_json::Value,
 }
 
-/// The run id: a random u64 kept in `runs/<name>/run_id`, so a resumed trainer talks to the same
-/// services and signs with the same key.
+/// The run id: a random u64 kept in `runs/<name>/run_id` (`transport::run_id`'s written form),
+/// so a resumed trainer talks to the same services and signs with the same key.
 fn run_id_or_create(run: &RunDir) -> anyhow::Result<u64> {
     let p = run.root.join("run_id");
     if let Ok(s) = std::fs::read_to_string(&p) {
-        return u64::from_str_radix(s.trim(), 16)
-            .with_context(|| format!("{}: expected a hex u64", p.display()));
+        return transport::run_id::parse(&s).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()));
     }
     let mut b = [0u8; 8];
     use std::io::Read;
     std::fs::File::open("/dev/urandom").and_then(|mut f| f.read_exact(&mut b))?;
     let id = u64::from_le_bytes(b) | 1;
-    write_atomic(&p, format!("{id:016x}\n").as_bytes())?;
+    write_atomic(
+        &p,
+        format!("{}\n", transport::run_id::format(id)).as_bytes(),
+    )?;
     Ok(id)
 }
 
@@ -172,7 +174,7 @@ pub fn train(
             (r?, trainer)
         }
         Process::Separate => {
-            let service = format!("{run_id:016x}");
+            let service = transport::run_id::format(run_id);
             let attach =
                 resume && transport::iox2::side_running(&service, transport::iox2::Side::Sim);
             let mut trainer = Trainer::new(cfg.clone(), run.clone(), run_id, key, resume, !attach)?;
@@ -366,7 +368,7 @@ pub fn sim_serve_command(run_dir: &Path) -> anyhow::Result<()> {
     let run_id = run_id_or_create(&run)?;
     let map = sim_host::map::load(&cfg.map.path).map_err(|e| anyhow::anyhow!("{e}"))?;
     let stop = transport::process::stop_flag().map_err(|e| anyhow::anyhow!(e))?;
-    let (mut tx, mut rx) = transport::iox2::open_sim_side(&format!("{run_id:016x}"))?;
+    let (mut tx, mut rx) = transport::iox2::open_sim_side(&transport::run_id::format(run_id))?;
     tx.wait_for_peer(Duration::from_secs(30))
         .context("the trainer did not connect within 30 s")?;
     sim_loop(

@@ -137,8 +137,8 @@ enum Cmd {
     Serve {
         #[command(flatten)]
         world: WorldArgs,
-        /// Run id: names the iceoryx2 services (cma/<id>/up, cma/<id>/down); the
-        /// envelope run id is the id parsed as u64, or else FNV-1a-64 of its bytes.
+        /// Run id, 1 to 16 hex digits (a trainer's `runs/<name>/run_id`): names the iceoryx2
+        /// services (cma/<16 hex digits>/up, .../down) and is the envelope run id.
         #[arg(long)]
         run_id: String,
         #[arg(long, value_enum, default_value = "lockstep")]
@@ -312,13 +312,15 @@ fn run(cli: Cli) -> Result<()> {
                 Some(p) => read_toml(p)?,
                 None => agent_core::AgentConfig::default(),
             };
-            a.run_id = serve::wire_run_id(&run_id);
+            let id =
+                transport::run_id::parse(&run_id).map_err(|e| anyhow::anyhow!("--run-id {e}"))?;
+            a.run_id = id;
             if let Some(p) = &auth_key_file {
                 a.auth_key = Some(read_key(p)?);
             }
             let mut sim = Sim::new(&m, &cfg, &a, world.agents, world.seed)?;
             transport::iox2::quiet_logs();
-            let (mut tx, mut rx) = transport::iox2::open_sim_side(&run_id)?;
+            let (mut tx, mut rx) = transport::iox2::open_sim_side(&transport::run_id::format(id))?;
             // The services keep no history: wait until the trainer listens.
             tx.wait_for_peer(Duration::from_secs(trainer_timeout_s))
                 .context("waiting for the trainer to subscribe")?;

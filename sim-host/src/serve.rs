@@ -73,16 +73,6 @@ pub struct ServeStats {
     pub rejected_heartbeats: u64,
 }
 
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn wire_run_id_is_numeric_or_fnv() {
-        assert_eq!(super::wire_run_id("42"), 42);
-        assert_eq!(super::wire_run_id("a"), 0xaf63_dc4c_8601_ec8c);
-        assert_ne!(super::wire_run_id("run-a"), super::wire_run_id("run-b"));
-    }
-}
-
 #[derive(Debug, thiserror::Error)]
 pub enum ServeError {
     #[error("transport: {0}")]
@@ -93,16 +83,6 @@ pub enum ServeError {
     Encode(shared::WireError),
     #[error("the robots have no run key (pass --auth-key-file): every frame is authenticated")]
     NoKey,
-}
-
-/// The envelope run id of a run named `run_id`: the name parsed as a decimal
-/// u64, or else the FNV-1a-64 hash of its bytes (trainer and sim must agree).
-pub fn wire_run_id(run_id: &str) -> u64 {
-    run_id.parse::<u64>().unwrap_or_else(|_| {
-        run_id.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
-            (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
-        })
-    })
 }
 
 /// What a down frame is to the sim.

@@ -100,12 +100,14 @@ fn go_to_goal_without_avoidance_collides_on_the_circle_and_orca_is_deterministic
 }
 
 /// The self-advice robot with the collision controller and the safety shield (map patch and
-/// rotations in place): the configuration the shipped general policy's advisor runs.
+/// rotations in place): the configuration the shipped general policy's advisor runs. With a run
+/// key, so the robots hear each other's pose forecasts (a robot without one is mute and deaf).
 fn advisor_shielded() -> AgentConfig {
     AgentConfig {
         driver: Driver::Advice,
         explore: false,
         shield: true,
+        auth_key: Some(sim_host::standalone_key()),
         ..AgentConfig::default()
     }
 }
@@ -116,13 +118,13 @@ fn the_shielded_advisor_crosses_a_circle_of_8_without_collisions_and_all_arrive(
     eprintln!("{o:?}");
     assert_eq!(o.collisions, 0, "{o:?}");
     assert_eq!(o.timeouts, 0, "{o:?}");
-    // Measured: every robot there by step 472 (ORCA: 126).
+    // Measured: every robot there by step 457 (ORCA: 126).
     assert!(
         o.first_goal.iter().all(|g| g.is_some_and(|s| s <= 600)),
         "{o:?}"
     );
     // The same robots with Table I actions only (no rotation in place): boxed in at the centre,
-    // their sharpest turns still move them into each other (measured: 20 collisions).
+    // their sharpest turns still move them into each other (measured: 4 collisions).
     let no_rot = AgentConfig {
         shield_rotate: false,
         ..advisor_shielded()

@@ -7,8 +7,8 @@ use transport::{FrameRx, FrameTx};
 
 #[test]
 fn serve_runs_lockstep_against_a_trainer_process() {
-    let id = format!("simserve{}", std::process::id());
-    let wire = sim_host::serve::wire_run_id(&id);
+    let wire = 0x5e7e_0000_0000_0000 | std::process::id() as u64;
+    let id = transport::run_id::format(wire);
     let (mut tx, mut rx) = open_trainer_side(&id).unwrap();
     let map = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../maps/env1.toml");
     let key = shared::AuthKey::new([0x3a; 32]);

@@ -224,6 +224,7 @@ fn the_shield_never_drives_into_what_it_can_see() {
                     },
                     0,
                     NOW,
+                    (0.0, 0.0),
                 );
             }
             let pose: Pose2 = me.to_shared();

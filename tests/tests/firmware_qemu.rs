@@ -136,6 +136,33 @@ fn firmware_builds_for_riscv32imac() {
     assert!((2_000_000..2_000_010).contains(&cal), "cal_ticks {cal}");
 }
 
+/// The crowd trace (seventeen robots: the recorded one hears sixteen, its table keeps the eight
+/// nearest) replays byte for byte in QEMU, with the shield and the collision controller busy.
+#[test]
+fn small_profile_same_bytes_in_qemu_in_a_crowd() {
+    use firmware_trace::world::Trace;
+    const CROWD_STEPS: u32 = 200;
+    let qemu = check_qemu().unwrap_or_else(|e| panic!("{e}"));
+    let elf = build_image(Profile::Small, ARM_TARGET, &work_dir("build"))
+        .unwrap_or_else(|e| panic!("{e}"));
+    let trace =
+        record_trace(Profile::Small, Trace::Crowd, CROWD_STEPS).unwrap_or_else(|e| panic!("{e}"));
+    let (host_out, summary) =
+        replay_on_host(Profile::Small, &trace).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(summary.steps, CROWD_STEPS);
+    assert!(summary.cc_triggered >= 1, "{summary:?}");
+    assert!(summary.shield_overrides >= 1, "{summary:?}");
+    let run = run_qemu(&elf, &trace, &work_dir("small-crowd"), 300)
+        .unwrap_or_else(|e| panic!("{qemu}: {e}"));
+    assert_eq!(
+        identical_steps(&host_out, &run.output).unwrap(),
+        CROWD_STEPS as usize,
+        "console:\n{}",
+        run.console
+    );
+    assert_eq!(host_out, run.output);
+}
+
 /// A broken trace is rejected with what and where, not replayed.
 #[test]
 fn bad_traces_are_rejected_with_the_byte_offset() {

@@ -8,6 +8,7 @@ pub mod bench;
 pub mod iox2;
 pub mod mem;
 pub mod process;
+pub mod run_id;
 
 pub use iox2::{open_sim_side, open_trainer_side, Iox2Rx, Iox2Tx};
 pub use mem::{mem_pair, MemRx, MemTx};

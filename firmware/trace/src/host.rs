@@ -540,8 +540,17 @@ fn replay_with<const B: usize, const S: usize>(
 
 /// Records the crossing scenario ([`crate::world::Scenario::crossing`]) for `profile`.
 pub fn record_crossing(profile: Profile, steps: u32) -> Result<Vec<u8>, String> {
+    record_trace(profile, crate::world::Trace::Crossing, steps)
+}
+
+/// Records the scenario `trace` for `profile`.
+pub fn record_trace(
+    profile: Profile,
+    trace: crate::world::Trace,
+    steps: u32,
+) -> Result<Vec<u8>, String> {
     use crate::replay::profile::*;
-    let sc = crate::world::Scenario::crossing(steps, profile.hidden());
+    let sc = trace.scenario(steps, profile.hidden());
     match profile {
         Profile::Small => crate::world::record::<SMALL_B, SMALL_S>(&sc),
         Profile::Paper => crate::world::record::<PAPER_B, PAPER_S>(&sc),

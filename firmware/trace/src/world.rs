@@ -12,7 +12,7 @@ extern crate std;
 
 use crate::format::{flag, TraceHeader, BEAMS};
 use crate::host::{policy_frames, random_policy_blob, TraceWriter};
-use agent_core::{Agent, AgentConfig, Outbox, PolicyStorage, SensorFrame, ACTIONS};
+use agent_core::{Agent, AgentConfig, Outbox, PolicyStorage, SensorFrame};
 use shared::{AuthKey, Pose2};
 use std::boxed::Box;
 use std::string::String;
@@ -102,6 +102,60 @@ impl Scenario {
             ],
             chunks_per_step: 32,
             config,
+        }
+    }
+
+    /// The crowd: 17 robots evenly on a circle of 2 m radius in a 5 m x 5 m arena, each bound
+    /// for the diametrically opposite point, so the recorded robot has 16 neighbours in lidar and
+    /// radio range (its table keeps the 8 nearest) and all of them meet in the centre. The
+    /// configuration and policy drops are the crossing's.
+    pub fn crowd(steps: u32, hidden: usize) -> Scenario {
+        const N: usize = 17;
+        let (cx, cy, r) = (2.5f32, 2.5f32, 2.0f32);
+        let robots = (0..N)
+            .map(|i| {
+                let a = 2.0 * core::f32::consts::PI * i as f32 / N as f32;
+                let (s, c) = a.sin_cos();
+                let start = Pose2 {
+                    x: cx + r * c,
+                    y: cy + r * s,
+                    yaw: libm_wrap(a + core::f32::consts::PI),
+                };
+                (start, (cx - r * c, cy - r * s))
+            })
+            .collect();
+        Scenario {
+            arena: (5.0, 5.0),
+            // A box in a corner, off every robot's line.
+            obstacle: (4.6, 4.6, 4.9, 4.9),
+            robots,
+            ..Scenario::crossing(steps, hidden)
+        }
+    }
+}
+
+/// Which recorded scenario a trace is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Trace {
+    /// [`Scenario::crossing`]: three robots, the figures' usual trace.
+    Crossing,
+    /// [`Scenario::crowd`]: seventeen robots.
+    Crowd,
+}
+
+impl Trace {
+    pub fn name(self) -> &'static str {
+        match self {
+            Trace::Crossing => "crossing",
+            Trace::Crowd => "crowd",
+        }
+    }
+
+    /// The scenario of `steps` steps for an actor of `hidden` units.
+    pub fn scenario(self, steps: u32, hidden: usize) -> Scenario {
+        match self {
+            Trace::Crossing => Scenario::crossing(steps, hidden),
+            Trace::Crowd => Scenario::crowd(steps, hidden),
         }
     }
 }
@@ -227,7 +281,8 @@ impl World<'_> {
             b.next_flags = flag::EPISODE_START;
             return;
         }
-        let (v, w) = ACTIONS.get(action as usize).copied().unwrap_or((0.0, 0.0));
+        // One action table (Table I and the shield's rotations in place).
+        let (v, w) = shared::actions::velocity(action);
         let p = b.pose;
         let yaw = p.yaw + w * DT;
         let (x, y) = if w.abs() < 1e-6 {

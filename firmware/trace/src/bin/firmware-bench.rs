@@ -1,10 +1,12 @@
-//! `firmware-bench [--json] [--steps N]`: the firmware figures for both
-//! profiles. Builds the Cortex-M4 images, records the crossing scenario, replays
+//! `firmware-bench [--json] [--steps N] [--trace crossing|crowd]`: the firmware figures for both
+//! profiles. Builds the Cortex-M4 images, records a scenario (the crossing of three robots, or
+//! the crowd of seventeen: `firmware_trace::world::Trace`), replays
 //! it on the host and in QEMU (`-icount shift=0`), runs the MLP bench image, and
 //! prints per profile: `identical_steps`, `instr_per_step`, `instr_per_mac`,
 //! `flash_bytes`, `ram_bytes`, `stack_bytes` (and more; see docs/firmware.md).
 //! Run through `scripts/firmware-bench.sh`.
 use firmware_trace::host::*;
+use firmware_trace::world::Trace;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -48,10 +50,15 @@ fn quantile(v: &[u64], q: f64) -> u64 {
     s[k]
 }
 
-fn measure(profile: Profile, steps: u32, dir: &std::path::Path) -> Result<Figures, String> {
+fn measure(
+    profile: Profile,
+    trace_kind: Trace,
+    steps: u32,
+    dir: &std::path::Path,
+) -> Result<Figures, String> {
     let elf = build_image(profile, ARM_TARGET, &dir.join("build"))?;
     let bench = elf.with_file_name("mlp-bench");
-    let trace = record_crossing(profile, steps)?;
+    let trace = record_trace(profile, trace_kind, steps)?;
     let (host_out, summary) = replay_on_host(profile, &trace)?;
     let run = run_qemu(&elf, &trace, &dir.join(profile.name()), 600)?;
     let identical = identical_steps(&host_out, &run.output)?;
@@ -88,8 +95,8 @@ fn measure(profile: Profile, steps: u32, dir: &std::path::Path) -> Result<Figure
         cc_overrides: run.stats.one("cc_overrides")?,
         shield_overrides: summary.shield_overrides,
         policy_swaps: run.stats.one("policy_swaps")?,
-        instr_per_step_median: quantile(&per_step, 0.5),
-        instr_per_step_p99: quantile(&per_step, 0.99),
+        instr_per_step_median: quantile(per_step, 0.5),
+        instr_per_step_p99: quantile(per_step, 0.99),
         plans: summary.plans,
         expansions: summary.expansions,
         plan_reasons: summary.plan_reasons,
@@ -106,12 +113,16 @@ struct Riscv {
     stack_bytes: u64,
 }
 
-fn measure_riscv(steps: u32, dir: &std::path::Path) -> Result<Option<Riscv>, String> {
+fn measure_riscv(
+    trace_kind: Trace,
+    steps: u32,
+    dir: &std::path::Path,
+) -> Result<Option<Riscv>, String> {
     if !has_qemu_riscv() {
         return Ok(None);
     }
     let elf = build_image(Profile::Small, RISCV_TARGET, &dir.join("build-riscv"))?;
-    let trace = record_crossing(Profile::Small, steps)?;
+    let trace = record_trace(Profile::Small, trace_kind, steps)?;
     let (host_out, _) = replay_on_host(Profile::Small, &trace)?;
     let run = run_qemu_riscv(&elf, &trace, &dir.join("riscv-small"), 600)?;
     let per_step = run.stats.all("step_instr");
@@ -133,9 +144,11 @@ fn reasons_json(r: &agent_core::self_advice::PlanReasons) -> String {
     )
 }
 
-fn json(fs: &[Figures], qemu: &str, rv: &Option<Riscv>) -> String {
-    let mut s =
-        format!("{{\n  \"qemu\": {qemu:?},\n  \"icount\": \"shift=0\",\n  \"profiles\": {{\n");
+fn json(fs: &[Figures], qemu: &str, trace_kind: Trace, rv: &Option<Riscv>) -> String {
+    let mut s = format!(
+        "{{\n  \"qemu\": {qemu:?},\n  \"icount\": \"shift=0\",\n  \"trace\": {:?},\n  \"profiles\": {{\n",
+        trace_kind.name()
+    );
     for (i, f) in fs.iter().enumerate() {
         s += &format!(
             "    \"{}\": {{\"steps\": {}, \"identical_steps\": {}, \"instr_per_step\": {:.0}, \"instr_per_step_max\": {}, \
@@ -184,10 +197,15 @@ fn json(fs: &[Figures], qemu: &str, rv: &Option<Riscv>) -> String {
 }
 
 /// `--profile`: where the control step's instructions go (PC sampling).
-fn profile_run(steps: u32, dir: &std::path::Path, only: Option<Profile>) -> Result<(), String> {
+fn profile_run(
+    trace_kind: Trace,
+    steps: u32,
+    dir: &std::path::Path,
+    only: Option<Profile>,
+) -> Result<(), String> {
     for p in profiles(only) {
         let elf = build_image_with(p, ARM_TARGET, &dir.join("build-pc-sample"), &["pc-sample"])?;
-        let trace = record_crossing(p, steps)?;
+        let trace = record_trace(p, trace_kind, steps)?;
         let run = run_qemu(&elf, &trace, &dir.join(format!("pc-{}", p.name())), 600)?;
         let (inner, agent) = profile_by_function(&elf, &run.stats)?;
         let total: u64 = inner.iter().map(|x| x.1).sum();
@@ -222,6 +240,7 @@ fn main() -> ExitCode {
     let mut profile = false;
     let mut steps = 600u32;
     let mut only: Option<Profile> = None;
+    let mut trace_kind = Trace::Crossing;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
@@ -235,6 +254,14 @@ fn main() -> ExitCode {
                     return ExitCode::from(2);
                 }
             },
+            "--trace" => match args.next().as_deref() {
+                Some("crossing") => trace_kind = Trace::Crossing,
+                Some("crowd") => trace_kind = Trace::Crowd,
+                _ => {
+                    eprintln!("firmware-bench: --trace needs `crossing` or `crowd`");
+                    return ExitCode::from(2);
+                }
+            },
             "--steps" => match args.next().and_then(|v| v.parse().ok()) {
                 Some(n) if n > 0 => steps = n,
                 _ => {
@@ -243,7 +270,7 @@ fn main() -> ExitCode {
                 }
             },
             other => {
-                eprintln!("firmware-bench: unknown argument {other:?}; usage: firmware-bench [--json | --profile] [--steps N] [--only small|paper]");
+                eprintln!("firmware-bench: unknown argument {other:?}; usage: firmware-bench [--json | --profile] [--steps N] [--only small|paper] [--trace crossing|crowd]");
                 return ExitCode::from(2);
             }
         }
@@ -259,7 +286,7 @@ fn main() -> ExitCode {
         .map(PathBuf::from)
         .unwrap_or_else(|| firmware_dir().join("target").join("bench"));
     if profile {
-        return match profile_run(steps, &dir, only) {
+        return match profile_run(trace_kind, steps, &dir, only) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
                 eprintln!("firmware-bench: {e}");
@@ -269,7 +296,7 @@ fn main() -> ExitCode {
     }
     let mut figs = Vec::new();
     for p in profiles(only) {
-        match measure(p, steps, &dir) {
+        match measure(p, trace_kind, steps, &dir) {
             Ok(f) => figs.push(f),
             Err(e) => {
                 eprintln!("firmware-bench: {} profile: {e}", p.name());
@@ -280,7 +307,7 @@ fn main() -> ExitCode {
     let rv = match if only.is_some() {
         Ok(None)
     } else {
-        measure_riscv(steps, &dir)
+        measure_riscv(trace_kind, steps, &dir)
     } {
         Ok(r) => r,
         Err(e) => {
@@ -289,9 +316,12 @@ fn main() -> ExitCode {
         }
     };
     if as_json {
-        println!("{}", json(&figs, &qemu, &rv));
+        println!("{}", json(&figs, &qemu, trace_kind, &rv));
     } else {
-        println!("{qemu}, -icount shift=0, {steps} steps");
+        println!(
+            "{qemu}, -icount shift=0, {steps} steps of the {} trace",
+            trace_kind.name()
+        );
         for f in &figs {
             println!(
                 "{:>6}: identical {}/{} steps, {:.0} instr/step (max {}), {:.2} instr/MAC (SMLAD {:.2}, inner loop {:.3}), \

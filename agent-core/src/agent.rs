@@ -518,22 +518,55 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
         swapped
     }
 
-    /// One control step (Algorithm 1). Never panics, for any frame and any inbox bytes.
+    /// One control step (Algorithm 1). Never panics, for any frame and any inbox bytes. The
+    /// phases run in the order of the module doc, one method each.
     pub fn step(&mut self, frame: &SensorFrame, inbox: &[&[u8]], out: &mut Outbox) -> StepResult {
         out.clear();
-        let cfg = self.cfg;
         let mut dropped = DropCounters::default();
-        let swapped = self.handle_inbox(
-            frame.step,
-            (frame.pose.x, frame.pose.y),
-            inbox,
-            &mut dropped,
-        );
+        let here = (frame.pose.x, frame.pose.y);
+        let swapped = self.handle_inbox(frame.step, here, inbox, &mut dropped);
         self.neighbours
-            .expire(frame.step, cfg.neighbour_timeout_steps);
+            .expire(frame.step, self.cfg.neighbour_timeout_steps);
+        self.begin(frame);
+        let obs = self.observe(frame);
+        let prev_reward = self.finish_previous(frame, &obs, out, &mut dropped);
+        let policy_action = self.act(&obs);
+        let advised = self.advise(frame, policy_action);
+        let mut d = self.choose(frame, policy_action, advised);
+        self.collision_control(frame, &mut d);
+        // Outside Table I only where the shield rotates (below); an unknown index drives straight.
+        if (d.action as usize) >= shared::N_ACTIONS {
+            d.action = shared::actions::STRAIGHT;
+        }
+        let shield_pick = self.shield(frame, d.action);
+        if let Some(a) = shield_pick {
+            d.action = a;
+            d.source = ActionSource::Shield;
+        }
+        self.send_forecast(frame, d.action, out, &mut dropped);
+        self.request_update(frame, out, &mut dropped);
+        self.keep_pending(frame, obs, &d, policy_action, advised);
+        self.prev_action = d.action;
+        self.episode_step = self.episode_step.saturating_add(1);
+        self.totals.add(&dropped);
+        StepResult {
+            action: d.action,
+            source: d.source,
+            policy_action,
+            advised_action: advised,
+            cc_triggered: d.cc_triggered,
+            shielded: shield_pick.is_some(),
+            prev_reward,
+            dropped,
+            policy_version: self.policy_version(),
+            policy_swapped: swapped,
+        }
+    }
 
+    /// Episode and goal bookkeeping: a new episode resets the step count, the previous action and
+    /// the self-advice state; a goal reached clears the priority tag; a new goal sets d_0.
+    fn begin(&mut self, frame: &SensorFrame) {
         let pose = frame.pose;
-        // Episode and goal bookkeeping.
         if frame.episode_start || !self.started {
             if self.started {
                 self.explore.end_episode();
@@ -553,93 +586,109 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             let d0 = goal_distance(&pose, frame.goal);
             self.goal_dist0 = if d0.is_finite() && d0 > 1e-3 { d0 } else { 1.0 };
         }
+    }
 
+    /// The observation s_t (docs/architecture.md), with the nearest neighbour's forecast.
+    fn observe(&self, frame: &SensorFrame) -> [f32; OBS_DIM] {
+        let pose = frame.pose;
         let mut own_pred_probe = (pose.x, pose.y);
         if !own_pred_probe.0.is_finite() || !own_pred_probe.1.is_finite() {
             own_pred_probe = (0.0, 0.0);
         }
         let nearest = self.neighbours.nearest_pred(own_pred_probe);
-        let obs = observation::build(
+        observation::build(
             &pose,
             &frame.ranges,
             frame.goal,
             self.goal_dist0,
             nearest,
-            cfg.max_range,
-        );
+            self.cfg.max_range,
+        )
+    }
 
-        // Finish the previous step (s_{t-1}, a_{t-1}, r_{t-1}, a^j_{t-1}, s_t).
-        let mut prev_reward = None;
-        if let Some(p) = self.pending.take() {
-            let timeout = self.episode_step >= cfg.episode_steps;
-            let reset_without_done = frame.episode_start;
-            let mut fl = p.flags;
-            if frame.collided {
-                fl |= flags::COLLISION | flags::DONE;
-            }
-            if frame.goal_reached {
-                fl |= flags::GOAL;
-            }
-            if timeout || (reset_without_done && !frame.collided) {
-                fl |= flags::TIMEOUT | flags::DONE;
-            }
-            let min_beam = frame.ranges.iter().fold(cfg.max_range, |m, r| {
-                m.min(sanitize_range(*r, cfg.max_range))
-            });
-            let r = reward(
-                &cfg.reward,
-                &RewardInput {
-                    d_prev: p.goal_dist,
-                    // After a reset the pose jumped: no progress term.
-                    d: if frame.episode_start {
-                        p.goal_dist
-                    } else {
-                        goal_distance(&pose, p.goal)
-                    },
-                    d0: p.goal_dist0,
-                    heading_error: heading_error(&pose, p.goal),
-                    min_beam,
-                    collided: frame.collided,
-                    goal_reached: frame.goal_reached,
-                    episode_step: self.episode_step,
-                    episode_steps: cfg.episode_steps,
-                    action: p.action,
-                    advised: p.advised,
-                },
-            );
-            prev_reward = Some(r);
-            let t = Transition {
-                robot: cfg.robot_id,
-                step: p.step,
-                episode: self.episode.wrapping_sub(frame.episode_start as u32),
-                obs: p.obs,
-                next_obs: obs,
-                action: p.action,
-                policy_action: p.policy_action,
-                advised_action: p.advised,
-                reward: r,
-                flags: fl,
-                pose: p.pose,
-                ranges_mm: p.ranges_mm,
-                policy_version: p.policy_version,
-            };
-            if t.pose.is_finite() {
-                self.encode_into(&Message::Transition(t), &mut out.to_cloud, &mut dropped);
-            }
+    /// Finishes the previous step (s_{t-1}, a_{t-1}, r_{t-1}, a^j_{t-1}, s_t): its reward from this
+    /// frame and its `Transition` to the cloud (lines 13-14). Returns r_{t-1}, if there was a step.
+    fn finish_previous(
+        &mut self,
+        frame: &SensorFrame,
+        obs: &[f32; OBS_DIM],
+        out: &mut Outbox,
+        dropped: &mut DropCounters,
+    ) -> Option<f32> {
+        let cfg = self.cfg;
+        let pose = frame.pose;
+        let p = self.pending.take()?;
+        let timeout = self.episode_step >= cfg.episode_steps;
+        let reset_without_done = frame.episode_start;
+        let mut fl = p.flags;
+        if frame.collided {
+            fl |= flags::COLLISION | flags::DONE;
         }
-
-        // Actor pi(s_t).
-        let policy_action = match Borrow::<PolicyStorage<B>>::borrow(&self.policy).active() {
-            Some(view) => {
-                let mut x = [0i16; MAX_INPUTS];
-                let n = view.inputs().min(MAX_INPUTS);
-                observation::to_fixed(&obs, view.input_shift(), &mut x[..n]);
-                self.mlp.act(&view, &x[..n]).map(|(a, _)| a)
-            }
-            None => None,
+        if frame.goal_reached {
+            fl |= flags::GOAL;
+        }
+        if timeout || (reset_without_done && !frame.collided) {
+            fl |= flags::TIMEOUT | flags::DONE;
+        }
+        let min_beam = frame.ranges.iter().fold(cfg.max_range, |m, r| {
+            m.min(sanitize_range(*r, cfg.max_range))
+        });
+        let r = reward(
+            &cfg.reward,
+            &RewardInput {
+                d_prev: p.goal_dist,
+                // After a reset the pose jumped: no progress term.
+                d: if frame.episode_start {
+                    p.goal_dist
+                } else {
+                    goal_distance(&pose, p.goal)
+                },
+                d0: p.goal_dist0,
+                heading_error: heading_error(&pose, p.goal),
+                min_beam,
+                collided: frame.collided,
+                goal_reached: frame.goal_reached,
+                episode_step: self.episode_step,
+                episode_steps: cfg.episode_steps,
+                action: p.action,
+                advised: p.advised,
+            },
+        );
+        let t = Transition {
+            robot: cfg.robot_id,
+            step: p.step,
+            episode: self.episode.wrapping_sub(frame.episode_start as u32),
+            obs: p.obs,
+            next_obs: *obs,
+            action: p.action,
+            policy_action: p.policy_action,
+            advised_action: p.advised,
+            reward: r,
+            flags: fl,
+            pose: p.pose,
+            ranges_mm: p.ranges_mm,
+            policy_version: p.policy_version,
         };
+        if t.pose.is_finite() {
+            self.encode_into(&Message::Transition(t), &mut out.to_cloud, dropped);
+        }
+        Some(r)
+    }
 
-        // Self-advice a^j (Phase 2), with neighbours' predicted positions as temporary obstacles.
+    /// The actor pi(s_t) (line 5), if a policy runs.
+    fn act(&mut self, obs: &[f32; OBS_DIM]) -> Option<u8> {
+        let view = Borrow::<PolicyStorage<B>>::borrow(&self.policy).active()?;
+        let mut x = [0i16; MAX_INPUTS];
+        let n = view.inputs().min(MAX_INPUTS);
+        observation::to_fixed(obs, view.input_shift(), &mut x[..n]);
+        self.mlp.act(&view, &x[..n]).map(|(a, _)| a)
+    }
+
+    /// Self-advice a^j (Phase 2, line 6), with the neighbours' predicted positions as temporary
+    /// obstacles; without self-advice the driver's own action stands in for it.
+    fn advise(&mut self, frame: &SensorFrame, policy_action: Option<u8>) -> u8 {
+        let cfg = self.cfg;
+        let pose = frame.pose;
         let mut preds = [(0f32, 0f32); MAX_NEIGHBOURS];
         let mut np = 0;
         for n in self.neighbours.iter() {
@@ -648,104 +697,123 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
                 np += 1;
             }
         }
-        let scripted = go_to_goal(&pose, frame.goal);
-        let advised = if cfg.self_advice {
-            self.advice
-                .advise(&cfg, &pose, &frame.ranges, frame.goal, &preds[..np])
-        } else {
-            match cfg.driver {
-                Driver::ScriptedGoToGoal | Driver::Orca => scripted,
-                _ => policy_action.unwrap_or_else(|| {
-                    heading_action(
-                        heading_error(&pose, frame.goal),
-                        cfg.turn_threshold_rad,
-                        cfg.control_period_s,
-                    )
-                }),
-            }
-        };
+        if cfg.self_advice {
+            return self
+                .advice
+                .advise(&cfg, &pose, &frame.ranges, frame.goal, &preds[..np]);
+        }
+        match cfg.driver {
+            Driver::ScriptedGoToGoal | Driver::Orca => go_to_goal(&pose, frame.goal),
+            _ => policy_action.unwrap_or_else(|| {
+                heading_action(
+                    heading_error(&pose, frame.goal),
+                    cfg.turn_threshold_rad,
+                    cfg.control_period_s,
+                )
+            }),
+        }
+    }
 
-        let (mut action, mut source) = match cfg.driver {
+    /// The driver's choice, then advice-guided (or random) exploration (line 7).
+    fn choose(&mut self, frame: &SensorFrame, policy_action: Option<u8>, advised: u8) -> Decided {
+        let cfg = self.cfg;
+        let (action, source) = match cfg.driver {
             Driver::Policy => match policy_action {
                 Some(a) => (a, ActionSource::Policy),
                 None => (advised, ActionSource::NoPolicyAdvice),
             },
             Driver::Advice => (advised, ActionSource::Advice),
-            Driver::ScriptedGoToGoal | Driver::Orca => (scripted, ActionSource::Scripted),
+            Driver::ScriptedGoToGoal | Driver::Orca => {
+                (go_to_goal(&frame.pose, frame.goal), ActionSource::Scripted)
+            }
             Driver::Random => (
                 self.explore.random_action(shared::N_ACTIONS as u8),
                 ActionSource::Exploration,
             ),
         };
-        let chosen = action;
-        let mut fl = 0u8;
+        let mut d = Decided {
+            action,
+            source,
+            chosen: action,
+            flags: 0,
+            cc_triggered: false,
+        };
         if cfg.driver == Driver::Policy
             && policy_action.is_some()
             && !cfg.eval
             && self.explore.explore_now()
         {
-            action = match cfg.explore_with {
+            d.action = match cfg.explore_with {
                 ExploreWith::Advice => advised,
                 ExploreWith::Random => self.explore.random_action(shared::N_ACTIONS as u8),
             };
-            source = ActionSource::Exploration;
-            fl |= flags::EXPLORED;
+            d.source = ActionSource::Exploration;
+            d.flags |= flags::EXPLORED;
         }
+        d
+    }
 
-        // Phase 3 collision controller.
-        let mut cc_triggered = false;
-        if cfg.collision_controller {
-            let s = Situation {
-                pose,
-                prev_action: self.prev_action,
-                chosen: action,
-                ranges: &frame.ranges,
-                max_range: cfg.max_range,
-                t_a: cfg.t_a,
-                safe_distance: cfg.safe_distance,
-                me: cfg.robot_id,
-                tag: self.tag,
-                neighbours: &self.neighbours,
-                guard: collision_controller::WallGuard::of(&cfg),
-            };
-            if let Decision::Override(a) = collision_controller::decide(&s) {
-                cc_triggered = true;
-                if a != action {
-                    fl |= flags::CC_OVERRIDE;
-                }
-                action = a;
-                source = ActionSource::CollisionController;
-            }
+    /// The Phase 3 collision controller (lines 8-12).
+    fn collision_control(&self, frame: &SensorFrame, d: &mut Decided) {
+        let cfg = self.cfg;
+        if !cfg.collision_controller {
+            return;
         }
-        let action = if (action as usize) < shared::N_ACTIONS {
-            action
-        } else {
-            2
+        let s = Situation {
+            pose: frame.pose,
+            prev_action: self.prev_action,
+            chosen: d.action,
+            ranges: &frame.ranges,
+            max_range: cfg.max_range,
+            t_a: cfg.t_a,
+            safe_distance: cfg.safe_distance,
+            me: cfg.robot_id,
+            tag: self.tag,
+            neighbours: &self.neighbours,
+            guard: collision_controller::WallGuard::of(&cfg),
         };
-        // Safety shield: the last check of the action to execute (deviation, `shield` module doc).
+        if let Decision::Override(a) = collision_controller::decide(&s) {
+            d.cc_triggered = true;
+            if a != d.action {
+                d.flags |= flags::CC_OVERRIDE;
+            }
+            d.action = a;
+            d.source = ActionSource::CollisionController;
+        }
+    }
+
+    /// The safety shield: the last check of the action to execute (deviation, `shield` module
+    /// doc). `Some(replacement)` when `action` is unsafe.
+    fn shield(&self, frame: &SensorFrame, action: u8) -> Option<u8> {
+        let cfg = &self.cfg;
         let known = shield::PatchObstacles {
             patch: &self.advice.patch,
             cell_m: cfg.cell_m,
             occ_ratio: cfg.occ_ratio,
         };
         let sensed = shield::Sensed {
-            pose,
+            pose: frame.pose,
             ranges: &frame.ranges,
             neighbours: &self.neighbours,
             now: frame.step,
             known: Some(&known),
         };
-        let shield_pick = shield::replace(&cfg, &sensed, action, self.prev_action);
-        if shield_pick.is_some() {
-            source = ActionSource::Shield;
-        }
-        let action = shield_pick.unwrap_or(action);
+        shield::replace(cfg, &sensed, action, self.prev_action)
+    }
 
-        // Pose forecast to the neighbours (Phase 3, line 9).
-        let pred = predict(pose, self.prev_action, action, cfg.t_a);
+    /// This robot's pose forecast to the neighbours (Phase 3, line 9).
+    fn send_forecast(
+        &mut self,
+        frame: &SensorFrame,
+        action: u8,
+        out: &mut Outbox,
+        dropped: &mut DropCounters,
+    ) {
+        let pose = frame.pose;
+        let pred = predict(pose, self.prev_action, action, self.cfg.t_a);
         if pose.is_finite() && pred.is_finite() {
             let f = PoseForecast {
-                robot: cfg.robot_id,
+                robot: self.cfg.robot_id,
                 step: frame.step,
                 x: pose.x,
                 y: pose.y,
@@ -753,14 +821,21 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
                 pred_y: pred.y,
                 priority: self.tag.0,
             };
-            self.encode_into(&Message::PoseForecast(f), &mut out.to_radio, &mut dropped);
+            self.encode_into(&Message::PoseForecast(f), &mut out.to_radio, dropped);
         }
+    }
 
-        // Update request after a collision (line 15-16), or once at start-up without a policy.
+    /// An update request after a collision (lines 15-16), or once at start-up without a policy.
+    fn request_update(
+        &mut self,
+        frame: &SensorFrame,
+        out: &mut Outbox,
+        dropped: &mut DropCounters,
+    ) {
         let reason = if frame.collided {
             Some(UpdateReason::Collision)
-        } else if cfg.driver == Driver::Policy
-            && Borrow::<PolicyStorage<B>>::borrow(&self.policy).version() == 0
+        } else if self.cfg.driver == Driver::Policy
+            && self.policy_version() == 0
             && !self.asked_startup
         {
             self.asked_startup = true;
@@ -770,46 +845,51 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
         };
         if let Some(reason) = reason {
             let m = Message::UpdateRequest(UpdateRequest {
-                robot: cfg.robot_id,
+                robot: self.cfg.robot_id,
                 reason,
-                have_version: Borrow::<PolicyStorage<B>>::borrow(&self.policy).version(),
+                have_version: self.policy_version(),
             });
-            self.encode_into(&m, &mut out.to_cloud, &mut dropped);
-        }
-
-        // Keep this step until s_{t+1} arrives. (A terminal step's frame is already the first of the
-        // next episode, so there is always a pending step.)
-        self.pending = {
-            Some(Pending {
-                step: frame.step,
-                obs,
-                // A rotation in place is not an action of the policy (`shared::actions`).
-                action: shared::actions::learner_action(action),
-                policy_action: policy_action.unwrap_or(chosen),
-                advised,
-                flags: fl,
-                pose,
-                ranges_mm: ranges_mm(&frame.ranges, cfg.max_range),
-                goal: frame.goal,
-                goal_dist: goal_distance(&pose, frame.goal),
-                goal_dist0: self.goal_dist0,
-                policy_version: Borrow::<PolicyStorage<B>>::borrow(&self.policy).version(),
-            })
-        };
-        self.prev_action = action;
-        self.episode_step = self.episode_step.saturating_add(1);
-        self.totals.add(&dropped);
-        StepResult {
-            action,
-            source,
-            policy_action,
-            advised_action: advised,
-            cc_triggered,
-            shielded: shield_pick.is_some(),
-            prev_reward,
-            dropped,
-            policy_version: Borrow::<PolicyStorage<B>>::borrow(&self.policy).version(),
-            policy_swapped: swapped,
+            self.encode_into(&m, &mut out.to_cloud, dropped);
         }
     }
+
+    /// Keeps this step until s_{t+1} arrives. (A terminal step's frame is already the first of the
+    /// next episode, so there is always a pending step.)
+    fn keep_pending(
+        &mut self,
+        frame: &SensorFrame,
+        obs: [f32; OBS_DIM],
+        d: &Decided,
+        policy_action: Option<u8>,
+        advised: u8,
+    ) {
+        let pose = frame.pose;
+        self.pending = Some(Pending {
+            step: frame.step,
+            obs,
+            // A rotation in place is not an action of the policy (`shared::actions`).
+            action: shared::actions::learner_action(d.action),
+            policy_action: policy_action.unwrap_or(d.chosen),
+            advised,
+            flags: d.flags,
+            pose,
+            ranges_mm: ranges_mm(&frame.ranges, self.cfg.max_range),
+            goal: frame.goal,
+            goal_dist: goal_distance(&pose, frame.goal),
+            goal_dist0: self.goal_dist0,
+            policy_version: self.policy_version(),
+        });
+    }
+}
+
+/// The action of one step as the phases decide it.
+struct Decided {
+    /// The action to execute so far.
+    action: u8,
+    source: ActionSource,
+    /// The driver's choice before exploration and the collision controller.
+    chosen: u8,
+    /// Transition flags (explored, collision-controller override).
+    flags: u8,
+    cc_triggered: bool,
 }

@@ -289,7 +289,8 @@ fn test_checkpoint(
     tests
         .iter()
         .map(|t| {
-            if learner.name() == "stapp" && t.driver == "policy" && t.robots != trained {
+            // As `eval`: robot i runs network i, so fewer robots than trained is fine.
+            if learner.name() == "stapp" && t.driver == "policy" && t.robots > trained {
                 return failed(
                     t,
                     format!(
@@ -579,6 +580,80 @@ fn show(v: &[f64], pct: bool) -> String {
     }
 }
 
+/// The name of the advisor-alone baseline (the `advice` driver) the learned policies are held
+/// against.
+const ADVISOR: &str = "advisor";
+
+/// The learned policies against the advisor alone with `n` robots: per map, the difference of the
+/// median team success over seeds in percentage points (negative: the policy falls short of
+/// its own advisor), and the number of maps where it does.
+fn against_advisor(s: &mut String, r: &TransferResults, n: usize, ms: &[String], mps: &[String]) {
+    use std::fmt::Write;
+    if !ms.iter().any(|m| m == ADVISOR) {
+        return;
+    }
+    let success = |m: &str, me: &str| -> Option<f64> {
+        let v: Vec<f64> = cell(r, m, n, me)
+            .into_iter()
+            .filter(|t| t.error.is_none())
+            .filter_map(|t| t.median_team_success)
+            .collect();
+        experiment::median(&v)
+    };
+    // The learned methods: those tested with the `policy` driver.
+    let names: Vec<&str> = ms
+        .iter()
+        .filter(|me| {
+            r.tests
+                .iter()
+                .any(|t| &t.method == *me && t.driver == "policy")
+        })
+        .map(|me| me.as_str())
+        .collect();
+    if names.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        s,
+        "\nLearned policy minus the advisor alone (percentage points of the medians over seeds; \
+         negative: below its advisor):\n"
+    );
+    let _ = writeln!(s, "| map | {} |", names.join(" | "));
+    let _ = writeln!(s, "|---|{}", "---|".repeat(names.len()));
+    let mut below = vec![(0usize, 0f64); names.len()];
+    for m in mps {
+        let adv = success(m, ADVISOR);
+        let row: Vec<String> = names
+            .iter()
+            .enumerate()
+            .map(|(i, me)| match (success(m, me), adv) {
+                (Some(p), Some(a)) => {
+                    let d = 100.0 * (p - a);
+                    if d < -0.05 {
+                        below[i].0 += 1;
+                        below[i].1 = below[i].1.min(d);
+                    }
+                    format!("{d:+.1}")
+                }
+                _ => "no data".into(),
+            })
+            .collect();
+        let _ = writeln!(s, "| {m} | {} |", row.join(" | "));
+    }
+    for (me, (k, worst)) in names.iter().zip(&below) {
+        let _ = if *k == 0 {
+            writeln!(s, "\n{me}: at least the advisor on every map with data.")
+        } else {
+            writeln!(
+                s,
+                "\n{me}: below the advisor on {k} of {} maps, by up to {:.1} points.",
+                mps.len(),
+                -worst
+            )
+        };
+    }
+}
+
 /// The markdown report. `figs`: file names of written figures.
 pub fn render_report(r: &TransferResults, figs: &[String]) -> String {
     use std::fmt::Write;
@@ -638,6 +713,7 @@ pub fn render_report(r: &TransferResults, figs: &[String]) -> String {
             "\nCollisions per {COLLISIONS_PER} robot-steps (median [min-max] over seeds):\n"
         );
         table(&mut s, &|t| t.collision_rate(), false);
+        against_advisor(&mut s, r, n, &ms, &mps);
         if let Some(f) = figs
             .iter()
             .find(|f| **f == format!("transfer-{n}-robots.png"))
@@ -873,6 +949,31 @@ mod tests {
         // Columns in plan order, untested methods left out; the header quotes a test that ran.
         assert!(md.contains("| map | cma-sa-cc | stapp |"), "{md}");
         assert!(md.contains("5 run(s) x 1200 steps"), "{md}");
+    }
+
+    #[test]
+    fn report_holds_each_learned_policy_against_the_advisor() {
+        let mut r = synthetic();
+        r.methods.push(ADVISOR.into());
+        for seed in 1..=3 {
+            let mut a = test(ADVISOR, seed, "depot", 2, Some(0.8));
+            a.driver = "advice".into();
+            r.tests.push(a);
+        }
+        let md = render_report(&r, &[]);
+        // cma-sa-cc's median 70% against the advisor's 80%; stapp has no data.
+        assert!(
+            md.contains("| map | cma-sa-cc | stapp |\n|---|---|---|\n| depot | -10.0 | no data |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("cma-sa-cc: below the advisor on 1 of 1 maps, by up to 10.0 points."),
+            "{md}"
+        );
+        // Without advisor tests (8 robots here) the comparison says no data, never 0.
+        assert!(md.contains("| depot | no data | no data |"), "{md}");
+        // Without an advisor at all there is no such section.
+        assert!(!render_report(&synthetic(), &[]).contains("minus the advisor"));
     }
 
     #[test]

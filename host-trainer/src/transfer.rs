@@ -620,7 +620,8 @@ fn against_advisor(s: &mut String, r: &TransferResults, n: usize, ms: &[String],
     );
     let _ = writeln!(s, "| map | {} |", names.join(" | "));
     let _ = writeln!(s, "|---|{}", "---|".repeat(names.len()));
-    let mut below = vec![(0usize, 0f64); names.len()];
+    // Per method: maps with data on both sides, maps below the advisor, the largest shortfall.
+    let mut below = vec![(0usize, 0usize, 0f64); names.len()];
     for m in mps {
         let adv = success(m, ADVISOR);
         let row: Vec<String> = names
@@ -629,9 +630,10 @@ fn against_advisor(s: &mut String, r: &TransferResults, n: usize, ms: &[String],
             .map(|(i, me)| match (success(m, me), adv) {
                 (Some(p), Some(a)) => {
                     let d = 100.0 * (p - a);
+                    below[i].0 += 1;
                     if d < -0.05 {
-                        below[i].0 += 1;
-                        below[i].1 = below[i].1.min(d);
+                        below[i].1 += 1;
+                        below[i].2 = below[i].2.min(d);
                     }
                     format!("{d:+.1}")
                 }
@@ -640,16 +642,15 @@ fn against_advisor(s: &mut String, r: &TransferResults, n: usize, ms: &[String],
             .collect();
         let _ = writeln!(s, "| {m} | {} |", row.join(" | "));
     }
-    for (me, (k, worst)) in names.iter().zip(&below) {
-        let _ = if *k == 0 {
-            writeln!(s, "\n{me}: at least the advisor on every map with data.")
-        } else {
-            writeln!(
+    for (me, (with_data, k, worst)) in names.iter().zip(&below) {
+        let _ = match (with_data, k) {
+            (0, _) => writeln!(s, "\n{me}: no data (no map tested for both)."),
+            (n, 0) => writeln!(s, "\n{me}: at least the advisor on all {n} maps with data."),
+            (n, k) => writeln!(
                 s,
-                "\n{me}: below the advisor on {k} of {} maps, by up to {:.1} points.",
-                mps.len(),
+                "\n{me}: below the advisor on {k} of {n} maps with data, by up to {:.1} points.",
                 -worst
-            )
+            ),
         };
     }
 }
@@ -967,11 +968,17 @@ mod tests {
             "{md}"
         );
         assert!(
-            md.contains("cma-sa-cc: below the advisor on 1 of 1 maps, by up to 10.0 points."),
+            md.contains(
+                "cma-sa-cc: below the advisor on 1 of 1 maps with data, by up to 10.0 points."
+            ),
             "{md}"
         );
         // Without advisor tests (8 robots here) the comparison says no data, never 0.
         assert!(md.contains("| depot | no data | no data |"), "{md}");
+        assert!(
+            md.contains("stapp: no data (no map tested for both)."),
+            "{md}"
+        );
         // Without an advisor at all there is no such section.
         assert!(!render_report(&synthetic(), &[]).contains("minus the advisor"));
     }

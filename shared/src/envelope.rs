@@ -333,6 +333,14 @@ impl RawHeader {
     }
 }
 
+/// The kind a frame claims (byte 1 of the fixed header), without any other
+/// check: for routing only (a receiver that hands frames of other kinds on
+/// unopened). `None` for a frame without that byte or with an unknown kind.
+/// [`decode`] still checks everything.
+pub fn claimed_kind(bytes: &[u8]) -> Option<Kind> {
+    Kind::from_u8(*bytes.get(1)?).ok()
+}
+
 /// Checks a frame's envelope, in this order: length of the fixed header,
 /// version, kind, frame length against the length field and the kind's tag,
 /// run id, the tag (HMAC-SHA256 or SipHash-2-4-128 under `key`). Returns the
@@ -483,6 +491,25 @@ mod tests {
     ];
 
     /// The derived SipHash key of KEY: HMAC-SHA256(KEY, label)[..16] (Python).
+    #[test]
+    fn claimed_kind_reads_byte_1_only() {
+        let mut buf = [0u8; MAX_FRAME];
+        let m = Message::Heartbeat(crate::messages::Heartbeat {
+            role: crate::messages::Role::Trainer,
+            step: 3,
+            time_ms: 0,
+            rejected: 0,
+        });
+        let n = encode(&m, 7, 1, &key(), &mut buf).unwrap();
+        assert_eq!(claimed_kind(&buf[..n]), Some(Kind::Heartbeat));
+        assert_eq!(
+            claimed_kind(&[0, Kind::PoseForecast as u8]),
+            Some(Kind::PoseForecast)
+        );
+        assert_eq!(claimed_kind(&[3]), None);
+        assert_eq!(claimed_kind(&[3, 0xEE, 1, 2]), None);
+    }
+
     #[test]
     fn sip_key_is_derived_by_hmac() {
         assert_eq!(

@@ -97,7 +97,7 @@ enum Down {
 
 /// Sorts one down frame; `last` is the sequence number of the last heartbeat taken.
 fn classify(f: &[u8], run_id: u64, key: &AuthKey, last: &mut LastSeq) -> Down {
-    if f.get(1) != Some(&(Kind::Heartbeat as u8)) {
+    if shared::envelope::claimed_kind(f) != Some(Kind::Heartbeat) {
         return Down::Other;
     }
     match shared::decode(f, run_id, key) {

@@ -470,6 +470,18 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
                 d.wire(WireError::BadAuth);
                 continue;
             };
+            // A neighbour's forecast, every step from each: decoded on its own, without building
+            // a whole `Message` (same checks, same counters).
+            if shared::envelope::claimed_kind(bytes) == Some(shared::Kind::PoseForecast) {
+                match shared::envelope::decode_forecast(bytes, self.cfg.run_id, key) {
+                    Ok((h, f)) if self.inbox_seqs.fresh_forecast(&h, &f) => {
+                        self.on_forecast(&f, step, here, d)
+                    }
+                    Ok(_) => d.replayed = d.replayed.saturating_add(1),
+                    Err(e) => d.wire(e),
+                }
+                continue;
+            }
             let msg = match shared::decode(bytes, self.cfg.run_id, key) {
                 Ok((h, m)) if self.inbox_seqs.fresh(&h, &m) => m,
                 Ok(_) => {
@@ -489,13 +501,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
                     None
                 }
                 Message::PoseForecast(f) => {
-                    match self.neighbours.hear(f, me, step, here) {
-                        Heard::Updated { flipped_off: true } => self.tag.on_neighbour_gave_up(),
-                        Heard::Updated { .. } => {}
-                        Heard::Ignored | Heard::Full => {
-                            d.stale_forecast = d.stale_forecast.saturating_add(1)
-                        }
-                    }
+                    self.on_forecast(f, step, here, d);
                     None
                 }
                 Message::Transition(_) | Message::UpdateRequest(_) | Message::Heartbeat(_) => {
@@ -516,6 +522,15 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             }
         }
         swapped
+    }
+
+    /// A fresh, authenticated neighbour forecast: into the neighbour table (and the priority tag).
+    fn on_forecast(&mut self, f: &PoseForecast, step: u32, here: (f32, f32), d: &mut DropCounters) {
+        match self.neighbours.hear(f, self.cfg.robot_id, step, here) {
+            Heard::Updated { flipped_off: true } => self.tag.on_neighbour_gave_up(),
+            Heard::Updated { .. } => {}
+            Heard::Ignored | Heard::Full => d.stale_forecast = d.stale_forecast.saturating_add(1),
+        }
     }
 
     /// One control step (Algorithm 1). Never panics, for any frame and any inbox bytes. The

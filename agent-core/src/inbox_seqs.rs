@@ -10,7 +10,7 @@
 //! start time in nanoseconds, so a restarted trainer is always newer).
 
 use shared::replay::{LastSeq, SenderSeqs, Verdict};
-use shared::{Header, Kind, Message};
+use shared::{Header, Kind, Message, PoseForecast};
 
 /// Neighbour robots whose forecast counts are kept. Never freed (a forgotten
 /// neighbour's recorded frames would be fresh again); a team larger than this
@@ -51,10 +51,13 @@ impl InboxSeqs {
             (Kind::PolicyHeader, _) => self.policy_header.accept(h.seq),
             (Kind::PolicyChunk, _) => self.policy_chunk.accept(h.seq),
             (Kind::MapTile, _) => self.map_tile.accept(h.seq),
-            (_, Message::PoseForecast(f)) => {
-                self.forecasts.accept(f.robot, h.seq) == Verdict::Fresh
-            }
+            (_, Message::PoseForecast(f)) => self.fresh_forecast(h, f),
             _ => true,
         }
+    }
+
+    /// [`InboxSeqs::fresh`] for a forecast decoded on its own (`shared::envelope::decode_forecast`).
+    pub fn fresh_forecast(&mut self, h: &Header, f: &PoseForecast) -> bool {
+        self.forecasts.accept(f.robot, h.seq) == Verdict::Fresh
     }
 }

@@ -444,6 +444,23 @@ pub fn decode_transition(
     }
 }
 
+/// [`decode`] for a frame expected to be a [`PoseForecast`] (a robot hears one
+/// from every neighbour every step): the same checks and the same errors, and
+/// [`WireError::BadKind`] for a frame of another kind. Returns the forecast itself
+/// rather than a [`Message`] (~1 KB, sized for a policy chunk), which would
+/// otherwise be built and moved for each of them on the MCU.
+pub fn decode_forecast(
+    bytes: &[u8],
+    expected_run: u64,
+    key: &AuthKey,
+) -> Result<(Header, PoseForecast), WireError> {
+    let (header, p) = open(bytes, expected_run, key)?;
+    if header.kind != Kind::PoseForecast {
+        return Err(WireError::BadKind(header.kind as u8));
+    }
+    Ok((header, valid(payload(p)?, PoseForecast::validate)?))
+}
+
 #[cfg(test)]
 mod tests {
     //! Literal frames; the tags were computed independently in Python:
@@ -491,6 +508,50 @@ mod tests {
     ];
 
     /// The derived SipHash key of KEY: HMAC-SHA256(KEY, label)[..16] (Python).
+    #[test]
+    fn decode_forecast_agrees_with_decode() {
+        let f = PoseForecast {
+            robot: 3,
+            step: 9,
+            x: 1.5,
+            y: -2.0,
+            pred_x: 1.53,
+            pred_y: -2.0,
+            priority: true,
+        };
+        let mut buf = [0u8; MAX_FRAME];
+        let n = encode(&Message::PoseForecast(f), RUN, 5, &key(), &mut buf).unwrap();
+        let frame = &buf[..n];
+        let (h, g) = decode_forecast(frame, RUN, &key()).unwrap();
+        assert_eq!((h.seq, h.kind, g), (5, Kind::PoseForecast, f));
+        // Every corruption gives decode's error.
+        for i in 0..n {
+            let mut bad = frame.to_vec();
+            bad[i] ^= 0x40;
+            let want = decode(&bad, RUN, &key()).map(|(h, _)| h);
+            assert_eq!(
+                decode_forecast(&bad, RUN, &key()).map(|(h, _)| h),
+                want,
+                "byte {i}"
+            );
+        }
+        assert_eq!(
+            decode_forecast(&frame[..n - 1], RUN, &key()).map(|(h, _)| h),
+            decode(&frame[..n - 1], RUN, &key()).map(|(h, _)| h)
+        );
+        // Another kind: BadKind with its byte.
+        let m = Message::UpdateRequest(crate::messages::UpdateRequest {
+            robot: 1,
+            reason: crate::messages::UpdateReason::Collision,
+            have_version: 0,
+        });
+        let n = encode(&m, RUN, 6, &key(), &mut buf).unwrap();
+        assert_eq!(
+            decode_forecast(&buf[..n], RUN, &key()),
+            Err(WireError::BadKind(Kind::UpdateRequest as u8))
+        );
+    }
+
     #[test]
     fn claimed_kind_reads_byte_1_only() {
         let mut buf = [0u8; MAX_FRAME];

@@ -94,12 +94,14 @@ impl Neighbours {
         match self.slots.push(n) {
             Ok(()) => Heard::Updated { flipped_off: false },
             Err(_) => {
+                // Squared distances: only their order matters (no square root per entry).
                 let far = |p: (f32, f32)| {
-                    let d = crate::observation::hypot(p.0 - here.0, p.1 - here.1);
-                    if d.is_nan() {
+                    let (dx, dy) = (p.0 - here.0, p.1 - here.1);
+                    let d2 = dx * dx + dy * dy;
+                    if d2.is_nan() {
                         f32::INFINITY
                     } else {
-                        d
+                        d2
                     }
                 };
                 let mut idx = 0;

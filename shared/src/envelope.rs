@@ -341,6 +341,21 @@ pub fn claimed_kind(bytes: &[u8]) -> Option<Kind> {
     Kind::from_u8(*bytes.get(1)?).ok()
 }
 
+/// [`open`] for a frame expected to be of `kind`: [`WireError::BadKind`] with the
+/// kind byte for an authentic frame of another kind.
+fn open_as<'a>(
+    kind: Kind,
+    bytes: &'a [u8],
+    expected_run: u64,
+    key: &AuthKey,
+) -> Result<(Header, &'a [u8]), WireError> {
+    let (header, p) = open(bytes, expected_run, key)?;
+    if header.kind != kind {
+        return Err(WireError::BadKind(header.kind as u8));
+    }
+    Ok((header, p))
+}
+
 /// Checks a frame's envelope, in this order: length of the fixed header,
 /// version, kind, frame length against the length field and the kind's tag,
 /// run id, the tag (HMAC-SHA256 or SipHash-2-4-128 under `key`). Returns the
@@ -433,10 +448,7 @@ pub fn decode_transition(
     expected_run: u64,
     key: &AuthKey,
 ) -> Result<(Header, Transition), WireError> {
-    let (header, p) = open(bytes, expected_run, key)?;
-    if header.kind != Kind::Transition {
-        return Err(WireError::BadKind(header.kind as u8));
-    }
+    let (header, p) = open_as(Kind::Transition, bytes, expected_run, key)?;
     match read_transition(p) {
         Some(t) if t.validate() => Ok((header, t)),
         Some(_) => Err(WireError::BadValue),
@@ -454,10 +466,7 @@ pub fn decode_forecast(
     expected_run: u64,
     key: &AuthKey,
 ) -> Result<(Header, PoseForecast), WireError> {
-    let (header, p) = open(bytes, expected_run, key)?;
-    if header.kind != Kind::PoseForecast {
-        return Err(WireError::BadKind(header.kind as u8));
-    }
+    let (header, p) = open_as(Kind::PoseForecast, bytes, expected_run, key)?;
     Ok((header, valid(payload(p)?, PoseForecast::validate)?))
 }
 

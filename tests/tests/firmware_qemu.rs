@@ -27,6 +27,17 @@ fn first_difference(a: &[u8], b: &[u8]) -> Option<usize> {
         .or((a.len() != b.len()).then_some(a.len().min(b.len())))
 }
 
+/// Every one of `steps` output records of the QEMU run equals the host's, and so do the bytes.
+fn assert_all_steps_identical(host_out: &[u8], run: &QemuRun, steps: u32) {
+    assert_eq!(
+        identical_steps(host_out, &run.output).unwrap(),
+        steps as usize,
+        "console:\n{}",
+        run.console
+    );
+    assert_eq!(host_out, &run.output[..]);
+}
+
 fn same_bytes(profile: Profile) {
     let qemu = check_qemu().unwrap_or_else(|e| panic!("{e}"));
     let elf =
@@ -124,13 +135,7 @@ fn firmware_builds_for_riscv32imac() {
     let (host_out, _) = replay_on_host(Profile::Small, &trace).unwrap_or_else(|e| panic!("{e}"));
     let run = run_qemu_riscv(&elf, &trace, &work_dir("riscv-small"), 300)
         .unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(
-        identical_steps(&host_out, &run.output).unwrap(),
-        STEPS as usize,
-        "console:\n{}",
-        run.console
-    );
-    assert_eq!(host_out, run.output);
+    assert_all_steps_identical(&host_out, &run, STEPS);
     // minstret under -icount counts the 2,000,000-instruction loop (+ the CSR reads).
     let cal = run.stats.one("cal_ticks").unwrap();
     assert!((2_000_000..2_000_010).contains(&cal), "cal_ticks {cal}");
@@ -154,13 +159,7 @@ fn small_profile_same_bytes_in_qemu_in_a_crowd() {
     assert!(summary.shield_overrides >= 1, "{summary:?}");
     let run = run_qemu(&elf, &trace, &work_dir("small-crowd"), 300)
         .unwrap_or_else(|e| panic!("{qemu}: {e}"));
-    assert_eq!(
-        identical_steps(&host_out, &run.output).unwrap(),
-        CROWD_STEPS as usize,
-        "console:\n{}",
-        run.console
-    );
-    assert_eq!(host_out, run.output);
+    assert_all_steps_identical(&host_out, &run, CROWD_STEPS);
 }
 
 /// A broken trace is rejected with what and where, not replayed.

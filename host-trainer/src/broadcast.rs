@@ -114,15 +114,7 @@ impl Broadcaster {
         version: u32,
         calib: &[[f32; OBS_DIM]],
     ) -> anyhow::Result<(PolicyHeader, Vec<PolicyChunk>)> {
-        let float: Vec<FloatLayer> = layers
-            .iter()
-            .map(|l| FloatLayer {
-                inputs: l.inputs,
-                outputs: l.outputs,
-                weights: &l.weights,
-                bias: &l.bias,
-            })
-            .collect();
+        let float: Vec<FloatLayer> = layers.iter().map(ActorLayer::view).collect();
         let shapes: Vec<shared::LayerShape> = layers
             .iter()
             .map(|l| shared::LayerShape {

@@ -40,15 +40,8 @@ pub struct LearnerStats {
     pub target_updates: u64,
 }
 
-/// One dense layer of the actor, in the float form the quantiser (`shared::quant::FloatLayer`) takes.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ActorLayer {
-    pub inputs: usize,
-    pub outputs: usize,
-    /// Row-major `[outputs][inputs]`.
-    pub weights: Vec<f32>,
-    pub bias: Vec<f32>,
-}
+/// One dense layer of the actor (the one float layer type, owned; the quantiser reads its `view()`).
+pub use shared::quant::ActorLayer;
 
 /// `train_step` stops training after too many consecutive non-finite losses.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -164,7 +164,7 @@ fn on_off(s: &str) -> Result<bool, String> {
 
 fn main() -> ExitCode {
     // The transport benchmark re-runs this executable as its second process.
-    transport::bench::maybe_run_child();
+    transport_bench::maybe_run_child();
     let cli = Cli::parse();
     let r = match cli.cmd {
         Cmd::Train {
@@ -253,7 +253,7 @@ fn main() -> ExitCode {
             .map(|_| ())
         }
         Cmd::Bench { json, robots } => host_trainer::bench::run_bench(json, &robots).map(|_| ()),
-        Cmd::BenchTransport { json } => transport::bench::run_bench_transport(json).map(|_| ()),
+        Cmd::BenchTransport { json } => transport_bench::run_bench_transport(json).map(|_| ()),
         Cmd::Experiment(opts) if transfer::is_transfer(&opts.kind) => transfer::run(&opts),
         Cmd::Experiment(opts) => experiment::run(&opts),
         Cmd::SimServe { run } => host_trainer::launch::sim_serve_command(&run),

@@ -552,25 +552,19 @@ impl Trainer {
 
     /// Drains the link and processes what is complete. Returns the sim heartbeats seen.
     ///
-    /// Each frame is decoded where the transport holds it (over iceoryx2: in shared memory),
-    /// not copied out first. After an error (from a lockstep flush) the rest of this drain's
-    /// frames are skipped and the error returned, as if the drain had ended there.
+    /// The receive callback only decodes and queues: each frame is decoded where the transport
+    /// holds it (over iceoryx2: in shared memory, not copied out first), and in lockstep a sim
+    /// heartbeat closes the steps queued before it. Learning and the broadcasts it triggers run
+    /// after the drain has returned, so no shared-memory sample is held while the learner trains.
     fn pump(&mut self, link: &mut Link) -> anyhow::Result<Vec<u64>> {
         let lockstep = self.cfg.run.mode == Mode::Lockstep;
-        let tx = &mut *link.tx;
         let mut beats = Vec::new();
-        let mut failed: Option<anyhow::Error> = None;
+        let mut closed: Vec<Vec<Transition>> = Vec::new();
         let res = link.rx.drain(&mut |f| {
-            if failed.is_some() {
-                return;
-            }
             if let Some(s) = self.on_frame(f) {
                 // In lockstep a heartbeat closes the step: everything before it is complete.
                 if lockstep {
-                    if let Err(e) = self.flush_all(tx) {
-                        failed = Some(e);
-                        return;
-                    }
+                    closed.extend(std::mem::take(&mut self.pending).into_values());
                 }
                 beats.push(s);
             }
@@ -579,20 +573,13 @@ impl Trainer {
         if let Err(e) = res {
             return Err(SimGoneError(e.to_string()).into());
         }
-        if let Some(e) = failed {
-            return Err(e);
+        for g in closed {
+            self.process_group(g, link.tx)?;
         }
         if self.cfg.run.mode == Mode::FreeRunning {
             self.flush_complete(link.tx)?;
         }
         Ok(beats)
-    }
-
-    fn flush_all(&mut self, tx: &mut dyn FrameTx) -> anyhow::Result<()> {
-        while let Some((_, g)) = self.pending.pop_first() {
-            self.process_group(g, tx)?;
-        }
-        Ok(())
     }
 
     /// Free-running: a group is processed once every robot sent, or when two newer steps arrived.

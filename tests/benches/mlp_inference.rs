@@ -152,8 +152,8 @@ fn bench(c: &mut Criterion) {
         .iter()
         .map(|l| {
             (
-                Tensor::from_slice(&l.w).view([l.outputs as i64, l.inputs as i64]),
-                Tensor::from_slice(&l.b),
+                Tensor::from_slice(&l.weights).view([l.outputs as i64, l.inputs as i64]),
+                Tensor::from_slice(&l.bias),
             )
         })
         .collect();

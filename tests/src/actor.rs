@@ -1,15 +1,7 @@
 //! A float actor (the paper's 29-512-512-5, ReLU between layers) with PyTorch's default
 //! initialisation, shared by the quantisation accuracy test and the inference benchmark.
 
-use shared::quant::FloatLayer;
-
-/// Row-major `[out][in]` weights and biases of one layer.
-pub struct Layer {
-    pub inputs: usize,
-    pub outputs: usize,
-    pub w: Vec<f32>,
-    pub b: Vec<f32>,
-}
+use shared::quant::{ActorLayer as Layer, FloatLayer};
 
 /// Deterministic xorshift in [-1, 1).
 fn uniform(s: &mut u64) -> f32 {
@@ -29,23 +21,15 @@ pub fn random_actor(dims: &[usize], seed: u64) -> Vec<Layer> {
             Layer {
                 inputs: d[0],
                 outputs: d[1],
-                w: (0..d[0] * d[1]).map(|_| uniform(&mut s) * k).collect(),
-                b: (0..d[1]).map(|_| uniform(&mut s) * k).collect(),
+                weights: (0..d[0] * d[1]).map(|_| uniform(&mut s) * k).collect(),
+                bias: (0..d[1]).map(|_| uniform(&mut s) * k).collect(),
             }
         })
         .collect()
 }
 
 pub fn float_layers(layers: &[Layer]) -> Vec<FloatLayer<'_>> {
-    layers
-        .iter()
-        .map(|l| FloatLayer {
-            inputs: l.inputs,
-            outputs: l.outputs,
-            weights: &l.w,
-            bias: &l.b,
-        })
-        .collect()
+    layers.iter().map(Layer::view).collect()
 }
 
 /// Plain f32 forward (f64 accumulation), the float reference without tch.
@@ -54,8 +38,8 @@ pub fn forward_f32(layers: &[Layer], x: &[f32]) -> Vec<f32> {
     for (i, l) in layers.iter().enumerate() {
         let mut o = vec![0f32; l.outputs];
         for (r, out) in o.iter_mut().enumerate() {
-            let row = &l.w[r * l.inputs..(r + 1) * l.inputs];
-            let s: f64 = l.b[r] as f64
+            let row = &l.weights[r * l.inputs..(r + 1) * l.inputs];
+            let s: f64 = l.bias[r] as f64
                 + row
                     .iter()
                     .zip(&a)

@@ -4,7 +4,6 @@
 //! The traits are deliberately tiny so the sim and the trainer do not know
 //! whether they talk in-process ([`mem_pair`]) or across processes (iceoryx2).
 
-pub mod bench;
 pub mod iox2;
 pub mod mem;
 pub mod process;

@@ -34,7 +34,7 @@ fn snapshot() -> BTreeSet<String> {
 fn stale_shared_memory_of_a_killed_process_is_cleaned_on_start() {
     let id = format!("stale{}", std::process::id());
     let before = snapshot();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_transport-bench-child"))
+    let mut child = Command::new(env!("CARGO_BIN_EXE_transport-peer"))
         .args(["hold", &id])
         .stdout(Stdio::piped())
         .spawn()

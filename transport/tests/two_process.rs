@@ -1,5 +1,5 @@
 //! The iceoryx2 transport between two real processes: the test is the trainer,
-//! `transport-bench-child` is the sim.
+//! `transport-peer` is the sim.
 
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
@@ -8,7 +8,7 @@ use transport::iox2::{open_trainer_side, side_running, PeerState, Side};
 use transport::process::ChildGuard;
 use transport::{FrameRx, FrameTx};
 
-const CHILD: &str = env!("CARGO_BIN_EXE_transport-bench-child");
+const CHILD: &str = env!("CARGO_BIN_EXE_transport-peer");
 
 fn run_id(tag: &str) -> String {
     format!("tp{}-{tag}", std::process::id())
@@ -20,7 +20,7 @@ fn start(mode: &str, id: &str) -> ChildGuard {
         .args([mode, id])
         .stdout(Stdio::piped())
         .spawn()
-        .expect("spawn transport-bench-child");
+        .expect("spawn transport-peer");
     let out = child.stdout.take().unwrap();
     let guard = ChildGuard::new(child).with_grace(Duration::from_secs(2));
     let mut line = String::new();

@@ -3,7 +3,8 @@
 
 use super::*;
 
-/// One float layer of the actor.
+/// One float layer of the actor, borrowed: what the quantiser reads (no heap, so the robot side can
+/// use it too). [`ActorLayer`] is the same layer owned.
 #[derive(Debug, Clone, Copy)]
 pub struct FloatLayer<'a> {
     pub inputs: usize,
@@ -11,6 +12,31 @@ pub struct FloatLayer<'a> {
     /// Row-major `[out][in]`.
     pub weights: &'a [f32],
     pub bias: &'a [f32],
+}
+
+/// One dense layer of a float actor, owned (feature `alloc`): what a learner exports and a test
+/// builds; [`ActorLayer::view`] hands it to the quantiser.
+#[cfg(feature = "alloc")]
+#[derive(Debug, Clone, PartialEq)]
+pub struct ActorLayer {
+    pub inputs: usize,
+    pub outputs: usize,
+    /// Row-major `[outputs][inputs]`.
+    pub weights: alloc::vec::Vec<f32>,
+    pub bias: alloc::vec::Vec<f32>,
+}
+
+#[cfg(feature = "alloc")]
+impl ActorLayer {
+    /// The layer as the quantiser reads it.
+    pub fn view(&self) -> FloatLayer<'_> {
+        FloatLayer {
+            inputs: self.inputs,
+            outputs: self.outputs,
+            weights: &self.weights,
+            bias: &self.bias,
+        }
+    }
 }
 
 /// What [`quantize_into`] chose.

@@ -1,4 +1,4 @@
-//! `cargo run -p transport --release --example codec_cost`: in-process cost of each
+//! `cargo run -p transport-bench --release --example codec_cost`: in-process cost of each
 //! part of one transition envelope's trip, to read `bench-transport`'s `p50_ns`
 //! against `p50_ns_raw` with.
 //!
@@ -9,16 +9,16 @@ use shared::transition_wire::{read_transition, write_transition};
 use shared::{Message, Transition};
 use std::hint::black_box;
 
-/// Median ns per call of `f` (see `transport::bench::median_ns`).
+/// Median ns per call of `f` (see `transport_bench::median_ns`).
 fn median_ns(f: impl FnMut(usize)) -> f64 {
-    transport::bench::median_ns(2000, f)
+    transport_bench::median_ns(2000, f)
 }
 
 fn main() {
     let key = shared::AuthKey::new([0x5a; 32]);
     let mut buf = [0u8; shared::MAX_FRAME];
     let msgs: Vec<Message> = (0..1000)
-        .map(|i| Message::Transition(transport::bench::sample_transition(i)))
+        .map(|i| Message::Transition(transport_bench::sample_transition(i)))
         .collect();
     let enc = median_ns(|i| {
         black_box(shared::encode(black_box(&msgs[i % 1000]), 1, i as u64, &key, &mut buf).unwrap());
@@ -56,7 +56,7 @@ fn main() {
         h.write(black_box(body));
         black_box(h.finish128());
     });
-    let t0 = transport::bench::sample_transition(5);
+    let t0 = transport_bench::sample_transition(5);
     // The payload alone: protocol version 1's postcard (serde, element by element)
     // against version 2's fixed layout (shared::transition_wire).
     let mut pbuf = [0u8; shared::MAX_FRAME];

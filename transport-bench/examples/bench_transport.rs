@@ -1,10 +1,10 @@
-//! `cargo run -p transport --release --example bench_transport [-- --text]`:
+//! `cargo run -p transport-bench --release --example bench_transport [-- --text]`:
 //! the shared-memory benchmark without host-trainer (same code as
 //! `host-trainer bench-transport --json`).
 fn main() {
-    transport::bench::maybe_run_child();
+    transport_bench::maybe_run_child();
     let json = !std::env::args().any(|a| a == "--text");
-    if let Err(e) = transport::bench::run_bench_transport(json) {
+    if let Err(e) = transport_bench::run_bench_transport(json) {
         eprintln!("bench-transport failed: {e:#}");
         std::process::exit(1);
     }

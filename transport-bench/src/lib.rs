@@ -1,4 +1,4 @@
-//! The shared-memory benchmark: transition envelopes between a
+//! The transport benchmark (`host-trainer bench-transport`): transition envelopes between a
 //! sim process and a trainer process over iceoryx2, against a Unix domain socket
 //! and against raw iceoryx2 without encoding.
 //!
@@ -6,7 +6,7 @@
 //! (`Instant`) in the measuring (trainer) process, so no clock is shared across
 //! processes. Per hop, the envelope variants include everything a real frame
 //! costs: `shared::encode` of a real `Transition` (its SipHash-2-4-128 tag included) straight into
-//! the loaned shared-memory sample ([`crate::iox2::Iox2Tx::send_with`]), the
+//! the loaned shared-memory sample ([`transport::iox2::Iox2Tx::send_with`]), the
 //! transfer, and `shared::decode_transition` (tag check, payload, range checks) in place in
 //! shared memory on the other side; the echo side decodes and re-encodes from
 //! inside its `drain` callback. A frame counts as received when the callback that
@@ -33,9 +33,6 @@
 //! executable itself with the hidden first argument [`CHILD_ARG`], which its `main`
 //! must hand to [`maybe_run_child`] first thing.
 
-use crate::iox2::{open_side, Iox2Config, Iox2Rx, Side};
-use crate::process::ChildGuard;
-use crate::{FrameRx, FrameTx};
 use anyhow::{anyhow, bail, Context};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -47,6 +44,9 @@ use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::PathBuf;
 use std::process::Command;
 use std::time::{Duration, Instant};
+use transport::iox2::{open_side, Iox2Config, Iox2Rx, Side};
+use transport::process::ChildGuard;
+use transport::{FrameRx, FrameTx};
 
 /// First argument that turns an executable into the benchmark's second process.
 pub const CHILD_ARG: &str = "__transport-bench-child";
@@ -303,7 +303,7 @@ impl Idle {
 
 /// Envelope frames over the transport's iceoryx2 sides.
 struct EnvLink {
-    tx: crate::iox2::Iox2Tx,
+    tx: transport::iox2::Iox2Tx,
     rx: Iox2Rx,
     child: ChildGuard,
     buf: [u8; shared::MAX_FRAME],
@@ -412,7 +412,7 @@ fn raw_ports(
 }
 
 fn raw_node() -> anyhow::Result<Node<ipc::Service>> {
-    crate::iox2::quiet_logs();
+    transport::iox2::quiet_logs();
     NodeBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
@@ -920,7 +920,7 @@ pub fn child_main(args: &[String]) -> i32 {
         [m, a, ..] => (m.as_str(), a.as_str()),
         _ => {
             eprintln!(
-                "usage: transport-bench-child iox2-echo|iox2-bounce|raw-echo|uds-echo|uds-bounce|iox2-flood|sim-peer|hold ARG"
+                "usage: transport-bench-child iox2-echo|iox2-bounce|raw-echo|uds-echo|uds-bounce|iox2-flood ARG"
             );
             return 2;
         }
@@ -932,10 +932,8 @@ pub fn child_main(args: &[String]) -> i32 {
         "uds-echo" => child_uds_echo(arg),
         "uds-bounce" => child_uds_bounce(arg),
         "iox2-flood" => child_flood(arg),
-        "sim-peer" => child_sim_peer(arg),
-        "hold" => child_hold(arg),
         other => Err(anyhow!(
-            "unknown mode {other:?}; accepted: iox2-echo, iox2-bounce, raw-echo, uds-echo, uds-bounce, iox2-flood, sim-peer, hold"
+            "unknown mode {other:?}; accepted: iox2-echo, iox2-bounce, raw-echo, uds-echo, uds-bounce, iox2-flood"
         )),
     };
     match r {
@@ -978,7 +976,7 @@ fn child_iox2_echo(id: &str) -> anyhow::Result<()> {
             idle.busy();
         }
         spins = spins.wrapping_add(1);
-        if spins & 0xFFFF == 0 && rx.peer_state() == crate::iox2::PeerState::Gone {
+        if spins & 0xFFFF == 0 && rx.peer_state() == transport::iox2::PeerState::Gone {
             bail!("the measuring process is gone");
         }
         idle.wait();
@@ -1016,7 +1014,7 @@ fn child_iox2_bounce(id: &str) -> anyhow::Result<()> {
             idle.busy();
         }
         spins = spins.wrapping_add(1);
-        if spins & 0xFFFF == 0 && rx.peer_state() == crate::iox2::PeerState::Gone {
+        if spins & 0xFFFF == 0 && rx.peer_state() == transport::iox2::PeerState::Gone {
             bail!("the measuring process is gone");
         }
         idle.wait();
@@ -1053,7 +1051,7 @@ fn child_flood(arg: &str) -> anyhow::Result<()> {
             continue;
         };
         if sent - a.min(sent) + BATCH as u64 > WINDOW {
-            if Instant::now() > deadline || rx.peer_state() == crate::iox2::PeerState::Gone {
+            if Instant::now() > deadline || rx.peer_state() == transport::iox2::PeerState::Gone {
                 bail!("the measuring process stopped acknowledging");
             }
             std::hint::spin_loop();
@@ -1076,7 +1074,7 @@ fn child_flood(arg: &str) -> anyhow::Result<()> {
     // Stay until the parent has drained everything and says quit (or is gone).
     let limit = Instant::now() + Duration::from_secs(30);
     let mut quit = false;
-    while !quit && rx.peer_state() == crate::iox2::PeerState::Alive && Instant::now() < limit {
+    while !quit && rx.peer_state() == transport::iox2::PeerState::Alive && Instant::now() < limit {
         rx.drain(&mut |f| quit |= f.is_empty())?;
         std::thread::sleep(Duration::from_millis(1));
     }
@@ -1153,43 +1151,5 @@ fn child_uds_bounce(path: &str) -> anyhow::Result<()> {
             return Ok(());
         }
         s.write_all(&buf[..UDS_PREFIX + n])?;
-    }
-}
-
-/// Test peer: opens the sim side of `id`, says `ready` on stdout once the trainer
-/// is subscribed, then echoes every frame back unchanged; an empty frame ends it.
-fn child_sim_peer(id: &str) -> anyhow::Result<()> {
-    let (mut tx, mut rx) = open_side(id, Side::Sim, &Iox2Config::default())?;
-    tx.wait_for_peer(Duration::from_secs(20))?;
-    println!("ready");
-    let mut out: Vec<Vec<u8>> = Vec::new();
-    loop {
-        let mut quit = false;
-        rx.drain(&mut |f| {
-            if f.is_empty() {
-                quit = true;
-            } else {
-                out.push(f.to_vec());
-            }
-        })?;
-        for f in out.drain(..) {
-            tx.send(&f)?;
-        }
-        if quit {
-            return Ok(());
-        }
-        if rx.peer_state() == crate::iox2::PeerState::Gone {
-            bail!("the trainer side is gone");
-        }
-        std::thread::sleep(Duration::from_micros(200));
-    }
-}
-
-/// Test peer: opens the sim side of `id`, says `ready` on stdout, and waits to be killed.
-fn child_hold(id: &str) -> anyhow::Result<()> {
-    let _side = open_side(id, Side::Sim, &Iox2Config::default())?;
-    println!("ready");
-    loop {
-        std::thread::sleep(Duration::from_secs(1));
     }
 }

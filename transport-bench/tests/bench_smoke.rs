@@ -1,6 +1,6 @@
 //! The benchmark runs end to end (small sizes; the real figures come from the
 //! release build, see docs/transport.md).
-use transport::bench::{run_bench_with, BenchSizes};
+use transport_bench::{run_bench_with, BenchSizes};
 
 #[test]
 fn bench_reports_every_figure_and_loses_nothing() {

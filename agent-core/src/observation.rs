@@ -2,6 +2,7 @@
 //! sensor frame and the nearest heard neighbour's forecast. Floats are fine here; the conversion to
 //! the actor's fixed point ([`to_fixed`]) is the boundary to the integer-only MLP.
 
+use nalgebra::{Point2, UnitComplex, Vector2};
 use shared::{Pose2, N_BEAMS, OBS_DIM};
 
 /// Index of the heading-error entry.
@@ -113,14 +114,14 @@ pub const BEAM_DIRS: [(f32, f32); N_BEAMS] = [
     (0.965925826, -0.258819045),
 ];
 
-/// The world point at range `r` along beam `k` from `pose`, given `(sin, cos)` of the yaw.
+/// The world point at range `r` along beam `k` from `pose`, given `(sin, cos)` of the yaw: the pose
+/// plus the yaw's rotation of the beam's direction, scaled by `r`.
 pub fn beam_end(pose: &Pose2, yaw_sc: (f32, f32), k: usize, r: f32) -> (f32, f32) {
     let (ck, sk) = BEAM_DIRS[k % N_BEAMS];
     let (sy, cy) = yaw_sc;
-    (
-        pose.x + r * (cy * ck - sy * sk),
-        pose.y + r * (sy * ck + cy * sk),
-    )
+    let rot = UnitComplex::from_cos_sin_unchecked(cy, sy);
+    let p = Point2::new(pose.x, pose.y) + (rot * Vector2::new(ck, sk)) * r;
+    (p.x, p.y)
 }
 
 /// `sqrt(x^2 + y^2)` in f32 (libm's `hypotf` computes in f64). No overflow guard is needed for
@@ -139,11 +140,13 @@ pub fn goal_distance(pose: &Pose2, goal: (f32, f32)) -> f32 {
     hypot(goal.0 - pose.x, goal.1 - pose.y)
 }
 
-/// A world point in the robot frame (x ahead, y to the left).
+/// A world point in the robot frame (x ahead, y to the left): the inverse of the yaw's rotation
+/// applied to the offset from the pose.
 pub fn to_robot_frame(pose: &Pose2, p: (f32, f32)) -> (f32, f32) {
-    let (dx, dy) = (p.0 - pose.x, p.1 - pose.y);
     let (s, c) = sin_cos(pose.yaw);
-    (c * dx + s * dy, -s * dx + c * dy)
+    let rot = UnitComplex::from_cos_sin_unchecked(c, s);
+    let v = rot.inverse() * (Point2::new(p.0, p.1) - Point2::new(pose.x, pose.y));
+    (v.x, v.y)
 }
 
 fn clamp_or(v: f32, lo: f32, hi: f32, nan: f32) -> f32 {

@@ -945,47 +945,13 @@ pub fn child_main(args: &[String]) -> i32 {
     }
 }
 
-fn child_iox2_echo(id: &str) -> anyhow::Result<()> {
-    let (mut tx, mut rx) = open_side(id, Side::Sim, &Iox2Config::default())?;
-    tx.wait_for_peer(Duration::from_secs(20))?;
-    let mut quit = false;
-    let mut seq = 0u32;
-    let mut failed: Option<anyhow::Error> = None;
-    let mut spins = 0u32;
-    let mut idle = Idle::new();
-    while !quit {
-        let mut answered = false;
-        // Decoded in place in shared memory, answered from inside the callback,
-        // encoded straight into the reply's loan.
-        rx.drain(&mut |f| {
-            if f.is_empty() {
-                quit = true;
-            } else if let Ok((_, t)) = shared::decode_transition(f, RUN, key()) {
-                seq += 1;
-                let m = Message::Transition(t);
-                if let Err(e) = tx.send_with(|buf| encode_message(&m, seq, buf)) {
-                    failed.get_or_insert(e);
-                }
-                answered = true;
-            }
-        })?;
-        if let Some(e) = failed.take() {
-            return Err(e);
-        }
-        if answered {
-            idle.busy();
-        }
-        spins = spins.wrapping_add(1);
-        if spins & 0xFFFF == 0 && rx.peer_state() == transport::iox2::PeerState::Gone {
-            bail!("the measuring process is gone");
-        }
-        idle.wait();
-    }
-    Ok(())
-}
-
-/// Echoes every frame back unchanged (no decode, no encode).
-fn child_iox2_bounce(id: &str) -> anyhow::Result<()> {
+/// The echo side's loop: opens the sim side of `id` and hands every frame to `answer` from inside
+/// the drain callback (so a frame is answered where the transport holds it, in shared memory) until
+/// an empty frame ends it. `answer` says whether it replied.
+fn echo_loop(
+    id: &str,
+    mut answer: impl FnMut(&mut transport::iox2::Iox2Tx, &[u8]) -> anyhow::Result<bool>,
+) -> anyhow::Result<()> {
     let (mut tx, mut rx) = open_side(id, Side::Sim, &Iox2Config::default())?;
     tx.wait_for_peer(Duration::from_secs(20))?;
     let mut idle = Idle::new();
@@ -994,18 +960,20 @@ fn child_iox2_bounce(id: &str) -> anyhow::Result<()> {
         let mut quit = false;
         let mut answered = false;
         let mut failed = None;
-        // Straight from the received sample into the reply's loan (one copy).
         rx.drain(&mut |f| {
             if f.is_empty() {
                 quit = true;
-            } else if let Err(e) = tx.send(f) {
-                failed.get_or_insert(e);
             } else {
-                answered = true;
+                match answer(&mut tx, f) {
+                    Ok(a) => answered |= a,
+                    Err(e) => {
+                        failed.get_or_insert(e);
+                    }
+                }
             }
         })?;
         if let Some(e) = failed {
-            return Err(e.into());
+            return Err(e);
         }
         if quit {
             return Ok(());
@@ -1019,6 +987,30 @@ fn child_iox2_bounce(id: &str) -> anyhow::Result<()> {
         }
         idle.wait();
     }
+}
+
+/// Decodes each transition in place and answers it with a new envelope encoded straight into the
+/// reply's loan.
+fn child_iox2_echo(id: &str) -> anyhow::Result<()> {
+    let mut seq = 0u32;
+    echo_loop(id, |tx, f| {
+        let Ok((_, t)) = shared::decode_transition(f, RUN, key()) else {
+            return Ok(false);
+        };
+        seq += 1;
+        let m = Message::Transition(t);
+        tx.send_with(|buf| encode_message(&m, seq, buf))?;
+        Ok(true)
+    })
+}
+
+/// Echoes every frame back unchanged (no decode, no encode): straight from the received sample
+/// into the reply's loan (one copy).
+fn child_iox2_bounce(id: &str) -> anyhow::Result<()> {
+    echo_loop(id, |tx, f| {
+        tx.send(f)?;
+        Ok(true)
+    })
 }
 
 fn child_flood(arg: &str) -> anyhow::Result<()> {

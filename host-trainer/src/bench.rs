@@ -8,7 +8,7 @@
 //! proxy for the learner's memory, which the allocator may serve partly from freed pages.
 
 use crate::learner::{make_learner, Algorithm, LearnerConfig};
-use crate::learners::rng::Rng;
+use crate::rng::Rng;
 use shared::{Pose2, Transition, N_ACTIONS, N_BEAMS, OBS_DIM};
 use std::time::{Duration, Instant};
 
@@ -59,9 +59,9 @@ pub fn measure(
     robots: usize,
 ) -> anyhow::Result<serde_json::Value> {
     let mut out = serde_json::Map::new();
-    for alg in [Algorithm::CmaSaCc, Algorithm::MadpgTdec, Algorithm::Stapp] {
+    for info in crate::learners::LEARNERS {
         let cfg = LearnerConfig {
-            algorithm: alg,
+            algorithm: Algorithm::named(info.name)?,
             ..cfg.clone()
         };
         let rss0 = rss_bytes();

@@ -338,7 +338,7 @@ pub fn policy_frames(
     // The trainer's framing: one sequence counter over all targets (a robot takes a frame only if
     // it is newer than the last it took).
     let mut bc = Broadcaster::for_run(cfg, run_id, key, 0);
-    let targets: Vec<(u16, usize)> = if learner.name() == "stapp" {
+    let targets: Vec<(u16, usize)> = if learner.info().per_robot() {
         (0..n).map(|r| (r as u16, r)).collect()
     } else {
         vec![(ALL_ROBOTS, 0)]
@@ -367,7 +367,7 @@ pub fn evaluate(
         u16::MAX
     );
     anyhow::ensure!(
-        learner.name() != "stapp" || n <= cfg.robots.count,
+        !learner.info().per_robot() || n <= cfg.robots.count,
         "--agents {n}: this run's learner ({}) has one policy per robot, trained for {} robots; \
          at most {} accepted (a shared-policy learner runs on any number)",
         learner.name(),

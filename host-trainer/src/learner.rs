@@ -2,13 +2,15 @@
 //!
 //! The run loop owns the robots' traffic; a [`Learner`] owns everything that learns: the replay
 //! memory, actor and critic networks with their target copies, the optimiser state and the
-//! guards against bad data. Three learners implement it, one file each under `learners/`:
-//! CMA-SA&CC (the paper), MADPG-TDEC (Sun et al. [25]) and STAPP (Qie et al. [24]).
+//! guards against bad data. The learners implement it, one file each under `learners/`, and are
+//! listed in one registry, [`crate::learners::LEARNERS`]: CMA-SA&CC (the paper), MADPG-TDEC
+//! (Sun et al. [25]), STAPP (Qie et al. [24]); see the registry for the rest.
 //!
 //! All learners are off-policy: robots explore (advice-guided exploration runs in agent-core) and
 //! send the action they executed; the learner trains on those stored actions. See
 //! `docs/learners.md` for the maths as implemented and every deviation from the paper.
 
+use crate::learners::LearnerInfo;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -66,8 +68,12 @@ pub struct Diverged {
 
 /// A learner of the cloud. Robots are indexed by their id, `0..n_robots`.
 pub trait Learner {
-    /// `"cma-sa-cc"`, `"madpg-tdec"` or `"stapp"`.
-    fn name(&self) -> &'static str;
+    /// What this learner is (its registry entry): name, label, policy targets.
+    fn info(&self) -> &'static LearnerInfo;
+    /// The registered name (`learner.algorithm`), e.g. `"cma-sa-cc"`.
+    fn name(&self) -> &'static str {
+        self.info().name
+    }
     /// One environment step of every robot (index = robot id), already validated by the run loop
     /// (`Transition::validate`). Samples with a non-finite float are counted and dropped.
     fn observe(&mut self, step: &[shared::Transition]);
@@ -76,8 +82,8 @@ pub trait Learner {
     /// because its loss was not finite (counted in [`LearnerStats::skipped_nonfinite_loss`]);
     /// `Err(Diverged)` once `divergence_limit` consecutive updates were non-finite: stop the run.
     fn train_step(&mut self) -> Result<Option<Losses>, Diverged>;
-    /// Float actor weights of robot `robot` (shared policy: the same for all robots, except STAPP,
-    /// where a `robot` beyond the last gets the last robot's actor).
+    /// Float actor weights of robot `robot` (shared policy: the same for all robots; per-robot
+    /// policies, [`crate::learners::Policies::PerRobot`]: a `robot` beyond the last gets the last robot's actor).
     /// Weights row-major `[out][in]`; ReLU between layers, none after the last (5 logits).
     fn actor_layers(&self, robot: usize) -> Vec<ActorLayer>;
     /// Greedy actions (argmax of the float actor) of robot `robot` for a few observations
@@ -92,17 +98,54 @@ pub trait Learner {
     fn stats(&self) -> LearnerStats;
 }
 
-/// Which algorithm a run trains.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Algorithm {
+/// Which learner a run trains: the name of a registered learner ([`crate::learners::LEARNERS`]).
+/// A config naming another is refused with the registered names, as an unknown enum variant is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Algorithm(&'static str);
+
+impl Algorithm {
+    /// The registered learner `name`.
+    pub fn named(name: &str) -> anyhow::Result<Self> {
+        crate::learners::find(name)
+            .map(|l| Self(l.name))
+            .ok_or_else(|| {
+                anyhow::anyhow!(
+                    "learner {name:?}: not a registered learner; registered: {}",
+                    crate::learners::names().join(", ")
+                )
+            })
+    }
+
+    pub fn name(self) -> &'static str {
+        self.0
+    }
+
+    /// Its registry entry.
+    pub fn info(self) -> &'static LearnerInfo {
+        crate::learners::find(self.0).expect("an Algorithm holds a registered name")
+    }
+}
+
+impl Default for Algorithm {
     /// The paper's CMA-SA&CC (Sec. III-B, Eq. 6-10, Algorithm 2).
-    #[default]
-    CmaSaCc,
-    /// Sun et al. [25]: DDPG with the team reward decomposed into summed per-agent values.
-    MadpgTdec,
-    /// Qie et al. [24]: one actor and critic per agent; the critic sees the other agents' actions.
-    Stapp,
+    fn default() -> Self {
+        Self(crate::learners::cma_sa_cc::INFO.name)
+    }
+}
+
+impl Serialize for Algorithm {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.0)
+    }
+}
+
+impl<'de> Deserialize<'de> for Algorithm {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let name = String::deserialize(d)?;
+        crate::learners::find(&name)
+            .map(|l| Self(l.name))
+            .ok_or_else(|| serde::de::Error::unknown_variant(&name, crate::learners::names()))
+    }
 }
 
 /// How the actor's logits become the action the critic scores in the actor loss.
@@ -221,7 +264,7 @@ pub struct LearnerConfig {
 impl Default for LearnerConfig {
     fn default() -> Self {
         Self {
-            algorithm: Algorithm::CmaSaCc,
+            algorithm: Algorithm::default(),
             hidden: vec![512, 512],
             lr: 0.001,
             gamma: 0.99,
@@ -374,15 +417,5 @@ pub fn make_learner(
         anyhow::bail!("robots: {n_robots} robots; 1 to 64 accepted by the learners");
     }
     tch::set_num_threads(cfg.threads as i32);
-    match cfg.algorithm {
-        Algorithm::CmaSaCc => Ok(Box::new(crate::learners::cma_sa_cc::CmaSaCc::new(
-            cfg, n_robots, seed,
-        )?)),
-        Algorithm::MadpgTdec => Ok(Box::new(crate::learners::madpg_tdec::MadpgTdec::new(
-            cfg, n_robots, seed,
-        )?)),
-        Algorithm::Stapp => Ok(Box::new(crate::learners::stapp::Stapp::new(
-            cfg, n_robots, seed,
-        )?)),
-    }
+    (cfg.algorithm.info().build)(cfg, n_robots, seed)
 }

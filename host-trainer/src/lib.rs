@@ -2,6 +2,7 @@
 //! the shared policy, builds the Phase 1 global map, broadcasts the quantised policy and the map,
 //! and writes metrics, plots and checkpoints. See `docs/trainer.md` and `docs/learners.md`.
 
+pub mod adam;
 pub mod bench;
 pub mod broadcast;
 pub mod calibration;
@@ -16,6 +17,7 @@ pub mod nets;
 pub mod plots;
 pub mod prior_map;
 pub mod replay;
+pub mod rng;
 pub mod run_dir;
 pub mod trainer;
 pub mod up_seqs;

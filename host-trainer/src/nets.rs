@@ -7,10 +7,10 @@
 //!
 //! Parameters are plain tensors (not `nn::VarStore`) so the learner controls their initialisation
 //! (its own seeded RNG, reproducible under parallel tests), the soft target update, the optimiser
-//! ([`crate::learners::adam`]) and the checkpoint names.
+//! ([`crate::adam`]) and the checkpoint names.
 
 use crate::learner::ActorLayer;
-use crate::learners::rng::Rng;
+use crate::rng::Rng;
 use anyhow::{bail, Context};
 use std::collections::HashMap;
 use tch::{Device, Kind, Tensor};

@@ -8,7 +8,7 @@
 //!
 //! Only finite samples get here (the learners check); the memory itself does no validation.
 
-use crate::learners::rng::Rng;
+use crate::rng::Rng;
 use shared::OBS_DIM;
 use tch::{Device, Tensor};
 

@@ -504,11 +504,11 @@ impl Trainer {
         self.send_map(tx)
     }
 
-    /// Sends the current actor: to every robot (shared policy), or per robot for STAPP;
+    /// Sends the current actor: to every robot (shared policy), or per robot (a learner with
+    /// per-robot policies);
     /// `only` restricts a per-robot send to one robot (an update request).
     pub fn send_policies(&mut self, only: Option<u16>, tx: &mut dyn FrameTx) -> anyhow::Result<()> {
-        let per_robot = self.learner.name() == "stapp";
-        if per_robot {
+        if self.learner.info().per_robot() {
             for r in 0..self.cfg.robots.count as u16 {
                 if only.is_some_and(|o| o != r) {
                     continue;
@@ -537,7 +537,7 @@ impl Trainer {
         if self.prior.is_some() {
             self.send_map(tx)?;
         }
-        if self.learner.name() == "stapp" {
+        if self.learner.info().per_robot() {
             let mut robots: Vec<u16> = reqs.iter().map(|r| r.robot).collect();
             robots.sort_unstable();
             robots.dedup();

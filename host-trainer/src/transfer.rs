@@ -290,11 +290,12 @@ fn test_checkpoint(
         .iter()
         .map(|t| {
             // As `eval`: robot i runs network i, so fewer robots than trained is fine.
-            if learner.name() == "stapp" && t.driver == "policy" && t.robots > trained {
+            if learner.info().per_robot() && t.driver == "policy" && t.robots > trained {
                 return failed(
                     t,
                     format!(
-                        "STAPP has one network per trained robot ({trained}): none for {} robots",
+                        "{} has one network per trained robot ({trained}): none for {} robots",
+                        learner.info().label,
                         t.robots
                     ),
                 );

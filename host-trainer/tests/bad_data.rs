@@ -5,11 +5,13 @@ mod common;
 use common::*;
 use host_trainer::learner::{make_learner, Algorithm, LearnerConfig};
 
-const ALL: [Algorithm; 3] = [Algorithm::CmaSaCc, Algorithm::MadpgTdec, Algorithm::Stapp];
+fn all() -> [Algorithm; 3] {
+    ["cma-sa-cc", "madpg-tdec", "stapp"].map(named)
+}
 
 #[test]
 fn nonfinite_samples_are_counted_and_not_stored() {
-    for alg in ALL {
+    for alg in all() {
         let cfg = LearnerConfig {
             next_advice: host_trainer::learner::NextAdvice::Max,
             ..small(alg)
@@ -28,7 +30,7 @@ fn nonfinite_samples_are_counted_and_not_stored() {
         let s = l.stats();
         assert_eq!(s.skipped_nonfinite, 30, "{alg:?} {s:?}");
         // Joint learners drop the whole step; CMA-SA&CC keeps the good robot's sample.
-        let expect = if alg == Algorithm::CmaSaCc { 30 } else { 0 };
+        let expect = if alg == named("cma-sa-cc") { 30 } else { 0 };
         assert_eq!(s.replay_len, expect, "{alg:?} {s:?}");
         // A reward finite in f32 but not after scaling is refused too.
         let cfg = LearnerConfig {
@@ -45,7 +47,7 @@ fn nonfinite_samples_are_counted_and_not_stored() {
 
 #[test]
 fn nonfinite_losses_are_skipped_then_divergence_is_reported() {
-    for alg in ALL {
+    for alg in all() {
         // A learning rate of 1e30 blows the weights up after the first step.
         let cfg = LearnerConfig {
             lr: 1e30,
@@ -83,7 +85,7 @@ fn nonfinite_losses_are_skipped_then_divergence_is_reported() {
 
 #[test]
 fn incomplete_joint_steps_are_counted() {
-    for alg in [Algorithm::MadpgTdec, Algorithm::Stapp] {
+    for alg in [named("madpg-tdec"), named("stapp")] {
         let mut l = make_learner(&small(alg), 2, 1).unwrap();
         let mut walk = Walk::new(2, 3);
         let step = walk.step();
@@ -177,7 +179,7 @@ fn arbitrary_traffic_never_panics_or_poisons_training() {
         x ^= x << 17;
         x % n
     };
-    for alg in ALL {
+    for alg in all() {
         let cfg = LearnerConfig {
             batch: 8,
             ..small(alg)

@@ -14,7 +14,7 @@ fn bench_reports_every_learner() {
         ..Default::default()
     };
     let v = measure(&cfg, Duration::from_millis(20), 2).unwrap();
-    for name in ["cma-sa-cc", "madpg-tdec", "stapp"] {
+    for name in host_trainer::learners::names() {
         let r = &v["learners"][name];
         let ups = r["updates_per_s"].as_f64().unwrap_or(0.0);
         assert!(ups.is_finite() && ups > 0.0, "{name}: {r}");

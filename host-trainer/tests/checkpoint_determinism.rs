@@ -5,7 +5,9 @@ mod common;
 use common::*;
 use host_trainer::learner::{make_learner, Algorithm, Learner, LearnerConfig, Losses};
 
-const ALL: [Algorithm; 3] = [Algorithm::CmaSaCc, Algorithm::MadpgTdec, Algorithm::Stapp];
+fn all() -> [Algorithm; 3] {
+    ["cma-sa-cc", "madpg-tdec", "stapp"].map(named)
+}
 
 fn fed(alg: Algorithm, seed: u64, steps: usize) -> Box<dyn Learner> {
     let mut l = make_learner(&small(alg), 2, seed).unwrap();
@@ -22,7 +24,7 @@ fn losses(l: &mut dyn Learner, n: usize) -> Vec<Losses> {
 
 #[test]
 fn same_seed_same_losses_other_seed_other_losses() {
-    for alg in ALL {
+    for alg in all() {
         let a = losses(fed(alg, 7, 300).as_mut(), 300);
         let b = losses(fed(alg, 7, 300).as_mut(), 300);
         let c = losses(fed(alg, 8, 300).as_mut(), 300);
@@ -34,7 +36,7 @@ fn same_seed_same_losses_other_seed_other_losses() {
 
 #[test]
 fn save_load_gives_identical_outputs_and_next_updates() {
-    for alg in ALL {
+    for alg in all() {
         let dir = std::env::temp_dir().join(format!("ht-ckpt-{}-{alg:?}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         let mut a = fed(alg, 3, 200);
@@ -67,10 +69,10 @@ fn save_load_gives_identical_outputs_and_next_updates() {
         assert!(dir.join("replay.bin").exists());
 
         // A checkpoint of another learner or robot count is refused, and changes nothing.
-        let other = if alg == Algorithm::Stapp {
-            Algorithm::CmaSaCc
+        let other = if alg == named("stapp") {
+            named("cma-sa-cc")
         } else {
-            Algorithm::Stapp
+            named("stapp")
         };
         let mut c = fed(other, 1, 10);
         let before = c.actor_layers(0);
@@ -104,7 +106,7 @@ fn save_load_gives_identical_outputs_and_next_updates() {
 
 #[test]
 fn actor_layers_have_the_quantiser_shape() {
-    for alg in ALL {
+    for alg in all() {
         let l = make_learner(
             &host_trainer::learner::LearnerConfig {
                 algorithm: alg,
@@ -148,7 +150,7 @@ fn actor_layers_have_the_quantiser_shape() {
 
 #[test]
 fn without_the_memory_a_refed_learner_still_continues_identically() {
-    for alg in ALL {
+    for alg in all() {
         let dir =
             std::env::temp_dir().join(format!("ht-ckpt-norpl-{}-{alg:?}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
@@ -179,7 +181,7 @@ fn without_the_memory_a_refed_learner_still_continues_identically() {
 /// updates are identical), and a one-critic checkpoint is refused by a twin-critic learner.
 #[test]
 fn twin_critic_checkpoints_round_trip() {
-    for alg in ALL {
+    for alg in all() {
         let twin = LearnerConfig {
             twin_critics: true,
             ..small(alg)

@@ -44,17 +44,17 @@ fn check_cfg(cfg: &LearnerConfig, n: usize) {
 
 #[test]
 fn cma_sa_cc_learns_the_corridor() {
-    check(Algorithm::CmaSaCc, 2);
+    check(named("cma-sa-cc"), 2);
 }
 
 #[test]
 fn madpg_tdec_learns_the_corridor() {
-    check(Algorithm::MadpgTdec, 2);
+    check(named("madpg-tdec"), 2);
 }
 
 #[test]
 fn stapp_learns_the_corridor() {
-    check(Algorithm::Stapp, 2);
+    check(named("stapp"), 2);
 }
 
 #[test]
@@ -62,14 +62,14 @@ fn cma_sa_cc_learns_the_corridor_with_gumbel_softmax_and_max_advice() {
     let cfg = LearnerConfig {
         actor_relaxation: ActorRelaxation::GumbelSoftmax,
         next_advice: NextAdvice::Max,
-        ..small(Algorithm::CmaSaCc)
+        ..small(named("cma-sa-cc"))
     };
     check_cfg(&cfg, 2);
 }
 
 #[test]
 fn the_joint_baselines_work_with_a_single_robot() {
-    for alg in [Algorithm::MadpgTdec, Algorithm::Stapp] {
+    for alg in [named("madpg-tdec"), named("stapp")] {
         check(alg, 1);
     }
 }
@@ -81,7 +81,7 @@ fn the_joint_baselines_work_with_a_single_robot() {
 #[test]
 #[ignore = "seconds per learner with 512x2 networks; run in release"]
 fn default_config_learns_the_corridor_at_code_reward_scale() {
-    for alg in [Algorithm::CmaSaCc, Algorithm::MadpgTdec, Algorithm::Stapp] {
+    for alg in [named("cma-sa-cc"), named("madpg-tdec"), named("stapp")] {
         let cfg = LearnerConfig {
             algorithm: alg,
             ..Default::default()
@@ -117,12 +117,12 @@ fn default_config_learns_the_corridor_at_code_reward_scale() {
 fn ablation_and_entropy_switches_still_learn_the_corridor() {
     let cfg = LearnerConfig {
         critic_advice: false,
-        ..small(Algorithm::CmaSaCc)
+        ..small(named("cma-sa-cc"))
     };
     check_cfg(&cfg, 2);
     let cfg = LearnerConfig {
         actor_entropy: 0.01,
-        ..small(Algorithm::MadpgTdec)
+        ..small(named("madpg-tdec"))
     };
     check_cfg(&cfg, 2);
 }
@@ -130,7 +130,7 @@ fn ablation_and_entropy_switches_still_learn_the_corridor() {
 /// Clipped double-Q (`twin_critics`) leaves every learner able to carry the goal's value back.
 #[test]
 fn twin_critics_still_learn_the_corridor() {
-    for alg in [Algorithm::CmaSaCc, Algorithm::MadpgTdec, Algorithm::Stapp] {
+    for alg in [named("cma-sa-cc"), named("madpg-tdec"), named("stapp")] {
         let cfg = LearnerConfig {
             twin_critics: true,
             ..small(alg)
@@ -146,7 +146,7 @@ fn twin_critics_still_learn_the_corridor() {
 fn advice_imitation_teaches_the_advised_action() {
     let base = LearnerConfig {
         reward_scale: 1e-9,
-        ..small(Algorithm::CmaSaCc)
+        ..small(named("cma-sa-cc"))
     };
     let with = LearnerConfig {
         advice_imitation: 1.0,

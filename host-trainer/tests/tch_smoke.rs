@@ -1,9 +1,9 @@
 //! A small network on libtorch whose loss must fall, so a broken libtorch link
 //! (or a tch/libtorch version mismatch) fails CI here, not in a training run.
 
-use host_trainer::learners::adam::Adam;
-use host_trainer::learners::rng::Rng;
+use host_trainer::adam::Adam;
 use host_trainer::nets::Mlp;
+use host_trainer::rng::Rng;
 use tch::{Device, Kind, Tensor};
 
 #[test]

@@ -15,10 +15,24 @@
 //! `NextAdvice` and docs/learners.md).
 
 use crate::learner::{Diverged, Learner, LearnerConfig, Losses, NextAdvice};
-use crate::learners::ddpg_core::{delegate_to_core, one_hot, Core, Which};
+use crate::learners::ddpg_core::{delegate_to_core, one_hot, Core, CoreSpec, Which};
+use crate::learners::{LearnerInfo, PaperColumn, Policies, RobotSetup};
 use crate::replay::Sample;
 use shared::{flags, Transition, N_ACTIONS, OBS_DIM};
 use tch::{Kind, Tensor};
+
+/// The registry entry: the paper's method, one policy for all robots, robots as configured.
+pub const INFO: LearnerInfo = LearnerInfo {
+    name: "cma-sa-cc",
+    label: "CMA-SA&CC",
+    build: |cfg, n, seed| Ok(Box::new(CmaSaCc::new(cfg, n, seed)?)),
+    policies: Policies::Shared,
+    robots: RobotSetup::AS_CONFIGURED,
+    paper: Some(PaperColumn {
+        column: 0,
+        short: "CMA",
+    }),
+};
 
 /// A robot's last sample, held until its next transition brings a^j_{t+1}.
 #[derive(Debug, Clone, Copy)]
@@ -42,14 +56,16 @@ impl CmaSaCc {
 
     pub fn new(cfg: &LearnerConfig, n_robots: usize, seed: u64) -> anyhow::Result<Self> {
         let core = Core::new(
-            "cma-sa-cc",
             cfg,
             n_robots,
             seed,
-            1,
-            1,
-            Self::critic_inputs(cfg),
-            1,
+            CoreSpec {
+                info: &INFO,
+                actor_heads: 1,
+                critic_heads: 1,
+                critic_inputs: Self::critic_inputs(cfg),
+                replay_width: 1,
+            },
         )?;
         Ok(Self {
             core,

@@ -1,17 +1,18 @@
-//! The DDPG machinery the three learners share (paper Sec. II-D and Algorithm 2), so each
+//! The DDPG machinery the learners share (paper Sec. II-D and Algorithm 2), so each
 //! algorithm file holds only its own maths: how it builds critic inputs, targets and losses.
 //!
 //! Here: online/target network pairs with their Adam optimisers, the soft target update every
 //! kappa updates (Algorithm 2, lines 9-14), the relaxation of the actor's discrete action, the
 //! guards against non-finite data and atomic checkpoints.
 
+use crate::adam::Adam;
 use crate::learner::{
     ActorLayer, ActorRelaxation, Diverged, LearnerConfig, LearnerStats, Losses, TargetAction,
 };
-use crate::learners::adam::Adam;
-use crate::learners::rng::Rng;
+use crate::learners::LearnerInfo;
 use crate::nets::Mlp;
 use crate::replay::{Batch, Replay, Sample, UNKNOWN_ACTION};
+use crate::rng::Rng;
 use anyhow::{bail, Context};
 use serde::{Deserialize, Serialize};
 use shared::{flags, Transition, N_ACTIONS, OBS_DIM};
@@ -20,12 +21,12 @@ use std::path::{Path, PathBuf};
 use tch::{Device, Kind, Tensor};
 
 /// The [`Learner`](crate::learner::Learner) methods every learner forwards to its `core: Core`
-/// (name, actor weights, greedy actions, checkpoints, counters): invoked inside each
+/// (registry entry, actor weights, greedy actions, checkpoints, counters): invoked inside each
 /// `impl Learner`, so that each algorithm file holds only its own maths.
 macro_rules! delegate_to_core {
     () => {
-        fn name(&self) -> &'static str {
-            self.core.name
+        fn info(&self) -> &'static crate::learners::LearnerInfo {
+            self.core.info
         }
 
         /// Shared networks have one head: `Core` maps every robot to head 0.
@@ -126,10 +127,26 @@ struct Meta {
     config: LearnerConfig,
 }
 
+/// The shape of a learner's networks and memory: what [`Core::new`] needs from the algorithm
+/// besides the run's config, robot count and seed.
+#[derive(Debug, Clone, Copy)]
+pub struct CoreSpec {
+    /// The learner's registry entry (its name labels checkpoints and divergence errors).
+    pub info: &'static LearnerInfo,
+    /// Actor heads: 1 for one shared actor, n for one per robot.
+    pub actor_heads: usize,
+    /// Critic heads: 1 for one shared critic, n for one per robot.
+    pub critic_heads: usize,
+    /// Width of the critic's input (observation, actions, whatever else the algorithm feeds it).
+    pub critic_inputs: usize,
+    /// Samples per replay slot: 1, or n for joint steps of all robots.
+    pub replay_width: usize,
+}
+
 /// Everything a learner owns besides its algorithm.
 #[derive(Debug)]
 pub struct Core {
-    pub name: &'static str,
+    pub info: &'static LearnerInfo,
     pub cfg: LearnerConfig,
     pub device: Device,
     pub n_robots: usize,
@@ -145,19 +162,21 @@ pub struct Core {
 }
 
 impl Core {
-    /// `actor_heads`/`critic_heads`: 1 for a shared network, n for one per agent.
-    /// `replay_width`: samples per replay slot (1, or n for joint steps).
-    #[allow(clippy::too_many_arguments)]
+    /// Networks, optimisers and memory of the shape `spec` for `n_robots` robots; every random
+    /// draw comes from `seed`.
     pub fn new(
-        name: &'static str,
         cfg: &LearnerConfig,
         n_robots: usize,
         seed: u64,
-        actor_heads: usize,
-        critic_heads: usize,
-        critic_inputs: usize,
-        replay_width: usize,
+        spec: CoreSpec,
     ) -> anyhow::Result<Self> {
+        let CoreSpec {
+            info,
+            actor_heads,
+            critic_heads,
+            critic_inputs,
+            replay_width,
+        } = spec;
         cfg.validate()?;
         let device = cfg.tch_device()?;
         let mut rng = Rng::new(seed);
@@ -192,7 +211,7 @@ impl Core {
             )
         });
         Ok(Self {
-            name,
+            info,
             cfg: cfg.clone(),
             device,
             n_robots,
@@ -263,7 +282,7 @@ impl Core {
         self.consecutive_bad += 1;
         if self.consecutive_bad >= self.cfg.divergence_limit {
             return Err(Diverged {
-                learner: self.name,
+                learner: self.info.name,
                 consecutive: self.consecutive_bad,
                 limit: self.cfg.divergence_limit,
                 updates: self.stats.updates,
@@ -443,7 +462,7 @@ impl Core {
         Tensor::write_safetensors(&tensors, tmp.join("tensors.safetensors"))
             .with_context(|| format!("writing tensors into {}", tmp.display()))?;
         let meta = Meta {
-            learner: self.name.into(),
+            learner: self.info.name.into(),
             n_robots: self.n_robots,
             actor_sizes: self.actor.online.sizes.clone(),
             actor_heads: self.actor.online.heads,
@@ -488,13 +507,13 @@ impl Core {
                 .with_context(|| format!("reading {}", meta_path.display()))?,
         )
         .with_context(|| format!("parsing {}", meta_path.display()))?;
-        if meta.learner != self.name || meta.n_robots != self.n_robots {
+        if meta.learner != self.info.name || meta.n_robots != self.n_robots {
             bail!(
                 "{}: checkpoint of learner {} for {} robots; this run is {} for {} robots",
                 dir.display(),
                 meta.learner,
                 meta.n_robots,
-                self.name,
+                self.info.name,
                 self.n_robots
             );
         }
@@ -638,7 +657,14 @@ mod tests {
             twin_critics: twin,
             ..Default::default()
         };
-        Core::new("test", &cfg, 1, 1, 1, 1, 6, 1).unwrap()
+        let spec = CoreSpec {
+            info: &crate::learners::cma_sa_cc::INFO,
+            actor_heads: 1,
+            critic_heads: 1,
+            critic_inputs: 6,
+            replay_width: 1,
+        };
+        Core::new(&cfg, 1, 1, spec).unwrap()
     }
 
     #[test]

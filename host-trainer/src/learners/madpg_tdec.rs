@@ -15,10 +15,24 @@
 //! off; the learner ignores `advised_action`). One replay slot holds one joint step of all robots.
 
 use crate::learner::{Diverged, Learner, LearnerConfig, Losses};
-use crate::learners::ddpg_core::{delegate_to_core, one_hot, Core, JointSteps, Which};
+use crate::learners::ddpg_core::{delegate_to_core, one_hot, Core, CoreSpec, JointSteps, Which};
+use crate::learners::{LearnerInfo, PaperColumn, Policies, RobotSetup};
 use crate::nets::Mlp;
 use shared::{Transition, N_ACTIONS, OBS_DIM};
 use tch::{Kind, Tensor};
+
+/// The registry entry: a baseline of the paper, one shared policy.
+pub const INFO: LearnerInfo = LearnerInfo {
+    name: "madpg-tdec",
+    label: "MADPG-TDEC",
+    build: |cfg, n, seed| Ok(Box::new(MadpgTdec::new(cfg, n, seed)?)),
+    policies: Policies::Shared,
+    robots: RobotSetup::BASELINE,
+    paper: Some(PaperColumn {
+        column: 1,
+        short: "MADPG",
+    }),
+};
 
 pub struct MadpgTdec {
     core: Core,
@@ -31,14 +45,16 @@ impl MadpgTdec {
 
     pub fn new(cfg: &LearnerConfig, n_robots: usize, seed: u64) -> anyhow::Result<Self> {
         let core = Core::new(
-            "madpg-tdec",
             cfg,
             n_robots,
             seed,
-            1,
-            1,
-            Self::CRITIC_INPUTS,
-            n_robots,
+            CoreSpec {
+                info: &INFO,
+                actor_heads: 1,
+                critic_heads: 1,
+                critic_inputs: Self::CRITIC_INPUTS,
+                replay_width: n_robots,
+            },
         )?;
         Ok(Self {
             core,

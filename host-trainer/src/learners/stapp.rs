@@ -13,10 +13,24 @@
 //! No self-advice and no collision controller: `advised_action` is ignored.
 
 use crate::learner::{Diverged, Learner, LearnerConfig, Losses};
-use crate::learners::ddpg_core::{delegate_to_core, one_hot, Core, JointSteps, Which};
+use crate::learners::ddpg_core::{delegate_to_core, one_hot, Core, CoreSpec, JointSteps, Which};
+use crate::learners::{LearnerInfo, PaperColumn, Policies, RobotSetup};
 use crate::nets::Mlp;
 use shared::{Transition, N_ACTIONS, OBS_DIM};
 use tch::{Kind, Tensor};
+
+/// The registry entry: a baseline of the paper, one policy per robot.
+pub const INFO: LearnerInfo = LearnerInfo {
+    name: "stapp",
+    label: "STAPP",
+    build: |cfg, n, seed| Ok(Box::new(Stapp::new(cfg, n, seed)?)),
+    policies: Policies::PerRobot,
+    robots: RobotSetup::BASELINE,
+    paper: Some(PaperColumn {
+        column: 2,
+        short: "STAPP",
+    }),
+};
 
 pub struct Stapp {
     core: Core,
@@ -27,7 +41,16 @@ impl Stapp {
     pub fn new(cfg: &LearnerConfig, n_robots: usize, seed: u64) -> anyhow::Result<Self> {
         let inputs = OBS_DIM + N_ACTIONS * n_robots;
         let core = Core::new(
-            "stapp", cfg, n_robots, seed, n_robots, n_robots, inputs, n_robots,
+            cfg,
+            n_robots,
+            seed,
+            CoreSpec {
+                info: &INFO,
+                actor_heads: n_robots,
+                critic_heads: n_robots,
+                critic_inputs: inputs,
+                replay_width: n_robots,
+            },
         )?;
         Ok(Self {
             core,

@@ -106,3 +106,8 @@ pub fn small(alg: host_trainer::learner::Algorithm) -> host_trainer::learner::Le
         ..Default::default()
     }
 }
+
+/// The registered learner `name` (tests name the learners they test).
+pub fn named(name: &str) -> host_trainer::learner::Algorithm {
+    host_trainer::learner::Algorithm::named(name).unwrap()
+}

@@ -11,7 +11,6 @@
 //!   the paper's experiments as child `train`/`eval` processes, one report (docs/experiments.md).
 
 mod experiment;
-mod transfer;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -254,7 +253,6 @@ fn main() -> ExitCode {
         }
         Cmd::Bench { json, robots } => host_trainer::bench::run_bench(json, &robots).map(|_| ()),
         Cmd::BenchTransport { json } => transport::bench::run_bench_transport(json).map(|_| ()),
-        Cmd::Experiment(opts) if transfer::is_transfer(&opts.kind) => transfer::run(&opts),
         Cmd::Experiment(opts) => experiment::run(&opts),
         Cmd::SimServe { run } => host_trainer::launch::sim_serve_command(&run),
         Cmd::ExportMap { run, out } => {

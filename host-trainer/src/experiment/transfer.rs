@@ -14,7 +14,11 @@
 //!
 //! The test maps are for testing only: nothing is trained or tuned on them.
 
-use crate::experiment::{self, EnvSpec, Options, RunContext, RunRecord, VariantSpec};
+use super::driver::{self, RunContext};
+use super::plan::{self, EnvSpec, Plan, VariantSpec};
+use super::records::{load_results, RunRecord};
+use super::stats::{median, num_spread, pct_spread};
+use super::Options;
 use anyhow::{bail, Context};
 use host_trainer::calibration::{self, Calibration};
 use host_trainer::config::ExperimentConfig;
@@ -192,6 +196,7 @@ pub fn load_plan(kind: &str) -> anyhow::Result<TransferPlan> {
     })?;
     let plan: TransferPlan =
         toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    plan::check_variants(&path, &plan.variant)?;
     for b in &plan.baseline {
         if !matches!(b.driver.as_str(), "advice" | "random") {
             bail!(
@@ -238,7 +243,7 @@ pub fn record_from_eval(base: TestRecord, r: &EvalResult) -> TestRecord {
         start_set: r.start_set.clone(),
         runs: r.runs,
         steps_per_run: r.steps_per_run,
-        median_team_success: experiment::median(&finished),
+        median_team_success: median(&finished),
         team_success_per_run: r.team_success_per_run.iter().flatten().copied().collect(),
         attempts: r.per_run.iter().map(|x| x.team.attempts).sum(),
         goals: r.goals,
@@ -330,7 +335,7 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
     for m in &plan.map {
         sim_host::map::load(&m.map).map_err(|e| anyhow::anyhow!("map {}: {e}", m.name))?;
     }
-    let (seeds, budget, out) = experiment::run_settings(
+    let (seeds, budget, out) = plan::run_settings(
         opts,
         &plan.name,
         plan.seeds,
@@ -340,7 +345,7 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
     let runs_dir = out.join("runs");
     let exe = std::env::current_exe().context("locating host-trainer")?;
     let results_path = out.join("results.json");
-    let mut results: TransferResults = experiment::load_results(&results_path)?;
+    let mut results: TransferResults = load_results(&results_path)?;
     results.plan = plan.name.clone();
     results.title = plan.title.clone();
     results.methods = plan
@@ -365,7 +370,7 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
         map: PathBuf::new(),
         eval_start_sets: Vec::new(),
     };
-    let runner_plan = experiment::Plan {
+    let runner_plan = Plan {
         name: plan.name.clone(),
         title: plan.title.clone(),
         budget_minutes: budget,
@@ -378,7 +383,7 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
     };
     let run_name = |v: &str, seed: u64| format!("{v}-train-s{seed}");
     let total = plan.variant.len() * seeds as usize;
-    let mut todo = std::collections::VecDeque::new();
+    let mut todo = Vec::new();
     if !opts.re_eval {
         for (i, var) in plan.variant.iter().enumerate() {
             for seed in 1..=seeds as u64 {
@@ -387,7 +392,7 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
                 if results.runs.iter().any(|r| r.name == name) {
                     eprintln!("[{k}/{total}] {name}: already in results.json, skipped");
                 } else {
-                    todo.push_back((k, name, var, seed));
+                    todo.push((k, name, var, seed));
                 }
             }
         }
@@ -401,32 +406,15 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
         sets: &opts.sets,
         total,
     };
-    let jobs = opts.jobs.max(1);
-    let shared = std::sync::Mutex::new((results, None::<anyhow::Error>));
-    let save = |shared: &std::sync::Mutex<(TransferResults, Option<anyhow::Error>)>| {
-        if let Ok(mut g) = shared.lock() {
-            let (r, err) = &mut *g;
-            if let Err(e) = write_outputs(&out, r) {
-                err.get_or_insert(e);
-            }
-        }
-    };
-    let todo = std::sync::Mutex::new(todo);
-    std::thread::scope(|scope| {
-        for _ in 0..jobs {
-            scope.spawn(|| {
-                while let Some((k, name, var, seed)) =
-                    todo.lock().ok().and_then(|mut q| q.pop_front())
-                {
-                    let rec = experiment::run_one(&ctx, k, &name, &train_env, var, seed);
-                    if let Ok(mut g) = shared.lock() {
-                        g.0.runs.push(rec);
-                    }
-                    save(&shared);
-                }
-            });
-        }
-    });
+    let save = |r: &TransferResults| write_outputs(&out, r);
+    let results = driver::run_queue(
+        opts.jobs,
+        todo,
+        results,
+        |(k, name, var, seed)| driver::run_one(&ctx, k, &name, &train_env, var, seed),
+        |r, rec| r.runs.push(rec),
+        save,
+    )?;
     // Tests: one work item per checkpoint (variant or baseline, seed).
     let tests_of = |driver: &str| -> Vec<TestSpec> {
         plan.map
@@ -465,49 +453,38 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
         }
     }
     let n_items = items.len();
-    let items = std::sync::Mutex::new(items.into_iter().enumerate().collect::<Vec<_>>());
-    std::thread::scope(|scope| {
-        for _ in 0..jobs {
-            scope.spawn(|| {
-                while let Some((i, (method, run, seed, tests))) = items
-                    .lock()
-                    .ok()
-                    .and_then(|mut q| (!q.is_empty()).then(|| q.remove(0)))
-                {
-                    let todo: Vec<TestSpec> = match shared.lock() {
-                        Ok(g) => tests
-                            .into_iter()
-                            .filter(|t| {
-                                !g.0.tests.iter().any(|r| {
-                                    r.key() == (method.clone(), seed, t.map.name.clone(), t.robots)
-                                })
-                            })
-                            .collect(),
-                        Err(_) => break,
-                    };
-                    if todo.is_empty() {
-                        continue;
-                    }
-                    eprintln!(
-                        "[test {}/{n_items}] {method} s{seed} ({run}): {} tests",
-                        i + 1,
-                        todo.len()
-                    );
-                    let recs = test_checkpoint(&runs_dir.join(&run), &method, seed, &todo);
-                    if let Ok(mut g) = shared.lock() {
-                        g.0.tests.extend(recs);
-                    }
-                    save(&shared);
-                }
-            });
-        }
-    });
-    let (results, err) = shared
-        .into_inner()
-        .map_err(|_| anyhow::anyhow!("a transfer worker panicked"))?;
-    if let Some(e) = err {
-        return Err(e);
-    }
+    // Only the tests not yet in results.json; a checkpoint with none left is not loaded.
+    let items: Vec<_> = items
+        .into_iter()
+        .enumerate()
+        .filter_map(|(i, (method, run, seed, tests))| {
+            let todo: Vec<TestSpec> = tests
+                .into_iter()
+                .filter(|t| {
+                    !results
+                        .tests
+                        .iter()
+                        .any(|r| r.key() == (method.clone(), seed, t.map.name.clone(), t.robots))
+                })
+                .collect();
+            (!todo.is_empty()).then_some((i, method, run, seed, todo))
+        })
+        .collect();
+    let results = driver::run_queue(
+        opts.jobs,
+        items,
+        results,
+        |(i, method, run, seed, todo)| {
+            eprintln!(
+                "[test {}/{n_items}] {method} s{seed} ({run}): {} tests",
+                i + 1,
+                todo.len()
+            );
+            test_checkpoint(&runs_dir.join(&run), &method, seed, &todo)
+        },
+        |r, recs| r.tests.extend(recs),
+        save,
+    )?;
     write_outputs(&out, &results)?;
     eprintln!("report: {}", out.join("report.md").display());
     Ok(())
@@ -575,9 +552,9 @@ fn show(v: &[f64], pct: bool) -> String {
     if v.is_empty() {
         "no data".into()
     } else if pct {
-        experiment::pct_spread(v)
+        pct_spread(v)
     } else {
-        experiment::num_spread(v, 1)
+        num_spread(v, 1)
     }
 }
 
@@ -599,7 +576,7 @@ fn against_advisor(s: &mut String, r: &TransferResults, n: usize, ms: &[String],
             .filter(|t| t.error.is_none())
             .filter_map(|t| t.median_team_success)
             .collect();
-        experiment::median(&v)
+        median(&v)
     };
     // The learned methods: those tested with the `policy` driver.
     let names: Vec<&str> = ms

@@ -17,7 +17,12 @@ pub mod stapp;
 
 /// Every learner a config may name (`learner.algorithm`), in display order (the order of the
 /// paper comparisons, figure legends and the list an unknown name is answered with).
-pub static LEARNERS: &[LearnerInfo] = &[cma_sa_cc::INFO, madpg_tdec::INFO, stapp::INFO];
+pub static LEARNERS: &[LearnerInfo] = &[
+    // The paper's method, its baselines, then learners the paper did not run; one line each.
+    cma_sa_cc::INFO,
+    madpg_tdec::INFO,
+    stapp::INFO,
+];
 
 /// The registered learner called `name`.
 pub fn find(name: &str) -> Option<&'static LearnerInfo> {

@@ -58,6 +58,11 @@ fn stapp_learns_the_corridor() {
 }
 
 #[test]
+fn ddpg_learns_the_corridor() {
+    check(named("ddpg"), 2);
+}
+
+#[test]
 fn cma_sa_cc_learns_the_corridor_with_gumbel_softmax_and_max_advice() {
     let cfg = LearnerConfig {
         actor_relaxation: ActorRelaxation::GumbelSoftmax,

@@ -11,6 +11,7 @@
 use crate::learner::{Learner, LearnerConfig};
 
 pub mod cma_sa_cc;
+pub mod ddpg;
 pub mod ddpg_core;
 pub mod madpg_tdec;
 pub mod stapp;
@@ -22,6 +23,7 @@ pub static LEARNERS: &[LearnerInfo] = &[
     cma_sa_cc::INFO,
     madpg_tdec::INFO,
     stapp::INFO,
+    ddpg::INFO,
 ];
 
 /// The registered learner called `name`.

@@ -137,8 +137,10 @@ pub struct Trainer {
     pub tracker: AttemptTracker,
     metrics: MetricsWriter,
     pub state: TrainerState,
-    /// Transitions waiting for the rest of their step, by robot-local step.
-    pending: BTreeMap<u32, Vec<Transition>>,
+    /// Transitions waiting for the rest of their step, by robot-local step, then robot id (the
+    /// first transition of a robot for a step is kept): a step leaves here as the group the
+    /// learner takes, in robot order, with no regrouping after.
+    pending: BTreeMap<u32, BTreeMap<u16, Transition>>,
     requests: Vec<UpdateRequest>,
     up_seqs: UpSeqs,
     pub counters: Counters,
@@ -332,7 +334,11 @@ impl Trainer {
                     self.replayed();
                 } else {
                     self.counters.transitions += 1;
-                    self.pending.entry(t.step).or_default().push(t);
+                    self.pending
+                        .entry(t.step)
+                        .or_default()
+                        .entry(t.robot)
+                        .or_insert(t);
                 }
                 return None;
             }
@@ -378,14 +384,13 @@ impl Trainer {
         self.state.dropped_frames += 1;
     }
 
-    /// One trainer step of Algorithm 2 on a complete group (sorted by robot id).
+    /// One trainer step of Algorithm 2 on a step's group (one transition per robot, by robot id).
     fn process_group(
         &mut self,
-        mut group: Vec<Transition>,
+        group: BTreeMap<u16, Transition>,
         tx: &mut dyn FrameTx,
     ) -> anyhow::Result<()> {
-        group.sort_by_key(|t| t.robot);
-        group.dedup_by_key(|t| t.robot);
+        let group: Vec<Transition> = group.into_values().collect();
         if group.len() < self.cfg.robots.count {
             self.counters.incomplete_groups += 1;
         }
@@ -559,7 +564,7 @@ impl Trainer {
     fn pump(&mut self, link: &mut Link) -> anyhow::Result<Vec<u64>> {
         let lockstep = self.cfg.run.mode == Mode::Lockstep;
         let mut beats = Vec::new();
-        let mut closed: Vec<Vec<Transition>> = Vec::new();
+        let mut closed: Vec<BTreeMap<u16, Transition>> = Vec::new();
         let res = link.rx.drain(&mut |f| {
             if let Some(s) = self.on_frame(f) {
                 // In lockstep a heartbeat closes the step: everything before it is complete.

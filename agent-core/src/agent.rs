@@ -98,7 +98,7 @@ pub enum ActionSource {
     Exploration,
     /// The Phase 3 collision controller replaced the action.
     CollisionController,
-    /// The safety shield replaced the action (`AgentConfig::shield`).
+    /// The safety shield replaced the action (`ShieldConfig::on`).
     Shield,
 }
 
@@ -336,10 +336,10 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
     /// image can place the whole agent in a `static` (no stack copy of its ~20-70 KB at start-up).
     pub const fn new(cfg: AgentConfig, storage: P) -> Self {
         let explore = Exploration::new(
-            cfg.explore && !cfg.eval,
-            cfg.explore_eps0,
-            cfg.explore_decay,
-            cfg.explore_eps_min,
+            cfg.explore.on && !cfg.eval,
+            cfg.explore.eps0,
+            cfg.explore.decay,
+            cfg.explore.eps_min,
             cfg.seed ^ ((cfg.robot_id as u64) << 32),
         );
         Agent {
@@ -541,7 +541,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
         let here = (frame.pose.x, frame.pose.y);
         let swapped = self.handle_inbox(frame.step, here, inbox, &mut dropped);
         self.neighbours
-            .expire(frame.step, self.cfg.neighbour_timeout_steps);
+            .expire(frame.step, self.cfg.collision.neighbour_timeout_steps);
         self.begin(frame);
         let obs = self.observe(frame);
         let prev_reward = self.finish_previous(frame, &obs, out, &mut dropped);
@@ -617,7 +617,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             frame.goal,
             self.goal_dist0,
             nearest,
-            self.cfg.max_range,
+            self.cfg.world.max_range,
         )
     }
 
@@ -633,7 +633,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
         let cfg = self.cfg;
         let pose = frame.pose;
         let p = self.pending.take()?;
-        let timeout = self.episode_step >= cfg.episode_steps;
+        let timeout = self.episode_step >= cfg.world.episode_steps;
         let reset_without_done = frame.episode_start;
         let mut fl = p.flags;
         if frame.collided {
@@ -645,8 +645,8 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
         if timeout || (reset_without_done && !frame.collided) {
             fl |= flags::TIMEOUT | flags::DONE;
         }
-        let min_beam = frame.ranges.iter().fold(cfg.max_range, |m, r| {
-            m.min(sanitize_range(*r, cfg.max_range))
+        let min_beam = frame.ranges.iter().fold(cfg.world.max_range, |m, r| {
+            m.min(sanitize_range(*r, cfg.world.max_range))
         });
         let r = reward(
             &cfg.reward,
@@ -664,7 +664,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
                 collided: frame.collided,
                 goal_reached: frame.goal_reached,
                 episode_step: self.episode_step,
-                episode_steps: cfg.episode_steps,
+                episode_steps: cfg.world.episode_steps,
                 action: p.action,
                 advised: p.advised,
             },
@@ -712,7 +712,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
                 np += 1;
             }
         }
-        if cfg.self_advice {
+        if cfg.advice.on {
             return self
                 .advice
                 .advise(&cfg, &pose, &frame.ranges, frame.goal, &preds[..np]);
@@ -722,8 +722,8 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             _ => policy_action.unwrap_or_else(|| {
                 heading_action(
                     heading_error(&pose, frame.goal),
-                    cfg.turn_threshold_rad,
-                    cfg.control_period_s,
+                    cfg.advice.turn_threshold_rad,
+                    cfg.world.control_period_s,
                 )
             }),
         }
@@ -758,7 +758,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             && !cfg.eval
             && self.explore.explore_now()
         {
-            d.action = match cfg.explore_with {
+            d.action = match cfg.explore.with {
                 ExploreWith::Advice => advised,
                 ExploreWith::Random => self.explore.random_action(shared::N_ACTIONS as u8),
             };
@@ -771,7 +771,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
     /// The Phase 3 collision controller (lines 8-12).
     fn collision_control(&self, frame: &SensorFrame, d: &mut Decided) {
         let cfg = self.cfg;
-        if !cfg.collision_controller {
+        if !cfg.collision.on {
             return;
         }
         let s = Situation {
@@ -779,9 +779,9 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             prev_action: self.prev_action,
             chosen: d.action,
             ranges: &frame.ranges,
-            max_range: cfg.max_range,
-            t_a: cfg.t_a,
-            safe_distance: cfg.safe_distance,
+            max_range: cfg.world.max_range,
+            t_a: cfg.collision.t_a,
+            safe_distance: cfg.collision.safe_distance,
             me: cfg.robot_id,
             tag: self.tag,
             neighbours: &self.neighbours,
@@ -803,8 +803,8 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
         let cfg = &self.cfg;
         let known = shield::PatchObstacles {
             patch: &self.advice.patch,
-            cell_m: cfg.cell_m,
-            occ_ratio: cfg.occ_ratio,
+            cell_m: cfg.map.cell_m,
+            occ_ratio: cfg.map.occ_ratio,
         };
         let sensed = shield::Sensed {
             pose: frame.pose,
@@ -825,7 +825,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
         dropped: &mut DropCounters,
     ) {
         let pose = frame.pose;
-        let pred = predict(pose, self.prev_action, action, self.cfg.t_a);
+        let pred = predict(pose, self.prev_action, action, self.cfg.collision.t_a);
         if pose.is_finite() && pred.is_finite() {
             let f = PoseForecast {
                 robot: self.cfg.robot_id,
@@ -888,7 +888,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             advised,
             flags: d.flags,
             pose,
-            ranges_mm: ranges_mm(&frame.ranges, self.cfg.max_range),
+            ranges_mm: ranges_mm(&frame.ranges, self.cfg.world.max_range),
             goal: frame.goal,
             goal_dist: goal_distance(&pose, frame.goal),
             goal_dist0: self.goal_dist0,

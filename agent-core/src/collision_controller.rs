@@ -14,7 +14,7 @@
 //!   are equal and j has the lower robot id. So of any two robots exactly one yields, and the two
 //!   agree without talking further (both see the same tags and ids).
 //!
-//! # Static-obstacle guard (deviation, off in the paper; `AgentConfig::cc_wall_clearance_m`)
+//! # Static-obstacle guard (deviation, off in the paper; `CollisionConfig::wall_clearance_m`)
 //! The paper's controller acts only on predicted robot-robot conflicts. In our tests almost every
 //! collision is the policy driving into the end of a wall piece while no neighbour is near
 //! (docs/experiments.md, "Why tests fail"). With the guard on, every robot (walls need no
@@ -83,17 +83,17 @@ impl WallGuard {
         horizon_s: 0.5,
     };
 
-    /// The guard of a robot's configuration (`cc_wall_*`). Off when the shield is on
-    /// (`AgentConfig::shield`): the shield checks every executed action against the same lidar
+    /// The guard of a robot's configuration (`CollisionConfig::wall_*`). Off when the shield is on
+    /// (`ShieldConfig::on`): the shield checks every executed action against the same lidar
     /// points (and the neighbours) along its arc, so the guard would only replace an action
     /// earlier, by the one farthest from the walls instead of the safe one closest to the choice.
     pub fn of(cfg: &AgentConfig) -> WallGuard {
-        if cfg.shield {
+        if cfg.shield.on {
             return WallGuard::OFF;
         }
         WallGuard {
-            clearance_m: cfg.cc_wall_clearance_m,
-            horizon_s: cfg.cc_wall_horizon_s,
+            clearance_m: cfg.collision.wall_clearance_m,
+            horizon_s: cfg.collision.wall_horizon_s,
         }
     }
 

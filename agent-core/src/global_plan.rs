@@ -1,4 +1,4 @@
-//! Global planning over the coarse grid (deviation `AgentConfig::global_plan`, docs/agent-core.md):
+//! Global planning over the coarse grid (deviation `AdviceConfig::global_plan`, docs/agent-core.md):
 //! the map patch (Phase 2) is 2.4-4.8 m across, so A* on it cannot route around a wall longer than
 //! the patch. With a known map (tiles of the whole map, e.g. a ROS map_server map), A* first runs
 //! on the [`CoarseGrid`] from the robot's coarse cell to the goal's; the aim handed to the patch's

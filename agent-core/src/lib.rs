@@ -41,5 +41,8 @@ pub use agent::{
     go_to_goal, ActionSource, Agent, DropCounters, Frame, Outbox, SensorFrame, StepResult,
     PATCH_SIDE, PATCH_SIDE_SMALL,
 };
-pub use config::{AgentConfig, Driver, ExploreWith, RewardConfig, ACTIONS};
+pub use config::{
+    AdviceConfig, AgentConfig, CollisionConfig, Driver, ExploreConfig, ExploreWith, MapConfig,
+    RewardConfig, ShieldConfig, WorldConfig, ACTIONS,
+};
 pub use policy_update::{PolicyEvent, PolicyStorage, POLICY_BLOB_MAX, POLICY_BLOB_SMALL};

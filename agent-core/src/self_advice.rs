@@ -98,7 +98,7 @@ pub fn corridor_clear(
 }
 
 /// The advised action `a`, unless its pose after one control period would come closer than
-/// `cfg.advice_clearance_m` to a lidar hit point: then the action whose pose keeps the largest
+/// `cfg.advice.clearance_m` to a lidar hit point: then the action whose pose keeps the largest
 /// clearance (the first of equals). Every action moves forward (0.12-0.15 m/s), so a turn toward a
 /// path point behind the robot sweeps an arc of 0.16 m radius; near a wall that arc is what hits it.
 pub fn keep_clear(a: u8, pose: &Pose2, ranges: &[f32; N_BEAMS], cfg: &AgentConfig) -> u8 {
@@ -106,21 +106,21 @@ pub fn keep_clear(a: u8, pose: &Pose2, ranges: &[f32; N_BEAMS], cfg: &AgentConfi
     let mut hits = [(0f32, 0f32); N_BEAMS];
     let mut n = 0;
     for (k, r) in ranges.iter().enumerate() {
-        let r = sanitize_range(*r, cfg.max_range);
-        if r < cfg.max_range {
+        let r = sanitize_range(*r, cfg.world.max_range);
+        if r < cfg.world.max_range {
             hits[n] = crate::observation::beam_end(pose, sc, k, r);
             n += 1;
         }
     }
     let hits = &hits[..n];
     let clearance2 = |b: u8| {
-        let q = crate::pose_prediction::predict(*pose, b, b, cfg.control_period_s);
+        let q = crate::pose_prediction::predict(*pose, b, b, cfg.world.control_period_s);
         hits.iter().fold(f32::INFINITY, |m, h| {
             let (dx, dy) = (h.0 - q.x, h.1 - q.y);
             m.min(dx * dx + dy * dy)
         })
     };
-    let want = cfg.advice_clearance_m * cfg.advice_clearance_m;
+    let want = cfg.advice.clearance_m * cfg.advice.clearance_m;
     let mine = clearance2(a);
     if mine.is_nan() || mine >= want {
         return a;
@@ -195,14 +195,14 @@ struct KeptPath {
 pub struct SelfAdvice<const S: usize, const C: usize = 0> {
     pub patch: MapPatch<S>,
     astar: Astar<S>,
-    /// Global planning over the known map (`AgentConfig::global_plan`).
+    /// Global planning over the known map (`AdviceConfig::global_plan`).
     pub global: GlobalPlan<C>,
     pub state: AdviceState,
     /// Whether the last plan found a path (for tests and counters).
     pub last_plan_ok: bool,
     /// A* runs when the goal cell or the patch window changed, a cell of the kept path (or a
     /// corner one of its diagonal steps needs) became blocked, the robot is not on the kept path,
-    /// or this many steps passed since the last plan (set from `AgentConfig::replan_every` by each
+    /// or this many steps passed since the last plan (set from `AdviceConfig::replan_every` by each
     /// [`SelfAdvice::advise`]; default [`REPLAN_EVERY`]; 0 or 1 = every step).
     pub replan_every: u16,
     /// How many times A* ran (for tests and benchmarks).
@@ -421,24 +421,24 @@ impl<const S: usize, const C: usize> SelfAdvice<S, C> {
         self.fail.valid = false;
     }
 
-    /// A received map tile: into the patch's base layer, and with `cfg.global_plan` into the
+    /// A received map tile: into the patch's base layer, and with `cfg.advice.global_plan` into the
     /// coarse global grid.
     pub fn on_tile(&mut self, t: &MapTile, cfg: &AgentConfig) {
         self.patch.apply_tile(t);
-        if cfg.global_plan {
-            self.global.grid.on_tile(t, cfg.global_cell_cells);
+        if cfg.advice.global_plan {
+            self.global.grid.on_tile(t, cfg.map.global_cell_cells);
         }
     }
 
     fn params(cfg: &AgentConfig) -> PatchParams {
         PatchParams {
-            cell_m: cfg.cell_m,
-            c_f: cfg.c_f,
-            c_o: cfg.c_o,
-            c_t: cfg.c_t,
-            occ_ratio: cfg.occ_ratio,
-            inflate_cells: cfg.inflate_cells,
-            max_range: cfg.max_range,
+            cell_m: cfg.map.cell_m,
+            c_f: cfg.map.c_f,
+            c_o: cfg.map.c_o,
+            c_t: cfg.map.c_t,
+            occ_ratio: cfg.map.occ_ratio,
+            inflate_cells: cfg.map.inflate_cells,
+            max_range: cfg.world.max_range,
         }
     }
 
@@ -452,48 +452,54 @@ impl<const S: usize, const C: usize> SelfAdvice<S, C> {
         neighbour_preds: &[(f32, f32)],
     ) -> u8 {
         let p = Self::params(cfg);
-        if !pose.is_finite() || cfg.cell_m.is_nan() || cfg.cell_m <= 0.0 {
+        if !pose.is_finite() || cfg.map.cell_m.is_nan() || cfg.map.cell_m <= 0.0 {
             return 2;
         }
         let err = heading_error(pose, goal);
         let d = goal_distance(pose, goal);
-        let min_beam = ranges.iter().fold(cfg.max_range, |m, r| {
-            m.min(sanitize_range(*r, cfg.max_range))
+        let min_beam = ranges.iter().fold(cfg.world.max_range, |m, r| {
+            m.min(sanitize_range(*r, cfg.world.max_range))
         });
-        let free = free_range_toward(ranges, err, cfg.max_range);
+        let free = free_range_toward(ranges, err, cfg.world.max_range);
         let line_free = free > d
-            && (cfg.line_clearance_m <= 0.0
-                || corridor_clear(ranges, err, d, cfg.line_clearance_m, cfg.max_range));
-        self.replan_every = cfg.replan_every;
+            && (cfg.advice.line_clearance_m <= 0.0
+                || corridor_clear(
+                    ranges,
+                    err,
+                    d,
+                    cfg.advice.line_clearance_m,
+                    cfg.world.max_range,
+                ));
+        self.replan_every = cfg.advice.replan_every;
 
         // Map update (lines 3-4) and planning (line 7).
-        let me = MapPatch::<S>::global((pose.x, pose.y), cfg.cell_m);
+        let me = MapPatch::<S>::global((pose.x, pose.y), cfg.map.cell_m);
         let mut path_action = None;
         if let Some(g) = me {
             self.patch.follow(g);
             self.patch.add_scan(pose, ranges, &p);
             let start = self.patch.local(g);
             // With a known map: plan to where the coarse global path leaves the patch.
-            let aim = match MapPatch::<S>::global(goal, cfg.cell_m) {
-                Some(gg) if cfg.global_plan => {
+            let aim = match MapPatch::<S>::global(goal, cfg.map.cell_m) {
+                Some(gg) if cfg.advice.global_plan => {
                     let patch = &self.patch;
                     self.global
-                        .aim(g, gg, goal, cfg.cell_m, |c| patch.local(c).is_some())
+                        .aim(g, gg, goal, cfg.map.cell_m, |c| patch.local(c).is_some())
                         .unwrap_or(goal)
                 }
                 _ => goal,
             };
             let goal_cell =
-                MapPatch::<S>::global(aim, cfg.cell_m).and_then(|gg| self.clamp_into(gg));
+                MapPatch::<S>::global(aim, cfg.map.cell_m).and_then(|gg| self.clamp_into(gg));
             if let (Some(s), Some(t)) = (start, goal_cell) {
                 self.patch.build_blocked_with(
                     &p,
                     neighbour_preds,
-                    cfg.neighbour_radius_m,
+                    cfg.map.neighbour_radius_m,
                     &[s, t],
-                    cfg.inflate_from_edge,
+                    cfg.map.inflate_from_edge,
                 );
-                let la = cfg.lookahead_cells as usize;
+                let la = cfg.advice.lookahead_cells as usize;
                 let planned = match self.reuse(s, t, la) {
                     Some(p) => Some(p),
                     None if self.failed_again(s, t) => None,
@@ -501,22 +507,23 @@ impl<const S: usize, const C: usize> SelfAdvice<S, C> {
                 };
                 if let Some(path) = planned {
                     self.last_plan_ok = true;
-                    let aim_inside = MapPatch::<S>::global(aim, cfg.cell_m)
+                    let aim_inside = MapPatch::<S>::global(aim, cfg.map.cell_m)
                         .and_then(|gg| self.patch.local(gg))
                         .is_some();
-                    let target = if path.steps <= cfg.lookahead_cells as usize && aim_inside {
+                    let target = if path.steps <= cfg.advice.lookahead_cells as usize && aim_inside
+                    {
                         aim
                     } else {
                         self.patch
-                            .centre(path.lookahead, cfg.cell_m)
+                            .centre(path.lookahead, cfg.map.cell_m)
                             .unwrap_or(goal)
                     };
                     let want =
                         wrap_angle(libm::atan2f(target.1 - pose.y, target.0 - pose.x) - pose.yaw);
                     path_action = Some(heading_action(
                         want,
-                        cfg.turn_threshold_rad,
-                        cfg.control_period_s,
+                        cfg.advice.turn_threshold_rad,
+                        cfg.world.control_period_s,
                     ));
                 } else {
                     self.last_plan_ok = false;
@@ -526,28 +533,36 @@ impl<const S: usize, const C: usize> SelfAdvice<S, C> {
 
         // State transitions.
         self.state = match self.state {
-            AdviceState::FollowThePath if line_free && min_beam > cfg.straight_min_beam => {
+            AdviceState::FollowThePath if line_free && min_beam > cfg.advice.straight_min_beam => {
                 AdviceState::OrientationHeading
             }
             AdviceState::OrientationHeading if !line_free => AdviceState::FollowThePath,
-            AdviceState::OrientationHeading if libm::fabsf(err) < cfg.turn_threshold_rad => {
+            AdviceState::OrientationHeading if libm::fabsf(err) < cfg.advice.turn_threshold_rad => {
                 AdviceState::DrivingStraight
             }
-            AdviceState::DrivingStraight if !line_free || min_beam <= cfg.follow_min_beam => {
+            AdviceState::DrivingStraight
+                if !line_free || min_beam <= cfg.advice.follow_min_beam =>
+            {
                 AdviceState::FollowThePath
             }
             s => s,
         };
         let a = match self.state {
             AdviceState::FollowThePath => path_action.unwrap_or_else(|| {
-                heading_action(err, cfg.turn_threshold_rad, cfg.control_period_s)
+                heading_action(
+                    err,
+                    cfg.advice.turn_threshold_rad,
+                    cfg.world.control_period_s,
+                )
             }),
-            AdviceState::OrientationHeading => {
-                heading_action(err, cfg.turn_threshold_rad, cfg.control_period_s)
-            }
+            AdviceState::OrientationHeading => heading_action(
+                err,
+                cfg.advice.turn_threshold_rad,
+                cfg.world.control_period_s,
+            ),
             AdviceState::DrivingStraight => 2,
         };
-        if cfg.advice_clearance_m > 0.0 {
+        if cfg.advice.clearance_m > 0.0 {
             keep_clear(a, pose, ranges, cfg)
         } else {
             a
@@ -566,6 +581,7 @@ impl<const S: usize, const C: usize> SelfAdvice<S, C> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::AdviceConfig;
     use core::f32::consts::PI;
 
     #[test]
@@ -646,7 +662,10 @@ mod tests {
         }
         let (mut every, mut kept) = (SelfAdvice::<32>::new(), SelfAdvice::<32>::new());
         let cfg_every = AgentConfig {
-            replan_every: 1,
+            advice: AdviceConfig {
+                replan_every: 1,
+                ..cfg.advice
+            },
             ..cfg
         };
         let pose = Pose2 {
@@ -677,7 +696,7 @@ mod tests {
                     let c = k.cells[(k.at + 2).min(k.len - 1)] as usize;
                     (c % 32, c / 32)
                 },
-                cfg.cell_m,
+                cfg.map.cell_m,
             )
             .unwrap();
         kept.advise(&cfg, &pose, &ranges, (3.0, 1.0), &[look]);
@@ -709,11 +728,11 @@ mod tests {
         assert!(!sa.last_plan_ok);
         assert_eq!(sa.astar.failure, crate::astar::Failure::Exhausted);
         let plans = sa.plans;
-        for _ in 0..cfg.replan_every - 1 {
+        for _ in 0..cfg.advice.replan_every - 1 {
             sa.advise(&cfg, &pose, &ranges, goal, &ring);
         }
         assert_eq!(sa.plans, plans, "the failed search was repeated");
-        assert_eq!(sa.reasons.failed_reused, cfg.replan_every as u32 - 1);
+        assert_eq!(sa.reasons.failed_reused, cfg.advice.replan_every as u32 - 1);
         sa.advise(&cfg, &pose, &ranges, goal, &ring);
         assert_eq!(sa.plans, plans + 1, "no periodic retry");
         // A walled-in goal: detected by the probe and retried every step.
@@ -734,7 +753,10 @@ mod tests {
         assert!(sa.last_plan_ok);
         // replan_every = 1: every step searches.
         let every = AgentConfig {
-            replan_every: 1,
+            advice: AdviceConfig {
+                replan_every: 1,
+                ..cfg.advice
+            },
             ..cfg
         };
         let p2 = sa.plans;

@@ -1,4 +1,4 @@
-//! The safety shield (deviation, off in the paper; `AgentConfig::shield`): the last check of the
+//! The safety shield (deviation, off in the paper; `ShieldConfig::on`): the last check of the
 //! action the robot is about to execute, whoever chose it (policy, advisor, exploration, collision
 //! controller). It never lets the robot drive into what it can see.
 //!
@@ -9,9 +9,9 @@
 //! control period more than the steps since it was heard (a forecast is sent the step before it
 //! arrives). The clearance of a point is the smaller of its distance to the nearest hit point and
 //! its distance to each neighbour's centre minus the body radius (`neighbour_radius_m`). The
-//! limit is `collision_range + shield_margin_m`.
+//! limit is `collision_range + margin_m` (`WorldConfig`, `ShieldConfig`).
 //!
-//! With `shield_map` (the default when the shield is on) the occupied cells of the robot's map
+//! With `ShieldConfig::map` (the default when the shield is on) the occupied cells of the robot's map
 //! patch count as obstacles too (their squares, [`KnownObstacles`]): what earlier scans hit and
 //! the known map's tiles. One scan's 24 beams are 15 degrees apart, so a corner or a small
 //! obstacle can sit between two hit points; a pose judged recoverable on the hit points alone
@@ -23,7 +23,7 @@
 //! - *arc-clear*: its positions at half and at the end of the control period keep the limit;
 //! - *recoverable*: from its end pose, one of the two sharpest-turn circles (actions 0 and 4,
 //!   radius v / w = 0.08 m) keeps the limit, against the hit points and the neighbours' paths from
-//!   the end of the period up to `shield_horizon_s`. On such a circle the robot can turn for as
+//!   the end of the period up to `ShieldConfig::horizon_s`. On such a circle the robot can turn for as
 //!   long as it needs (Table I has no zero-speed action; the sharpest turn is the nearest it has to
 //!   rotating in place), so from a recoverable pose some action is always safe next step while
 //!   the scene stands still. (A pose from which only a rotation in place is safe does not count:
@@ -32,10 +32,10 @@
 //!
 //! An action is *safe* when it is both.
 //!
-//! With `shield_rotate` (the default when the shield is on) the shield may also execute a rotation
+//! With `ShieldConfig::rotate` (the default when the shield is on) the shield may also execute a rotation
 //! in place ([`shared::actions::ROTATE_LEFT`] / `ROTATE_RIGHT`, v = 0, Table I's sharpest turn
 //! rate; not an action of the policy). A rotation's arc is the spot the robot stands on, its escape
-//! the same spot against the neighbours' paths up to `shield_horizon_s`: while the spot keeps the
+//! the same spot against the neighbours' paths up to `ShieldConfig::horizon_s`: while the spot keeps the
 //! limit, the robot can turn there for as long as it needs.
 //!
 //! # What it executes (deterministic)
@@ -71,7 +71,7 @@ const HARD_RIGHT: u8 = (N_ACTIONS - 1) as u8;
 /// The shield's parameters, from [`AgentConfig`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Shield {
-    /// Smallest allowed clearance (m): `collision_range + shield_margin_m`.
+    /// Smallest allowed clearance (m): `collision_range + margin_m` (`WorldConfig`, `ShieldConfig`).
     pub limit_m: f32,
     /// Control period (s): how long the action is executed.
     pub period_s: f32,
@@ -82,7 +82,7 @@ pub struct Shield {
     pub body_m: f32,
     /// Horizon of the neighbours' forecasts (t_a, s; Eq. 16, 20).
     pub t_a: f32,
-    /// Rotations in place may be executed (`shield_rotate`).
+    /// Rotations in place may be executed (`ShieldConfig::rotate`).
     pub rotate: bool,
 }
 
@@ -193,19 +193,19 @@ impl Shield {
     /// The shield of a robot's configuration; `None` when it is off or a parameter is unusable.
     pub fn of(cfg: &AgentConfig) -> Option<Shield> {
         let s = Shield {
-            limit_m: cfg.collision_range + cfg.shield_margin_m,
-            period_s: cfg.control_period_s,
-            horizon_s: cfg.shield_horizon_s.max(cfg.control_period_s),
-            body_m: cfg.neighbour_radius_m,
-            t_a: cfg.t_a,
-            rotate: cfg.shield_rotate,
+            limit_m: cfg.world.collision_range + cfg.shield.margin_m,
+            period_s: cfg.world.control_period_s,
+            horizon_s: cfg.shield.horizon_s.max(cfg.world.control_period_s),
+            body_m: cfg.map.neighbour_radius_m,
+            t_a: cfg.collision.t_a,
+            rotate: cfg.shield.rotate,
         };
         let ok = [s.limit_m, s.period_s, s.horizon_s, s.t_a]
             .iter()
             .all(|v| v.is_finite() && *v > 0.0)
             && s.body_m.is_finite()
             && s.body_m >= 0.0;
-        (cfg.shield && ok).then_some(s)
+        (cfg.shield.on && ok).then_some(s)
     }
 
     /// Where neighbour `n` is `t` seconds from now (on its forecast line).
@@ -367,7 +367,7 @@ pub struct Sensed<'a> {
     pub neighbours: &'a Neighbours,
     /// The robot's step (the neighbours' ages count from it).
     pub now: u32,
-    /// Remembered obstacles, read when `shield_map` is on.
+    /// Remembered obstacles, read when `ShieldConfig::map` is on.
     pub known: Option<&'a dyn KnownObstacles>,
 }
 
@@ -378,9 +378,9 @@ pub struct Sensed<'a> {
 #[inline(never)]
 pub fn replace(cfg: &AgentConfig, s: &Sensed<'_>, chosen: u8, prev: u8) -> Option<u8> {
     let sh = Shield::of(cfg)?;
-    let sc = Scene::new(s.pose, s.ranges, cfg.max_range, s.neighbours, s.now);
+    let sc = Scene::new(s.pose, s.ranges, cfg.world.max_range, s.neighbours, s.now);
     let sc = match s.known {
-        Some(k) if cfg.shield_map => sc.with_known(k),
+        Some(k) if cfg.shield.map => sc.with_known(k),
         _ => sc,
     };
     let a = sh.choose(&sc, chosen, prev);
@@ -390,6 +390,7 @@ pub fn replace(cfg: &AgentConfig, s: &Sensed<'_>, chosen: u8, prev: u8) -> Optio
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::ShieldConfig;
     use crate::observation::BEAM_DIRS;
     use shared::PoseForecast;
 
@@ -417,7 +418,10 @@ mod tests {
 
     fn on() -> AgentConfig {
         AgentConfig {
-            shield: true,
+            shield: ShieldConfig {
+                on: true,
+                ..ShieldConfig::DEFAULT
+            },
             ..AgentConfig::default()
         }
     }
@@ -487,9 +491,12 @@ mod tests {
         // The scan sees nothing; the map knows a wall 0.3 m ahead: forward is replaced.
         let a = replace(&on(), &sensed(&ORIGIN, &open, &n, 1, Some(&wall)), 2, 2);
         assert!(a.is_some_and(|a| a != 2), "{a:?}");
-        // Without `shield_map` the map is not read.
+        // Without `ShieldConfig::map` the map is not read.
         let no_map = AgentConfig {
-            shield_map: false,
+            shield: ShieldConfig {
+                map: false,
+                ..on().shield
+            },
             ..on()
         };
         assert_eq!(
@@ -524,7 +531,10 @@ mod tests {
         assert_eq!(run(&ranges, &n, 2), Some(HARD_RIGHT));
         // Without rotations: the sharpest turns only.
         let no_rot = AgentConfig {
-            shield_rotate: false,
+            shield: ShieldConfig {
+                rotate: false,
+                ..on().shield
+            },
             ..on()
         };
         assert_eq!(
@@ -606,7 +616,10 @@ mod tests {
             "{a:?}"
         );
         let no_rot = AgentConfig {
-            shield_rotate: false,
+            shield: ShieldConfig {
+                rotate: false,
+                ..on().shield
+            },
             ..on()
         };
         let a = replace(
@@ -672,7 +685,7 @@ mod tests {
             }
         }
         let mut bad = on();
-        bad.shield_margin_m = f32::NAN;
+        bad.shield.margin_m = f32::NAN;
         assert_eq!(Shield::of(&bad), None);
     }
 }

@@ -123,8 +123,8 @@ fn collision_marks_done_and_requests_update() {
 fn policy_over_the_wire_drives_the_robot() {
     let mut st = PolicyStorage::<POLICY_BLOB_SMALL>::new();
     let mut c = cfg(Driver::Policy);
-    c.explore = false;
-    c.collision_controller = false;
+    c.explore.on = false;
+    c.collision.on = false;
     let mut a: SmallAgent = Agent::new(c, &mut st);
     let mut out = Outbox::new();
     let r = a.step(&frame(0, 0.0, 0.0, 0.0), &[], &mut out);
@@ -389,7 +389,7 @@ fn config_serde_defaults_and_rejects_unknown_fields() {
         (c.robot_id, c.driver, c.reward.advice_bonus),
         (3, Driver::Advice, true)
     );
-    assert_eq!(c.safe_distance, 0.8);
+    assert_eq!(c.collision.safe_distance, 0.8);
     assert!(serde_json::from_str::<AgentConfig>(r#"{"robot_idd": 3}"#).is_err());
     let back: AgentConfig = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
     assert_eq!(back, c);

@@ -175,7 +175,7 @@ pub struct MapSection {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub generator: Option<GeneratorConfig>,
     /// Send the known map (the map file's geometry, `crate::prior_map`) to the robots instead of
-    /// the learned Phase 1 map, and let them plan over it (`agent.global_plan` is then on).
+    /// the learned Phase 1 map, and let them plan over it (`agent.advice.global_plan` is then on).
     /// false = the paper (the learned map). Deviation, docs/trainer.md.
     pub prior: bool,
 }
@@ -242,7 +242,9 @@ pub struct ExperimentConfig {
     pub map: MapSection,
     pub robots: RobotsConfig,
     pub sim: SimConfig,
-    /// agent-core's `AgentConfig`; `robot_id`, `run_id` and the key are set per robot by the run.
+    /// agent-core's `AgentConfig`, its parts as sub-tables (`[agent.advice]`, `[agent.shield]`,
+    /// ...); `robot_id`, `run_id` and the key are set per robot by the run. Its `world` is
+    /// `sim.world()` (a file cannot set `[agent.world]`).
     pub agent: agent_core::AgentConfig,
     pub learner: LearnerConfig,
     pub broadcast: BroadcastConfig,
@@ -298,6 +300,20 @@ impl ExperimentConfig {
                 message: m,
             })?;
         }
+        // The robots' world facts are `[sim]`'s: an `[agent.world]` would state them twice.
+        if let Some(agent) = value.get("agent").and_then(|a| a.as_table()) {
+            sim_host::config::check_agent_table(agent, "agent").map_err(|message| ConfigError {
+                file: file.into(),
+                line: text
+                    .lines()
+                    .position(|l| l.trim().starts_with("[agent.world"))
+                    .map(|i| i + 1)
+                    .or_else(|| find_key_line(text, "agent.world"))
+                    .unwrap_or(0),
+                field: "agent.world".into(),
+                message,
+            })?;
+        }
         // Without overrides, deserialise the file itself so spans point into it; with them, the
         // re-serialised merged table (errors then name that resolved text's lines).
         let mut cfg: ExperimentConfig = if overrides.is_empty() {
@@ -313,7 +329,9 @@ impl ExperimentConfig {
             })?
         };
         // The known map is what the robots' global planning runs on.
-        cfg.agent.global_plan |= cfg.map.prior;
+        cfg.agent.advice.global_plan |= cfg.map.prior;
+        // The robots take the world's facts from the sim (one definition each).
+        cfg.agent.world = cfg.sim.world();
         cfg.validate().map_err(|(field, message)| ConfigError {
             file: file.into(),
             line: find_key_line(text, &field).unwrap_or(0),
@@ -369,11 +387,11 @@ impl ExperimentConfig {
         if !(p.cell_m.is_finite() && p.cell_m > 0.0) {
             return e("map.phase1.cell_m", "must be a positive number of metres");
         }
-        if !(self.agent.explore_decay > 0.0 && self.agent.explore_decay <= 1.0) {
-            return e("agent.explore_decay", "must be in (0, 1]");
+        if !(self.agent.explore.decay > 0.0 && self.agent.explore.decay <= 1.0) {
+            return e("agent.explore.decay", "must be in (0, 1]");
         }
-        if !(0.0..=1.0).contains(&self.agent.explore_eps0) {
-            return e("agent.explore_eps0", "must be a probability in [0, 1]");
+        if !(0.0..=1.0).contains(&self.agent.explore.eps0) {
+            return e("agent.explore.eps0", "must be a probability in [0, 1]");
         }
         if let Some(g) = &self.map.generator {
             g.validate()
@@ -391,11 +409,16 @@ impl ExperimentConfig {
         Ok(())
     }
 
-    /// The resolved config as TOML (saved as `runs/<name>/config.toml`).
+    /// The resolved config as TOML (saved as `runs/<name>/config.toml`). `agent.world` is left
+    /// out: it is `[sim]`'s facts, written there.
     pub fn to_toml(&self) -> anyhow::Result<String> {
+        let mut t = toml::Table::try_from(self)?;
+        if let Some(agent) = t.get_mut("agent").and_then(|a| a.as_table_mut()) {
+            agent.remove("world");
+        }
         Ok(format!(
             "# Resolved experiment config (file + CLI overrides), written by host-trainer.\n{}",
-            toml::to_string(self)?
+            toml::to_string(&t)?
         ))
     }
 
@@ -530,9 +553,64 @@ mod tests {
     #[test]
     fn known_map_turns_on_global_planning() {
         let c = ExperimentConfig::parse("x.toml", "", &["map.prior=true".into()]).unwrap();
-        assert!(c.map.prior && c.agent.global_plan);
+        assert!(c.map.prior && c.agent.advice.global_plan);
         let c = ExperimentConfig::parse("x.toml", "[map]\nprior = false\n", &[]).unwrap();
-        assert!(!c.map.prior && !c.agent.global_plan);
+        assert!(!c.map.prior && !c.agent.advice.global_plan);
+    }
+
+    #[test]
+    fn agent_parts_are_sub_tables_and_the_world_is_the_sims() {
+        let text = "[sim]\nepisode_steps = 300\n\n[agent.shield]\non = true\n\n\
+                    [agent.explore]\ndecay = 0.97\n";
+        let c =
+            ExperimentConfig::parse("a.toml", text, &["agent.collision.on=false".into()]).unwrap();
+        assert!(c.agent.shield.on && !c.agent.collision.on);
+        assert_eq!(c.agent.explore.decay, 0.97);
+        assert_eq!(c.agent.world, c.sim.world());
+        assert_eq!(c.agent.world.episode_steps, 300);
+        // The saved config states each world fact once (in [sim]) and loads as it was.
+        let saved = c.to_toml().unwrap();
+        assert!(!saved.contains("[agent.world]"), "{saved}");
+        assert_eq!(ExperimentConfig::parse("s.toml", &saved, &[]).unwrap(), c);
+        // A world fact under [agent] is an error that says where it belongs.
+        let e = ExperimentConfig::parse("w.toml", "[agent.world]\nmax_range = 2.0\n", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("w.toml line 1, field agent.world:") && e.contains("sim.lidar.range"),
+            "{e}"
+        );
+        let e = ExperimentConfig::parse("w.toml", "", &["agent.world.episode_steps=9".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("agent.world") && e.contains("sim.episode_steps"),
+            "{e}"
+        );
+        // A flat key of a part is an unknown field.
+        let e = ExperimentConfig::parse("f.toml", "[agent]\nexplore_decay = 0.9\n", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("f.toml line 2, field agent.explore_decay:"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn every_config_and_the_committed_model_load() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let mut n = 0;
+        for dir in ["configs", "models/general"] {
+            for e in std::fs::read_dir(root.join(dir)).unwrap() {
+                let p = e.unwrap().path();
+                if p.extension().is_some_and(|x| x == "toml") {
+                    ExperimentConfig::load(&p, &[]).unwrap_or_else(|e| panic!("{e:#}"));
+                    n += 1;
+                }
+            }
+        }
+        assert!(n >= 5, "{n} configs");
     }
 
     #[test]

@@ -401,10 +401,10 @@ pub fn evaluate(
     agent.run_id = run_id;
     agent.auth_key = Some(key);
     agent.eval = true;
-    agent.explore = false;
+    agent.explore.on = false;
     agent.driver = opts.driver.agent_driver();
     let prior = opts.prior_map.unwrap_or(cfg.map.prior);
-    agent.global_plan = prior || (opts.prior_map.is_none() && cfg.agent.global_plan);
+    agent.advice.global_plan = prior || (opts.prior_map.is_none() && cfg.agent.advice.global_plan);
     let base_seed = opts.seed.unwrap_or(cfg.run.seed + 1000);
     // Only the policy driver needs the policy (and the quantiser's calibration).
     let mut frames = if opts.driver == EvalDriver::Policy {
@@ -430,7 +430,7 @@ pub fn evaluate(
     if prior {
         frames.extend(crate::prior_map::map_frames(
             &map,
-            cfg.agent.cell_m,
+            cfg.agent.map.cell_m,
             run_id,
             &key,
         )?);

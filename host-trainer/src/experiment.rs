@@ -1423,6 +1423,13 @@ mod tests {
             let p = root.join(format!("configs/experiments/{k}.toml"));
             let plan = load_plan(p.to_str().unwrap()).unwrap();
             assert!(!plan.env.is_empty() && !plan.variant.is_empty(), "{k}");
+            // Every variant's overrides apply to every environment's config.
+            for env in &plan.env {
+                for v in &plan.variant {
+                    crate::config::ExperimentConfig::load(&root.join(&env.config), &v.sets)
+                        .unwrap_or_else(|e| panic!("{k}: {} on {}: {e:#}", v.name, env.name));
+                }
+            }
         }
     }
 }

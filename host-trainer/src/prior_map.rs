@@ -1,7 +1,7 @@
 //! The known map (`map.prior`, `--prior-map on`): the simulated world's geometry rasterised into
 //! Phase 1 [`MapTile`]s, sent to the robots instead of the learned Phase 1 map (the same framing,
 //! [`crate::broadcast::Broadcaster::send_map`]). A user with a real robot has such a map (a ROS
-//! map_server map); with it the robots plan over the whole map (`AgentConfig::global_plan`,
+//! map_server map); with it the robots plan over the whole map (`AdviceConfig::global_plan`,
 //! docs/agent-core.md). Deviation from the paper, whose robots know only the learned map.
 //!
 //! A cell (same indexing as [`crate::global_map`]: cell `(i, j)` covers

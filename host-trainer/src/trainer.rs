@@ -257,7 +257,7 @@ impl Trainer {
                 Some(w) => w.map(0).map_err(|e| anyhow::anyhow!("world 0: {e}"))?,
                 None => sim_host::map::load(&cfg.map.path).map_err(|e| anyhow::anyhow!("{e}"))?,
             };
-            Some(crate::prior_map::prior_tiles(&m, cfg.agent.cell_m, 0))
+            Some(crate::prior_map::prior_tiles(&m, cfg.agent.map.cell_m, 0))
         } else {
             None
         };
@@ -444,7 +444,7 @@ impl Trainer {
                 let version = u32::try_from(k).unwrap_or(u32::MAX);
                 self.prior = Some(crate::prior_map::prior_tiles(
                     &m,
-                    self.cfg.agent.cell_m,
+                    self.cfg.agent.map.cell_m,
                     version,
                 ));
             }
@@ -498,7 +498,7 @@ impl Trainer {
         }
         self.prior = Some(crate::prior_map::prior_tiles(
             map,
-            self.cfg.agent.cell_m,
+            self.cfg.agent.map.cell_m,
             version,
         ));
         self.send_map(tx)
@@ -1201,7 +1201,7 @@ mod tests {
         cfg.map.path = format!("{maps}env1.toml").into();
         let run = RunDir::create(a.path(), "t").unwrap();
         let mut tr = Trainer::new(cfg, run, RUN_ID, *KEY, false, true).unwrap();
-        let cell = tr.cfg.agent.cell_m;
+        let cell = tr.cfg.agent.map.cell_m;
         let mut sink = Sink::default();
         tr.send_map(&mut sink).unwrap();
         let env1 = sim_host::map::load(format!("{maps}env1.toml")).unwrap();

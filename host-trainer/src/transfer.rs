@@ -1014,6 +1014,11 @@ mod tests {
         let plan = load_plan(p.to_str().unwrap()).unwrap();
         let names: Vec<&str> = plan.variant.iter().map(|v| v.name.as_str()).collect();
         assert_eq!(names, ["cma-sa-cc", "madpg-tdec", "stapp"]);
+        for v in &plan.variant {
+            let c = ExperimentConfig::load(&root.join(&plan.train_config), &v.sets)
+                .unwrap_or_else(|e| panic!("{}: {e:#}", v.name));
+            assert_eq!(c.agent.collision.on, v.name == "cma-sa-cc", "{}", v.name);
+        }
         assert_eq!(plan.robots, [2, 8]);
         assert!(plan.map.len() >= 8, "{:?}", plan.map);
         for m in &plan.map {

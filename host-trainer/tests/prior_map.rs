@@ -2,8 +2,8 @@
 //! longer than the robot's map patch (4.8 m), a robot driven by the advisor alone
 //! (`Driver::Advice`) reaches more goals when the trainer's known-map tiles
 //! (`prior_map::map_frames`) arrive and it plans over the coarse global grid
-//! (`AgentConfig::global_plan`) than with the patch alone.
-use agent_core::{AgentConfig, Driver};
+//! (`AdviceConfig::global_plan`) than with the patch alone.
+use agent_core::{AdviceConfig, AgentConfig, Driver};
 use host_trainer::prior_map::map_frames;
 use shared::AuthKey;
 use sim_host::episode::LimitFrom;
@@ -66,9 +66,12 @@ fn drive(
     let run_id = 77;
     let agent = AgentConfig {
         driver: Driver::Advice,
-        global_plan: prior,
         run_id,
         auth_key: Some(key),
+        advice: AdviceConfig {
+            global_plan: prior,
+            ..AdviceConfig::DEFAULT
+        },
         ..AgentConfig::default()
     };
     // Room to room is up to 19 m (~600 steps): the limit measures planning, not speed.
@@ -80,7 +83,7 @@ fn drive(
     };
     let mut sim = Sim::new(map, &sc, &agent, robots, 3).unwrap();
     let frames = if prior {
-        map_frames(map, agent.cell_m, run_id, &key).unwrap()
+        map_frames(map, agent.map.cell_m, run_id, &key).unwrap()
     } else {
         Vec::new()
     };

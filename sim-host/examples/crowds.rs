@@ -3,7 +3,7 @@
 //!
 //! `cargo run --release -p sim-host --example crowds -- [orca|scripted-cc|advice] [MAX_STEPS] [SEEDS]`
 //! (`scripted-cc`: agent-core's go-to-goal driver with the Phase 3 collision controller.)
-use agent_core::{AgentConfig, Driver};
+use agent_core::{AdviceConfig, AgentConfig, Driver, ExploreConfig};
 use sim_host::scenario::{self, Kind};
 use sim_host::{EventKind, Sim, SimConfig};
 use std::path::Path;
@@ -16,12 +16,18 @@ fn main() {
     let agent = match which {
         "orca" => AgentConfig {
             driver: Driver::Orca,
-            self_advice: false,
+            advice: AdviceConfig {
+                on: false,
+                ..AdviceConfig::DEFAULT
+            },
             ..AgentConfig::default()
         },
         "scripted-cc" => AgentConfig {
             driver: Driver::ScriptedGoToGoal,
-            self_advice: false,
+            advice: AdviceConfig {
+                on: false,
+                ..AdviceConfig::DEFAULT
+            },
             ..AgentConfig::default()
         },
         "advice" => AgentConfig {
@@ -34,7 +40,10 @@ fn main() {
         }
     };
     let agent = AgentConfig {
-        explore: false,
+        explore: ExploreConfig {
+            on: false,
+            ..agent.explore
+        },
         ..agent
     };
     let cfg = SimConfig {

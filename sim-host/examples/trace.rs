@@ -27,11 +27,11 @@ fn main() {
     };
     if std::env::var("PAPER_ADVICE").is_ok() {
         // The reference behaviour: centre-to-centre inflation, three-beam line test, A* every step.
-        a.inflate_from_edge = false;
-        a.line_clearance_m = 0.0;
-        a.advice_clearance_m = 0.0;
-        a.replan_every = 1;
-        a.cc_wall_clearance_m = 0.0; // the paper's collision controller
+        a.map.inflate_from_edge = false;
+        a.advice.line_clearance_m = 0.0;
+        a.advice.clearance_m = 0.0;
+        a.advice.replan_every = 1;
+        a.collision.wall_clearance_m = 0.0; // the paper's collision controller
     }
     let sc = SimConfig {
         start_set: args.get(4).cloned().unwrap_or_default(),

@@ -4,6 +4,7 @@
 use crate::episode::{AttemptLimit, LimitFrom, ResetRule};
 use crate::lidar::LidarConfig;
 use crate::radio::RadioConfig;
+use agent_core::WorldConfig;
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -58,6 +59,19 @@ impl Default for SimConfig {
 }
 
 impl SimConfig {
+    /// The world's facts as the robots take them (agent-core's `WorldConfig`): the one source of
+    /// each robot's episode length, goal radius, collision distance, lidar range and control
+    /// period ([`crate::body::CONTROL_PERIOD`], the sim's integration step).
+    pub fn world(&self) -> WorldConfig {
+        WorldConfig {
+            control_period_s: crate::body::CONTROL_PERIOD,
+            max_range: self.lidar.range,
+            goal_radius: self.goal_radius,
+            collision_range: self.collision_distance,
+            episode_steps: self.episode_steps,
+        }
+    }
+
     /// Checks ranges serde cannot; the message names the field and what is accepted.
     pub fn validate(&self) -> Result<(), String> {
         let pos = |v: f32, f: &str| {
@@ -97,6 +111,22 @@ impl SimConfig {
     }
 }
 
+/// Checks a robot config table read from a file (`table` names it in the message, e.g. `agent`):
+/// it may not hold `world`, the world's facts being the sim's (`[sim]` `episode_steps`,
+/// `goal_radius`, `collision_distance`, `lidar.range`; [`SimConfig::world`]), so a file cannot
+/// state them twice.
+pub fn check_agent_table(agent: &toml::Table, table: &str) -> Result<(), String> {
+    if agent.contains_key("world") {
+        return Err(format!(
+            "{table}.world: the world's facts are the sim's: set sim.episode_steps, \
+             sim.goal_radius, sim.collision_distance or sim.lidar.range instead (the robots get \
+             them from there; the control period is the sim's {} s)",
+            crate::body::CONTROL_PERIOD
+        ));
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -120,5 +150,25 @@ mod tests {
         };
         assert!(bad.validate().unwrap_err().contains("goal_radius"));
         assert!(SimConfig::default().validate().is_ok());
+    }
+
+    #[test]
+    fn a_robot_table_may_not_set_the_world() {
+        let t: toml::Table = toml::from_str("[world]\nmax_range = 2.0\n").unwrap();
+        let e = check_agent_table(&t, "agent").unwrap_err();
+        assert!(
+            e.starts_with("agent.world:") && e.contains("sim.lidar.range"),
+            "{e}"
+        );
+        let t: toml::Table = toml::from_str("[shield]\non = true\n").unwrap();
+        assert!(check_agent_table(&t, "agent").is_ok());
+    }
+
+    #[test]
+    fn default_world_is_the_robots_default() {
+        assert_eq!(SimConfig::default().world(), WorldConfig::DEFAULT);
+        let c: SimConfig = toml::from_str("episode_steps = 300\n[lidar]\nrange = 2.0\n").unwrap();
+        let w = c.world();
+        assert_eq!((w.episode_steps, w.max_range), (300, 2.0));
     }
 }

@@ -149,7 +149,8 @@ enum Cmd {
         /// Stop after this many steps (default: run until Ctrl-C).
         #[arg(long)]
         steps: Option<u64>,
-        /// agent-core settings TOML (AgentConfig keys at top level).
+        /// agent-core settings TOML (AgentConfig keys at top level, its parts as tables: `[advice]`,
+        /// `[shield]`, ...; the world's facts come from --sim-config).
         #[arg(long)]
         agent_config: Option<PathBuf>,
         /// File with the run's 256-bit key as 64 hex digits (every frame is authenticated
@@ -309,7 +310,12 @@ fn run(cli: Cli) -> Result<()> {
         } => {
             let (m, cfg) = world.load()?;
             let mut a: agent_core::AgentConfig = match &agent_config {
-                Some(p) => read_toml(p)?,
+                Some(p) => {
+                    let t: toml::Table = read_toml(p)?;
+                    sim_host::config::check_agent_table(&t, "agent")
+                        .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+                    read_toml(p)?
+                }
                 None => agent_core::AgentConfig::default(),
             };
             let id =

@@ -44,7 +44,7 @@ pub fn standalone_key() -> shared::AuthKey {
 }
 
 /// The agent as the host runs it: policy storage on the heap, the paper profile's 64-cell patch,
-/// and a coarse global grid of `GLOBAL_SIDE` cells (used with `AgentConfig::global_plan`).
+/// and a coarse global grid of `GLOBAL_SIDE` cells (used with `AdviceConfig::global_plan`).
 pub type HostAgent = Agent<
     Box<PolicyStorage>,
     { agent_core::POLICY_BLOB_MAX },
@@ -102,6 +102,12 @@ struct Worlds {
     changes: u64,
 }
 
+/// The robots' exploration seed in a sim seeded with `sim_seed`: the config's `seed` mixed with the
+/// sim's agent stream (the same for every robot).
+fn agent_seed(config_seed: u64, sim_seed: u64) -> u64 {
+    config_seed ^ Rng::stream(sim_seed, stream::AGENT, 0).next_u64()
+}
+
 /// The frame robot `i` senses now.
 fn frame_of(world: &World, i: usize) -> SensorFrame {
     let s = world.sensed(i);
@@ -117,10 +123,9 @@ fn frame_of(world: &World, i: usize) -> SensorFrame {
 }
 
 impl Sim {
-    /// `n` robots on `map`; robot i runs agent-core with `agent` (its `robot_id`
-    /// set to i; its world constants — episode length, goal radius, lidar range,
-    /// collision distance, control period — taken from `cfg`, the world being the
-    /// truth; its exploration seed mixed with `seed`).
+    /// `n` robots on `map`; robot i runs agent-core with `agent` (its `robot_id` set to i, its
+    /// world facts `cfg.world()`, the world being the truth, and its exploration seed
+    /// [`agent_seed`]).
     pub fn new(
         map: &Map,
         cfg: &SimConfig,
@@ -132,17 +137,17 @@ impl Sim {
             return Err(WorldError::Config(format!("at most {} robots", u16::MAX)));
         }
         let world = World::new(map, cfg, n, seed)?;
-        let agent_seed = agent.seed ^ Rng::stream(seed, stream::AGENT, 0).next_u64();
+        let robot = AgentConfig {
+            seed: agent_seed(agent.seed, seed),
+            world: cfg.world(),
+            ..*agent
+        };
         let agents = (0..n)
             .map(|i| {
-                let mut c = *agent;
-                c.robot_id = i as u16;
-                c.seed = agent_seed;
-                c.episode_steps = cfg.episode_steps;
-                c.goal_radius = cfg.goal_radius;
-                c.max_range = cfg.lidar.range;
-                c.collision_range = cfg.collision_distance;
-                c.control_period_s = crate::body::CONTROL_PERIOD;
+                let c = AgentConfig {
+                    robot_id: i as u16,
+                    ..robot
+                };
                 Box::new(Agent::new(c, Box::new(PolicyStorage::new())))
             })
             .collect();

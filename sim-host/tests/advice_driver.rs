@@ -23,13 +23,13 @@ fn run(map_file: &str, start_set: &str, steps: usize, paper_rules: bool) -> Tall
         ..AgentConfig::default()
     };
     if paper_rules {
-        a.inflate_from_edge = false;
-        a.line_clearance_m = 0.0;
-        a.advice_clearance_m = 0.0;
-        a.replan_every = 1;
+        a.map.inflate_from_edge = false;
+        a.advice.line_clearance_m = 0.0;
+        a.advice.clearance_m = 0.0;
+        a.advice.replan_every = 1;
         // The paper's collision controller (robot-robot conflicts only): the static-obstacle
         // guard would otherwise turn the robot away from the corner.
-        a.cc_wall_clearance_m = 0.0;
+        a.collision.wall_clearance_m = 0.0;
     }
     let sc = SimConfig {
         start_set: start_set.into(),

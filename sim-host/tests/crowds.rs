@@ -2,7 +2,7 @@
 //! (`agent_core::Driver::Orca`, `sim_host::orca`) and by the shielded advisor: collisions and
 //! arrivals.
 
-use agent_core::{AgentConfig, Driver};
+use agent_core::{AdviceConfig, AgentConfig, CollisionConfig, Driver, ExploreConfig, ShieldConfig};
 use sim_host::scenario::{self, Kind};
 use sim_host::{EventKind, Sim, SimConfig};
 use std::path::Path;
@@ -53,8 +53,14 @@ fn run(kind: Kind, n: usize, seed: u64, agent: &AgentConfig, max_steps: u64) -> 
 fn orca() -> AgentConfig {
     AgentConfig {
         driver: Driver::Orca,
-        self_advice: false,
-        explore: false,
+        advice: AdviceConfig {
+            on: false,
+            ..AdviceConfig::DEFAULT
+        },
+        explore: ExploreConfig {
+            on: false,
+            ..ExploreConfig::DEFAULT
+        },
         ..AgentConfig::default()
     }
 }
@@ -89,7 +95,10 @@ fn go_to_goal_without_avoidance_collides_on_the_circle_and_orca_is_deterministic
     // The control: the same scene without avoidance meets in the centre.
     let scripted = AgentConfig {
         driver: Driver::ScriptedGoToGoal,
-        collision_controller: false,
+        collision: CollisionConfig {
+            on: false,
+            ..orca().collision
+        },
         ..orca()
     };
     let o = run(Kind::Circle, 8, 1, &scripted, 400);
@@ -105,9 +114,15 @@ fn go_to_goal_without_avoidance_collides_on_the_circle_and_orca_is_deterministic
 fn advisor_shielded() -> AgentConfig {
     AgentConfig {
         driver: Driver::Advice,
-        explore: false,
-        shield: true,
         auth_key: Some(sim_host::standalone_key()),
+        explore: ExploreConfig {
+            on: false,
+            ..ExploreConfig::DEFAULT
+        },
+        shield: ShieldConfig {
+            on: true,
+            ..ShieldConfig::DEFAULT
+        },
         ..AgentConfig::default()
     }
 }
@@ -126,7 +141,10 @@ fn the_shielded_advisor_crosses_a_circle_of_8_without_collisions_and_all_arrive(
     // The same robots with Table I actions only (no rotation in place): boxed in at the centre,
     // their sharpest turns still move them into each other (measured: 4 collisions).
     let no_rot = AgentConfig {
-        shield_rotate: false,
+        shield: ShieldConfig {
+            rotate: false,
+            ..advisor_shielded().shield
+        },
         ..advisor_shielded()
     };
     let r = run(Kind::Circle, 8, 1, &no_rot, 1500);

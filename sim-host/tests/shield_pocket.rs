@@ -1,10 +1,12 @@
-//! The safety shield (`AgentConfig::shield`) in the sim: a robot in a pocket 1.4 m wide, driven by
+//! The safety shield (`ShieldConfig::on`) in the sim: a robot in a pocket 1.4 m wide, driven by
 //! the scripted go-to-goal controller (it ignores obstacles) toward a goal behind the pocket's end
 //! wall, so every step pushes it into that wall. The static-obstacle guard is off in both runs
 //! (the paper's collision controller): without the shield the robot hits the end wall again after
 //! every reset; with it, never.
 
-use agent_core::{ActionSource, AgentConfig, Driver};
+use agent_core::{
+    ActionSource, AdviceConfig, AgentConfig, CollisionConfig, Driver, ExploreConfig, ShieldConfig,
+};
 use sim_host::map::toml_format;
 use sim_host::{EventKind, Sim, SimConfig, StepRecord};
 use std::sync::{Arc, Mutex};
@@ -52,10 +54,22 @@ fn run(shield: bool, steps: usize) -> Outcome {
     let map = toml_format::parse(std::path::Path::new("pocket.toml"), POCKET).expect("map");
     let agent = AgentConfig {
         driver: Driver::ScriptedGoToGoal,
-        self_advice: false,
-        explore: false,
-        cc_wall_clearance_m: 0.0,
-        shield,
+        shield: ShieldConfig {
+            on: shield,
+            ..ShieldConfig::DEFAULT
+        },
+        advice: AdviceConfig {
+            on: false,
+            ..AdviceConfig::DEFAULT
+        },
+        explore: ExploreConfig {
+            on: false,
+            ..ExploreConfig::DEFAULT
+        },
+        collision: CollisionConfig {
+            wall_clearance_m: 0.0,
+            ..CollisionConfig::DEFAULT
+        },
         ..AgentConfig::default()
     };
     let sc = SimConfig {

@@ -16,7 +16,7 @@
 
 use agent_core::pose_prediction::predict;
 use agent_core::shield::{Scene, Shield};
-use agent_core::AgentConfig;
+use agent_core::{AgentConfig, ShieldConfig};
 use shared::actions::N_EXECUTED;
 use shared::{Pose2, PoseForecast, N_ACTIONS, N_BEAMS};
 use sim_host::body::{action_velocity, integrate, Pose, CONTROL_PERIOD, ROBOT_RADIUS};
@@ -132,7 +132,10 @@ struct Tally {
 #[test]
 fn the_shield_never_drives_into_what_it_can_see() {
     let cfg = AgentConfig {
-        shield: true,
+        shield: ShieldConfig {
+            on: true,
+            ..ShieldConfig::DEFAULT
+        },
         ..AgentConfig::default()
     };
     let shield = Shield::of(&cfg).expect("shield on");
@@ -211,7 +214,7 @@ fn the_shield_never_drives_into_what_it_can_see() {
             for (i, n) in nbs.iter().enumerate() {
                 let (v, w) = action_velocity(n.action);
                 let prev = integrate(n.now, v, w, -CONTROL_PERIOD).to_shared();
-                let pred = predict(prev, n.action, n.action, cfg.t_a);
+                let pred = predict(prev, n.action, n.action, cfg.collision.t_a);
                 table.hear(
                     &PoseForecast {
                         robot: i as u16 + 1,
@@ -228,7 +231,7 @@ fn the_shield_never_drives_into_what_it_can_see() {
                 );
             }
             let pose: Pose2 = me.to_shared();
-            let sc = Scene::new(pose, &ranges, cfg.max_range, &table, NOW);
+            let sc = Scene::new(pose, &ranges, cfg.world.max_range, &table, NOW);
             // Table I and the shield's two rotations in place.
             let marks: Vec<_> = (0..N_EXECUTED as u8)
                 .map(|a| shield.assess(&sc, a))

@@ -4,7 +4,7 @@
 //! shelving. With the shield reading the map patch and rotating in place no action it lets through
 //! collides; reading the scan alone, with Table I actions only, some do.
 
-use agent_core::{AgentConfig, Driver};
+use agent_core::{AgentConfig, Driver, ExploreConfig, ShieldConfig};
 use sim_host::{EventKind, Sim, SimConfig};
 
 fn collisions(shield_map: bool, shield_rotate: bool, steps: usize, seed: u64) -> usize {
@@ -15,10 +15,16 @@ fn collisions(shield_map: bool, shield_rotate: bool, steps: usize, seed: u64) ->
     .expect("depot map");
     let agent = AgentConfig {
         driver: Driver::Random,
-        explore: false,
-        shield: true,
-        shield_map,
-        shield_rotate,
+        explore: ExploreConfig {
+            on: false,
+            ..ExploreConfig::DEFAULT
+        },
+        shield: ShieldConfig {
+            on: true,
+            map: shield_map,
+            rotate: shield_rotate,
+            ..ShieldConfig::DEFAULT
+        },
         ..AgentConfig::default()
     };
     let sc = SimConfig {

@@ -6,11 +6,11 @@
 //!
 //! With the controller on there are zero robot-robot collisions; with it off there are some (so the
 //! test can fail). Also: agent-core's pose prediction against sim-host's integrator, and
-//! the static-obstacle guard (`AgentConfig::cc_wall_clearance_m`, a deviation): one scripted robot
+//! the static-obstacle guard (`CollisionConfig::wall_clearance_m`, a deviation): one scripted robot
 //! shuttling through a wall piece collides with it often with the guard off, never with it on.
 
 use agent_core::pose_prediction::{averaged_velocity, integrate, predict};
-use agent_core::{ActionSource, AgentConfig, Driver};
+use agent_core::{ActionSource, AdviceConfig, AgentConfig, CollisionConfig, Driver, ExploreConfig};
 use shared::Pose2;
 use sim_host::{EventKind, Sim, SimConfig, StepRecord};
 use std::sync::{Arc, Mutex};
@@ -122,14 +122,23 @@ fn run_with(
     let _ = std::fs::remove_file(&path);
     let mut agent = AgentConfig {
         driver: Driver::ScriptedGoToGoal,
-        collision_controller: cc,
-        self_advice: false,
-        explore: false,
         auth_key: Some(sim_host::standalone_key()),
+        collision: CollisionConfig {
+            on: cc,
+            ..CollisionConfig::DEFAULT
+        },
+        advice: AdviceConfig {
+            on: false,
+            ..AdviceConfig::DEFAULT
+        },
+        explore: ExploreConfig {
+            on: false,
+            ..ExploreConfig::DEFAULT
+        },
         ..AgentConfig::default()
     };
     if let Some(c) = wall_clearance {
-        agent.cc_wall_clearance_m = c;
+        agent.collision.wall_clearance_m = c;
     }
     let mut sim = Sim::new(&map, &SimConfig::default(), &agent, n, seed).expect("sim");
     // Poses each robot sensed this step (before moving) and whether the controller acted.

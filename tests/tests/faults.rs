@@ -4,7 +4,10 @@
 //! again with `--ignored --exact <entry>` and an environment variable saying
 //! what to do.
 
-use agent_core::{ActionSource, Agent, AgentConfig, Driver, Outbox, PolicyStorage, SensorFrame};
+use agent_core::{
+    ActionSource, Agent, AgentConfig, CollisionConfig, Driver, ExploreConfig, Outbox,
+    PolicyStorage, SensorFrame,
+};
 use sha2::{Digest, Sha256};
 use shared::quant::{quantize_into, BlobView, FloatLayer};
 use shared::{
@@ -236,9 +239,15 @@ fn a_foreign_publisher_changes_nothing() {
         run_id,
         auth_key: Some(*KEY),
         driver: Driver::Policy,
-        explore: false,
-        collision_controller: false,
         robot_id: 0,
+        explore: ExploreConfig {
+            on: false,
+            ..ExploreConfig::DEFAULT
+        },
+        collision: CollisionConfig {
+            on: false,
+            ..CollisionConfig::DEFAULT
+        },
         ..AgentConfig::default()
     };
     let mut robot: Agent<&mut PolicyStorage> = Agent::new(cfg, &mut storage);
@@ -455,9 +464,15 @@ fn a_sigkilled_trainer_leaves_the_robots_driving() {
         run_id,
         auth_key: Some(*KEY),
         driver: Driver::Policy,
-        explore: false,
-        collision_controller: false,
         robot_id: 0,
+        explore: ExploreConfig {
+            on: false,
+            ..ExploreConfig::DEFAULT
+        },
+        collision: CollisionConfig {
+            on: false,
+            ..CollisionConfig::DEFAULT
+        },
         ..AgentConfig::default()
     };
     let mut robot: Agent<&mut PolicyStorage> = Agent::new(cfg, &mut storage);

@@ -6,6 +6,7 @@
 //!
 //! The image is built here with cargo (firmware/ is its own workspace) into
 //! `<target>/firmware-qemu/`.
+use agent_core::ExploreConfig;
 use firmware_trace::host::*;
 use std::path::PathBuf;
 
@@ -204,7 +205,10 @@ fn record_in_sim_host(steps: u32, robots: usize, hidden: usize) -> (Vec<u8>, Vec
     let agent = AgentConfig {
         run_id,
         auth_key: Some(key),
-        explore_eps0: 0.8,
+        explore: ExploreConfig {
+            eps0: 0.8,
+            ..ExploreConfig::DEFAULT
+        },
         ..AgentConfig::default()
     };
     let seed = 4;

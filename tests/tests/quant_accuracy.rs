@@ -13,7 +13,7 @@
 
 use agent_core::mlp::Mlp;
 use agent_core::observation::to_fixed;
-use agent_core::{AgentConfig, Driver};
+use agent_core::{AgentConfig, Driver, ExploreConfig};
 use shared::quant::{
     blob_len, forward_fixed, quantize_with_scratch, scratch_len, BlobView, FloatLayer,
 };
@@ -39,8 +39,11 @@ fn record_observations(min: usize) -> Recording {
     let key = shared::AuthKey::new([0x11; 32]);
     let agent = AgentConfig {
         driver: Driver::Advice,
-        explore: false,
         auth_key: Some(key),
+        explore: ExploreConfig {
+            on: false,
+            ..ExploreConfig::DEFAULT
+        },
         ..AgentConfig::default()
     };
     let mut sim = Sim::new(&map, &SimConfig::default(), &agent, 2, 7).expect("sim");

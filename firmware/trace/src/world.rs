@@ -12,7 +12,9 @@ extern crate std;
 
 use crate::format::{flag, TraceHeader, BEAMS};
 use crate::host::{policy_frames, random_policy_blob, TraceWriter};
-use agent_core::{Agent, AgentConfig, Outbox, PolicyStorage, SensorFrame};
+use agent_core::{
+    Agent, AgentConfig, ExploreConfig, Outbox, PolicyStorage, SensorFrame, ShieldConfig,
+};
 use shared::{AuthKey, Pose2};
 use std::boxed::Box;
 use std::string::String;
@@ -65,13 +67,19 @@ impl Scenario {
     pub fn crossing(steps: u32, hidden: usize) -> Scenario {
         let p = |x: f32, y: f32, yaw: f32| Pose2 { x, y, yaw };
         // The safety shield on, so the figures include its cost; on the small profile it reads
-        // the scan alone (`shield_map` off: the map patch lookups cost about 4,500 instructions
+        // the scan alone (`ShieldConfig::map` off: the map patch lookups cost about 4,500 instructions
         // per step, the median of a 1,200-step trace, which the 100,000-instruction budget does
         // not hold; docs/firmware.md), and may rotate in place.
         let config = AgentConfig {
-            explore_eps0: 0.8,
-            shield: true,
-            shield_map: false,
+            explore: ExploreConfig {
+                eps0: 0.8,
+                ..ExploreConfig::DEFAULT
+            },
+            shield: ShieldConfig {
+                on: true,
+                map: false,
+                ..ShieldConfig::DEFAULT
+            },
             ..AgentConfig::default()
         };
         Scenario {
@@ -269,7 +277,7 @@ impl World<'_> {
 
     /// Applies `action` to robot `i` (or resets it after a terminal frame).
     fn advance(&mut self, i: usize, action: u8) {
-        let episode_steps = self.sc.config.episode_steps;
+        let episode_steps = self.sc.config.world.episode_steps;
         let b = &mut self.bodies[i];
         b.step = b.step.wrapping_add(1);
         if b.terminal {

@@ -1,0 +1,49 @@
+//! Phase 3: the collision controller, and its static-obstacle guard.
+
+use serde::{Deserialize, Serialize};
+
+/// Phase 3 collision controller (paper Eq. 16-20).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CollisionConfig {
+    /// Phase 3 collision controller on/off (paper: on).
+    pub on: bool,
+    /// Prediction horizon t_a, s (paper Eq. 16, 20; docs/paper-facts.md#collision-controller: 0.2 s).
+    pub t_a: f32,
+    /// Safe distance between predicted positions that triggers the controller, m (Phase 3, line 15;
+    /// docs/paper-facts.md#collision-controller: 0.8 m).
+    pub safe_distance: f32,
+    /// A neighbour not heard for this many steps is forgotten.
+    pub neighbour_timeout_steps: u32,
+    /// Static-obstacle guard: Phase 3 also guards static obstacles: when the executed action's
+    /// position after `wall_horizon_s` would come closer than this (m) to a lidar hit point, the
+    /// collision controller replaces it by Phase 3's kNN choice (the action farthest from the
+    /// nearest point), for every robot (walls need no priority). 0 = off: the paper's controller,
+    /// which acts only on predicted robot-robot conflicts. Default 0.26 m: the collision distance
+    /// 0.18 m plus 0.08 m, the turning radius of the sharpest turn (0.12 m/s, 1.5 rad/s).
+    /// Deviation (97-98 % of the test collisions were the policy driving into wall ends with the
+    /// controller idle), docs/agent-core.md and docs/experiments.md ("Why tests fail").
+    pub wall_clearance_m: f32,
+    /// Horizon (s) of the static-obstacle guard's prediction (default 0.5 s, two control
+    /// periods). The guard predicts with the action alone (the sim and the robot execute it
+    /// alone), not with Eq. 11-12's average with the previous action.
+    pub wall_horizon_s: f32,
+}
+
+impl Default for CollisionConfig {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
+
+impl CollisionConfig {
+    /// The defaults (docs/paper-facts.md#collision-controller), usable in `const` context.
+    pub const DEFAULT: CollisionConfig = CollisionConfig {
+        on: true,
+        t_a: 0.2,
+        safe_distance: 0.8,
+        neighbour_timeout_steps: 4,
+        wall_clearance_m: 0.26,
+        wall_horizon_s: 0.5,
+    };
+}

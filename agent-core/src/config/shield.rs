@@ -1,0 +1,51 @@
+//! The safety shield (`crate::shield`): it checks the executed action last.
+
+use serde::{Deserialize, Serialize};
+
+/// The shield: before the robot executes any action (policy, advice, exploration, collision
+/// controller), it is checked against the lidar hit points and the neighbours' forecasts and
+/// replaced by the safe action closest to it when it would come within `collision_range` plus
+/// `margin_m` (rule: `shield` module doc). Deviation (every collision of a trained policy on
+/// unseen maps was an action nothing checked), docs/agent-core.md.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ShieldConfig {
+    /// The shield on/off. false = the paper's behaviour. With the shield on, the static-obstacle
+    /// guard (`CollisionConfig::wall_clearance_m`) is off.
+    pub on: bool,
+    /// The shield's margin (m) on top of `collision_range` (default 0.04 m: covers the lidar's
+    /// 15-degree beam spacing, where a wall between two hit points is up to a few cm nearer than
+    /// both, and a neighbour turning off its forecast line).
+    pub margin_m: f32,
+    /// How far ahead (s) the shield extrapolates the neighbours' forecasts: the action's arc is
+    /// checked against their positions at the same times, the escape circle after it against their
+    /// path up to this time (default 0.5 s, two control periods; at least one control period is
+    /// used).
+    pub horizon_s: f32,
+    /// The shield counts the map patch's occupied cells (earlier scans' hits, the known map's
+    /// tiles) as obstacles beside the current scan's hit points (default true; `shield` module
+    /// doc). false: the scan's hit points alone (a smaller step on the MCU).
+    pub map: bool,
+    /// The shield may rotate the robot in place (v = 0 at Table I's sharpest turn rate) where no
+    /// Table I action is safe (default true; `shield` module doc). Table I has no zero-speed
+    /// action: without it the sharpest turn (0.12 m/s) is the nearest to stopping, and a robot
+    /// boxed in by walls or neighbours keeps moving. false: Table I actions only.
+    pub rotate: bool,
+}
+
+impl Default for ShieldConfig {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
+
+impl ShieldConfig {
+    /// The defaults (off: the paper), usable in `const` context.
+    pub const DEFAULT: ShieldConfig = ShieldConfig {
+        on: false,
+        margin_m: 0.04,
+        horizon_s: 0.5,
+        map: true,
+        rotate: true,
+    };
+}

@@ -412,13 +412,20 @@ impl ExperimentConfig {
     /// The resolved config as TOML (saved as `runs/<name>/config.toml`). `agent.world` is left
     /// out: it is `[sim]`'s facts, written there.
     pub fn to_toml(&self) -> anyhow::Result<String> {
-        let mut t = toml::Table::try_from(self)?;
-        if let Some(agent) = t.get_mut("agent").and_then(|a| a.as_table_mut()) {
-            agent.remove("world");
-        }
+        let text = toml::to_string(self)?;
+        // `[agent.world]` holds scalars only: its block ends at the next table header.
+        let mut in_world = false;
+        let body: String = text
+            .split_inclusive('\n')
+            .filter(|l| {
+                if l.starts_with('[') {
+                    in_world = l.trim_end() == "[agent.world]";
+                }
+                !in_world
+            })
+            .collect();
         Ok(format!(
-            "# Resolved experiment config (file + CLI overrides), written by host-trainer.\n{}",
-            toml::to_string(&t)?
+            "# Resolved experiment config (file + CLI overrides), written by host-trainer.\n{body}"
         ))
     }
 
@@ -571,6 +578,11 @@ mod tests {
         // The saved config states each world fact once (in [sim]) and loads as it was.
         let saved = c.to_toml().unwrap();
         assert!(!saved.contains("[agent.world]"), "{saved}");
+        let at = |t: &str| saved.find(t).unwrap_or_else(|| panic!("{t} in {saved}"));
+        assert!(at("[run]") < at("[sim]") && at("[sim]") < at("[agent]"));
+        assert!(
+            at("[agent.advice]") < at("[agent.shield]") && at("[agent.shield]") < at("[learner]")
+        );
         assert_eq!(ExperimentConfig::parse("s.toml", &saved, &[]).unwrap(), c);
         // A world fact under [agent] is an error that says where it belongs.
         let e = ExperimentConfig::parse("w.toml", "[agent.world]\nmax_range = 2.0\n", &[])
@@ -601,16 +613,20 @@ mod tests {
     fn every_config_and_the_committed_model_load() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
         let mut n = 0;
-        for dir in ["configs", "models/general"] {
-            for e in std::fs::read_dir(root.join(dir)).unwrap() {
-                let p = e.unwrap().path();
-                if p.extension().is_some_and(|x| x == "toml") {
-                    ExperimentConfig::load(&p, &[]).unwrap_or_else(|e| panic!("{e:#}"));
-                    n += 1;
-                }
+        for e in std::fs::read_dir(root.join("configs")).unwrap() {
+            let p = e.unwrap().path();
+            if p.extension().is_some_and(|x| x == "toml") {
+                ExperimentConfig::load(&p, &[]).unwrap_or_else(|e| panic!("{e:#}"));
+                n += 1;
             }
         }
-        assert!(n >= 5, "{n} configs");
+        assert!(n >= 4, "{n} configs");
+        // A model's paths are relative to the repository root (where `eval` runs): parse only.
+        let p = root.join("models/general/config.toml");
+        let text = std::fs::read_to_string(&p).unwrap();
+        let c = ExperimentConfig::parse("models/general/config.toml", &text, &[])
+            .unwrap_or_else(|e| panic!("{e:#}"));
+        assert!(c.agent.shield.on && c.agent.advice.global_plan);
     }
 
     #[test]

@@ -393,4 +393,18 @@ fn config_serde_defaults_and_rejects_unknown_fields() {
     assert!(serde_json::from_str::<AgentConfig>(r#"{"robot_idd": 3}"#).is_err());
     let back: AgentConfig = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
     assert_eq!(back, c);
+    // The parts are nested objects with their own defaults and unknown-field checks.
+    let c: AgentConfig =
+        serde_json::from_str(r#"{"shield": {"on": true}, "explore": {"with": "Random"}}"#).unwrap();
+    assert!(c.shield.on && c.shield.rotate && c.explore.on);
+    assert_eq!(c.explore.with, agent_core::ExploreWith::Random);
+    assert!(serde_json::from_str::<AgentConfig>(r#"{"shield": {"marginm": 0.1}}"#).is_err());
+    assert!(serde_json::from_str::<AgentConfig>(r#"{"shield_map": false}"#).is_err());
+    // Every part's DEFAULT is its Default and the whole config's part, in const context.
+    const C: AgentConfig = AgentConfig::DEFAULT;
+    assert_eq!(C, AgentConfig::default());
+    assert_eq!(C.world, agent_core::WorldConfig::default());
+    assert_eq!(C.advice, agent_core::AdviceConfig::default());
+    assert_eq!(C.collision, agent_core::CollisionConfig::default());
+    assert_eq!(C.shield, agent_core::ShieldConfig::default());
 }

@@ -1426,7 +1426,7 @@ mod tests {
             // Every variant's overrides apply to every environment's config.
             for env in &plan.env {
                 for v in &plan.variant {
-                    crate::config::ExperimentConfig::load(&root.join(&env.config), &v.sets)
+                    host_trainer::config::ExperimentConfig::load(&root.join(&env.config), &v.sets)
                         .unwrap_or_else(|e| panic!("{k}: {} on {}: {e:#}", v.name, env.name));
                 }
             }

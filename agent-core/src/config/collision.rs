@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-/// Phase 3 collision controller (paper Eq. 16-20).
+/// Phase 3 collision controller (docs/paper-facts.md#collision-controller).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CollisionConfig {

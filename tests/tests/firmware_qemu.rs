@@ -6,7 +6,6 @@
 //!
 //! The image is built here with cargo (firmware/ is its own workspace) into
 //! `<target>/firmware-qemu/`.
-use agent_core::ExploreConfig;
 use firmware_trace::host::*;
 use std::path::PathBuf;
 
@@ -194,7 +193,7 @@ fn identical_steps_stops_at_the_first_difference() {
 /// chunks a step). Returns the trace and robot 0's results as the sim saw them,
 /// in the output format.
 fn record_in_sim_host(steps: u32, robots: usize, hidden: usize) -> (Vec<u8>, Vec<u8>) {
-    use agent_core::AgentConfig;
+    use agent_core::{AgentConfig, ExploreConfig};
     use firmware_trace::replay::write_record;
     use firmware_trace::TraceHeader;
     use std::sync::{Arc, Mutex};

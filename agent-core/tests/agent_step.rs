@@ -123,8 +123,8 @@ fn collision_marks_done_and_requests_update() {
 fn policy_over_the_wire_drives_the_robot() {
     let mut st = PolicyStorage::<POLICY_BLOB_SMALL>::new();
     let mut c = cfg(Driver::Policy);
-    c.explore = false;
-    c.collision_controller = false;
+    c.explore.on = false;
+    c.collision.on = false;
     let mut a: SmallAgent = Agent::new(c, &mut st);
     let mut out = Outbox::new();
     let r = a.step(&frame(0, 0.0, 0.0, 0.0), &[], &mut out);
@@ -389,8 +389,22 @@ fn config_serde_defaults_and_rejects_unknown_fields() {
         (c.robot_id, c.driver, c.reward.advice_bonus),
         (3, Driver::Advice, true)
     );
-    assert_eq!(c.safe_distance, 0.8);
+    assert_eq!(c.collision.safe_distance, 0.8);
     assert!(serde_json::from_str::<AgentConfig>(r#"{"robot_idd": 3}"#).is_err());
     let back: AgentConfig = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
     assert_eq!(back, c);
+    // The parts are nested objects with their own defaults and unknown-field checks.
+    let c: AgentConfig =
+        serde_json::from_str(r#"{"shield": {"on": true}, "explore": {"with": "Random"}}"#).unwrap();
+    assert!(c.shield.on && c.shield.rotate && c.explore.on);
+    assert_eq!(c.explore.with, agent_core::ExploreWith::Random);
+    assert!(serde_json::from_str::<AgentConfig>(r#"{"shield": {"marginm": 0.1}}"#).is_err());
+    assert!(serde_json::from_str::<AgentConfig>(r#"{"shield_map": false}"#).is_err());
+    // Every part's DEFAULT is its Default and the whole config's part, in const context.
+    const C: AgentConfig = AgentConfig::DEFAULT;
+    assert_eq!(C, AgentConfig::default());
+    assert_eq!(C.world, agent_core::WorldConfig::default());
+    assert_eq!(C.advice, agent_core::AdviceConfig::default());
+    assert_eq!(C.collision, agent_core::CollisionConfig::default());
+    assert_eq!(C.shield, agent_core::ShieldConfig::default());
 }

@@ -992,6 +992,13 @@ mod tests {
         let plan = load_plan(p.to_str().unwrap()).unwrap();
         let names: Vec<&str> = plan.variant.iter().map(|v| v.name.as_str()).collect();
         assert_eq!(names, ["cma-sa-cc", "madpg-tdec", "stapp"]);
+        for v in &plan.variant {
+            let sets = v.train_sets().unwrap();
+            let c = ExperimentConfig::load(&root.join(&plan.train_config), &sets)
+                .unwrap_or_else(|e| panic!("{}: {e:#}", v.name));
+            assert_eq!(c.agent.collision.on, v.name == "cma-sa-cc", "{}", v.name);
+            assert_eq!(c.agent.shield.on, v.name == "cma-sa-cc", "{}", v.name);
+        }
         assert_eq!(plan.robots, [2, 8]);
         assert!(plan.map.len() >= 8, "{:?}", plan.map);
         for m in &plan.map {

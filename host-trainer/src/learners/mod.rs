@@ -73,10 +73,10 @@ pub enum Policies {
 /// CMA-SA&CC's); a plain `train` run keeps its config as it is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct RobotSetup {
-    /// Turn the collision controller off (`agent.collision_controller = false`).
+    /// Turn the collision controller off (`agent.collision.on = false`).
     pub no_collision_controller: bool,
     /// Explore with a uniformly random action instead of the advised one
-    /// (`agent.explore_with = "Random"`, the same epsilon schedule).
+    /// (`agent.explore.with = "Random"`, the same epsilon schedule).
     pub random_exploration: bool,
 }
 
@@ -97,10 +97,10 @@ impl RobotSetup {
     pub fn sets(&self) -> Vec<String> {
         let mut s = Vec::new();
         if self.no_collision_controller {
-            s.push("agent.collision_controller=false".to_string());
+            s.push("agent.collision.on=false".to_string());
         }
         if self.random_exploration {
-            s.push("agent.explore_with=\"Random\"".to_string());
+            s.push("agent.explore.with=\"Random\"".to_string());
         }
         s
     }

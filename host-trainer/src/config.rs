@@ -387,6 +387,28 @@ impl ExperimentConfig {
         if !(p.cell_m.is_finite() && p.cell_m > 0.0) {
             return e("map.phase1.cell_m", "must be a positive number of metres");
         }
+        // The cloud's map goes to the robots as tiles of its cells, which they read in their own
+        // cells; a beam at the lidar's range hit nothing.
+        if p.cell_m != self.agent.map.cell_m {
+            return Err((
+                "map.phase1.cell_m".into(),
+                format!(
+                    "is {} m but agent.map.cell_m is {} m: the robots read the map's tiles in \
+                     their own cells, so the two must be equal",
+                    p.cell_m, self.agent.map.cell_m
+                ),
+            ));
+        }
+        if p.max_range_m != self.sim.lidar.range {
+            return Err((
+                "map.phase1.max_range_m".into(),
+                format!(
+                    "is {} m but sim.lidar.range is {} m: a beam at the lidar's range hit \
+                     nothing, so the two must be equal",
+                    p.max_range_m, self.sim.lidar.range
+                ),
+            ));
+        }
         if !(self.agent.explore.decay > 0.0 && self.agent.explore.decay <= 1.0) {
             return e("agent.explore.decay", "must be in (0, 1]");
         }
@@ -607,6 +629,29 @@ mod tests {
             e.starts_with("f.toml line 2, field agent.explore_decay:"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn the_clouds_map_and_the_robots_agree_on_cells_and_range() {
+        let e = ExperimentConfig::parse("m.toml", "[map.phase1]\ncell_m = 0.1\n", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("map.phase1.cell_m") && e.contains("agent.map.cell_m"),
+            "{e}"
+        );
+        let e = ExperimentConfig::parse("m.toml", "", &["sim.lidar.range=3.0".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("map.phase1.max_range_m") && e.contains("sim.lidar.range"),
+            "{e}"
+        );
+        let both = [
+            "sim.lidar.range=3.0".into(),
+            "map.phase1.max_range_m=3.0".into(),
+        ];
+        assert!(ExperimentConfig::parse("m.toml", "", &both).is_ok());
     }
 
     #[test]

@@ -19,7 +19,7 @@ use crate::config::{AgentConfig, Driver, ExploreWith};
 use crate::exploration::Exploration;
 use crate::inbox_seqs::InboxSeqs;
 use crate::mlp::Mlp;
-use crate::neighbours::{Heard, Neighbours, MAX_NEIGHBOURS};
+use crate::neighbours::{Heard, Neighbours, Placement, MAX_NEIGHBOURS};
 use crate::observation::{self, goal_distance, heading_error, sanitize_range};
 use crate::policy_update::{PolicyEvent, PolicyStorage, POLICY_BLOB_MAX};
 use crate::pose_prediction::predict;
@@ -306,7 +306,7 @@ pub struct Agent<
 
 fn ranges_mm(r: &[f32; N_BEAMS], max: f32) -> [u16; N_BEAMS] {
     core::array::from_fn(|k| {
-        let v = libm::roundf(sanitize_range(r[k], max) * 1000.0);
+        let v = crate::fmath::round(sanitize_range(r[k], max) * 1000.0);
         v.clamp(0.0, u16::MAX as f32) as u16
     })
 }
@@ -473,13 +473,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             // A neighbour's forecast, every step from each: decoded on its own, without building
             // a whole `Message` (same checks, same counters).
             if shared::envelope::claimed_kind(bytes) == Some(shared::Kind::PoseForecast) {
-                match shared::envelope::decode_forecast(bytes, self.cfg.run_id, key) {
-                    Ok((h, f)) if self.inbox_seqs.fresh_forecast(&h, &f) => {
-                        self.on_forecast(&f, step, here, d)
-                    }
-                    Ok(_) => d.replayed = d.replayed.saturating_add(1),
-                    Err(e) => d.wire(e),
-                }
+                self.on_forecast_frame(bytes, step, here, d);
                 continue;
             }
             let msg = match shared::decode(bytes, self.cfg.run_id, key) {
@@ -524,9 +518,69 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
         swapped
     }
 
+    /// A frame claiming to be a forecast: `shared::envelope::decode_forecast`'s checks and
+    /// counters, with one shortcut. A well-formed forecast of a robot that the neighbour table
+    /// would refuse (a new robot, the table full of nearer ones: [`Placement::Full`]) is dropped
+    /// before its tag is computed, the MAC being most of a forecast's cost in a crowd. Dropping
+    /// is always safe, and the claimed bytes decide nothing else: the table and the replay
+    /// state are left as they are (`InboxSeqs::forecast_would_be_fresh` says why not advancing
+    /// the sender's number is safe). The frame is counted as the authentic frame would be:
+    /// `replayed` if its number is not fresh, else `stale_forecast`; a forged one is counted the
+    /// same way, not as `bad_auth`.
+    fn on_forecast_frame(
+        &mut self,
+        bytes: &[u8],
+        step: u32,
+        here: (f32, f32),
+        d: &mut DropCounters,
+    ) {
+        let frame = match shared::envelope::open_forecast(bytes, self.cfg.run_id) {
+            Ok(frame) => frame,
+            Err(e) => return d.wire(e),
+        };
+        let me = self.cfg.robot_id;
+        let place = frame.claimed().map(|(h, f)| {
+            let p = self.neighbours.place(f, me, here);
+            if p == Placement::Full {
+                let c = if self.inbox_seqs.forecast_would_be_fresh(h, f) {
+                    &mut d.stale_forecast
+                } else {
+                    &mut d.replayed
+                };
+                *c = c.saturating_add(1);
+            }
+            p
+        });
+        if place == Some(Placement::Full) {
+            return;
+        }
+        let verified = match self.cfg.auth_key.as_ref() {
+            Some(key) => frame.verify(key),
+            None => Err(WireError::BadAuth),
+        };
+        match verified {
+            Ok((h, f)) if self.inbox_seqs.fresh_forecast(&h, &f) => {
+                // `place` is for these very bytes and the table has not changed since.
+                let heard = match place {
+                    Some(p) => self.neighbours.put(p, &f, step),
+                    None => self.neighbours.hear(&f, me, step, here),
+                };
+                self.on_heard(heard, d);
+            }
+            Ok(_) => d.replayed = d.replayed.saturating_add(1),
+            Err(e) => d.wire(e),
+        }
+    }
+
     /// A fresh, authenticated neighbour forecast: into the neighbour table (and the priority tag).
     fn on_forecast(&mut self, f: &PoseForecast, step: u32, here: (f32, f32), d: &mut DropCounters) {
-        match self.neighbours.hear(f, self.cfg.robot_id, step, here) {
+        let heard = self.neighbours.hear(f, self.cfg.robot_id, step, here);
+        self.on_heard(heard, d);
+    }
+
+    /// The priority tag and the counters after the neighbour table heard a forecast.
+    fn on_heard(&mut self, heard: Heard, d: &mut DropCounters) {
+        match heard {
             Heard::Updated { flipped_off: true } => self.tag.on_neighbour_gave_up(),
             Heard::Updated { .. } => {}
             Heard::Ignored | Heard::Full => d.stale_forecast = d.stale_forecast.saturating_add(1),
@@ -646,7 +700,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             fl |= flags::TIMEOUT | flags::DONE;
         }
         let min_beam = frame.ranges.iter().fold(cfg.world.max_range, |m, r| {
-            m.min(sanitize_range(*r, cfg.world.max_range))
+            crate::fmath::min(m, sanitize_range(*r, cfg.world.max_range))
         });
         let r = reward(
             &cfg.reward,

@@ -221,18 +221,18 @@ fn nearest(s: &Situation<'_>, hits: &[(f32, f32)], p: (f32, f32)) -> f32 {
         for q in [n.pos, n.pred] {
             let v = sq(q);
             if v.is_finite() {
-                d2 = d2.min(v);
+                d2 = crate::fmath::min(d2, v);
             }
         }
     }
-    libm::sqrtf(d2)
+    crate::fmath::sqrt(d2)
 }
 
 /// Squared distance from `p` to the nearest of `hits` (infinity if none; `min` ignores a NaN).
 pub(crate) fn nearest_sq(hits: &[(f32, f32)], p: (f32, f32)) -> f32 {
     hits.iter().fold(f32::INFINITY, |d2, h| {
         let (dx, dy) = (p.0 - h.0, p.1 - h.1);
-        d2.min(dx * dx + dy * dy)
+        crate::fmath::min(d2, dx * dx + dy * dy)
     })
 }
 

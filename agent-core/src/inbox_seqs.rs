@@ -60,4 +60,22 @@ impl InboxSeqs {
     pub fn fresh_forecast(&mut self, h: &Header, f: &PoseForecast) -> bool {
         self.forecasts.accept(f.robot, h.seq) == Verdict::Fresh
     }
+
+    /// What [`InboxSeqs::fresh_forecast`] would say, remembering nothing: for a forecast frame
+    /// dropped before its tag is checked (`Agent`'s inbox, a far robot the full neighbour table
+    /// would not take), which is counted as the authentic frame would have been.
+    ///
+    /// Such a frame does not advance its sender's last accepted number, and that is safe: the
+    /// state stays what it would be had the frame been lost on the radio, which every sender
+    /// and receiver already has to live with. A later copy of the frame (a replay of it) is
+    /// then taken only if it is authentic, newer than everything taken from its sender, and
+    /// newer (by its step) than that robot's entry in the neighbour table: exactly what the
+    /// original frame delivered late would be, and an attacker who can record and send frames
+    /// again can also hold one back and deliver it late. Once a newer frame of the sender has
+    /// been taken, the copy is a replay as before. The one difference from advancing: a robot
+    /// heard only while far gets its slot here (of [`MAX_RADIO_PEERS`]) when a frame of it is
+    /// first taken, not when one is first heard.
+    pub fn forecast_would_be_fresh(&self, h: &Header, f: &PoseForecast) -> bool {
+        self.forecasts.check(f.robot, h.seq) == Verdict::Fresh
+    }
 }

@@ -11,7 +11,8 @@
 //! - [`config`]: every constant with its source.
 //! - [`config`]: every constant with its source; [`inbox_seqs`]: the inbox's replay check.
 #![no_std]
-// `deny`, not `forbid`: the one exception is `mlp_smlad` (Cortex-M4 `asm!`), allowed there only.
+// `deny`, not `forbid`: the exceptions are `mlp_smlad` (Cortex-M4 `asm!`) and `fmath::sqrt`
+// (one `VSQRT.F32`), allowed there only.
 #![deny(unsafe_code)]
 
 pub mod agent;
@@ -20,6 +21,7 @@ pub mod coarse_grid;
 pub mod collision_controller;
 pub mod config;
 pub mod exploration;
+pub mod fmath;
 pub mod global_plan;
 pub mod inbox_seqs;
 pub mod map_patch;

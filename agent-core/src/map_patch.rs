@@ -110,13 +110,14 @@ fn span_mask(x0: i64, x1: i64) -> u64 {
     hi & !((1u64 << x0.clamp(0, 63)) - 1)
 }
 
-/// Cells x0..=x1 of a row set.
+/// Cells x0..=x1 (at most 63) of a row set: one mask, not a bit per cell.
 fn row_run(x0: usize, x1: usize) -> Row {
-    let mut r = [0u32; 2];
-    for x in x0..=x1.min(63) {
-        row_put(&mut r, x, true);
+    let x1 = x1.min(63);
+    if x0 > x1 {
+        return [0, 0];
     }
-    r
+    let m = span_mask(x0 as i64, x1 as i64);
+    [m as u32, (m >> 32) as u32]
 }
 
 /// Per row offset |dy| (0..=8), the largest |dx| still inflated at radius `r` cells: with
@@ -158,7 +159,7 @@ impl<const S: usize> Default for MapPatch<S> {
 }
 
 fn cell_of(v: f32, cell_m: f32) -> Option<i32> {
-    let c = libm::floorf(v / cell_m);
+    let c = crate::fmath::floor(v / cell_m);
     if c.is_finite() && c.abs() < 1.0e6 {
         Some(c as i32)
     } else {
@@ -462,7 +463,7 @@ impl<const S: usize> MapPatch<S> {
         // Distance along one axis from coordinate `v` to cell `i`'s interval.
         let axis = |v: f32, i: i64, origin: i32| {
             let lo = (origin as i64 + i) as f32 * cell_m;
-            (lo - v).max(v - (lo + cell_m)).max(0.0)
+            crate::fmath::max(crate::fmath::max(lo - v, v - (lo + cell_m)), 0.0)
         };
         let mut best = f32::INFINITY;
         let (x0, x1) = ((cx - r).max(0), (cx + r).min(s - 1));
@@ -476,7 +477,7 @@ impl<const S: usize> MapPatch<S> {
             }
             let mut consider = |x: i64| {
                 let dx = axis(p.0, x, o.0);
-                best = best.min(libm::sqrtf(dx * dx + dy * dy));
+                best = crate::fmath::min(best, crate::fmath::sqrt(dx * dx + dy * dy));
             };
             if Self::BITS && !self.bits_stale {
                 let row = self.occ_bits[y as usize];
@@ -545,7 +546,8 @@ impl<const S: usize> MapPatch<S> {
             }
             for q in temporary {
                 if let Some((cx, cy)) = Self::global(*q, p.cell_m).and_then(|g| self.local(g)) {
-                    for dy in -rn..=rn {
+                    // Exclusive ranges in the hot loops: `..=` costs an end flag per step.
+                    for dy in -rn..rn + 1 {
                         let y = cy as i32 + dy;
                         if y < 0 || y >= S as i32 {
                             continue;
@@ -585,32 +587,41 @@ impl<const S: usize> MapPatch<S> {
 }
 
 /// Decrements every positive temporary counter by one (four cells per 32-bit word) and writes the
-/// bits of those still positive.
+/// bits of those still positive. On entry `bits` are exactly the positive counters (every write
+/// of `temp` sets its bit: the decay, `bump_occ`, `refresh_all`, the window's shift), so only the
+/// groups of four cells with a bit set are read: the others hold zeros, which stay zero.
 fn decay_with_bits<const S: usize>(temp: &mut [[u8; S]; S], bits: &mut [Row; S]) {
     for (row, b) in temp.iter_mut().zip(bits.iter_mut()) {
+        let old = *b;
         *b = [0, 0];
-        let mut chunks = row.chunks_exact_mut(4);
-        let mut x = 0usize;
-        for c in &mut chunks {
-            let v = u32::from_le_bytes([c[0], c[1], c[2], c[3]]);
-            if v != 0 {
-                // High bit of each byte: byte non-zero.
-                let nz = (((v & 0x7f7f_7f7f) + 0x7f7f_7f7f) | v) & 0x8080_8080;
-                let d = v - (nz >> 7);
-                c.copy_from_slice(&d.to_le_bytes());
-                let nz2 = (((d & 0x7f7f_7f7f) + 0x7f7f_7f7f) | d) & 0x8080_8080;
-                // Bytes' flags at bits 7, 15, 23, 31 -> four adjacent bits.
-                let four = ((nz2 >> 7).wrapping_mul(0x0020_4081) >> 21) & 0xF;
-                b[(x >> 5) & 1] |= four << (x & 31);
+        for (w, word) in old.into_iter().enumerate() {
+            let mut m = word;
+            while m != 0 {
+                let x = 32 * w + (m.trailing_zeros() & !3) as usize;
+                m &= !(0xF << (x & 31));
+                match row.get_mut(x..x + 4) {
+                    Some(c) => {
+                        let v = u32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+                        // High bit of each byte: byte non-zero.
+                        let nz = (((v & 0x7f7f_7f7f) + 0x7f7f_7f7f) | v) & 0x8080_8080;
+                        let d = v - (nz >> 7);
+                        c.copy_from_slice(&d.to_le_bytes());
+                        let nz2 = (((d & 0x7f7f_7f7f) + 0x7f7f_7f7f) | d) & 0x8080_8080;
+                        // Bytes' flags at bits 7, 15, 23, 31 -> four adjacent bits.
+                        let four = ((nz2 >> 7).wrapping_mul(0x0020_4081) >> 21) & 0xF;
+                        b[(x >> 5) & 1] |= four << (x & 31);
+                    }
+                    // The last cells of a row whose width is not a multiple of four.
+                    None => {
+                        for (k, t) in row.iter_mut().enumerate().skip(x) {
+                            *t = t.saturating_sub(1);
+                            if *t > 0 {
+                                row_put(b, k, true);
+                            }
+                        }
+                    }
+                }
             }
-            x += 4;
-        }
-        for t in chunks.into_remainder() {
-            *t = t.saturating_sub(1);
-            if *t > 0 {
-                row_put(b, x, true);
-            }
-            x += 1;
         }
     }
 }
@@ -625,7 +636,7 @@ fn dilate_rows<const S: usize>(raw: &[Row; S], out: &mut [[u8; S]; S], reach: &[
     let mut acc = [[0u32; 2]; S];
     let mut h = [[0u32; 2]; S];
     let mut done = [false; 9];
-    for dy0 in 0..=r as usize {
+    for dy0 in 0..r as usize + 1 {
         let w = reach[dy0];
         if w < 0 || done[dy0] {
             continue;
@@ -634,18 +645,18 @@ fn dilate_rows<const S: usize>(raw: &[Row; S], out: &mut [[u8; S]; S], reach: &[
         for (d, m) in h.iter_mut().zip(raw.iter()) {
             let mut v = *m;
             if one {
-                for k in 1..=w.min(31) as u32 {
+                for k in 1..w.min(31) as u32 + 1 {
                     v[0] |= (m[0] << k) | (m[0] >> k);
                 }
             } else {
-                for k in 1..=w.min(31) as u32 {
+                for k in 1..w.min(31) as u32 + 1 {
                     v = row_or(v, row_or(row_shl(*m, k), row_shr(*m, k)));
                 }
             }
             *d = v;
         }
         // Every row offset with this width.
-        for dy in dy0..=r as usize {
+        for dy in dy0..r as usize + 1 {
             if reach[dy] != w {
                 continue;
             }

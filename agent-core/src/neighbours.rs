@@ -45,6 +45,21 @@ pub enum Heard {
     Full,
 }
 
+/// Where a forecast goes ([`Neighbours::place`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Placement {
+    /// Our own robot, or older than the entry of its robot: [`Heard::Ignored`].
+    Ignored,
+    /// Its robot's entry, at this index.
+    Update(usize),
+    /// A new robot into a free slot.
+    Push,
+    /// A new robot in place of the farthest entry, at this index.
+    Replace(usize),
+    /// A new robot, the table full of nearer ones: [`Heard::Full`].
+    Full,
+}
+
 impl Neighbours {
     pub const fn new() -> Self {
         Neighbours {
@@ -72,9 +87,60 @@ impl Neighbours {
     /// table is full the forecast replaces the entry farthest from `here` if it is nearer (a
     /// position that is not finite counts as farthest; ties keep the entry).
     pub fn hear(&mut self, f: &PoseForecast, me: u16, now: u32, here: (f32, f32)) -> Heard {
+        let p = self.place(f, me, here);
+        self.put(p, f, now)
+    }
+
+    /// Where [`Neighbours::hear`] would put `f` in the table as it is now (nothing changes).
+    /// [`Placement::Full`] is the only outcome that does not depend on `f.step` or
+    /// `f.priority`: a new robot, a full table, and `f` not nearer than its farthest entry.
+    pub(crate) fn place(&self, f: &PoseForecast, me: u16, here: (f32, f32)) -> Placement {
         if f.robot == me {
-            return Heard::Ignored;
+            return Placement::Ignored;
         }
+        if let Some((i, s)) = self
+            .slots
+            .iter()
+            .enumerate()
+            .find(|(_, s)| s.robot == f.robot)
+        {
+            return if f.step < s.their_step {
+                Placement::Ignored
+            } else {
+                Placement::Update(i)
+            };
+        }
+        if !self.slots.is_full() {
+            return Placement::Push;
+        }
+        // Squared distances: only their order matters (no square root per entry).
+        let far = |p: (f32, f32)| {
+            let (dx, dy) = (p.0 - here.0, p.1 - here.1);
+            let d2 = dx * dx + dy * dy;
+            if d2.is_nan() {
+                f32::INFINITY
+            } else {
+                d2
+            }
+        };
+        let mut idx = 0;
+        let mut worst = f32::NEG_INFINITY;
+        for (i, s) in self.slots.iter().enumerate() {
+            let d = far(s.pos);
+            if d > worst {
+                (idx, worst) = (i, d);
+            }
+        }
+        if far((f.x, f.y)) < worst {
+            Placement::Replace(idx)
+        } else {
+            Placement::Full
+        }
+    }
+
+    /// [`Neighbours::hear`]'s change for the placement `p` that [`Neighbours::place`] gave for
+    /// the same `f`, with the table unchanged in between.
+    pub(crate) fn put(&mut self, p: Placement, f: &PoseForecast, now: u32) -> Heard {
         let n = Neighbour {
             robot: f.robot,
             pos: (f.x, f.y),
@@ -83,42 +149,28 @@ impl Neighbours {
             their_step: f.step,
             heard_at: now,
         };
-        if let Some(s) = self.slots.iter_mut().find(|s| s.robot == f.robot) {
-            if f.step < s.their_step {
-                return Heard::Ignored;
-            }
-            let flipped_off = s.priority && !f.priority;
-            *s = n;
-            return Heard::Updated { flipped_off };
-        }
-        match self.slots.push(n) {
-            Ok(()) => Heard::Updated { flipped_off: false },
-            Err(_) => {
-                // Squared distances: only their order matters (no square root per entry).
-                let far = |p: (f32, f32)| {
-                    let (dx, dy) = (p.0 - here.0, p.1 - here.1);
-                    let d2 = dx * dx + dy * dy;
-                    if d2.is_nan() {
-                        f32::INFINITY
-                    } else {
-                        d2
-                    }
-                };
-                let mut idx = 0;
-                let mut worst = f32::NEG_INFINITY;
-                for (i, s) in self.slots.iter().enumerate() {
-                    let d = far(s.pos);
-                    if d > worst {
-                        (idx, worst) = (i, d);
-                    }
+        match p {
+            Placement::Ignored => Heard::Ignored,
+            Placement::Full => Heard::Full,
+            Placement::Update(i) => match self.slots.get_mut(i) {
+                Some(s) => {
+                    let flipped_off = s.priority && !f.priority;
+                    *s = n;
+                    Heard::Updated { flipped_off }
                 }
-                if far(n.pos) < worst {
-                    self.slots[idx] = n;
+                None => Heard::Full,
+            },
+            Placement::Push => match self.slots.push(n) {
+                Ok(()) => Heard::Updated { flipped_off: false },
+                Err(_) => Heard::Full,
+            },
+            Placement::Replace(i) => match self.slots.get_mut(i) {
+                Some(s) => {
+                    *s = n;
                     Heard::Updated { flipped_off: false }
-                } else {
-                    Heard::Full
                 }
-            }
+                None => Heard::Full,
+            },
         }
     }
 

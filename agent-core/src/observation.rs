@@ -127,7 +127,7 @@ pub fn beam_end(pose: &Pose2, yaw_sc: (f32, f32), k: usize, r: f32) -> (f32, f32
 /// `sqrt(x^2 + y^2)` in f32 (libm's `hypotf` computes in f64). No overflow guard is needed for
 /// the metre-scale values of this crate (overflow only beyond 1e19).
 pub fn hypot(x: f32, y: f32) -> f32 {
-    libm::sqrtf(x * x + y * y)
+    crate::fmath::sqrt(x * x + y * y)
 }
 
 /// Bearing to the goal minus yaw, wrapped to [-pi, pi].
@@ -172,7 +172,7 @@ pub fn build(
     let mut min_r = max_range;
     for (k, r) in ranges.iter().enumerate() {
         let r = sanitize_range(*r, max_range);
-        min_r = min_r.min(r);
+        min_r = crate::fmath::min(min_r, r);
         o[k] = clamp_or(r / max_range, 0.0, 1.0, 1.0);
     }
     o[IDX_HEADING] = clamp_or(

@@ -58,12 +58,12 @@ pub fn free_range_toward(ranges: &[f32; N_BEAMS], rel: f32, max_range: f32) -> f
     if !rel.is_finite() {
         return 0.0;
     }
-    let mut k = libm::roundf(wrap_angle(rel) / step) as i32;
+    let mut k = crate::fmath::round(wrap_angle(rel) / step) as i32;
     k = k.rem_euclid(N_BEAMS as i32);
     let mut r = max_range;
     for d in [-1, 0, 1] {
         let i = (k + d).rem_euclid(N_BEAMS as i32) as usize;
-        r = r.min(sanitize_range(ranges[i], max_range));
+        r = crate::fmath::min(r, sanitize_range(ranges[i], max_range));
     }
     r
 }
@@ -117,7 +117,7 @@ pub fn keep_clear(a: u8, pose: &Pose2, ranges: &[f32; N_BEAMS], cfg: &AgentConfi
         let q = crate::pose_prediction::predict(*pose, b, b, cfg.world.control_period_s);
         hits.iter().fold(f32::INFINITY, |m, h| {
             let (dx, dy) = (h.0 - q.x, h.1 - q.y);
-            m.min(dx * dx + dy * dy)
+            crate::fmath::min(m, dx * dx + dy * dy)
         })
     };
     let want = cfg.advice.clearance_m * cfg.advice.clearance_m;
@@ -458,7 +458,7 @@ impl<const S: usize, const C: usize> SelfAdvice<S, C> {
         let err = heading_error(pose, goal);
         let d = goal_distance(pose, goal);
         let min_beam = ranges.iter().fold(cfg.world.max_range, |m, r| {
-            m.min(sanitize_range(*r, cfg.world.max_range))
+            crate::fmath::min(m, sanitize_range(*r, cfg.world.max_range))
         });
         let free = free_range_toward(ranges, err, cfg.world.max_range);
         let line_free = free > d

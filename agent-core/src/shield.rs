@@ -56,6 +56,7 @@
 
 use crate::collision_controller::{lidar_points, nearest_sq};
 use crate::config::{AgentConfig, ACTIONS};
+use crate::fmath;
 use crate::map_patch::MapPatch;
 use crate::neighbours::{Neighbour, Neighbours};
 use crate::observation::{hypot, sin_cos};
@@ -220,11 +221,14 @@ impl Shield {
 
     /// Clearance of `p` against the hit points and the neighbours' paths from `t0` to `t1` s.
     fn clearance(&self, sc: &Scene<'_>, p: (f32, f32), t0: f32, t1: f32) -> f32 {
-        let mut c = libm::sqrtf(nearest_sq(&sc.hits[..sc.n_hits], p));
+        let mut c = fmath::sqrt(nearest_sq(&sc.hits[..sc.n_hits], p));
         if let Some(k) = sc.known {
             // Far enough to tell whether an escape circle's centre keeps the limit, and no
             // farther than a hit point already is.
-            c = c.min(k.distance(p, c.min(self.limit_m + 2.0 * turn_radius())));
+            c = fmath::min(
+                c,
+                k.distance(p, fmath::min(c, self.limit_m + 2.0 * turn_radius())),
+            );
         }
         for n in sc.neighbours.iter() {
             let (a, b) = (
@@ -232,7 +236,7 @@ impl Shield {
                 self.neighbour_at(n, sc.now, t1),
             );
             // `min` ignores a NaN (a forecast that extrapolates to nothing usable).
-            c = c.min(segment_distance(p, a, b) - self.body_m);
+            c = fmath::min(c, segment_distance(p, a, b) - self.body_m);
         }
         c
     }
@@ -245,7 +249,7 @@ impl Shield {
         let (t0, t1) = (self.period_s, self.horizon_s);
         let left = self.clearance(sc, (q.x - r * s, q.y + r * c), t0, t1);
         let right = self.clearance(sc, (q.x + r * s, q.y - r * c), t0, t1);
-        left.max(right) - r
+        fmath::max(left, right) - r
     }
 
     /// How action `a` fares in the scene (the escape is computed only when the arc is clear; it
@@ -264,9 +268,10 @@ impl Shield {
         }
         let mid = predict(sc.pose, a, a, half);
         let end = predict(sc.pose, a, a, self.period_s);
-        let arc_m = self
-            .clearance(sc, (mid.x, mid.y), half, half)
-            .min(self.clearance(sc, (end.x, end.y), self.period_s, self.period_s));
+        let arc_m = fmath::min(
+            self.clearance(sc, (mid.x, mid.y), half, half),
+            self.clearance(sc, (end.x, end.y), self.period_s, self.period_s),
+        );
         let escape_m = if arc_m >= self.limit_m {
             self.escape(sc, end)
         } else {

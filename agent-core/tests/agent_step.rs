@@ -408,3 +408,162 @@ fn config_serde_defaults_and_rejects_unknown_fields() {
     assert_eq!(C.collision, agent_core::CollisionConfig::default());
     assert_eq!(C.shield, agent_core::ShieldConfig::default());
 }
+
+/// A forecast of a robot the full neighbour table would not take (farther than all eight kept) is
+/// dropped before its tag is computed and counted as the authentic frame would be; it leaves the
+/// replay state as it was, as if it had been lost on the radio.
+#[test]
+fn a_far_forecast_the_full_table_refuses_is_dropped_unchecked() {
+    let mut st = PolicyStorage::<POLICY_BLOB_SMALL>::new();
+    let mut a: SmallAgent = Agent::new(cfg(Driver::Advice), &mut st);
+    let mut out = Outbox::new();
+    let at = |seq: u64, robot: u16, x: f32, step: u32, key: &AuthKey| {
+        let m = Message::PoseForecast(PoseForecast {
+            robot,
+            step,
+            x,
+            y: 3.0,
+            pred_x: x,
+            pred_y: 3.0,
+            priority: true,
+        });
+        let mut b = vec![0u8; MAX_FRAME];
+        let n = shared::encode(&m, RUN, seq, key, &mut b).unwrap();
+        b.truncate(n);
+        b
+    };
+    let held = |a: &SmallAgent| {
+        let mut v: Vec<u16> = a.neighbours().iter().map(|n| n.robot).collect();
+        v.sort_unstable();
+        v
+    };
+    let here = |step: u32| frame(step, 0.0, 3.0, 0.0);
+    // Seven near robots and robot 30 far fill the table; robot 17 (near) then pushes 30 out.
+    let mut first: Vec<Vec<u8>> = (10..17u16)
+        .map(|r| at(1, r, 0.1 * f32::from(r - 9), 0, &KEY))
+        .collect();
+    first.push(at(100, 30, 3.0, 0, &KEY));
+    let inbox: Vec<&[u8]> = first.iter().map(|f| f.as_slice()).collect();
+    assert_eq!(a.step(&here(0), &inbox, &mut out).dropped.total(), 0);
+    let near17 = at(1, 17, 0.8, 0, &KEY);
+    assert_eq!(a.step(&here(1), &[&near17], &mut out).dropped.total(), 0);
+    assert_eq!(held(&a), (10..18).collect::<Vec<u16>>());
+    // Robot 30 far again: an older number is a replay, a newer one is refused by the full table
+    // (stale), a forged one is refused the same way, unchecked (not `bad_auth`).
+    let old = at(50, 30, 3.0, 1, &KEY);
+    let newer = at(150, 30, 3.0, 2, &KEY);
+    let forged = at(7, 31, 3.0, 2, &AuthKey::new([1; 32]));
+    let keep: Vec<Vec<u8>> = (10..18u16)
+        .map(|r| at(2, r, 0.1 * f32::from(r - 9), 1, &KEY))
+        .collect();
+    let mut inbox: Vec<&[u8]> = keep.iter().map(|f| f.as_slice()).collect();
+    inbox.extend([old.as_slice(), newer.as_slice(), forged.as_slice()]);
+    let r = a.step(&here(2), &inbox, &mut out);
+    assert_eq!(
+        (
+            r.dropped.replayed,
+            r.dropped.stale_forecast,
+            r.dropped.bad_auth
+        ),
+        (1, 2, 0)
+    );
+    assert_eq!(r.dropped.total(), 3);
+    assert_eq!(held(&a), (10..18).collect::<Vec<u16>>());
+    // Robot 30 comes near with a number between the last taken (100) and the refused one (150):
+    // taken, as it would be had the refused frame been lost.
+    let near30 = at(120, 30, 0.05, 3, &KEY);
+    let r = a.step(&here(3), &[&near30], &mut out);
+    assert_eq!(r.dropped.total(), 0);
+    assert!(held(&a).contains(&30));
+}
+
+/// The inbox's forecasts against the plain order of checks (every tag, then the replay state,
+/// then the table) on random crowds with increasing numbers and forged frames: the same table
+/// after every step, the same counters (a forged frame may be counted as refused instead of
+/// `bad_auth`). Fewer senders than the replay state's slots (`MAX_RADIO_PEERS`): beyond that, which
+/// robots get one depends on which frames were taken.
+#[test]
+fn forecasts_fill_the_table_as_the_plain_order_of_checks_does() {
+    use agent_core::inbox_seqs::InboxSeqs;
+    use agent_core::neighbours::{Heard, Neighbours};
+    let mut st = PolicyStorage::<POLICY_BLOB_SMALL>::new();
+    let c = cfg(Driver::Advice);
+    let timeout = c.collision.neighbour_timeout_steps;
+    let mut a: SmallAgent = Agent::new(c, &mut st);
+    let mut out = Outbox::new();
+    let (mut nb, mut seqs) = (Neighbours::new(), InboxSeqs::new());
+    let forger = AuthKey::new([3; 32]);
+    let mut s = 0x9e37_79b9u32;
+    let mut rnd = move || {
+        s ^= s << 13;
+        s ^= s >> 17;
+        s ^= s << 5;
+        s
+    };
+    let mut seq = [0u64; 30];
+    let (mut refused, mut forged_unchecked) = (0, 0);
+    for step in 0..300u32 {
+        let pose = frame(step, (step % 50) as f32 * 0.1, 1.0, 0.0);
+        let mut frames = Vec::new();
+        for _ in 0..(rnd() % 20) {
+            let robot = (rnd() % 30) as u16;
+            let f = PoseForecast {
+                robot,
+                step: step + rnd() % 3,
+                x: (rnd() % 100) as f32 * 0.07,
+                y: (rnd() % 100) as f32 * 0.05,
+                pred_x: 1.0,
+                pred_y: 2.0,
+                priority: rnd() % 2 == 0,
+            };
+            let forged = rnd() % 8 == 0;
+            let i = robot as usize;
+            seq[i] += 1 + u64::from(rnd() % 3);
+            let mut b = vec![0u8; MAX_FRAME];
+            let key = if forged { &forger } else { &*KEY };
+            let n = shared::encode(&Message::PoseForecast(f), RUN, seq[i], key, &mut b).unwrap();
+            b.truncate(n);
+            frames.push(b);
+        }
+        let inbox: Vec<&[u8]> = frames.iter().map(|f| f.as_slice()).collect();
+        let r = a.step(&pose, &inbox, &mut out);
+        let (mut stale, mut replayed, mut bad_auth) = (0u32, 0u32, 0u32);
+        for b in &inbox {
+            match shared::envelope::decode_forecast(b, RUN, &KEY) {
+                Ok((h, f)) if seqs.fresh_forecast(&h, &f) => {
+                    match nb.hear(&f, 1, step, (pose.pose.x, pose.pose.y)) {
+                        Heard::Updated { .. } => {}
+                        Heard::Ignored | Heard::Full => stale += 1,
+                    }
+                }
+                Ok(_) => replayed += 1,
+                Err(_) => bad_auth += 1,
+            }
+        }
+        nb.expire(step, timeout);
+        let table = |n: &Neighbours| {
+            let mut v: Vec<_> = n
+                .iter()
+                .map(|e| (e.robot, e.their_step, e.heard_at))
+                .collect();
+            v.sort_unstable();
+            v
+        };
+        assert_eq!(table(a.neighbours()), table(&nb), "step {step}");
+        let d = r.dropped;
+        assert_eq!(
+            d.replayed + d.stale_forecast + d.bad_auth,
+            replayed + stale + bad_auth
+        );
+        assert!(
+            d.bad_auth <= bad_auth && d.replayed == replayed,
+            "step {step}"
+        );
+        refused += d.stale_forecast;
+        forged_unchecked += bad_auth - d.bad_auth;
+    }
+    assert!(
+        refused > 100 && forged_unchecked > 10,
+        "{refused} {forged_unchecked}"
+    );
+}

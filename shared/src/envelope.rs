@@ -365,6 +365,25 @@ fn open<'a>(
     expected_run: u64,
     key: &AuthKey,
 ) -> Result<(Header, &'a [u8]), WireError> {
+    let u = open_untagged(bytes, expected_run)?;
+    if !tag_ok(u.header.kind, key, u.body, u.tag) {
+        return Err(WireError::BadAuth);
+    }
+    Ok((u.header, u.payload))
+}
+
+/// A frame whose envelope passed every check of [`open`] before the tag: the
+/// header, the tagged bytes (`body`: header and payload), the tag and the payload.
+struct Untagged<'a> {
+    header: Header,
+    body: &'a [u8],
+    tag: &'a [u8],
+    payload: &'a [u8],
+}
+
+/// [`open`]'s checks up to, not including, the tag.
+#[inline]
+fn open_untagged(bytes: &[u8], expected_run: u64) -> Result<Untagged<'_>, WireError> {
     let head = bytes
         .first_chunk::<HEADER_LEN>()
         .ok_or(WireError::Truncated)?;
@@ -386,16 +405,18 @@ fn open<'a>(
     let (body, tag) = bytes
         .split_at_checked(body_len)
         .ok_or(WireError::BadLength)?;
-    if !tag_ok(kind, key, body, tag) {
-        return Err(WireError::BadAuth);
-    }
-    let p = body.get(HEADER_LEN..).ok_or(WireError::BadLength)?;
+    let payload = body.get(HEADER_LEN..).ok_or(WireError::BadLength)?;
     let header = Header {
         run_id: h.run_id,
         seq: h.seq,
         kind,
     };
-    Ok((header, p))
+    Ok(Untagged {
+        header,
+        body,
+        tag,
+        payload,
+    })
 }
 
 /// Reads one frame. Checks, in this order: length of the fixed header,
@@ -466,8 +487,60 @@ pub fn decode_forecast(
     expected_run: u64,
     key: &AuthKey,
 ) -> Result<(Header, PoseForecast), WireError> {
-    let (header, p) = open_as(Kind::PoseForecast, bytes, expected_run, key)?;
-    Ok((header, valid(payload(p)?, PoseForecast::validate)?))
+    open_forecast(bytes, expected_run)?.verify(key)
+}
+
+/// [`decode_forecast`] in two halves, for a receiver that may drop a frame before
+/// its tag is computed: [`open_forecast`] makes every check before the tag (the
+/// error of a frame failing one of them is [`decode_forecast`]'s) and parses the
+/// payload; [`ForecastFrame::verify`] checks the tag and then gives the result
+/// [`decode_forecast`] gives.
+#[derive(Debug, Clone, Copy)]
+pub struct ForecastFrame<'a> {
+    header: Header,
+    body: &'a [u8],
+    tag: &'a [u8],
+    /// The payload's verdict, reported only after the tag (as [`decode`] does):
+    /// the forecast, or `BadKind` (another kind), `BadPayload` or `BadValue`.
+    forecast: Result<PoseForecast, WireError>,
+}
+
+impl ForecastFrame<'_> {
+    /// The header and the forecast the frame claims, if its payload is a valid
+    /// forecast. **Not authenticated**: anyone can send these bytes. A receiver
+    /// may use them only to drop the frame unchecked (dropping is always safe),
+    /// never to change any state.
+    pub fn claimed(&self) -> Option<(&Header, &PoseForecast)> {
+        self.forecast.as_ref().ok().map(|f| (&self.header, f))
+    }
+
+    /// The tag check (`BadAuth`), then the payload's verdict: exactly
+    /// [`decode_forecast`]'s result for the frame.
+    #[inline]
+    pub fn verify(self, key: &AuthKey) -> Result<(Header, PoseForecast), WireError> {
+        if !tag_ok(self.header.kind, key, self.body, self.tag) {
+            return Err(WireError::BadAuth);
+        }
+        Ok((self.header, self.forecast?))
+    }
+}
+
+/// The first half of [`decode_forecast`]: the envelope's checks before the tag
+/// (their errors), and the payload parsed and range-checked without the key.
+#[inline]
+pub fn open_forecast(bytes: &[u8], expected_run: u64) -> Result<ForecastFrame<'_>, WireError> {
+    let u = open_untagged(bytes, expected_run)?;
+    let forecast = if u.header.kind != Kind::PoseForecast {
+        Err(WireError::BadKind(u.header.kind as u8))
+    } else {
+        payload(u.payload).and_then(|f| valid(f, PoseForecast::validate))
+    };
+    Ok(ForecastFrame {
+        header: u.header,
+        body: u.body,
+        tag: u.tag,
+        forecast,
+    })
 }
 
 #[cfg(test)]
@@ -548,6 +621,29 @@ mod tests {
             decode_forecast(&frame[..n - 1], RUN, &key()).map(|(h, _)| h),
             decode(&frame[..n - 1], RUN, &key()).map(|(h, _)| h)
         );
+        // The two halves: the claimed forecast before the tag, the same result after it.
+        let opened = open_forecast(frame, RUN).unwrap();
+        assert_eq!(opened.claimed().map(|(h, g)| (h.seq, *g)), Some((5, f)));
+        assert_eq!(opened.verify(&key()), Ok((h, f)));
+        let mut forged = frame.to_vec();
+        forged[n - 1] ^= 1;
+        let opened = open_forecast(&forged, RUN).unwrap();
+        assert_eq!(
+            opened.claimed().map(|(_, g)| *g),
+            Some(f),
+            "claimed, not checked"
+        );
+        assert_eq!(opened.verify(&key()), Err(WireError::BadAuth));
+        assert!(matches!(
+            open_forecast(&frame[..n - 1], RUN),
+            Err(WireError::BadLength)
+        ));
+        for i in 0..n {
+            let mut bad = frame.to_vec();
+            bad[i] ^= 0x40;
+            let two = open_forecast(&bad, RUN).and_then(|o| o.verify(&key()));
+            assert_eq!(two, decode_forecast(&bad, RUN, &key()), "byte {i}");
+        }
         // Another kind: BadKind with its byte.
         let m = Message::UpdateRequest(crate::messages::UpdateRequest {
             robot: 1,
@@ -558,6 +654,14 @@ mod tests {
         assert_eq!(
             decode_forecast(&buf[..n], RUN, &key()),
             Err(WireError::BadKind(Kind::UpdateRequest as u8))
+        );
+        let opened = open_forecast(&buf[..n], RUN).unwrap();
+        assert!(opened.claimed().is_none());
+        buf[n - 1] ^= 1;
+        assert_eq!(
+            decode_forecast(&buf[..n], RUN, &key()),
+            Err(WireError::BadAuth),
+            "the tag is checked before the kind"
         );
     }
 

@@ -76,6 +76,26 @@ impl<const N: usize> SenderSeqs<N> {
         }
     }
 
+    /// What [`SenderSeqs::accept`] would decide for `seq` from sender `id`,
+    /// without remembering anything.
+    pub fn check(&self, id: u16, seq: u64) -> Verdict {
+        let n = self.len.min(N);
+        for (i, last) in self.ids[..n].iter().zip(self.last[..n].iter()) {
+            if *i == id {
+                return if seq <= *last {
+                    Verdict::Replayed
+                } else {
+                    Verdict::Fresh
+                };
+            }
+        }
+        if n < N {
+            Verdict::Fresh
+        } else {
+            Verdict::Full
+        }
+    }
+
     /// Checks `seq` from sender `id` and remembers it if fresh.
     pub fn accept(&mut self, id: u16, seq: u64) -> Verdict {
         let n = self.len.min(N);
@@ -149,5 +169,29 @@ mod tests {
         assert_eq!(s.len(), 2);
         let mut none = SenderSeqs::<0>::new();
         assert_eq!(none.accept(1, 1), Verdict::Full);
+    }
+
+    #[test]
+    fn check_tells_what_accept_would_decide_and_remembers_nothing() {
+        let mut s = SenderSeqs::<2>::new();
+        let ops = [
+            (7, 10),
+            (7, 10),
+            (8, 3),
+            (7, 9),
+            (9, 1),
+            (8, 4),
+            (7, 11),
+            (8, 0),
+            (9, 2),
+        ];
+        for (id, seq) in ops {
+            let before = s.check(id, seq);
+            assert_eq!(s.check(id, seq), before, "check twice: same verdict");
+            assert_ne!(s.check(id, u64::MAX), Verdict::Replayed);
+            assert_eq!(s.accept(id, seq), before, "({id}, {seq})");
+        }
+        assert_eq!(s.len(), 2);
+        assert_eq!(SenderSeqs::<0>::new().check(1, 1), Verdict::Full);
     }
 }

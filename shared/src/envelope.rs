@@ -311,6 +311,50 @@ fn payload<'de, T: serde::Deserialize<'de>>(bytes: &'de [u8]) -> Result<T, WireE
     }
 }
 
+/// A [`PoseForecast`] payload, read field by field with postcard's rules (what [`payload`] gives
+/// for it, without serde's visitor per field; a robot reads one per neighbour every step): `robot`
+/// and `step` as unsigned LEB128 varints of at most 3 and 5 bytes (longer encodings of a value
+/// accepted; the last allowed byte may carry only the 2 resp. 4 bits left), four little-endian
+/// `f32`, `priority` one byte 0 or 1, no trailing bytes. Anything else is `BadPayload`; the test
+/// `read_forecast_is_postcard` holds it to postcard on every edge.
+#[inline(always)]
+fn read_forecast(p: &[u8]) -> Result<PoseForecast, WireError> {
+    let mut r = p;
+    let robot = take_varint(&mut r, 3, 0b11).ok_or(WireError::BadPayload)? as u16;
+    let step = take_varint(&mut r, 5, 0b1111).ok_or(WireError::BadPayload)?;
+    match r {
+        [x @ .., b] if x.len() == 16 && *b <= 1 => {
+            let f = |i: usize| f32::from_le_bytes([x[i], x[i + 1], x[i + 2], x[i + 3]]);
+            Ok(PoseForecast {
+                robot,
+                step,
+                x: f(0),
+                y: f(4),
+                pred_x: f(8),
+                pred_y: f(12),
+                priority: *b == 1,
+            })
+        }
+        _ => Err(WireError::BadPayload),
+    }
+}
+
+/// postcard's unsigned varint of at most `max_bytes` bytes (7 bits each, low first, high bit:
+/// more follow), the last of which may not exceed `last_max`; moves `r` past it. Fits a `u32`
+/// for `max_bytes <= 5` (`last_max` < 16 there).
+fn take_varint(r: &mut &[u8], max_bytes: u32, last_max: u8) -> Option<u32> {
+    let mut out = 0u32;
+    for i in 0..max_bytes {
+        let (&b, rest) = r.split_first()?;
+        *r = rest;
+        out |= u32::from(b & 0x7f).wrapping_shl(7 * i);
+        if b & 0x80 == 0 {
+            return (i + 1 < max_bytes || b <= last_max).then_some(out);
+        }
+    }
+    None
+}
+
 /// The fixed header's fields, parsed from its 20 bytes (version not yet checked).
 struct RawHeader {
     version: u8,
@@ -443,7 +487,9 @@ pub fn decode(
         Kind::PolicyChunk => Message::PolicyChunk(valid(payload(p)?, PolicyChunk::validate)?),
         Kind::MapTile => Message::MapTile(valid(payload(p)?, MapTile::validate)?),
         Kind::UpdateRequest => Message::UpdateRequest(valid(payload(p)?, UpdateRequest::validate)?),
-        Kind::PoseForecast => Message::PoseForecast(valid(payload(p)?, PoseForecast::validate)?),
+        Kind::PoseForecast => {
+            Message::PoseForecast(valid(read_forecast(p)?, PoseForecast::validate)?)
+        }
         Kind::Heartbeat => Message::Heartbeat(valid(payload(p)?, Heartbeat::validate)?),
     };
     Ok((header, msg))
@@ -527,13 +573,13 @@ impl ForecastFrame<'_> {
 
 /// The first half of [`decode_forecast`]: the envelope's checks before the tag
 /// (their errors), and the payload parsed and range-checked without the key.
-#[inline]
+#[inline(always)]
 pub fn open_forecast(bytes: &[u8], expected_run: u64) -> Result<ForecastFrame<'_>, WireError> {
     let u = open_untagged(bytes, expected_run)?;
     let forecast = if u.header.kind != Kind::PoseForecast {
         Err(WireError::BadKind(u.header.kind as u8))
     } else {
-        payload(u.payload).and_then(|f| valid(f, PoseForecast::validate))
+        read_forecast(u.payload).and_then(|f| valid(f, PoseForecast::validate))
     };
     Ok(ForecastFrame {
         header: u.header,
@@ -663,6 +709,100 @@ mod tests {
             Err(WireError::BadAuth),
             "the tag is checked before the kind"
         );
+    }
+
+    /// [`read_forecast`] against postcard on encoded forecasts, every truncation and extension,
+    /// every single-byte change, overlong and overflowing varints, and random byte strings.
+    #[test]
+    fn read_forecast_is_postcard() {
+        let pc = |p: &[u8]| payload::<PoseForecast>(p);
+        let same = |p: &[u8]| {
+            let (a, b) = (read_forecast(p), pc(p));
+            let bits = |r: &Result<PoseForecast, WireError>| {
+                r.as_ref()
+                    .map(|f| {
+                        (
+                            f.robot,
+                            f.step,
+                            f.x.to_bits(),
+                            f.y.to_bits(),
+                            f.pred_x.to_bits(),
+                            f.pred_y.to_bits(),
+                            f.priority,
+                        )
+                    })
+                    .map_err(|e| *e)
+            };
+            assert_eq!(bits(&a), bits(&b), "{p:02x?}");
+        };
+        let mut s = 0x2545_f491u32;
+        let mut rnd = move || {
+            s ^= s << 13;
+            s ^= s >> 17;
+            s ^= s << 5;
+            s
+        };
+        let mut buf = [0u8; 64];
+        for k in 0..3000u32 {
+            let f = PoseForecast {
+                robot: [0, 1, 127, 128, 16383, 16384, u16::MAX, rnd() as u16][k as usize % 8],
+                step: [0, 127, 128, 1 << 21, 1 << 28, u32::MAX, rnd()][k as usize % 7],
+                x: f32::from_bits(rnd()),
+                y: 1.5,
+                pred_x: -0.0,
+                pred_y: f32::NAN,
+                priority: k % 3 == 0,
+            };
+            let n = postcard::to_slice(&f, &mut buf).unwrap().len();
+            let p = &buf[..n];
+            same(p);
+            for cut in 0..n {
+                same(&p[..cut]);
+            }
+            let mut long = [0u8; 65];
+            long[..n].copy_from_slice(p);
+            long[n] = rnd() as u8;
+            same(&long[..n + 1]);
+            for i in 0..n {
+                let mut q = long;
+                q[i] ^= 1 << (rnd() % 8);
+                same(&q[..n]);
+                q[i] = rnd() as u8;
+                same(&q[..n]);
+            }
+        }
+        // Overlong and overflowing varints of both fields.
+        let tail = [0u8; 17];
+        for robot in [
+            &[0x80, 0x00][..],
+            &[0xff, 0xff, 0x03],
+            &[0xff, 0xff, 0x04],
+            &[0x80, 0x80, 0x80],
+            &[0x80, 0x80, 0x00],
+        ] {
+            for step in [
+                &[0x00][..],
+                &[0x80, 0x80, 0x80, 0x80, 0x0f],
+                &[0x80, 0x80, 0x80, 0x80, 0x10],
+                &[0xff, 0xff, 0xff, 0xff, 0x8f],
+                &[0x81, 0x00],
+            ] {
+                let mut p = [0u8; 40];
+                let n = robot.len() + step.len() + tail.len();
+                p[..robot.len()].copy_from_slice(robot);
+                p[robot.len()..robot.len() + step.len()].copy_from_slice(step);
+                same(&p[..n]);
+                same(&p[..n - 1]);
+                p[n - 1] = 2;
+                same(&p[..n]);
+            }
+        }
+        for _ in 0..20_000 {
+            let n = (rnd() % 30) as usize;
+            let mut p = [0u8; 30];
+            p.iter_mut().for_each(|b| *b = rnd() as u8);
+            same(&p[..n]);
+        }
     }
 
     #[test]

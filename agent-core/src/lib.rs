@@ -10,6 +10,8 @@
 //! - [`shield`]: the last check of every executed action (a deviation, off by default);
 //! - [`config`]: every constant with its source.
 //! - [`config`]: every constant with its source; [`inbox_seqs`]: the inbox's replay check.
+//! - [`fmath`]: `f32` min, max, square root, floor and rounding with the library calls' results, in
+//!   fewer Cortex-M4F instructions.
 #![no_std]
 // `deny`, not `forbid`: the exceptions are `mlp_smlad` (Cortex-M4 `asm!`) and `fmath::sqrt`
 // (one `VSQRT.F32`), allowed there only.

@@ -311,6 +311,50 @@ fn payload<'de, T: serde::Deserialize<'de>>(bytes: &'de [u8]) -> Result<T, WireE
     }
 }
 
+/// A [`PoseForecast`] payload, read field by field with postcard's rules (what [`payload`] gives
+/// for it, without serde's visitor per field; a robot reads one per neighbour every step): `robot`
+/// and `step` as unsigned LEB128 varints of at most 3 and 5 bytes (longer encodings of a value
+/// accepted; the last allowed byte may carry only the 2 resp. 4 bits left), four little-endian
+/// `f32`, `priority` one byte 0 or 1, no trailing bytes. Anything else is `BadPayload`; the test
+/// `read_forecast_is_postcard` holds it to postcard on every edge.
+#[inline(always)]
+fn read_forecast(p: &[u8]) -> Result<PoseForecast, WireError> {
+    let mut r = p;
+    let robot = take_varint(&mut r, 3, 0b11).ok_or(WireError::BadPayload)? as u16;
+    let step = take_varint(&mut r, 5, 0b1111).ok_or(WireError::BadPayload)?;
+    match r {
+        [x @ .., b] if x.len() == 16 && *b <= 1 => {
+            let f = |i: usize| f32::from_le_bytes([x[i], x[i + 1], x[i + 2], x[i + 3]]);
+            Ok(PoseForecast {
+                robot,
+                step,
+                x: f(0),
+                y: f(4),
+                pred_x: f(8),
+                pred_y: f(12),
+                priority: *b == 1,
+            })
+        }
+        _ => Err(WireError::BadPayload),
+    }
+}
+
+/// postcard's unsigned varint of at most `max_bytes` bytes (7 bits each, low first, high bit:
+/// more follow), the last of which may not exceed `last_max`; moves `r` past it. Fits a `u32`
+/// for `max_bytes <= 5` (`last_max` < 16 there).
+fn take_varint(r: &mut &[u8], max_bytes: u32, last_max: u8) -> Option<u32> {
+    let mut out = 0u32;
+    for i in 0..max_bytes {
+        let (&b, rest) = r.split_first()?;
+        *r = rest;
+        out |= u32::from(b & 0x7f).wrapping_shl(7 * i);
+        if b & 0x80 == 0 {
+            return (i + 1 < max_bytes || b <= last_max).then_some(out);
+        }
+    }
+    None
+}
+
 /// The fixed header's fields, parsed from its 20 bytes (version not yet checked).
 struct RawHeader {
     version: u8,
@@ -365,6 +409,25 @@ fn open<'a>(
     expected_run: u64,
     key: &AuthKey,
 ) -> Result<(Header, &'a [u8]), WireError> {
+    let u = open_untagged(bytes, expected_run)?;
+    if !tag_ok(u.header.kind, key, u.body, u.tag) {
+        return Err(WireError::BadAuth);
+    }
+    Ok((u.header, u.payload))
+}
+
+/// A frame whose envelope passed every check of [`open`] before the tag: the
+/// header, the tagged bytes (`body`: header and payload), the tag and the payload.
+struct Untagged<'a> {
+    header: Header,
+    body: &'a [u8],
+    tag: &'a [u8],
+    payload: &'a [u8],
+}
+
+/// [`open`]'s checks up to, not including, the tag.
+#[inline]
+fn open_untagged(bytes: &[u8], expected_run: u64) -> Result<Untagged<'_>, WireError> {
     let head = bytes
         .first_chunk::<HEADER_LEN>()
         .ok_or(WireError::Truncated)?;
@@ -386,16 +449,18 @@ fn open<'a>(
     let (body, tag) = bytes
         .split_at_checked(body_len)
         .ok_or(WireError::BadLength)?;
-    if !tag_ok(kind, key, body, tag) {
-        return Err(WireError::BadAuth);
-    }
-    let p = body.get(HEADER_LEN..).ok_or(WireError::BadLength)?;
+    let payload = body.get(HEADER_LEN..).ok_or(WireError::BadLength)?;
     let header = Header {
         run_id: h.run_id,
         seq: h.seq,
         kind,
     };
-    Ok((header, p))
+    Ok(Untagged {
+        header,
+        body,
+        tag,
+        payload,
+    })
 }
 
 /// Reads one frame. Checks, in this order: length of the fixed header,
@@ -422,7 +487,9 @@ pub fn decode(
         Kind::PolicyChunk => Message::PolicyChunk(valid(payload(p)?, PolicyChunk::validate)?),
         Kind::MapTile => Message::MapTile(valid(payload(p)?, MapTile::validate)?),
         Kind::UpdateRequest => Message::UpdateRequest(valid(payload(p)?, UpdateRequest::validate)?),
-        Kind::PoseForecast => Message::PoseForecast(valid(payload(p)?, PoseForecast::validate)?),
+        Kind::PoseForecast => {
+            Message::PoseForecast(valid(read_forecast(p)?, PoseForecast::validate)?)
+        }
         Kind::Heartbeat => Message::Heartbeat(valid(payload(p)?, Heartbeat::validate)?),
     };
     Ok((header, msg))
@@ -466,8 +533,60 @@ pub fn decode_forecast(
     expected_run: u64,
     key: &AuthKey,
 ) -> Result<(Header, PoseForecast), WireError> {
-    let (header, p) = open_as(Kind::PoseForecast, bytes, expected_run, key)?;
-    Ok((header, valid(payload(p)?, PoseForecast::validate)?))
+    open_forecast(bytes, expected_run)?.verify(key)
+}
+
+/// [`decode_forecast`] in two halves, for a receiver that may drop a frame before
+/// its tag is computed: [`open_forecast`] makes every check before the tag (the
+/// error of a frame failing one of them is [`decode_forecast`]'s) and parses the
+/// payload; [`ForecastFrame::verify`] checks the tag and then gives the result
+/// [`decode_forecast`] gives.
+#[derive(Debug, Clone, Copy)]
+pub struct ForecastFrame<'a> {
+    header: Header,
+    body: &'a [u8],
+    tag: &'a [u8],
+    /// The payload's verdict, reported only after the tag (as [`decode`] does):
+    /// the forecast, or `BadKind` (another kind), `BadPayload` or `BadValue`.
+    forecast: Result<PoseForecast, WireError>,
+}
+
+impl ForecastFrame<'_> {
+    /// The header and the forecast the frame claims, if its payload is a valid
+    /// forecast. **Not authenticated**: anyone can send these bytes. A receiver
+    /// may use them only to drop the frame unchecked (dropping is always safe),
+    /// never to change any state.
+    pub fn claimed(&self) -> Option<(&Header, &PoseForecast)> {
+        self.forecast.as_ref().ok().map(|f| (&self.header, f))
+    }
+
+    /// The tag check (`BadAuth`), then the payload's verdict: exactly
+    /// [`decode_forecast`]'s result for the frame.
+    #[inline]
+    pub fn verify(self, key: &AuthKey) -> Result<(Header, PoseForecast), WireError> {
+        if !tag_ok(self.header.kind, key, self.body, self.tag) {
+            return Err(WireError::BadAuth);
+        }
+        Ok((self.header, self.forecast?))
+    }
+}
+
+/// The first half of [`decode_forecast`]: the envelope's checks before the tag
+/// (their errors), and the payload parsed and range-checked without the key.
+#[inline(always)]
+pub fn open_forecast(bytes: &[u8], expected_run: u64) -> Result<ForecastFrame<'_>, WireError> {
+    let u = open_untagged(bytes, expected_run)?;
+    let forecast = if u.header.kind != Kind::PoseForecast {
+        Err(WireError::BadKind(u.header.kind as u8))
+    } else {
+        read_forecast(u.payload).and_then(|f| valid(f, PoseForecast::validate))
+    };
+    Ok(ForecastFrame {
+        header: u.header,
+        body: u.body,
+        tag: u.tag,
+        forecast,
+    })
 }
 
 #[cfg(test)]
@@ -548,6 +667,29 @@ mod tests {
             decode_forecast(&frame[..n - 1], RUN, &key()).map(|(h, _)| h),
             decode(&frame[..n - 1], RUN, &key()).map(|(h, _)| h)
         );
+        // The two halves: the claimed forecast before the tag, the same result after it.
+        let opened = open_forecast(frame, RUN).unwrap();
+        assert_eq!(opened.claimed().map(|(h, g)| (h.seq, *g)), Some((5, f)));
+        assert_eq!(opened.verify(&key()), Ok((h, f)));
+        let mut forged = frame.to_vec();
+        forged[n - 1] ^= 1;
+        let opened = open_forecast(&forged, RUN).unwrap();
+        assert_eq!(
+            opened.claimed().map(|(_, g)| *g),
+            Some(f),
+            "claimed, not checked"
+        );
+        assert_eq!(opened.verify(&key()), Err(WireError::BadAuth));
+        assert!(matches!(
+            open_forecast(&frame[..n - 1], RUN),
+            Err(WireError::BadLength)
+        ));
+        for i in 0..n {
+            let mut bad = frame.to_vec();
+            bad[i] ^= 0x40;
+            let two = open_forecast(&bad, RUN).and_then(|o| o.verify(&key()));
+            assert_eq!(two, decode_forecast(&bad, RUN, &key()), "byte {i}");
+        }
         // Another kind: BadKind with its byte.
         let m = Message::UpdateRequest(crate::messages::UpdateRequest {
             robot: 1,
@@ -559,6 +701,108 @@ mod tests {
             decode_forecast(&buf[..n], RUN, &key()),
             Err(WireError::BadKind(Kind::UpdateRequest as u8))
         );
+        let opened = open_forecast(&buf[..n], RUN).unwrap();
+        assert!(opened.claimed().is_none());
+        buf[n - 1] ^= 1;
+        assert_eq!(
+            decode_forecast(&buf[..n], RUN, &key()),
+            Err(WireError::BadAuth),
+            "the tag is checked before the kind"
+        );
+    }
+
+    /// [`read_forecast`] against postcard on encoded forecasts, every truncation and extension,
+    /// every single-byte change, overlong and overflowing varints, and random byte strings.
+    #[test]
+    fn read_forecast_is_postcard() {
+        let pc = |p: &[u8]| payload::<PoseForecast>(p);
+        let same = |p: &[u8]| {
+            let (a, b) = (read_forecast(p), pc(p));
+            let bits = |r: &Result<PoseForecast, WireError>| {
+                r.as_ref()
+                    .map(|f| {
+                        (
+                            f.robot,
+                            f.step,
+                            f.x.to_bits(),
+                            f.y.to_bits(),
+                            f.pred_x.to_bits(),
+                            f.pred_y.to_bits(),
+                            f.priority,
+                        )
+                    })
+                    .map_err(|e| *e)
+            };
+            assert_eq!(bits(&a), bits(&b), "{p:02x?}");
+        };
+        let mut s = 0x2545_f491u32;
+        let mut rnd = move || {
+            s ^= s << 13;
+            s ^= s >> 17;
+            s ^= s << 5;
+            s
+        };
+        let mut buf = [0u8; 64];
+        for k in 0..3000u32 {
+            let f = PoseForecast {
+                robot: [0, 1, 127, 128, 16383, 16384, u16::MAX, rnd() as u16][k as usize % 8],
+                step: [0, 127, 128, 1 << 21, 1 << 28, u32::MAX, rnd()][k as usize % 7],
+                x: f32::from_bits(rnd()),
+                y: 1.5,
+                pred_x: -0.0,
+                pred_y: f32::NAN,
+                priority: k % 3 == 0,
+            };
+            let n = postcard::to_slice(&f, &mut buf).unwrap().len();
+            let p = &buf[..n];
+            same(p);
+            for cut in 0..n {
+                same(&p[..cut]);
+            }
+            let mut long = [0u8; 65];
+            long[..n].copy_from_slice(p);
+            long[n] = rnd() as u8;
+            same(&long[..n + 1]);
+            for i in 0..n {
+                let mut q = long;
+                q[i] ^= 1 << (rnd() % 8);
+                same(&q[..n]);
+                q[i] = rnd() as u8;
+                same(&q[..n]);
+            }
+        }
+        // Overlong and overflowing varints of both fields.
+        let tail = [0u8; 17];
+        for robot in [
+            &[0x80, 0x00][..],
+            &[0xff, 0xff, 0x03],
+            &[0xff, 0xff, 0x04],
+            &[0x80, 0x80, 0x80],
+            &[0x80, 0x80, 0x00],
+        ] {
+            for step in [
+                &[0x00][..],
+                &[0x80, 0x80, 0x80, 0x80, 0x0f],
+                &[0x80, 0x80, 0x80, 0x80, 0x10],
+                &[0xff, 0xff, 0xff, 0xff, 0x8f],
+                &[0x81, 0x00],
+            ] {
+                let mut p = [0u8; 40];
+                let n = robot.len() + step.len() + tail.len();
+                p[..robot.len()].copy_from_slice(robot);
+                p[robot.len()..robot.len() + step.len()].copy_from_slice(step);
+                same(&p[..n]);
+                same(&p[..n - 1]);
+                p[n - 1] = 2;
+                same(&p[..n]);
+            }
+        }
+        for _ in 0..20_000 {
+            let n = (rnd() % 30) as usize;
+            let mut p = [0u8; 30];
+            p.iter_mut().for_each(|b| *b = rnd() as u8);
+            same(&p[..n]);
+        }
     }
 
     #[test]

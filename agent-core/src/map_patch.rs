@@ -13,21 +13,18 @@
 //! same indexing as `MapTile::origin_x/y`. The window follows the robot: when the robot is more than
 //! S/4 cells from the centre it re-centres, keeping the overlap; new cells start unknown.
 
+use crate::config::MapConfig;
 use crate::observation::{beam_end, sanitize_range, sin_cos};
 use shared::{Cell, MapTile, Pose2, N_BEAMS};
 
 /// Counters are halved together when one would pass this (keeps the ratio).
 const COUNT_LIMIT: u16 = 60_000;
 
-/// The Phase 1 counter constants and thresholds the patch uses (from `AgentConfig`).
+/// What the patch needs from the robot's config: the Phase 1 constants and thresholds
+/// (`[agent.map]`) and the lidar's range (a beam at it hit nothing).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PatchParams {
-    pub cell_m: f32,
-    pub c_f: u16,
-    pub c_o: u16,
-    pub c_t: u8,
-    pub occ_ratio: u16,
-    pub inflate_cells: u8,
+    pub map: MapConfig,
     pub max_range: f32,
 }
 
@@ -295,7 +292,7 @@ impl<const S: usize> MapPatch<S> {
             return;
         }
         if self.bits_stale {
-            self.refresh_all(p.occ_ratio);
+            self.refresh_all(p.map.occ_ratio);
             self.bits_stale = false;
         }
         if Self::BITS {
@@ -319,28 +316,28 @@ impl<const S: usize> MapPatch<S> {
     fn bump_free(&mut self, c: (usize, usize), p: &PatchParams) {
         let (x, y) = c;
         let was_unseen = self.free[y][x] == 0;
-        if self.free[y][x] > COUNT_LIMIT.saturating_sub(p.c_f) {
+        if self.free[y][x] > COUNT_LIMIT.saturating_sub(p.map.c_f) {
             self.free[y][x] /= 2;
             self.occ[y][x] /= 2;
         }
-        self.free[y][x] = self.free[y][x].saturating_add(p.c_f);
+        self.free[y][x] = self.free[y][x].saturating_add(p.map.c_f);
         // More free evidence can only clear the bit, or hand the cell from the tile to the
         // counters: only then can the state change.
         if Self::BITS && (was_unseen || row_get(&self.occ_bits[y], x)) {
-            self.refresh(x, y, p.occ_ratio);
+            self.refresh(x, y, p.map.occ_ratio);
         }
     }
 
     fn bump_occ(&mut self, c: (usize, usize), p: &PatchParams) {
         let (x, y) = c;
-        if self.occ[y][x] > COUNT_LIMIT.saturating_sub(p.c_o) {
+        if self.occ[y][x] > COUNT_LIMIT.saturating_sub(p.map.c_o) {
             self.free[y][x] /= 2;
             self.occ[y][x] /= 2;
         }
-        self.occ[y][x] = self.occ[y][x].saturating_add(p.c_o);
-        self.temp[y][x] = self.temp[y][x].saturating_add(p.c_t);
+        self.occ[y][x] = self.occ[y][x].saturating_add(p.map.c_o);
+        self.temp[y][x] = self.temp[y][x].saturating_add(p.map.c_t);
         if Self::BITS {
-            self.refresh(x, y, p.occ_ratio);
+            self.refresh(x, y, p.map.occ_ratio);
             row_put(&mut self.temp_bits[y], x, self.temp[y][x] > 0);
         }
     }
@@ -348,7 +345,8 @@ impl<const S: usize> MapPatch<S> {
     /// Walks the cells from `a` to `b` (grid traversal, Amanatides-Woo): crossed cells are free, the
     /// end cell is occupied when `hit`, else free too.
     fn ray(&mut self, a: (f32, f32), b: (f32, f32), hit: bool, p: &PatchParams) {
-        let (Some(ga), Some(gb)) = (Self::global(a, p.cell_m), Self::global(b, p.cell_m)) else {
+        let (Some(ga), Some(gb)) = (Self::global(a, p.map.cell_m), Self::global(b, p.map.cell_m))
+        else {
             return;
         };
         let (x, y) = ga;
@@ -356,25 +354,25 @@ impl<const S: usize> MapPatch<S> {
         let step_x = if dx > 0.0 { 1 } else { -1 };
         let step_y = if dy > 0.0 { 1 } else { -1 };
         let next_bx = if dx > 0.0 {
-            (x + 1) as f32 * p.cell_m
+            (x + 1) as f32 * p.map.cell_m
         } else {
-            x as f32 * p.cell_m
+            x as f32 * p.map.cell_m
         };
         let next_by = if dy > 0.0 {
-            (y + 1) as f32 * p.cell_m
+            (y + 1) as f32 * p.map.cell_m
         } else {
-            y as f32 * p.cell_m
+            y as f32 * p.map.cell_m
         };
         let inf = f32::INFINITY;
         let mut t_max_x = if dx != 0.0 { (next_bx - a.0) / dx } else { inf };
         let mut t_max_y = if dy != 0.0 { (next_by - a.1) / dy } else { inf };
         let t_dx = if dx != 0.0 {
-            p.cell_m / libm::fabsf(dx)
+            p.map.cell_m / libm::fabsf(dx)
         } else {
             inf
         };
         let t_dy = if dy != 0.0 {
-            p.cell_m / libm::fabsf(dy)
+            p.map.cell_m / libm::fabsf(dy)
         } else {
             inf
         };
@@ -529,12 +527,12 @@ impl<const S: usize> MapPatch<S> {
         clear: &[(usize, usize)],
         from_edge: bool,
     ) {
-        let rn = libm::ceilf(neighbour_radius_m / p.cell_m).clamp(0.0, 8.0) as i32;
-        let r = p.inflate_cells.min(8) as i32;
+        let rn = libm::ceilf(neighbour_radius_m / p.map.cell_m).clamp(0.0, 8.0) as i32;
+        let r = p.map.inflate_cells.min(8) as i32;
         let reach = inflation_reach(r, from_edge);
         if Self::BITS {
             if self.bits_stale {
-                self.refresh_all(p.occ_ratio);
+                self.refresh_all(p.map.occ_ratio);
                 self.bits_stale = false;
             }
             let mut raw = [[0u32; 2]; S];
@@ -545,7 +543,7 @@ impl<const S: usize> MapPatch<S> {
                 *d = row_or(*o, *t);
             }
             for q in temporary {
-                if let Some((cx, cy)) = Self::global(*q, p.cell_m).and_then(|g| self.local(g)) {
+                if let Some((cx, cy)) = Self::global(*q, p.map.cell_m).and_then(|g| self.local(g)) {
                     // Exclusive ranges in the hot loops: `..=` costs an end flag per step.
                     for dy in -rn..rn + 1 {
                         let y = cy as i32 + dy;
@@ -567,12 +565,12 @@ impl<const S: usize> MapPatch<S> {
         } else {
             for y in 0..S {
                 for x in 0..S {
-                    self.raw[y][x] = (self.cell(x, y, p.occ_ratio) == Cell::Occupied
+                    self.raw[y][x] = (self.cell(x, y, p.map.occ_ratio) == Cell::Occupied
                         || self.temp[y][x] > 0) as u8;
                 }
             }
             for q in temporary {
-                if let Some(c) = Self::global(*q, p.cell_m).and_then(|g| self.local(g)) {
+                if let Some(c) = Self::global(*q, p.map.cell_m).and_then(|g| self.local(g)) {
                     disc(&mut self.raw, c, rn, |v| *v = 1);
                 }
             }
@@ -1025,7 +1023,7 @@ mod tests {
                     *r = 0.2 + rng.next_f32() * 1.5;
                 }
             }
-            let g = MapPatch::<32>::global((pose.x, pose.y), p.cell_m).unwrap();
+            let g = MapPatch::<32>::global((pose.x, pose.y), p.map.cell_m).unwrap();
             m.follow(g);
             m.add_scan(&pose, &ranges, &p);
             if m.origin() != origin {
@@ -1037,11 +1035,11 @@ mod tests {
             for y in 0..32 {
                 for x in 0..32 {
                     raw[y][x] =
-                        (m.cell(x, y, p.occ_ratio) == Cell::Occupied || m.temp[y][x] > 0) as u8;
+                        (m.cell(x, y, p.map.occ_ratio) == Cell::Occupied || m.temp[y][x] > 0) as u8;
                 }
             }
-            if let Some(c) =
-                MapPatch::<32>::global((pose.x + 0.5, pose.y), p.cell_m).and_then(|g| m.local(g))
+            if let Some(c) = MapPatch::<32>::global((pose.x + 0.5, pose.y), p.map.cell_m)
+                .and_then(|g| m.local(g))
             {
                 disc(&mut raw, c, 2, |v| *v = 1);
             }
@@ -1053,12 +1051,7 @@ mod tests {
 
     fn params() -> PatchParams {
         PatchParams {
-            cell_m: 0.075,
-            c_f: 1,
-            c_o: 50,
-            c_t: 8,
-            occ_ratio: 7,
-            inflate_cells: 3,
+            map: MapConfig::DEFAULT,
             max_range: 3.5,
         }
     }

@@ -432,12 +432,7 @@ impl<const S: usize, const C: usize> SelfAdvice<S, C> {
 
     fn params(cfg: &AgentConfig) -> PatchParams {
         PatchParams {
-            cell_m: cfg.map.cell_m,
-            c_f: cfg.map.c_f,
-            c_o: cfg.map.c_o,
-            c_t: cfg.map.c_t,
-            occ_ratio: cfg.map.occ_ratio,
-            inflate_cells: cfg.map.inflate_cells,
+            map: cfg.map,
             max_range: cfg.world.max_range,
         }
     }

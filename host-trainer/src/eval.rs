@@ -295,10 +295,16 @@ pub struct EvalResult {
 
 /// The median of the values with data; `None` when there are none.
 fn median(v: &[Option<f64>]) -> Option<f64> {
-    let mut s: Vec<f64> = v.iter().flatten().copied().collect();
-    if s.is_empty() {
+    let s: Vec<f64> = v.iter().flatten().copied().collect();
+    median_of(&s)
+}
+
+/// The median of `v` (the mean of the two middle values for an even count); `None` when empty.
+pub fn median_of(v: &[f64]) -> Option<f64> {
+    if v.is_empty() {
         return None;
     }
+    let mut s = v.to_vec();
     s.sort_by(|a, b| a.total_cmp(b));
     let n = s.len();
     Some(if n % 2 == 1 {

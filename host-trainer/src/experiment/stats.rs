@@ -3,18 +3,9 @@
 
 use super::records::{EvalRecord, Results, RunRecord};
 
+/// The median over seeds (`eval`'s one definition); `None` when there is no value.
 pub(super) fn median(v: &[f64]) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    let mut s = v.to_vec();
-    s.sort_by(|a, b| a.total_cmp(b));
-    let n = s.len();
-    Some(if n % 2 == 1 {
-        s[n / 2]
-    } else {
-        0.5 * (s[n / 2 - 1] + s[n / 2])
-    })
+    host_trainer::eval::median_of(v)
 }
 
 /// "median [min-max]" over seeds, as percent.

@@ -16,18 +16,12 @@ fn main() {
     let agent = match which {
         "orca" => AgentConfig {
             driver: Driver::Orca,
-            advice: AdviceConfig {
-                on: false,
-                ..AdviceConfig::DEFAULT
-            },
+            advice: AdviceConfig::OFF,
             ..AgentConfig::default()
         },
         "scripted-cc" => AgentConfig {
             driver: Driver::ScriptedGoToGoal,
-            advice: AdviceConfig {
-                on: false,
-                ..AdviceConfig::DEFAULT
-            },
+            advice: AdviceConfig::OFF,
             ..AgentConfig::default()
         },
         "advice" => AgentConfig {

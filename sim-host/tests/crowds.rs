@@ -53,14 +53,8 @@ fn run(kind: Kind, n: usize, seed: u64, agent: &AgentConfig, max_steps: u64) -> 
 fn orca() -> AgentConfig {
     AgentConfig {
         driver: Driver::Orca,
-        advice: AdviceConfig {
-            on: false,
-            ..AdviceConfig::DEFAULT
-        },
-        explore: ExploreConfig {
-            on: false,
-            ..ExploreConfig::DEFAULT
-        },
+        advice: AdviceConfig::OFF,
+        explore: ExploreConfig::OFF,
         ..AgentConfig::default()
     }
 }
@@ -115,10 +109,7 @@ fn advisor_shielded() -> AgentConfig {
     AgentConfig {
         driver: Driver::Advice,
         auth_key: Some(sim_host::standalone_key()),
-        explore: ExploreConfig {
-            on: false,
-            ..ExploreConfig::DEFAULT
-        },
+        explore: ExploreConfig::OFF,
         shield: ShieldConfig {
             on: true,
             ..ShieldConfig::DEFAULT

@@ -58,14 +58,8 @@ fn run(shield: bool, steps: usize) -> Outcome {
             on: shield,
             ..ShieldConfig::DEFAULT
         },
-        advice: AdviceConfig {
-            on: false,
-            ..AdviceConfig::DEFAULT
-        },
-        explore: ExploreConfig {
-            on: false,
-            ..ExploreConfig::DEFAULT
-        },
+        advice: AdviceConfig::OFF,
+        explore: ExploreConfig::OFF,
         collision: CollisionConfig {
             wall_clearance_m: 0.0,
             ..CollisionConfig::DEFAULT

@@ -15,10 +15,7 @@ fn collisions(shield_map: bool, shield_rotate: bool, steps: usize, seed: u64) ->
     .expect("depot map");
     let agent = AgentConfig {
         driver: Driver::Random,
-        explore: ExploreConfig {
-            on: false,
-            ..ExploreConfig::DEFAULT
-        },
+        explore: ExploreConfig::OFF,
         shield: ShieldConfig {
             on: true,
             map: shield_map,

@@ -127,14 +127,8 @@ fn run_with(
             on: cc,
             ..CollisionConfig::DEFAULT
         },
-        advice: AdviceConfig {
-            on: false,
-            ..AdviceConfig::DEFAULT
-        },
-        explore: ExploreConfig {
-            on: false,
-            ..ExploreConfig::DEFAULT
-        },
+        advice: AdviceConfig::OFF,
+        explore: ExploreConfig::OFF,
         ..AgentConfig::default()
     };
     if let Some(c) = wall_clearance {

@@ -240,14 +240,8 @@ fn a_foreign_publisher_changes_nothing() {
         auth_key: Some(*KEY),
         driver: Driver::Policy,
         robot_id: 0,
-        explore: ExploreConfig {
-            on: false,
-            ..ExploreConfig::DEFAULT
-        },
-        collision: CollisionConfig {
-            on: false,
-            ..CollisionConfig::DEFAULT
-        },
+        explore: ExploreConfig::OFF,
+        collision: CollisionConfig::OFF,
         ..AgentConfig::default()
     };
     let mut robot: Agent<&mut PolicyStorage> = Agent::new(cfg, &mut storage);
@@ -465,14 +459,8 @@ fn a_sigkilled_trainer_leaves_the_robots_driving() {
         auth_key: Some(*KEY),
         driver: Driver::Policy,
         robot_id: 0,
-        explore: ExploreConfig {
-            on: false,
-            ..ExploreConfig::DEFAULT
-        },
-        collision: CollisionConfig {
-            on: false,
-            ..CollisionConfig::DEFAULT
-        },
+        explore: ExploreConfig::OFF,
+        collision: CollisionConfig::OFF,
         ..AgentConfig::default()
     };
     let mut robot: Agent<&mut PolicyStorage> = Agent::new(cfg, &mut storage);

@@ -40,10 +40,7 @@ fn record_observations(min: usize) -> Recording {
     let agent = AgentConfig {
         driver: Driver::Advice,
         auth_key: Some(key),
-        explore: ExploreConfig {
-            on: false,
-            ..ExploreConfig::DEFAULT
-        },
+        explore: ExploreConfig::OFF,
         ..AgentConfig::default()
     };
     let mut sim = Sim::new(&map, &SimConfig::default(), &agent, 2, 7).expect("sim");

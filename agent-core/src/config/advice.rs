@@ -46,6 +46,12 @@ impl Default for AdviceConfig {
 
 impl AdviceConfig {
     /// The defaults (paper Phase 2, docs/paper-facts.md#self-advice), usable in `const` context.
+    /// The defaults with the part switched off: self-advice off (a^j is the driver's own action; no map, no A*).
+    pub const OFF: AdviceConfig = AdviceConfig {
+        on: false,
+        ..Self::DEFAULT
+    };
+
     pub const DEFAULT: AdviceConfig = AdviceConfig {
         on: true,
         straight_min_beam: 0.20,

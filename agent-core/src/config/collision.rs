@@ -38,6 +38,12 @@ impl Default for CollisionConfig {
 
 impl CollisionConfig {
     /// The defaults (docs/paper-facts.md#collision-controller), usable in `const` context.
+    /// The defaults with the part switched off: no collision controller.
+    pub const OFF: CollisionConfig = CollisionConfig {
+        on: false,
+        ..Self::DEFAULT
+    };
+
     pub const DEFAULT: CollisionConfig = CollisionConfig {
         on: true,
         t_a: 0.2,

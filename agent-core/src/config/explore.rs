@@ -40,6 +40,12 @@ impl Default for ExploreConfig {
 
 impl ExploreConfig {
     /// The defaults (docs/paper-facts.md#learning), usable in `const` context.
+    /// The defaults with the part switched off: no exploration.
+    pub const OFF: ExploreConfig = ExploreConfig {
+        on: false,
+        ..Self::DEFAULT
+    };
+
     pub const DEFAULT: ExploreConfig = ExploreConfig {
         on: true,
         with: ExploreWith::Advice,

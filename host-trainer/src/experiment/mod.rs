@@ -31,9 +31,9 @@ mod stats;
 mod testdata;
 mod transfer;
 
-use anyhow::{bail, Context};
+use anyhow::bail;
 use driver::RunContext;
-use plan::{load_plan, run_settings};
+use plan::{load_plan, run_settings, RunSettings};
 use records::{load_results, EvalRecord, Results, RunRecord};
 use report::write_outputs;
 use std::path::PathBuf;
@@ -76,16 +76,20 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
         return transfer::run(opts);
     }
     let plan = load_plan(&opts.kind)?;
-    let (seeds, budget, out) = run_settings(
+    let RunSettings {
+        seeds,
+        budget,
+        out,
+        runs_dir,
+        exe,
+        results_path,
+    } = run_settings(
         opts,
         &plan.name,
         plan.seeds,
         plan.budget_minutes,
         plan.quick_budget_minutes,
     )?;
-    let runs_dir = out.join("runs");
-    let exe = std::env::current_exe().context("locating host-trainer")?;
-    let results_path = out.join("results.json");
     let mut results: Results = load_results(&results_path)?;
     results.plan = plan.name.clone();
     results.title = plan.title.clone();

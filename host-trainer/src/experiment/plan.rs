@@ -107,15 +107,30 @@ pub fn load_plan(kind: &str) -> anyhow::Result<Plan> {
     Ok(plan)
 }
 
-/// Seeds, training budget (minutes) and the output directory (created, with `logs/`, and made
-/// absolute) of an experiment from its command line and its plan's values.
+/// Where and how an experiment runs, from its command line and its plan's values.
+pub(super) struct RunSettings {
+    pub seeds: u32,
+    /// Training budget per run, minutes.
+    pub budget: f64,
+    /// The output directory (created, with `logs/`, and made absolute).
+    pub out: PathBuf,
+    /// `out/runs`: the runs' directories.
+    pub runs_dir: PathBuf,
+    /// This executable, which the experiment starts as its `train` children.
+    pub exe: PathBuf,
+    /// `out/results.json`.
+    pub results_path: PathBuf,
+}
+
+/// The [`RunSettings`] of an experiment: `--seeds`, `--budget-minutes`, `--quick` and `--out` over
+/// the plan's values.
 pub(super) fn run_settings(
     opts: &Options,
     plan_name: &str,
     plan_seeds: u32,
     budget_minutes: f64,
     quick_budget_minutes: f64,
-) -> anyhow::Result<(u32, f64, PathBuf)> {
+) -> anyhow::Result<RunSettings> {
     let seeds = opts
         .seeds
         .unwrap_or(if opts.quick { 1 } else { plan_seeds })
@@ -136,7 +151,15 @@ pub(super) fn run_settings(
     });
     std::fs::create_dir_all(out.join("logs"))
         .with_context(|| format!("creating {}", out.display()))?;
-    Ok((seeds, budget, out.canonicalize()?))
+    let out = out.canonicalize()?;
+    Ok(RunSettings {
+        seeds,
+        budget,
+        runs_dir: out.join("runs"),
+        exe: std::env::current_exe().context("locating host-trainer")?,
+        results_path: out.join("results.json"),
+        out,
+    })
 }
 
 #[cfg(test)]

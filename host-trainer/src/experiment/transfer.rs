@@ -335,16 +335,20 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
     for m in &plan.map {
         sim_host::map::load(&m.map).map_err(|e| anyhow::anyhow!("map {}: {e}", m.name))?;
     }
-    let (seeds, budget, out) = plan::run_settings(
+    let plan::RunSettings {
+        seeds,
+        budget,
+        out,
+        runs_dir,
+        exe,
+        results_path,
+    } = plan::run_settings(
         opts,
         &plan.name,
         plan.seeds,
         plan.budget_minutes,
         plan.quick_budget_minutes,
     )?;
-    let runs_dir = out.join("runs");
-    let exe = std::env::current_exe().context("locating host-trainer")?;
-    let results_path = out.join("results.json");
     let mut results: TransferResults = load_results(&results_path)?;
     results.plan = plan.name.clone();
     results.title = plan.title.clone();

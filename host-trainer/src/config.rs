@@ -332,6 +332,8 @@ impl ExperimentConfig {
         cfg.agent.advice.global_plan |= cfg.map.prior;
         // The robots take the world's facts from the sim (one definition each).
         cfg.agent.world = cfg.sim.world();
+        // The cloud's Phase 1 map is in the robots' cells, with their counters and the lidar's range.
+        cfg.map.phase1.follow(&cfg.agent.map, cfg.sim.lidar.range);
         cfg.validate().map_err(|(field, message)| ConfigError {
             file: file.into(),
             line: find_key_line(text, &field).unwrap_or(0),
@@ -383,31 +385,8 @@ impl ExperimentConfig {
                  stay disjoint",
             );
         }
-        let p = &self.map.phase1;
-        if !(p.cell_m.is_finite() && p.cell_m > 0.0) {
-            return e("map.phase1.cell_m", "must be a positive number of metres");
-        }
-        // The cloud's map goes to the robots as tiles of its cells, which they read in their own
-        // cells; a beam at the lidar's range hit nothing.
-        if p.cell_m != self.agent.map.cell_m {
-            return Err((
-                "map.phase1.cell_m".into(),
-                format!(
-                    "is {} m but agent.map.cell_m is {} m: the robots read the map's tiles in \
-                     their own cells, so the two must be equal",
-                    p.cell_m, self.agent.map.cell_m
-                ),
-            ));
-        }
-        if p.max_range_m != self.sim.lidar.range {
-            return Err((
-                "map.phase1.max_range_m".into(),
-                format!(
-                    "is {} m but sim.lidar.range is {} m: a beam at the lidar's range hit \
-                     nothing, so the two must be equal",
-                    p.max_range_m, self.sim.lidar.range
-                ),
-            ));
+        if !(self.agent.map.cell_m.is_finite() && self.agent.map.cell_m > 0.0) {
+            return e("agent.map.cell_m", "must be a positive number of metres");
         }
         if !(self.agent.explore.decay > 0.0 && self.agent.explore.decay <= 1.0) {
             return e("agent.explore.decay", "must be in (0, 1]");
@@ -632,26 +611,22 @@ mod tests {
     }
 
     #[test]
-    fn the_clouds_map_and_the_robots_agree_on_cells_and_range() {
+    fn the_clouds_map_follows_the_robots_cells_and_the_lidar() {
+        let c = ExperimentConfig::parse(
+            "m.toml",
+            "[agent.map]\ncell_m = 0.1\nc_o = 40\n",
+            &["sim.lidar.range=3.0".into()],
+        )
+        .unwrap();
+        let p = &c.map.phase1;
+        assert_eq!((p.cell_m, p.c_o, p.max_range_m), (0.1, 40, 3.0));
+        let d = ExperimentConfig::parse("d.toml", "", &[]).unwrap();
+        assert_eq!(d.map.phase1, crate::global_map::MapConfig::default());
+        // Stating it under [map.phase1] too is an unknown field there.
         let e = ExperimentConfig::parse("m.toml", "[map.phase1]\ncell_m = 0.1\n", &[])
             .unwrap_err()
             .to_string();
-        assert!(
-            e.contains("map.phase1.cell_m") && e.contains("agent.map.cell_m"),
-            "{e}"
-        );
-        let e = ExperimentConfig::parse("m.toml", "", &["sim.lidar.range=3.0".into()])
-            .unwrap_err()
-            .to_string();
-        assert!(
-            e.contains("map.phase1.max_range_m") && e.contains("sim.lidar.range"),
-            "{e}"
-        );
-        let both = [
-            "sim.lidar.range=3.0".into(),
-            "map.phase1.max_range_m=3.0".into(),
-        ];
-        assert!(ExperimentConfig::parse("m.toml", "", &both).is_ok());
+        assert!(e.contains("map.phase1.cell_m"), "{e}");
     }
 
     #[test]

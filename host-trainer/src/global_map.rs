@@ -19,28 +19,50 @@ use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::Path;
 
-/// Parameters of Phase 1 (docs/paper-facts.md#phase-1-map).
+/// Parameters of Phase 1 (docs/paper-facts.md#phase-1-map). The cell size, the counters' steps and
+/// the occupied ratio are the robots' (`[agent.map]`) and the range is the lidar's (`sim.lidar.range`):
+/// the config fills them in ([`MapConfig::follow`]), so the map the robots receive is in their own
+/// cells. Only `temporary_as_occupied` is a `[map.phase1]` key.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct MapConfig {
     /// Side of one grid cell in metres (docs/paper-facts.md#phase-1-map: 0.075 m).
+    #[serde(skip)]
     pub cell_m: f32,
     /// Free-space increment c_f per crossed cell (Phase 1, line 16; docs/paper-facts.md#phase-1-map: 1).
+    #[serde(skip)]
     pub c_f: u32,
     /// Occupied increment c_o for the end cell of a beam that hit (Phase 1, line 14; docs/paper-facts.md#phase-1-map: 50).
+    #[serde(skip)]
     pub c_o: u32,
     /// Temporary-occupancy increment c_t for the end cell (Phase 1, line 5; docs/paper-facts.md#phase-1-map: 8),
     /// decaying by 1 per map update.
+    #[serde(skip)]
     pub c_t: u32,
     /// A cell is occupied when occupied/free exceeds this (Phase 1, line 21; docs/paper-facts.md#phase-1-map: 7).
+    #[serde(skip)]
     pub occupied_ratio: f32,
     /// Maximum lidar range in metres: a beam at or beyond it hit nothing (docs/paper-facts.md#lidar: 3.5 m).
+    #[serde(skip)]
     pub max_range_m: f32,
     /// Angle between beams in radians, beam k at k * this from the heading, CCW (15 degrees).
+    #[serde(skip)]
     pub beam_step_rad: f32,
     /// Also report cells whose temporary counter is still positive as occupied. Off by default:
     /// the paper's lines 20-21 classify by the occupied/free ratio only.
     pub temporary_as_occupied: bool,
+}
+
+impl MapConfig {
+    /// Takes the robots' Phase 1 constants and the lidar's range (one definition each).
+    pub fn follow(&mut self, robot: &agent_core::config::MapConfig, lidar_range_m: f32) {
+        self.cell_m = robot.cell_m;
+        self.c_f = u32::from(robot.c_f);
+        self.c_o = u32::from(robot.c_o);
+        self.c_t = u32::from(robot.c_t);
+        self.occupied_ratio = f32::from(robot.occ_ratio);
+        self.max_range_m = lidar_range_m;
+    }
 }
 
 impl Default for MapConfig {

@@ -1,7 +1,7 @@
 //! ns per inference and per MAC of the fixed-point actor (agent-core's integer path) for the
 //! paper's 29-512-512-5, beside the same network's f32 forward in tch at batch 1.
 //!
-//! LIBTORCH=/work/main/.venv/lib/python3.11/site-packages/torch cargo bench -p e2e-tests --bench mlp_inference
+//! cargo bench -p e2e-tests --bench mlp_inference   (tch finds libtorch through .cargo/config.toml)
 
 use agent_core::mlp::Mlp;
 use agent_core::observation::to_fixed;

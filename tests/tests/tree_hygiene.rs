@@ -121,6 +121,10 @@ fn violations(line: &str) -> Vec<&'static str> {
     if l.contains(concat!("..", "/shared/")) {
         hit("path outside the repository");
     }
+    // A checkout's own absolute location: a reader's clone lives elsewhere.
+    if l.contains(concat!("/wo", "rk/")) {
+        hit("path outside the repository");
+    }
     for i in 0..s.len() {
         // "issue" or "issues", then a number (after a space, "#", "-" or "_"): a numbered work item.
         for w in ["issues", "issue"] {
@@ -247,6 +251,7 @@ fn the_rules_catch_what_they_should_and_allow_api_terms() {
         "observations of main at 12:45 UTC",
         concat!("see reference", "-facts.md"),
         concat!("read ..", "/shared/design.md"),
+        concat!("export LIBTORCH=/wo", "rk/main/.venv/torch"),
     ] {
         assert!(!violations(bad).is_empty(), "not caught: {bad:?}");
     }
@@ -262,6 +267,7 @@ fn the_rules_catch_what_they_should_and_allow_api_terms() {
         "one item per line",
         "the main table, 8 min",
         "main at the end of the run",
+        "the network's work/step ratio",
     ] {
         assert!(
             violations(good).is_empty(),

@@ -16,13 +16,16 @@
 //! counted); team success = all robots' goals / all finished attempts; `lazy_index` = goals of the
 //! robot with the fewest goals / all goals (0.5 for two equally productive robots, 0 when one
 //! robot scores everything: STAPP's "lazy agent"); `mean_path_length` = mean metres driven per
-//! successful attempt. A rate with no finished attempt, and a ratio over no goals, is "no data"
+//! successful attempt; `mean_time_to_goal_s` = mean seconds from a goal's assignment to reaching it
+//! over the successful attempts (the crowd experiment's speed measure beside the success rate). A rate with no finished attempt, and a ratio over no goals, is "no data"
 //! (`null` in the JSON), never 0; medians over runs take the runs with data (`null` when none).
 //!
 //! What drives ([`EvalDriver`]): the learned policy, its own advisor alone (the self-advice
-//! action a^j, `agent_core::Driver::Advice`) or chance (a uniformly random action every step,
-//! `agent_core::Driver::Random`); the collision controller acts on every driver's action as
-//! configured, and goals and seeds are the same, so the three compare one to one.
+//! action a^j, `agent_core::Driver::Advice`), chance (a uniformly random action every step,
+//! `agent_core::Driver::Random`) or the host-side ORCA baseline (`agent_core::Driver::Orca`: the
+//! sim replaces every robot's action with ORCA's, docs/sim.md); the collision controller acts on
+//! the first three drivers' actions as configured, and goals and seeds are the same, so all four
+//! compare one to one.
 //! [`EvalOptions::agents`] tests any number of robots with the shared policy (a per-robot
 //! learner, STAPP, has one policy per trained robot: at most that many).
 //!
@@ -46,6 +49,9 @@ use sim_host::episode::{AttemptLimit, LimitFrom};
 use sim_host::world::EventKind;
 use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
+
+/// Seconds per sim step: the robots' control period.
+const STEP_S: f64 = 0.25;
 
 /// Steps before a collision kept in its [`CollisionRecord`] (the fatal step included).
 pub const HISTORY: usize = 4;
@@ -84,6 +90,8 @@ pub enum EvalDriver {
     Advice,
     /// A uniformly random action every step (the robots' exploration RNG, seeded by the run).
     Random,
+    /// The ORCA baseline, computed by the sim for every robot (no policy, no advisor).
+    Orca,
 }
 
 impl EvalDriver {
@@ -93,6 +101,7 @@ impl EvalDriver {
             EvalDriver::Policy => "policy",
             EvalDriver::Advice => "advice",
             EvalDriver::Random => "random",
+            EvalDriver::Orca => "orca",
         }
     }
 
@@ -101,6 +110,7 @@ impl EvalDriver {
             EvalDriver::Policy => agent_core::Driver::Policy,
             EvalDriver::Advice => agent_core::Driver::Advice,
             EvalDriver::Random => agent_core::Driver::Random,
+            EvalDriver::Orca => agent_core::Driver::Orca,
         }
     }
 }
@@ -108,15 +118,20 @@ impl EvalDriver {
 impl core::str::FromStr for EvalDriver {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        [EvalDriver::Policy, EvalDriver::Advice, EvalDriver::Random]
-            .into_iter()
-            .find(|d| d.name() == s)
-            .ok_or_else(|| {
-                format!(
-                    "{s:?}: `policy` (the learned policy), `advice` (its advisor alone) or \
-                     `random` (a uniformly random action) accepted"
-                )
-            })
+        [
+            EvalDriver::Policy,
+            EvalDriver::Advice,
+            EvalDriver::Random,
+            EvalDriver::Orca,
+        ]
+        .into_iter()
+        .find(|d| d.name() == s)
+        .ok_or_else(|| {
+            format!(
+                "{s:?}: `policy` (the learned policy), `advice` (its advisor alone), `random` (a \
+                 uniformly random action) or `orca` (the ORCA baseline) accepted"
+            )
+        })
     }
 }
 
@@ -218,6 +233,8 @@ pub struct RunResult {
     pub per_agent_success: Vec<Option<f64>>,
     pub lazy_index: Option<f64>,
     pub path_length_sum: f64,
+    /// Steps from assignment to goal, summed over this run's successful attempts.
+    pub time_to_goal_steps_sum: u64,
     /// Every collision of this run (in the JSON once, as `EvalResult::collision_log`).
     #[serde(skip)]
     pub collision_log: Vec<CollisionRecord>,
@@ -287,6 +304,9 @@ pub struct EvalResult {
     pub lazy_index: Option<f64>,
     /// `null` without goals.
     pub mean_path_length: Option<f64>,
+    /// Mean seconds from a goal's assignment to reaching it, over the successful attempts;
+    /// `null` without goals.
+    pub mean_time_to_goal_s: Option<f64>,
     pub policy_accepted: bool,
     /// The checkpoint tested (`eval --checkpoint`; `None` in-process).
     pub checkpoint: Option<String>,
@@ -400,7 +420,7 @@ pub fn evaluate(
         // The run's start set does not exist on this map: use the map's first (or sampled poses).
         sim_cfg.start_set = String::new();
     }
-    let steps = (opts.minutes * 60.0 / 0.25).round().max(1.0) as u32;
+    let steps = (opts.minutes * 60.0 / STEP_S).round().max(1.0) as u32;
     let run_id = 0xE7A1;
     let key = AuthKey::new([0x5A; 32]);
     let mut agent = cfg.agent;
@@ -411,6 +431,14 @@ pub fn evaluate(
     agent.driver = opts.driver.agent_driver();
     let prior = opts.prior_map.unwrap_or(cfg.map.prior);
     agent.advice.global_plan = prior || (opts.prior_map.is_none() && cfg.agent.advice.global_plan);
+    if opts.driver == EvalDriver::Orca {
+        // The sim replaces every action with ORCA's: the robot's own advisor, collision
+        // controller and shield would only cost time and name themselves as the source of
+        // actions they did not choose.
+        agent.advice = agent_core::AdviceConfig::OFF;
+        agent.collision = agent_core::CollisionConfig::OFF;
+        agent.shield.on = false;
+    }
     let base_seed = opts.seed.unwrap_or(cfg.run.seed + 1000);
     // Only the policy driver needs the policy (and the quantiser's calibration).
     let mut frames = if opts.driver == EvalDriver::Policy {
@@ -462,6 +490,7 @@ pub fn evaluate(
         let mut collision_log = Vec::new();
         let mut cc_steps = 0u64;
         let mut timeout_at = Vec::new();
+        let mut time_to_goal = 0u64;
         // World step at which each robot's current attempt began.
         let mut attempt_start = vec![0u64; n];
         for t in 0..steps {
@@ -505,9 +534,16 @@ pub fn evaluate(
             }
             for e in &out.events {
                 if let Some(st) = attempt_start.get_mut(e.robot as usize) {
-                    if e.kind == EventKind::Timeout {
-                        let age = e.step.saturating_sub(*st).min(u32::MAX as u64) as u32;
-                        timeout_at.push((e.robot, e.pos.0, e.pos.1, age));
+                    let age = e.step.saturating_sub(*st);
+                    match e.kind {
+                        EventKind::Timeout => timeout_at.push((
+                            e.robot,
+                            e.pos.0,
+                            e.pos.1,
+                            age.min(u32::MAX as u64) as u32,
+                        )),
+                        EventKind::Goal if (e.robot as usize) < n => time_to_goal += age,
+                        _ => {}
                     }
                     *st = e.step;
                 }
@@ -574,6 +610,7 @@ pub fn evaluate(
             team,
             lazy_index: lazy,
             path_length_sum: path_success,
+            time_to_goal_steps_sum: time_to_goal,
             collision_log,
             cc_steps,
             timeout_at,
@@ -640,6 +677,14 @@ pub fn evaluate(
         goals,
         lazy_index: ratio(min_goals as f64, goals as f64),
         mean_path_length: ratio(path_sum, goals as f64),
+        mean_time_to_goal_s: ratio(
+            per_run
+                .iter()
+                .map(|r| r.time_to_goal_steps_sum)
+                .sum::<u64>() as f64
+                * STEP_S,
+            goals as f64,
+        ),
         policy_accepted: accepted,
         checkpoint: None,
         per_run,
@@ -782,11 +827,12 @@ pub fn print_result(r: &EvalResult, json: bool) -> anyhow::Result<()> {
         );
         println!("per_agent_success {}", list(&r.per_agent_success));
         println!(
-            "collisions {}  goals {}  lazy_index {}  mean_path_length {}",
+            "collisions {}  goals {}  lazy_index {}  mean_path_length {}  mean_time_to_goal {}",
             r.collisions,
             r.goals,
             num(r.lazy_index, ""),
-            num(r.mean_path_length, " m")
+            num(r.mean_path_length, " m"),
+            num(r.mean_time_to_goal_s, " s")
         );
         println!(
             "collisions by kind {:?}  by the fatal step's action source {:?}  timeouts {} ({} after a goal)  \
@@ -821,6 +867,7 @@ mod tests {
         assert_eq!(pct(Some(0.267)), "26.7%");
         assert!("chance".parse::<EvalDriver>().is_err());
         assert_eq!("random".parse::<EvalDriver>(), Ok(EvalDriver::Random));
+        assert_eq!("orca".parse::<EvalDriver>(), Ok(EvalDriver::Orca));
     }
 
     #[test]
@@ -856,6 +903,51 @@ mod tests {
         let r = evaluate(learner.as_ref(), &cfg, &one, None).unwrap();
         assert_eq!((r.agents, r.per_agent_success.len()), (1, 1));
         assert!(r.policy_accepted);
+    }
+
+    #[test]
+    fn orca_driver_reports_time_to_goal_and_path_length() {
+        // Four robots cross a circle with ORCA: every goal's time and path are counted, and
+        // they agree with the bodies' speed (0.12-0.15 m/s, less when giving way).
+        let dir = tempfile::tempdir().unwrap();
+        let map = dir.path().join("circle.toml");
+        let text = sim_host::scenario::generate(sim_host::scenario::Kind::Circle, 4, 1).unwrap();
+        std::fs::write(&map, text).unwrap();
+        let cfg = ExperimentConfig::parse(
+            "t.toml",
+            "[learner]\nhidden = [8]\nbatch = 4\nmemory = 16\n[robots]\ncount = 4\n",
+            &[],
+        )
+        .unwrap();
+        let learner = make_learner(&cfg.learner, cfg.robots.count, 1).unwrap();
+        let opts = EvalOptions {
+            map,
+            start_set: Some("crowd".into()),
+            runs: 1,
+            minutes: 1.5,
+            seed: None,
+            limit_from: LimitFrom::Attempt,
+            agents: None,
+            driver: "orca".parse().unwrap(),
+            attempt_limit: None,
+            prior_map: Some(false),
+        };
+        let r = evaluate(learner.as_ref(), &cfg, &opts, None).unwrap();
+        assert_eq!(r.driver, EvalDriver::Orca);
+        assert!(r.goals >= 4, "{} goals", r.goals);
+        let (t, p) = (r.mean_time_to_goal_s.unwrap(), r.mean_path_length.unwrap());
+        // The circle's diameter is 4 m: about 27 s straight across at 0.15 m/s.
+        assert!((3.5..6.0).contains(&p), "path {p} m");
+        assert!((0.08..=0.151).contains(&(p / t)), "{p} m in {t} s");
+        let steps: u64 = r.per_run.iter().map(|x| x.time_to_goal_steps_sum).sum();
+        assert!((t - steps as f64 * STEP_S / r.goals as f64).abs() < 1e-9);
+        // No goal: no data, never 0 s.
+        let short = EvalOptions {
+            minutes: 0.05,
+            ..opts
+        };
+        let r = evaluate(learner.as_ref(), &cfg, &short, None).unwrap();
+        assert_eq!((r.goals, r.mean_time_to_goal_s), (0, None));
     }
 
     #[test]

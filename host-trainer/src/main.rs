@@ -2,7 +2,7 @@
 //!
 //! - `train --config PATH [--budget-minutes M] [--resume] [--name N]`: trains, evaluates, writes the report;
 //! - `eval --checkpoint DIR --map PATH [--start-set K] --runs 5 --minutes 5 [--agents N]
-//!   [--driver policy|advice|random] [--attempt-limit fixed|path] [--use-checkpoint best|last]
+//!   [--driver policy|advice|random|orca] [--attempt-limit fixed|path] [--use-checkpoint best|last]
 //!   [--json]`: the paper's test protocol;
 //! - `bench [--json]`: learner update throughput;
 //! - `bench-transport [--json]`: shared-memory transport latency and throughput;
@@ -99,7 +99,8 @@ enum Cmd {
         #[arg(long)]
         agents: Option<usize>,
         /// What drives the robots: `policy` (the learned policy), `advice` (its self-advice
-        /// alone) or `random` (a uniformly random action every step); same goals and seeds.
+        /// alone), `random` (a uniformly random action every step) or `orca` (the ORCA
+        /// baseline, computed by the sim); same goals and seeds.
         #[arg(long, default_value = "policy")]
         driver: host_trainer::eval::EvalDriver,
         /// Step limit of each goal attempt: `fixed` (500 steps, the paper's) or `path` (scaled

@@ -17,8 +17,10 @@
 //! processes and the work queue, shared with `transfer`), `records` (`results.json`), `stats`
 //! (medians over seeds), `paper` (the paper's numbers), `goals` (the paper's goals judged),
 //! `report` (markdown and the outputs), `figures` (PNG), `transfer` (the zero-shot transfer
-//! experiment, a plan of its own).
+//! experiment, a plan of its own), `crowds` (the transfer training tested on crowd scenarios from
+//! 4 to 64 robots, a plan of its own).
 
+mod crowds;
 mod driver;
 mod figures;
 mod goals;
@@ -41,7 +43,7 @@ use std::path::PathBuf;
 /// Command-line options of `experiment`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct Options {
-    /// paper | ablations | scaling | transfer, or a plan .toml file.
+    /// paper | ablations | scaling | transfer | crowds, or a plan .toml file.
     pub kind: String,
     /// 1 seed and the plan's short budget (paper: ~20 min in all).
     #[arg(long)]
@@ -68,10 +70,25 @@ pub struct Options {
     /// only at test time (e.g. the robot's collision controller).
     #[arg(long)]
     pub re_eval: bool,
+    /// `crowds` only: test the runs an earlier `experiment transfer` trained (its --out folder,
+    /// holding runs/<variant>-train-s<seed>/) instead of training again.
+    #[arg(long, value_name = "DIR")]
+    pub trained: Option<PathBuf>,
 }
 
-/// `host-trainer experiment ...`: a transfer plan goes to [`transfer::run`].
+/// `host-trainer experiment ...`: a transfer plan goes to [`transfer::run`], a crowds plan to
+/// [`crowds::run`].
 pub fn run(opts: &Options) -> anyhow::Result<()> {
+    if crowds::is_crowds(&opts.kind) {
+        return crowds::run(opts);
+    }
+    if let Some(dir) = &opts.trained {
+        bail!(
+            "--trained {}: only `experiment crowds` tests an earlier training; `{}` trains its own",
+            dir.display(),
+            opts.kind
+        );
+    }
     if transfer::is_transfer(&opts.kind) {
         return transfer::run(opts);
     }

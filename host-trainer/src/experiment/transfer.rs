@@ -133,6 +133,22 @@ pub struct TestRecord {
     pub collisions: u64,
     /// Collisions by who chose the fatal action (`policy`, `collision_controller`, ...).
     pub collision_sources: BTreeMap<String, u64>,
+    /// Collisions by what was touched (`wall`, `robot`, `wall+robot`).
+    #[serde(default)]
+    pub collision_kinds: BTreeMap<String, u64>,
+    /// Attempts that ended by their step limit.
+    #[serde(default)]
+    pub timeouts: u64,
+    /// Mean seconds from assignment to goal over the successful attempts; `None` without goals.
+    #[serde(default)]
+    pub mean_time_to_goal_s: Option<f64>,
+    /// Mean metres driven per successful attempt; `None` without goals.
+    #[serde(default)]
+    pub mean_path_m: Option<f64>,
+    /// Set when the test could not run because a per-robot learner has only this many networks
+    /// (one per trained robot) for more robots.
+    #[serde(default)]
+    pub networks: Option<usize>,
     pub error: Option<String>,
 }
 
@@ -249,12 +265,16 @@ pub fn record_from_eval(base: TestRecord, r: &EvalResult) -> TestRecord {
         goals: r.goals,
         collisions: r.collisions,
         collision_sources: r.collision_sources.clone(),
+        collision_kinds: r.collision_kinds.clone(),
+        timeouts: r.timeouts,
+        mean_time_to_goal_s: r.mean_time_to_goal_s,
+        mean_path_m: r.mean_path_length,
         ..base
     }
 }
 
 /// Tests one checkpoint (`run_path`) with every test of `tests`, loading it once.
-fn test_checkpoint(
+pub(super) fn test_checkpoint(
     run_path: &Path,
     method: &str,
     seed: u64,
@@ -296,14 +316,17 @@ fn test_checkpoint(
         .map(|t| {
             // As `eval`: robot i runs network i, so fewer robots than trained is fine.
             if learner.info().per_robot() && t.driver == "policy" && t.robots > trained {
-                return failed(
-                    t,
-                    format!(
-                        "{} has one network per trained robot ({trained}): none for {} robots",
-                        learner.info().label,
-                        t.robots
-                    ),
-                );
+                return TestRecord {
+                    networks: Some(trained),
+                    ..failed(
+                        t,
+                        format!(
+                            "{} has one network per trained robot ({trained}): none for {} robots",
+                            learner.info().label,
+                            t.robots
+                        ),
+                    )
+                };
             }
             let opts = match eval_options(t) {
                 Ok(o) => o,
@@ -335,21 +358,23 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
     for m in &plan.map {
         sim_host::map::load(&m.map).map_err(|e| anyhow::anyhow!("map {}: {e}", m.name))?;
     }
-    let plan::RunSettings {
-        seeds,
-        budget,
-        out,
-        runs_dir,
-        exe,
-        results_path,
-    } = plan::run_settings(
+    let settings = plan::run_settings(
         opts,
         &plan.name,
         plan.seeds,
         plan.budget_minutes,
         plan.quick_budget_minutes,
     )?;
-    let mut results: TransferResults = load_results(&results_path)?;
+    let plan::RunSettings {
+        seeds,
+        budget,
+        out,
+        runs_dir,
+        results_path,
+        ..
+    } = &settings;
+    let (seeds, budget) = (*seeds, *budget);
+    let mut results: TransferResults = load_results(results_path)?;
     results.plan = plan.name.clone();
     results.title = plan.title.clone();
     results.methods = plan
@@ -367,58 +392,20 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
         results.budget_minutes = budget;
         results.seeds = seeds;
     }
-    // The experiment runner trains; its plan carries only what training reads.
-    let train_env = EnvSpec {
-        name: "train".into(),
-        config: plan.train_config.clone(),
-        map: PathBuf::new(),
-        eval_start_sets: Vec::new(),
+    let save = |r: &TransferResults| write_outputs(out, r);
+    let results = if opts.re_eval {
+        results
+    } else {
+        train_variants(
+            opts,
+            &plan,
+            &settings,
+            results,
+            |r, name| r.runs.iter().any(|x| x.name == name),
+            |r, rec| r.runs.push(rec),
+            save,
+        )?
     };
-    let runner_plan = Plan {
-        name: plan.name.clone(),
-        title: plan.title.clone(),
-        budget_minutes: budget,
-        quick_budget_minutes: budget,
-        seeds,
-        eval_runs,
-        eval_minutes,
-        env: vec![train_env.clone()],
-        variant: plan.variant.clone(),
-    };
-    let run_name = |v: &str, seed: u64| format!("{v}-train-s{seed}");
-    let total = plan.variant.len() * seeds as usize;
-    let mut todo = Vec::new();
-    if !opts.re_eval {
-        for (i, var) in plan.variant.iter().enumerate() {
-            for seed in 1..=seeds as u64 {
-                let name = run_name(&var.name, seed);
-                let k = i * seeds as usize + seed as usize;
-                if results.runs.iter().any(|r| r.name == name) {
-                    eprintln!("[{k}/{total}] {name}: already in results.json, skipped");
-                } else {
-                    todo.push((k, name, var, seed));
-                }
-            }
-        }
-    }
-    let ctx = RunContext {
-        exe: &exe,
-        out: &out,
-        runs_dir: &runs_dir,
-        plan: &runner_plan,
-        budget,
-        sets: &opts.sets,
-        total,
-    };
-    let save = |r: &TransferResults| write_outputs(&out, r);
-    let results = driver::run_queue(
-        opts.jobs,
-        todo,
-        results,
-        |(k, name, var, seed)| driver::run_one(&ctx, k, &name, &train_env, var, seed),
-        |r, rec| r.runs.push(rec),
-        save,
-    )?;
     // Tests: one work item per checkpoint (variant or baseline, seed).
     let tests_of = |driver: &str| -> Vec<TestSpec> {
         plan.map
@@ -440,7 +427,7 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
         for var in &plan.variant {
             items.push((
                 var.name.clone(),
-                run_name(&var.name, seed),
+                train_run_name(&var.name, seed),
                 seed,
                 tests_of("policy"),
             ));
@@ -449,7 +436,7 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
             for b in &plan.baseline {
                 items.push((
                     b.name.clone(),
-                    run_name(&first.name, seed),
+                    train_run_name(&first.name, seed),
                     seed,
                     tests_of(&b.driver),
                 ));
@@ -489,9 +476,77 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
         |r, recs| r.tests.extend(recs),
         save,
     )?;
-    write_outputs(&out, &results)?;
+    write_outputs(out, &results)?;
     eprintln!("report: {}", out.join("report.md").display());
     Ok(())
+}
+
+/// The run directory name of `variant`'s training with `seed` (`runs/<name>/`).
+pub fn train_run_name(variant: &str, seed: u64) -> String {
+    format!("{variant}-train-s{seed}")
+}
+
+/// Trains every variant x seed of `plan` on its `train_config` that `done` does not hold yet, as
+/// child `host-trainer train` runs in `s.runs_dir` (the other experiments' runner: `push` records
+/// each run, `save` writes the outputs after each). Shared with `experiment crowds`, which tests
+/// the same training on crowd scenarios.
+pub(super) fn train_variants<R: Send>(
+    opts: &Options,
+    plan: &TransferPlan,
+    s: &plan::RunSettings,
+    results: R,
+    done: impl Fn(&R, &str) -> bool,
+    push: impl Fn(&mut R, RunRecord) + Sync,
+    save: impl Fn(&R) -> anyhow::Result<()> + Sync,
+) -> anyhow::Result<R> {
+    // The experiment runner trains; its plan carries only what training reads.
+    let train_env = EnvSpec {
+        name: "train".into(),
+        config: plan.train_config.clone(),
+        map: PathBuf::new(),
+        eval_start_sets: Vec::new(),
+    };
+    let runner_plan = Plan {
+        name: plan.name.clone(),
+        title: plan.title.clone(),
+        budget_minutes: s.budget,
+        quick_budget_minutes: s.budget,
+        seeds: s.seeds,
+        eval_runs: plan.eval_runs,
+        eval_minutes: plan.eval_minutes,
+        env: vec![train_env.clone()],
+        variant: plan.variant.clone(),
+    };
+    let total = plan.variant.len() * s.seeds as usize;
+    let mut todo = Vec::new();
+    for (i, var) in plan.variant.iter().enumerate() {
+        for seed in 1..=s.seeds as u64 {
+            let name = train_run_name(&var.name, seed);
+            let k = i * s.seeds as usize + seed as usize;
+            if done(&results, &name) {
+                eprintln!("[{k}/{total}] {name}: already in results.json, skipped");
+            } else {
+                todo.push((k, name, var, seed));
+            }
+        }
+    }
+    let ctx = RunContext {
+        exe: &s.exe,
+        out: &s.out,
+        runs_dir: &s.runs_dir,
+        plan: &runner_plan,
+        budget: s.budget,
+        sets: &opts.sets,
+        total,
+    };
+    driver::run_queue(
+        opts.jobs,
+        todo,
+        results,
+        |(k, name, var, seed)| driver::run_one(&ctx, k, &name, &train_env, var, seed),
+        push,
+        save,
+    )
 }
 
 /// Writes results.json, report.md and the figures (atomically).

@@ -19,6 +19,8 @@
 //! of every dead node ([`cleanup_stale`]), so shared memory left by killed
 //! processes never blocks a new run.
 
+use crate::seq::SeqTracker;
+pub use crate::PeerState;
 use crate::{FrameRx, FrameTx, RxCounts, TransportError};
 use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::node::NodeView;
@@ -173,17 +175,6 @@ pub fn side_running(run_id: &str, side: Side) -> bool {
     alive
 }
 
-/// State of the peer process as far as iceoryx2 can tell.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum PeerState {
-    /// No node of the peer has been seen yet.
-    NotSeen,
-    /// The peer's node exists and its process is alive.
-    Alive,
-    /// The peer was seen and is now gone (exited, or killed: its node is dead).
-    Gone,
-}
-
 /// The node of this process plus the cached view of the peer.
 struct Link {
     node: Node<ipc::Service>,
@@ -247,7 +238,7 @@ pub struct Iox2Rx {
     link: Rc<Link>,
     subscriber: Subscriber<ipc::Service, [u8], FrameMeta>,
     /// Last sequence number seen per publisher.
-    last_seq: Vec<(UniquePublisherId, u64)>,
+    seqs: SeqTracker<UniquePublisherId>,
     /// Samples longer than this are refused before anyone reads them.
     max_frame: usize,
     counts: RxCounts,
@@ -326,7 +317,7 @@ pub fn open_side(
         Iox2Rx {
             link,
             subscriber,
-            last_seq: Vec::new(),
+            seqs: SeqTracker::default(),
             max_frame: cfg.max_frame,
             counts: RxCounts::default(),
         },
@@ -485,73 +476,63 @@ impl FrameTx for Iox2Tx {
     /// its length as u16 LE. The receiver's `drain` hands them out one by one.
     /// Packs greedily up to `max_frame` bytes per sample; returns the samples sent.
     fn send_batch(&mut self, frames: &[&[u8]]) -> Result<usize, TransportError> {
-        let mut samples = 0;
-        let mut i = 0;
-        while i < frames.len() {
-            let mut len = 0;
-            let mut j = i;
-            while j < frames.len() && len + 2 + frames[j].len() <= self.max_frame {
-                len += 2 + frames[j].len();
-                j += 1;
+        let max = self.max_frame.min(u16::MAX as usize);
+        let publisher = &self.publisher;
+        let seq = &mut self.seq;
+        let max_frame = self.max_frame;
+        crate::batch::for_each_delivery(frames, max, |fs, len| {
+            if let [f] = fs {
+                return send_one(publisher, seq, max_frame, f);
             }
-            if j == i {
-                // This frame alone does not fit with a prefix: send it raw (or fail).
-                self.send(frames[i])?;
-                i += 1;
-                samples += 1;
-                continue;
+            let mut sample = publisher
+                .loan_slice_uninit(len)
+                .map_err(|e| TransportError::Disconnected(format!("loan failed: {e:?}")))?;
+            if crate::batch::pack_into(fs, sample.payload_mut()) != len {
+                // Unreachable with a loan of `len` bytes; refuse rather than send uninitialised bytes.
+                return Err(TransportError::TooLarge {
+                    len,
+                    max: max_frame,
+                });
             }
-            if j == i + 1 {
-                self.send(frames[i])?;
-            } else {
-                let mut sample = self
-                    .publisher
-                    .loan_slice_uninit(len)
-                    .map_err(|e| TransportError::Disconnected(format!("loan failed: {e:?}")))?;
-                self.seq = self.seq.wrapping_add(1);
-                *sample.user_header_mut() = [self.seq, (j - i) as u64, len as u64];
-                let buf = sample.payload_mut();
-                let mut at = 0;
-                for f in &frames[i..j] {
-                    let n = (f.len() as u16).to_le_bytes();
-                    buf[at].write(n[0]);
-                    buf[at + 1].write(n[1]);
-                    for (d, s) in buf[at + 2..at + 2 + f.len()].iter_mut().zip(f.iter()) {
-                        d.write(*s);
-                    }
-                    at += 2 + f.len();
-                }
-                // SAFETY: the loop above wrote all `len` bytes of the loan.
-                let sample = unsafe { sample.assume_init() };
-                sample
-                    .send()
-                    .map_err(|e| TransportError::Disconnected(format!("send failed: {e:?}")))?;
-            }
-            samples += 1;
-            i = j;
-        }
-        Ok(samples)
+            *seq = seq.wrapping_add(1);
+            *sample.user_header_mut() = [*seq, fs.len() as u64, len as u64];
+            // SAFETY: `pack_into` wrote all `len` bytes of the loan (checked above).
+            let sample = unsafe { sample.assume_init() };
+            sample
+                .send()
+                .map(|_| ())
+                .map_err(|e| TransportError::Disconnected(format!("send failed: {e:?}")))
+        })
     }
 
     fn send(&mut self, frame: &[u8]) -> Result<(), TransportError> {
-        if frame.len() > self.max_frame || frame.len() > u16::MAX as usize {
-            return Err(TransportError::TooLarge {
-                len: frame.len(),
-                max: self.max_frame,
-            });
-        }
-        let mut sample = self
-            .publisher
-            .loan_slice_uninit(frame.len())
-            .map_err(|e| TransportError::Disconnected(format!("loan failed: {e:?}")))?;
-        self.seq = self.seq.wrapping_add(1);
-        *sample.user_header_mut() = [self.seq, 1, frame.len() as u64];
-        sample
-            .write_from_slice(frame)
-            .send()
-            .map_err(|e| TransportError::Disconnected(format!("send failed: {e:?}")))?;
-        Ok(())
+        send_one(&self.publisher, &mut self.seq, self.max_frame, frame)
     }
+}
+
+/// One raw frame in one sample (`FrameTx::send`, and the single frames of a batch).
+fn send_one(
+    publisher: &Publisher<ipc::Service, [u8], FrameMeta>,
+    seq: &mut u64,
+    max_frame: usize,
+    frame: &[u8],
+) -> Result<(), TransportError> {
+    if frame.len() > max_frame || frame.len() > u16::MAX as usize {
+        return Err(TransportError::TooLarge {
+            len: frame.len(),
+            max: max_frame,
+        });
+    }
+    let mut sample = publisher
+        .loan_slice_uninit(frame.len())
+        .map_err(|e| TransportError::Disconnected(format!("loan failed: {e:?}")))?;
+    *seq = seq.wrapping_add(1);
+    *sample.user_header_mut() = [*seq, 1, frame.len() as u64];
+    sample
+        .write_from_slice(frame)
+        .send()
+        .map_err(|e| TransportError::Disconnected(format!("send failed: {e:?}")))?;
+    Ok(())
 }
 
 impl Iox2Rx {
@@ -576,31 +557,6 @@ impl Iox2Rx {
     pub fn malformed(&self) -> u64 {
         self.counts.malformed
     }
-
-    /// Counts the sample sequence number `seq` of `publisher`. The number is
-    /// the sender's, unauthenticated: only checked arithmetic on it. A gap adds
-    /// to `lost` (saturating); a number not above the last one is `reordered`
-    /// and moves nothing back.
-    fn note_seq(&mut self, publisher: UniquePublisherId, seq: u64) {
-        let c = &mut self.counts;
-        match self.last_seq.iter_mut().find(|(p, _)| *p == publisher) {
-            Some((_, last)) => match seq.checked_sub(*last).and_then(|d| d.checked_sub(1)) {
-                Some(gap) => {
-                    c.lost = c.lost.saturating_add(gap);
-                    *last = seq;
-                }
-                None => c.reordered = c.reordered.saturating_add(1),
-            },
-            None => {
-                // Samples before the first one we saw were sent before we subscribed:
-                // not a loss of this queue.
-                if self.last_seq.len() >= 64 {
-                    self.last_seq.remove(0);
-                }
-                self.last_seq.push((publisher, seq));
-            }
-        }
-    }
 }
 
 impl FrameRx for Iox2Rx {
@@ -624,40 +580,19 @@ impl FrameRx for Iox2Rx {
             };
             let meta = *sample.user_header();
             let [seq, count, _] = meta;
-            self.note_seq(sample.header().publisher_id(), seq);
+            self.seqs
+                .note(sample.header().publisher_id(), seq, &mut self.counts);
             let payload = used(sample.payload(), &meta);
             if payload.len() > self.max_frame {
                 // Longer than any sample our sender makes: refused unread.
                 self.counts.oversize = self.counts.oversize.saturating_add(1);
                 continue;
             }
-            if count <= 1 {
-                f(payload);
-                n += 1;
-                continue;
-            }
-            let mut rest = payload;
-            let mut got = 0u64;
-            while got < count {
-                if rest.len() < 2 {
-                    break;
-                }
-                let len = u16::from_le_bytes([rest[0], rest[1]]) as usize;
-                if rest.len() < 2 + len {
-                    break;
-                }
-                f(&rest[2..2 + len]);
-                n += 1;
-                got += 1;
-                rest = &rest[2 + len..];
-            }
-            if got < count || !rest.is_empty() {
-                // A foreign or broken publisher: hand the remainder on whole, the decoder rejects it.
+            let (got, malformed) = crate::batch::unpack(payload, count, f);
+            n += got;
+            if malformed {
+                // A foreign or broken publisher: the remainder went on whole, the decoder rejects it.
                 self.counts.malformed = self.counts.malformed.saturating_add(1);
-                if !rest.is_empty() {
-                    f(rest);
-                    n += 1;
-                }
             }
         }
     }

@@ -4,13 +4,28 @@
 //! The traits are deliberately tiny so the sim and the trainer do not know
 //! whether they talk in-process ([`mem_pair`]) or across processes (iceoryx2).
 
+pub mod batch;
 pub mod iox2;
 pub mod mem;
 pub mod process;
 pub mod run_id;
+pub mod seq;
+pub mod zenoh;
 
 pub use iox2::{open_sim_side, open_trainer_side, Iox2Rx, Iox2Tx};
 pub use mem::{mem_pair, MemRx, MemTx};
+
+/// State of the peer process as far as the carrier can tell (iceoryx2: its node; Zenoh: its
+/// liveliness token).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PeerState {
+    /// No peer has been seen yet.
+    NotSeen,
+    /// The peer is there and its process is alive.
+    Alive,
+    /// The peer was seen and is now gone (exited, killed, or its connection dropped).
+    Gone,
+}
 
 /// Transport failures. Receivers never fail on bad bytes: frames are passed on
 /// as they arrived and the decoder judges them.

@@ -33,6 +33,8 @@
 //! executable itself with the hidden first argument [`CHILD_ARG`], which its `main`
 //! must hand to [`maybe_run_child`] first thing.
 
+mod over_zenoh;
+
 use anyhow::{anyhow, bail, Context};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -249,7 +251,7 @@ fn unique(tag: &str) -> String {
 /// Spins on `rx` until one frame arrives; returns when `on` had finished with it
 /// (the time the frame was in the receiver's hands, before `drain` looks for more).
 fn spin_one(
-    rx: &mut Iox2Rx,
+    rx: &mut dyn FrameRx,
     deadline: Instant,
     mut on: impl FnMut(&[u8]),
 ) -> anyhow::Result<Instant> {
@@ -622,6 +624,8 @@ struct Latencies {
     uds: Vec<u64>,
     /// The same envelope bytes over the socket, no encode or decode.
     uds_raw: Vec<u64>,
+    /// Envelope over Zenoh on loopback TCP (encode + Zenoh + decode per hop).
+    zenoh: Vec<u64>,
     frame_len: usize,
 }
 
@@ -637,7 +641,8 @@ fn latencies(frames: usize) -> anyhow::Result<Latencies> {
     let mut raw_copy = RawLink::open(frame_len, true)?;
     let mut uds = UdsLink::open(true, frame_len)?;
     let mut uds_raw = UdsLink::open(false, frame_len)?;
-    let mut out: [Vec<u64>; 6] = Default::default();
+    let mut zenoh = over_zenoh::ZenohLink::open()?;
+    let mut out: [Vec<u64>; 7] = Default::default();
     let blocks = frames.div_ceil(BLOCK).max(1);
     let per_block = frames.div_ceil(blocks);
     let warm = warmup(per_block).min(BLOCK_WARMUP);
@@ -651,7 +656,8 @@ fn latencies(frames: usize) -> anyhow::Result<Latencies> {
                     2 => raw.round_trip()?,
                     3 => uds.round_trip(i)?,
                     4 => uds_raw.round_trip(i)?,
-                    _ => raw_copy.round_trip()?,
+                    5 => raw_copy.round_trip()?,
+                    _ => zenoh.round_trip(i)?,
                 };
                 i = i.wrapping_add(1);
                 if k >= warm {
@@ -666,7 +672,8 @@ fn latencies(frames: usize) -> anyhow::Result<Latencies> {
     raw_copy.close()?;
     uds.close()?;
     uds_raw.close()?;
-    let [e, b, r, u, ur, rc] = out;
+    zenoh.close()?;
+    let [e, b, r, u, ur, rc, z] = out;
     Ok(Latencies {
         env: halve_sorted(e),
         bounce: halve_sorted(b),
@@ -674,6 +681,7 @@ fn latencies(frames: usize) -> anyhow::Result<Latencies> {
         raw_copy_out: halve_sorted(rc),
         uds: halve_sorted(u),
         uds_raw: halve_sorted(ur),
+        zenoh: halve_sorted(z),
         frame_len,
     })
 }
@@ -723,7 +731,7 @@ fn load_1m(line: &str) -> f64 {
         .unwrap_or(-1.0)
 }
 
-struct Throughput {
+pub(crate) struct Throughput {
     /// Decoded-valid samples per wall-clock second.
     rate: f64,
     /// Decoded-valid samples per CPU second of the receiving thread.
@@ -750,8 +758,19 @@ fn cpu_report(f: &[u8]) -> Option<u64> {
 fn throughput(total: u64) -> anyhow::Result<Throughput> {
     let id = unique("tput");
     let (mut tx, mut rx) = open_side(&id, Side::Trainer, &throughput_config())?;
-    let mut child = spawn_child("iox2-flood", &format!("{id}:{total}"))?;
+    let child = spawn_child("iox2-flood", &format!("{id}:{total}"))?;
     tx.wait_for_peer(Duration::from_secs(20))?;
+    throughput_over(&mut tx, &mut rx, child, total)
+}
+
+/// The measuring side of a throughput run over any carrier, once the flooding child is
+/// subscribed: the same credits, counting and CPU figures for every carrier.
+pub(crate) fn throughput_over(
+    tx: &mut dyn FrameTx,
+    rx: &mut dyn FrameRx,
+    mut child: ChildGuard,
+    total: u64,
+) -> anyhow::Result<Throughput> {
     // Start signal: the flood begins when the sim sees our subscriber and this frame.
     tx.send(&0u64.to_le_bytes())?;
     let mut got = 0u64;
@@ -813,7 +832,7 @@ fn throughput(total: u64) -> anyhow::Result<Throughput> {
         rate_cpu_sim: sim_cpu_ns.map_or(0.0, |c| per(Duration::from_nanos(c))),
         cpu_share: share(cpu),
         cpu_share_sim: share(Duration::from_nanos(sim_cpu_ns.unwrap_or(0))),
-        lost: rx.lost(),
+        lost: rx.counts().lost,
         bad,
     })
 }
@@ -831,6 +850,7 @@ pub fn run_bench_with(sizes: BenchSizes, json: bool) -> anyhow::Result<serde_jso
     let (env, raw, uds, frame_len) = (&lat.env, &lat.raw, &lat.uds, lat.frame_len);
     let load_mid = loadavg();
     let tp = throughput(sizes.throughput_samples)?;
+    let tp_zenoh = over_zenoh::throughput(sizes.throughput_samples)?;
     let load_end = loadavg();
     let (rate, lost, bad) = (tp.rate, tp.lost, tp.bad);
     let p50 = percentile(env, 0.5);
@@ -886,16 +906,39 @@ pub fn run_bench_with(sizes: BenchSizes, json: bool) -> anyhow::Result<serde_jso
         "goal_5x_below_uds": 5 * p50 <= p50_uds,
         "goal_1m_samples_per_s": rate >= 1_000_000.0,
     });
+    // The Zenoh figures (one object of their own: one `json!` of every field passes the macro's
+    // recursion limit).
+    let p50_zenoh = percentile(&lat.zenoh, 0.5);
+    let zenoh = json!({
+        "p50_ns_zenoh": p50_zenoh,
+        "p99_ns_zenoh": percentile(&lat.zenoh, 0.99),
+        "samples_per_s_zenoh": tp_zenoh.rate.round() as u64,
+        "samples_per_cpu_s_trainer_zenoh": tp_zenoh.rate_cpu.round() as u64,
+        "samples_per_cpu_s_sim_zenoh": tp_zenoh.rate_cpu_sim.round() as u64,
+        "throughput_trainer_cpu_share_zenoh": (tp_zenoh.cpu_share * 1000.0).round() / 1000.0,
+        "throughput_sim_cpu_share_zenoh": (tp_zenoh.cpu_share_sim * 1000.0).round() / 1000.0,
+        "throughput_lost_zenoh": tp_zenoh.lost,
+        "throughput_bad_frames_zenoh": tp_zenoh.bad,
+        "ratio_zenoh_vs_p50": ratio(p50_zenoh as f64, p50 as f64),
+        "goal_zenoh_p50_50us": p50_zenoh <= 50_000,
+        "goal_zenoh_200k_samples_per_s": tp_zenoh.rate >= 200_000.0,
+    });
+    let mut v = v;
+    if let (Some(all), Some(z)) = (v.as_object_mut(), zenoh.as_object()) {
+        all.extend(z.clone());
+    }
     if json {
         println!("{v}");
     } else {
         println!(
-            "iceoryx2 envelope: p50 {} ns, p99 {} ns ({} B frames)\nraw iceoryx2:      p50 {} ns\nunix socket:       p50 {} ns\nthroughput:        {:.0} samples/s ({} per loan, {} lost)",
+            "iceoryx2 envelope: p50 {} ns, p99 {} ns ({} B frames)\nraw iceoryx2:      p50 {} ns\nunix socket:       p50 {} ns\nzenoh (tcp):       p50 {} ns, {:.0} samples/s\nthroughput:        {:.0} samples/s ({} per loan, {} lost)",
             p50,
             percentile(env, 0.99),
             frame_len,
             p50_raw,
             p50_uds,
+            p50_zenoh,
+            tp_zenoh.rate,
             rate,
             BATCH,
             lost
@@ -920,7 +963,7 @@ pub fn child_main(args: &[String]) -> i32 {
         [m, a, ..] => (m.as_str(), a.as_str()),
         _ => {
             eprintln!(
-                "usage: transport-bench-child iox2-echo|iox2-bounce|raw-echo|uds-echo|uds-bounce|iox2-flood ARG"
+                "usage: transport-bench-child iox2-echo|iox2-bounce|raw-echo|uds-echo|uds-bounce|iox2-flood|zenoh-echo|zenoh-flood ARG"
             );
             return 2;
         }
@@ -932,8 +975,10 @@ pub fn child_main(args: &[String]) -> i32 {
         "uds-echo" => child_uds_echo(arg),
         "uds-bounce" => child_uds_bounce(arg),
         "iox2-flood" => child_flood(arg),
+        "zenoh-echo" => over_zenoh::child_echo(arg),
+        "zenoh-flood" => over_zenoh::child_flood(arg),
         other => Err(anyhow!(
-            "unknown mode {other:?}; accepted: iox2-echo, iox2-bounce, raw-echo, uds-echo, uds-bounce, iox2-flood"
+            "unknown mode {other:?}; accepted: iox2-echo, iox2-bounce, raw-echo, uds-echo, uds-bounce, iox2-flood, zenoh-echo, zenoh-flood"
         )),
     };
     match r {
@@ -1020,6 +1065,17 @@ fn child_flood(arg: &str) -> anyhow::Result<()> {
     let total: u64 = total.parse().context("iox2-flood COUNT")?;
     let (mut tx, mut rx) = open_side(id, Side::Sim, &throughput_config())?;
     tx.wait_for_peer(Duration::from_secs(20))?;
+    flood_over(&mut tx, &mut rx, &|rx: &Iox2Rx| rx.peer_state(), total)
+}
+
+/// The flooding side of a throughput run over any carrier (`state` tells whether the measuring
+/// process is still there).
+pub(crate) fn flood_over<R: FrameRx>(
+    tx: &mut dyn FrameTx,
+    rx: &mut R,
+    state: &dyn Fn(&R) -> transport::PeerState,
+    total: u64,
+) -> anyhow::Result<()> {
     let mut acked: Option<u64> = None;
     let mut sent = 0u64;
     let mut frames = vec![[0u8; shared::MAX_FRAME]; BATCH];
@@ -1043,7 +1099,7 @@ fn child_flood(arg: &str) -> anyhow::Result<()> {
             continue;
         };
         if sent - a.min(sent) + BATCH as u64 > WINDOW {
-            if Instant::now() > deadline || rx.peer_state() == transport::iox2::PeerState::Gone {
+            if Instant::now() > deadline || state(rx) == transport::PeerState::Gone {
                 bail!("the measuring process stopped acknowledging");
             }
             std::hint::spin_loop();
@@ -1066,7 +1122,7 @@ fn child_flood(arg: &str) -> anyhow::Result<()> {
     // Stay until the parent has drained everything and says quit (or is gone).
     let limit = Instant::now() + Duration::from_secs(30);
     let mut quit = false;
-    while !quit && rx.peer_state() == transport::iox2::PeerState::Alive && Instant::now() < limit {
+    while !quit && state(rx) == transport::PeerState::Alive && Instant::now() < limit {
         rx.drain(&mut |f| quit |= f.is_empty())?;
         std::thread::sleep(Duration::from_millis(1));
     }

@@ -23,6 +23,9 @@ fn bench_reports_every_figure_and_loses_nothing() {
         "p50_ns_uds_transport_only",
         "samples_per_cpu_s_sim",
         "samples_per_cpu_s_trainer",
+        "p50_ns_zenoh",
+        "p99_ns_zenoh",
+        "samples_per_s_zenoh",
     ] {
         assert!(
             v[key].as_u64().unwrap_or(0) > 0,
@@ -32,6 +35,9 @@ fn bench_reports_every_figure_and_loses_nothing() {
     assert!(v["p99_ns"].as_u64() >= v["p50_ns"].as_u64());
     assert_eq!(v["throughput_lost"].as_u64(), Some(0), "{v}");
     assert_eq!(v["throughput_bad_frames"].as_u64(), Some(0), "{v}");
+    assert_eq!(v["throughput_lost_zenoh"].as_u64(), Some(0), "{v}");
+    assert_eq!(v["throughput_bad_frames_zenoh"].as_u64(), Some(0), "{v}");
+    assert!(v["p99_ns_zenoh"].as_u64() >= v["p50_ns_zenoh"].as_u64());
     assert!(v["frame_bytes"].as_u64().unwrap() >= 250, "{v}");
     // The floor is raw iceoryx2 plus a real encode and decode, so above raw.
     assert!(

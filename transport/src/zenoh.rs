@@ -288,6 +288,8 @@ pub struct ZenohTx {
 pub struct ZenohRx {
     link: Rc<Link>,
     subscriber: Subscriber<RingChannelHandler<Sample>>,
+    /// A sample [`ZenohRx::wait`] took off the ring; `drain` hands it out first.
+    pending: Option<Sample>,
     seqs: SeqTracker<u64>,
     max_frame: usize,
     counts: RxCounts,
@@ -364,6 +366,7 @@ pub fn open_side(
         ZenohRx {
             link,
             subscriber,
+            pending: None,
             seqs: SeqTracker::default(),
             max_frame: cfg.max_frame,
             counts: RxCounts::default(),
@@ -489,6 +492,52 @@ impl ZenohRx {
             .collect()
     }
 
+    /// Blocks until a sample is there or `timeout` has passed; true if one is (the next `drain`
+    /// hands it out). Zenoh delivers on its own threads, so a receiver that busy-polls `drain`
+    /// competes with them for the cores; one that waits here lets them run (on a loaded 2-core
+    /// machine busy-polling made the loopback round trip milliseconds instead of tens of µs).
+    pub fn wait(&mut self, timeout: Duration) -> bool {
+        if self.pending.is_some() {
+            return true;
+        }
+        match self.subscriber.recv_timeout(timeout) {
+            Ok(Some(s)) => {
+                self.pending = Some(s);
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// Takes one sample's frames to `f`: counts, size check, unpacking. Returns the frames handed out.
+    fn take(&mut self, sample: Sample, f: &mut dyn FnMut(&[u8])) -> usize {
+        let meta = parse_meta(&sample);
+        if let Some([publisher, seq, _]) = meta {
+            self.seqs.note(publisher, seq, &mut self.counts);
+        }
+        let payload = sample.payload();
+        if payload.len() > self.max_frame {
+            // Longer than any sample our sender makes: refused unread.
+            self.counts.oversize = self.counts.oversize.saturating_add(1);
+            return 0;
+        }
+        let bytes = payload.to_bytes();
+        let count = match meta {
+            Some([_, _, count]) => count,
+            None => {
+                // No header of ours: a foreign publisher. Its bytes go on as one frame,
+                // for the decoder to reject.
+                self.counts.malformed = self.counts.malformed.saturating_add(1);
+                1
+            }
+        };
+        let (got, malformed) = crate::batch::unpack(&bytes, count, f);
+        if malformed {
+            self.counts.malformed = self.counts.malformed.saturating_add(1);
+        }
+        got
+    }
+
     /// This process's Zenoh session id (diagnostics).
     pub fn session_id(&self) -> String {
         self.link.session.zid().to_string()
@@ -502,6 +551,9 @@ impl FrameRx for ZenohRx {
 
     fn drain(&mut self, f: &mut dyn FnMut(&[u8])) -> Result<usize, TransportError> {
         let mut n = 0;
+        if let Some(s) = self.pending.take() {
+            n += self.take(s, f);
+        }
         loop {
             let sample = match self.subscriber.try_recv() {
                 Ok(Some(s)) => s,
@@ -514,31 +566,7 @@ impl FrameRx for ZenohRx {
                     )))
                 }
             };
-            let meta = parse_meta(&sample);
-            if let Some([publisher, seq, _]) = meta {
-                self.seqs.note(publisher, seq, &mut self.counts);
-            }
-            let payload = sample.payload();
-            if payload.len() > self.max_frame {
-                // Longer than any sample our sender makes: refused unread.
-                self.counts.oversize = self.counts.oversize.saturating_add(1);
-                continue;
-            }
-            let bytes = payload.to_bytes();
-            let count = match meta {
-                Some([_, _, count]) => count,
-                None => {
-                    // No header of ours: a foreign publisher. Its bytes go on as one frame,
-                    // for the decoder to reject.
-                    self.counts.malformed = self.counts.malformed.saturating_add(1);
-                    1
-                }
-            };
-            let (got, malformed) = crate::batch::unpack(&bytes, count, f);
-            n += got;
-            if malformed {
-                self.counts.malformed = self.counts.malformed.saturating_add(1);
-            }
+            n += self.take(sample, f);
         }
     }
 }

@@ -78,6 +78,29 @@ impl std::str::FromStr for CheckpointChoice {
 /// `eval_runs` below the gap).
 pub const VALIDATION_SEED_OFFSET: u64 = 500_000;
 
+/// Which carrier a separate-process run uses between the trainer and the robots' side.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TransportKind {
+    /// iceoryx2 shared memory: the sim is a child process on this machine (the default).
+    #[default]
+    Iceoryx2,
+    /// Zenoh over TCP: the trainer listens on `run.zenoh_listen` and waits for the robot hosts of
+    /// `run.robot_hosts`, started by hand on their machines (docs/transport.md, "Zenoh").
+    Zenoh,
+}
+
+/// What the trainer does when a robot host of a Zenoh run goes silent or away.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum HostLost {
+    /// Keep waiting for it: the lockstep run stands still until it reports again.
+    #[default]
+    Wait,
+    /// Drop it from the run and go on with the others (its robots' transitions are missing).
+    Continue,
+}
+
 /// `[run]`: what, how long, and where.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -114,6 +137,15 @@ pub struct RunConfig {
     pub peer_timeout_s: f64,
     /// When the sim process dies: `true` waits for it to come back, `false` saves and exits.
     pub wait_for_sim: bool,
+    /// The carrier of a separate-process run (`iceoryx2` or `zenoh`).
+    pub transport: TransportKind,
+    /// Zenoh: the endpoint the trainer listens on, `tcp/<address>:<port>`.
+    pub zenoh_listen: String,
+    /// Zenoh: the robot hosts the trainer waits for; each runs `sim-serve --host NAME`.
+    pub robot_hosts: Vec<String>,
+    /// Zenoh: a host silent for `peer_timeout_s` (or disconnected) is waited for (`wait`) or
+    /// dropped (`continue`).
+    pub host_lost: HostLost,
     /// Validate every this many environment steps (0: never): a short in-process test of the
     /// current quantised policy (`validate_runs` runs of `validate_minutes`, seeds disjoint from
     /// the tests'); the best-scoring policy is kept in `checkpoint-best/` (docs/trainer.md).
@@ -151,6 +183,10 @@ impl Default for RunConfig {
             progress_every_s: 5.0,
             peer_timeout_s: 1.0,
             wait_for_sim: false,
+            transport: TransportKind::Iceoryx2,
+            zenoh_listen: "tcp/127.0.0.1:7447".to_string(),
+            robot_hosts: Vec::new(),
+            host_lost: HostLost::Wait,
             validate_every_steps: 2000,
             validate_runs: 5,
             validate_minutes: 2.0,
@@ -393,6 +429,32 @@ impl ExperimentConfig {
         }
         if !(0.0..=1.0).contains(&self.agent.explore.eps0) {
             return e("agent.explore.eps0", "must be a probability in [0, 1]");
+        }
+        if self.run.transport == TransportKind::Zenoh {
+            transport::zenoh::check_endpoint(&self.run.zenoh_listen)
+                .map_err(|m| ("run.zenoh_listen".to_string(), m))?;
+            if self.run.robot_hosts.is_empty() {
+                return e(
+                    "run.robot_hosts",
+                    "must name at least one robot host with run.transport = \"zenoh\", \
+                     e.g. [\"h0\", \"h1\"]",
+                );
+            }
+            for h in &self.run.robot_hosts {
+                transport::zenoh::check_host(h).map_err(|m| ("run.robot_hosts".to_string(), m))?;
+            }
+            let mut sorted = self.run.robot_hosts.clone();
+            sorted.sort();
+            sorted.dedup();
+            if sorted.len() != self.run.robot_hosts.len() {
+                return e("run.robot_hosts", "names a host twice: every name once");
+            }
+            if self.run.process == Process::InProcess {
+                return e(
+                    "run.transport",
+                    "\"zenoh\" needs run.process = \"separate\" (the robot hosts are other processes)",
+                );
+            }
         }
         if let Some(g) = &self.map.generator {
             g.validate()

@@ -2,8 +2,9 @@
 //! process over iceoryx2, or a thread over `transport::mem_pair()`), runs the [`Trainer`], and at
 //! the end evaluates and writes plots and `summary.json`. Also `export-map`.
 
-use crate::config::{ExperimentConfig, Mode, Process};
+use crate::config::{ExperimentConfig, Mode, Process, TransportKind};
 use crate::eval::EvalOptions;
+use crate::hosts::HostsRx;
 use crate::plots::{self, MapOutline};
 use crate::run_dir::{write_atomic, RunDir};
 use crate::trainer::{Link, StopReason, ThreadRx, Trainer};
@@ -12,7 +13,7 @@ use shared::AuthKey;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use transport::{FrameRx, FrameTx};
 
 /// What `train` returns (also written to summary.json).
@@ -147,7 +148,10 @@ pub fn train(
                             key,
                             &mut up_tx,
                             &mut down_rx,
-                            Arc::new(move || sim_stop.load(Ordering::SeqCst)),
+                            SimServe {
+                                stop: Arc::new(move || sim_stop.load(Ordering::SeqCst)),
+                                own_robots: None,
+                            },
                         );
                         running.store(false, Ordering::SeqCst);
                         r
@@ -170,6 +174,46 @@ pub fn train(
                 Ok(Err(e)) if r.is_ok() => eprintln!("sim thread: {e:#}"),
                 Err(_) => eprintln!("sim thread panicked"),
                 _ => {}
+            }
+            (r?, trainer)
+        }
+        Process::Separate if cfg.run.transport == TransportKind::Zenoh => {
+            let mut trainer = Trainer::new(cfg.clone(), run.clone(), run_id, key, resume, true)?;
+            let service = transport::run_id::format(run_id);
+            let zcfg = transport::zenoh::ZenohConfig::new(
+                transport::zenoh::Endpoint::Listen(cfg.run.zenoh_listen.clone()),
+                "trainer",
+            );
+            let (mut tx, rx) =
+                transport::zenoh::open_side(&service, transport::iox2::Side::Trainer, &zcfg)
+                    .with_context(|| format!("run.zenoh_listen = {:?}", cfg.run.zenoh_listen))?;
+            let mut rx = HostsRx::new(
+                rx,
+                &cfg.run.robot_hosts,
+                run_id,
+                key,
+                Duration::from_secs_f64(cfg.run.peer_timeout_s.max(0.0)),
+                cfg.run.host_lost,
+            );
+            eprintln!(
+                "listening on {} for robot hosts {:?} (run id {service})",
+                cfg.run.zenoh_listen, cfg.run.robot_hosts
+            );
+            let r = if wait_for_hosts(&rx, &tx, stop) {
+                rx.start();
+                let mut link = Link {
+                    tx: &mut tx,
+                    rx: &mut rx,
+                };
+                trainer.run(&mut link, stop, &mut on_progress)
+            } else {
+                Ok(StopReason::Interrupted)
+            };
+            if rx.replayed_heartbeats + rx.foreign_heartbeats > 0 {
+                eprintln!(
+                    "robot hosts: {} replayed and {} foreign sim heartbeats dropped",
+                    rx.replayed_heartbeats, rx.foreign_heartbeats
+                );
             }
             (r?, trainer)
         }
@@ -360,26 +404,89 @@ fn spawn_sim(run: &RunDir) -> anyhow::Result<transport::process::ChildGuard> {
         .with_context(|| format!("starting {} sim-serve", exe.display()))
 }
 
-/// `host-trainer sim-serve --run DIR`: the sim process of a two-process run.
-pub fn sim_serve_command(run_dir: &Path) -> anyhow::Result<()> {
+/// Where a robot host of a Zenoh run connects and which robots it owns (`sim-serve --connect`).
+#[derive(Debug, Clone)]
+pub struct RobotHost {
+    /// The trainer's endpoint, `tcp/<address>:<port>`.
+    pub connect: String,
+    /// This host's name, one of the trainer's `run.robot_hosts`.
+    pub host: String,
+    /// The robots whose frames this host sends (`A..B`, B exclusive); `None`: all of them.
+    pub robots: Option<std::ops::Range<u16>>,
+}
+
+/// Reads `A..B` (robot ids A to B-1) for `--robots`, checked against the run's robot count.
+pub fn parse_robots(s: &str, count: usize) -> anyhow::Result<std::ops::Range<u16>> {
+    let accepted = format!("expected A..B with 0 <= A < B <= {count} (robots.count), e.g. 0..2");
+    let (a, b) = s
+        .split_once("..")
+        .ok_or_else(|| anyhow::anyhow!("--robots {s:?}: {accepted}"))?;
+    let (Ok(a), Ok(b)) = (a.trim().parse::<u16>(), b.trim().parse::<u16>()) else {
+        anyhow::bail!("--robots {s:?}: {accepted}");
+    };
+    if a >= b || b as usize > count {
+        anyhow::bail!("--robots {s:?}: {accepted}");
+    }
+    Ok(a..b)
+}
+
+/// `host-trainer sim-serve --run DIR`: the sim process of a two-process run (iceoryx2), or with
+/// `remote` a robot host of a Zenoh run: it connects to the trainer, simulates the whole world
+/// and sends its own robots' frames (docs/sim.md, "Several robot hosts").
+pub fn sim_serve_command(run_dir: &Path, remote: Option<RobotHost>) -> anyhow::Result<()> {
     let run = RunDir::open(run_dir);
     let cfg = ExperimentConfig::load(&run.config(), &[])?;
     let key = crate::run_dir::parse_key(std::fs::read_to_string(run.auth_key())?.trim())?;
     let run_id = run_id_or_create(&run)?;
     let map = sim_host::map::load(&cfg.map.path).map_err(|e| anyhow::anyhow!("{e}"))?;
     let stop = transport::process::stop_flag().map_err(|e| anyhow::anyhow!(e))?;
-    let (mut tx, mut rx) = transport::iox2::open_sim_side(&transport::run_id::format(run_id))?;
-    tx.wait_for_peer(Duration::from_secs(30))
-        .context("the trainer did not connect within 30 s")?;
-    sim_loop(
-        &cfg,
-        &map,
-        run_id,
-        key,
-        &mut tx,
-        &mut rx,
-        Arc::new(move || stop.is_set()),
-    )
+    let service = transport::run_id::format(run_id);
+    let stop: sim_host::serve::StopCheck = Arc::new(move || stop.is_set());
+    match remote {
+        None => {
+            let (mut tx, mut rx) = transport::iox2::open_sim_side(&service)?;
+            tx.wait_for_peer(Duration::from_secs(30))
+                .context("the trainer did not connect within 30 s")?;
+            let serve = SimServe {
+                stop,
+                own_robots: None,
+            };
+            sim_loop(&cfg, &map, run_id, key, &mut tx, &mut rx, serve)
+        }
+        Some(h) => {
+            transport::zenoh::check_endpoint(&h.connect)
+                .map_err(|m| anyhow::anyhow!("--connect: {m}"))?;
+            transport::zenoh::check_host(&h.host).map_err(|m| anyhow::anyhow!("--host: {m}"))?;
+            let zcfg = transport::zenoh::ZenohConfig::new(
+                transport::zenoh::Endpoint::Connect(h.connect.clone()),
+                &h.host,
+            );
+            let (mut tx, rx) =
+                transport::zenoh::open_side(&service, transport::iox2::Side::Sim, &zcfg)?;
+            let mut rx = rx.end_when_peer_gone();
+            eprintln!(
+                "robot host {}: connecting to {} (robots {:?})",
+                h.host, h.connect, h.robots
+            );
+            tx.wait_for_peer(Duration::from_secs(3600))
+                .with_context(|| {
+                    format!("the trainer at {} did not answer within an hour", h.connect)
+                })?;
+            let serve = SimServe {
+                stop,
+                own_robots: h.robots,
+            };
+            sim_loop(&cfg, &map, run_id, key, &mut tx, &mut rx, serve)
+        }
+    }
+}
+
+/// How [`sim_loop`] serves: when to stop, and which robots' frames it sends.
+pub struct SimServe {
+    /// A stop request check (Ctrl-C / SIGTERM, or the in-process trainer's end).
+    pub stop: sim_host::serve::StopCheck,
+    /// Only these robots' frames go up (a robot host of a Zenoh run); `None`: all.
+    pub own_robots: Option<std::ops::Range<u16>>,
 }
 
 /// The robots' side of a run: sim-host's world with agent-core in every robot, served by
@@ -393,8 +500,9 @@ pub fn sim_loop(
     key: AuthKey,
     up: &mut dyn FrameTx,
     down: &mut dyn FrameRx,
-    stop: sim_host::serve::StopCheck,
+    serve: SimServe,
 ) -> anyhow::Result<()> {
+    let SimServe { stop, own_robots } = serve;
     let mut agent = cfg.agent;
     agent.run_id = run_id;
     agent.auth_key = Some(key);
@@ -425,6 +533,7 @@ pub fn sim_loop(
     let budget = sim_host::serve::Budget {
         trainer_timeout: Some(Duration::from_secs(3600)),
         stop: Some(stop),
+        own_robots,
         ..Default::default()
     };
     match sim_host::serve::run(&mut sim, up, down, mode, &budget) {
@@ -432,6 +541,27 @@ pub fn sim_loop(
         // The trainer closed its side: the run is over.
         Err(sim_host::serve::ServeError::Transport(_)) => Ok(()),
         Err(e) => Err(e.into()),
+    }
+}
+
+/// Waits until every configured robot host is connected (its liveliness token is there; it
+/// declared its subscriber before the token, so the first policy reaches it) or a stop request.
+/// Says on stderr every 10 s whom it still waits for. Returns false on a stop request.
+fn wait_for_hosts(rx: &HostsRx, tx: &transport::zenoh::ZenohTx, stop: &dyn Fn() -> bool) -> bool {
+    let mut said = Instant::now();
+    loop {
+        let missing = rx.missing();
+        if missing.is_empty() && tx.matched() {
+            return true;
+        }
+        if stop() {
+            return false;
+        }
+        if said.elapsed() >= Duration::from_secs(10) {
+            eprintln!("waiting for robot hosts {missing:?}");
+            said = Instant::now();
+        }
+        std::thread::sleep(Duration::from_millis(5));
     }
 }
 

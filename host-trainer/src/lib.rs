@@ -9,6 +9,7 @@ pub mod calibration;
 pub mod config;
 pub mod eval;
 pub mod global_map;
+pub mod hosts;
 pub mod launch;
 pub mod learner;
 pub mod learners;

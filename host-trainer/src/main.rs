@@ -52,6 +52,16 @@ enum Cmd {
         /// Run the sim on a thread of this process instead of a `sim-host serve` child process.
         #[arg(long)]
         in_process: bool,
+        /// The carrier to the robots' side (overrides run.transport): `iceoryx2` (a sim child
+        /// process on this machine) or `zenoh` (robot hosts started by hand connect over TCP).
+        #[arg(long, value_name = "iceoryx2|zenoh", value_parser = ["iceoryx2", "zenoh"])]
+        transport: Option<String>,
+        /// Zenoh: the endpoint to listen on, `tcp/<address>:<port>` (overrides run.zenoh_listen).
+        #[arg(long, value_name = "tcp/ADDR:PORT")]
+        listen: Option<String>,
+        /// Zenoh: the robot hosts to wait for, comma-separated (overrides run.robot_hosts).
+        #[arg(long, value_name = "NAME,NAME", value_delimiter = ',')]
+        hosts: Vec<String>,
         /// Skip the evaluation at the end.
         #[arg(long)]
         no_eval: bool,
@@ -140,6 +150,17 @@ enum Cmd {
     SimServe {
         #[arg(long)]
         run: PathBuf,
+        /// A robot host of a Zenoh run: the trainer's endpoint, `tcp/<address>:<port>` (its
+        /// `run.zenoh_listen`); without it the sim talks iceoryx2 to a trainer on this machine.
+        #[arg(long, value_name = "tcp/ADDR:PORT")]
+        connect: Option<String>,
+        /// With --connect: this host's name, one of the trainer's `run.robot_hosts`.
+        #[arg(long, requires = "connect")]
+        host: Option<String>,
+        /// With --connect: the robots whose frames this host sends, `A..B` (B exclusive; default
+        /// all). The hosts of a run must own every robot exactly once between them.
+        #[arg(long, requires = "connect", value_name = "A..B")]
+        robots: Option<String>,
     },
     /// Writes a run's Phase 1 map as ROS map_server YAML + PGM.
     ExportMap {
@@ -161,6 +182,41 @@ fn on_off(s: &str) -> Result<bool, String> {
     }
 }
 
+/// `sim-serve`: checks the robot-host flags, then serves.
+fn sim_serve(
+    run: &std::path::Path,
+    connect: Option<String>,
+    host: Option<String>,
+    robots: Option<String>,
+) -> anyhow::Result<()> {
+    let remote = match connect {
+        None => None,
+        Some(connect) => {
+            let host = host.ok_or_else(|| {
+                anyhow::anyhow!(
+                    "--connect needs --host NAME (one of the trainer's run.robot_hosts)"
+                )
+            })?;
+            let robots = match robots {
+                Some(r) => {
+                    let cfg = host_trainer::config::ExperimentConfig::load(
+                        &host_trainer::run_dir::RunDir::open(run).config(),
+                        &[],
+                    )?;
+                    Some(host_trainer::launch::parse_robots(&r, cfg.robots.count)?)
+                }
+                None => None,
+            };
+            Some(host_trainer::launch::RobotHost {
+                connect,
+                host,
+                robots,
+            })
+        }
+    };
+    host_trainer::launch::sim_serve_command(run, remote)
+}
+
 fn main() -> ExitCode {
     // The transport benchmark re-runs this executable as its second process.
     transport_bench::maybe_run_child();
@@ -174,6 +230,9 @@ fn main() -> ExitCode {
             seed,
             resume,
             in_process,
+            transport,
+            listen,
+            hosts,
             no_eval,
             prior_map,
             init_from,
@@ -194,6 +253,15 @@ fn main() -> ExitCode {
             }
             if in_process {
                 sets.push("run.process=\"in-process\"".into());
+            }
+            if let Some(t) = transport {
+                sets.push(format!("run.transport={t:?}"));
+            }
+            if let Some(l) = listen {
+                sets.push(format!("run.zenoh_listen={l:?}"));
+            }
+            if !hosts.is_empty() {
+                sets.push(format!("run.robot_hosts={hosts:?}"));
             }
             if no_eval {
                 sets.push("run.eval_at_end=false".into());
@@ -254,7 +322,12 @@ fn main() -> ExitCode {
         Cmd::Bench { json, robots } => host_trainer::bench::run_bench(json, &robots).map(|_| ()),
         Cmd::BenchTransport { json } => transport_bench::run_bench_transport(json).map(|_| ()),
         Cmd::Experiment(opts) => experiment::run(&opts),
-        Cmd::SimServe { run } => host_trainer::launch::sim_serve_command(&run),
+        Cmd::SimServe {
+            run,
+            connect,
+            host,
+            robots,
+        } => sim_serve(&run, connect, host, robots),
         Cmd::ExportMap { run, out } => {
             host_trainer::launch::export_map_command(&run, out.as_deref())
         }

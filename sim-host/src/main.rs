@@ -7,6 +7,7 @@ use sim_host::{bench, map, render, Sim, SimConfig, World};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
+use transport::{FrameRx, FrameTx};
 
 #[derive(Parser)]
 #[command(name = "sim-host", about = "The 2D multi-robot world of CMA-SA&CC")]
@@ -160,7 +161,33 @@ enum Cmd {
         /// Lockstep: seconds to wait for a trainer heartbeat.
         #[arg(long, default_value_t = 60)]
         trainer_timeout_s: u64,
+        /// The carrier: `iceoryx2` (a trainer on this machine) or `zenoh` (a trainer on another
+        /// machine, reached with --connect).
+        #[arg(long, value_name = "iceoryx2|zenoh", default_value = "iceoryx2", value_parser = ["iceoryx2", "zenoh"])]
+        transport: String,
+        /// Zenoh: the trainer's endpoint, `tcp/<address>:<port>` (its run.zenoh_listen).
+        #[arg(long, value_name = "tcp/ADDR:PORT")]
+        connect: Option<String>,
+        /// Zenoh: this robot host's name, one of the trainer's run.robot_hosts.
+        #[arg(long, default_value = "h0")]
+        host: String,
+        /// The robots whose frames this host sends, `A..B` (B exclusive; default all). The whole
+        /// world is simulated either way (docs/sim.md, "Several robot hosts").
+        #[arg(long, value_name = "A..B")]
+        robots: Option<String>,
     },
+}
+
+/// Reads `--robots A..B` (robot ids A to B-1) against the world's robot count.
+fn parse_robots(s: &str, count: usize) -> anyhow::Result<std::ops::Range<u16>> {
+    let accepted = format!("expected A..B with 0 <= A < B <= {count} (--agents), e.g. 0..2");
+    let (a, b) = s
+        .split_once("..")
+        .ok_or_else(|| anyhow::anyhow!("--robots {s:?}: {accepted}"))?;
+    match (a.trim().parse::<u16>(), b.trim().parse::<u16>()) {
+        (Ok(a), Ok(b)) if a < b && b as usize <= count => Ok(a..b),
+        _ => bail!("--robots {s:?}: {accepted}"),
+    }
 }
 
 fn main() {
@@ -307,6 +334,10 @@ fn run(cli: Cli) -> Result<()> {
             agent_config,
             auth_key_file,
             trainer_timeout_s,
+            transport: carrier,
+            connect,
+            host,
+            robots,
         } => {
             let (m, cfg) = world.load()?;
             let mut a: agent_core::AgentConfig = match &agent_config {
@@ -325,11 +356,44 @@ fn run(cli: Cli) -> Result<()> {
                 a.auth_key = Some(read_key(p)?);
             }
             let mut sim = Sim::new(&m, &cfg, &a, world.agents, world.seed)?;
-            transport::iox2::quiet_logs();
-            let (mut tx, mut rx) = transport::iox2::open_sim_side(&transport::run_id::format(id))?;
-            // The services keep no history: wait until the trainer listens.
-            tx.wait_for_peer(Duration::from_secs(trainer_timeout_s))
-                .context("waiting for the trainer to subscribe")?;
+            let own = match &robots {
+                Some(r) => Some(parse_robots(r, world.agents)?),
+                None => None,
+            };
+            let service = transport::run_id::format(id);
+            let (mut tx, mut rx): (Box<dyn FrameTx>, Box<dyn FrameRx>) = match carrier.as_str() {
+                "zenoh" => {
+                    let ep = connect.ok_or_else(|| {
+                        anyhow::anyhow!(
+                            "--transport zenoh needs --connect tcp/<address>:<port> (the trainer's run.zenoh_listen)"
+                        )
+                    })?;
+                    transport::zenoh::check_endpoint(&ep)
+                        .map_err(|m| anyhow::anyhow!("--connect: {m}"))?;
+                    transport::zenoh::check_host(&host)
+                        .map_err(|m| anyhow::anyhow!("--host: {m}"))?;
+                    let zcfg = transport::zenoh::ZenohConfig::new(
+                        transport::zenoh::Endpoint::Connect(ep),
+                        &host,
+                    );
+                    let (tx, rx) =
+                        transport::zenoh::open_side(&service, transport::iox2::Side::Sim, &zcfg)?;
+                    tx.wait_for_peer(Duration::from_secs(trainer_timeout_s))
+                        .context("waiting for the trainer to subscribe")?;
+                    (Box::new(tx), Box::new(rx.end_when_peer_gone()))
+                }
+                _ => {
+                    if connect.is_some() {
+                        bail!("--connect is for --transport zenoh (iceoryx2 needs no endpoint)");
+                    }
+                    transport::iox2::quiet_logs();
+                    let (tx, rx) = transport::iox2::open_sim_side(&service)?;
+                    // The services keep no history: wait until the trainer listens.
+                    tx.wait_for_peer(Duration::from_secs(trainer_timeout_s))
+                        .context("waiting for the trainer to subscribe")?;
+                    (Box::new(tx), Box::new(rx))
+                }
+            };
             // Ctrl-C / SIGTERM (iceoryx2 nodes leave signal handling to the process).
             let flag = transport::process::stop_flag().map_err(anyhow::Error::msg)?;
             let stop: serve::StopCheck = Arc::new(move || flag.is_set());
@@ -344,8 +408,9 @@ fn run(cli: Cli) -> Result<()> {
                 wall: None,
                 trainer_timeout: Some(Duration::from_secs(trainer_timeout_s)),
                 stop: Some(stop),
+                own_robots: own,
             };
-            let stats = serve::run(&mut sim, &mut tx, &mut rx, mode, &budget)?;
+            let stats = serve::run(&mut sim, tx.as_mut(), rx.as_mut(), mode, &budget)?;
             println!("{}", serde_json::to_string(&stats)?);
         }
     }

@@ -47,6 +47,12 @@ pub struct Budget {
     pub trainer_timeout: Option<Duration>,
     /// Stop when this returns true (Ctrl-C / SIGTERM).
     pub stop: Option<StopCheck>,
+    /// Only these robots' frames go up (`None`: every robot's). A robot host of a run spread over
+    /// several hosts simulates the whole world, every robot with its agent, so that every host's
+    /// world stays the same step for step (the robots meet, and every host gets the same trainer
+    /// frames), but sends only the transitions and requests of the robots it owns: each robot's
+    /// frames reach the trainer exactly once (docs/sim.md, "Several robot hosts").
+    pub own_robots: Option<std::ops::Range<u16>>,
 }
 
 impl std::fmt::Debug for Budget {
@@ -56,6 +62,7 @@ impl std::fmt::Debug for Budget {
             .field("wall", &self.wall)
             .field("trainer_timeout", &self.trainer_timeout)
             .field("stop", &self.stop.is_some())
+            .field("own_robots", &self.own_robots)
             .finish()
     }
 }
@@ -103,6 +110,16 @@ fn classify(f: &[u8], run_id: u64, key: &AuthKey, last: &mut LastSeq) -> Down {
     match shared::decode(f, run_id, key) {
         Ok((h, Message::Heartbeat(b))) if last.accept(h.seq) => Down::Beat(b),
         _ => Down::Rejected,
+    }
+}
+
+/// The robot an up frame speaks for (transitions and update requests), `None` for anything else.
+/// The sim's own frames, so they decode; the check costs one MAC per frame.
+fn robot_of(f: &[u8], run_id: u64, key: &AuthKey) -> Option<u16> {
+    match shared::decode(f, run_id, key) {
+        Ok((_, Message::Transition(t))) => Some(t.robot),
+        Ok((_, Message::UpdateRequest(r))) => Some(r.robot),
+        _ => None,
     }
 }
 
@@ -161,10 +178,17 @@ pub fn run(
         // shared-memory sample per step instead of one per robot (the receiver
         // still drains them one by one, in this order).
         let mut batch: Vec<&[u8]> = Vec::with_capacity(out.to_cloud.len() + 1);
-        batch.extend(out.to_cloud.iter());
+        match &budget.own_robots {
+            None => batch.extend(out.to_cloud.iter()),
+            Some(own) => batch.extend(
+                out.to_cloud
+                    .iter()
+                    .filter(|f| robot_of(f, run_id, &key).is_none_or(|r| own.contains(&r))),
+            ),
+        }
+        stats.frames_up += batch.len() as u64;
         batch.push(&buf[..n]);
         tx.send_batch(&batch)?;
-        stats.frames_up += out.to_cloud.len() as u64;
 
         match mode {
             Mode::Lockstep => {

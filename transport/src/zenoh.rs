@@ -161,6 +161,13 @@ pub fn up_key(run_id: &str, host: &str) -> String {
     format!("cma/{run_id}/up/{host}")
 }
 
+/// The robot host of an `up` key expression (`cma/<run_id>/up/<host>`: the last chunk), or `None`
+/// for any other key.
+pub fn host_of(key: &str) -> Option<&str> {
+    let (head, host) = key.rsplit_once('/')?;
+    head.ends_with("/up").then_some(host)
+}
+
 /// The `down` key expression of run `run_id`.
 pub fn down_key(run_id: &str) -> String {
     format!("cma/{run_id}/down")
@@ -290,6 +297,8 @@ pub struct ZenohRx {
     subscriber: Subscriber<RingChannelHandler<Sample>>,
     /// A sample [`ZenohRx::wait`] took off the ring; `drain` hands it out first.
     pending: Option<Sample>,
+    /// `drain` fails with `Disconnected` once the peer is gone ([`ZenohRx::end_when_peer_gone`]).
+    end_when_gone: bool,
     seqs: SeqTracker<u64>,
     max_frame: usize,
     counts: RxCounts,
@@ -331,6 +340,13 @@ pub fn open_side(
             Side::Sim,
         ),
     };
+    // The data subscriber first: a peer that sees our token then already routes to it
+    // (declarations go out in order), so nothing it sends after seeing us is lost.
+    let subscriber = session
+        .declare_subscriber(rx_key.clone())
+        .with(RingChannel::new(cfg.buffer_size))
+        .wait()
+        .map_err(|e| setup(&format!("subscriber on {rx_key}"), e))?;
     let token = session
         .liveliness()
         .declare_token(alive_key(run_id, side, token_host))
@@ -343,11 +359,6 @@ pub fn open_side(
         .with(RingChannel::new(256))
         .wait()
         .map_err(|e| setup("subscribing to the peers' liveliness", e))?;
-    let subscriber = session
-        .declare_subscriber(rx_key.clone())
-        .with(RingChannel::new(cfg.buffer_size))
-        .wait()
-        .map_err(|e| setup(&format!("subscriber on {rx_key}"), e))?;
     let publisher = declare_publisher(&session, &tx_key, cfg)?;
     let link = Rc::new(Link {
         session,
@@ -367,6 +378,7 @@ pub fn open_side(
             link,
             subscriber,
             pending: None,
+            end_when_gone: false,
             seqs: SeqTracker::default(),
             max_frame: cfg.max_frame,
             counts: RxCounts::default(),
@@ -492,6 +504,14 @@ impl ZenohRx {
             .collect()
     }
 
+    /// Makes an empty `drain` fail with `Disconnected` once the peer is `Gone`, as a closed
+    /// iceoryx2 service or in-process channel does: a robot host's loop then ends with its
+    /// trainer instead of waiting out its heartbeat timeout (a TCP peer leaves no closed channel).
+    pub fn end_when_peer_gone(mut self) -> Self {
+        self.end_when_gone = true;
+        self
+    }
+
     /// Blocks until a sample is there or `timeout` has passed; true if one is (the next `drain`
     /// hands it out). Zenoh delivers on its own threads, so a receiver that busy-polls `drain`
     /// competes with them for the cores; one that waits here lets them run (on a loaded 2-core
@@ -509,8 +529,9 @@ impl ZenohRx {
         }
     }
 
-    /// Takes one sample's frames to `f`: counts, size check, unpacking. Returns the frames handed out.
-    fn take(&mut self, sample: Sample, f: &mut dyn FnMut(&[u8])) -> usize {
+    /// Takes one sample's frames to `f` with the sample's key expression: counts, size check,
+    /// unpacking. Returns the frames handed out.
+    fn take(&mut self, sample: Sample, f: &mut dyn FnMut(&str, &[u8])) -> usize {
         let meta = parse_meta(&sample);
         if let Some([publisher, seq, _]) = meta {
             self.seqs.note(publisher, seq, &mut self.counts);
@@ -531,11 +552,44 @@ impl ZenohRx {
                 1
             }
         };
-        let (got, malformed) = crate::batch::unpack(&bytes, count, f);
+        let key = sample.key_expr().as_str();
+        let (got, malformed) = crate::batch::unpack(&bytes, count, &mut |fr| f(key, fr));
         if malformed {
             self.counts.malformed = self.counts.malformed.saturating_add(1);
         }
         got
+    }
+
+    /// [`FrameRx::drain`] that also says which key expression each frame came on: the trainer
+    /// tells the robot hosts apart by it (`cma/<run_id>/up/<host>`, see [`host_of`]). The key is
+    /// the publisher's claim, like everything unauthenticated; frames are still judged by the
+    /// envelope.
+    pub fn drain_keyed(&mut self, f: &mut dyn FnMut(&str, &[u8])) -> Result<usize, TransportError> {
+        let mut n = 0;
+        if let Some(s) = self.pending.take() {
+            n += self.take(s, f);
+        }
+        loop {
+            let sample = match self.subscriber.try_recv() {
+                Ok(Some(s)) => s,
+                Ok(None)
+                    if n == 0 && self.end_when_gone && self.peer_state() == PeerState::Gone =>
+                {
+                    return Err(TransportError::Disconnected(
+                        "the peer's Zenoh session is gone".into(),
+                    ))
+                }
+                Ok(None) => return Ok(n),
+                // Frames already handed out count; the error shows again next call.
+                Err(_) if n > 0 => return Ok(n),
+                Err(e) => {
+                    return Err(TransportError::Disconnected(format!(
+                        "zenoh receive failed: {e}"
+                    )))
+                }
+            };
+            n += self.take(sample, f);
+        }
     }
 
     /// This process's Zenoh session id (diagnostics).
@@ -550,24 +604,7 @@ impl FrameRx for ZenohRx {
     }
 
     fn drain(&mut self, f: &mut dyn FnMut(&[u8])) -> Result<usize, TransportError> {
-        let mut n = 0;
-        if let Some(s) = self.pending.take() {
-            n += self.take(s, f);
-        }
-        loop {
-            let sample = match self.subscriber.try_recv() {
-                Ok(Some(s)) => s,
-                Ok(None) => return Ok(n),
-                // Frames already handed out count; the error shows again next call.
-                Err(_) if n > 0 => return Ok(n),
-                Err(e) => {
-                    return Err(TransportError::Disconnected(format!(
-                        "zenoh receive failed: {e}"
-                    )))
-                }
-            };
-            n += self.take(sample, f);
-        }
+        self.drain_keyed(&mut |_, fr| f(fr))
     }
 }
 
@@ -640,7 +677,7 @@ mod tests {
 
     #[test]
     fn frames_cross_both_ways_whole_in_order_and_batched() {
-        let (_id, _ep, (mut ttx, mut trx), (mut stx, mut srx)) = pair("order");
+        let (id, _ep, (mut ttx, mut trx), (mut stx, mut srx)) = pair("order");
         for i in 0..500u32 {
             stx.send(&i.to_le_bytes()).unwrap();
         }
@@ -669,6 +706,16 @@ mod tests {
         assert_eq!(trx.counts(), RxCounts::default());
         assert_eq!(srx.counts(), RxCounts::default());
         assert_eq!(trx.hosts_alive(), vec!["h0".to_string()]);
+        stx.send(&[7]).unwrap();
+        let start = Instant::now();
+        let mut keyed = Vec::new();
+        while keyed.is_empty() && start.elapsed() < Duration::from_secs(20) {
+            trx.drain_keyed(&mut |k, f| keyed.push((k.to_string(), f.to_vec())))
+                .unwrap();
+        }
+        assert_eq!(keyed, vec![(up_key(&id, "h0"), vec![7])]);
+        assert_eq!(host_of(&keyed[0].0), Some("h0"));
+        assert_eq!(host_of(&down_key(&id)), None);
         assert_eq!(srx.host_state("trainer"), PeerState::Alive);
         // Too large a frame is refused, not truncated, and uses no sequence number.
         assert!(matches!(

@@ -621,6 +621,51 @@ mod tests {
     }
 
     #[test]
+    fn zenoh_runs_need_hosts_and_an_endpoint_and_say_what_is_accepted() {
+        let parse = |sets: &[&str]| {
+            let v: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+            ExperimentConfig::parse("z.toml", "", &v).map_err(|e| format!("{e:#}"))
+        };
+        let c = parse(&[
+            "run.transport=\"zenoh\"",
+            "run.robot_hosts=[\"h0\", \"h1\"]",
+        ])
+        .unwrap();
+        assert_eq!(c.run.transport, TransportKind::Zenoh);
+        assert_eq!(c.run.host_lost, HostLost::Wait);
+        let e = parse(&["run.transport=\"zenoh\""]).unwrap_err();
+        assert!(
+            e.contains("run.robot_hosts") && e.contains("at least one"),
+            "{e}"
+        );
+        let e = parse(&[
+            "run.transport=\"zenoh\"",
+            "run.robot_hosts=[\"h0\"]",
+            "run.zenoh_listen=\"127.0.0.1:7447\"",
+        ])
+        .unwrap_err();
+        assert!(
+            e.contains("run.zenoh_listen") && e.contains("tcp/<address>:<port>"),
+            "{e}"
+        );
+        let e = parse(&["run.transport=\"zenoh\"", "run.robot_hosts=[\"a/b\"]"]).unwrap_err();
+        assert!(
+            e.contains("run.robot_hosts") && e.contains("letters"),
+            "{e}"
+        );
+        let e = parse(&["run.transport=\"zenoh\"", "run.robot_hosts=[\"a\", \"a\"]"]).unwrap_err();
+        assert!(e.contains("twice"), "{e}");
+        let e = parse(&[
+            "run.transport=\"zenoh\"",
+            "run.robot_hosts=[\"a\"]",
+            "run.process=\"in-process\"",
+        ])
+        .unwrap_err();
+        assert!(e.contains("run.transport") && e.contains("separate"), "{e}");
+        assert!(parse(&["run.host_lost=\"later\""]).is_err());
+    }
+
+    #[test]
     fn known_map_turns_on_global_planning() {
         let c = ExperimentConfig::parse("x.toml", "", &["map.prior=true".into()]).unwrap();
         assert!(c.map.prior && c.agent.advice.global_plan);

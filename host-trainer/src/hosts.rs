@@ -279,3 +279,160 @@ impl SimRx for HostsRx {
         self.hosts.iter().any(|h| h.active)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use transport::iox2::Side;
+    use transport::zenoh::{open_side, Endpoint, ZenohConfig, ZenohTx};
+    use transport::FrameTx;
+
+    const RUN: u64 = 0x5EED_0000_0000_0042;
+
+    fn key() -> AuthKey {
+        AuthKey::new([9; 32])
+    }
+
+    struct Net {
+        hosts: HostsRx,
+        sims: Vec<(ZenohTx, ZenohRx)>,
+        seq: u64,
+    }
+
+    /// A trainer-side `HostsRx` on a free loopback port with robot hosts `names` connected.
+    fn net(tag: &str, names: &[&str], on_lost: HostLost, timeout: Duration) -> Net {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let ep = format!("tcp/127.0.0.1:{port}");
+        let id = format!("h{}-{tag}", std::process::id());
+        let (_tx, rx) = open_side(
+            &id,
+            Side::Trainer,
+            &ZenohConfig::new(Endpoint::Listen(ep.clone()), "trainer"),
+        )
+        .unwrap();
+        let all: Vec<String> = names.iter().map(|s| s.to_string()).collect();
+        let mut hosts = HostsRx::new(rx, &all, RUN, key(), timeout, on_lost);
+        let sims: Vec<_> = names
+            .iter()
+            .map(|n| {
+                let s = open_side(
+                    &id,
+                    Side::Sim,
+                    &ZenohConfig::new(Endpoint::Connect(ep.clone()), n),
+                )
+                .unwrap();
+                s.0.wait_for_peer(Duration::from_secs(20)).unwrap();
+                s
+            })
+            .collect();
+        let t = Instant::now();
+        while !hosts.missing().is_empty() && t.elapsed() < Duration::from_secs(20) {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert!(hosts.missing().is_empty());
+        hosts.start();
+        Net {
+            hosts,
+            sims,
+            seq: 1,
+        }
+    }
+
+    impl Net {
+        /// Host `i` sends a frame `[i, step]` (standing for its robots' frames), then its heartbeat.
+        fn step(&mut self, i: usize, step: u64) {
+            self.seq += 1;
+            self.send_beat(i, step, self.seq);
+        }
+        fn send_beat(&mut self, i: usize, step: u64, seq: u64) {
+            let hb = Message::Heartbeat(Heartbeat {
+                role: Role::Sim,
+                step,
+                time_ms: 0,
+                rejected: i as u64,
+            });
+            let mut buf = [0u8; MAX_FRAME];
+            let n = shared::encode(&hb, RUN, seq, &key(), &mut buf).unwrap();
+            let other = [i as u8, step as u8];
+            self.sims[i].0.send_batch(&[&other, &buf[..n]]).unwrap();
+        }
+        /// Drains for a while; returns the other frames and the steps of the heartbeats released.
+        fn drain(&mut self) -> (Vec<Vec<u8>>, Vec<u64>) {
+            let (mut other, mut beats) = (Vec::new(), Vec::new());
+            let t = Instant::now();
+            while t.elapsed() < Duration::from_millis(300) {
+                self.hosts
+                    .drain(&mut |f| match shared::decode(f, RUN, &key()) {
+                        Ok((_, Message::Heartbeat(b))) => beats.push(b.step),
+                        _ => other.push(f.to_vec()),
+                    })
+                    .unwrap();
+                std::thread::sleep(Duration::from_millis(2));
+            }
+            (other, beats)
+        }
+    }
+
+    #[test]
+    fn a_step_is_released_once_every_host_reported_it() {
+        let mut n = net(
+            "lockstep",
+            &["a", "b"],
+            HostLost::Wait,
+            Duration::from_secs(60),
+        );
+        n.step(0, 1);
+        let (other, beats) = n.drain();
+        assert_eq!(other, vec![vec![0, 1]], "frames pass through at once");
+        assert!(beats.is_empty(), "b has not reported step 1");
+        n.step(1, 1);
+        let (other, beats) = n.drain();
+        assert_eq!(other, vec![vec![1, 1]]);
+        assert_eq!(beats, vec![1]);
+        // A replayed heartbeat of a (its sequence number again) is counted and releases nothing.
+        let seq = n.seq;
+        n.send_beat(0, 2, seq - 1);
+        n.step(1, 2);
+        let (_, beats) = n.drain();
+        assert!(beats.is_empty(), "a's step 2 came only as a replay");
+        assert_eq!(n.hosts.replayed_heartbeats, 1);
+        n.step(0, 2);
+        assert_eq!(n.drain().1, vec![2]);
+        assert!(n.hosts.sim_alive());
+    }
+
+    #[test]
+    fn a_lost_host_is_dropped_under_continue_and_waited_for_under_wait() {
+        for on_lost in [HostLost::Continue, HostLost::Wait] {
+            let mut n = net("lost", &["a", "b"], on_lost, Duration::from_millis(200));
+            n.step(0, 1);
+            n.step(1, 1);
+            assert_eq!(n.drain().1, vec![1]);
+            // b goes silent (its process hangs); a reports step 2 and waits.
+            n.step(0, 2);
+            let (_, beats) = n.drain();
+            let (_, later) = n.drain();
+            let released: Vec<u64> = beats.into_iter().chain(later).collect();
+            match on_lost {
+                HostLost::Continue => {
+                    assert_eq!(released, vec![2], "b dropped after its silence");
+                    assert_eq!(n.hosts.active(), vec!["a".to_string()]);
+                }
+                HostLost::Wait => {
+                    assert!(released.is_empty(), "still waiting for b");
+                    assert_eq!(n.hosts.active().len(), 2);
+                }
+            }
+            // a disconnects as well.
+            let (_a_tx, _a_rx) = n.sims.remove(0);
+            drop((_a_tx, _a_rx));
+            let _ = n.drain();
+            let _ = n.drain();
+            assert_eq!(n.hosts.sim_alive(), on_lost == HostLost::Wait);
+        }
+    }
+}

@@ -156,3 +156,62 @@ fn lockstep_gives_up_without_a_trainer_and_free_running_does_not_wait() {
     assert_eq!(stats.steps, 10);
     assert_eq!(stats.frames_up, 2 * 10);
 }
+
+/// Transitions per robot and heartbeats of a 10-step free run of 4 robots sending `own`'s frames.
+fn frames_up(
+    own: Option<std::ops::Range<u16>>,
+) -> (std::collections::BTreeMap<u16, u64>, u64, u64) {
+    let (mut up_tx, mut up_rx) = mem_pair();
+    let (_down_tx, mut down_rx) = mem_pair();
+    let mut s = sim(4);
+    let stats = serve::run(
+        &mut s,
+        &mut up_tx,
+        &mut down_rx,
+        Mode::FreeRunning {
+            period: Duration::ZERO,
+        },
+        &Budget {
+            steps: Some(10),
+            own_robots: own,
+            ..Budget::default()
+        },
+    )
+    .unwrap();
+    let mut robots = std::collections::BTreeMap::<u16, u64>::new();
+    let mut beats = 0;
+    up_rx
+        .drain(&mut |f| match shared::decode(f, RUN, &key()) {
+            Ok((_, Message::Transition(t))) => *robots.entry(t.robot).or_default() += 1,
+            Ok((_, Message::Heartbeat(_))) => beats += 1,
+            _ => {}
+        })
+        .unwrap();
+    (robots, beats, stats.frames_up)
+}
+
+/// A robot host that owns robots 1..3 of 4 sends exactly their frames of the same world (the
+/// whole world still steps), plus its heartbeat every step.
+#[test]
+fn a_robot_host_sends_only_its_own_robots_frames() {
+    let (all, all_beats, _) = frames_up(None);
+    let (own, beats, up) = frames_up(Some(1..3));
+    assert_eq!((all_beats, beats), (10, 10));
+    assert_eq!(
+        all.keys().copied().collect::<Vec<_>>(),
+        vec![0, 1, 2, 3],
+        "{all:?}"
+    );
+    assert_eq!(
+        own.keys().copied().collect::<Vec<_>>(),
+        vec![1, 2],
+        "{own:?}"
+    );
+    assert_eq!(
+        (own[&1], own[&2]),
+        (all[&1], all[&2]),
+        "same world, same frames"
+    );
+    assert!(own[&1] > 0);
+    assert_eq!(up, own.values().sum::<u64>());
+}

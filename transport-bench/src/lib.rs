@@ -633,6 +633,9 @@ struct Latencies {
 /// the machine (other processes) hits all three alike. Returns sorted one-way
 /// latencies (env, raw, uds) and the envelope length.
 fn latencies(frames: usize) -> anyhow::Result<Latencies> {
+    // Zenoh first: its session set-up has once taken over 30 s on this loaded machine, and the
+    // socket echo processes give up after 30 s without a frame.
+    let mut zenoh = over_zenoh::ZenohLink::open()?;
     let mut env = EnvLink::open(true)?;
     env.round_trip(0)?;
     let frame_len = env.frame_len;
@@ -641,7 +644,6 @@ fn latencies(frames: usize) -> anyhow::Result<Latencies> {
     let mut raw_copy = RawLink::open(frame_len, true)?;
     let mut uds = UdsLink::open(true, frame_len)?;
     let mut uds_raw = UdsLink::open(false, frame_len)?;
-    let mut zenoh = over_zenoh::ZenohLink::open()?;
     let mut out: [Vec<u64>; 7] = Default::default();
     let blocks = frames.div_ceil(BLOCK).max(1);
     let per_block = frames.div_ceil(blocks);

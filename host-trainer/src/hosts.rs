@@ -1,0 +1,438 @@
+//! Several robot hosts, one trainer: the trainer's view of a run spread over hosts (Zenoh).
+//!
+//! Every robot host simulates the same world deterministically and sends only its own robots'
+//! frames (`sim_host::serve::Budget::own_robots`, docs/sim.md), each with its own sim heartbeat
+//! per step. The trainer's loop knows one sim; [`HostsRx`] makes the hosts look like one:
+//! transitions and requests pass through unchanged, and each host's authenticated
+//! `Heartbeat{Sim, t}` is taken (per-host replay check) and held until **every** host still in
+//! the run has reported step t. Then one heartbeat of step t goes to the trainer, encoded here
+//! under the run key with this receiver's own increasing sequence number (the hosts' numbers
+//! start at their own clocks, so one stream of them would not increase). As each host sends its
+//! step's frames before its heartbeat, the trainer has the whole group of step t when it sees
+//! it; it then answers `Heartbeat{Trainer, t}`, which releases every host for step t+1: lockstep
+//! across hosts, with the same groups, in the same order, as one host would give.
+//!
+//! A host that goes silent: its liveliness token gone (its process or connection ended), or
+//! nothing from it for `run.peer_timeout_s` while another host has already reported a newer
+//! step. `run.host_lost` chooses: `wait` keeps waiting for it (the run stands still, a line on
+//! stderr says for whom), `continue` drops it from the run, and the others go on (its robots'
+//! transitions are then missing: `incomplete_groups` counts those steps). When every host is
+//! dropped, the sim counts as gone (`sim_alive` false).
+
+use crate::config::HostLost;
+use crate::trainer::SimRx;
+use shared::envelope::claimed_kind;
+use shared::replay::LastSeq;
+use shared::{AuthKey, Heartbeat, Kind, Message, Role, MAX_FRAME};
+use std::time::{Duration, Instant};
+use transport::zenoh::{host_of, ZenohRx};
+use transport::{FrameRx, PeerState, RxCounts, TransportError};
+
+/// What the trainer knows of one robot host.
+#[derive(Debug)]
+struct Host {
+    name: String,
+    /// Still part of the run (false once dropped under `host_lost = continue`).
+    active: bool,
+    /// Last step it reported, if any.
+    step: Option<u64>,
+    last_seq: LastSeq,
+    /// When its last heartbeat came.
+    heard: Instant,
+    /// Frames its robots rejected, as its last heartbeat said.
+    rejected: u64,
+    /// A wait for it was reported on stderr (once per silence).
+    reported: bool,
+}
+
+/// The robot hosts of a run behind one [`SimRx`] (see the module doc).
+pub struct HostsRx {
+    rx: ZenohRx,
+    hosts: Vec<Host>,
+    run_id: u64,
+    key: AuthKey,
+    seq: u64,
+    /// The last step released to the trainer.
+    released: Option<u64>,
+    timeout: Duration,
+    on_lost: HostLost,
+    /// Genuine sim heartbeats on keys of no configured host (counted, not passed on).
+    pub foreign_heartbeats: u64,
+    /// Sim heartbeats whose sequence number was not newer than their host's last (replays:
+    /// counted here, not passed on, as the trainer could not tell them from this receiver's own).
+    pub replayed_heartbeats: u64,
+}
+
+impl HostsRx {
+    /// `hosts`: the configured robot host names (`run.robot_hosts`).
+    pub fn new(
+        rx: ZenohRx,
+        hosts: &[String],
+        run_id: u64,
+        key: AuthKey,
+        timeout: Duration,
+        on_lost: HostLost,
+    ) -> HostsRx {
+        let now = Instant::now();
+        HostsRx {
+            rx,
+            hosts: hosts
+                .iter()
+                .map(|h| Host {
+                    name: h.clone(),
+                    active: true,
+                    step: None,
+                    last_seq: LastSeq::NEW,
+                    heard: now,
+                    rejected: 0,
+                    reported: false,
+                })
+                .collect(),
+            run_id,
+            key,
+            seq: transport::host_seq_start(),
+            released: None,
+            timeout,
+            on_lost,
+            foreign_heartbeats: 0,
+            replayed_heartbeats: 0,
+        }
+    }
+
+    /// Starts the silence clocks: call once every host is connected (the wait for the hosts is
+    /// no silence).
+    pub fn start(&mut self) {
+        let now = Instant::now();
+        for h in &mut self.hosts {
+            h.heard = now;
+        }
+    }
+
+    /// The configured hosts whose liveliness token is not there (yet, or any more).
+    pub fn missing(&self) -> Vec<String> {
+        let alive = self.rx.hosts_alive();
+        self.hosts
+            .iter()
+            .filter(|h| !alive.contains(&h.name))
+            .map(|h| h.name.clone())
+            .collect()
+    }
+
+    /// Hosts still in the run.
+    pub fn active(&self) -> Vec<String> {
+        self.hosts
+            .iter()
+            .filter(|h| h.active)
+            .map(|h| h.name.clone())
+            .collect()
+    }
+
+    /// Takes one heartbeat of `host`; returns the step to release, if this completed one.
+    fn on_beat(&mut self, host: &str, seq: u64, b: &Heartbeat) -> Result<Option<u64>, ()> {
+        let Some(h) = self.hosts.iter_mut().find(|h| h.name == host) else {
+            self.foreign_heartbeats += 1;
+            return Ok(None);
+        };
+        if !h.last_seq.accept(seq) {
+            return Err(());
+        }
+        h.step = Some(h.step.map_or(b.step, |s| s.max(b.step)));
+        h.heard = Instant::now();
+        h.rejected = b.rejected;
+        h.reported = false;
+        Ok(self.complete())
+    }
+
+    /// The newest step every active host has reported, if newer than the last released.
+    fn complete(&self) -> Option<u64> {
+        let mut min: Option<u64> = None;
+        for h in self.hosts.iter().filter(|h| h.active) {
+            let s = h.step?;
+            min = Some(min.map_or(s, |m| m.min(s)));
+        }
+        let m = min?;
+        match self.released {
+            Some(r) if m <= r => None,
+            _ => Some(m),
+        }
+    }
+
+    /// The heartbeat of `step` for the trainer, under the run key.
+    fn release(&mut self, step: u64, f: &mut dyn FnMut(&[u8])) {
+        self.released = Some(step);
+        self.seq = self.seq.saturating_add(1);
+        let rejected = self
+            .hosts
+            .iter()
+            .fold(0u64, |a, h| a.saturating_add(h.rejected));
+        let hb = Message::Heartbeat(Heartbeat {
+            role: Role::Sim,
+            step,
+            time_ms: 0,
+            rejected,
+        });
+        let mut buf = [0u8; MAX_FRAME];
+        // Our own frame of a fixed kind: encoding cannot fail short of a bug; then the trainer
+        // simply sees no heartbeat and the silence handling applies.
+        if let Ok(n) = shared::encode(&hb, self.run_id, self.seq, &self.key, &mut buf) {
+            f(&buf[..n]);
+        }
+    }
+
+    /// Notices hosts gone or silent and applies `run.host_lost`; may release a step.
+    fn check_silence(&mut self, f: &mut dyn FnMut(&[u8])) {
+        let newest = self.hosts.iter().filter_map(|h| h.step).max();
+        let mut dropped = false;
+        for i in 0..self.hosts.len() {
+            let h = &self.hosts[i];
+            if !h.active {
+                continue;
+            }
+            let gone = self.rx.host_state(&h.name) == PeerState::Gone;
+            let behind = match (h.step, newest) {
+                (Some(s), Some(n)) => s < n,
+                (None, Some(_)) => true,
+                _ => false,
+            };
+            let silent = behind && h.heard.elapsed() > self.timeout;
+            if !(gone || silent) {
+                continue;
+            }
+            let why = if gone {
+                "its connection is gone".to_string()
+            } else {
+                format!("silent for more than {:.1} s", self.timeout.as_secs_f64())
+            };
+            match self.on_lost {
+                HostLost::Wait => {
+                    if !self.hosts[i].reported {
+                        eprintln!(
+                            "robot host {}: {why}; waiting for it (run.host_lost = \"wait\")",
+                            self.hosts[i].name
+                        );
+                        self.hosts[i].reported = true;
+                    }
+                }
+                HostLost::Continue => {
+                    eprintln!(
+                        "robot host {}: {why}; going on without it (run.host_lost = \"continue\")",
+                        self.hosts[i].name
+                    );
+                    self.hosts[i].active = false;
+                    dropped = true;
+                }
+            }
+        }
+        if dropped {
+            if let Some(s) = self.complete() {
+                self.release(s, f);
+            }
+        }
+    }
+}
+
+impl FrameRx for HostsRx {
+    fn drain(&mut self, f: &mut dyn FnMut(&[u8])) -> Result<usize, TransportError> {
+        let mut n = 0;
+        let mut beats: Vec<(String, u64, Heartbeat)> = Vec::new();
+        let (run_id, key) = (self.run_id, &self.key);
+        let res = self.rx.drain_keyed(&mut |k, frame| {
+            if claimed_kind(frame) == Some(Kind::Heartbeat) {
+                if let (Some(host), Ok((h, Message::Heartbeat(b)))) =
+                    (host_of(k), shared::decode(frame, run_id, key))
+                {
+                    if b.role == Role::Sim {
+                        beats.push((host.to_string(), h.seq, b));
+                        return;
+                    }
+                }
+            }
+            // Everything else (and heartbeats that do not decode: the trainer counts them).
+            f(frame);
+            n += 1;
+        });
+        // Heartbeats after the drain: in lockstep every host sent its step's frames before its
+        // heartbeat, and none sends the next step's before the trainer's answer, so the frames
+        // just passed on belong to the step released here (or an earlier one).
+        for (host, seq, b) in beats {
+            match self.on_beat(&host, seq, &b) {
+                Ok(Some(step)) => {
+                    self.release(step, f);
+                    n += 1;
+                }
+                Ok(None) => {}
+                Err(()) => self.replayed_heartbeats += 1,
+            }
+        }
+        self.check_silence(f);
+        res?;
+        Ok(n)
+    }
+
+    fn counts(&self) -> RxCounts {
+        self.rx.counts()
+    }
+}
+
+impl SimRx for HostsRx {
+    fn sim_alive(&self) -> bool {
+        self.hosts.iter().any(|h| h.active)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use transport::iox2::Side;
+    use transport::zenoh::{open_side, Endpoint, ZenohConfig, ZenohTx};
+    use transport::FrameTx;
+
+    const RUN: u64 = 0x5EED_0000_0000_0042;
+
+    fn key() -> AuthKey {
+        AuthKey::new([9; 32])
+    }
+
+    struct Net {
+        hosts: HostsRx,
+        sims: Vec<(ZenohTx, ZenohRx)>,
+        seq: u64,
+    }
+
+    /// A trainer-side `HostsRx` on a free loopback port with robot hosts `names` connected.
+    fn net(tag: &str, names: &[&str], on_lost: HostLost, timeout: Duration) -> Net {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let ep = format!("tcp/127.0.0.1:{port}");
+        let id = format!("h{}-{tag}", std::process::id());
+        let (_tx, rx) = open_side(
+            &id,
+            Side::Trainer,
+            &ZenohConfig::new(Endpoint::Listen(ep.clone()), "trainer"),
+        )
+        .unwrap();
+        let all: Vec<String> = names.iter().map(|s| s.to_string()).collect();
+        let mut hosts = HostsRx::new(rx, &all, RUN, key(), timeout, on_lost);
+        let sims: Vec<_> = names
+            .iter()
+            .map(|n| {
+                let s = open_side(
+                    &id,
+                    Side::Sim,
+                    &ZenohConfig::new(Endpoint::Connect(ep.clone()), n),
+                )
+                .unwrap();
+                s.0.wait_for_peer(Duration::from_secs(20)).unwrap();
+                s
+            })
+            .collect();
+        let t = Instant::now();
+        while !hosts.missing().is_empty() && t.elapsed() < Duration::from_secs(20) {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert!(hosts.missing().is_empty());
+        hosts.start();
+        Net {
+            hosts,
+            sims,
+            seq: 1,
+        }
+    }
+
+    impl Net {
+        /// Host `i` sends a frame `[i, step]` (standing for its robots' frames), then its heartbeat.
+        fn step(&mut self, i: usize, step: u64) {
+            self.seq += 1;
+            self.send_beat(i, step, self.seq);
+        }
+        fn send_beat(&mut self, i: usize, step: u64, seq: u64) {
+            let hb = Message::Heartbeat(Heartbeat {
+                role: Role::Sim,
+                step,
+                time_ms: 0,
+                rejected: i as u64,
+            });
+            let mut buf = [0u8; MAX_FRAME];
+            let n = shared::encode(&hb, RUN, seq, &key(), &mut buf).unwrap();
+            let other = [i as u8, step as u8];
+            self.sims[i].0.send_batch(&[&other, &buf[..n]]).unwrap();
+        }
+        /// Drains for a while; returns the other frames and the steps of the heartbeats released.
+        fn drain(&mut self) -> (Vec<Vec<u8>>, Vec<u64>) {
+            let (mut other, mut beats) = (Vec::new(), Vec::new());
+            let t = Instant::now();
+            while t.elapsed() < Duration::from_millis(300) {
+                self.hosts
+                    .drain(&mut |f| match shared::decode(f, RUN, &key()) {
+                        Ok((_, Message::Heartbeat(b))) => beats.push(b.step),
+                        _ => other.push(f.to_vec()),
+                    })
+                    .unwrap();
+                std::thread::sleep(Duration::from_millis(2));
+            }
+            (other, beats)
+        }
+    }
+
+    #[test]
+    fn a_step_is_released_once_every_host_reported_it() {
+        let mut n = net(
+            "lockstep",
+            &["a", "b"],
+            HostLost::Wait,
+            Duration::from_secs(60),
+        );
+        n.step(0, 1);
+        let (other, beats) = n.drain();
+        assert_eq!(other, vec![vec![0, 1]], "frames pass through at once");
+        assert!(beats.is_empty(), "b has not reported step 1");
+        n.step(1, 1);
+        let (other, beats) = n.drain();
+        assert_eq!(other, vec![vec![1, 1]]);
+        assert_eq!(beats, vec![1]);
+        // A replayed heartbeat of a (its sequence number again) is counted and releases nothing.
+        let seq = n.seq;
+        n.send_beat(0, 2, seq - 1);
+        n.step(1, 2);
+        let (_, beats) = n.drain();
+        assert!(beats.is_empty(), "a's step 2 came only as a replay");
+        assert_eq!(n.hosts.replayed_heartbeats, 1);
+        n.step(0, 2);
+        assert_eq!(n.drain().1, vec![2]);
+        assert!(n.hosts.sim_alive());
+    }
+
+    #[test]
+    fn a_lost_host_is_dropped_under_continue_and_waited_for_under_wait() {
+        for on_lost in [HostLost::Continue, HostLost::Wait] {
+            let mut n = net("lost", &["a", "b"], on_lost, Duration::from_millis(200));
+            n.step(0, 1);
+            n.step(1, 1);
+            assert_eq!(n.drain().1, vec![1]);
+            // b goes silent (its process hangs); a reports step 2 and waits.
+            n.step(0, 2);
+            let (_, beats) = n.drain();
+            let (_, later) = n.drain();
+            let released: Vec<u64> = beats.into_iter().chain(later).collect();
+            match on_lost {
+                HostLost::Continue => {
+                    assert_eq!(released, vec![2], "b dropped after its silence");
+                    assert_eq!(n.hosts.active(), vec!["a".to_string()]);
+                }
+                HostLost::Wait => {
+                    assert!(released.is_empty(), "still waiting for b");
+                    assert_eq!(n.hosts.active().len(), 2);
+                }
+            }
+            // a disconnects as well.
+            let (_a_tx, _a_rx) = n.sims.remove(0);
+            drop((_a_tx, _a_rx));
+            let _ = n.drain();
+            let _ = n.drain();
+            assert_eq!(n.hosts.sim_alive(), on_lost == HostLost::Wait);
+        }
+    }
+}

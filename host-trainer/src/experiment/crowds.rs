@@ -31,7 +31,6 @@ use host_trainer::config::ExperimentConfig;
 use host_trainer::run_dir::write_atomic;
 use serde::{Deserialize, Serialize};
 use sim_host::scenario::Kind;
-use std::collections::BTreeMap;
 use std::fmt::Write;
 use std::path::{Path, PathBuf};
 
@@ -799,27 +798,7 @@ pub fn render_report(r: &CrowdsResults, figs: &[String]) -> String {
         }
         let _ = writeln!(s);
     }
-    let failed: Vec<&TestRecord> = r.tests.iter().filter(|t| t.error.is_some()).collect();
-    if !failed.is_empty() {
-        let _ = writeln!(s, "## Tests that did not run\n");
-        let mut by: BTreeMap<String, Vec<String>> = BTreeMap::new();
-        for t in failed {
-            by.entry(t.error.clone().unwrap_or_default())
-                .or_default()
-                .push(format!("{} s{} {} {}r", t.method, t.seed, t.map, t.robots));
-        }
-        for (e, ts) in by {
-            let _ = writeln!(s, "- {e}: {} test(s) ({})", ts.len(), ts.join(", "));
-        }
-        let _ = writeln!(s);
-    }
-    let bad: Vec<&RunRecord> = r.runs.iter().filter(|x| x.error.is_some()).collect();
-    if !bad.is_empty() {
-        let _ = writeln!(s, "## Failed training runs\n");
-        for x in bad {
-            let _ = writeln!(s, "- {}: {}", x.name, x.error.as_deref().unwrap_or(""));
-        }
-    }
+    super::transfer::failures_section(&mut s, &r.tests, &r.runs);
     s
 }
 

@@ -804,10 +804,18 @@ pub fn render_report(r: &TransferResults, figs: &[String]) -> String {
         }
         let _ = writeln!(s);
     }
-    let failed: Vec<&TestRecord> = r.tests.iter().filter(|t| t.error.is_some()).collect();
+    failures_section(&mut s, &r.tests, &r.runs);
+    s
+}
+
+/// The report's closing sections: tests that did not run (one line per distinct reason, with the
+/// tests it affected) and training runs that failed; nothing when there are none. Shared by the
+/// plans that test trained runs on other maps (transfer, crowds).
+pub(super) fn failures_section(s: &mut String, tests: &[TestRecord], runs: &[RunRecord]) {
+    use std::fmt::Write;
+    let failed: Vec<&TestRecord> = tests.iter().filter(|t| t.error.is_some()).collect();
     if !failed.is_empty() {
         let _ = writeln!(s, "## Tests that did not run\n");
-        // One line per distinct reason, with the tests it affected.
         let mut by: BTreeMap<String, Vec<String>> = BTreeMap::new();
         for t in failed {
             by.entry(t.error.clone().unwrap_or_default())
@@ -819,14 +827,13 @@ pub fn render_report(r: &TransferResults, figs: &[String]) -> String {
         }
         let _ = writeln!(s);
     }
-    let bad: Vec<&RunRecord> = r.runs.iter().filter(|x| x.error.is_some()).collect();
+    let bad: Vec<&RunRecord> = runs.iter().filter(|x| x.error.is_some()).collect();
     if !bad.is_empty() {
         let _ = writeln!(s, "## Failed training runs\n");
         for x in bad {
             let _ = writeln!(s, "- {}: {}", x.name, x.error.as_deref().unwrap_or(""));
         }
     }
-    s
 }
 
 /// Team success per map with `n` robots: one dot per seed, one colour per method.

@@ -278,6 +278,10 @@ impl SimRx for HostsRx {
     fn sim_alive(&self) -> bool {
         self.hosts.iter().any(|h| h.active)
     }
+    fn dropped_heartbeats(&self) -> u64 {
+        self.replayed_heartbeats
+            .saturating_add(self.foreign_heartbeats)
+    }
 }
 
 #[cfg(test)]
@@ -400,6 +404,7 @@ mod tests {
         let (_, beats) = n.drain();
         assert!(beats.is_empty(), "a's step 2 came only as a replay");
         assert_eq!(n.hosts.replayed_heartbeats, 1);
+        assert_eq!(n.hosts.dropped_heartbeats(), 1, "what reaches progress.csv");
         n.step(0, 2);
         assert_eq!(n.drain().1, vec![2]);
         assert!(n.hosts.sim_alive());

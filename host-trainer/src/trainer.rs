@@ -60,6 +60,11 @@ pub enum StopReason {
 /// liveness; in-process: the sim thread is running).
 pub trait SimRx: FrameRx {
     fn sim_alive(&self) -> bool;
+    /// Robot hosts' sim heartbeats this receiver dropped before the trainer saw them (replays,
+    /// hosts not in the run): only a receiver that merges several robot hosts has any.
+    fn dropped_heartbeats(&self) -> u64 {
+        0
+    }
 }
 
 impl SimRx for transport::iox2::Iox2Rx {
@@ -115,6 +120,9 @@ pub struct Counters {
     /// Frames the robots' side rejected (bad tag, wrong run, replays...): the robots' and the
     /// sim's own, as the last sim heartbeat reported them.
     pub robots_rejected: u64,
+    /// Several robot hosts (Zenoh): their sim heartbeats dropped as replays or from hosts not in
+    /// the run, before the trainer's decoder (`SimRx::dropped_heartbeats`).
+    pub host_heartbeats_dropped: u64,
     pub last_losses: Option<Losses>,
     /// Generated worlds: the one the last transitions came from, and changes seen.
     pub world: u64,
@@ -575,6 +583,7 @@ impl Trainer {
             }
         });
         self.counters.transport = link.rx.counts();
+        self.counters.host_heartbeats_dropped = link.rx.dropped_heartbeats();
         if let Err(e) = res {
             return Err(SimGoneError(e.to_string()).into());
         }
@@ -893,7 +902,7 @@ struct ProgressLog {
 }
 
 const PROGRESS_HEADER: &str =
-    "wall_s,env_step,trainer_step,updates,attempts,team_success_rate,recent_success_rate,replay_len,policy_version,dropped_frames,replayed_frames,transport_lost,transport_reordered,transport_malformed,transport_oversize,robots_rejected,validation_score,best_validation_score";
+    "wall_s,env_step,trainer_step,updates,attempts,team_success_rate,recent_success_rate,replay_len,policy_version,dropped_frames,replayed_frames,transport_lost,transport_reordered,transport_malformed,transport_oversize,robots_rejected,validation_score,best_validation_score,host_heartbeats_dropped";
 
 impl ProgressLog {
     fn open(path: &std::path::Path) -> anyhow::Result<ProgressLog> {
@@ -913,7 +922,7 @@ impl ProgressLog {
         let s = t.learner.stats();
         writeln!(
             self.file,
-            "{:.3},{},{},{},{},{:.4},{:.4},{},{},{},{},{},{},{},{},{},{},{}",
+            "{:.3},{},{},{},{},{:.4},{:.4},{},{},{},{},{},{},{},{},{},{},{},{}",
             t.wall_s(),
             t.state.env_step,
             t.state.trainer_step,
@@ -931,7 +940,8 @@ impl ProgressLog {
             t.counters.transport.oversize,
             t.counters.robots_rejected,
             csv_score(t.state.validation_score),
-            csv_score(t.state.best_validation_score)
+            csv_score(t.state.best_validation_score),
+            t.counters.host_heartbeats_dropped
         )?;
         self.file.flush()?;
         Ok(())

@@ -375,7 +375,7 @@ fn validation_keeps_the_best_checkpoint_and_eval_uses_it() {
             .lines()
             .next()
             .unwrap()
-            .ends_with(",validation_score,best_validation_score"),
+            .ends_with(",validation_score,best_validation_score,host_heartbeats_dropped"),
         "{progress}"
     );
     assert!(val["best_score"].as_f64().unwrap() > 0.0, "{val}");

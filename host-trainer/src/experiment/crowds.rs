@@ -101,12 +101,7 @@ pub struct CrowdsResults {
 
 /// Is `kind` a crowds plan (`crowds`, or a plan file with a `train_plan`)?
 pub fn is_crowds(kind: &str) -> bool {
-    kind == "crowds"
-        || (kind.ends_with(".toml")
-            && std::fs::read_to_string(kind)
-                .ok()
-                .and_then(|t| t.parse::<toml::Table>().ok())
-                .is_some_and(|t| t.contains_key("train_plan")))
+    plan::names_plan(kind, "crowds", "train_plan")
 }
 
 /// Loads `configs/experiments/crowds.toml` or a plan file, and checks it.
@@ -116,14 +111,7 @@ pub fn load_plan(kind: &str) -> anyhow::Result<CrowdsPlan> {
     } else {
         PathBuf::from(kind)
     };
-    let text = std::fs::read_to_string(&path).with_context(|| {
-        format!(
-            "reading plan {} (run from the repository root)",
-            path.display()
-        )
-    })?;
-    let plan: CrowdsPlan =
-        toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let plan: CrowdsPlan = plan::read_plan(&path)?;
     let at = path.display();
     for s in &plan.scenarios {
         s.parse::<Kind>()

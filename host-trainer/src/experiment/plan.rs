@@ -5,7 +5,7 @@ use super::Options;
 use anyhow::{bail, Context};
 use host_trainer::learners::{self, LearnerInfo};
 use serde::{Deserialize, Serialize};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// One environment of a plan.
 #[derive(Debug, Clone, Deserialize, Serialize)]
@@ -95,16 +95,31 @@ pub fn load_plan(kind: &str) -> anyhow::Result<Plan> {
             ),
         }
     };
-    let text = std::fs::read_to_string(&path).with_context(|| {
+    let plan: Plan = read_plan(&path)?;
+    check_variants(&path, &plan.variant)?;
+    Ok(plan)
+}
+
+/// Reads and parses a plan file, naming the file in every error.
+pub(super) fn read_plan<T: serde::de::DeserializeOwned>(path: &Path) -> anyhow::Result<T> {
+    let text = std::fs::read_to_string(path).with_context(|| {
         format!(
             "reading plan {} (run from the repository root)",
             path.display()
         )
     })?;
-    let plan: Plan =
-        toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    check_variants(&path, &plan.variant)?;
-    Ok(plan)
+    toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+}
+
+/// Whether `kind` names the built-in plan `name`, or a plan file with the top-level key `key`
+/// (how each plan kind tells its files apart).
+pub(super) fn names_plan(kind: &str, name: &str, key: &str) -> bool {
+    kind == name
+        || (kind.ends_with(".toml")
+            && std::fs::read_to_string(kind)
+                .ok()
+                .and_then(|t| t.parse::<toml::Table>().ok())
+                .is_some_and(|t| t.contains_key(key)))
 }
 
 /// Where and how an experiment runs, from its command line and its plan's values.

@@ -19,7 +19,7 @@ use super::plan::{self, EnvSpec, Plan, VariantSpec};
 use super::records::{load_results, RunRecord};
 use super::stats::{median, num_spread, pct_spread};
 use super::Options;
-use anyhow::{bail, Context};
+use anyhow::bail;
 use host_trainer::calibration::{self, Calibration};
 use host_trainer::config::ExperimentConfig;
 use host_trainer::eval::{self, EvalOptions, EvalResult};
@@ -189,12 +189,7 @@ pub struct TransferResults {
 
 /// Is `kind` a transfer plan (`transfer`, or a plan file with a `train_config`)?
 pub fn is_transfer(kind: &str) -> bool {
-    kind == "transfer"
-        || (kind.ends_with(".toml")
-            && std::fs::read_to_string(kind)
-                .ok()
-                .and_then(|t| t.parse::<toml::Table>().ok())
-                .is_some_and(|t| t.contains_key("train_config")))
+    plan::names_plan(kind, "transfer", "train_config")
 }
 
 /// Loads `configs/experiments/transfer.toml` or a plan file.
@@ -204,14 +199,7 @@ pub fn load_plan(kind: &str) -> anyhow::Result<TransferPlan> {
     } else {
         PathBuf::from(kind)
     };
-    let text = std::fs::read_to_string(&path).with_context(|| {
-        format!(
-            "reading plan {} (run from the repository root)",
-            path.display()
-        )
-    })?;
-    let plan: TransferPlan =
-        toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let plan: TransferPlan = plan::read_plan(&path)?;
     plan::check_variants(&path, &plan.variant)?;
     for b in &plan.baseline {
         if !matches!(b.driver.as_str(), "advice" | "random") {

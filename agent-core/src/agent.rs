@@ -657,6 +657,18 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
         }
     }
 
+    /// The point the observation's heading entry and the reward's heading term face for `goal`:
+    /// the global route's waypoint of the last self-advice step with `AdviceConfig::route_heading`
+    /// (and self-advice and global planning on), else the goal (the paper).
+    fn heading_target(&self, goal: (f32, f32)) -> (f32, f32) {
+        let a = &self.cfg.advice;
+        if a.route_heading && a.global_plan && a.on {
+            self.advice.route_target(goal)
+        } else {
+            goal
+        }
+    }
+
     /// The observation s_t (docs/architecture.md), with the nearest neighbour's forecast.
     fn observe(&self, frame: &SensorFrame) -> [f32; OBS_DIM] {
         let pose = frame.pose;
@@ -669,6 +681,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             &pose,
             &frame.ranges,
             frame.goal,
+            self.heading_target(frame.goal),
             self.goal_dist0,
             nearest,
             self.cfg.world.max_range,
@@ -713,7 +726,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
                     goal_distance(&pose, p.goal)
                 },
                 d0: p.goal_dist0,
-                heading_error: heading_error(&pose, p.goal),
+                heading_error: heading_error(&pose, self.heading_target(p.goal)),
                 min_beam,
                 collided: frame.collided,
                 goal_reached: frame.goal_reached,

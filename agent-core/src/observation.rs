@@ -157,13 +157,16 @@ fn clamp_or(v: f32, lo: f32, hi: f32, nan: f32) -> f32 {
     }
 }
 
-/// Builds the observation. `goal_dist0` is the distance when the goal was set; `neighbour_pred` is
+/// Builds the observation. `heading_to` is the point the heading entry faces: the goal (the paper),
+/// or the global route's waypoint toward it (`AdviceConfig::route_heading`); the distance ratio is
+/// always the goal's. `goal_dist0` is the distance when the goal was set; `neighbour_pred` is
 /// the nearest heard neighbour's predicted position (world frame). Every entry is finite and in its
 /// documented range for any input (NaN inputs map to the "far / neutral" value).
 pub fn build(
     pose: &Pose2,
     ranges: &[f32; N_BEAMS],
     goal: (f32, f32),
+    heading_to: (f32, f32),
     goal_dist0: f32,
     neighbour_pred: Option<(f32, f32)>,
     max_range: f32,
@@ -176,7 +179,7 @@ pub fn build(
         o[k] = clamp_or(r / max_range, 0.0, 1.0, 1.0);
     }
     o[IDX_HEADING] = clamp_or(
-        heading_error(pose, goal) / core::f32::consts::PI,
+        heading_error(pose, heading_to) / core::f32::consts::PI,
         -1.0,
         1.0,
         0.0,
@@ -266,15 +269,29 @@ mod tests {
             y: 0.0,
             yaw: 0.0,
         };
-        let o = build(&pose, &ranges, (0.0, 2.0), 4.0, Some((0.0, -1.75)), 3.5);
+        let o = build(
+            &pose,
+            &ranges,
+            (0.0, 2.0),
+            (0.0, 2.0),
+            4.0,
+            Some((0.0, -1.75)),
+            3.5,
+        );
         assert!((o[6] - 0.2).abs() < 1e-6);
         assert_eq!(o[0], 1.0);
         assert!((o[IDX_HEADING] - 0.5).abs() < 1e-6); // goal straight left: +pi/2
         assert!((o[IDX_GOAL_RATIO] - 0.5).abs() < 1e-6);
         assert!((o[IDX_MIN_BEAM] - 0.2).abs() < 1e-6);
         assert!(o[IDX_NEIGHBOUR].abs() < 1e-6 && (o[IDX_NEIGHBOUR + 1] + 0.5).abs() < 1e-6);
-        let o = build(&pose, &ranges, (0.0, 2.0), 4.0, None, 3.5);
+        let o = build(&pose, &ranges, (0.0, 2.0), (0.0, 2.0), 4.0, None, 3.5);
         assert_eq!((o[27], o[28]), (1.0, 0.0));
+        // A route waypoint straight behind: only the heading entry changes (-pi or +pi).
+        let r = build(&pose, &ranges, (0.0, 2.0), (-1.0, 0.0), 4.0, None, 3.5);
+        assert!((r[IDX_HEADING].abs() - 1.0).abs() < 1e-6);
+        for i in (0..OBS_DIM).filter(|i| *i != IDX_HEADING) {
+            assert_eq!(r[i], o[i], "entry {i}");
+        }
     }
 
     #[test]
@@ -326,6 +343,7 @@ mod tests {
             &pose,
             &ranges,
             (f32::NAN, 0.0),
+            (f32::INFINITY, f32::NAN),
             f32::NAN,
             Some((f32::NAN, f32::INFINITY)),
             3.5,

@@ -211,6 +211,9 @@ pub struct SelfAdvice<const S: usize, const C: usize = 0> {
     pub reasons: PlanReasons,
     kept: KeptPath,
     fail: FailMemo,
+    /// The last step's (goal, global route aim): what [`SelfAdvice::route_target`] hands the
+    /// observation and the reward (`AdviceConfig::route_heading`).
+    route: Option<((f32, f32), (f32, f32))>,
 }
 
 impl<const S: usize, const C: usize> Default for SelfAdvice<S, C> {
@@ -254,6 +257,17 @@ impl<const S: usize, const C: usize> SelfAdvice<S, C> {
                 goal: (0, 0),
                 age: 0,
             },
+            route: None,
+        }
+    }
+
+    /// Where the route to `goal` leads from here: the global route's aim of the last
+    /// [`SelfAdvice::advise`] when it was for this goal and found one, else `goal` itself (no
+    /// known map, no coarse path, a new goal, a new episode).
+    pub fn route_target(&self, goal: (f32, f32)) -> (f32, f32) {
+        match self.route {
+            Some((g, aim)) if g == goal => aim,
+            _ => goal,
         }
     }
 
@@ -419,6 +433,7 @@ impl<const S: usize, const C: usize> SelfAdvice<S, C> {
         self.state = AdviceState::FollowThePath;
         self.kept.len = 0;
         self.fail.valid = false;
+        self.route = None;
     }
 
     /// A received map tile: into the patch's base layer, and with `cfg.advice.global_plan` into the
@@ -447,6 +462,7 @@ impl<const S: usize, const C: usize> SelfAdvice<S, C> {
         neighbour_preds: &[(f32, f32)],
     ) -> u8 {
         let p = Self::params(cfg);
+        self.route = None;
         if !pose.is_finite() || cfg.map.cell_m.is_nan() || cfg.map.cell_m <= 0.0 {
             return 2;
         }
@@ -478,9 +494,11 @@ impl<const S: usize, const C: usize> SelfAdvice<S, C> {
             let aim = match MapPatch::<S>::global(goal, cfg.map.cell_m) {
                 Some(gg) if cfg.advice.global_plan => {
                     let patch = &self.patch;
-                    self.global
-                        .aim(g, gg, goal, cfg.map.cell_m, |c| patch.local(c).is_some())
-                        .unwrap_or(goal)
+                    let aim = self
+                        .global
+                        .aim(g, gg, goal, cfg.map.cell_m, |c| patch.local(c).is_some());
+                    self.route = aim.map(|a| (goal, a));
+                    aim.unwrap_or(goal)
                 }
                 _ => goal,
             };
@@ -643,6 +661,45 @@ mod tests {
         assert_eq!(sa.state, AdviceState::FollowThePath);
         assert!(sa.last_plan_ok);
         assert_ne!(a, 2, "must steer around the wall, got straight");
+    }
+
+    /// The route target: the global route's aim while the kept coarse path leads around a wall
+    /// longer than the patch, the goal itself without a known map, for another goal, and after
+    /// a new episode.
+    #[test]
+    fn route_target_leads_around_a_long_wall() {
+        let cfg = AgentConfig {
+            advice: AdviceConfig {
+                global_plan: true,
+                route_heading: true,
+                ..AdviceConfig::DEFAULT
+            },
+            ..AgentConfig::default()
+        };
+        let mut sa = SelfAdvice::<32, 16>::new();
+        let pose = Pose2 {
+            x: 0.3,
+            y: 0.3,
+            yaw: 0.0,
+        };
+        let ranges = [3.5f32; N_BEAMS];
+        let goal = (4.5, 0.3);
+        sa.advise(&cfg, &pose, &ranges, goal, &[]);
+        assert_eq!(sa.route_target(goal), goal, "no known map: the goal");
+        // A 4.8 m tile with a wall along map column 32 except the top 8 rows (the gap at y > 4.2 m).
+        sa.on_tile(
+            &crate::coarse_grid::tests::tile(0, 0, 64, 64, |x, y| x == 32 && y < 56),
+            &cfg,
+        );
+        sa.advise(&cfg, &pose, &ranges, goal, &[]);
+        let aim = sa.route_target(goal);
+        assert!(
+            aim != goal && aim.1 > 0.9,
+            "aim {aim:?} must lead up, toward the gap"
+        );
+        assert_eq!(sa.route_target((1.0, 1.0)), (1.0, 1.0), "another goal");
+        sa.reset();
+        assert_eq!(sa.route_target(goal), goal, "a new episode");
     }
 
     /// Replanning every k steps: the kept path gives the same advice as planning every step on a

@@ -36,6 +36,13 @@ pub struct AdviceConfig {
     /// A* on the patch only, to the goal clamped into it. Deviation (the patch, 2.4-4.8 m, cannot
     /// route around a longer wall), docs/agent-core.md.
     pub global_plan: bool,
+    /// With `global_plan`: the observation's heading entry (s_t[24]) and the reward's heading term
+    /// use the bearing to the global route's waypoint (where the coarse path leaves the patch, the
+    /// aim the patch's A* plans to) instead of the straight line to the goal. false = the paper:
+    /// both face the goal. Deviation (on a large map the straight-line bearing points into walls
+    /// the route goes around; the actor, unlike the advisor, would not know the route),
+    /// docs/agent-core.md.
+    pub route_heading: bool,
 }
 
 impl Default for AdviceConfig {
@@ -62,5 +69,6 @@ impl AdviceConfig {
         line_clearance_m: 0.25,
         clearance_m: 0.22,
         global_plan: false,
+        route_heading: false,
     };
 }

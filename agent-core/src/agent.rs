@@ -405,6 +405,14 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
         self.neighbours = Neighbours::new();
     }
 
+    /// Numbers this robot's next frames from `seq` on (never backwards). A robot that boots
+    /// into a running run (its host restarted) would otherwise count from 1 again, below what its
+    /// previous life sent, and the cloud would drop its frames as replays; its host starts it at
+    /// the host's start time instead (`transport::host_seq_start`, docs/wire.md, "Replays").
+    pub fn count_from(&mut self, seq: u64) {
+        self.seq = self.seq.max(seq.saturating_sub(1));
+    }
+
     fn next_seq(&mut self) -> u64 {
         self.seq = self.seq.saturating_add(1);
         self.seq

@@ -409,6 +409,9 @@ fn run(cli: Cli) -> Result<()> {
                 trainer_timeout: Some(Duration::from_secs(trainer_timeout_s)),
                 stop: Some(stop),
                 own_robots: own,
+                // A robot host of a Zenoh run starts at the trainer's step (0, or where a running
+                // run is when it rejoins).
+                join: carrier == "zenoh",
             };
             let stats = serve::run(&mut sim, tx.as_mut(), rx.as_mut(), mode, &budget)?;
             println!("{}", serde_json::to_string(&stats)?);

@@ -53,6 +53,13 @@ pub struct Budget {
     /// frames), but sends only the transitions and requests of the robots it owns: each robot's
     /// frames reach the trainer exactly once (docs/sim.md, "Several robot hosts").
     pub own_robots: Option<std::ops::Range<u16>>,
+    /// Lockstep: before the first step, wait for the trainer's heartbeat and start the world's
+    /// clock at its step ([`Sim::start_at`]): 0 at a run's start, the trainer's current step when
+    /// a robot host (re)joins a running run. The robots then number their frames from the
+    /// host's start time ([`Sim::count_from`]), so a restarted host's are not taken for replays. The trainer frames that came before that heartbeat
+    /// (its policy and map tiles) reach the robots in the second step, as a fresh sim's first
+    /// policy does. Ignored when free-running.
+    pub join: bool,
 }
 
 impl std::fmt::Debug for Budget {
@@ -63,6 +70,7 @@ impl std::fmt::Debug for Budget {
             .field("trainer_timeout", &self.trainer_timeout)
             .field("stop", &self.stop.is_some())
             .field("own_robots", &self.own_robots)
+            .field("join", &self.join)
             .finish()
     }
 }
@@ -78,6 +86,8 @@ pub struct ServeStats {
     pub timeouts: u64,
     /// Frames of heartbeat kind the sim rejected (bad tag, wrong run, replayed, malformed).
     pub rejected_heartbeats: u64,
+    /// With `Budget::join`: the trainer's step the world started at.
+    pub joined_at: Option<u64>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -86,6 +96,8 @@ pub enum ServeError {
     Transport(#[from] TransportError),
     #[error("no trainer heartbeat for step {step} within {timeout:?}")]
     TrainerTimeout { step: u64, timeout: Duration },
+    #[error("no trainer heartbeat to join the run at within {timeout:?} (a robot host starts at the trainer's step)")]
+    JoinTimeout { timeout: Duration },
     #[error("cannot encode the sim heartbeat: {0:?}")]
     Encode(shared::WireError),
     #[error("the robots have no run key (pass --auth-key-file): every frame is authenticated")]
@@ -127,6 +139,54 @@ fn now_ms(t0: Instant) -> u64 {
     t0.elapsed().as_millis() as u64
 }
 
+/// `Budget::join`: drains until the trainer's heartbeat; the frames before it go to `early`.
+/// Returns its step, or `None` on a stop request.
+#[allow(clippy::too_many_arguments)]
+fn join(
+    rx: &mut dyn FrameRx,
+    run_id: u64,
+    key: &AuthKey,
+    last_beat: &mut LastSeq,
+    early: &mut Vec<Vec<u8>>,
+    stats: &mut ServeStats,
+    timeout: Duration,
+    budget: &Budget,
+) -> Result<Option<u64>, ServeError> {
+    let started = Instant::now();
+    let mut at: Option<u64> = None;
+    while at.is_none() {
+        rx.drain(&mut |f| {
+            if at.is_some() {
+                early.push(f.to_vec());
+                return;
+            }
+            match classify(f, run_id, key, last_beat) {
+                Down::Beat(h) if h.role == Role::Trainer => {
+                    stats.trainer_heartbeats += 1;
+                    at = Some(h.step);
+                }
+                Down::Beat(_) => {}
+                Down::Rejected => stats.rejected_heartbeats += 1,
+                Down::Other => {
+                    early.push(f.to_vec());
+                    stats.frames_down += 1;
+                }
+            }
+        })?;
+        if at.is_some() {
+            break;
+        }
+        if started.elapsed() > timeout {
+            return Err(ServeError::JoinTimeout { timeout });
+        }
+        if budget.stop.as_ref().is_some_and(|s| s()) {
+            return Ok(None);
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    Ok(at)
+}
+
 /// Runs `sim` against a trainer until the budget is spent. Returns what happened.
 pub fn run(
     sim: &mut Sim,
@@ -148,6 +208,24 @@ pub fn run(
     let mut buf = [0u8; MAX_FRAME];
     let mut seq = transport::host_seq_start();
     let mut next_tick = Instant::now();
+    if budget.join && mode == Mode::Lockstep {
+        let step = join(
+            rx,
+            run_id,
+            &key,
+            &mut last_beat,
+            &mut early,
+            &mut stats,
+            timeout,
+            budget,
+        )?;
+        let Some(step) = step else {
+            return Ok(stats);
+        };
+        sim.start_at(step);
+        sim.count_from(transport::host_seq_start());
+        stats.joined_at = Some(step);
+    }
     loop {
         if budget.steps.is_some_and(|n| stats.steps >= n)
             || budget.wall.is_some_and(|w| t0.elapsed() >= w)

@@ -93,6 +93,8 @@ pub struct Sim {
     orca_actions: Vec<u8>,
     /// Frames all robots rejected so far (`DropCounters::rejected`).
     rejected: u64,
+    /// The step it started at ([`Sim::start_at`]).
+    started_at: u64,
 }
 
 /// Generated worlds changing on a schedule (see [`Sim::set_worlds`]).
@@ -167,6 +169,7 @@ impl Sim {
             seed,
             worlds: None,
             rejected: 0,
+            started_at: 0,
         })
     }
 
@@ -286,6 +289,28 @@ impl Sim {
         self.radio.end_step(t, self.world.index());
         self.world.step(&self.actions, &mut out.events);
         out.step = self.world.time();
+    }
+
+    /// A sim that has not stepped yet starts at step `t` of a running run (a robot host that
+    /// joins it, [`World::start_at`]); with generated worlds the next step moves the robots into
+    /// the world of step `t`.
+    pub fn start_at(&mut self, t: u64) {
+        self.world.start_at(t);
+        self.started_at = t;
+    }
+
+    /// Every robot numbers its next frames from `seq` on ([`agent_core::Agent::count_from`]): a
+    /// host that (re)joins a running run starts its robots at its own start time, above every
+    /// number a previous life of them sent.
+    pub fn count_from(&mut self, seq: u64) {
+        for a in &mut self.agents {
+            a.count_from(seq);
+        }
+    }
+
+    /// The step this sim started at (0 unless [`Sim::start_at`] moved it).
+    pub fn started_at(&self) -> u64 {
+        self.started_at
     }
 
     pub fn world(&self) -> &World {

@@ -394,6 +394,19 @@ impl World {
         Ok(())
     }
 
+    /// Sets the clock of a world that has not stepped yet to `t` (a robot host that joins a
+    /// running run at the trainer's step `t`, docs/sim.md, "Several robot hosts"): the world
+    /// time and every robot's local step become `t` (the local step modulo 2^32, as it wraps), so
+    /// its frames and transitions carry the run's step numbers. Nothing else changes: the robots
+    /// stand at their starts, in their first episode.
+    pub fn start_at(&mut self, t: u64) {
+        self.t = t;
+        let local = (t & u64::from(u32::MAX)) as u32;
+        for r in &mut self.robots {
+            r.local_step = local;
+        }
+    }
+
     pub fn robots(&self) -> &[Robot] {
         &self.robots
     }

@@ -215,3 +215,91 @@ fn a_robot_host_sends_only_its_own_robots_frames() {
     assert!(own[&1] > 0);
     assert_eq!(up, own.values().sum::<u64>());
 }
+
+/// A joining robot host (`Budget::join`) waits for the trainer's heartbeat, starts its world's
+/// clock at its step, and hands the frames that came before it to the robots in its second step.
+#[test]
+fn a_joining_host_starts_at_the_trainers_step() {
+    let (mut up_tx, mut up_rx) = mem_pair();
+    let (mut down_tx, mut down_rx) = mem_pair();
+    // Before the trainer's word: a garbage "policy" frame; then the step to join at.
+    down_tx.send(&[0xde, 0xad]).unwrap();
+    down_tx.send(&hb(37, 1, &key())).unwrap();
+    // The trainer releases each step the host reports, up to 39.
+    let trainer = std::thread::spawn(move || {
+        let (mut beats, mut steps, mut seqs) = (Vec::new(), Vec::new(), Vec::new());
+        let t = std::time::Instant::now();
+        while beats.last() != Some(&39) && t.elapsed() < Duration::from_secs(20) {
+            let mut release = None;
+            up_rx
+                .drain(&mut |f| match shared::decode(f, RUN, &key()) {
+                    Ok((_, Message::Heartbeat(h))) => {
+                        beats.push(h.step);
+                        release = Some(h.step);
+                    }
+                    Ok((h, m)) => {
+                        if let Message::Transition(t) = m {
+                            steps.push(t.step);
+                        }
+                        seqs.push(h.seq);
+                    }
+                    _ => {}
+                })
+                .unwrap();
+            if let Some(step) = release {
+                down_tx.send(&hb(step, step, &key())).unwrap();
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        (beats, steps, seqs)
+    });
+    let mut s = sim(2);
+    let before = transport::host_seq_start();
+    let stats = serve::run(
+        &mut s,
+        &mut up_tx,
+        &mut down_rx,
+        Mode::Lockstep,
+        &Budget {
+            steps: Some(2),
+            trainer_timeout: Some(Duration::from_secs(20)),
+            join: true,
+            ..Budget::default()
+        },
+    )
+    .unwrap();
+    let (beats, steps, seqs) = trainer.join().unwrap();
+    assert_eq!(stats.joined_at, Some(37));
+    assert_eq!((stats.steps, stats.trainer_heartbeats), (2, 3));
+    assert_eq!(s.world().time(), 39);
+    // The robots number their frames from the host's start time, not from 1: a restarted
+    // host's frames are newer than its previous life's.
+    assert!(
+        !seqs.is_empty() && seqs.iter().all(|&q| q >= before),
+        "{seqs:?} vs {before}"
+    );
+    assert_eq!(beats, vec![38, 39], "the run's step numbers");
+    assert!(
+        !steps.is_empty() && steps.iter().all(|&t| (37..39).contains(&t)),
+        "{steps:?}"
+    );
+    // The frame before the join reached each robot once, in the second step.
+    assert_eq!(s.agents()[0].dropped_total().total(), 1);
+    assert_eq!(s.agents()[1].dropped_total().total(), 1);
+
+    // Nobody answers: the join gives up after the timeout and says why.
+    let (_down_tx, mut down_rx) = mem_pair();
+    let e = serve::run(
+        &mut sim(2),
+        &mut up_tx,
+        &mut down_rx,
+        Mode::Lockstep,
+        &Budget {
+            trainer_timeout: Some(Duration::from_millis(50)),
+            join: true,
+            ..Budget::default()
+        },
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("join"), "{e}");
+}

@@ -242,12 +242,16 @@ struct Link {
     peers: Subscriber<RingChannelHandler<Sample>>,
     /// Last known state per peer host (true: its token is there).
     seen: RefCell<BTreeMap<String, bool>>,
+    /// Tokens declared per peer host so far (each session of that host declares one): a host
+    /// that went and came back between two looks has a higher count although it reads `Alive`.
+    joins: RefCell<BTreeMap<String, u64>>,
 }
 
 impl Link {
     /// Takes in the liveliness changes that arrived since the last call.
     fn refresh(&self) {
         let mut seen = self.seen.borrow_mut();
+        let mut joins = self.joins.borrow_mut();
         while let Ok(Some(s)) = self.peers.try_recv() {
             let host = s
                 .key_expr()
@@ -256,7 +260,12 @@ impl Link {
                 .next()
                 .unwrap_or_default()
                 .to_string();
-            seen.insert(host, s.kind() == SampleKind::Put);
+            let put = s.kind() == SampleKind::Put;
+            if put {
+                let n = joins.entry(host.clone()).or_insert(0);
+                *n = n.saturating_add(1);
+            }
+            seen.insert(host, put);
         }
     }
 
@@ -365,6 +374,7 @@ pub fn open_side(
         _token: token,
         peers,
         seen: RefCell::new(BTreeMap::new()),
+        joins: RefCell::new(BTreeMap::new()),
     });
     Ok((
         ZenohTx {
@@ -490,6 +500,14 @@ impl ZenohRx {
     /// The state of one peer host (the trainer: a robot host's name; a robot host: `trainer`).
     pub fn host_state(&self, host: &str) -> PeerState {
         self.link.host_state(host)
+    }
+
+    /// How many sessions of peer host `host` have appeared so far (0: none yet). A restarted
+    /// host counts once more, even when its predecessor's end and its own start fall between two
+    /// calls (its state then reads `Alive` throughout).
+    pub fn host_joins(&self, host: &str) -> u64 {
+        self.link.refresh();
+        self.link.joins.borrow().get(host).copied().unwrap_or(0)
     }
 
     /// The peer hosts whose tokens are there now, sorted.
@@ -809,6 +827,22 @@ mod tests {
         }
         assert_eq!(trx.host_state("a"), PeerState::Gone);
         assert_eq!(trx.peer_state(), PeerState::Alive, "b is still there");
+        assert_eq!((trx.host_joins("a"), trx.host_joins("b")), (1, 1));
+        // a restarts: Alive again, and its second session is counted.
+        let a = open_side(
+            &id,
+            Side::Sim,
+            &ZenohConfig::new(Endpoint::Connect(ep.clone()), "a"),
+        )
+        .unwrap();
+        let start = Instant::now();
+        while trx.host_state("a") != PeerState::Alive && start.elapsed() < Duration::from_secs(20) {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert_eq!(trx.host_state("a"), PeerState::Alive);
+        assert_eq!((trx.host_joins("a"), trx.host_joins("b")), (2, 1));
+        assert_eq!(trx.host_joins("c"), 0, "never seen");
+        drop(a);
         drop(b);
         let start = Instant::now();
         while trx.peer_state() != PeerState::Gone && start.elapsed() < Duration::from_secs(20) {

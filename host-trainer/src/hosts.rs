@@ -18,9 +18,24 @@
 //! stderr says for whom), `continue` drops it from the run, and the others go on (its robots'
 //! transitions are then missing: `incomplete_groups` counts those steps). When every host is
 //! dropped, the sim counts as gone (`sim_alive` false).
+//!
+//! Joining: a robot host waits for the trainer's heartbeat before its first step and starts its
+//! world's clock at that heartbeat's step (`sim_host::serve::Budget::join`). At the run's start
+//! ([`HostsRx::start`]) that is step 0. A host that comes back with a new session (a restarted
+//! process, a reconnect: its liveliness token declared again, [`ZenohRx::host_joins`]) rejoins:
+//! it is part of the run again (also after `continue` dropped it), and [`SimRx::take_join`] asks
+//! the trainer to send the current policy and map tiles, then its heartbeat of the last released
+//! step, at which the host's world starts anew (its robots at their starts, first episode). Every
+//! host gets those frames (one publisher); the others ignore the heartbeat, as it is not newer than
+//! the step they wait for. From then on the hosts' world copies differ (the rejoined one restarted,
+//! the others did not), so a run with a rejoin is no longer the run of one host: docs/transport.md,
+//! "Hosts that stop, die and rejoin".
+//!
+//! What happened is counted in [`HostEvents`] (summary.json `counters.hosts`, progress.csv).
 
 use crate::config::HostLost;
-use crate::trainer::SimRx;
+use crate::trainer::{Join, SimRx};
+use serde::Serialize;
 use shared::envelope::claimed_kind;
 use shared::replay::LastSeq;
 use shared::{AuthKey, Heartbeat, Kind, Message, Role, MAX_FRAME};
@@ -43,6 +58,32 @@ struct Host {
     rejected: u64,
     /// A wait for it was reported on stderr (once per silence).
     reported: bool,
+    /// Counted as silent in this silence ([`HostEvents::silent`]).
+    silent: bool,
+    /// Counted as gone for its current Zenoh session ([`HostEvents::gone`]).
+    gone: bool,
+    /// Sessions of it seen so far ([`ZenohRx::host_joins`]).
+    joins: u64,
+}
+
+/// What happened to the robot hosts of a run (summary.json `counters.hosts`; the first three are
+/// also progress.csv's `host_silent`, `host_gone`, `host_rejoined`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct HostEvents {
+    /// Silences: a host behind another's step and without a heartbeat for more than
+    /// `run.peer_timeout_s` (once per silence; it ends with its next heartbeat).
+    pub silent: u64,
+    /// Connections gone: a host's liveliness token removed (its process or its session ended;
+    /// once per session).
+    pub gone: u64,
+    /// Hosts dropped from the run under `run.host_lost = "continue"`.
+    pub dropped: u64,
+    /// Hosts back with a new session (restarted, reconnected), given the policy, the map and the
+    /// step to start at.
+    pub rejoined: u64,
+    /// The longest time between two heartbeats of one host, milliseconds (a stopped host's
+    /// stop shows here; in lockstep a host also waits for the slowest one).
+    pub longest_gap_ms: u64,
 }
 
 /// The robot hosts of a run behind one [`SimRx`] (see the module doc).
@@ -61,6 +102,10 @@ pub struct HostsRx {
     /// Sim heartbeats whose sequence number was not newer than their host's last (replays:
     /// counted here, not passed on, as the trainer could not tell them from this receiver's own).
     pub replayed_heartbeats: u64,
+    /// Silences, losses, drops and rejoins.
+    pub events: HostEvents,
+    /// A join the trainer has not answered yet ([`SimRx::take_join`]).
+    join: Option<Join>,
 }
 
 impl HostsRx {
@@ -86,6 +131,9 @@ impl HostsRx {
                     heard: now,
                     rejected: 0,
                     reported: false,
+                    silent: false,
+                    gone: false,
+                    joins: 0,
                 })
                 .collect(),
             run_id,
@@ -96,16 +144,24 @@ impl HostsRx {
             on_lost,
             foreign_heartbeats: 0,
             replayed_heartbeats: 0,
+            events: HostEvents::default(),
+            join: None,
         }
     }
 
-    /// Starts the silence clocks: call once every host is connected (the wait for the hosts is
-    /// no silence).
+    /// Starts the silence clocks and the run: call once every host is connected (the wait for
+    /// the hosts is no silence). The hosts wait for the trainer's heartbeat of step 0
+    /// ([`SimRx::take_join`]); the sessions seen until now are theirs, a later one is a rejoin.
     pub fn start(&mut self) {
         let now = Instant::now();
         for h in &mut self.hosts {
             h.heard = now;
+            h.joins = self.rx.host_joins(&h.name);
         }
+        self.join = Some(Join {
+            step: self.released.unwrap_or(0),
+            refresh: false,
+        });
     }
 
     /// The configured hosts whose liveliness token is not there (yet, or any more).
@@ -137,9 +193,12 @@ impl HostsRx {
             return Err(());
         }
         h.step = Some(h.step.map_or(b.step, |s| s.max(b.step)));
+        let gap = u64::try_from(h.heard.elapsed().as_millis()).unwrap_or(u64::MAX);
+        self.events.longest_gap_ms = self.events.longest_gap_ms.max(gap);
         h.heard = Instant::now();
         h.rejected = b.rejected;
         h.reported = false;
+        h.silent = false;
         Ok(self.complete())
     }
 
@@ -179,6 +238,36 @@ impl HostsRx {
         }
     }
 
+    /// Notices hosts back with a new session: each rejoins the run at the last released step.
+    fn check_joins(&mut self) {
+        let step = self.released.unwrap_or(0);
+        for h in &mut self.hosts {
+            let joins = self.rx.host_joins(&h.name);
+            if joins <= h.joins {
+                continue;
+            }
+            h.joins = joins;
+            eprintln!(
+                "robot host {}: back with a new session; it rejoins at step {step} with the \
+                 current policy and map",
+                h.name
+            );
+            h.active = true;
+            // Its world starts at `step`: only the new session's reports after it count, and it
+            // is behind (silence clock from now) while another host has reported a newer one.
+            h.step = Some(step);
+            h.heard = Instant::now();
+            h.reported = false;
+            h.silent = false;
+            h.gone = false;
+            self.events.rejoined = self.events.rejoined.saturating_add(1);
+            self.join = Some(Join {
+                step,
+                refresh: true,
+            });
+        }
+    }
+
     /// Notices hosts gone or silent and applies `run.host_lost`; may release a step.
     fn check_silence(&mut self, f: &mut dyn FnMut(&[u8])) {
         let newest = self.hosts.iter().filter_map(|h| h.step).max();
@@ -197,6 +286,15 @@ impl HostsRx {
             let silent = behind && h.heard.elapsed() > self.timeout;
             if !(gone || silent) {
                 continue;
+            }
+            let h = &mut self.hosts[i];
+            if gone && !h.gone {
+                h.gone = true;
+                self.events.gone = self.events.gone.saturating_add(1);
+            }
+            if silent && !gone && !h.silent {
+                h.silent = true;
+                self.events.silent = self.events.silent.saturating_add(1);
             }
             let why = if gone {
                 "its connection is gone".to_string()
@@ -219,6 +317,7 @@ impl HostsRx {
                         self.hosts[i].name
                     );
                     self.hosts[i].active = false;
+                    self.events.dropped = self.events.dropped.saturating_add(1);
                     dropped = true;
                 }
             }
@@ -264,6 +363,7 @@ impl FrameRx for HostsRx {
                 Err(()) => self.replayed_heartbeats += 1,
             }
         }
+        self.check_joins();
         self.check_silence(f);
         res?;
         Ok(n)
@@ -281,6 +381,12 @@ impl SimRx for HostsRx {
     fn dropped_heartbeats(&self) -> u64 {
         self.replayed_heartbeats
             .saturating_add(self.foreign_heartbeats)
+    }
+    fn host_events(&self) -> HostEvents {
+        self.events
+    }
+    fn take_join(&mut self) -> Option<Join> {
+        self.join.take()
     }
 }
 
@@ -301,6 +407,8 @@ mod tests {
         hosts: HostsRx,
         sims: Vec<(ZenohTx, ZenohRx)>,
         seq: u64,
+        id: String,
+        ep: String,
     }
 
     /// A trainer-side `HostsRx` on a free loopback port with robot hosts `names` connected.
@@ -343,6 +451,8 @@ mod tests {
             hosts,
             sims,
             seq: 1,
+            id,
+            ep,
         }
     }
 
@@ -408,6 +518,78 @@ mod tests {
         n.step(0, 2);
         assert_eq!(n.drain().1, vec![2]);
         assert!(n.hosts.sim_alive());
+    }
+
+    #[test]
+    fn a_host_back_with_a_new_session_rejoins_at_the_released_step() {
+        for on_lost in [HostLost::Wait, HostLost::Continue] {
+            // A silence timeout the test's pauses never reach: only the lost connection counts.
+            let mut n = net("rejoin", &["a", "b"], on_lost, Duration::from_secs(30));
+            assert_eq!(
+                n.hosts.take_join(),
+                Some(Join {
+                    step: 0,
+                    refresh: false
+                }),
+                "the run's start: every host starts at step 0"
+            );
+            assert_eq!(n.hosts.take_join(), None, "answered once");
+            n.step(0, 1);
+            n.step(1, 1);
+            assert_eq!(n.drain().1, vec![1]);
+            // b's process ends; a reports step 2 and waits (or goes on alone).
+            drop(n.sims.remove(1));
+            n.step(0, 2);
+            let (_, beats) = n.drain();
+            let (_, later) = n.drain();
+            let released: Vec<u64> = beats.into_iter().chain(later).collect();
+            let e = n.hosts.events;
+            assert_eq!((e.gone, e.rejoined, e.silent), (1, 0, 0), "{e:?}");
+            match on_lost {
+                HostLost::Wait => assert!(released.is_empty(), "waiting for b"),
+                HostLost::Continue => {
+                    assert_eq!(released, vec![2]);
+                    assert_eq!(e.dropped, 1);
+                }
+            }
+            let at = if on_lost == HostLost::Wait { 1 } else { 2 };
+            // b starts again: a new session under the same name.
+            let ep = n.ep.clone();
+            let b = open_side(
+                &n.id,
+                Side::Sim,
+                &ZenohConfig::new(Endpoint::Connect(ep), "b"),
+            )
+            .unwrap();
+            b.0.wait_for_peer(Duration::from_secs(20)).unwrap();
+            n.sims.push(b);
+            let t = Instant::now();
+            while n.hosts.events.rejoined == 0 && t.elapsed() < Duration::from_secs(20) {
+                let _ = n.drain();
+            }
+            assert_eq!(n.hosts.events.rejoined, 1);
+            assert_eq!(
+                n.hosts.take_join(),
+                Some(Join {
+                    step: at,
+                    refresh: true
+                }),
+                "the trainer sends the policy, the map and step {at}"
+            );
+            assert_eq!(n.hosts.active().len(), 2, "b is in the run again");
+            // b starts its world at `at`: its first report is step at+1, and that releases it
+            // once a has reported it too.
+            n.step(1, at + 1);
+            let (_, beats) = n.drain();
+            if on_lost == HostLost::Wait {
+                assert_eq!(beats, vec![2], "a had reported step 2 already");
+            } else {
+                assert!(beats.is_empty(), "a has not reported step 3");
+                n.step(0, 3);
+                assert_eq!(n.drain().1, vec![3]);
+            }
+            assert_eq!(n.hosts.events.gone, 1);
+        }
     }
 
     #[test]

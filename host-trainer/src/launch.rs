@@ -151,6 +151,7 @@ pub fn train(
                             SimServe {
                                 stop: Arc::new(move || sim_stop.load(Ordering::SeqCst)),
                                 own_robots: None,
+                                join: false,
                             },
                         );
                         running.store(false, Ordering::SeqCst);
@@ -450,6 +451,7 @@ pub fn sim_serve_command(run_dir: &Path, remote: Option<RobotHost>) -> anyhow::R
             let serve = SimServe {
                 stop,
                 own_robots: None,
+                join: false,
             };
             sim_loop(&cfg, &map, run_id, key, &mut tx, &mut rx, serve)
         }
@@ -475,6 +477,7 @@ pub fn sim_serve_command(run_dir: &Path, remote: Option<RobotHost>) -> anyhow::R
             let serve = SimServe {
                 stop,
                 own_robots: h.robots,
+                join: true,
             };
             sim_loop(&cfg, &map, run_id, key, &mut tx, &mut rx, serve)
         }
@@ -487,6 +490,10 @@ pub struct SimServe {
     pub stop: sim_host::serve::StopCheck,
     /// Only these robots' frames go up (a robot host of a Zenoh run); `None`: all.
     pub own_robots: Option<std::ops::Range<u16>>,
+    /// A robot host of a Zenoh run: start at the trainer's step (`sim_host::serve::Budget::join`),
+    /// and say at the end on stderr where it started, where it ended and its robots' policy
+    /// versions.
+    pub join: bool,
 }
 
 /// The robots' side of a run: sim-host's world with agent-core in every robot, served by
@@ -502,7 +509,11 @@ pub fn sim_loop(
     down: &mut dyn FrameRx,
     serve: SimServe,
 ) -> anyhow::Result<()> {
-    let SimServe { stop, own_robots } = serve;
+    let SimServe {
+        stop,
+        own_robots,
+        join,
+    } = serve;
     let mut agent = cfg.agent;
     agent.run_id = run_id;
     agent.auth_key = Some(key);
@@ -534,9 +545,19 @@ pub fn sim_loop(
         trainer_timeout: Some(Duration::from_secs(3600)),
         stop: Some(stop),
         own_robots,
+        join,
         ..Default::default()
     };
-    match sim_host::serve::run(&mut sim, up, down, mode, &budget) {
+    let r = sim_host::serve::run(&mut sim, up, down, mode, &budget);
+    if join {
+        let versions: Vec<u32> = sim.agents().iter().map(|a| a.policy_version()).collect();
+        eprintln!(
+            "robot host: started at step {}, ended at step {}; robots' policy versions {versions:?}",
+            sim.started_at(),
+            sim.world().time()
+        );
+    }
+    match r {
         Ok(_) => Ok(()),
         // The trainer closed its side: the run is over.
         Err(sim_host::serve::ServeError::Transport(_)) => Ok(()),

@@ -28,6 +28,7 @@ use crate::broadcast::Broadcaster;
 use crate::calibration::Calibration;
 use crate::config::{ExperimentConfig, Mode};
 use crate::global_map::GlobalMap;
+use crate::hosts::HostEvents;
 use crate::learner::{make_learner, Learner, Losses};
 use crate::metrics::{Attempt, AttemptTracker, Footprint, MetricsWriter, Tally};
 use crate::run_dir::{write_atomic, RunDir, TrainerState};
@@ -65,6 +66,26 @@ pub trait SimRx: FrameRx {
     fn dropped_heartbeats(&self) -> u64 {
         0
     }
+    /// Several robot hosts: their silences, losses, drops and rejoins.
+    fn host_events(&self) -> HostEvents {
+        HostEvents::default()
+    }
+    /// Robot hosts waiting to start (the run's start, or a host that rejoined): the trainer
+    /// answers with its heartbeat of [`Join::step`], after the current policy and map with
+    /// [`Join::refresh`]. Only a receiver that merges several robot hosts has any.
+    fn take_join(&mut self) -> Option<Join> {
+        None
+    }
+}
+
+/// Robot hosts wait for the trainer's heartbeat of `step` before their first step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Join {
+    /// The step their worlds start at (the last step released, 0 at the start).
+    pub step: u64,
+    /// Send the current policy and map tiles first (a host that rejoins a running run; at the
+    /// start the trainer has just sent them).
+    pub refresh: bool,
 }
 
 impl SimRx for transport::iox2::Iox2Rx {
@@ -123,6 +144,9 @@ pub struct Counters {
     /// Several robot hosts (Zenoh): their sim heartbeats dropped as replays or from hosts not in
     /// the run, before the trainer's decoder (`SimRx::dropped_heartbeats`).
     pub host_heartbeats_dropped: u64,
+    /// Several robot hosts (Zenoh): silences, lost connections, drops and rejoins
+    /// (`host_trainer::hosts::HostEvents`).
+    pub hosts: HostEvents,
     pub last_losses: Option<Losses>,
     /// Generated worlds: the one the last transitions came from, and changes seen.
     pub world: u64,
@@ -584,6 +608,7 @@ impl Trainer {
         });
         self.counters.transport = link.rx.counts();
         self.counters.host_heartbeats_dropped = link.rx.dropped_heartbeats();
+        self.counters.hosts = link.rx.host_events();
         if let Err(e) = res {
             return Err(SimGoneError(e.to_string()).into());
         }
@@ -660,6 +685,14 @@ impl Trainer {
             };
             if self.counters.frames > before {
                 last_heard = Instant::now();
+            }
+            if let Some(j) = link.rx.take_join() {
+                if j.refresh {
+                    self.send_policies(None, link.tx)?;
+                    self.send_map(link.tx)?;
+                }
+                let ms = (self.wall_s() * 1000.0) as u64;
+                self.bc.send_heartbeat(j.step, ms, link.tx)?;
             }
             self.answer_requests(link.tx)?;
             for s in &beats {
@@ -902,7 +935,7 @@ struct ProgressLog {
 }
 
 const PROGRESS_HEADER: &str =
-    "wall_s,env_step,trainer_step,updates,attempts,team_success_rate,recent_success_rate,replay_len,policy_version,dropped_frames,replayed_frames,transport_lost,transport_reordered,transport_malformed,transport_oversize,robots_rejected,validation_score,best_validation_score,host_heartbeats_dropped";
+    "wall_s,env_step,trainer_step,updates,attempts,team_success_rate,recent_success_rate,replay_len,policy_version,dropped_frames,replayed_frames,transport_lost,transport_reordered,transport_malformed,transport_oversize,robots_rejected,validation_score,best_validation_score,host_heartbeats_dropped,host_silent,host_gone,host_rejoined";
 
 impl ProgressLog {
     fn open(path: &std::path::Path) -> anyhow::Result<ProgressLog> {
@@ -922,7 +955,7 @@ impl ProgressLog {
         let s = t.learner.stats();
         writeln!(
             self.file,
-            "{:.3},{},{},{},{},{:.4},{:.4},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{:.3},{},{},{},{},{:.4},{:.4},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             t.wall_s(),
             t.state.env_step,
             t.state.trainer_step,
@@ -941,7 +974,10 @@ impl ProgressLog {
             t.counters.robots_rejected,
             csv_score(t.state.validation_score),
             csv_score(t.state.best_validation_score),
-            t.counters.host_heartbeats_dropped
+            t.counters.host_heartbeats_dropped,
+            t.counters.hosts.silent,
+            t.counters.hosts.gone,
+            t.counters.hosts.rejoined
         )?;
         self.file.flush()?;
         Ok(())

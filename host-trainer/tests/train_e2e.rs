@@ -371,11 +371,10 @@ fn validation_keeps_the_best_checkpoint_and_eval_uses_it() {
     // progress.csv carries the scores.
     let progress = std::fs::read_to_string(run.join("progress.csv")).unwrap();
     assert!(
-        progress
-            .lines()
-            .next()
-            .unwrap()
-            .ends_with(",validation_score,best_validation_score,host_heartbeats_dropped"),
+        progress.lines().next().unwrap().ends_with(
+            ",validation_score,best_validation_score,host_heartbeats_dropped,host_silent,\
+                 host_gone,host_rejoined"
+        ),
         "{progress}"
     );
     assert!(val["best_score"].as_f64().unwrap() > 0.0, "{val}");

@@ -1,6 +1,11 @@
 //! Several robot hosts, one trainer, over Zenoh on 127.0.0.1: a lockstep run with the trainer
 //! listening and two `sim-serve --connect` robot-host processes (one robot each) gives the same
-//! `metrics.csv` as the same run over iceoryx2 with one sim process.
+//! `metrics.csv` as the same run over iceoryx2 with one sim process; so does a run in which one
+//! host is stopped (SIGSTOP) for 3 s and continued, with the stop counted; a host SIGKILLed and
+//! started again rejoins the run with the current policy.
+//!
+//! The runs of this file take turns (`ONE_AT_A_TIME`): each is timing-free, but a loaded machine
+//! would otherwise stretch the stopped host's silence counts.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -58,34 +63,40 @@ fn wait_exit(c: &mut Kill, limit: Duration, what: &str) -> std::process::ExitSta
     }
 }
 
-#[test]
-fn two_robot_hosts_over_zenoh_give_the_metrics_of_one_sim_over_iceoryx2() {
-    let dir = tempfile::tempdir().unwrap();
-    let base = train(dir.path(), "iox2", &[]).output().unwrap();
-    assert!(
-        base.status.success(),
-        "{}",
-        String::from_utf8_lossy(&base.stderr)
-    );
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
+fn free_endpoint() -> String {
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .unwrap()
         .local_addr()
         .unwrap()
         .port();
-    let ep = format!("tcp/127.0.0.1:{port}");
-    let mut trainer = Kill(
-        train(
-            dir.path(),
-            "zenoh",
-            &["--transport", "zenoh", "--listen", &ep, "--hosts", "h0,h1"],
-        )
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap(),
+    format!("tcp/127.0.0.1:{port}")
+}
+
+/// The run's `metrics.csv` over iceoryx2 (one sim process) with `extra` settings.
+fn iceoryx2_metrics(runs: &Path, name: &str, extra: &[&str]) -> String {
+    let base = train(runs, name, extra).output().unwrap();
+    assert!(
+        base.status.success(),
+        "{}",
+        String::from_utf8_lossy(&base.stderr)
+    );
+    std::fs::read_to_string(runs.join(name).join("metrics.csv")).unwrap()
+}
+
+/// A Zenoh trainer on `ep` waiting for hosts h0 and h1, once its run files are there.
+fn zenoh_trainer(runs: &Path, name: &str, ep: &str, extra: &[&str]) -> Kill {
+    let mut args = vec!["--transport", "zenoh", "--listen", ep, "--hosts", "h0,h1"];
+    args.extend_from_slice(extra);
+    let trainer = Kill(
+        train(runs, name, &args)
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap(),
     );
     // The robot hosts need the run's config, id and key: a real host gets a copy of these files.
-    let run = dir.path().join("zenoh");
+    let run = runs.join(name);
     let t = Instant::now();
     while !["config.toml", "run_id", "auth.key"]
         .iter()
@@ -98,36 +109,247 @@ fn two_robot_hosts_over_zenoh_give_the_metrics_of_one_sim_over_iceoryx2() {
         std::thread::sleep(Duration::from_millis(20));
     }
     std::thread::sleep(Duration::from_millis(200));
-    let host = |name: &str, robots: &str| {
-        Kill(
-            Command::new(exe())
-                .current_dir(root())
-                .args(["sim-serve", "--run"])
-                .arg(&run)
-                .args(["--connect", &ep, "--host", name, "--robots", robots])
-                .spawn()
-                .unwrap(),
-        )
-    };
-    let mut h0 = host("h0", "0..1");
-    let mut h1 = host("h1", "1..2");
+    trainer
+}
+
+/// `sim-serve --connect ep --host name --robots robots` of run `run`.
+fn robot_host(run: &Path, ep: &str, name: &str, robots: &str, stderr: Stdio) -> Kill {
+    Kill(
+        Command::new(exe())
+            .current_dir(root())
+            .args(["sim-serve", "--run"])
+            .arg(run)
+            .args(["--connect", ep, "--host", name, "--robots", robots])
+            .stderr(stderr)
+            .spawn()
+            .unwrap(),
+    )
+}
+
+/// The env_step of the last row of the run's progress.csv (0 before the first).
+fn progress_step(run: &Path) -> u64 {
+    let p = std::fs::read_to_string(run.join("progress.csv")).unwrap_or_default();
+    p.lines()
+        .skip(1)
+        .filter_map(|l| l.split(',').nth(1)?.parse().ok())
+        .last()
+        .unwrap_or(0)
+}
+
+/// Waits until the trainer has done `step` environment steps; fails if it ended first.
+fn wait_step(trainer: &mut Kill, run: &Path, step: u64) {
+    let t = Instant::now();
+    while progress_step(run) < step {
+        assert!(
+            trainer.0.try_wait().unwrap().is_none(),
+            "the trainer ended before step {step}"
+        );
+        assert!(
+            t.elapsed() < Duration::from_secs(300),
+            "no step {step} within 300 s"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+fn summary(run: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap()
+}
+
+/// Progress rows often enough to see where the run is (progress.csv only; metrics are not
+/// touched by it).
+const PROGRESS: [&str; 2] = ["--set", "run.progress_every_s=0.02"];
+
+#[test]
+fn two_robot_hosts_over_zenoh_give_the_metrics_of_one_sim_over_iceoryx2() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let a = iceoryx2_metrics(dir.path(), "iox2", &[]);
+    let ep = free_endpoint();
+    let mut trainer = zenoh_trainer(dir.path(), "zenoh", &ep, &[]);
+    let run = dir.path().join("zenoh");
+    let mut h0 = robot_host(&run, &ep, "h0", "0..1", Stdio::inherit());
+    let mut h1 = robot_host(&run, &ep, "h1", "1..2", Stdio::inherit());
     let s = wait_exit(&mut trainer, Duration::from_secs(600), "the Zenoh trainer");
     assert!(s.success(), "trainer exit {s:?}");
     // The hosts end with their trainer (its session is gone).
     assert!(wait_exit(&mut h0, Duration::from_secs(60), "robot host h0").success());
     assert!(wait_exit(&mut h1, Duration::from_secs(60), "robot host h1").success());
 
-    let m = |n: &str| std::fs::read_to_string(dir.path().join(n).join("metrics.csv")).unwrap();
-    let (a, b) = (m("iox2"), m("zenoh"));
+    let b = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
     assert!(a.lines().count() > 2, "some goal attempts finished:\n{a}");
     assert_eq!(
         a, b,
         "two robot hosts over Zenoh give the metrics of one sim over iceoryx2"
     );
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    let s = summary(&run);
     assert_eq!(s["env_steps"], STEPS);
     assert_eq!(s["stop_reason"], "budget");
     assert_eq!(s["counters"]["incomplete_groups"], 0, "{s}");
     assert_eq!(s["counters"]["dropped_frames"], 0, "{s}");
+    let hosts = &s["counters"]["hosts"];
+    assert_eq!(
+        (&hosts["silent"], &hosts["gone"], &hosts["rejoined"]),
+        (&0.into(), &0.into(), &0.into()),
+        "{s}"
+    );
+}
+
+/// One robot host stopped (SIGSTOP) for 3 s in the middle of a lockstep run, then continued:
+/// the run waits for it, nothing is lost (metrics.csv is the undisturbed run's), and the counters
+/// say what happened: a silence longer than run.peer_timeout_s (1 s), no connection lost, no
+/// rejoin, a gap of at least 3 s between two of its heartbeats.
+#[test]
+fn a_robot_host_stopped_for_3_s_loses_nothing_and_is_counted() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let undisturbed = iceoryx2_metrics(dir.path(), "iox2", &PROGRESS);
+    let ep = free_endpoint();
+    let timeout = ["--set", "run.peer_timeout_s=1.0"];
+    let extra = [PROGRESS, timeout].concat();
+    let mut trainer = zenoh_trainer(dir.path(), "zenoh", &ep, &extra);
+    let run = dir.path().join("zenoh");
+    let mut h0 = robot_host(&run, &ep, "h0", "0..1", Stdio::inherit());
+    let mut h1 = robot_host(&run, &ep, "h1", "1..2", Stdio::inherit());
+    wait_step(&mut trainer, &run, STEPS / 8);
+    let pid = h1.0.id() as libc::pid_t;
+    // SAFETY: signals to our own child process, which is still running (not yet waited for).
+    assert_eq!(unsafe { libc::kill(pid, libc::SIGSTOP) }, 0);
+    let stopped_at = progress_step(&run);
+    std::thread::sleep(Duration::from_secs(3));
+    let during = progress_step(&run);
+    assert_eq!(unsafe { libc::kill(pid, libc::SIGCONT) }, 0);
+    // progress.csv lags a step or two behind the trainer; 3 s of running would be hundreds.
+    assert!(
+        during < stopped_at + 10,
+        "the run waited for the stopped host (steps {stopped_at} -> {during})"
+    );
+    let s = wait_exit(&mut trainer, Duration::from_secs(600), "the Zenoh trainer");
+    assert!(s.success(), "trainer exit {s:?}");
+    assert!(wait_exit(&mut h0, Duration::from_secs(60), "robot host h0").success());
+    assert!(wait_exit(&mut h1, Duration::from_secs(60), "robot host h1").success());
+
+    let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    assert!(undisturbed.lines().count() > 2, "{undisturbed}");
+    assert_eq!(metrics, undisturbed, "nothing lost to the stop");
+    let s = summary(&run);
+    assert_eq!(s["env_steps"], STEPS);
+    assert_eq!(s["stop_reason"], "budget");
+    let c = &s["counters"];
+    assert_eq!(c["incomplete_groups"], 0, "{s}");
+    assert_eq!(c["dropped_frames"], 0, "{s}");
+    assert_eq!(c["transport"]["lost"], 0, "{s}");
+    let hosts = &c["hosts"];
+    assert!(
+        hosts["silent"].as_u64().unwrap() >= 1,
+        "the stop is a silence: {s}"
+    );
+    assert_eq!(hosts["gone"], 0, "a 3 s stop is within Zenoh's lease: {s}");
+    assert_eq!(hosts["rejoined"], 0, "{s}");
+    assert_eq!(hosts["dropped"], 0, "{s}");
+    assert!(hosts["longest_gap_ms"].as_u64().unwrap() >= 3000, "{s}");
+    // progress.csv's last row says the same.
+    let p = std::fs::read_to_string(run.join("progress.csv")).unwrap();
+    let header: Vec<&str> = p.lines().next().unwrap().split(',').collect();
+    let last: Vec<&str> = p.lines().last().unwrap().split(',').collect();
+    let col = |n: &str| last[header.iter().position(|h| *h == n).unwrap()];
+    assert_eq!(col("host_silent"), hosts["silent"].to_string());
+    assert_eq!((col("host_gone"), col("host_rejoined")), ("0", "0"));
+}
+
+/// One robot host SIGKILLed in the middle of a lockstep run (run.host_lost = "wait") and started
+/// again: the trainer waits, the new process rejoins at the trainer's step with the current policy
+/// (the only policy sent after the first one: periodic and on-request broadcasts are off here),
+/// and the run ends on budget. Its world copy started anew at that step, so the metrics equal the
+/// undisturbed run's only up to it.
+#[test]
+fn a_killed_robot_host_started_again_rejoins_with_the_current_policy() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let quiet = [
+        "--set",
+        "broadcast.policy_every_steps=1000000",
+        "--set",
+        "broadcast.on_request=false",
+    ];
+    let extra = [&PROGRESS[..], &quiet[..]].concat();
+    let undisturbed = iceoryx2_metrics(dir.path(), "iox2", &extra);
+    let ep = free_endpoint();
+    let mut trainer = zenoh_trainer(dir.path(), "zenoh", &ep, &extra);
+    let run = dir.path().join("zenoh");
+    let mut h0 = robot_host(&run, &ep, "h0", "0..1", Stdio::inherit());
+    let mut h1 = robot_host(&run, &ep, "h1", "1..2", Stdio::inherit());
+    wait_step(&mut trainer, &run, STEPS / 4);
+    h1.0.kill().unwrap(); // SIGKILL
+    h1.0.wait().unwrap();
+    let killed_at = progress_step(&run);
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(progress_step(&run) < killed_at + 10, "the trainer waits");
+    let mut h1 = robot_host(&run, &ep, "h1", "1..2", Stdio::piped());
+    let s = wait_exit(&mut trainer, Duration::from_secs(600), "the Zenoh trainer");
+    assert!(s.success(), "trainer exit {s:?}");
+    assert!(wait_exit(&mut h0, Duration::from_secs(60), "robot host h0").success());
+    assert!(wait_exit(&mut h1, Duration::from_secs(60), "robot host h1").success());
+    let mut err = String::new();
+    use std::io::Read;
+    h1.0.stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
+
+    let s = summary(&run);
+    assert_eq!(s["env_steps"], STEPS, "{s}");
+    assert_eq!(s["stop_reason"], "budget");
+    let c = &s["counters"];
+    let hosts = &c["hosts"];
+    assert_eq!(hosts["gone"], 1, "{s}");
+    assert_eq!(hosts["rejoined"], 1, "{s}");
+    assert_eq!(hosts["dropped"], 0, "{s}");
+    assert_eq!(
+        c["policies_sent"], 2,
+        "the first policy and the rejoin's: {s}"
+    );
+    // The restarted robots' first step has no transition yet (one needs two frames): that one
+    // step's group misses robot 1, unless the killed process had sent it.
+    assert!(c["incomplete_groups"].as_u64().unwrap() <= 1, "{s}");
+    // What the restarted host says: where it started and its robots' policy versions.
+    let line = err
+        .lines()
+        .find(|l| l.starts_with("robot host: started at step "))
+        .unwrap_or_else(|| panic!("no end line from the restarted host:\n{err}"));
+    let joined: u64 = line
+        .trim_start_matches("robot host: started at step ")
+        .split(',')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(
+        (STEPS / 4..STEPS).contains(&joined) && joined >= killed_at.saturating_sub(1),
+        "it joined at the trainer's step: {line} (killed at {killed_at})"
+    );
+    let version = s["policy_version"].as_u64().unwrap();
+    assert_eq!(version, 2, "{s}");
+    assert!(
+        line.ends_with(&format!("robots' policy versions [{version}, {version}]")),
+        "its robots run the policy re-sent at the rejoin: {line}"
+    );
+    // Up to the rejoin the run is the undisturbed one; after it the restarted world differs.
+    let upto = |m: &str| -> Vec<String> {
+        m.lines()
+            .skip(1)
+            .filter(|l| {
+                l.split(',')
+                    .nth(1)
+                    .and_then(|v| v.parse::<u64>().ok())
+                    .is_some_and(|e| e <= joined)
+            })
+            .map(str::to_string)
+            .collect()
+    };
+    let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    assert!(!upto(&undisturbed).is_empty(), "{undisturbed}");
+    assert_eq!(upto(&metrics), upto(&undisturbed));
+    assert_ne!(metrics, undisturbed, "the restarted world is another world");
 }

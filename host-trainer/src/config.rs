@@ -139,8 +139,17 @@ pub struct RunConfig {
     pub wait_for_sim: bool,
     /// The carrier of a separate-process run (`iceoryx2` or `zenoh`).
     pub transport: TransportKind,
-    /// Zenoh: the endpoint the trainer listens on, `tcp/<address>:<port>`.
+    /// Zenoh: the endpoint the trainer listens on, `tcp/<address>:<port>` or (mutual TLS)
+    /// `tls/<address>:<port>`.
     pub zenoh_listen: String,
+    /// Zenoh over `tls/`: the run's CA certificate (PEM); robot hosts' certificates must be
+    /// signed by it. Empty: no TLS (docs/transport.md, "TLS").
+    pub zenoh_tls_ca: PathBuf,
+    /// Zenoh over `tls/`: the trainer's certificate (PEM, signed by the CA, naming the address the
+    /// robot hosts connect to).
+    pub zenoh_tls_cert: PathBuf,
+    /// Zenoh over `tls/`: the trainer's private key (PEM, readable by its owner only).
+    pub zenoh_tls_key: PathBuf,
     /// Zenoh: the robot hosts the trainer waits for; each runs `sim-serve --host NAME`.
     pub robot_hosts: Vec<String>,
     /// Zenoh: a host silent for `peer_timeout_s` (or disconnected) is waited for (`wait`) or
@@ -185,6 +194,9 @@ impl Default for RunConfig {
             wait_for_sim: false,
             transport: TransportKind::Iceoryx2,
             zenoh_listen: "tcp/127.0.0.1:7447".to_string(),
+            zenoh_tls_ca: PathBuf::new(),
+            zenoh_tls_cert: PathBuf::new(),
+            zenoh_tls_key: PathBuf::new(),
             robot_hosts: Vec::new(),
             host_lost: HostLost::Wait,
             validate_every_steps: 2000,
@@ -297,6 +309,15 @@ pub struct ConfigError {
 }
 
 impl ExperimentConfig {
+    /// The trainer's Zenoh TLS files (`run.zenoh_tls_*`), if set.
+    pub fn zenoh_tls(&self) -> Option<transport::zenoh::TlsFiles> {
+        (!self.run.zenoh_tls_ca.as_os_str().is_empty()).then(|| transport::zenoh::TlsFiles {
+            ca: self.run.zenoh_tls_ca.clone(),
+            cert: self.run.zenoh_tls_cert.clone(),
+            key: self.run.zenoh_tls_key.clone(),
+        })
+    }
+
     /// Reads `path`, applies `overrides` (`section.key=value`, value in TOML syntax; a bare word
     /// is taken as a string), checks ranges, and resolves the map path.
     pub fn load(path: &Path, overrides: &[String]) -> anyhow::Result<ExperimentConfig> {
@@ -453,6 +474,26 @@ impl ExperimentConfig {
                 return e(
                     "run.transport",
                     "\"zenoh\" needs run.process = \"separate\" (the robot hosts are other processes)",
+                );
+            }
+            let tls = transport::zenoh_tls::is_tls(&self.run.zenoh_listen);
+            let files = [
+                &self.run.zenoh_tls_ca,
+                &self.run.zenoh_tls_cert,
+                &self.run.zenoh_tls_key,
+            ];
+            if tls && files.iter().any(|f| f.as_os_str().is_empty()) {
+                return e(
+                    "run.zenoh_tls_ca",
+                    "a tls/ endpoint in run.zenoh_listen needs run.zenoh_tls_ca, run.zenoh_tls_cert \
+                     and run.zenoh_tls_key (PEM files)",
+                );
+            }
+            if !tls && files.iter().any(|f| !f.as_os_str().is_empty()) {
+                return e(
+                    "run.zenoh_tls_ca",
+                    "TLS files are set but run.zenoh_listen is not tls/<address>:<port>: use a \
+                     tls/ endpoint or leave run.zenoh_tls_ca, _cert and _key empty",
                 );
             }
         }
@@ -663,6 +704,22 @@ mod tests {
         .unwrap_err();
         assert!(e.contains("run.transport") && e.contains("separate"), "{e}");
         assert!(parse(&["run.host_lost=\"later\""]).is_err());
+        // TLS: a tls/ endpoint needs all three files, and the files need a tls/ endpoint.
+        let zenoh = ["run.transport=\"zenoh\"", "run.robot_hosts=[\"h0\"]"];
+        let tls = ["run.zenoh_listen=\"tls/0.0.0.0:7447\""];
+        let files = [
+            "run.zenoh_tls_ca=\"ca.pem\"",
+            "run.zenoh_tls_cert=\"trainer.pem\"",
+            "run.zenoh_tls_key=\"trainer.key\"",
+        ];
+        let c = parse(&[&zenoh[..], &tls[..], &files[..]].concat()).unwrap();
+        let f = c.zenoh_tls().unwrap();
+        assert_eq!(f.key, std::path::PathBuf::from("trainer.key"));
+        let e = parse(&[&zenoh[..], &tls[..], &files[..2]].concat()).unwrap_err();
+        assert!(e.contains("run.zenoh_tls_key") && e.contains("PEM"), "{e}");
+        let e = parse(&[&zenoh[..], &files[..]].concat()).unwrap_err();
+        assert!(e.contains("tls/<address>:<port>"), "{e}");
+        assert!(parse(&zenoh).unwrap().zenoh_tls().is_none());
     }
 
     #[test]

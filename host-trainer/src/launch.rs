@@ -181,13 +181,19 @@ pub fn train(
         Process::Separate if cfg.run.transport == TransportKind::Zenoh => {
             let mut trainer = Trainer::new(cfg.clone(), run.clone(), run_id, key, resume, true)?;
             let service = transport::run_id::format(run_id);
-            let zcfg = transport::zenoh::ZenohConfig::new(
+            let mut zcfg = transport::zenoh::ZenohConfig::new(
                 transport::zenoh::Endpoint::Listen(cfg.run.zenoh_listen.clone()),
                 "trainer",
             );
+            zcfg.tls = cfg.zenoh_tls();
             let (mut tx, rx) =
                 transport::zenoh::open_side(&service, transport::iox2::Side::Trainer, &zcfg)
-                    .with_context(|| format!("run.zenoh_listen = {:?}", cfg.run.zenoh_listen))?;
+                    .with_context(|| {
+                        format!(
+                            "run.zenoh_listen = {:?} (TLS files: run.zenoh_tls_ca, _cert, _key)",
+                            cfg.run.zenoh_listen
+                        )
+                    })?;
             let mut rx = HostsRx::new(
                 rx,
                 &cfg.run.robot_hosts,
@@ -414,6 +420,8 @@ pub struct RobotHost {
     pub host: String,
     /// The robots whose frames this host sends (`A..B`, B exclusive); `None`: all of them.
     pub robots: Option<std::ops::Range<u16>>,
+    /// Its TLS files, for a `tls/` endpoint (docs/transport.md, "TLS").
+    pub tls: Option<transport::zenoh::TlsFiles>,
 }
 
 /// Reads `A..B` (robot ids A to B-1) for `--robots`, checked against the run's robot count.
@@ -459,12 +467,16 @@ pub fn sim_serve_command(run_dir: &Path, remote: Option<RobotHost>) -> anyhow::R
             transport::zenoh::check_endpoint(&h.connect)
                 .map_err(|m| anyhow::anyhow!("--connect: {m}"))?;
             transport::zenoh::check_host(&h.host).map_err(|m| anyhow::anyhow!("--host: {m}"))?;
-            let zcfg = transport::zenoh::ZenohConfig::new(
+            let mut zcfg = transport::zenoh::ZenohConfig::new(
                 transport::zenoh::Endpoint::Connect(h.connect.clone()),
                 &h.host,
             );
+            zcfg.tls = h.tls.clone();
             let (mut tx, rx) =
-                transport::zenoh::open_side(&service, transport::iox2::Side::Sim, &zcfg)?;
+                transport::zenoh::open_side(&service, transport::iox2::Side::Sim, &zcfg)
+                    .with_context(|| {
+                        format!("--connect {} (--tls-ca, --tls-cert, --tls-key)", h.connect)
+                    })?;
             let mut rx = rx.end_when_peer_gone();
             eprintln!(
                 "robot host {}: connecting to {} (robots {:?})",

@@ -162,6 +162,15 @@ enum Cmd {
         /// all). The hosts of a run must own every robot exactly once between them.
         #[arg(long, requires = "connect", value_name = "A..B")]
         robots: Option<String>,
+        /// With --connect tls/..: the run's CA certificate (PEM), which signed the trainer's.
+        #[arg(long, requires_all = ["connect", "tls_cert", "tls_key"], value_name = "FILE")]
+        tls_ca: Option<PathBuf>,
+        /// With --connect tls/..: this host's certificate (PEM, signed by the run's CA).
+        #[arg(long, requires = "tls_ca", value_name = "FILE")]
+        tls_cert: Option<PathBuf>,
+        /// With --connect tls/..: this host's private key (PEM, readable by its owner only).
+        #[arg(long, requires = "tls_ca", value_name = "FILE")]
+        tls_key: Option<PathBuf>,
     },
     /// Writes a run's Phase 1 map as ROS map_server YAML + PGM.
     ExportMap {
@@ -189,6 +198,7 @@ fn sim_serve(
     connect: Option<String>,
     host: Option<String>,
     robots: Option<String>,
+    tls: Option<transport::zenoh::TlsFiles>,
 ) -> anyhow::Result<()> {
     let remote = match connect {
         None => None,
@@ -212,6 +222,7 @@ fn sim_serve(
                 connect,
                 host,
                 robots,
+                tls,
             })
         }
     };
@@ -328,7 +339,18 @@ fn main() -> ExitCode {
             connect,
             host,
             robots,
-        } => sim_serve(&run, connect, host, robots),
+            tls_ca,
+            tls_cert,
+            tls_key,
+        } => {
+            let tls = match (tls_ca, tls_cert, tls_key) {
+                (Some(ca), Some(cert), Some(key)) => {
+                    Some(transport::zenoh::TlsFiles { ca, cert, key })
+                }
+                _ => None,
+            };
+            sim_serve(&run, connect, host, robots, tls)
+        }
         Cmd::ExportMap { run, out } => {
             host_trainer::launch::export_map_command(&run, out.as_deref())
         }

@@ -2,7 +2,8 @@
 //! listening and two `sim-serve --connect` robot-host processes (one robot each) gives the same
 //! `metrics.csv` as the same run over iceoryx2 with one sim process; so does a run in which one
 //! host is stopped (SIGSTOP) for 3 s and continued, with the stop counted; a host SIGKILLed and
-//! started again rejoins the run with the current policy.
+//! started again rejoins the run with the current policy; over mutual TLS the run is the same, and
+//! a host with a certificate of another CA is refused.
 //!
 //! The runs of this file take turns (`ONE_AT_A_TIME`): each is timing-free, but a loaded machine
 //! would otherwise stretch the stopped host's silence counts.
@@ -114,12 +115,24 @@ fn zenoh_trainer(runs: &Path, name: &str, ep: &str, extra: &[&str]) -> Kill {
 
 /// `sim-serve --connect ep --host name --robots robots` of run `run`.
 fn robot_host(run: &Path, ep: &str, name: &str, robots: &str, stderr: Stdio) -> Kill {
+    robot_host_with(run, ep, name, robots, stderr, &[])
+}
+
+fn robot_host_with(
+    run: &Path,
+    ep: &str,
+    name: &str,
+    robots: &str,
+    stderr: Stdio,
+    extra: &[String],
+) -> Kill {
     Kill(
         Command::new(exe())
             .current_dir(root())
             .args(["sim-serve", "--run"])
             .arg(run)
             .args(["--connect", ep, "--host", name, "--robots", robots])
+            .args(extra)
             .stderr(stderr)
             .spawn()
             .unwrap(),
@@ -352,4 +365,131 @@ fn a_killed_robot_host_started_again_rejoins_with_the_current_policy() {
     assert!(!upto(&undisturbed).is_empty(), "{undisturbed}");
     assert_eq!(upto(&metrics), upto(&undisturbed));
     assert_ne!(metrics, undisturbed, "the restarted world is another world");
+}
+
+/// A CA of the test's own (rcgen) and the PEM of its certificate.
+fn test_ca(name: &str) -> (rcgen::Issuer<'static, rcgen::KeyPair>, String) {
+    let key = rcgen::KeyPair::generate().unwrap();
+    let mut p = rcgen::CertificateParams::new(Vec::<String>::new()).unwrap();
+    p.is_ca = rcgen::IsCa::Ca(rcgen::BasicConstraints::Unconstrained);
+    p.distinguished_name.push(rcgen::DnType::CommonName, name);
+    let pem = p.self_signed(&key).unwrap().pem();
+    (rcgen::Issuer::new(p, key), pem)
+}
+
+/// `dir/<stem>.pem` and `.key` (mode 0600): a certificate for `names` signed by `ca`.
+fn test_cert(
+    dir: &Path,
+    stem: &str,
+    names: &[&str],
+    ca: &rcgen::Issuer<'static, rcgen::KeyPair>,
+) -> (PathBuf, PathBuf) {
+    use std::os::unix::fs::PermissionsExt;
+    let key = rcgen::KeyPair::generate().unwrap();
+    let mut p =
+        rcgen::CertificateParams::new(names.iter().map(|s| s.to_string()).collect::<Vec<_>>())
+            .unwrap();
+    p.extended_key_usages = vec![
+        rcgen::ExtendedKeyUsagePurpose::ServerAuth,
+        rcgen::ExtendedKeyUsagePurpose::ClientAuth,
+    ];
+    let cert = p.signed_by(&key, ca).unwrap();
+    let (c, k) = (
+        dir.join(format!("{stem}.pem")),
+        dir.join(format!("{stem}.key")),
+    );
+    std::fs::write(&c, cert.pem()).unwrap();
+    std::fs::write(&k, key.serialize_pem()).unwrap();
+    std::fs::set_permissions(&k, std::fs::Permissions::from_mode(0o600)).unwrap();
+    (c, k)
+}
+
+/// The same two-host lockstep run over mutual TLS (`tls/127.0.0.1`, certificates the test makes
+/// itself): a host h1 whose certificate another CA signed is refused (the trainer keeps waiting
+/// for h1), the real h1 then joins, and metrics.csv is the iceoryx2 run's.
+#[test]
+fn over_tls_the_run_is_the_same_and_a_host_with_another_cas_certificate_is_refused() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let undisturbed = iceoryx2_metrics(dir.path(), "iox2", &PROGRESS);
+    let pki = dir.path().join("pki");
+    std::fs::create_dir_all(&pki).unwrap();
+    let (ca, ca_pem) = test_ca("run CA");
+    let (other, other_pem) = test_ca("another CA");
+    let ca_file = pki.join("ca.pem");
+    std::fs::write(&ca_file, &ca_pem).unwrap();
+    std::fs::write(pki.join("other-ca.pem"), &other_pem).unwrap();
+    let (tc, tk) = test_cert(&pki, "trainer", &["127.0.0.1"], &ca);
+    let port = free_endpoint();
+    let ep = port.replacen("tcp/", "tls/", 1);
+    let sets = [
+        format!("run.zenoh_tls_ca={:?}", ca_file.display().to_string()),
+        format!("run.zenoh_tls_cert={:?}", tc.display().to_string()),
+        format!("run.zenoh_tls_key={:?}", tk.display().to_string()),
+    ];
+    let mut extra: Vec<&str> = PROGRESS.to_vec();
+    for s in &sets {
+        extra.extend(["--set", s.as_str()]);
+    }
+    let mut trainer = zenoh_trainer(dir.path(), "zenoh", &ep, &extra);
+    let run = dir.path().join("zenoh");
+    let host_files = |stem: &str, signer| {
+        let (c, k) = test_cert(&pki, stem, &[stem], signer);
+        vec![
+            "--tls-ca".to_string(),
+            ca_file.display().to_string(),
+            "--tls-cert".to_string(),
+            c.display().to_string(),
+            "--tls-key".to_string(),
+            k.display().to_string(),
+        ]
+    };
+    let mut h0 = robot_host_with(
+        &run,
+        &ep,
+        "h0",
+        "0..1",
+        Stdio::inherit(),
+        &host_files("h0", &ca),
+    );
+    // An intruder under h1's name, with a certificate of another CA: refused in the handshake.
+    let mut intruder = robot_host_with(
+        &run,
+        &ep,
+        "h1",
+        "1..2",
+        Stdio::inherit(),
+        &host_files("intruder", &other),
+    );
+    std::thread::sleep(Duration::from_secs(3));
+    assert_eq!(progress_step(&run), 0, "the trainer still waits for h1");
+    assert!(trainer.0.try_wait().unwrap().is_none());
+    assert!(
+        intruder.0.try_wait().unwrap().is_none(),
+        "it keeps trying, refused"
+    );
+    drop(intruder);
+    let mut h1 = robot_host_with(
+        &run,
+        &ep,
+        "h1",
+        "1..2",
+        Stdio::inherit(),
+        &host_files("h1", &ca),
+    );
+    let s = wait_exit(
+        &mut trainer,
+        Duration::from_secs(600),
+        "the Zenoh TLS trainer",
+    );
+    assert!(s.success(), "trainer exit {s:?}");
+    assert!(wait_exit(&mut h0, Duration::from_secs(60), "robot host h0").success());
+    assert!(wait_exit(&mut h1, Duration::from_secs(60), "robot host h1").success());
+    let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    assert!(undisturbed.lines().count() > 2, "{undisturbed}");
+    assert_eq!(metrics, undisturbed, "TLS changes the carrier only");
+    let s = summary(&run);
+    assert_eq!(s["env_steps"], STEPS);
+    assert_eq!(s["counters"]["hosts"]["rejoined"], 0, "{s}");
+    assert_eq!(s["counters"]["dropped_frames"], 0, "{s}");
 }

@@ -11,6 +11,7 @@ pub mod process;
 pub mod run_id;
 pub mod seq;
 pub mod zenoh;
+pub mod zenoh_tls;
 
 pub use iox2::{open_sim_side, open_trainer_side, Iox2Rx, Iox2Tx};
 pub use mem::{mem_pair, MemRx, MemTx};

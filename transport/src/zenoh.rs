@@ -1,4 +1,5 @@
-//! Frames between hosts over Zenoh (TCP), for robots on other machines than the trainer.
+//! Frames between hosts over Zenoh (TCP, or mutual TLS: [`crate::zenoh_tls`]), for robots on
+//! other machines than the trainer.
 //!
 //! iceoryx2 ([`crate::iox2`]) needs both sides on one host's shared memory; this carrier moves
 //! the same envelope frames over a TCP connection instead. Nothing above the carrier changes:
@@ -23,6 +24,7 @@
 
 use crate::iox2::Side;
 use crate::seq::SeqTracker;
+pub use crate::zenoh_tls::TlsFiles;
 use crate::{FrameRx, FrameTx, PeerState, RxCounts, TransportError};
 use ::zenoh::handlers::{RingChannel, RingChannelHandler};
 use ::zenoh::liveliness::LivelinessToken;
@@ -104,6 +106,8 @@ pub struct ZenohConfig {
     /// Publish with Zenoh's express flag (each sample leaves at once instead of waiting to be
     /// batched with others by Zenoh): lower latency; `send_batch` already packs a step's frames.
     pub express: bool,
+    /// The TLS files for a `tls/` endpoint (required there, refused with `tcp/`).
+    pub tls: Option<TlsFiles>,
 }
 
 impl ZenohConfig {
@@ -115,7 +119,14 @@ impl ZenohConfig {
             buffer_size: 4096,
             max_frame: shared::MAX_FRAME,
             express: true,
+            tls: None,
         }
+    }
+
+    /// The same with TLS files (for a `tls/` endpoint).
+    pub fn with_tls(mut self, files: TlsFiles) -> Self {
+        self.tls = Some(files);
+        self
     }
 }
 
@@ -123,11 +134,13 @@ fn setup(what: &str, e: impl std::fmt::Display) -> TransportError {
     TransportError::Setup(format!("{what}: {e}"))
 }
 
-/// Checks an endpoint given on a command line or in a config: `tcp/<addr>:<port>` (or `tls/...`
-/// when built with TLS). The error says what was wrong and what is accepted.
+/// Checks an endpoint given on a command line or in a config: `tcp/<addr>:<port>`, or
+/// `tls/<addr>:<port>` (mutual TLS, [`crate::zenoh_tls`]). The error says what was wrong and what
+/// is accepted.
 pub fn check_endpoint(s: &str) -> Result<(), String> {
-    let accepted = "expected tcp/<address>:<port>, e.g. tcp/127.0.0.1:7447 or tcp/0.0.0.0:7447";
-    let Some(rest) = s.strip_prefix("tcp/") else {
+    let accepted = "expected tcp/<address>:<port> or tls/<address>:<port>, e.g. \
+                    tcp/127.0.0.1:7447 or tls/0.0.0.0:7447";
+    let Some(rest) = s.strip_prefix("tcp/").or_else(|| s.strip_prefix("tls/")) else {
         return Err(format!(
             "{s:?} is not a Zenoh endpoint this build accepts: {accepted}"
         ));
@@ -187,12 +200,29 @@ pub fn alive_key(run_id: &str, side: Side, host: &str) -> String {
 fn session_config(cfg: &ZenohConfig) -> Result<Config, TransportError> {
     let loc = cfg.endpoint.locator();
     check_endpoint(loc).map_err(TransportError::Setup)?;
-    let json_loc = serde_json_string(loc);
+    let json_loc = json_string(loc);
     let mut c = Config::default();
     let set = |c: &mut Config, k: &str, v: &str| {
         c.insert_json5(k, v)
             .map_err(|e| setup(&format!("zenoh config {k} = {v}"), e))
     };
+    match (crate::zenoh_tls::is_tls(loc), &cfg.tls) {
+        (true, Some(f)) => {
+            crate::zenoh_tls::apply(&mut c, f, matches!(cfg.endpoint, Endpoint::Listen(_)))?
+        }
+        (true, None) => {
+            return Err(TransportError::Setup(format!(
+                "{loc}: a tls/ endpoint needs the TLS files (the CA certificate, this side's \
+                 certificate and its private key)"
+            )))
+        }
+        (false, Some(_)) => {
+            return Err(TransportError::Setup(format!(
+                "{loc}: TLS files were given for a tcp/ endpoint; use tls/<address>:<port>"
+            )))
+        }
+        (false, None) => {}
+    }
     set(&mut c, "scouting/multicast/enabled", "false")?;
     set(&mut c, "scouting/gossip/enabled", "false")?;
     match &cfg.endpoint {
@@ -213,8 +243,9 @@ fn session_config(cfg: &ZenohConfig) -> Result<Config, TransportError> {
     Ok(c)
 }
 
-/// `s` as a JSON string literal (endpoints hold only printable ASCII after [`check_endpoint`]).
-fn serde_json_string(s: &str) -> String {
+/// `s` as a JSON string literal (endpoints hold only printable ASCII after [`check_endpoint`];
+/// TLS file paths no control characters).
+pub(crate) fn json_string(s: &str) -> String {
     let mut out = String::with_capacity(s.len() + 2);
     out.push('"');
     for c in s.chars() {

@@ -151,6 +151,7 @@ pub fn train(
                             SimServe {
                                 stop: Arc::new(move || sim_stop.load(Ordering::SeqCst)),
                                 own_robots: None,
+                                join: false,
                             },
                         );
                         running.store(false, Ordering::SeqCst);
@@ -180,13 +181,19 @@ pub fn train(
         Process::Separate if cfg.run.transport == TransportKind::Zenoh => {
             let mut trainer = Trainer::new(cfg.clone(), run.clone(), run_id, key, resume, true)?;
             let service = transport::run_id::format(run_id);
-            let zcfg = transport::zenoh::ZenohConfig::new(
+            let mut zcfg = transport::zenoh::ZenohConfig::new(
                 transport::zenoh::Endpoint::Listen(cfg.run.zenoh_listen.clone()),
                 "trainer",
             );
+            zcfg.tls = cfg.zenoh_tls();
             let (mut tx, rx) =
                 transport::zenoh::open_side(&service, transport::iox2::Side::Trainer, &zcfg)
-                    .with_context(|| format!("run.zenoh_listen = {:?}", cfg.run.zenoh_listen))?;
+                    .with_context(|| {
+                        format!(
+                            "run.zenoh_listen = {:?} (TLS files: run.zenoh_tls_ca, _cert, _key)",
+                            cfg.run.zenoh_listen
+                        )
+                    })?;
             let mut rx = HostsRx::new(
                 rx,
                 &cfg.run.robot_hosts,
@@ -413,6 +420,8 @@ pub struct RobotHost {
     pub host: String,
     /// The robots whose frames this host sends (`A..B`, B exclusive); `None`: all of them.
     pub robots: Option<std::ops::Range<u16>>,
+    /// Its TLS files, for a `tls/` endpoint (docs/transport.md, "TLS").
+    pub tls: Option<transport::zenoh::TlsFiles>,
 }
 
 /// Reads `A..B` (robot ids A to B-1) for `--robots`, checked against the run's robot count.
@@ -450,6 +459,7 @@ pub fn sim_serve_command(run_dir: &Path, remote: Option<RobotHost>) -> anyhow::R
             let serve = SimServe {
                 stop,
                 own_robots: None,
+                join: false,
             };
             sim_loop(&cfg, &map, run_id, key, &mut tx, &mut rx, serve)
         }
@@ -457,12 +467,16 @@ pub fn sim_serve_command(run_dir: &Path, remote: Option<RobotHost>) -> anyhow::R
             transport::zenoh::check_endpoint(&h.connect)
                 .map_err(|m| anyhow::anyhow!("--connect: {m}"))?;
             transport::zenoh::check_host(&h.host).map_err(|m| anyhow::anyhow!("--host: {m}"))?;
-            let zcfg = transport::zenoh::ZenohConfig::new(
+            let mut zcfg = transport::zenoh::ZenohConfig::new(
                 transport::zenoh::Endpoint::Connect(h.connect.clone()),
                 &h.host,
             );
+            zcfg.tls = h.tls.clone();
             let (mut tx, rx) =
-                transport::zenoh::open_side(&service, transport::iox2::Side::Sim, &zcfg)?;
+                transport::zenoh::open_side(&service, transport::iox2::Side::Sim, &zcfg)
+                    .with_context(|| {
+                        format!("--connect {} (--tls-ca, --tls-cert, --tls-key)", h.connect)
+                    })?;
             let mut rx = rx.end_when_peer_gone();
             eprintln!(
                 "robot host {}: connecting to {} (robots {:?})",
@@ -475,6 +489,7 @@ pub fn sim_serve_command(run_dir: &Path, remote: Option<RobotHost>) -> anyhow::R
             let serve = SimServe {
                 stop,
                 own_robots: h.robots,
+                join: true,
             };
             sim_loop(&cfg, &map, run_id, key, &mut tx, &mut rx, serve)
         }
@@ -487,6 +502,10 @@ pub struct SimServe {
     pub stop: sim_host::serve::StopCheck,
     /// Only these robots' frames go up (a robot host of a Zenoh run); `None`: all.
     pub own_robots: Option<std::ops::Range<u16>>,
+    /// A robot host of a Zenoh run: start at the trainer's step (`sim_host::serve::Budget::join`),
+    /// and say at the end on stderr where it started, where it ended and its robots' policy
+    /// versions.
+    pub join: bool,
 }
 
 /// The robots' side of a run: sim-host's world with agent-core in every robot, served by
@@ -502,7 +521,11 @@ pub fn sim_loop(
     down: &mut dyn FrameRx,
     serve: SimServe,
 ) -> anyhow::Result<()> {
-    let SimServe { stop, own_robots } = serve;
+    let SimServe {
+        stop,
+        own_robots,
+        join,
+    } = serve;
     let mut agent = cfg.agent;
     agent.run_id = run_id;
     agent.auth_key = Some(key);
@@ -534,9 +557,19 @@ pub fn sim_loop(
         trainer_timeout: Some(Duration::from_secs(3600)),
         stop: Some(stop),
         own_robots,
+        join,
         ..Default::default()
     };
-    match sim_host::serve::run(&mut sim, up, down, mode, &budget) {
+    let r = sim_host::serve::run(&mut sim, up, down, mode, &budget);
+    if join {
+        let versions: Vec<u32> = sim.agents().iter().map(|a| a.policy_version()).collect();
+        eprintln!(
+            "robot host: started at step {}, ended at step {}; robots' policy versions {versions:?}",
+            sim.started_at(),
+            sim.world().time()
+        );
+    }
+    match r {
         Ok(_) => Ok(()),
         // The trainer closed its side: the run is over.
         Err(sim_host::serve::ServeError::Transport(_)) => Ok(()),

@@ -1,4 +1,5 @@
-//! Frames between hosts over Zenoh (TCP), for robots on other machines than the trainer.
+//! Frames between hosts over Zenoh (TCP, or mutual TLS: [`crate::zenoh_tls`]), for robots on
+//! other machines than the trainer.
 //!
 //! iceoryx2 ([`crate::iox2`]) needs both sides on one host's shared memory; this carrier moves
 //! the same envelope frames over a TCP connection instead. Nothing above the carrier changes:
@@ -23,6 +24,7 @@
 
 use crate::iox2::Side;
 use crate::seq::SeqTracker;
+pub use crate::zenoh_tls::TlsFiles;
 use crate::{FrameRx, FrameTx, PeerState, RxCounts, TransportError};
 use ::zenoh::handlers::{RingChannel, RingChannelHandler};
 use ::zenoh::liveliness::LivelinessToken;
@@ -104,6 +106,8 @@ pub struct ZenohConfig {
     /// Publish with Zenoh's express flag (each sample leaves at once instead of waiting to be
     /// batched with others by Zenoh): lower latency; `send_batch` already packs a step's frames.
     pub express: bool,
+    /// The TLS files for a `tls/` endpoint (required there, refused with `tcp/`).
+    pub tls: Option<TlsFiles>,
 }
 
 impl ZenohConfig {
@@ -115,7 +119,14 @@ impl ZenohConfig {
             buffer_size: 4096,
             max_frame: shared::MAX_FRAME,
             express: true,
+            tls: None,
         }
+    }
+
+    /// The same with TLS files (for a `tls/` endpoint).
+    pub fn with_tls(mut self, files: TlsFiles) -> Self {
+        self.tls = Some(files);
+        self
     }
 }
 
@@ -123,11 +134,13 @@ fn setup(what: &str, e: impl std::fmt::Display) -> TransportError {
     TransportError::Setup(format!("{what}: {e}"))
 }
 
-/// Checks an endpoint given on a command line or in a config: `tcp/<addr>:<port>` (or `tls/...`
-/// when built with TLS). The error says what was wrong and what is accepted.
+/// Checks an endpoint given on a command line or in a config: `tcp/<addr>:<port>`, or
+/// `tls/<addr>:<port>` (mutual TLS, [`crate::zenoh_tls`]). The error says what was wrong and what
+/// is accepted.
 pub fn check_endpoint(s: &str) -> Result<(), String> {
-    let accepted = "expected tcp/<address>:<port>, e.g. tcp/127.0.0.1:7447 or tcp/0.0.0.0:7447";
-    let Some(rest) = s.strip_prefix("tcp/") else {
+    let accepted = "expected tcp/<address>:<port> or tls/<address>:<port>, e.g. \
+                    tcp/127.0.0.1:7447 or tls/0.0.0.0:7447";
+    let Some(rest) = s.strip_prefix("tcp/").or_else(|| s.strip_prefix("tls/")) else {
         return Err(format!(
             "{s:?} is not a Zenoh endpoint this build accepts: {accepted}"
         ));
@@ -187,12 +200,29 @@ pub fn alive_key(run_id: &str, side: Side, host: &str) -> String {
 fn session_config(cfg: &ZenohConfig) -> Result<Config, TransportError> {
     let loc = cfg.endpoint.locator();
     check_endpoint(loc).map_err(TransportError::Setup)?;
-    let json_loc = serde_json_string(loc);
+    let json_loc = json_string(loc);
     let mut c = Config::default();
     let set = |c: &mut Config, k: &str, v: &str| {
         c.insert_json5(k, v)
             .map_err(|e| setup(&format!("zenoh config {k} = {v}"), e))
     };
+    match (crate::zenoh_tls::is_tls(loc), &cfg.tls) {
+        (true, Some(f)) => {
+            crate::zenoh_tls::apply(&mut c, f, matches!(cfg.endpoint, Endpoint::Listen(_)))?
+        }
+        (true, None) => {
+            return Err(TransportError::Setup(format!(
+                "{loc}: a tls/ endpoint needs the TLS files (the CA certificate, this side's \
+                 certificate and its private key)"
+            )))
+        }
+        (false, Some(_)) => {
+            return Err(TransportError::Setup(format!(
+                "{loc}: TLS files were given for a tcp/ endpoint; use tls/<address>:<port>"
+            )))
+        }
+        (false, None) => {}
+    }
     set(&mut c, "scouting/multicast/enabled", "false")?;
     set(&mut c, "scouting/gossip/enabled", "false")?;
     match &cfg.endpoint {
@@ -213,8 +243,9 @@ fn session_config(cfg: &ZenohConfig) -> Result<Config, TransportError> {
     Ok(c)
 }
 
-/// `s` as a JSON string literal (endpoints hold only printable ASCII after [`check_endpoint`]).
-fn serde_json_string(s: &str) -> String {
+/// `s` as a JSON string literal (endpoints hold only printable ASCII after [`check_endpoint`];
+/// TLS file paths no control characters).
+pub(crate) fn json_string(s: &str) -> String {
     let mut out = String::with_capacity(s.len() + 2);
     out.push('"');
     for c in s.chars() {
@@ -242,12 +273,16 @@ struct Link {
     peers: Subscriber<RingChannelHandler<Sample>>,
     /// Last known state per peer host (true: its token is there).
     seen: RefCell<BTreeMap<String, bool>>,
+    /// Tokens declared per peer host so far (each session of that host declares one): a host
+    /// that went and came back between two looks has a higher count although it reads `Alive`.
+    joins: RefCell<BTreeMap<String, u64>>,
 }
 
 impl Link {
     /// Takes in the liveliness changes that arrived since the last call.
     fn refresh(&self) {
         let mut seen = self.seen.borrow_mut();
+        let mut joins = self.joins.borrow_mut();
         while let Ok(Some(s)) = self.peers.try_recv() {
             let host = s
                 .key_expr()
@@ -256,7 +291,12 @@ impl Link {
                 .next()
                 .unwrap_or_default()
                 .to_string();
-            seen.insert(host, s.kind() == SampleKind::Put);
+            let put = s.kind() == SampleKind::Put;
+            if put {
+                let n = joins.entry(host.clone()).or_insert(0);
+                *n = n.saturating_add(1);
+            }
+            seen.insert(host, put);
         }
     }
 
@@ -365,6 +405,7 @@ pub fn open_side(
         _token: token,
         peers,
         seen: RefCell::new(BTreeMap::new()),
+        joins: RefCell::new(BTreeMap::new()),
     });
     Ok((
         ZenohTx {
@@ -490,6 +531,14 @@ impl ZenohRx {
     /// The state of one peer host (the trainer: a robot host's name; a robot host: `trainer`).
     pub fn host_state(&self, host: &str) -> PeerState {
         self.link.host_state(host)
+    }
+
+    /// How many sessions of peer host `host` have appeared so far (0: none yet). A restarted
+    /// host counts once more, even when its predecessor's end and its own start fall between two
+    /// calls (its state then reads `Alive` throughout).
+    pub fn host_joins(&self, host: &str) -> u64 {
+        self.link.refresh();
+        self.link.joins.borrow().get(host).copied().unwrap_or(0)
     }
 
     /// The peer hosts whose tokens are there now, sorted.
@@ -809,6 +858,22 @@ mod tests {
         }
         assert_eq!(trx.host_state("a"), PeerState::Gone);
         assert_eq!(trx.peer_state(), PeerState::Alive, "b is still there");
+        assert_eq!((trx.host_joins("a"), trx.host_joins("b")), (1, 1));
+        // a restarts: Alive again, and its second session is counted.
+        let a = open_side(
+            &id,
+            Side::Sim,
+            &ZenohConfig::new(Endpoint::Connect(ep.clone()), "a"),
+        )
+        .unwrap();
+        let start = Instant::now();
+        while trx.host_state("a") != PeerState::Alive && start.elapsed() < Duration::from_secs(20) {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert_eq!(trx.host_state("a"), PeerState::Alive);
+        assert_eq!((trx.host_joins("a"), trx.host_joins("b")), (2, 1));
+        assert_eq!(trx.host_joins("c"), 0, "never seen");
+        drop(a);
         drop(b);
         let start = Instant::now();
         while trx.peer_state() != PeerState::Gone && start.elapsed() < Duration::from_secs(20) {

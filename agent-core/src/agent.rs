@@ -15,7 +15,7 @@
 //!    collision (line 15-16) or at start-up without a policy.
 
 use crate::collision_controller::{self, Decision, PriorityTag, Situation};
-use crate::config::{AgentConfig, Driver, ExploreWith};
+use crate::config::{AgentConfig, Driver, ExploreWith, YieldFrom};
 use crate::exploration::Exploration;
 use crate::inbox_seqs::InboxSeqs;
 use crate::mlp::Mlp;
@@ -26,6 +26,7 @@ use crate::pose_prediction::predict;
 use crate::reward::{reward, RewardInput};
 use crate::self_advice::{heading_action, SelfAdvice};
 use crate::shield;
+use crate::standoff::StandOff;
 use core::borrow::{Borrow, BorrowMut};
 use shared::messages::flags;
 use shared::quant::MAX_INPUTS;
@@ -289,6 +290,7 @@ pub struct Agent<
     advice: SelfAdvice<S, C>,
     neighbours: Neighbours,
     tag: PriorityTag,
+    standoff: StandOff,
     explore: Exploration,
     pending: Option<Pending>,
     prev_action: u8,
@@ -349,6 +351,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             advice: SelfAdvice::new(),
             neighbours: Neighbours::new(),
             tag: PriorityTag(true),
+            standoff: StandOff::new(),
             explore,
             pending: None,
             prev_action: 2,
@@ -653,6 +656,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
         if frame.episode_start || frame.goal_reached || goal_changed || self.episode_step == 0 {
             self.goal = frame.goal;
             let d0 = goal_distance(&pose, frame.goal);
+            self.standoff.restart(d0);
             self.goal_dist0 = if d0.is_finite() && d0 > 1e-3 { d0 } else { 1.0 };
         }
     }
@@ -823,7 +827,9 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
     }
 
     /// The Phase 3 collision controller (lines 8-12).
-    fn collision_control(&self, frame: &SensorFrame, d: &mut Decided) {
+    /// With `collision.standoff_steps`, stand-offs are detected and broken here
+    /// ([`crate::standoff`]).
+    fn collision_control(&mut self, frame: &SensorFrame, d: &mut Decided) {
         let cfg = self.cfg;
         if !cfg.collision.on {
             return;
@@ -840,8 +846,20 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             tag: self.tag,
             neighbours: &self.neighbours,
             guard: collision_controller::WallGuard::of(&cfg),
+            closing_only: cfg.collision.closing_only,
+            // The yielded-to neighbours alone only where the shield keeps the robot off the rest.
+            yield_from: if cfg.shield.on {
+                cfg.collision.yield_from
+            } else {
+                YieldFrom::All
+            },
         };
-        if let Decision::Override(a) = collision_controller::decide(&s) {
+        let v = collision_controller::verdict(&s);
+        let goal_m = goal_distance(&frame.pose, self.goal);
+        if let Some(tag) = self.standoff.update(&cfg.collision, &v, self.tag.0, goal_m) {
+            self.tag.0 = tag;
+        }
+        if let Decision::Override(a) = v.decision {
             d.cc_triggered = true;
             if a != d.action {
                 d.flags |= flags::CC_OVERRIDE;

@@ -24,9 +24,19 @@
 //! action alone (the robot executes it alone; Eq. 11-12's average with the previous action
 //! models inertia the robot does not have), and runs only when no robot-robot conflict
 //! triggered the paper's rule first.
+//!
+//! # Crowds (deviations, off in the paper; docs/agent-core.md, "Stand-offs in crowds")
+//! - [`Situation::closing_only`]: a neighbour it yields to triggers the rule only when the two
+//!   close in (predicted positions nearer each other than the current ones).
+//! - [`YieldFrom::Yielded`]: a yielding robot scores the actions against the neighbours it yields
+//!   to alone and leaves walls and the other robots to the safety shield. With the paper's point
+//!   set a robot in a doorway keeps away from the nearest point, often a door post, and so moves
+//!   to the middle of the door it should clear.
+//! - [`Verdict`] says besides the decision whether the robot met a conflict on either side (it
+//!   yields, or a neighbour yields to it): the stand-off rule (`crate::standoff`) counts them.
 
-use crate::config::AgentConfig;
-use crate::neighbours::Neighbours;
+use crate::config::{AgentConfig, YieldFrom};
+use crate::neighbours::{Neighbour, Neighbours};
 use crate::observation::{beam_end, hypot, sanitize_range, sin_cos};
 use crate::pose_prediction::predict;
 use shared::{Pose2, N_ACTIONS, N_BEAMS};
@@ -116,31 +126,83 @@ pub struct Situation<'a> {
     pub neighbours: &'a Neighbours,
     /// The static-obstacle guard ([`WallGuard::OFF`]: the paper's controller).
     pub guard: WallGuard,
+    /// Only a neighbour that closes in is a conflict (`CollisionConfig::closing_only`; false:
+    /// the paper).
+    pub closing_only: bool,
+    /// The point set of a yielding robot's kNN scoring (`YieldFrom::All`: the paper).
+    pub yield_from: YieldFrom,
+}
+
+/// A decision and the conflicts seen on either side.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Verdict {
+    pub decision: Decision,
+    /// Some neighbour it yields to is in conflict with it (the paper's trigger, with
+    /// `closing_only` when on): the robot yields.
+    pub conflict: bool,
+    /// Some neighbour that yields to it is in conflict with it (the same test from the other
+    /// side): the robot holds priority over a robot in its way.
+    pub held: bool,
+}
+
+/// Squared distance between two points.
+fn dist_sq(a: (f32, f32), b: (f32, f32)) -> f32 {
+    let (dx, dy) = (a.0 - b.0, a.1 - b.1);
+    dx * dx + dy * dy
 }
 
 fn dist(a: (f32, f32), b: (f32, f32)) -> f32 {
     hypot(a.0 - b.0, a.1 - b.1)
 }
 
+/// True when `n` is in conflict with this robot: their predicted positions within the safe
+/// distance (Phase 3, line 15) and, with `closing_only`, nearer each other than their current
+/// positions. `own` is this robot's predicted position. Who yields is [`yields_to`]'s question.
+fn conflicting(s: &Situation<'_>, own: (f32, f32), n: &Neighbour) -> bool {
+    // NaN compares false: a neighbour whose distances are not numbers is no conflict.
+    dist(own, n.pred) <= s.safe_distance
+        && (!s.closing_only || dist_sq(own, n.pred) < dist_sq((s.pose.x, s.pose.y), n.pos))
+}
+
+/// True when `n` is a neighbour this robot yields to and is in conflict with.
+fn in_conflict(s: &Situation<'_>, own: (f32, f32), n: &Neighbour) -> bool {
+    yields_to(s.tag.0, s.me, n.priority, n.robot) && conflicting(s, own, n)
+}
+
 /// The Phase 3 decision.
 pub fn decide(s: &Situation<'_>) -> Decision {
+    verdict(s).decision
+}
+
+/// The Phase 3 decision and whether a conflict was seen ([`Verdict`]).
+pub fn verdict(s: &Situation<'_>) -> Verdict {
+    let mut v = Verdict {
+        decision: Decision::Keep,
+        conflict: false,
+        held: false,
+    };
     if !s.pose.is_finite() {
-        return Decision::Keep;
+        return v;
     }
     let own = predict(s.pose, s.prev_action, s.chosen, s.t_a);
-    let triggered = s.neighbours.iter().any(|n| {
-        yields_to(s.tag.0, s.me, n.priority, n.robot)
-            && dist((own.x, own.y), n.pred) <= s.safe_distance
-    });
-    if triggered {
-        return Decision::Override(best_action(s));
-    }
-    if s.guard.on() {
-        if let Some(a) = guard_wall(s) {
-            return Decision::Override(a);
+    let own = (own.x, own.y);
+    for n in s.neighbours.iter() {
+        if conflicting(s, own, n) {
+            if yields_to(s.tag.0, s.me, n.priority, n.robot) {
+                v.conflict = true;
+            } else {
+                v.held = true;
+            }
         }
     }
-    Decision::Keep
+    if v.conflict {
+        v.decision = Decision::Override(best_action(s));
+    } else if s.guard.on() {
+        if let Some(a) = guard_wall(s) {
+            v.decision = Decision::Override(a);
+        }
+    }
+    v
 }
 
 /// The static-obstacle guard: `Some(action)` when the chosen action's predicted position comes
@@ -165,8 +227,34 @@ pub fn guard_wall(s: &Situation<'_>) -> Option<u8> {
 /// kNN (k = 1) scoring of every action: distance from its predicted position to the nearest point of
 /// the point set; the largest wins (the lowest index on ties).
 pub fn best_action(s: &Situation<'_>) -> u8 {
+    let at = |a| predict(s.pose, s.prev_action, a, s.t_a);
+    if s.yield_from == YieldFrom::Yielded {
+        return yielded_best(s, at);
+    }
     let (hits, n) = hit_points(s);
-    knn_best(s, &hits[..n], |a| predict(s.pose, s.prev_action, a, s.t_a))
+    knn_best(s, &hits[..n], at)
+}
+
+/// [`YieldFrom::Yielded`]: the action whose predicted position (`at(action)`) is farthest from
+/// the nearest current or predicted position of a neighbour in conflict; `s.chosen` when no
+/// score is finite, the lowest index on ties.
+fn yielded_best(s: &Situation<'_>, at: impl Fn(u8) -> Pose2) -> u8 {
+    let own = at(s.chosen);
+    let own = (own.x, own.y);
+    let mut best = (s.chosen, f32::NEG_INFINITY);
+    for a in 0..N_ACTIONS as u8 {
+        let q = at(a);
+        let mut d2 = f32::INFINITY;
+        for n in s.neighbours.iter().filter(|n| in_conflict(s, own, n)) {
+            for p in [n.pos, n.pred] {
+                d2 = crate::fmath::min(d2, dist_sq((q.x, q.y), p));
+            }
+        }
+        if d2.is_finite() && d2 > best.1 {
+            best = (a, d2);
+        }
+    }
+    best.0
 }
 
 /// The action whose predicted pose (`at(action)`) is farthest from the nearest point of the set
@@ -286,6 +374,8 @@ mod tests {
             tag: PriorityTag(tag),
             neighbours: n,
             guard: WallGuard::OFF,
+            closing_only: false,
+            yield_from: YieldFrom::All,
         }
     }
 
@@ -394,6 +484,65 @@ mod tests {
         let mut s = sit(ranges, n, 1, true);
         s.guard = WallGuard::of(&AgentConfig::default());
         s
+    }
+
+    #[test]
+    fn closing_only_ignores_a_neighbour_driving_away_and_reports_both_sides() {
+        let ranges = [3.5f32; N_BEAMS];
+        // Robot 0 ahead at 0.6 m, driving away (its prediction 0.03 m farther).
+        let mut n = Neighbours::new();
+        hear(&mut n, 0, (0.6, 0.0), (0.63, 0.0), true);
+        let mut s = sit(&ranges, &n, 1, true);
+        // Our own prediction moves 0.03 m toward it: the paper's test triggers...
+        assert!(matches!(decide(&s), Decision::Override(_)));
+        // ...but the two do not close in (0.6 m now, 0.6 m predicted).
+        s.closing_only = true;
+        let v = verdict(&s);
+        assert_eq!(
+            (v.decision, v.conflict, v.held),
+            (Decision::Keep, false, false)
+        );
+        // Head-on it closes in: a conflict, and robot 0 sees robot 1 in its way (it holds priority).
+        let mut n = Neighbours::new();
+        hear(&mut n, 0, (0.6, 0.0), (0.57, 0.0), true);
+        let mut s = sit(&ranges, &n, 1, true);
+        s.closing_only = true;
+        let v = verdict(&s);
+        assert!(v.conflict && !v.held && matches!(v.decision, Decision::Override(_)));
+        let mut s = sit(&ranges, &n, 1, true);
+        s.me = 7;
+        s.tag = PriorityTag(true);
+        let mut m = Neighbours::new();
+        hear(&mut m, 9, (0.6, 0.0), (0.57, 0.0), true);
+        s.neighbours = &m;
+        let v = verdict(&s);
+        assert!(!v.conflict && v.held && v.decision == Decision::Keep);
+    }
+
+    #[test]
+    fn yielded_scores_against_the_neighbours_it_yields_to_alone() {
+        // A wall close on the right (beams -75..-105 degrees) and the robot it yields to ahead
+        // on the left: the paper's point set turns away from the nearer wall (left, toward the
+        // neighbour's side); `Yielded` turns away from the neighbour (right), leaving the wall
+        // to the shield.
+        let mut ranges = [3.5f32; N_BEAMS];
+        for k in [17, 18, 19] {
+            ranges[k] = 0.25;
+        }
+        let mut n = Neighbours::new();
+        hear(&mut n, 0, (0.5, 0.25), (0.47, 0.25), true);
+        let mut s = sit(&ranges, &n, 1, true);
+        assert!(matches!(decide(&s), Decision::Override(0 | 1)));
+        s.yield_from = YieldFrom::Yielded;
+        assert!(matches!(decide(&s), Decision::Override(3 | 4)));
+        // Garbage forecasts: an action, never a panic.
+        let mut n = Neighbours::new();
+        hear(&mut n, 0, (f32::NAN, 0.0), (0.1, f32::INFINITY), true);
+        s.neighbours = &n;
+        assert!(matches!(
+            decide(&s),
+            Decision::Keep | Decision::Override(0..=4)
+        ));
     }
 
     #[test]

@@ -16,7 +16,7 @@ mod shield;
 mod world;
 
 pub use advice::AdviceConfig;
-pub use collision::CollisionConfig;
+pub use collision::{CollisionConfig, YieldFrom};
 pub use explore::{ExploreConfig, ExploreWith};
 pub use map::MapConfig;
 pub use reward::RewardConfig;

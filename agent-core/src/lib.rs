@@ -8,6 +8,7 @@
 //!   [`global_plan`] over the [`coarse_grid`];
 //! - [`collision_controller`] (Phase 3) with [`pose_prediction`] (Eq. 11-23) and [`neighbours`];
 //! - [`shield`]: the last check of every executed action (a deviation, off by default);
+//! - [`standoff`]: stand-off detection and breaking in crowds (a deviation, off by default);
 //! - [`config`]: every constant with its source.
 //! - [`config`]: every constant with its source; [`inbox_seqs`]: the inbox's replay check.
 //! - [`fmath`]: `f32` min, max, square root, floor and rounding with the library calls' results, in
@@ -40,6 +41,7 @@ pub mod pose_prediction;
 pub mod reward;
 pub mod self_advice;
 pub mod shield;
+pub mod standoff;
 
 pub use agent::{
     go_to_goal, ActionSource, Agent, DropCounters, Frame, Outbox, SensorFrame, StepResult,
@@ -47,6 +49,6 @@ pub use agent::{
 };
 pub use config::{
     AdviceConfig, AgentConfig, CollisionConfig, Driver, ExploreConfig, ExploreWith, MapConfig,
-    RewardConfig, ShieldConfig, WorldConfig, ACTIONS,
+    RewardConfig, ShieldConfig, WorldConfig, YieldFrom, ACTIONS,
 };
 pub use policy_update::{PolicyEvent, PolicyStorage, POLICY_BLOB_MAX, POLICY_BLOB_SMALL};

@@ -142,3 +142,39 @@ fn the_shielded_advisor_crosses_a_circle_of_8_without_collisions_and_all_arrive(
     eprintln!("without rotations: {r:?}");
     assert!(r.collisions > 0, "{r:?}");
 }
+
+#[test]
+fn the_shielded_advisor_swaps_8_robots_through_a_corridor_and_a_doorway() {
+    // The swap of `sim-host scenario` (half the robots at each side, every goal the mirror of its
+    // start), no known map. Measured, last first arrival: with the paper's priority rule corridor
+    // 1392, doorway 927; with conflicts only between robots that close in
+    // (`collision.closing_only`, docs/agent-core.md "Stand-offs in crowds") corridor 742, doorway
+    // 938. (With that, yielding away from the robots yielded to, stand-offs broken after 40 steps
+    // and the 1.2 m trigger together, no robot reached the doorway's other side in 2000 steps.)
+    let base = advisor_shielded();
+    let closing = AgentConfig {
+        collision: CollisionConfig {
+            closing_only: true,
+            ..base.collision
+        },
+        ..base
+    };
+    for (kind, agent, by) in [
+        (Kind::Corridor, base, 1500),
+        (Kind::Doorway, base, 1000),
+        (Kind::Corridor, closing, 800),
+        (Kind::Doorway, closing, 1000),
+    ] {
+        let o = run(kind, 8, 1, &agent, 2000);
+        eprintln!(
+            "{kind:?} closing_only {}: {o:?}",
+            agent.collision.closing_only
+        );
+        assert_eq!(o.collisions, 0, "{kind:?} {o:?}");
+        assert_eq!(o.timeouts, 0, "{kind:?} {o:?}");
+        assert!(
+            o.first_goal.iter().all(|g| g.is_some_and(|s| s <= by)),
+            "{kind:?}: every robot at its goal by step {by}: {o:?}"
+        );
+    }
+}

@@ -28,6 +28,35 @@ pub struct CollisionConfig {
     /// periods). The guard predicts with the action alone (the sim and the robot execute it
     /// alone), not with Eq. 11-12's average with the previous action.
     pub wall_horizon_s: f32,
+    /// Phase 3 triggers only on a neighbour that closes in: besides the paper's test (predicted
+    /// positions within `safe_distance`), the predicted positions must be nearer each other than
+    /// the current ones. false = the paper (any neighbour it yields to within the distance). In a
+    /// crowd every robot has neighbours within 0.8 m; one driving away or alongside cannot reach
+    /// the robot within the horizon, and yielding to it only stops the robot. Deviation,
+    /// docs/agent-core.md ("Stand-offs in crowds").
+    pub closing_only: bool,
+    /// What a yielding robot keeps away from (`collision_controller::YieldFrom`). `All` = the
+    /// paper's kNN point set. Deviation, docs/agent-core.md ("Stand-offs in crowds").
+    pub yield_from: YieldFrom,
+    /// Stand-off detection and breaking (`crate::standoff`): a robot that met a conflict on this
+    /// many steps without coming `standoff_progress_m` nearer its goal flips its priority tag:
+    /// it gives up its priority when a robot yielding to it is in its way, or takes priority
+    /// when it yields with its tag clear. 0 = off: the paper, where the tags change only at
+    /// goals. Deviation, docs/agent-core.md ("Stand-offs in crowds").
+    pub standoff_steps: u16,
+    /// Progress toward the goal (m) that ends a wait (stand-off detection).
+    pub standoff_progress_m: f32,
+}
+
+/// The point set a yielding robot's kNN scoring keeps away from (Phase 3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum YieldFrom {
+    /// The paper: its lidar hit points and every heard neighbour's current and predicted position.
+    All,
+    /// The current and predicted positions of the neighbours it yields to within the safe
+    /// distance: it gives way to them and leaves the walls and the other robots to the safety
+    /// shield. Needs `ShieldConfig::on`; with the shield off it acts as `All`.
+    Yielded,
 }
 
 impl Default for CollisionConfig {
@@ -51,5 +80,9 @@ impl CollisionConfig {
         neighbour_timeout_steps: 4,
         wall_clearance_m: 0.26,
         wall_horizon_s: 0.5,
+        closing_only: false,
+        yield_from: YieldFrom::All,
+        standoff_steps: 0,
+        standoff_progress_m: 0.3,
     };
 }

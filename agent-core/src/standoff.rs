@@ -74,7 +74,11 @@ impl StandOff {
             return None;
         }
         // Progress (or a fresh state, `since_m` infinite; a NaN margin counts as progress too).
-        if !(goal_m > self.since_m - cfg.standoff_progress_m) {
+        let short_of_progress = matches!(
+            goal_m.partial_cmp(&(self.since_m - cfg.standoff_progress_m)),
+            Some(core::cmp::Ordering::Greater)
+        );
+        if !short_of_progress {
             self.restart(goal_m);
             return None;
         }

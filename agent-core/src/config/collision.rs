@@ -44,7 +44,9 @@ pub struct CollisionConfig {
     /// when it yields with its tag clear. 0 = off: the paper, where the tags change only at
     /// goals. Deviation, docs/agent-core.md ("Stand-offs in crowds").
     pub standoff_steps: u16,
-    /// Progress toward the goal (m) that ends a wait (stand-off detection).
+    /// Progress toward the goal (m) that restarts the stand-off count (default 0.3 m: more than
+    /// the 0.16 m across a sharpest-turn circle, so a robot circling or turning on the spot while
+    /// it waits makes none).
     pub standoff_progress_m: f32,
 }
 

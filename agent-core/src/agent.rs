@@ -291,6 +291,10 @@ pub struct Agent<
     neighbours: Neighbours,
     tag: PriorityTag,
     standoff: StandOff,
+    /// Consecutive rotations in place executed, and steps of shield unsticking left
+    /// (`ShieldConfig::unstick_steps`).
+    rotations: u16,
+    unstick_left: u16,
     explore: Exploration,
     pending: Option<Pending>,
     prev_action: u8,
@@ -352,6 +356,8 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             neighbours: Neighbours::new(),
             tag: PriorityTag(true),
             standoff: StandOff::new(),
+            rotations: 0,
+            unstick_left: 0,
             explore,
             pending: None,
             prev_action: 2,
@@ -615,6 +621,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             d.action = a;
             d.source = ActionSource::Shield;
         }
+        self.count_rotations(d.action);
         self.send_forecast(frame, d.action, out, &mut dropped);
         self.request_update(frame, out, &mut dropped);
         self.keep_pending(frame, obs, &d, policy_action, advised);
@@ -884,8 +891,27 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             neighbours: &self.neighbours,
             now: frame.step,
             known: Some(&known),
+            unstick: self.unstick_left > 0,
         };
         shield::replace(cfg, &sensed, action, self.prev_action)
+    }
+
+    /// Counts the rotations in place for the shield's unsticking (`ShieldConfig::unstick_steps`):
+    /// after that many in a row, that many steps of unsticking.
+    fn count_rotations(&mut self, action: u8) {
+        let t = self.cfg.shield.unstick_steps;
+        self.unstick_left = self.unstick_left.saturating_sub(1);
+        let rotation =
+            action == shared::actions::ROTATE_LEFT || action == shared::actions::ROTATE_RIGHT;
+        self.rotations = if rotation {
+            self.rotations.saturating_add(1)
+        } else {
+            0
+        };
+        if t > 0 && self.rotations >= t {
+            self.unstick_left = t;
+            self.rotations = 0;
+        }
     }
 
     /// This robot's pose forecast to the neighbours (Phase 3, line 9).

@@ -51,6 +51,13 @@
 //! 5. Else (nothing arc-clear) of the sharpest turns (0, 4) and, with rotations, the two
 //!    rotations, the one with the largest arc clearance (in that order on ties).
 //!
+//! # Unsticking (`ShieldConfig::unstick_steps`, off by default)
+//! A robot on a spot from which only a rotation is safe turns there until the scene changes; two
+//! robots side by side in a 1 m door are such a scene for each other, and neither changes it.
+//! After `unstick_steps` consecutive rotations in place the robot, for as many steps, also takes an
+//! arc-clear Table I action whose end spot keeps the limit against the neighbours' paths up to the
+//! horizon (it can rotate there again), nearest to the chosen one as in step 2.
+//!
 //! A non-finite pose, or a configuration with non-finite or non-positive values, leaves the action
 //! as it is (nothing to check against).
 
@@ -85,6 +92,9 @@ pub struct Shield {
     pub t_a: f32,
     /// Rotations in place may be executed (`ShieldConfig::rotate`).
     pub rotate: bool,
+    /// This step an arc-clear action whose end spot keeps the limit counts as safe
+    /// (`ShieldConfig::unstick_steps`: the robot has rotated in place for that many steps).
+    pub unstick: bool,
 }
 
 /// How one action fares (m; infinity when nothing is in sight, NaN for a non-finite pose).
@@ -200,6 +210,7 @@ impl Shield {
             body_m: cfg.map.neighbour_radius_m,
             t_a: cfg.collision.t_a,
             rotate: cfg.shield.rotate,
+            unstick: false,
         };
         let ok = [s.limit_m, s.period_s, s.horizon_s, s.t_a]
             .iter()
@@ -273,7 +284,16 @@ impl Shield {
             self.clearance(sc, (end.x, end.y), self.period_s, self.period_s),
         );
         let escape_m = if arc_m >= self.limit_m {
-            self.escape(sc, end)
+            let circle = self.escape(sc, end);
+            if self.unstick && circle < self.limit_m {
+                // Unsticking: the end spot itself, against the neighbours' paths to the horizon.
+                fmath::max(
+                    circle,
+                    self.clearance(sc, (end.x, end.y), self.period_s, self.horizon_s),
+                )
+            } else {
+                circle
+            }
         } else {
             f32::NAN
         };
@@ -374,6 +394,8 @@ pub struct Sensed<'a> {
     pub now: u32,
     /// Remembered obstacles, read when `ShieldConfig::map` is on.
     pub known: Option<&'a dyn KnownObstacles>,
+    /// Unsticking is in effect this step (`ShieldConfig::unstick_steps`).
+    pub unstick: bool,
 }
 
 /// The step's shield call: `Some(action)` when the shield (on in `cfg`) replaces `chosen`, `None`
@@ -382,7 +404,8 @@ pub struct Sensed<'a> {
 /// frames.
 #[inline(never)]
 pub fn replace(cfg: &AgentConfig, s: &Sensed<'_>, chosen: u8, prev: u8) -> Option<u8> {
-    let sh = Shield::of(cfg)?;
+    let mut sh = Shield::of(cfg)?;
+    sh.unstick = s.unstick;
     let sc = Scene::new(s.pose, s.ranges, cfg.world.max_range, s.neighbours, s.now);
     let sc = match s.known {
         Some(k) if cfg.shield.map => sc.with_known(k),
@@ -412,8 +435,44 @@ mod tests {
             neighbours,
             now,
             known,
+            unstick: false,
         }
     }
+
+    #[test]
+    fn unsticking_lets_a_robot_between_a_wall_and_a_neighbour_drive_on() {
+        // A wall 0.27 m on the right, a standing neighbour 0.45 m on the left: every arc is clear
+        // but no sharpest-turn circle is, so the shield rotates; unsticking lets it drive on.
+        let mut ranges = [3.5f32; N_BEAMS];
+        for k in [17, 18, 19] {
+            ranges[k] = 0.27 / libm::cosf(BEAM_DIRS_STEP * (k as f32 - 18.0));
+        }
+        let mut n = Neighbours::new();
+        n.hear(
+            &PoseForecast {
+                robot: 1,
+                step: 1,
+                x: 0.0,
+                y: 0.45,
+                pred_x: 0.0,
+                pred_y: 0.45,
+                priority: true,
+            },
+            0,
+            1,
+            (0.0, 0.0),
+        );
+        let s = sensed(&ORIGIN, &ranges, &n, 1, None);
+        assert!(matches!(
+            replace(&on(), &s, STRAIGHT, STRAIGHT),
+            Some(ROTATE_LEFT | ROTATE_RIGHT)
+        ));
+        let s = Sensed { unstick: true, ..s };
+        assert_eq!(replace(&on(), &s, STRAIGHT, ROTATE_LEFT), None);
+    }
+
+    /// Radians between beams.
+    const BEAM_DIRS_STEP: f32 = 2.0 * core::f32::consts::PI / N_BEAMS as f32;
 
     const ORIGIN: Pose2 = Pose2 {
         x: 0.0,

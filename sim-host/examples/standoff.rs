@@ -4,7 +4,8 @@
 //!
 //! `cargo run --release -p sim-host --example standoff -- [KIND] [ROBOTS] [STEPS] [off]`
 //! (`off`: the crowd rules of Phase 3 off, docs/agent-core.md "Stand-offs in crowds"; else the
-//! defaults). Env: `SNAP=K` prints every robot's pose, goal, tag and action source every K steps.
+//! defaults). Env: `SNAP=K` prints every robot's pose, goal, tag and action source every K steps;
+//! `RULES=closing,yielded,standoff=T,safe=D,unstick=T` turns crowd switches on.
 use agent_core::{
     ActionSource, AgentConfig, CollisionConfig, Driver, ExploreConfig, ShieldConfig, YieldFrom,
 };
@@ -50,6 +51,21 @@ fn main() {
             standoff_steps: 0,
             ..agent.collision
         };
+    }
+    for r in std::env::var("RULES").unwrap_or_default().split(',') {
+        let mut c = agent.collision;
+        match r.split_once('=') {
+            _ if r == "closing" => c.closing_only = true,
+            _ if r == "yielded" => c.yield_from = YieldFrom::Yielded,
+            Some(("standoff", t)) => c.standoff_steps = t.parse().expect("standoff=STEPS"),
+            Some(("safe", d)) => c.safe_distance = d.parse().expect("safe=METRES"),
+            Some(("unstick", t)) => agent.shield.unstick_steps = t.parse().expect("unstick=STEPS"),
+            _ if r.is_empty() => {}
+            _ => {
+                panic!("RULES: {r:?}: accepted are closing, yielded, standoff=T, safe=D, unstick=T")
+            }
+        }
+        agent.collision = c;
     }
     let text = scenario::generate(kind, n, 1).expect("scenario");
     let map = sim_host::map::toml_format::parse(Path::new("s.toml"), &text).expect("loads");

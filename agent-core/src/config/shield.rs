@@ -31,6 +31,13 @@ pub struct ShieldConfig {
     /// action: without it the sharpest turn (0.12 m/s) is the nearest to stopping, and a robot
     /// boxed in by walls or neighbours keeps moving. false: Table I actions only.
     pub rotate: bool,
+    /// Breaking a stand-off the shield itself holds (`shield` module doc, "Unsticking"): after
+    /// this many consecutive rotations in place, for as many steps, an arc-clear Table I action
+    /// whose end spot keeps the limit (the robot can rotate there) counts as safe, not only one
+    /// ending on a clear sharpest-turn circle. 0 = off. Default 20 (5 s), by measurement on the
+    /// crowd scenes (docs/agent-core.md, "Stand-offs in crowds"). Two robots side by side in a
+    /// 1 m door each find only a rotation safe and turn on the spot for good.
+    pub unstick_steps: u16,
 }
 
 impl Default for ShieldConfig {
@@ -47,5 +54,6 @@ impl ShieldConfig {
         horizon_s: 0.5,
         map: true,
         rotate: true,
+        unstick_steps: 20,
     };
 }

@@ -15,7 +15,7 @@
 //!    collision (line 15-16) or at start-up without a policy.
 
 use crate::collision_controller::{self, Decision, PriorityTag, Situation};
-use crate::config::{AgentConfig, Driver, ExploreWith};
+use crate::config::{AgentConfig, Driver, ExploreWith, YieldFrom};
 use crate::exploration::Exploration;
 use crate::inbox_seqs::InboxSeqs;
 use crate::mlp::Mlp;
@@ -26,6 +26,7 @@ use crate::pose_prediction::predict;
 use crate::reward::{reward, RewardInput};
 use crate::self_advice::{heading_action, SelfAdvice};
 use crate::shield;
+use crate::standoff::StandOff;
 use core::borrow::{Borrow, BorrowMut};
 use shared::messages::flags;
 use shared::quant::MAX_INPUTS;
@@ -289,6 +290,11 @@ pub struct Agent<
     advice: SelfAdvice<S, C>,
     neighbours: Neighbours,
     tag: PriorityTag,
+    standoff: StandOff,
+    /// Consecutive rotations in place executed, and steps of shield unsticking left
+    /// (`ShieldConfig::unstick_steps`).
+    rotations: u16,
+    unstick_left: u16,
     explore: Exploration,
     pending: Option<Pending>,
     prev_action: u8,
@@ -349,6 +355,9 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             advice: SelfAdvice::new(),
             neighbours: Neighbours::new(),
             tag: PriorityTag(true),
+            standoff: StandOff::new(),
+            rotations: 0,
+            unstick_left: 0,
             explore,
             pending: None,
             prev_action: 2,
@@ -620,6 +629,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             d.action = a;
             d.source = ActionSource::Shield;
         }
+        self.count_rotations(d.action);
         self.send_forecast(frame, d.action, out, &mut dropped);
         self.request_update(frame, out, &mut dropped);
         self.keep_pending(frame, obs, &d, policy_action, advised);
@@ -661,6 +671,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
         if frame.episode_start || frame.goal_reached || goal_changed || self.episode_step == 0 {
             self.goal = frame.goal;
             let d0 = goal_distance(&pose, frame.goal);
+            self.standoff.restart(d0);
             self.goal_dist0 = if d0.is_finite() && d0 > 1e-3 { d0 } else { 1.0 };
         }
     }
@@ -844,7 +855,9 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
     }
 
     /// The Phase 3 collision controller (lines 8-12).
-    fn collision_control(&self, frame: &SensorFrame, d: &mut Decided) {
+    /// With `collision.standoff_steps`, stand-offs are detected and broken here
+    /// ([`crate::standoff`]).
+    fn collision_control(&mut self, frame: &SensorFrame, d: &mut Decided) {
         let cfg = self.cfg;
         if !cfg.collision.on {
             return;
@@ -861,8 +874,20 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             tag: self.tag,
             neighbours: &self.neighbours,
             guard: collision_controller::WallGuard::of(&cfg),
+            closing_only: cfg.collision.closing_only,
+            // The yielded-to neighbours alone only where the shield keeps the robot off the rest.
+            yield_from: if cfg.shield.on {
+                cfg.collision.yield_from
+            } else {
+                YieldFrom::All
+            },
         };
-        if let Decision::Override(a) = collision_controller::decide(&s) {
+        let v = collision_controller::verdict(&s);
+        let goal_m = goal_distance(&frame.pose, self.goal);
+        if let Some(tag) = self.standoff.update(&cfg.collision, &v, self.tag.0, goal_m) {
+            self.tag.0 = tag;
+        }
+        if let Decision::Override(a) = v.decision {
             d.cc_triggered = true;
             if a != d.action {
                 d.flags |= flags::CC_OVERRIDE;
@@ -887,8 +912,27 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             neighbours: &self.neighbours,
             now: frame.step,
             known: Some(&known),
+            unstick: self.unstick_left > 0,
         };
         shield::replace(cfg, &sensed, action, self.prev_action)
+    }
+
+    /// Counts the rotations in place for the shield's unsticking (`ShieldConfig::unstick_steps`):
+    /// after that many in a row, that many steps of unsticking.
+    fn count_rotations(&mut self, action: u8) {
+        let t = self.cfg.shield.unstick_steps;
+        self.unstick_left = self.unstick_left.saturating_sub(1);
+        let rotation =
+            action == shared::actions::ROTATE_LEFT || action == shared::actions::ROTATE_RIGHT;
+        self.rotations = if rotation {
+            self.rotations.saturating_add(1)
+        } else {
+            0
+        };
+        if t > 0 && self.rotations >= t {
+            self.unstick_left = t;
+            self.rotations = 0;
+        }
     }
 
     /// This robot's pose forecast to the neighbours (Phase 3, line 9).

@@ -146,10 +146,10 @@ fn the_shielded_advisor_crosses_a_circle_of_8_without_collisions_and_all_arrive(
 #[test]
 fn the_shielded_advisor_swaps_8_robots_through_a_corridor_and_a_doorway() {
     // The swap of `sim-host scenario` (half the robots at each side, every goal the mirror of its
-    // start), no known map, the shield's unsticking on (its default). Measured, last first
-    // arrival: with the paper's priority rule corridor 1562, doorway 1039; with conflicts only
+    // start), no known map, the shield's unsticking off (its default). Measured, last first
+    // arrival: with the paper's priority rule corridor 1392, doorway 927; with conflicts only
     // between robots that close in (`collision.closing_only`, docs/agent-core.md "Stand-offs in
-    // crowds") corridor 750, doorway 938. (Without unsticking: 1392, 927, 742, 938.) (With that, yielding away from the robots yielded to, stand-offs broken after 40 steps
+    // crowds") corridor 742, doorway 938. (With unsticking after 20 steps: 1562, 1039, 750, 938.) (With that, yielding away from the robots yielded to, stand-offs broken after 40 steps
     // and the 1.2 m trigger together, no robot reached the doorway's other side in 2000 steps.)
     let base = advisor_shielded();
     let closing = AgentConfig {

@@ -34,9 +34,11 @@ pub struct ShieldConfig {
     /// Breaking a stand-off the shield itself holds (`shield` module doc, "Unsticking"): after
     /// this many consecutive rotations in place, for as many steps, an arc-clear Table I action
     /// whose end spot keeps the limit (the robot can rotate there) counts as safe, not only one
-    /// ending on a clear sharpest-turn circle. 0 = off. Default 20 (5 s), by measurement on the
-    /// crowd scenes (docs/agent-core.md, "Stand-offs in crowds"). Two robots side by side in a
-    /// 1 m door each find only a rotation safe and turn on the spot for good.
+    /// ending on a clear sharpest-turn circle. 0 = off (the default). 20 (5 s) is the value measured
+    /// on the crowd scenes (docs/agent-core.md, "Stand-offs in crowds"): two robots side by side in
+    /// a 1 m door each find only a rotation safe and turn on the spot for good. Off by default:
+    /// the spot it accepts leaves no turning circle, and in 8-robot tests of a 0.6 m corridor
+    /// robots collided with actions it let through.
     pub unstick_steps: u16,
 }
 
@@ -54,6 +56,6 @@ impl ShieldConfig {
         horizon_s: 0.5,
         map: true,
         rotate: true,
-        unstick_steps: 20,
+        unstick_steps: 0,
     };
 }

@@ -95,6 +95,9 @@ pub struct Shield {
     /// This step an arc-clear action whose end spot keeps the limit counts as safe
     /// (`ShieldConfig::unstick_steps`: the robot has rotated in place for that many steps).
     pub unstick: bool,
+    /// Straight on counts as recoverable where its end spot keeps the limit
+    /// (`ShieldConfig::pass_straight`; only with `rotate`).
+    pub pass_straight: bool,
 }
 
 /// How one action fares (m; infinity when nothing is in sight, NaN for a non-finite pose).
@@ -211,6 +214,7 @@ impl Shield {
             t_a: cfg.collision.t_a,
             rotate: cfg.shield.rotate,
             unstick: false,
+            pass_straight: cfg.shield.pass_straight && cfg.shield.rotate,
         };
         let ok = [s.limit_m, s.period_s, s.horizon_s, s.t_a]
             .iter()
@@ -232,15 +236,30 @@ impl Shield {
 
     /// Clearance of `p` against the hit points and the neighbours' paths from `t0` to `t1` s.
     fn clearance(&self, sc: &Scene<'_>, p: (f32, f32), t0: f32, t1: f32) -> f32 {
-        let mut c = fmath::sqrt(nearest_sq(&sc.hits[..sc.n_hits], p));
-        if let Some(k) = sc.known {
+        fmath::min(
+            self.static_clearance(sc, p),
+            self.neighbour_clearance(sc, p, t0, t1),
+        )
+    }
+
+    /// Clearance of `p` against the hit points and the remembered obstacles.
+    fn static_clearance(&self, sc: &Scene<'_>, p: (f32, f32)) -> f32 {
+        let c = fmath::sqrt(nearest_sq(&sc.hits[..sc.n_hits], p));
+        match sc.known {
             // Far enough to tell whether an escape circle's centre keeps the limit, and no
             // farther than a hit point already is.
-            c = fmath::min(
+            Some(k) => fmath::min(
                 c,
                 k.distance(p, fmath::min(c, self.limit_m + 2.0 * turn_radius())),
-            );
+            ),
+            None => c,
         }
+    }
+
+    /// Clearance of `p` against the neighbours' paths from `t0` to `t1` s (infinity without
+    /// neighbours).
+    fn neighbour_clearance(&self, sc: &Scene<'_>, p: (f32, f32), t0: f32, t1: f32) -> f32 {
+        let mut c = f32::INFINITY;
         for n in sc.neighbours.iter() {
             let (a, b) = (
                 self.neighbour_at(n, sc.now, t0),
@@ -300,6 +319,18 @@ impl Shield {
         Assessment { arc_m, escape_m }
     }
 
+    /// Narrow passages (`pass_straight`): straight on ends on a spot the robot can rotate on, with
+    /// a turning circle's room more kept against the neighbours (they move; walls do not).
+    fn passes(&self, sc: &Scene<'_>) -> bool {
+        if !self.pass_straight {
+            return false;
+        }
+        let end = predict(sc.pose, STRAIGHT, STRAIGHT, self.period_s);
+        let p = (end.x, end.y);
+        let near = self.neighbour_clearance(sc, p, self.period_s, self.horizon_s);
+        fmath::min(self.static_clearance(sc, p), near - 2.0 * turn_radius()) >= self.limit_m
+    }
+
     /// The action to execute instead of `chosen` (module doc, "What it executes"); `prev` is the
     /// action executed in the previous step.
     pub fn choose(&self, sc: &Scene<'_>, chosen: u8, prev: u8) -> u8 {
@@ -313,7 +344,7 @@ impl Shield {
         }
         let lim = self.limit_m;
         let first = self.assess(sc, chosen);
-        if first.safe(lim) {
+        if first.safe(lim) || (chosen == STRAIGHT && first.arc_clear(lim) && self.passes(sc)) {
             return chosen;
         }
         let mut all = [first; N_ACTIONS];
@@ -648,6 +679,58 @@ mod tests {
         // 0.2 m away (inside the limit): nothing is clear; rotate away from it.
         assert_eq!(run(&left(0.2), &n, 2), Some(HARD_RIGHT));
         assert_eq!(run(&left(0.2), &n, HARD_LEFT), Some(HARD_RIGHT));
+    }
+
+    #[test]
+    fn a_door_narrower_than_a_turning_circle_lets_straight_on_through_with_pass_straight() {
+        // The robot on the centre line of a 0.7 m passage along x: walls 0.35 m on both sides.
+        let door: [f32; N_BEAMS] = core::array::from_fn(|k| {
+            let s = libm::fabsf(BEAM_DIRS[k].1);
+            if s > 0.1 {
+                (0.35 / s).min(3.5)
+            } else {
+                3.5
+            }
+        });
+        let n = Neighbours::new();
+        // No turning circle fits (0.35 - 0.16 < 0.22 m): straight on is not recoverable and the
+        // shield rotates on the spot.
+        assert!(matches!(
+            run(&door, &n, STRAIGHT),
+            Some(ROTATE_LEFT | ROTATE_RIGHT)
+        ));
+        let pass = AgentConfig {
+            shield: ShieldConfig {
+                pass_straight: true,
+                ..on().shield
+            },
+            ..on()
+        };
+        let go = |ranges: &[f32; N_BEAMS], n: &Neighbours, chosen: u8| {
+            replace(&pass, &sensed(&ORIGIN, ranges, n, 1, None), chosen, 2)
+        };
+        // With it straight on is kept; a turn (its circle does not fit) still becomes a rotation
+        // to its side: the switch keeps straight on where it was chosen, it never substitutes it.
+        assert_eq!(go(&door, &n, STRAIGHT), None);
+        assert_eq!(go(&door, &n, 1), Some(ROTATE_LEFT));
+        // A neighbour standing 0.45 m ahead in the door: the end spot keeps the limit against it
+        // but not a turning circle's room more, so straight on is refused.
+        assert!(matches!(
+            go(&door, &on_the_axis(0.45, 0.45), STRAIGHT),
+            Some(ROTATE_LEFT | ROTATE_RIGHT)
+        ));
+        // Without rotations it changes nothing: the spot must be one the robot can rotate on.
+        let no_rot = AgentConfig {
+            shield: ShieldConfig {
+                rotate: false,
+                ..pass.shield
+            },
+            ..pass
+        };
+        assert_ne!(
+            replace(&no_rot, &sensed(&ORIGIN, &door, &n, 1, None), STRAIGHT, 2),
+            None
+        );
     }
 
     /// A neighbour heard at step 1 on the x axis at `x`, forecast at `pred_x` after t_a.

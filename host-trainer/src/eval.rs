@@ -310,6 +310,8 @@ pub struct EvalResult {
     pub policy_accepted: bool,
     /// The checkpoint tested (`eval --checkpoint`; `None` in-process).
     pub checkpoint: Option<String>,
+    /// Values of the run's config changed for this test (`eval --set`).
+    pub sets: Vec<String>,
     pub per_run: Vec<RunResult>,
 }
 
@@ -687,6 +689,7 @@ pub fn evaluate(
         ),
         policy_accepted: accepted,
         checkpoint: None,
+        sets: Vec::new(),
         per_run,
     })
 }
@@ -744,15 +747,18 @@ pub fn load_checkpoint(
 }
 
 /// `host-trainer eval`.
+/// `sets` change values of the run's config for this test (`section.key=value`, as `train
+/// --set`); the weights and the calibration are the checkpoint's.
 pub fn eval_command(
     checkpoint: &Path,
     choice: CheckpointChoice,
+    sets: &[String],
     opts: &EvalOptions,
     json: bool,
     plot: Option<&Path>,
 ) -> anyhow::Result<EvalResult> {
     let (run, dir) = locate_test_checkpoint(checkpoint, choice)?;
-    let cfg = ExperimentConfig::load(&run.config(), &[])?;
+    let cfg = ExperimentConfig::load(&run.config(), sets)?;
     let (learner, calib) = load_checkpoint(&cfg, &dir)?;
     let _ = parse_key; // the eval uses its own run id and key: robots here are fresh.
     let mut r = evaluate(
@@ -762,6 +768,7 @@ pub fn eval_command(
         calib.as_ref().map(|c| c.samples()),
     )?;
     r.checkpoint = Some(dir.display().to_string());
+    r.sets = sets.to_vec();
     if let Some(p) = plot {
         crate::plots::eval_box(p, &r.box_plot_runs(), &cfg.run.name)?;
     }
@@ -814,6 +821,9 @@ pub fn print_result(r: &EvalResult, json: bool) -> anyhow::Result<()> {
         );
         if let Some(c) = &r.checkpoint {
             println!("checkpoint {c}");
+        }
+        if !r.sets.is_empty() {
+            println!("config changed for this test: {}", r.sets.join(" "));
         }
         println!(
             "median_team_success {}  (per run {})",

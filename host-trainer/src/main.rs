@@ -128,6 +128,10 @@ enum Cmd {
         /// Also write the box plot here (PNG).
         #[arg(long)]
         plot: Option<PathBuf>,
+        /// A value of the run's config changed for this test, `section.key=value`
+        /// (repeatable), e.g. `--set agent.shield.pass_straight=true`; the learned weights stay.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
     },
     /// Learner throughput: updates_per_s for each learner at the default batch.
     Bench {
@@ -309,6 +313,7 @@ fn main() -> ExitCode {
             prior_map,
             json,
             plot,
+            sets,
         } => {
             let opts = host_trainer::eval::EvalOptions {
                 map,
@@ -325,6 +330,7 @@ fn main() -> ExitCode {
             host_trainer::eval::eval_command(
                 &checkpoint,
                 use_checkpoint,
+                &sets,
                 &opts,
                 json,
                 plot.as_deref(),

@@ -40,6 +40,13 @@ pub struct ShieldConfig {
     /// the spot it accepts leaves no turning circle, and in 8-robot tests of a 0.6 m corridor
     /// robots collided with actions it let through.
     pub unstick_steps: u16,
+    /// Narrow passages (`shield` module doc, "Narrow passages"): with `rotate`, straight on (Table
+    /// I action 2) also counts as recoverable when its end spot keeps the limit against the walls
+    /// and a turning circle's room more against the neighbours, so the robot can drive straight
+    /// through a door narrower than 0.76 m (0.22 m + a 0.16 m turning circle on either side: below
+    /// that no turning circle fits and, without this, no pose in the door is recoverable).
+    /// Default false.
+    pub pass_straight: bool,
 }
 
 impl Default for ShieldConfig {
@@ -57,5 +64,6 @@ impl ShieldConfig {
         map: true,
         rotate: true,
         unstick_steps: 0,
+        pass_straight: false,
     };
 }

@@ -39,7 +39,8 @@
 //! limit, the robot can turn there for as long as it needs.
 //!
 //! # What it executes (deterministic)
-//! 1. The chosen action when it is safe (one assessment: the common case costs little).
+//! 1. The chosen action when it is safe (one assessment: the common case costs little), or when it
+//!    is straight on and passes a narrow passage (below).
 //! 2. Else the safe Table I action nearest to it in Table I's turn-rate order (|a - chosen|), ties
 //!    by the larger arc clearance, then the lower index.
 //! 3. Else (with rotations) a safe rotation: the same way as the previous step's when that was a
@@ -50,6 +51,14 @@
 //!    then the lower index.
 //! 5. Else (nothing arc-clear) of the sharpest turns (0, 4) and, with rotations, the two
 //!    rotations, the one with the largest arc clearance (in that order on ties).
+//!
+//! # Narrow passages (`ShieldConfig::pass_straight`, off by default)
+//! No pose in a door narrower than about 0.76 m keeps a sharpest-turn circle clear (0.22 m + 0.16 m
+//! on one side, 0.22 m on the other, and the map patch's cells can reach a cell beyond a wall's
+//! face). With the switch (and rotations) straight on, when it is the chosen action and arc-clear,
+//! is kept where its end spot keeps the limit against the walls and the limit plus a turning
+//! circle's room against the neighbours: the robot can rotate there. It never replaces another
+//! action, so a robot that wants to turn in a door rotates on the spot until it chooses straight on.
 //!
 //! # Unsticking (`ShieldConfig::unstick_steps`, off by default)
 //! A robot on a spot from which only a rotation is safe turns there until the scene changes; two

@@ -19,6 +19,10 @@ pub struct SimConfig {
     /// (scaled with the shortest free path to the goal beyond 18.75 m; with `limit_from =
     /// attempt` only; see [`AttemptLimit`]).
     pub attempt_limit: AttemptLimit,
+    /// With `attempt_limit = path`: how many times the full-speed time of its path an attempt may
+    /// take where that exceeds `episode_steps` (1.0, the default: the full-speed time itself beyond
+    /// 18.75 m; 2.0: twice it beyond 9.375 m). Deviation switch, see [`AttemptLimit::steps`].
+    pub attempt_slack: f32,
     /// A goal is reached when the robot's centre is closer than this (docs/paper-facts.md#episodes: 0.3 m).
     pub goal_radius: f32,
     /// Collision when a wall or another robot's body is within this of the centre
@@ -45,6 +49,7 @@ impl Default for SimConfig {
             episode_steps: 500,
             limit_from: LimitFrom::Episode,
             attempt_limit: AttemptLimit::Fixed,
+            attempt_slack: 1.0,
             goal_radius: 0.3,
             collision_distance: 0.18,
             start_set: String::new(),
@@ -90,6 +95,12 @@ impl SimConfig {
         };
         if self.episode_steps == 0 {
             return Err("sim.episode_steps: must be at least 1".into());
+        }
+        if !(self.attempt_slack.is_finite() && self.attempt_slack >= 1.0) {
+            return Err(format!(
+                "sim.attempt_slack: must be a number >= 1 (times the path's full-speed time), got {}",
+                self.attempt_slack
+            ));
         }
         pos(self.goal_radius, "goal_radius")?;
         pos(self.collision_distance, "collision_distance")?;
@@ -150,6 +161,13 @@ mod tests {
         };
         assert!(bad.validate().unwrap_err().contains("goal_radius"));
         assert!(SimConfig::default().validate().is_ok());
+        for slack in [0.5, f32::NAN, f32::INFINITY] {
+            let bad = SimConfig {
+                attempt_slack: slack,
+                ..SimConfig::default()
+            };
+            assert!(bad.validate().unwrap_err().contains("sim.attempt_slack"));
+        }
     }
 
     #[test]

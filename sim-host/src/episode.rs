@@ -108,7 +108,9 @@ impl AttemptLimit {
     }
 
     /// The step limit of an attempt whose shortest free path to the goal is `path_m` metres
-    /// (`None`: unknown, e.g. the goal is not reachable on the grid: `episode_steps`).
+    /// (`None`: unknown, e.g. the goal is not reachable on the grid: `episode_steps`). The sim
+    /// passes the path times `SimConfig::attempt_slack`, so a slack of 2 allows twice the
+    /// full-speed time where that is more than `episode_steps`.
     pub fn steps(self, episode_steps: u32, path_m: Option<f32>) -> u32 {
         let full = Self::full_speed_distance(episode_steps);
         match (self, path_m) {

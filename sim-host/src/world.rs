@@ -472,7 +472,8 @@ fn step_limit(cfg: &SimConfig, free: &FreeSpace, r: &Robot) -> u32 {
         return cfg.episode_steps;
     }
     let path = free.path_length(v2(r.pose.x, r.pose.y), r.goal);
-    cfg.attempt_limit.steps(cfg.episode_steps, path)
+    cfg.attempt_limit
+        .steps(cfg.episode_steps, path.map(|l| l * cfg.attempt_slack))
 }
 
 /// The robot's next goal: from its list, or (no list) a roomy point of its region

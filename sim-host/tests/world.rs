@@ -457,4 +457,15 @@ fn path_attempt_limit_keeps_500_steps_on_a_short_straight_path() {
         ..SimConfig::default()
     };
     assert_eq!(World::new(&m, &cfg, 1, 3).unwrap().robots()[0].limit, 500);
+    // With a slack of 2 the 8 m path counts as 16 m: still within 18.75 m, still 500; 3 makes it
+    // 24 m: ceil(500 x 24 / 18.75) = 640 steps, give or take the grid's path.
+    let slack = |s: f32| {
+        let c = SimConfig {
+            attempt_slack: s,
+            ..cfg.clone()
+        };
+        World::new(&m, &c, 1, 3).unwrap().robots()[0].limit
+    };
+    assert_eq!(slack(2.0), 500);
+    assert!((600..700).contains(&slack(3.0)), "{}", slack(3.0));
 }

@@ -624,7 +624,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
         if (d.action as usize) >= shared::N_ACTIONS {
             d.action = shared::actions::STRAIGHT;
         }
-        let shield_pick = self.shield(frame, d.action);
+        let shield_pick = self.shield(frame, d.action, advised);
         if let Some(a) = shield_pick {
             d.action = a;
             d.source = ActionSource::Shield;
@@ -899,7 +899,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
 
     /// The safety shield: the last check of the action to execute (deviation, `shield` module
     /// doc). `Some(replacement)` when `action` is unsafe.
-    fn shield(&self, frame: &SensorFrame, action: u8) -> Option<u8> {
+    fn shield(&self, frame: &SensorFrame, action: u8, advised: u8) -> Option<u8> {
         let cfg = &self.cfg;
         let known = shield::PatchObstacles {
             patch: &self.advice.patch,
@@ -913,6 +913,8 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             now: frame.step,
             known: Some(&known),
             unstick: self.unstick_left > 0,
+            // Self-advice's plan, not its stand-in when advice is off.
+            advised: cfg.advice.on.then_some(advised),
         };
         shield::replace(cfg, &sensed, action, self.prev_action)
     }

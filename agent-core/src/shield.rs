@@ -43,6 +43,8 @@
 //!    is straight on and passes a narrow passage (below).
 //! 2. Else the safe Table I action nearest to it in Table I's turn-rate order (|a - chosen|), ties
 //!    by the larger arc clearance, then the lower index.
+//!    With `pass_straight`, else straight on when the advisor chose it and it passes a narrow
+//!    passage.
 //! 3. Else (with rotations) a safe rotation: the same way as the previous step's when that was a
 //!    rotation (no left-right dithering while the chosen action changes), else to the side the
 //!    chosen action turns to (straight on: the side whose sharpest turn has the larger arc
@@ -57,8 +59,9 @@
 //! on one side, 0.22 m on the other, and the map patch's cells can reach a cell beyond a wall's
 //! face). With the switch (and rotations) straight on, when it is the chosen action and arc-clear,
 //! is kept where its end spot keeps the limit against the walls and the limit plus a turning
-//! circle's room against the neighbours: the robot can rotate there. It never replaces another
-//! action, so a robot that wants to turn in a door rotates on the spot until it chooses straight on.
+//! circle's room against the neighbours: the robot can rotate there. Where no Table I action is
+//! safe, straight on is also taken when the advisor (a^j, which plans over the map) chose it and it
+//! passes so; otherwise a robot that wants to turn in a door rotates on the spot.
 //!
 //! # Unsticking (`ShieldConfig::unstick_steps`, off by default)
 //! A robot on a spot from which only a rotation is safe turns there until the scene changes; two
@@ -107,6 +110,9 @@ pub struct Shield {
     /// Straight on counts as recoverable where its end spot keeps the limit
     /// (`ShieldConfig::pass_straight`; only with `rotate`).
     pub pass_straight: bool,
+    /// This step's advised action (a^j): with `pass_straight`, straight on where the advisor
+    /// chose it and no Table I action is safe.
+    pub advised: Option<u8>,
 }
 
 /// How one action fares (m; infinity when nothing is in sight, NaN for a non-finite pose).
@@ -224,6 +230,7 @@ impl Shield {
             rotate: cfg.shield.rotate,
             unstick: false,
             pass_straight: cfg.shield.pass_straight && cfg.shield.rotate,
+            advised: None,
         };
         let ok = [s.limit_m, s.period_s, s.horizon_s, s.t_a]
             .iter()
@@ -376,6 +383,11 @@ impl Shield {
         if let Some((_, a, _)) = best {
             return a;
         }
+        // 2b. A narrow passage the advisor (which plans over the map) drives straight through.
+        let s = STRAIGHT as usize;
+        if self.advised == Some(STRAIGHT) && all[s].arc_clear(lim) && self.passes(sc) {
+            return STRAIGHT;
+        }
         // 3. A safe rotation in place, to the chosen action's side.
         let (hl, hr) = (HARD_LEFT as usize, HARD_RIGHT as usize);
         let rot = if self.rotate {
@@ -436,6 +448,8 @@ pub struct Sensed<'a> {
     pub known: Option<&'a dyn KnownObstacles>,
     /// Unsticking is in effect this step (`ShieldConfig::unstick_steps`).
     pub unstick: bool,
+    /// The step's advised action (a^j), read with `ShieldConfig::pass_straight`.
+    pub advised: Option<u8>,
 }
 
 /// The step's shield call: `Some(action)` when the shield (on in `cfg`) replaces `chosen`, `None`
@@ -446,6 +460,7 @@ pub struct Sensed<'a> {
 pub fn replace(cfg: &AgentConfig, s: &Sensed<'_>, chosen: u8, prev: u8) -> Option<u8> {
     let mut sh = Shield::of(cfg)?;
     sh.unstick = s.unstick;
+    sh.advised = s.advised;
     let sc = Scene::new(s.pose, s.ranges, cfg.world.max_range, s.neighbours, s.now);
     let sc = match s.known {
         Some(k) if cfg.shield.map => sc.with_known(k),
@@ -476,6 +491,7 @@ mod tests {
             now,
             known,
             unstick: false,
+            advised: None,
         }
     }
 
@@ -719,9 +735,19 @@ mod tests {
             replace(&pass, &sensed(&ORIGIN, ranges, n, 1, None), chosen, 2)
         };
         // With it straight on is kept; a turn (its circle does not fit) still becomes a rotation
-        // to its side: the switch keeps straight on where it was chosen, it never substitutes it.
+        // to its side, unless the advisor chose straight on.
         assert_eq!(go(&door, &n, STRAIGHT), None);
         assert_eq!(go(&door, &n, 1), Some(ROTATE_LEFT));
+        let advised = Sensed {
+            advised: Some(STRAIGHT),
+            ..sensed(&ORIGIN, &door, &n, 1, None)
+        };
+        assert_eq!(replace(&pass, &advised, 1, 2), Some(STRAIGHT));
+        let advised_turn = Sensed {
+            advised: Some(3),
+            ..advised
+        };
+        assert_eq!(replace(&pass, &advised_turn, 1, 2), Some(ROTATE_LEFT));
         // A neighbour standing 0.45 m ahead in the door: the end spot keeps the limit against it
         // but not a turning circle's room more, so straight on is refused.
         assert!(matches!(

@@ -41,11 +41,12 @@ pub struct ShieldConfig {
     /// robots collided with actions it let through.
     pub unstick_steps: u16,
     /// Narrow passages (`shield` module doc, "Narrow passages"): with `rotate`, straight on (Table
-    /// I action 2) also counts as recoverable when its end spot keeps the limit against the walls
-    /// and a turning circle's room more against the neighbours, so the robot can drive straight
-    /// through a door narrower than 0.76 m (0.22 m + a 0.16 m turning circle on either side: below
-    /// that no turning circle fits and, without this, no pose in the door is recoverable).
-    /// Default false.
+    /// I action 2), when chosen or, where no Table I action is safe, advised, also counts as
+    /// recoverable when its end spot keeps the limit against the walls and a turning circle's room
+    /// more against the neighbours, so the robot can drive straight through a door narrower than
+    /// 0.76 m (0.22 m + a 0.16 m turning circle on either side: below that no turning circle fits
+    /// and, without this, no pose in the door is recoverable). Default false: the validation worlds
+    /// do not favour it (docs/agent-core.md).
     pub pass_straight: bool,
 }
 

@@ -34,10 +34,12 @@ enum Cmd {
         /// Experiment TOML (configs/env1.toml, configs/env2.toml).
         #[arg(long)]
         config: PathBuf,
-        /// Wall-clock training budget in minutes (overrides run.budget_minutes).
+        /// Wall-clock training budget in minutes of this invocation (overrides
+        /// run.budget_minutes; a --resume trains this long again).
         #[arg(long)]
         budget_minutes: Option<f64>,
-        /// Stop after this many environment steps (overrides run.budget_steps).
+        /// Stop after this many environment steps of this invocation (overrides
+        /// run.budget_steps; a --resume adds this many to the checkpoint's).
         #[arg(long)]
         steps: Option<u64>,
         /// Run name (overrides run.name): the directory runs/<name>/.

@@ -259,6 +259,7 @@ impl Shield {
     }
 
     /// Clearance of `p` against the hit points and the remembered obstacles.
+    #[inline(always)]
     fn static_clearance(&self, sc: &Scene<'_>, p: (f32, f32)) -> f32 {
         let c = fmath::sqrt(nearest_sq(&sc.hits[..sc.n_hits], p));
         match sc.known {
@@ -274,6 +275,7 @@ impl Shield {
 
     /// Clearance of `p` against the neighbours' paths from `t0` to `t1` s (infinity without
     /// neighbours).
+    #[inline(always)]
     fn neighbour_clearance(&self, sc: &Scene<'_>, p: (f32, f32), t0: f32, t1: f32) -> f32 {
         let mut c = f32::INFINITY;
         for n in sc.neighbours.iter() {

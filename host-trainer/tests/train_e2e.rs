@@ -183,6 +183,8 @@ fn resume_eval_and_export_map() {
             "0.1",
             "--limit-from",
             "episode",
+            "--set",
+            "agent.shield.pass_straight=true",
             "--json",
         ])
         .output()
@@ -190,6 +192,28 @@ fn resume_eval_and_export_map() {
     ok(&e2);
     let v2: serde_json::Value = serde_json::from_slice(&e2.stdout).unwrap();
     assert_eq!(v2["limit_from"], "episode");
+    // `--set` changes the run's config for the test and says so.
+    assert_eq!(
+        v2["sets"],
+        serde_json::json!(["agent.shield.pass_straight=true"])
+    );
+    // ... and refuses what the config would refuse, naming the field.
+    for (set, names) in [
+        ("sim.attempt_slack=0.5", "sim.attempt_slack"),
+        ("sim.no_such_key=1", "no_such_key"),
+    ] {
+        let bad = Command::new(exe())
+            .current_dir(root())
+            .args(["eval", "--checkpoint"])
+            .arg(&run)
+            .args(["--map", "maps/env1.toml", "--runs", "1", "--minutes", "0.1"])
+            .args(["--set", set])
+            .output()
+            .unwrap();
+        assert!(!bad.status.success(), "{set}");
+        let err = String::from_utf8_lossy(&bad.stderr);
+        assert!(err.contains(names), "{set}: {err}");
+    }
     // A bad start set names what exists.
     let e3 = Command::new(exe())
         .current_dir(root())

@@ -105,10 +105,30 @@ pub struct ZenohConfig {
     pub max_frame: usize,
     /// Publish with Zenoh's express flag (each sample leaves at once instead of waiting to be
     /// batched with others by Zenoh): lower latency; `send_batch` already packs a step's frames.
+    /// Matters on Zenoh's ordinary transport only (`lowlatency` off): the low-latency one has no
+    /// queue to wait in.
     pub express: bool,
+    /// Use Zenoh's low-latency unicast transport (on by default): a put is written to the socket
+    /// on the calling thread instead of being queued for Zenoh's send task, one thread wake-up
+    /// fewer per hop (loopback p50 about 20% lower, measured in `docs/transport.md`).
+    /// It needs Zenoh's QoS off (all our samples have one priority anyway) and does not
+    /// fragment, so `max_frame` must be at most [`LOWLATENCY_MAX_FRAME`]. Both sides of a link
+    /// must ask for it; a peer that does not (another Zenoh program) gets Zenoh's ordinary
+    /// transport on its link, negotiated at connection time.
+    pub lowlatency: bool,
+    /// How long [`ZenohRx::wait`] polls the ring before it blocks. Zero (the default) blocks at
+    /// once: a polling receiver takes the core Zenoh's delivery threads need (on 2 cores a 50 µs
+    /// poll made the loopback round trip slower, not faster); a short poll can save the wake-up
+    /// of a blocked receiver where cores are free.
+    pub poll_before_wait: Duration,
     /// The TLS files for a `tls/` endpoint (required there, refused with `tcp/`).
     pub tls: Option<TlsFiles>,
 }
+
+/// The largest `max_frame` with [`ZenohConfig::lowlatency`]: Zenoh's low-latency transport sends
+/// each sample in one message of at most 65,535 bytes (its batch size), and this leaves room for
+/// the attachment and Zenoh's headers.
+pub const LOWLATENCY_MAX_FRAME: usize = 64_000;
 
 impl ZenohConfig {
     /// Defaults for `endpoint` and `host`.
@@ -119,6 +139,8 @@ impl ZenohConfig {
             buffer_size: 4096,
             max_frame: shared::MAX_FRAME,
             express: true,
+            lowlatency: true,
+            poll_before_wait: Duration::ZERO,
             tls: None,
         }
     }
@@ -222,6 +244,11 @@ fn session_config(cfg: &ZenohConfig) -> Result<Config, TransportError> {
             )))
         }
         (false, None) => {}
+    }
+    if cfg.lowlatency {
+        // Zenoh refuses low latency with QoS on.
+        set(&mut c, "transport/unicast/qos/enabled", "false")?;
+        set(&mut c, "transport/unicast/lowlatency", "true")?;
     }
     set(&mut c, "scouting/multicast/enabled", "false")?;
     set(&mut c, "scouting/gossip/enabled", "false")?;
@@ -337,6 +364,8 @@ pub struct ZenohRx {
     subscriber: Subscriber<RingChannelHandler<Sample>>,
     /// A sample [`ZenohRx::wait`] took off the ring; `drain` hands it out first.
     pending: Option<Sample>,
+    /// How long `wait` polls before it blocks ([`ZenohConfig::poll_before_wait`]).
+    poll_before_wait: Duration,
     /// `drain` fails with `Disconnected` once the peer is gone ([`ZenohRx::end_when_peer_gone`]).
     end_when_gone: bool,
     seqs: SeqTracker<u64>,
@@ -357,6 +386,14 @@ pub fn open_side(
         return Err(TransportError::Setup(format!(
             "max_frame must be 4..=65535 bytes and buffer_size >= 1 (got {} and {})",
             cfg.max_frame, cfg.buffer_size
+        )));
+    }
+    if cfg.lowlatency && cfg.max_frame > LOWLATENCY_MAX_FRAME {
+        return Err(TransportError::Setup(format!(
+            "max_frame {} is too large for Zenoh's low-latency transport, which does not \
+             fragment: at most {LOWLATENCY_MAX_FRAME} bytes with lowlatency on, up to 65535 \
+             with it off",
+            cfg.max_frame
         )));
     }
     check_host(&cfg.host).map_err(TransportError::Setup)?;
@@ -419,6 +456,7 @@ pub fn open_side(
             link,
             subscriber,
             pending: None,
+            poll_before_wait: cfg.poll_before_wait,
             end_when_gone: false,
             seqs: SeqTracker::default(),
             max_frame: cfg.max_frame,
@@ -565,9 +603,26 @@ impl ZenohRx {
     /// hands it out). Zenoh delivers on its own threads, so a receiver that busy-polls `drain`
     /// competes with them for the cores; one that waits here lets them run (on a loaded 2-core
     /// machine busy-polling made the loopback round trip milliseconds instead of tens of µs).
+    /// With [`ZenohConfig::poll_before_wait`] it polls the ring that long first.
     pub fn wait(&mut self, timeout: Duration) -> bool {
         if self.pending.is_some() {
             return true;
+        }
+        let mut timeout = timeout;
+        if !self.poll_before_wait.is_zero() {
+            let start = Instant::now();
+            let poll = self.poll_before_wait.min(timeout);
+            loop {
+                if let Ok(Some(s)) = self.subscriber.try_recv() {
+                    self.pending = Some(s);
+                    return true;
+                }
+                if start.elapsed() >= poll {
+                    break;
+                }
+                std::hint::spin_loop();
+            }
+            timeout = timeout.saturating_sub(start.elapsed());
         }
         match self.subscriber.recv_timeout(timeout) {
             Ok(Some(s)) => {
@@ -691,6 +746,63 @@ mod tests {
         trainer.0.wait_for_peer(Duration::from_secs(20)).unwrap();
         sim.0.wait_for_peer(Duration::from_secs(20)).unwrap();
         (id, ep, trainer, sim)
+    }
+
+    /// Frames of every size up to `shared::MAX_FRAME` cross both ways between a trainer and a
+    /// robot host with these low-latency settings, in order, and `wait` sees them.
+    fn exchange(tag: &str, trainer_ll: bool, host_ll: bool) {
+        let id = run_id(tag);
+        let ep = format!("tcp/127.0.0.1:{}", free_port());
+        let with = |e: Endpoint, host: &str, ll: bool| ZenohConfig {
+            lowlatency: ll,
+            poll_before_wait: Duration::from_micros(20),
+            ..ZenohConfig::new(e, host)
+        };
+        let (mut ttx, mut trx) = open_side(
+            &id,
+            Side::Trainer,
+            &with(Endpoint::Listen(ep.clone()), "trainer", trainer_ll),
+        )
+        .unwrap();
+        let (mut stx, mut srx) =
+            open_side(&id, Side::Sim, &with(Endpoint::Connect(ep), "h0", host_ll)).unwrap();
+        ttx.wait_for_peer(Duration::from_secs(20)).unwrap();
+        stx.wait_for_peer(Duration::from_secs(20)).unwrap();
+        let frames: Vec<Vec<u8>> = (0..300usize)
+            .map(|i| vec![(i % 251) as u8; 1 + i * (shared::MAX_FRAME - 1) / 299])
+            .collect();
+        for f in &frames {
+            ttx.send(f).unwrap();
+        }
+        assert!(srx.wait(Duration::from_secs(20)));
+        assert_eq!(drain_until(&mut srx, 300), frames);
+        let refs: Vec<&[u8]> = frames.iter().map(|v| v.as_slice()).collect();
+        stx.send_batch(&refs).unwrap();
+        assert!(trx.wait(Duration::from_secs(20)));
+        assert_eq!(drain_until(&mut trx, 300), frames);
+        assert_eq!(trx.counts(), RxCounts::default());
+        assert_eq!(srx.counts(), RxCounts::default());
+    }
+
+    #[test]
+    fn lowlatency_links_carry_frames_and_fall_back_when_one_side_does_not_ask() {
+        exchange("ll", true, true);
+        exchange("llmix", true, false);
+    }
+
+    #[test]
+    fn lowlatency_refuses_frames_zenoh_would_have_to_fragment() {
+        let cfg = ZenohConfig {
+            lowlatency: true,
+            max_frame: LOWLATENCY_MAX_FRAME + 1,
+            ..ZenohConfig::new(Endpoint::Connect("tcp/127.0.0.1:1".into()), "h0")
+        };
+        match open_side("r", Side::Sim, &cfg) {
+            Err(TransportError::Setup(e)) => {
+                assert!(e.contains("at most 64000 bytes"), "{e}")
+            }
+            other => panic!("expected a setup error, got {:?}", other.map(|_| ())),
+        }
     }
 
     fn drain_until(rx: &mut ZenohRx, want: usize) -> Vec<Vec<u8>> {

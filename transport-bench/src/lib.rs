@@ -15,8 +15,9 @@
 //! `p50_ns_raw` is the same round trip of the same number of bytes through plain
 //! iceoryx2 publish-subscribe, no encoding, no transport-crate header; the
 //! `*_transport_only` figures bounce the same envelope bytes without encoding
-//! through this crate and through the socket. All six variants (one more: raw with the
-//! measuring side copying the bytes out, `p50_ns_raw_copy_out`) run interleaved in
+//! through this crate and through the socket. All six variants (and raw with the
+//! measuring side copying the bytes out, `p50_ns_raw_copy_out`, the same bytes bounced over plain
+//! loopback TCP, `p50_ns_tcp`, and Zenoh, `p50_ns_zenoh`) run interleaved in
 //! blocks, so the machine's load hits them alike. `p50_floor_ns` is raw iceoryx2
 //! plus the in-process median cost of one encode and one decode: the least any
 //! transport can reach with this codec on this machine.
@@ -33,7 +34,11 @@
 //! executable itself with the hidden first argument [`CHILD_ARG`], which its `main`
 //! must hand to [`maybe_run_child`] first thing.
 
+mod over_tcp;
 mod over_zenoh;
+mod zenoh_settings;
+
+pub use zenoh_settings::run_zenoh_settings;
 
 use anyhow::{anyhow, bail, Context};
 use iceoryx2::port::publisher::Publisher;
@@ -626,11 +631,14 @@ struct Latencies {
     uds_raw: Vec<u64>,
     /// Envelope over Zenoh on loopback TCP (encode + Zenoh + decode per hop).
     zenoh: Vec<u64>,
+    /// The same number of bytes over plain loopback TCP, no encode or decode: the floor under
+    /// Zenoh.
+    tcp: Vec<u64>,
     frame_len: usize,
 }
 
-/// Round trips of all six variants, interleaved in blocks so that the load of
-/// the machine (other processes) hits all three alike. Returns sorted one-way
+/// Round trips of all eight variants, interleaved in blocks so that the load of
+/// the machine (other processes) hits them alike. Returns sorted one-way
 /// latencies (env, raw, uds) and the envelope length.
 fn latencies(frames: usize) -> anyhow::Result<Latencies> {
     // Zenoh first: its session set-up has once taken over 30 s on this loaded machine, and the
@@ -644,7 +652,8 @@ fn latencies(frames: usize) -> anyhow::Result<Latencies> {
     let mut raw_copy = RawLink::open(frame_len, true)?;
     let mut uds = UdsLink::open(true, frame_len)?;
     let mut uds_raw = UdsLink::open(false, frame_len)?;
-    let mut out: [Vec<u64>; 7] = Default::default();
+    let mut tcp = over_tcp::TcpLink::open(frame_len)?;
+    let mut out: [Vec<u64>; 8] = Default::default();
     let blocks = frames.div_ceil(BLOCK).max(1);
     let per_block = frames.div_ceil(blocks);
     let warm = warmup(per_block).min(BLOCK_WARMUP);
@@ -659,6 +668,7 @@ fn latencies(frames: usize) -> anyhow::Result<Latencies> {
                     3 => uds.round_trip(i)?,
                     4 => uds_raw.round_trip(i)?,
                     5 => raw_copy.round_trip()?,
+                    6 => tcp.round_trip()?,
                     _ => zenoh.round_trip(i)?,
                 };
                 i = i.wrapping_add(1);
@@ -674,8 +684,9 @@ fn latencies(frames: usize) -> anyhow::Result<Latencies> {
     raw_copy.close()?;
     uds.close()?;
     uds_raw.close()?;
+    tcp.close()?;
     zenoh.close()?;
-    let [e, b, r, u, ur, rc, z] = out;
+    let [e, b, r, u, ur, rc, t, z] = out;
     Ok(Latencies {
         env: halve_sorted(e),
         bounce: halve_sorted(b),
@@ -684,6 +695,7 @@ fn latencies(frames: usize) -> anyhow::Result<Latencies> {
         uds: halve_sorted(u),
         uds_raw: halve_sorted(ur),
         zenoh: halve_sorted(z),
+        tcp: halve_sorted(t),
         frame_len,
     })
 }
@@ -914,6 +926,9 @@ pub fn run_bench_with(sizes: BenchSizes, json: bool) -> anyhow::Result<serde_jso
     let zenoh = json!({
         "p50_ns_zenoh": p50_zenoh,
         "p99_ns_zenoh": percentile(&lat.zenoh, 0.99),
+        "zenoh_settings": over_zenoh::Settings::defaults().name(),
+        "p50_ns_tcp": percentile(&lat.tcp, 0.5),
+        "p99_ns_tcp": percentile(&lat.tcp, 0.99),
         "samples_per_s_zenoh": tp_zenoh.rate.round() as u64,
         "samples_per_cpu_s_trainer_zenoh": tp_zenoh.rate_cpu.round() as u64,
         "samples_per_cpu_s_sim_zenoh": tp_zenoh.rate_cpu_sim.round() as u64,
@@ -965,7 +980,7 @@ pub fn child_main(args: &[String]) -> i32 {
         [m, a, ..] => (m.as_str(), a.as_str()),
         _ => {
             eprintln!(
-                "usage: transport-bench-child iox2-echo|iox2-bounce|raw-echo|uds-echo|uds-bounce|iox2-flood|zenoh-echo|zenoh-flood ARG"
+                "usage: transport-bench-child iox2-echo|iox2-bounce|raw-echo|uds-echo|uds-bounce|iox2-flood|zenoh-echo|zenoh-flood|tcp-bounce ARG"
             );
             return 2;
         }
@@ -979,8 +994,9 @@ pub fn child_main(args: &[String]) -> i32 {
         "iox2-flood" => child_flood(arg),
         "zenoh-echo" => over_zenoh::child_echo(arg),
         "zenoh-flood" => over_zenoh::child_flood(arg),
+        "tcp-bounce" => over_tcp::child_bounce(arg),
         other => Err(anyhow!(
-            "unknown mode {other:?}; accepted: iox2-echo, iox2-bounce, raw-echo, uds-echo, uds-bounce, iox2-flood, zenoh-echo, zenoh-flood"
+            "unknown mode {other:?}; accepted: iox2-echo, iox2-bounce, raw-echo, uds-echo, uds-bounce, iox2-flood, zenoh-echo, zenoh-flood, tcp-bounce"
         )),
     };
     match r {

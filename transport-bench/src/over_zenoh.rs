@@ -25,8 +25,75 @@ fn free_endpoint() -> anyhow::Result<String> {
     Ok(format!("tcp/127.0.0.1:{}", l.local_addr()?.port()))
 }
 
-fn latency_config(endpoint: Endpoint) -> ZenohConfig {
-    ZenohConfig::new(endpoint, "bench")
+/// The Zenoh settings a latency link runs with: `ZenohConfig`'s defaults or the alternatives
+/// `zenoh_settings` compares them with. Both processes of a link use the same.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Settings {
+    /// [`ZenohConfig::lowlatency`].
+    pub(crate) lowlatency: bool,
+    /// [`ZenohConfig::poll_before_wait`], in µs.
+    pub(crate) poll_us: u64,
+}
+
+impl Settings {
+    /// `ZenohConfig`'s defaults.
+    pub(crate) fn defaults() -> Self {
+        let c = ZenohConfig::new(Endpoint::Listen(String::new()), "bench");
+        Settings {
+            lowlatency: c.lowlatency,
+            poll_us: c.poll_before_wait.as_micros() as u64,
+        }
+    }
+
+    /// A name for reports: `universal` (Zenoh's ordinary transport) or `lowlatency`, with
+    /// `_poll<N>us` when the receiver polls before it blocks.
+    pub(crate) fn name(&self) -> String {
+        let t = if self.lowlatency {
+            "lowlatency"
+        } else {
+            "universal"
+        };
+        match self.poll_us {
+            0 => t.to_string(),
+            us => format!("{t}_poll{us}us"),
+        }
+    }
+
+    /// The child's form: `<0|1>:<poll µs>`.
+    fn arg(&self) -> String {
+        format!("{}:{}", u8::from(self.lowlatency), self.poll_us)
+    }
+
+    fn parse(s: &str) -> anyhow::Result<Self> {
+        let accepted = "expected <0|1>:<poll µs>, e.g. 1:0";
+        let (ll, poll) = s
+            .split_once(':')
+            .ok_or_else(|| anyhow!("Zenoh settings {s:?}: {accepted}"))?;
+        let lowlatency = match ll {
+            "0" => false,
+            "1" => true,
+            _ => bail!("Zenoh settings {s:?}: lowlatency is not 0 or 1; {accepted}"),
+        };
+        let poll_us = poll
+            .parse()
+            .map_err(|_| anyhow!("Zenoh settings {s:?}: poll is not a number; {accepted}"))?;
+        Ok(Settings {
+            lowlatency,
+            poll_us,
+        })
+    }
+
+    fn apply(&self, c: ZenohConfig) -> ZenohConfig {
+        ZenohConfig {
+            lowlatency: self.lowlatency,
+            poll_before_wait: Duration::from_micros(self.poll_us),
+            ..c
+        }
+    }
+}
+
+fn latency_config(endpoint: Endpoint, settings: Settings) -> ZenohConfig {
+    settings.apply(ZenohConfig::new(endpoint, "bench"))
 }
 
 /// Samples large enough for [`BATCH`] transitions, a ring that holds the whole credit window.
@@ -38,7 +105,7 @@ fn throughput_config(endpoint: Endpoint) -> ZenohConfig {
     }
 }
 
-/// Splits a child argument `ID,ENDPOINT[,COUNT]`.
+/// Splits a child argument `ID,ENDPOINT[,COUNT or SETTINGS]`.
 fn split_arg(arg: &str) -> anyhow::Result<(&str, &str, Option<&str>)> {
     let mut it = arg.splitn(3, ',');
     match (it.next(), it.next(), it.next()) {
@@ -56,15 +123,21 @@ pub(crate) struct ZenohLink {
 }
 
 impl ZenohLink {
+    /// A link with `ZenohConfig`'s defaults.
     pub(crate) fn open() -> anyhow::Result<Self> {
+        Self::open_with(Settings::defaults())
+    }
+
+    /// A link whose two processes both use `settings`.
+    pub(crate) fn open_with(settings: Settings) -> anyhow::Result<Self> {
         let id = unique("zenoh");
         let ep = free_endpoint()?;
         let (tx, rx) = open_side(
             &id,
             Side::Trainer,
-            &latency_config(Endpoint::Listen(ep.clone())),
+            &latency_config(Endpoint::Listen(ep.clone()), settings),
         )?;
-        let child = spawn_child("zenoh-echo", &format!("{id},{ep}"))?;
+        let child = spawn_child("zenoh-echo", &format!("{id},{ep},{}", settings.arg()))?;
         tx.wait_for_peer(Duration::from_secs(20))?;
         Ok(ZenohLink {
             tx,
@@ -115,14 +188,19 @@ pub(crate) fn throughput(total: u64) -> anyhow::Result<Throughput> {
     throughput_over(&mut tx, &mut rx, child, total)
 }
 
-/// Child mode `zenoh-echo ID,ENDPOINT`: decodes each transition inside the drain callback and
-/// answers with a freshly encoded one, until an empty frame.
+/// Child mode `zenoh-echo ID,ENDPOINT[,SETTINGS]`: decodes each transition inside the drain
+/// callback and answers with a freshly encoded one, until an empty frame. SETTINGS as
+/// `Settings::arg` writes them (`ZenohConfig`'s defaults without).
 pub(crate) fn child_echo(arg: &str) -> anyhow::Result<()> {
-    let (id, ep, _) = split_arg(arg)?;
+    let (id, ep, settings) = split_arg(arg)?;
+    let settings = match settings {
+        Some(s) => Settings::parse(s)?,
+        None => Settings::defaults(),
+    };
     let (mut tx, mut rx) = open_side(
         id,
         Side::Sim,
-        &latency_config(Endpoint::Connect(ep.to_string())),
+        &latency_config(Endpoint::Connect(ep.to_string()), settings),
     )?;
     tx.wait_for_peer(Duration::from_secs(20))?;
     let mut seq = 0u32;

@@ -1,6 +1,6 @@
 //! The benchmark runs end to end (small sizes; the real figures come from the
 //! release build, see docs/transport.md).
-use transport_bench::{run_bench_with, BenchSizes};
+use transport_bench::{run_bench_with, run_zenoh_settings, BenchSizes};
 
 #[test]
 fn bench_reports_every_figure_and_loses_nothing() {
@@ -26,6 +26,7 @@ fn bench_reports_every_figure_and_loses_nothing() {
         "p50_ns_zenoh",
         "p99_ns_zenoh",
         "samples_per_s_zenoh",
+        "p50_ns_tcp",
     ] {
         assert!(
             v[key].as_u64().unwrap_or(0) > 0,
@@ -50,4 +51,26 @@ fn bench_reports_every_figure_and_loses_nothing() {
         let line = v[key].as_str().unwrap_or("");
         assert_eq!(line.split_whitespace().count(), 5, "{key}: {line:?}");
     }
+}
+
+#[test]
+fn zenoh_settings_report_every_setting_and_the_tcp_floor() {
+    let v = run_zenoh_settings(200, true).unwrap();
+    for key in [
+        "p50_ns_zenoh_universal",
+        "p50_ns_zenoh_lowlatency",
+        "p50_ns_zenoh_universal_poll50us",
+        "p50_ns_zenoh_lowlatency_poll50us",
+        "p50_ns_tcp",
+    ] {
+        assert!(
+            v[key].as_u64().unwrap_or(0) > 0,
+            "{key} missing or zero in {v}"
+        );
+    }
+    let default = v["zenoh_default"].as_str().unwrap_or("");
+    assert!(
+        v[format!("p50_ns_zenoh_{default}")].as_u64().is_some(),
+        "the default {default:?} is one of the settings compared: {v}"
+    );
 }

@@ -280,28 +280,40 @@ fn spin_one(
 
 /// A child's poll loop: busy while messages come, sleeping between polls after
 /// [`IDLE_AFTER`] without one, so idle echo processes leave the CPU to the one
-/// being measured (each block of round trips starts with warm-up ones).
+/// being measured (each block of round trips starts with warm-up ones, which absorb
+/// the first poll's wake-up).
 struct Idle {
     last: Instant,
     spins: u32,
+    /// Set once idle for [`IDLE_AFTER`]: every poll then sleeps [`IDLE_SLEEP`] until
+    /// `busy`. (Sleeping once per 1024 polls only kept an idle process polling most of
+    /// the time, and on 2 cores the idle processes of the other variants took the cores
+    /// Zenoh's threads needed: `docs/transport.md`, "Zenoh (loopback TCP)".)
+    asleep: bool,
 }
 const IDLE_AFTER: Duration = Duration::from_millis(2);
+const IDLE_SLEEP: Duration = Duration::from_micros(200);
 
 impl Idle {
     fn new() -> Self {
         Idle {
             last: Instant::now(),
             spins: 0,
+            asleep: false,
         }
     }
     fn busy(&mut self) {
         self.last = Instant::now();
         self.spins = 0;
+        self.asleep = false;
     }
     fn wait(&mut self) {
         self.spins = self.spins.wrapping_add(1);
-        if self.spins & 1023 == 0 && self.last.elapsed() > IDLE_AFTER {
-            std::thread::sleep(Duration::from_micros(50));
+        if !self.asleep && self.spins & 1023 == 0 && self.last.elapsed() > IDLE_AFTER {
+            self.asleep = true;
+        }
+        if self.asleep {
+            std::thread::sleep(IDLE_SLEEP);
         } else {
             std::hint::spin_loop();
         }

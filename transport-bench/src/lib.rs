@@ -520,15 +520,22 @@ impl RawLink {
     }
 }
 
-/// Socket frame: u16 LE length, then the envelope.
-const UDS_PREFIX: usize = 2;
-type UdsBuf = [u8; UDS_PREFIX + shared::MAX_FRAME];
+/// Socket frame: u16 LE length, then the envelope. The length prefix of a Unix-socket or TCP
+/// message.
+const LEN_PREFIX: usize = 2;
+/// Buffer of one message: the prefix and at most `shared::MAX_FRAME` bytes.
+type PrefixedBuf = [u8; LEN_PREFIX + shared::MAX_FRAME];
 
 /// Encodes `m` right behind the length prefix in `out` and writes it with one syscall.
-fn uds_send(s: &mut UnixStream, out: &mut UdsBuf, m: &Message, seq: u32) -> anyhow::Result<()> {
-    let n = encode_message(m, seq, &mut out[UDS_PREFIX..])?;
-    out[..UDS_PREFIX].copy_from_slice(&(n as u16).to_le_bytes());
-    s.write_all(&out[..UDS_PREFIX + n])?;
+fn uds_send(
+    s: &mut UnixStream,
+    out: &mut PrefixedBuf,
+    m: &Message,
+    seq: u32,
+) -> anyhow::Result<()> {
+    let n = encode_message(m, seq, &mut out[LEN_PREFIX..])?;
+    out[..LEN_PREFIX].copy_from_slice(&(n as u16).to_le_bytes());
+    s.write_all(&out[..LEN_PREFIX + n])?;
     Ok(())
 }
 
@@ -538,10 +545,10 @@ fn uds_send_raw(s: &mut UnixStream, frame: &[u8]) -> std::io::Result<()> {
     s.write_all(&out)
 }
 
-/// Reads one frame into `buf` (usually one `read` syscall: the peer wrote it with
-/// one) and returns its length; the envelope is `buf[UDS_PREFIX..][..len]`.
-/// Ping-pong only: a second frame behind the first would be lost.
-fn uds_recv(s: &mut UnixStream, buf: &mut UdsBuf) -> std::io::Result<usize> {
+/// Reads one length-prefixed frame into `buf` (usually one `read` syscall: the peer wrote it
+/// with one) and returns its length; the envelope is `buf[LEN_PREFIX..][..len]`. For the Unix
+/// socket and the TCP bounce. Ping-pong only: a second frame behind the first would be lost.
+pub(crate) fn recv_prefixed(s: &mut impl Read, buf: &mut PrefixedBuf) -> std::io::Result<usize> {
     let mut have = 0;
     loop {
         let k = s.read(&mut buf[have..])?;
@@ -549,12 +556,15 @@ fn uds_recv(s: &mut UnixStream, buf: &mut UdsBuf) -> std::io::Result<usize> {
             return Err(std::io::ErrorKind::UnexpectedEof.into());
         }
         have += k;
-        if have >= UDS_PREFIX {
+        if have >= LEN_PREFIX {
             let n = u16::from_le_bytes([buf[0], buf[1]]) as usize;
             if n > shared::MAX_FRAME {
-                return Err(std::io::Error::other("frame too large"));
+                return Err(std::io::Error::other(format!(
+                    "message of {n} bytes: at most {} are accepted",
+                    shared::MAX_FRAME
+                )));
             }
-            if have >= UDS_PREFIX + n {
+            if have >= LEN_PREFIX + n {
                 return Ok(n);
             }
         }
@@ -566,8 +576,8 @@ fn uds_recv(s: &mut UnixStream, buf: &mut UdsBuf) -> std::io::Result<usize> {
 struct UdsLink {
     s: UnixStream,
     child: ChildGuard,
-    out: UdsBuf,
-    inbuf: UdsBuf,
+    out: PrefixedBuf,
+    inbuf: PrefixedBuf,
     /// false: fixed envelope bytes bounced back unchanged (no encode, no decode):
     /// the socket's own cost, to set against `p50_ns_raw`.
     codec: bool,
@@ -587,8 +597,8 @@ impl UdsLink {
         Ok(UdsLink {
             s,
             child,
-            out: [0; UDS_PREFIX + shared::MAX_FRAME],
-            inbuf: [0; UDS_PREFIX + shared::MAX_FRAME],
+            out: [0; LEN_PREFIX + shared::MAX_FRAME],
+            inbuf: [0; LEN_PREFIX + shared::MAX_FRAME],
             codec,
             frame_len,
         })
@@ -600,8 +610,8 @@ impl UdsLink {
         let m = Message::Transition(sample_transition(i));
         let start = Instant::now();
         uds_send(&mut self.s, &mut self.out, &m, i)?;
-        let k = uds_recv(&mut self.s, &mut self.inbuf)?;
-        let ok = decode_transition(&self.inbuf[UDS_PREFIX..UDS_PREFIX + k]) == Some(i);
+        let k = recv_prefixed(&mut self.s, &mut self.inbuf)?;
+        let ok = decode_transition(&self.inbuf[LEN_PREFIX..LEN_PREFIX + k]) == Some(i);
         let end = Instant::now();
         if !ok {
             bail!("echoed transition {i} did not decode (uds)");
@@ -611,9 +621,9 @@ impl UdsLink {
     fn bounce(&mut self) -> anyhow::Result<u64> {
         let n = self.frame_len;
         let start = Instant::now();
-        self.out[..UDS_PREFIX].copy_from_slice(&(n as u16).to_le_bytes());
-        self.s.write_all(&self.out[..UDS_PREFIX + n])?;
-        let k = uds_recv(&mut self.s, &mut self.inbuf)?;
+        self.out[..LEN_PREFIX].copy_from_slice(&(n as u16).to_le_bytes());
+        self.s.write_all(&self.out[..LEN_PREFIX + n])?;
+        let k = recv_prefixed(&mut self.s, &mut self.inbuf)?;
         let end = Instant::now();
         if k != n {
             bail!("bounced socket frame came back with {k} bytes instead of {n}");
@@ -1202,15 +1212,15 @@ fn child_raw_echo(arg: &str) -> anyhow::Result<()> {
 fn child_uds_echo(path: &str) -> anyhow::Result<()> {
     let mut s = UnixStream::connect(path).with_context(|| format!("connecting to {path}"))?;
     s.set_read_timeout(Some(Duration::from_secs(30)))?;
-    let mut buf: UdsBuf = [0; UDS_PREFIX + shared::MAX_FRAME];
-    let mut out: UdsBuf = [0; UDS_PREFIX + shared::MAX_FRAME];
+    let mut buf: PrefixedBuf = [0; LEN_PREFIX + shared::MAX_FRAME];
+    let mut out: PrefixedBuf = [0; LEN_PREFIX + shared::MAX_FRAME];
     let mut seq = 0u32;
     loop {
-        let n = uds_recv(&mut s, &mut buf)?;
+        let n = recv_prefixed(&mut s, &mut buf)?;
         if n == 0 {
             return Ok(());
         }
-        let frame = &buf[UDS_PREFIX..UDS_PREFIX + n];
+        let frame = &buf[LEN_PREFIX..LEN_PREFIX + n];
         if let Ok((_, t)) = shared::decode_transition(frame, RUN, key()) {
             seq += 1;
             uds_send(&mut s, &mut out, &Message::Transition(t), seq)?;
@@ -1222,12 +1232,12 @@ fn child_uds_echo(path: &str) -> anyhow::Result<()> {
 fn child_uds_bounce(path: &str) -> anyhow::Result<()> {
     let mut s = UnixStream::connect(path).with_context(|| format!("connecting to {path}"))?;
     s.set_read_timeout(Some(Duration::from_secs(30)))?;
-    let mut buf: UdsBuf = [0; UDS_PREFIX + shared::MAX_FRAME];
+    let mut buf: PrefixedBuf = [0; LEN_PREFIX + shared::MAX_FRAME];
     loop {
-        let n = uds_recv(&mut s, &mut buf)?;
+        let n = recv_prefixed(&mut s, &mut buf)?;
         if n == 0 {
             return Ok(());
         }
-        s.write_all(&buf[..UDS_PREFIX + n])?;
+        s.write_all(&buf[..LEN_PREFIX + n])?;
     }
 }

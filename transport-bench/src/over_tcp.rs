@@ -6,15 +6,12 @@
 
 use crate::spawn_child;
 use anyhow::{bail, Context};
-use std::io::{Read, Write};
+use std::io::Write;
 use std::net::{TcpListener, TcpStream};
 use std::time::{Duration, Instant};
 use transport::process::ChildGuard;
 
-/// Length prefix of every message (u16 LE).
-const PREFIX: usize = 2;
-/// Buffer of one message: the prefix and at most `shared::MAX_FRAME` bytes.
-type Buf = [u8; PREFIX + shared::MAX_FRAME];
+use crate::{PrefixedBuf as Buf, LEN_PREFIX as PREFIX};
 
 /// Round trips of `frame_len` bytes to a `tcp-bounce` process.
 pub(crate) struct TcpLink {
@@ -60,7 +57,7 @@ impl TcpLink {
         let n = self.frame_len;
         let start = Instant::now();
         self.s.write_all(&self.out[..PREFIX + n])?;
-        let k = recv(&mut self.s, &mut self.inbuf)?;
+        let k = crate::recv_prefixed(&mut self.s, &mut self.inbuf)?;
         let end = Instant::now();
         if k != n {
             bail!("bounced TCP message came back with {k} bytes instead of {n}");
@@ -75,31 +72,6 @@ impl TcpLink {
     }
 }
 
-/// Reads one message into `buf` and returns its length (without the prefix). Ping-pong only: a
-/// second message behind the first would be lost.
-fn recv(s: &mut TcpStream, buf: &mut Buf) -> std::io::Result<usize> {
-    let mut have = 0;
-    loop {
-        let k = s.read(&mut buf[have..])?;
-        if k == 0 {
-            return Err(std::io::ErrorKind::UnexpectedEof.into());
-        }
-        have += k;
-        if have >= PREFIX {
-            let n = u16::from_le_bytes([buf[0], buf[1]]) as usize;
-            if n > shared::MAX_FRAME {
-                return Err(std::io::Error::other(format!(
-                    "TCP message of {n} bytes: at most {} are accepted",
-                    shared::MAX_FRAME
-                )));
-            }
-            if have >= PREFIX + n {
-                return Ok(n);
-            }
-        }
-    }
-}
-
 /// Child mode `tcp-bounce ADDRESS`: sends every message back as it came, until an empty one.
 pub(crate) fn child_bounce(addr: &str) -> anyhow::Result<()> {
     let mut s = TcpStream::connect(addr).with_context(|| format!("connecting to {addr}"))?;
@@ -107,7 +79,7 @@ pub(crate) fn child_bounce(addr: &str) -> anyhow::Result<()> {
     s.set_read_timeout(Some(Duration::from_secs(30)))?;
     let mut buf: Buf = [0; PREFIX + shared::MAX_FRAME];
     loop {
-        let n = recv(&mut s, &mut buf)?;
+        let n = crate::recv_prefixed(&mut s, &mut buf)?;
         if n == 0 {
             return Ok(());
         }

@@ -385,9 +385,11 @@ impl Shield {
         if let Some((_, a, _)) = best {
             return a;
         }
-        // 2b. A narrow passage the advisor (which plans over the map) drives straight through.
+        // 2b. A narrow passage the advisor (which plans over the map) drives straight through
+        // (chosen straight on was checked in step 1).
         let s = STRAIGHT as usize;
-        if self.advised == Some(STRAIGHT) && all[s].arc_clear(lim) && self.passes(sc) {
+        let other = chosen != STRAIGHT && self.advised == Some(STRAIGHT);
+        if other && all[s].arc_clear(lim) && self.passes(sc) {
             return STRAIGHT;
         }
         // 3. A safe rotation in place, to the chosen action's side.

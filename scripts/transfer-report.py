@@ -3,7 +3,9 @@
 
 Usage: scripts/transfer-report.py DIR  (prints markdown: per robot count, each map's median team
 success / collisions per 5,000 robot-steps for the policy, its advisor alone and chance, the
-policy's collisions by source, and the medians over the public ROS maps)."""
+policy's collisions by source, the share of the policy's robot steps driven by advice when stuck
+(`agent.advice.stuck_steps`; "-" in files written before eval reported it), and the medians over the
+public ROS maps)."""
 import json
 import statistics
 import sys
@@ -28,17 +30,24 @@ def cell(r):
     return ("no data" if s is None else f"{100 * s:.1f}%") + f" / {rate:.2f}"
 
 
+def stuck_share(r):
+    v = (r or {}).get("stuck_advice_step_share")
+    return "-" if v is None else f"{100 * v:.1f}%"
+
+
 def main(d):
     for n in (2, 8):
         print(f"## {n} robots\n")
-        print("| map | policy | advisor alone | chance | policy collisions by source |")
-        print("|---|---|---|---|---|")
+        print("| map | policy | advisor alone | chance | policy collisions by source "
+              "| policy steps on advice when stuck |")
+        print("|---|---|---|---|---|---|")
         med = {"policy": [], "advice": []}
         for m in MAPS:
             rs = {k: load(d, m, n, k) for k in ("policy", "advice", "random")}
             src = (rs["policy"] or {}).get("collision_sources") or {}
             by = ", ".join(f"{k} {v}" for k, v in sorted(src.items())) or "-"
-            print(f"| {m} | {cell(rs['policy'])} | {cell(rs['advice'])} | {cell(rs['random'])} | {by} |")
+            print(f"| {m} | {cell(rs['policy'])} | {cell(rs['advice'])} | {cell(rs['random'])} | {by} "
+                  f"| {stuck_share(rs['policy'])} |")
             if m in ROS:
                 for k in med:
                     s = (rs[k] or {}).get("median_team_success")

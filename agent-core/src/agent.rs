@@ -27,6 +27,7 @@ use crate::reward::{reward, RewardInput};
 use crate::self_advice::{heading_action, SelfAdvice};
 use crate::shield;
 use crate::standoff::StandOff;
+use crate::stuck::Stuck;
 use core::borrow::{Borrow, BorrowMut};
 use shared::messages::flags;
 use shared::quant::MAX_INPUTS;
@@ -93,6 +94,9 @@ pub enum ActionSource {
     NoPolicyAdvice,
     /// Driver `Advice`.
     Advice,
+    /// Driver `Policy`, but the policy made no progress for `AdviceConfig::stuck_steps` steps:
+    /// the self-advice action (tests and deployment only, `crate::stuck`).
+    StuckAdvice,
     /// Driver `ScriptedGoToGoal`.
     Scripted,
     /// Exploration executed a^j or a random action (and every action of `Driver::Random`).
@@ -291,6 +295,8 @@ pub struct Agent<
     neighbours: Neighbours,
     tag: PriorityTag,
     standoff: StandOff,
+    /// Advice when the policy is stuck (`AdviceConfig::stuck_steps`).
+    stuck: Stuck,
     /// Consecutive rotations in place executed, and steps of shield unsticking left
     /// (`ShieldConfig::unstick_steps`).
     rotations: u16,
@@ -356,6 +362,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             neighbours: Neighbours::new(),
             tag: PriorityTag(true),
             standoff: StandOff::new(),
+            stuck: Stuck::new(),
             rotations: 0,
             unstick_left: 0,
             explore,
@@ -672,6 +679,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             self.goal = frame.goal;
             let d0 = goal_distance(&pose, frame.goal);
             self.standoff.restart(d0);
+            self.stuck.restart(d0);
             self.goal_dist0 = if d0.is_finite() && d0 > 1e-3 { d0 } else { 1.0 };
         }
     }
@@ -818,8 +826,19 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
     /// The driver's choice, then advice-guided (or random) exploration (line 7).
     fn choose(&mut self, frame: &SensorFrame, policy_action: Option<u8>, advised: u8) -> Decided {
         let cfg = self.cfg;
+        // A recovery of the deployed robot (tests), not part of what training explores.
+        let stuck = cfg.advice.on && cfg.eval && {
+            let here = (frame.pose.x, frame.pose.y);
+            let crowded = cfg.advice.stuck_crowd_m > 0.0
+                && self.neighbours.nearest_pred(here).is_some_and(|q| {
+                    crate::observation::hypot(q.0 - here.0, q.1 - here.1) < cfg.advice.stuck_crowd_m
+                });
+            self.stuck
+                .update(&cfg.advice, goal_distance(&frame.pose, self.goal), crowded)
+        };
         let (action, source) = match cfg.driver {
             Driver::Policy => match policy_action {
+                Some(_) if stuck => (advised, ActionSource::StuckAdvice),
                 Some(a) => (a, ActionSource::Policy),
                 None => (advised, ActionSource::NoPolicyAdvice),
             },

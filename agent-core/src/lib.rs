@@ -42,6 +42,7 @@ pub mod reward;
 pub mod self_advice;
 pub mod shield;
 pub mod standoff;
+pub mod stuck;
 
 pub use agent::{
     go_to_goal, ActionSource, Agent, DropCounters, Frame, Outbox, SensorFrame, StepResult,

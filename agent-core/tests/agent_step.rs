@@ -567,3 +567,54 @@ fn forecasts_fill_the_table_as_the_plain_order_of_checks_does() {
         "{refused} {forged_unchecked}"
     );
 }
+
+/// Advice when stuck (`AdviceConfig::stuck_steps`): a robot whose policy makes no progress executes
+/// a^j in tests, never in training.
+#[test]
+fn a_stuck_policy_gives_way_to_advice_in_tests_only() {
+    // `neighbour_m`: a neighbour heard every step this far behind the robot (none: no neighbour).
+    let run = |eval: bool, crowd_m: f32, neighbour_m: Option<f32>| -> Vec<ActionSource> {
+        let mut st = PolicyStorage::<POLICY_BLOB_SMALL>::new();
+        let mut c = cfg(Driver::Policy);
+        c.explore.on = false;
+        c.collision.on = false;
+        c.eval = eval;
+        c.advice.stuck_steps = 5;
+        c.advice.stuck_crowd_m = crowd_m;
+        let mut a: SmallAgent = Agent::new(c, &mut st);
+        let mut out = Outbox::new();
+        let policy = policy_frames(1, 4, ALL_ROBOTS);
+        // The pose never changes: no progress toward the goal 2 m ahead.
+        (0..14)
+            .map(|k| {
+                let mut inbox: Vec<Vec<u8>> = if k == 0 { policy.clone() } else { Vec::new() };
+                if let Some(d) = neighbour_m {
+                    inbox.push(enc(&Message::PoseForecast(PoseForecast {
+                        robot: 0,
+                        step: k,
+                        x: -d,
+                        y: 0.0,
+                        pred_x: -d,
+                        pred_y: 0.0,
+                        priority: true,
+                    })));
+                }
+                let refs: Vec<&[u8]> = inbox.iter().map(|v| v.as_slice()).collect();
+                a.step(&frame(k, 0.0, 0.0, 0.0), &refs, &mut out).source
+            })
+            .collect()
+    };
+    use ActionSource::{Policy, StuckAdvice};
+    let tested = run(true, 0.0, None);
+    // Steps 0-3 count, the fifth step without progress (4) starts five steps of advice (4-8),
+    // then 9-12 count again and 13 starts advice again.
+    assert_eq!(&tested[..4], [Policy; 4]);
+    assert_eq!(&tested[4..9], [StuckAdvice; 5]);
+    assert_eq!(&tested[9..13], [Policy; 4]);
+    assert_eq!(tested[13], StuckAdvice);
+    assert!(run(false, 0.0, None).iter().all(|s| *s == Policy));
+    // A neighbour 1 m away: its steps do not count within 1.5 m, and do beyond 0.8 m.
+    assert!(run(true, 1.5, Some(1.0)).iter().all(|s| *s == Policy));
+    assert_eq!(run(true, 0.8, Some(1.0)), tested);
+    assert_eq!(run(true, 0.0, Some(1.0)), tested);
+}

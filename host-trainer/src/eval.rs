@@ -190,6 +190,7 @@ fn source_name(s: agent_core::ActionSource) -> &'static str {
         A::Policy => "policy",
         A::NoPolicyAdvice => "no_policy_advice",
         A::Advice => "advice",
+        A::StuckAdvice => "stuck_advice",
         A::Scripted => "scripted",
         A::Exploration => "exploration",
         A::CollisionController => "collision_controller",
@@ -240,6 +241,9 @@ pub struct RunResult {
     pub collision_log: Vec<CollisionRecord>,
     /// Robot steps in which the collision controller was triggered.
     pub cc_steps: u64,
+    /// Robot steps that executed self-advice because the policy was stuck
+    /// (`agent.advice.stuck_steps`).
+    pub stuck_advice_steps: u64,
     /// Team success when the attempts cut by the episode limit after a goal are not counted
     /// (see [`EvalResult::median_team_success_uncut`]).
     pub team_success_uncut: Option<f64>,
@@ -284,6 +288,10 @@ pub struct EvalResult {
     /// Share of robot steps in which the collision controller was triggered (robot-robot
     /// conflict or, when on, the static-obstacle guard).
     pub cc_step_share: f64,
+    /// Share of robot steps that executed self-advice because the policy was stuck
+    /// (`agent.advice.stuck_steps`; 0 with other drivers or the switch off). The rest of a
+    /// policy test's steps are the policy's, the shield's and the collision controller's.
+    pub stuck_advice_step_share: f64,
     /// Timeouts whose attempt began after a goal in the same episode: the 500-step episode limit
     /// (paper Sec. IV-A) cut an attempt of a robot that was reaching goals, rather than a robot
     /// stuck for a whole episode. They count as failures like every timeout. Always 0 with
@@ -491,6 +499,7 @@ pub fn evaluate(
         let mut history: Vec<VecDeque<StepTrace>> = vec![VecDeque::with_capacity(HISTORY); n];
         let mut collision_log = Vec::new();
         let mut cc_steps = 0u64;
+        let mut stuck_advice_steps = 0u64;
         let mut timeout_at = Vec::new();
         let mut time_to_goal = 0u64;
         // World step at which each robot's current attempt began.
@@ -508,6 +517,7 @@ pub fn evaluate(
                     continue;
                 };
                 cc_steps += res.cc_triggered as u64;
+                stuck_advice_steps += (res.source == agent_core::ActionSource::StuckAdvice) as u64;
                 let (mb, deg) = min_beam(&s.ranges);
                 let nd = sensed
                     .iter()
@@ -615,6 +625,7 @@ pub fn evaluate(
             time_to_goal_steps_sum: time_to_goal,
             collision_log,
             cc_steps,
+            stuck_advice_steps,
             timeout_at,
             team_success_uncut: uncut,
         });
@@ -655,6 +666,8 @@ pub fn evaluate(
         collision_log: log,
         timeouts: pooled.iter().map(|t| t.timeouts).sum(),
         cc_step_share: per_run.iter().map(|r| r.cc_steps).sum::<u64>() as f64
+            / (per_run.len() as f64 * steps as f64 * n as f64).max(1.0),
+        stuck_advice_step_share: per_run.iter().map(|r| r.stuck_advice_steps).sum::<u64>() as f64
             / (per_run.len() as f64 * steps as f64 * n as f64).max(1.0),
         median_team_success_uncut: median(
             &per_run
@@ -846,12 +859,13 @@ pub fn print_result(r: &EvalResult, json: bool) -> anyhow::Result<()> {
         );
         println!(
             "collisions by kind {:?}  by the fatal step's action source {:?}  timeouts {} ({} after a goal)  \
-             collision controller triggered in {:.1}% of robot steps",
+             collision controller triggered in {:.1}% of robot steps, advice when stuck in {:.1}%",
             r.collision_kinds,
             r.collision_sources,
             r.timeouts,
             r.timeouts_after_goal,
-            100.0 * r.cc_step_share
+            100.0 * r.cc_step_share,
+            100.0 * r.stuck_advice_step_share
         );
     }
     Ok(())

@@ -770,8 +770,9 @@ impl Trainer {
 
     /// One validation now: the current actor, quantised with the trainer's calibration set,
     /// `run.validate_runs` runs of `run.validate_minutes` on each validation map (the test
-    /// protocol of `crate::eval`, seeds `run.seed + VALIDATION_SEED_OFFSET + k`). A better
-    /// score than every earlier one writes `checkpoint-best/`.
+    /// protocol of `crate::eval`, seeds `run.seed + VALIDATION_SEED_OFFSET + k`; the policy alone,
+    /// without `agent.advice.stuck_steps`). A better score than every earlier one writes
+    /// `checkpoint-best/`.
     pub fn validate(&mut self) -> anyhow::Result<Validation> {
         let t0 = Instant::now();
         let run = &self.cfg.run;
@@ -780,6 +781,9 @@ impl Trainer {
         } else {
             run.validate_maps.clone()
         };
+        // The policy alone: a deployed robot's advice when stuck would rank the advisor too.
+        let mut cfg = self.cfg.clone();
+        cfg.agent.advice.stuck_steps = 0;
         let mut pooled = Tally::default();
         for map in maps {
             let opts = crate::eval::EvalOptions {
@@ -796,7 +800,7 @@ impl Trainer {
             };
             let r = crate::eval::evaluate(
                 self.learner.as_ref(),
-                &self.cfg,
+                &cfg,
                 &opts,
                 Some(self.calib.samples()),
             )?;

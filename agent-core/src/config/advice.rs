@@ -43,6 +43,19 @@ pub struct AdviceConfig {
     /// the route goes around; the actor, unlike the advisor, would not know the route),
     /// docs/agent-core.md.
     pub route_heading: bool,
+    /// Advice when the policy is stuck (`crate::stuck`): in tests and deployment (`eval`), a
+    /// robot driven by its policy that has not come `stuck_progress_m` nearer its goal in this
+    /// many steps executes self-advice's action a^j for as many steps; training (and the trainer's
+    /// validation, which ranks the policies themselves) never does. 0 = off (the default: the
+    /// paper's robot executes its policy). Deviation, docs/agent-core.md ("Advice when stuck").
+    pub stuck_steps: u16,
+    /// Progress toward the goal (m) that restarts the stuck count (default 0.3 m, as for
+    /// stand-offs: more than a sharpest-turn circle's 0.16 m).
+    pub stuck_progress_m: f32,
+    /// A step with a neighbour's predicted position nearer than this (m) does not count toward
+    /// `stuck_steps`: a robot held up by a crowd is not a stuck policy, and the advisor, which
+    /// plans around walls only, does no better in a jam. 0 = every step counts (the default).
+    pub stuck_crowd_m: f32,
 }
 
 impl Default for AdviceConfig {
@@ -70,5 +83,8 @@ impl AdviceConfig {
         clearance_m: 0.22,
         global_plan: false,
         route_heading: false,
+        stuck_steps: 0,
+        stuck_progress_m: 0.3,
+        stuck_crowd_m: 0.0,
     };
 }

@@ -42,6 +42,7 @@ pub fn source_code(s: ActionSource) -> u8 {
         ActionSource::Exploration => 4,
         ActionSource::CollisionController => 5,
         ActionSource::Shield => 6,
+        ActionSource::StuckAdvice => 7,
     }
 }
 

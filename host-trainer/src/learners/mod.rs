@@ -78,6 +78,9 @@ pub struct RobotSetup {
     /// Explore with a uniformly random action instead of the advised one
     /// (`agent.explore.with = "Random"`, the same epsilon schedule).
     pub random_exploration: bool,
+    /// No self-advice when the policy is stuck (`agent.advice.stuck_steps = 0`): the fallback is
+    /// Phase 2's, which the baselines do not have.
+    pub no_stuck_advice: bool,
 }
 
 impl RobotSetup {
@@ -85,11 +88,14 @@ impl RobotSetup {
     pub const AS_CONFIGURED: Self = Self {
         no_collision_controller: false,
         random_exploration: false,
+        no_stuck_advice: false,
     };
-    /// As the paper's baselines: no collision controller, random exploration.
+    /// As the paper's baselines: no collision controller, random exploration, no advice when
+    /// stuck.
     pub const BASELINE: Self = Self {
         no_collision_controller: true,
         random_exploration: true,
+        no_stuck_advice: true,
     };
 
     /// The `--set` overrides (`section.key=value`) that give a run this setup. The only place
@@ -101,6 +107,9 @@ impl RobotSetup {
         }
         if self.random_exploration {
             s.push("agent.explore.with=\"Random\"".to_string());
+        }
+        if self.no_stuck_advice {
+            s.push("agent.advice.stuck_steps=0".to_string());
         }
         s
     }

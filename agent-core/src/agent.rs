@@ -827,7 +827,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
     fn choose(&mut self, frame: &SensorFrame, policy_action: Option<u8>, advised: u8) -> Decided {
         let cfg = self.cfg;
         // A recovery of the deployed robot (tests), not part of what training explores.
-        let stuck = cfg.advice.on && cfg.eval && {
+        let stuck = cfg.advice.on && cfg.eval && cfg.driver == Driver::Policy && {
             let here = (frame.pose.x, frame.pose.y);
             let crowded = cfg.advice.stuck_crowd_m > 0.0
                 && self.neighbours.nearest_pred(here).is_some_and(|q| {

@@ -73,12 +73,7 @@ impl StandOff {
             self.restart(goal_m);
             return None;
         }
-        // Progress (or a fresh state, `since_m` infinite; a NaN margin counts as progress too).
-        let short_of_progress = matches!(
-            goal_m.partial_cmp(&(self.since_m - cfg.standoff_progress_m)),
-            Some(core::cmp::Ordering::Greater)
-        );
-        if !short_of_progress {
+        if !short_of_progress(goal_m, self.since_m, cfg.standoff_progress_m) {
             self.restart(goal_m);
             return None;
         }
@@ -97,6 +92,16 @@ impl StandOff {
             None
         }
     }
+}
+
+/// Whether a robot `goal_m` from its goal has not come `progress_m` nearer it than `since_m`
+/// (the distance when its count started). A fresh count (`since_m` infinite) and a NaN margin
+/// count as progress. Shared by the stand-off count and the stuck count (`crate::stuck`).
+pub(crate) fn short_of_progress(goal_m: f32, since_m: f32, progress_m: f32) -> bool {
+    matches!(
+        goal_m.partial_cmp(&(since_m - progress_m)),
+        Some(core::cmp::Ordering::Greater)
+    )
 }
 
 #[cfg(test)]

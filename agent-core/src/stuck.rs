@@ -9,6 +9,7 @@
 //! neighbour (`stuck_crowd_m`) do not count: there the robot waits for the crowd, not for its policy.
 
 use crate::config::AdviceConfig;
+use crate::standoff::short_of_progress;
 
 /// The robot's stuck state.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -58,12 +59,7 @@ impl Stuck {
             }
             return true;
         }
-        // Progress (or a fresh state, `since_m` infinite; a NaN margin counts as progress too).
-        let short_of_progress = matches!(
-            goal_m.partial_cmp(&(self.since_m - cfg.stuck_progress_m)),
-            Some(core::cmp::Ordering::Greater)
-        );
-        if !short_of_progress {
+        if !short_of_progress(goal_m, self.since_m, cfg.stuck_progress_m) {
             self.restart(goal_m);
             return false;
         }

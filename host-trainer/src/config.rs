@@ -114,6 +114,11 @@ pub struct RunConfig {
     /// Stop after this many environment steps as well (0: no step limit).
     pub budget_steps: u64,
     pub mode: Mode,
+    /// Lockstep: release the sim for step t+1 before the learner's updates of step t, so the sim
+    /// steps while the learner trains. Only on steps that send nothing else down (no policy, map
+    /// tiles or answer to an update request, no robot host joining): the sim sees the same frames
+    /// in the same order, so the run's results are the same either way; only the wall time differs.
+    pub release_before_update: bool,
     /// Free-running: seconds between sim steps (0.25 = real time, the robots' control period;
     /// 0 = as fast as it can, which a slower trainer cannot keep up with).
     pub free_running_period_s: f64,
@@ -181,6 +186,7 @@ impl Default for RunConfig {
             budget_minutes: 3.0,
             budget_steps: 0,
             mode: Mode::Lockstep,
+            release_before_update: true,
             free_running_period_s: 0.25,
             process: Process::Separate,
             runs_dir: PathBuf::from("runs"),

@@ -388,6 +388,9 @@ impl SimRx for HostsRx {
     fn take_join(&mut self) -> Option<Join> {
         self.join.take()
     }
+    fn join_pending(&self) -> bool {
+        self.join.is_some()
+    }
 }
 
 #[cfg(test)]

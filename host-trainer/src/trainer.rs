@@ -11,7 +11,9 @@
 //!    `policy_every_steps` the quantised actor (lines 17-18), and at once the policy a robot asked
 //!    for after a collision (Algorithm 1, line 16);
 //! 6. lockstep: after the sim's `Heartbeat{Sim, t}` the group of step t is complete; the trainer's
-//!    down-frames go out, then `Heartbeat{Trainer, t}` releases the sim for step t+1.
+//!    down-frames go out, then `Heartbeat{Trainer, t}` releases the sim for step t+1. On a step
+//!    with no down-frames the heartbeat goes out before step 4 (`run.release_before_update`): the
+//!    sim steps while the learner trains, and sees the same frames in the same order.
 //!
 //! Free-running: groups are processed when every robot's transition arrived (or a newer step
 //! overtook them), heartbeats are only liveness.
@@ -76,6 +78,10 @@ pub trait SimRx: FrameRx {
     fn take_join(&mut self) -> Option<Join> {
         None
     }
+    /// Whether [`SimRx::take_join`] has a join to answer.
+    fn join_pending(&self) -> bool {
+        false
+    }
 }
 
 /// Robot hosts wait for the trainer's heartbeat of `step` before their first step.
@@ -133,6 +139,9 @@ pub struct Counters {
     pub incomplete_groups: u64,
     pub policies_sent: u64,
     pub map_tiles_sent: u64,
+    /// Lockstep steps whose heartbeat went out before the learner's updates
+    /// (`run.release_before_update`).
+    pub released_before_update: u64,
     /// Genuine frames whose sequence number was not newer than the last from their sender
     /// (replays; also in `dropped_frames`).
     pub replayed_frames: u64,
@@ -417,11 +426,15 @@ impl Trainer {
     }
 
     /// One trainer step of Algorithm 2 on a step's group (one transition per robot, by robot id).
+    /// `release`: the lockstep heartbeat that closed the group, sent before the learner's updates
+    /// when this step sends nothing else down (`run.release_before_update`). Returns whether it
+    /// was sent.
     fn process_group(
         &mut self,
         group: BTreeMap<u16, Transition>,
+        release: Option<u64>,
         tx: &mut dyn FrameTx,
-    ) -> anyhow::Result<()> {
+    ) -> anyhow::Result<bool> {
         let group: Vec<Transition> = group.into_values().collect();
         if group.len() < self.cfg.robots.count {
             self.counters.incomplete_groups += 1;
@@ -441,6 +454,18 @@ impl Trainer {
         // Line 6: Phase 1.
         self.map
             .update(group.iter().map(|t| (&t.pose, &t.ranges_mm)));
+        let step = self.state.trainer_step + 1;
+        let send_map = world_changed || step.is_multiple_of(self.cfg.broadcast.map_every_steps);
+        let send_policy = step.is_multiple_of(self.cfg.broadcast.policy_every_steps);
+        let released = match release {
+            Some(s) if !send_map && !send_policy => {
+                let ms = (self.wall_s() * 1000.0) as u64;
+                self.bc.send_heartbeat(s, ms, tx)?;
+                self.counters.released_before_update += 1;
+                true
+            }
+            _ => false,
+        };
         // Lines 7-14.
         for _ in 0..self.cfg.learner.updates_per_step {
             match self.learner.train_step() {
@@ -450,18 +475,17 @@ impl Trainer {
             }
         }
         self.state.updates = self.learner.stats().updates;
-        self.state.trainer_step += 1;
-        let step = self.state.trainer_step;
+        self.state.trainer_step = step;
         // Lines 15-16.
         // A new generated world's known map goes out at once (the robots forgot the old one).
-        if world_changed || step.is_multiple_of(self.cfg.broadcast.map_every_steps) {
+        if send_map {
             self.send_map(tx)?;
         }
         // Lines 17-18.
-        if step.is_multiple_of(self.cfg.broadcast.policy_every_steps) {
+        if send_policy {
             self.send_policies(None, tx)?;
         }
-        Ok(())
+        Ok(released)
     }
 
     /// Generated worlds: the Phase 1 map restarts when the group's transitions (sensed at their
@@ -587,7 +611,8 @@ impl Trainer {
         Ok(())
     }
 
-    /// Drains the link and processes what is complete. Returns the sim heartbeats seen.
+    /// Drains the link and processes what is complete. Returns the sim heartbeats seen and not yet
+    /// answered.
     ///
     /// The receive callback only decodes and queues: each frame is decoded where the transport
     /// holds it (over iceoryx2: in shared memory, not copied out first), and in lockstep a sim
@@ -612,8 +637,19 @@ impl Trainer {
         if let Err(e) = res {
             return Err(SimGoneError(e.to_string()).into());
         }
+        // The one group a heartbeat closed may release the sim before the learner trains, when
+        // no answer to an update request or joining host's refresh has to reach the sim first.
+        let early = lockstep
+            && self.cfg.run.release_before_update
+            && closed.len() == 1
+            && beats.len() == 1
+            && self.requests.is_empty()
+            && !link.rx.join_pending();
         for g in closed {
-            self.process_group(g, link.tx)?;
+            let release = if early { beats.first().copied() } else { None };
+            if self.process_group(g, release, link.tx)? {
+                beats.clear();
+            }
         }
         if self.cfg.run.mode == Mode::FreeRunning {
             self.flush_complete(link.tx)?;
@@ -635,7 +671,7 @@ impl Trainer {
             };
             if g.len() >= n || newest > k.saturating_add(2) {
                 let (_, g) = self.pending.pop_first().unwrap_or_default();
-                self.process_group(g, tx)?;
+                self.process_group(g, None, tx)?;
             } else {
                 return Ok(());
             }

@@ -56,7 +56,18 @@ fn lockstep_metrics_identical_in_process_and_across_processes() {
     let dir = tempfile::tempdir().unwrap();
     let a = train(dir.path(), "a", 160, &["--in-process", "--no-eval"]);
     ok(&a);
-    let b = train(dir.path(), "b", 160, &["--in-process", "--no-eval"]);
+    // The sim stepping while the learner trains changes nothing but the wall time.
+    let b = train(
+        dir.path(),
+        "b",
+        160,
+        &[
+            "--in-process",
+            "--no-eval",
+            "--set",
+            "run.release_before_update=false",
+        ],
+    );
     ok(&b);
     let c = train(dir.path(), "c", 160, &["--no-eval"]);
     ok(&c);
@@ -75,6 +86,15 @@ fn lockstep_metrics_identical_in_process_and_across_processes() {
     assert_eq!(s["stop_reason"], "budget");
     assert!(s["updates"].as_u64().unwrap() > 100);
     assert_eq!(s["counters"]["dropped_frames"], 0);
+    let early = s["counters"]["released_before_update"].as_u64().unwrap();
+    assert!(
+        (100..160).contains(&early),
+        "most steps release the sim before the updates, broadcast steps after: {early}"
+    );
+    let sb: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("b/summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(sb["counters"]["released_before_update"], 0);
     for p in ["success_ratio.png", "heatmap.png", "trajectories.png"] {
         assert!(dir.path().join("c/plots").join(p).is_file(), "{p}");
     }

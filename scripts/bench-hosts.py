@@ -13,6 +13,7 @@ hosts are not counted), their ratio (zenoh / iceoryx2; goal >= 0.8), the CPU cou
 
   scripts/bench-hosts.py [--hosts 4] [--robots-per-host 4] [--steps 2000]
                          [--config configs/env2.toml] [--bin target/release/host-trainer]
+                         [--set KEY=VALUE ...]
 """
 import argparse
 import json
@@ -46,7 +47,7 @@ def train_args(a, runs, name):
         "--set", "run.plots=false",
         "--set", "run.progress_every_s=0.5",
         "--set", "run.validate_every_steps=0",
-    ]
+    ] + [x for kv in a.set for x in ("--set", kv)]
 
 
 def rate(run_dir, steps):
@@ -86,12 +87,14 @@ def main():
     ap.add_argument("--config", default="configs/env2.toml")
     ap.add_argument("--bin", default=os.path.join(ROOT, "target/release/host-trainer"))
     ap.add_argument("--limit-s", type=int, default=1800, help="per run")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a config override for both runs (repeatable), as `train --set`")
     a = ap.parse_args()
     if a.hosts < 1 or a.robots_per_host < 1 or a.steps < 20:
         raise SystemExit("--hosts and --robots-per-host must be >= 1, --steps >= 20")
     if not os.access(a.bin, os.X_OK):
         raise SystemExit(f"{a.bin}: not built (cargo build --release -p host-trainer)")
-    out = {"hosts": a.hosts, "robots_per_host": a.robots_per_host,
+    out = {"hosts": a.hosts, "robots_per_host": a.robots_per_host, "set": a.set,
            "robots": a.hosts * a.robots_per_host, "steps": a.steps, "config": a.config,
            "cpus": os.cpu_count(), "loadavg_start": loadavg()}
     with tempfile.TemporaryDirectory(prefix="bench-hosts-") as runs:

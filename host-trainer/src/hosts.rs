@@ -391,6 +391,10 @@ impl SimRx for HostsRx {
     fn join_pending(&self) -> bool {
         self.join.is_some()
     }
+    /// Zenoh delivers on its own threads: waiting on its channel wakes at the first sample.
+    fn wait(&mut self, timeout: Duration) {
+        self.rx.wait(timeout);
+    }
 }
 
 #[cfg(test)]

@@ -82,6 +82,11 @@ pub trait SimRx: FrameRx {
     fn join_pending(&self) -> bool {
         false
     }
+    /// Waits up to `timeout` for frames when a drain found none: a receiver that can be woken
+    /// by its carrier returns as soon as one is there.
+    fn wait(&mut self, timeout: Duration) {
+        std::thread::sleep(timeout);
+    }
 }
 
 /// Robot hosts wait for the trainer's heartbeat of `step` before their first step.
@@ -761,7 +766,7 @@ impl Trainer {
                         break StopReason::SimGone;
                     }
                 }
-                std::thread::sleep(Duration::from_micros(200));
+                link.rx.wait(Duration::from_micros(200));
             }
         };
         progress.row(self)?;

@@ -19,13 +19,17 @@
 //! transitions are then missing: `incomplete_groups` counts those steps). When every host is
 //! dropped, the sim counts as gone (`sim_alive` false).
 //!
-//! Joining: a robot host waits for the trainer's heartbeat before its first step and starts its
-//! world's clock at that heartbeat's step (`sim_host::serve::Budget::join`). At the run's start
-//! ([`HostsRx::start`]) that is step 0. A host that comes back with a new session (a restarted
-//! process, a reconnect: its liveliness token declared again, [`ZenohRx::host_joins`]) rejoins:
+//! Joining: a robot host asks to join (`Heartbeat{Sim, shared::JOIN_STEP}` under the run key,
+//! repeated every 0.5 s), waits for the trainer's heartbeat before its first step and starts its
+//! world's clock at that heartbeat's step (`sim_host::serve::Budget::join`). The run starts
+//! ([`HostsRx::start`], step 0) when every configured host has a liveliness token **and** has asked
+//! under the run key: a token proves nothing, any Zenoh session can declare one under any name. A
+//! host that asks again after it has reported steps (a restarted process, a reconnect) rejoins:
 //! it is part of the run again (also after `continue` dropped it), and [`SimRx::take_join`] asks
 //! the trainer to send the current policy and map tiles, then its heartbeat of the last released
-//! step, at which the host's world starts anew (its robots at their starts, first episode). Every
+//! step, at which the host's world starts anew (its robots at their starts, first episode). The
+//! request's sequence number must be newer than the host's last (a replayed one is counted and
+//! ignored); a host still joining that asks again is answered again at most every 2 s. Every
 //! host gets those frames (one publisher); the others ignore the heartbeat, as it is not newer than
 //! the step they wait for. From then on the hosts' world copies differ (the rejoined one restarted,
 //! the others did not), so a run with a rejoin is no longer the run of one host: docs/transport.md,
@@ -62,9 +66,21 @@ struct Host {
     silent: bool,
     /// Counted as gone for its current Zenoh session ([`HostEvents::gone`]).
     gone: bool,
-    /// Sessions of it seen so far ([`ZenohRx::host_joins`]).
-    joins: u64,
+    /// A genuine join request of it has come (the run starts when every host has sent one).
+    asked: bool,
+    /// Let in (at the start or rejoined) and not yet reporting steps: its join requests are
+    /// repeats, not a new session.
+    joining: bool,
+    /// When its last join request was answered.
+    answered: Option<Instant>,
 }
+
+/// A joining host's repeated request is answered again (policy, map, heartbeat) at most this
+/// often: the first answer may have been lost, but a burst of requests is one join.
+const JOIN_ANSWER_EVERY: Duration = Duration::from_secs(2);
+
+/// Frames (other than join requests) kept from before the run's start for the trainer to judge.
+const HELD_BEFORE_START: usize = 256;
 
 /// What happened to the robot hosts of a run (summary.json `counters.hosts`; the first three are
 /// also progress.csv's `host_silent`, `host_gone`, `host_rejoined`).
@@ -84,6 +100,9 @@ pub struct HostEvents {
     /// The longest time between two heartbeats of one host, milliseconds (a stopped host's
     /// stop shows here; in lockstep a host also waits for the slowest one).
     pub longest_gap_ms: u64,
+    /// Frames that came before the run's start beyond the first 256 (those are kept and judged
+    /// by the trainer): dropped unread. Robot hosts send nothing but join requests then.
+    pub early_dropped: u64,
 }
 
 /// The robot hosts of a run behind one [`SimRx`] (see the module doc).
@@ -106,6 +125,10 @@ pub struct HostsRx {
     pub events: HostEvents,
     /// A join the trainer has not answered yet ([`SimRx::take_join`]).
     join: Option<Join>,
+    /// [`HostsRx::start`] was called.
+    started: bool,
+    /// Frames from before the start, handed to the trainer at its first drain.
+    held: Vec<Vec<u8>>,
 }
 
 impl HostsRx {
@@ -133,7 +156,9 @@ impl HostsRx {
                     reported: false,
                     silent: false,
                     gone: false,
-                    joins: 0,
+                    asked: false,
+                    joining: false,
+                    answered: None,
                 })
                 .collect(),
             run_id,
@@ -146,17 +171,22 @@ impl HostsRx {
             replayed_heartbeats: 0,
             events: HostEvents::default(),
             join: None,
+            started: false,
+            held: Vec::new(),
         }
     }
 
-    /// Starts the silence clocks and the run: call once every host is connected (the wait for
-    /// the hosts is no silence). The hosts wait for the trainer's heartbeat of step 0
-    /// ([`SimRx::take_join`]); the sessions seen until now are theirs, a later one is a rejoin.
+    /// Starts the silence clocks and the run: call once no host is [`missing`](Self::missing)
+    /// (the wait for the hosts is no silence). The hosts wait for the trainer's heartbeat of step
+    /// 0 ([`SimRx::take_join`]); a join request of a host after it has reported a step is a
+    /// rejoin.
     pub fn start(&mut self) {
         let now = Instant::now();
+        self.started = true;
         for h in &mut self.hosts {
             h.heard = now;
-            h.joins = self.rx.host_joins(&h.name);
+            h.joining = true;
+            h.answered = Some(now);
         }
         self.join = Some(Join {
             step: self.released.unwrap_or(0),
@@ -164,12 +194,30 @@ impl HostsRx {
         });
     }
 
-    /// The configured hosts whose liveliness token is not there (yet, or any more).
+    /// Before [`HostsRx::start`]: takes the hosts' join requests. Other frames are kept (up to
+    /// 256) and handed to the trainer at its first drain, which judges and counts them.
+    pub fn greet(&mut self) -> Result<usize, TransportError> {
+        let mut held = std::mem::take(&mut self.held);
+        let mut early_dropped = 0u64;
+        let r = self.drain(&mut |fr| {
+            if held.len() < HELD_BEFORE_START {
+                held.push(fr.to_vec());
+            } else {
+                early_dropped += 1;
+            }
+        });
+        self.held = held;
+        self.events.early_dropped = self.events.early_dropped.saturating_add(early_dropped);
+        r
+    }
+
+    /// The configured hosts not there yet: no liveliness token, or no join request under the
+    /// run key (a token alone proves nothing: any Zenoh session can declare one).
     pub fn missing(&self) -> Vec<String> {
         let alive = self.rx.hosts_alive();
         self.hosts
             .iter()
-            .filter(|h| !alive.contains(&h.name))
+            .filter(|h| !h.asked || !alive.contains(&h.name))
             .map(|h| h.name.clone())
             .collect()
     }
@@ -185,13 +233,19 @@ impl HostsRx {
 
     /// Takes one heartbeat of `host`; returns the step to release, if this completed one.
     fn on_beat(&mut self, host: &str, seq: u64, b: &Heartbeat) -> Result<Option<u64>, ()> {
-        let Some(h) = self.hosts.iter_mut().find(|h| h.name == host) else {
+        let Some(i) = self.hosts.iter().position(|h| h.name == host) else {
             self.foreign_heartbeats += 1;
             return Ok(None);
         };
-        if !h.last_seq.accept(seq) {
+        if !self.hosts[i].last_seq.accept(seq) {
             return Err(());
         }
+        if b.step == shared::JOIN_STEP {
+            self.on_join_request(i);
+            return Ok(None);
+        }
+        let h = &mut self.hosts[i];
+        h.joining = false;
         h.step = Some(h.step.map_or(b.step, |s| s.max(b.step)));
         let gap = u64::try_from(h.heard.elapsed().as_millis()).unwrap_or(u64::MAX);
         self.events.longest_gap_ms = self.events.longest_gap_ms.max(gap);
@@ -238,34 +292,43 @@ impl HostsRx {
         }
     }
 
-    /// Notices hosts back with a new session: each rejoins the run at the last released step.
-    fn check_joins(&mut self) {
+    /// A genuine join request of host `i`. Before the start it marks the host as there. From a
+    /// host that has reported steps since it was let in, it is a rejoin (a restarted or
+    /// reconnected host): the host rejoins the run at the last released step. From a host still
+    /// joining it is a repeat, answered again at most every [`JOIN_ANSWER_EVERY`].
+    fn on_join_request(&mut self, i: usize) {
         let step = self.released.unwrap_or(0);
-        for h in &mut self.hosts {
-            let joins = self.rx.host_joins(&h.name);
-            if joins <= h.joins {
-                continue;
+        let h = &mut self.hosts[i];
+        h.asked = true;
+        if !self.started {
+            return;
+        }
+        if h.joining {
+            if h.answered.is_some_and(|t| t.elapsed() < JOIN_ANSWER_EVERY) {
+                return;
             }
-            h.joins = joins;
+        } else {
             eprintln!(
-                "robot host {}: back with a new session; it rejoins at step {step} with the \
-                 current policy and map",
+                "robot host {}: asks to join again (restarted or reconnected); it rejoins at \
+                 step {step} with the current policy and map",
                 h.name
             );
             h.active = true;
-            // Its world starts at `step`: only the new session's reports after it count, and it
-            // is behind (silence clock from now) while another host has reported a newer one.
+            h.joining = true;
+            // Its world starts at `step`: only its reports after it count, and it is behind
+            // (silence clock from now) while another host has reported a newer one.
             h.step = Some(step);
             h.heard = Instant::now();
             h.reported = false;
             h.silent = false;
             h.gone = false;
             self.events.rejoined = self.events.rejoined.saturating_add(1);
-            self.join = Some(Join {
-                step,
-                refresh: true,
-            });
         }
+        h.answered = Some(Instant::now());
+        self.join = Some(Join {
+            step,
+            refresh: true,
+        });
     }
 
     /// Notices hosts gone or silent and applies `run.host_lost`; may release a step.
@@ -333,6 +396,12 @@ impl HostsRx {
 impl FrameRx for HostsRx {
     fn drain(&mut self, f: &mut dyn FnMut(&[u8])) -> Result<usize, TransportError> {
         let mut n = 0;
+        if self.started {
+            for fr in std::mem::take(&mut self.held) {
+                f(&fr);
+                n += 1;
+            }
+        }
         let mut beats: Vec<(String, u64, Heartbeat)> = Vec::new();
         let (run_id, key) = (self.run_id, &self.key);
         let res = self.rx.drain_keyed(&mut |k, frame| {
@@ -363,8 +432,9 @@ impl FrameRx for HostsRx {
                 Err(()) => self.replayed_heartbeats += 1,
             }
         }
-        self.check_joins();
-        self.check_silence(f);
+        if self.started {
+            self.check_silence(f);
+        }
         res?;
         Ok(n)
     }
@@ -434,7 +504,7 @@ mod tests {
         )
         .unwrap();
         let all: Vec<String> = names.iter().map(|s| s.to_string()).collect();
-        let mut hosts = HostsRx::new(rx, &all, RUN, key(), timeout, on_lost);
+        let hosts = HostsRx::new(rx, &all, RUN, key(), timeout, on_lost);
         let sims: Vec<_> = names
             .iter()
             .map(|n| {
@@ -448,22 +518,55 @@ mod tests {
                 s
             })
             .collect();
-        let t = Instant::now();
-        while !hosts.missing().is_empty() && t.elapsed() < Duration::from_secs(20) {
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        assert!(hosts.missing().is_empty());
-        hosts.start();
-        Net {
+        let mut n = Net {
             hosts,
             sims,
             seq: 1,
             id,
             ep,
+        };
+        // Connected, with their liveliness tokens, but no host has asked to join yet.
+        let t = Instant::now();
+        while n.hosts.rx.hosts_alive().len() < names.len() && t.elapsed() < Duration::from_secs(20)
+        {
+            std::thread::sleep(Duration::from_millis(5));
         }
+        n.hosts.greet().unwrap();
+        assert_eq!(
+            n.hosts.missing().len(),
+            names.len(),
+            "a token is not a join"
+        );
+        for i in 0..names.len() {
+            n.ask(i);
+        }
+        let t = Instant::now();
+        while !n.hosts.missing().is_empty() && t.elapsed() < Duration::from_secs(20) {
+            n.hosts.greet().unwrap();
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert!(n.hosts.missing().is_empty());
+        n.hosts.start();
+        n
     }
 
     impl Net {
+        /// Host `i` asks to join (a genuine join request, a new sequence number).
+        fn ask(&mut self, i: usize) {
+            self.seq += 1;
+            self.send_only_beat(i, shared::JOIN_STEP, self.seq, &key());
+        }
+        fn send_only_beat(&mut self, i: usize, step: u64, seq: u64, k: &AuthKey) {
+            let hb = Message::Heartbeat(Heartbeat {
+                role: Role::Sim,
+                step,
+                time_ms: 0,
+                rejected: 0,
+            });
+            let mut buf = [0u8; MAX_FRAME];
+            let n = shared::encode(&hb, RUN, seq, k, &mut buf).unwrap();
+            self.sims[i].0.send(&buf[..n]).unwrap();
+        }
         /// Host `i` sends a frame `[i, step]` (standing for its robots' frames), then its heartbeat.
         fn step(&mut self, i: usize, step: u64) {
             self.seq += 1;
@@ -570,6 +673,23 @@ mod tests {
             .unwrap();
             b.0.wait_for_peer(Duration::from_secs(20)).unwrap();
             n.sims.push(b);
+            // A new session alone (anyone can open one under b's name) lets nobody in; nor does
+            // a join request under another key, or b's first one again (sequence number 3).
+            let _ = n.drain();
+            let seq = n.seq;
+            n.send_only_beat(1, shared::JOIN_STEP, seq + 1, &AuthKey::new([7; 32]));
+            n.send_only_beat(1, shared::JOIN_STEP, 3, &key());
+            let (other, _) = n.drain();
+            assert_eq!(
+                other.len(),
+                1,
+                "the forged request goes on to the trainer's count"
+            );
+            assert_eq!(n.hosts.events.rejoined, 0);
+            assert_eq!(n.hosts.replayed_heartbeats, 1);
+            assert_eq!(n.hosts.take_join(), None);
+            // b asks under the run key: it rejoins.
+            n.ask(1);
             let t = Instant::now();
             while n.hosts.events.rejoined == 0 && t.elapsed() < Duration::from_secs(20) {
                 let _ = n.drain();
@@ -583,6 +703,11 @@ mod tests {
                 }),
                 "the trainer sends the policy, the map and step {at}"
             );
+            // Its next request (the answer may not have reached it yet) is the same join.
+            n.ask(1);
+            let _ = n.drain();
+            assert_eq!(n.hosts.events.rejoined, 1);
+            assert_eq!(n.hosts.take_join(), None, "answered again only after 2 s");
             assert_eq!(n.hosts.active().len(), 2, "b is in the run again");
             // b starts its world at `at`: its first report is step at+1, and that releases it
             // once a has reported it too.

@@ -206,7 +206,7 @@ pub fn train(
                 "listening on {} for robot hosts {:?} (run id {service})",
                 cfg.run.zenoh_listen, cfg.run.robot_hosts
             );
-            let r = if wait_for_hosts(&rx, &tx, stop) {
+            let r = if wait_for_hosts(&mut rx, &tx, stop) {
                 rx.start();
                 let mut link = Link {
                     tx: &mut tx,
@@ -580,9 +580,15 @@ pub fn sim_loop(
 /// Waits until every configured robot host is connected (its liveliness token is there; it
 /// declared its subscriber before the token, so the first policy reaches it) or a stop request.
 /// Says on stderr every 10 s whom it still waits for. Returns false on a stop request.
-fn wait_for_hosts(rx: &HostsRx, tx: &transport::zenoh::ZenohTx, stop: &dyn Fn() -> bool) -> bool {
+fn wait_for_hosts(
+    rx: &mut HostsRx,
+    tx: &transport::zenoh::ZenohTx,
+    stop: &dyn Fn() -> bool,
+) -> bool {
     let mut said = Instant::now();
     loop {
+        // A receive error shows again once the run has started.
+        let _ = rx.greet();
         let missing = rx.missing();
         if missing.is_empty() && tx.matched() {
             return true;

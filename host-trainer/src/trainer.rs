@@ -407,7 +407,10 @@ impl Trainer {
                     self.counters.update_requests += 1;
                 }
             }
-            Ok((h, Message::Heartbeat(b))) if b.role == Role::Sim => {
+            // A join request (`JOIN_STEP`) is for a robot-host receiver, not a step.
+            Ok((h, Message::Heartbeat(b)))
+                if b.role == Role::Sim && b.step != shared::JOIN_STEP =>
+            {
                 if self.up_seqs.sim_heartbeat(h.seq) {
                     self.counters.robots_rejected = b.rejected;
                     return Some(b.step);

@@ -3,7 +3,8 @@
 //! `metrics.csv` as the same run over iceoryx2 with one sim process; so does a run in which one
 //! host is stopped (SIGSTOP) for 3 s and continued, with the stop counted; a host SIGKILLed and
 //! started again rejoins the run with the current policy; over mutual TLS the run is the same, and
-//! a host with a certificate of another CA is refused.
+//! a host with a certificate of another CA is refused; a foreign session that calls itself one of
+//! the hosts and sends what a process without the key can changes nothing.
 //!
 //! The runs of this file take turns (`ONE_AT_A_TIME`): each is timing-free, but a loaded machine
 //! would otherwise stretch the stopped host's silence counts.
@@ -492,4 +493,138 @@ fn over_tls_the_run_is_the_same_and_a_host_with_another_cas_certificate_is_refus
     assert_eq!(s["env_steps"], STEPS);
     assert_eq!(s["counters"]["hosts"]["rejoined"], 0, "{s}");
     assert_eq!(s["counters"]["dropped_frames"], 0, "{s}");
+}
+
+/// Everything a Zenoh session without the run key can send as robot host h0, in the middle of
+/// the run: garbage, frames under another key (join requests, heartbeats, transitions, update
+/// requests), frames of another run under the right key, and frames under the right key whose
+/// sequence numbers are not newer than their senders' last (what a recorder replays).
+fn intruder_frames(run_id: u64, key: &shared::AuthKey) -> Vec<Vec<u8>> {
+    use shared::{Heartbeat, Message, Pose2, Role, Transition, UpdateReason, UpdateRequest};
+    let other = shared::AuthKey::new([0xA5; 32]);
+    let beat = |step| {
+        Message::Heartbeat(Heartbeat {
+            role: Role::Sim,
+            step,
+            time_ms: 0,
+            rejected: 0,
+        })
+    };
+    let transition = Message::Transition(Transition {
+        robot: 0,
+        step: 60,
+        episode: 0,
+        obs: [0.5; shared::OBS_DIM],
+        next_obs: [0.5; shared::OBS_DIM],
+        action: 0,
+        policy_action: 0,
+        advised_action: 0,
+        reward: 100.0,
+        flags: shared::flags::GOAL | shared::flags::DONE,
+        pose: Pose2 {
+            x: 1.0,
+            y: 1.0,
+            yaw: 0.0,
+        },
+        ranges_mm: [1000; shared::N_BEAMS],
+        policy_version: 1,
+    });
+    let request = Message::UpdateRequest(UpdateRequest {
+        robot: 0,
+        reason: UpdateReason::Collision,
+        have_version: 0,
+    });
+    let messages = [
+        beat(shared::JOIN_STEP),
+        beat(STEPS + 50),
+        transition,
+        request,
+    ];
+    let enc = |m: &Message, run: u64, seq: u64, k: &shared::AuthKey| {
+        let mut b = vec![0u8; shared::MAX_FRAME];
+        let n = shared::encode(m, run, seq, k, &mut b).unwrap();
+        b.truncate(n);
+        b
+    };
+    let mut frames: Vec<Vec<u8>> = (0..8u8)
+        .map(|i| (0..(i as usize * 37 + 1)).map(|j| (j as u8) ^ i).collect())
+        .collect();
+    for (i, m) in messages.iter().enumerate() {
+        let seq = u64::MAX - 10 + i as u64;
+        frames.push(enc(m, run_id, seq, &other));
+        frames.push(enc(m, run_id ^ 1, seq, key));
+        frames.push(enc(m, run_id, 1, key));
+    }
+    frames
+}
+
+/// A foreign Zenoh session on the trainer's endpoint that calls itself robot host h0 (its
+/// liveliness token and its key expression) and publishes [`intruder_frames`] changes nothing:
+/// `metrics.csv` is the undisturbed iceoryx2 run's, nobody rejoins, and every frame is counted.
+#[test]
+fn a_foreign_zenoh_session_calling_itself_a_robot_host_changes_nothing_and_is_counted() {
+    use transport::zenoh::{open_side, Endpoint, ZenohConfig};
+    use transport::FrameTx;
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let undisturbed = iceoryx2_metrics(dir.path(), "iox2", &PROGRESS);
+    let ep = free_endpoint();
+    let mut trainer = zenoh_trainer(dir.path(), "zenoh", &ep, &PROGRESS);
+    let run = dir.path().join("zenoh");
+    let mut h0 = robot_host(&run, &ep, "h0", "0..1", Stdio::inherit());
+    let mut h1 = robot_host(&run, &ep, "h1", "1..2", Stdio::inherit());
+    wait_step(&mut trainer, &run, STEPS / 4);
+    let id = std::fs::read_to_string(run.join("run_id")).unwrap();
+    let run_id = transport::run_id::parse(&id).unwrap();
+    let key = host_trainer::run_dir::parse_key(
+        std::fs::read_to_string(run.join("auth.key"))
+            .unwrap()
+            .trim(),
+    )
+    .unwrap();
+    let frames = intruder_frames(run_id, &key);
+    let (mut tx, _rx) = open_side(
+        id.trim(),
+        transport::iox2::Side::Sim,
+        &ZenohConfig::new(Endpoint::Connect(ep.clone()), "h0"),
+    )
+    .unwrap();
+    tx.wait_for_peer(Duration::from_secs(20)).unwrap();
+    for f in &frames {
+        tx.send(f).unwrap();
+    }
+    // Batched as well, as the real hosts send a step.
+    let refs: Vec<&[u8]> = frames.iter().map(|f| f.as_slice()).collect();
+    tx.send_batch(&refs).unwrap();
+    let s = wait_exit(&mut trainer, Duration::from_secs(600), "the Zenoh trainer");
+    assert!(s.success(), "trainer exit {s:?}");
+    assert!(wait_exit(&mut h0, Duration::from_secs(60), "robot host h0").success());
+    assert!(wait_exit(&mut h1, Duration::from_secs(60), "robot host h1").success());
+    drop(tx);
+
+    let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    assert!(undisturbed.lines().count() > 2, "{undisturbed}");
+    assert_eq!(metrics, undisturbed, "the intruder changed the run");
+    let s = summary(&run);
+    assert_eq!(s["env_steps"], STEPS);
+    assert_eq!(s["stop_reason"], "budget");
+    let c = &s["counters"];
+    assert_eq!(c["hosts"]["rejoined"], 0, "a session is no join: {s}");
+    assert_eq!(c["incomplete_groups"], 0, "{s}");
+    // Sent twice (alone and batched). The sim heartbeats under the run key (another run's, and
+    // h0's replayed join request and heartbeat) stop at the hosts' receiver; everything else
+    // reaches the trainer's decoder and is dropped there.
+    let sent = 2 * frames.len() as u64;
+    let at_hosts_rx = c["host_heartbeats_dropped"].as_u64().unwrap();
+    assert_eq!(at_hosts_rx, 2 * 2, "replayed h0 heartbeats: {s}");
+    assert_eq!(
+        c["dropped_frames"].as_u64().unwrap(),
+        sent - at_hosts_rx,
+        "{s}"
+    );
+    assert_eq!(
+        c["replayed_frames"],
+        2 * 2,
+        "the transition and the request: {s}"
+    );
 }

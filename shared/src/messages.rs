@@ -339,6 +339,11 @@ pub enum Role {
     Trainer,
 }
 
+/// `Heartbeat::step` of a `Sim` heartbeat that reports no step: a robot host waiting to join a
+/// run asks the trainer to let it in. Authenticated and replay-checked like every heartbeat, so
+/// only a holder of the run key can make the trainer re-send its policy and take a host back.
+pub const JOIN_STEP: u64 = u64::MAX;
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Heartbeat {
     pub role: Role,

@@ -53,7 +53,8 @@ pub struct Budget {
     /// frames), but sends only the transitions and requests of the robots it owns: each robot's
     /// frames reach the trainer exactly once (docs/sim.md, "Several robot hosts").
     pub own_robots: Option<std::ops::Range<u16>>,
-    /// Lockstep: before the first step, wait for the trainer's heartbeat and start the world's
+    /// Lockstep: before the first step, ask to join (`Heartbeat{Sim, shared::JOIN_STEP}` under the
+    /// run key, repeated until answered), wait for the trainer's heartbeat and start the world's
     /// clock at its step ([`Sim::start_at`]): 0 at a run's start, the trainer's current step when
     /// a robot host (re)joins a running run. The robots then number their frames from the
     /// host's start time ([`Sim::count_from`]), so a restarted host's are not taken for replays. The trainer frames that came before that heartbeat
@@ -88,6 +89,8 @@ pub struct ServeStats {
     pub rejected_heartbeats: u64,
     /// With `Budget::join`: the trainer's step the world started at.
     pub joined_at: Option<u64>,
+    /// With `Budget::join`: join requests sent before the trainer's heartbeat came.
+    pub join_requests: u64,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -139,13 +142,20 @@ fn now_ms(t0: Instant) -> u64 {
     t0.elapsed().as_millis() as u64
 }
 
-/// `Budget::join`: drains until the trainer's heartbeat; the frames before it go to `early`.
-/// Returns its step, or `None` on a stop request.
+/// How often a joining robot host repeats its join request (one may go out before the
+/// trainer's subscriber has matched ours, and is then lost).
+const JOIN_REQUEST_EVERY: Duration = Duration::from_millis(500);
+
+/// `Budget::join`: asks to join (`Heartbeat{Sim, JOIN_STEP}`, every [`JOIN_REQUEST_EVERY`]) and
+/// drains until the trainer's heartbeat; the frames before it go to `early`. Returns its step, or
+/// `None` on a stop request.
 #[allow(clippy::too_many_arguments)]
 fn join(
+    tx: &mut dyn FrameTx,
     rx: &mut dyn FrameRx,
     run_id: u64,
     key: &AuthKey,
+    seq: &mut u64,
     last_beat: &mut LastSeq,
     early: &mut Vec<Vec<u8>>,
     stats: &mut ServeStats,
@@ -153,8 +163,25 @@ fn join(
     budget: &Budget,
 ) -> Result<Option<u64>, ServeError> {
     let started = Instant::now();
+    let mut asked: Option<Instant> = None;
+    let mut buf = [0u8; MAX_FRAME];
     let mut at: Option<u64> = None;
     while at.is_none() {
+        if asked.is_none_or(|t| t.elapsed() >= JOIN_REQUEST_EVERY) {
+            *seq = seq.saturating_add(1);
+            let hello = Message::Heartbeat(Heartbeat {
+                role: Role::Sim,
+                step: shared::JOIN_STEP,
+                time_ms: now_ms(started),
+                rejected: stats.rejected_heartbeats,
+            });
+            let n =
+                shared::encode(&hello, run_id, *seq, key, &mut buf).map_err(ServeError::Encode)?;
+            // A send that fails is the next request's to make up for.
+            let _ = tx.send(&buf[..n]);
+            stats.join_requests += 1;
+            asked = Some(Instant::now());
+        }
         rx.drain(&mut |f| {
             if at.is_some() {
                 early.push(f.to_vec());
@@ -210,9 +237,11 @@ pub fn run(
     let mut next_tick = Instant::now();
     if budget.join && mode == Mode::Lockstep {
         let step = join(
+            tx,
             rx,
             run_id,
             &key,
+            &mut seq,
             &mut last_beat,
             &mut early,
             &mut stats,

@@ -228,11 +228,13 @@ fn a_joining_host_starts_at_the_trainers_step() {
     // The trainer releases each step the host reports, up to 39.
     let trainer = std::thread::spawn(move || {
         let (mut beats, mut steps, mut seqs) = (Vec::new(), Vec::new(), Vec::new());
+        let mut asks = 0;
         let t = std::time::Instant::now();
         while beats.last() != Some(&39) && t.elapsed() < Duration::from_secs(20) {
             let mut release = None;
             up_rx
                 .drain(&mut |f| match shared::decode(f, RUN, &key()) {
+                    Ok((_, Message::Heartbeat(h))) if h.step == shared::JOIN_STEP => asks += 1,
                     Ok((_, Message::Heartbeat(h))) => {
                         beats.push(h.step);
                         release = Some(h.step);
@@ -251,7 +253,7 @@ fn a_joining_host_starts_at_the_trainers_step() {
             }
             std::thread::sleep(Duration::from_millis(1));
         }
-        (beats, steps, seqs)
+        (beats, steps, seqs, asks)
     });
     let mut s = sim(2);
     let before = transport::host_seq_start();
@@ -268,8 +270,10 @@ fn a_joining_host_starts_at_the_trainers_step() {
         },
     )
     .unwrap();
-    let (beats, steps, seqs) = trainer.join().unwrap();
+    let (beats, steps, seqs, asks) = trainer.join().unwrap();
     assert_eq!(stats.joined_at, Some(37));
+    // It asked to join under the run key once: the answer was already there.
+    assert_eq!((stats.join_requests, asks), (1, 1));
     assert_eq!((stats.steps, stats.trainer_heartbeats), (2, 3));
     assert_eq!(s.world().time(), 39);
     // The robots number their frames from the host's start time, not from 1: a restarted

@@ -12,10 +12,13 @@
 use shared::replay::{LastSeq, SenderSeqs, Verdict};
 use shared::{Header, Kind, Message, PoseForecast};
 
-/// Neighbour robots whose forecast counts are kept. Never freed (a forgotten
-/// neighbour's recorded frames would be fresh again); a team larger than this
-/// loses the radio of the robots beyond it, counted as `replayed`.
-pub const MAX_RADIO_PEERS: usize = 32;
+/// Neighbour robots whose forecast counts are kept: 64, so that in the largest crowd the
+/// scenarios test (64 robots) every robot keeps a slot for each of the 63 others it ever has in
+/// its neighbour table (10 bytes each). Never freed (a forgotten neighbour's recorded frames would
+/// be fresh again); a team larger than this loses the radio of the robots beyond it, counted as
+/// `replayed`. With 32, robots of a 64-robot crowd went deaf to every robot they met after their
+/// first 32, their nearest neighbour included.
+pub const MAX_RADIO_PEERS: usize = 64;
 
 /// The last accepted sequence numbers of the inbox's senders.
 #[derive(Debug, Clone, Copy)]

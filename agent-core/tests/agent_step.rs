@@ -618,3 +618,38 @@ fn a_stuck_policy_gives_way_to_advice_in_tests_only() {
     assert_eq!(run(true, 0.8, Some(1.0)), tested);
     assert_eq!(run(true, 0.0, Some(1.0)), tested);
 }
+
+/// A crowd of 64, the largest the crowd scenarios test: the robot drives past a line of the 63
+/// others, hearing every one each step, so the nearest ones change as it goes. Every sender it
+/// has ever kept keeps its replay slot; the last ones it meets (the highest ids) are still heard.
+#[test]
+fn in_a_crowd_of_64_the_nearest_robots_are_heard_whatever_their_ids() {
+    let mut st = PolicyStorage::<POLICY_BLOB_SMALL>::new();
+    let mut a: SmallAgent = Agent::new(cfg(Driver::Advice), &mut st);
+    let mut out = Outbox::new();
+    for step in 0..64u32 {
+        let frames: Vec<Vec<u8>> = (0..64u16)
+            .filter(|&r| r != 1)
+            .map(|robot| {
+                let (x, y) = (robot as f32, 1.0);
+                enc(&Message::PoseForecast(PoseForecast {
+                    robot,
+                    step,
+                    x,
+                    y,
+                    pred_x: x,
+                    pred_y: y,
+                    priority: false,
+                }))
+            })
+            .collect();
+        let inbox: Vec<&[u8]> = frames.iter().map(|f| f.as_slice()).collect();
+        let r = a.step(&frame(step, step as f32, 0.0, 0.0), &inbox, &mut out);
+        assert_eq!(r.dropped.replayed, 0, "step {step}: a sender was refused");
+    }
+    let heard: Vec<u16> = a.neighbours().iter().map(|n| n.robot).collect();
+    assert!(
+        heard.contains(&63) && heard.contains(&62),
+        "the nearest robots are not heard: {heard:?}"
+    );
+}

@@ -300,16 +300,12 @@ struct Link {
     peers: Subscriber<RingChannelHandler<Sample>>,
     /// Last known state per peer host (true: its token is there).
     seen: RefCell<BTreeMap<String, bool>>,
-    /// Tokens declared per peer host so far (each session of that host declares one): a host
-    /// that went and came back between two looks has a higher count although it reads `Alive`.
-    joins: RefCell<BTreeMap<String, u64>>,
 }
 
 impl Link {
     /// Takes in the liveliness changes that arrived since the last call.
     fn refresh(&self) {
         let mut seen = self.seen.borrow_mut();
-        let mut joins = self.joins.borrow_mut();
         while let Ok(Some(s)) = self.peers.try_recv() {
             let host = s
                 .key_expr()
@@ -318,12 +314,7 @@ impl Link {
                 .next()
                 .unwrap_or_default()
                 .to_string();
-            let put = s.kind() == SampleKind::Put;
-            if put {
-                let n = joins.entry(host.clone()).or_insert(0);
-                *n = n.saturating_add(1);
-            }
-            seen.insert(host, put);
+            seen.insert(host, s.kind() == SampleKind::Put);
         }
     }
 
@@ -442,7 +433,6 @@ pub fn open_side(
         _token: token,
         peers,
         seen: RefCell::new(BTreeMap::new()),
-        joins: RefCell::new(BTreeMap::new()),
     });
     Ok((
         ZenohTx {
@@ -569,14 +559,6 @@ impl ZenohRx {
     /// The state of one peer host (the trainer: a robot host's name; a robot host: `trainer`).
     pub fn host_state(&self, host: &str) -> PeerState {
         self.link.host_state(host)
-    }
-
-    /// How many sessions of peer host `host` have appeared so far (0: none yet). A restarted
-    /// host counts once more, even when its predecessor's end and its own start fall between two
-    /// calls (its state then reads `Alive` throughout).
-    pub fn host_joins(&self, host: &str) -> u64 {
-        self.link.refresh();
-        self.link.joins.borrow().get(host).copied().unwrap_or(0)
     }
 
     /// The peer hosts whose tokens are there now, sorted.
@@ -970,8 +952,7 @@ mod tests {
         }
         assert_eq!(trx.host_state("a"), PeerState::Gone);
         assert_eq!(trx.peer_state(), PeerState::Alive, "b is still there");
-        assert_eq!((trx.host_joins("a"), trx.host_joins("b")), (1, 1));
-        // a restarts: Alive again, and its second session is counted.
+        // a restarts: Alive again.
         let a = open_side(
             &id,
             Side::Sim,
@@ -983,8 +964,8 @@ mod tests {
             std::thread::sleep(Duration::from_millis(5));
         }
         assert_eq!(trx.host_state("a"), PeerState::Alive);
-        assert_eq!((trx.host_joins("a"), trx.host_joins("b")), (2, 1));
-        assert_eq!(trx.host_joins("c"), 0, "never seen");
+        assert_eq!(trx.host_state("b"), PeerState::Alive);
+        assert_eq!(trx.host_state("c"), PeerState::NotSeen, "never seen");
         drop(a);
         drop(b);
         let start = Instant::now();

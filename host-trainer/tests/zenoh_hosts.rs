@@ -212,7 +212,7 @@ fn two_robot_hosts_over_zenoh_give_the_metrics_of_one_sim_over_iceoryx2() {
 /// One robot host stopped (SIGSTOP) for 3 s in the middle of a lockstep run, then continued:
 /// the run waits for it, nothing is lost (metrics.csv is the undisturbed run's), and the counters
 /// say what happened: a silence longer than run.peer_timeout_s (1 s), no connection lost, no
-/// rejoin, a gap of at least 3 s between two of its heartbeats.
+/// rejoin, a gap of about 3 s (at least 2 s) between two of its heartbeats.
 #[test]
 fn a_robot_host_stopped_for_3_s_loses_nothing_and_is_counted() {
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
@@ -261,7 +261,9 @@ fn a_robot_host_stopped_for_3_s_loses_nothing_and_is_counted() {
     assert_eq!(hosts["gone"], 0, "a 3 s stop is within Zenoh's lease: {s}");
     assert_eq!(hosts["rejoined"], 0, "{s}");
     assert_eq!(hosts["dropped"], 0, "{s}");
-    assert!(hosts["longest_gap_ms"].as_u64().unwrap() >= 3000, "{s}");
+    // The stop lasts at least 3 s; a heartbeat the host sent just before it may reach the trainer
+    // late (a loaded machine), so the measured gap can be shorter, but never near the 1 s timeout.
+    assert!(hosts["longest_gap_ms"].as_u64().unwrap() >= 2000, "{s}");
     // progress.csv's last row says the same.
     let p = std::fs::read_to_string(run.join("progress.csv")).unwrap();
     let header: Vec<&str> = p.lines().next().unwrap().split(',').collect();

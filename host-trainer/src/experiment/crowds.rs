@@ -65,9 +65,18 @@ pub struct CrowdsPlan {
     pub prior_map: bool,
     /// `--quick`: minutes of every test (one run).
     pub quick_minutes: f64,
+    /// `sim.attempt_slack` of every test (docs/sim.md, "Attempt limit"; default 1.0, the paper's
+    /// limit): an attempt whose shortest path is longer than `18.75 m / attempt_slack` may take
+    /// `attempt_slack` times the path's full-speed time instead of 500 steps.
+    #[serde(default = "paper_slack")]
+    pub attempt_slack: f32,
     pub protocol: Vec<ProtocolSpec>,
     #[serde(default)]
     pub baseline: Vec<BaselineSpec>,
+}
+
+fn paper_slack() -> f32 {
+    1.0
 }
 
 /// `results.json` of a crowds experiment.
@@ -94,6 +103,9 @@ pub struct CrowdsResults {
     pub reference: Option<String>,
     pub scenarios: Vec<String>,
     pub protocol: Vec<ProtocolSpec>,
+    /// The plan's `attempt_slack`, which every test ran with.
+    #[serde(default = "paper_slack")]
+    pub attempt_slack: f32,
     /// Runs trained by this experiment (empty with `--trained`).
     pub runs: Vec<RunRecord>,
     pub tests: Vec<TestRecord>,
@@ -130,6 +142,12 @@ pub fn load_plan(kind: &str) -> anyhow::Result<CrowdsPlan> {
             bail!("{at}: [[protocol]] {p:?}: expected robots in 1..=64, runs >= 1 and minutes > 0");
         }
     }
+    if !(plan.attempt_slack.is_finite() && plan.attempt_slack >= 1.0) {
+        bail!(
+            "{at}: field attempt_slack: {}; expected a number >= 1 (1: the paper's limit)",
+            plan.attempt_slack
+        );
+    }
     if plan.quick_minutes.is_nan() || plan.quick_minutes <= 0.0 {
         bail!(
             "{at}: field quick_minutes: {}; expected minutes > 0",
@@ -146,6 +164,20 @@ pub fn load_plan(kind: &str) -> anyhow::Result<CrowdsPlan> {
         }
     }
     Ok(plan)
+}
+
+/// Refuses to add tests to a `results.json` whose tests ran with another attempt limit.
+fn same_attempt_limit(r: &CrowdsResults, plan: &CrowdsPlan, path: &Path) -> anyhow::Result<()> {
+    if !r.tests.is_empty() && r.attempt_slack != plan.attempt_slack {
+        bail!(
+            "{}: its tests ran with attempt_slack {}, the plan says {}; results of two attempt \
+             limits would mix: use a new --out",
+            path.display(),
+            r.attempt_slack,
+            plan.attempt_slack
+        );
+    }
+    Ok(())
 }
 
 /// Writes the scenario `kind` with `n` robots and seed `seed` under `dir` (once) and names it as
@@ -184,6 +216,8 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
     let seeds = settings.seeds;
     let out = settings.out.clone();
     let mut results: CrowdsResults = load_results(&settings.results_path)?;
+    same_attempt_limit(&results, &plan, &settings.results_path)?;
+    results.attempt_slack = plan.attempt_slack;
     results.plan = plan.name.clone();
     results.title = plan.title.clone();
     results.quick = opts.quick;
@@ -307,6 +341,7 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
                             prior_map: plan.prior_map,
                             runs: p.runs,
                             minutes: p.minutes,
+                            attempt_slack: Some(plan.attempt_slack),
                         })
                     })
                     .collect()
@@ -677,18 +712,29 @@ pub fn render_report(r: &CrowdsResults, figs: &[String]) -> String {
         r.trained_robots,
         r.seeds,
     );
+    let limit = if r.attempt_slack > 1.0 {
+        let beyond = 18.75 / f64::from(r.attempt_slack);
+        format!(
+            "for a shortest path beyond {beyond:.2} m the limit is {} times that path's time at \
+             full speed (the plan's `attempt_slack`, `sim.attempt_slack`; a deviation: at the \
+             paper's 1.0 a path beyond 18.75 m gets its full-speed time with no slack, and on \
+             the 64-robot circle, 24 m across, a robot that gives way at all runs out of steps)",
+            r.attempt_slack
+        )
+    } else {
+        "for a shortest path beyond the 18.75 m that 500 steps cover at full speed the limit is \
+         that path's time at full speed, with no slack: the 64-robot circle, 24 m across, is \
+         such a case, where a robot that gives way at all runs out of steps"
+            .to_string()
+    };
     let _ = writeln!(
         s,
         "Test protocol: the paper's (the policy frozen and quantised, no exploration, continuous \
-         runs, each goal attempt limited to 500 steps of 0.25 s counted from its assignment; for \
-         a shortest path beyond the 18.75 m that 500 steps cover at full speed the limit is that \
-         path's time at full speed, with no slack: the 64-robot circle, 24 m across, is such a \
-         case, where a robot that gives way at all runs out of steps; the robots know the map), \
-         with runs and minutes per \
-         robot count chosen to fit the whole test phase into about 40 minutes of one core. \
-         Starts and goals of a scenario are fixed per robot (each robot shuttles between its goal \
-         and its start); runs differ by their seed (the run's seed + 1000 + run index, as in \
-         `eval`).\n"
+         runs, each goal attempt limited to 500 steps of 0.25 s counted from its assignment; \
+         {limit}; the robots know the map), with runs and minutes per robot count chosen to fit \
+         the whole test phase into about 40 minutes of one core. Starts and goals of a scenario \
+         are fixed per robot (each robot shuttles between its goal and its start); runs differ \
+         by their seed (the run's seed + 1000 + run index, as in `eval`).\n"
     );
     let _ = writeln!(s, "| robots | runs | minutes per run | steps per run |");
     let _ = writeln!(s, "|---|---|---|---|");
@@ -1001,6 +1047,16 @@ mod tests {
             "{md}"
         );
         assert!(md.contains("| 16 | 1 | 4.166"), "{md}");
+        assert!(md.contains("gets its full-speed time") || md.contains("with no slack"));
+        let slack = CrowdsResults {
+            attempt_slack: 2.0,
+            ..synthetic()
+        };
+        let md = render_report(&slack, &[]);
+        assert!(
+            md.contains("for a shortest path beyond 9.38 m the limit is 2 times that path's time"),
+            "{md}"
+        );
     }
 
     #[test]
@@ -1036,6 +1092,20 @@ mod tests {
         assert_eq!(plan.scenarios.len(), Kind::ALL.len());
         let drivers: Vec<&str> = plan.baseline.iter().map(|b| b.driver.as_str()).collect();
         assert_eq!(drivers, ["orca", "advice"]);
+        assert_eq!(plan.attempt_slack, 2.0);
+        // Tests of another attempt limit are not added to.
+        let mut done = synthetic();
+        done.attempt_slack = 1.0;
+        let e = same_attempt_limit(&done, &plan, Path::new("out/results.json")).unwrap_err();
+        assert!(
+            e.to_string().contains("attempt_slack 1, the plan says 2"),
+            "{e}"
+        );
+        done.attempt_slack = 2.0;
+        assert!(same_attempt_limit(&done, &plan, Path::new("r")).is_ok());
+        done.tests.clear();
+        done.attempt_slack = 1.0;
+        assert!(same_attempt_limit(&done, &plan, Path::new("r")).is_ok());
         assert!(learners::find("cma-sa-cc").is_some());
         // Every scenario and robot count generates, with the start set the tests use.
         let dir = tempfile::tempdir().unwrap();
@@ -1074,6 +1144,13 @@ mod tests {
              [[baseline]]\nname = \"b\"\ndriver = \"rvo\"\n"
         ));
         assert!(e.contains("accepted: advice, orca, random"), "{e}");
+        let e = write(&format!(
+            "{base}attempt_slack = 0.5\nscenarios = [\"hall\"]\n[[protocol]]\nrobots = 4\nruns = 1\nminutes = 1.0\n"
+        ));
+        assert!(
+            e.contains("field attempt_slack: 0.5; expected a number >= 1"),
+            "{e}"
+        );
         let e = write(&format!("{base}scenarios = [\"hall\"]\nprotocl = 1\n"));
         assert!(e.contains("unknown field") && e.contains("protocl"), "{e}");
     }

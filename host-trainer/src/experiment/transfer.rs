@@ -94,6 +94,8 @@ pub struct TestSpec {
     pub prior_map: bool,
     pub runs: u32,
     pub minutes: f64,
+    /// `sim.attempt_slack` of this test (docs/sim.md, "Attempt limit"); `None`: the run's config.
+    pub attempt_slack: Option<f32>,
 }
 
 impl TestSpec {
@@ -322,6 +324,9 @@ pub(super) fn test_checkpoint(
             };
             let mut cfg = cfg.clone();
             cfg.robots.count = t.robots;
+            if let Some(slack) = t.attempt_slack {
+                cfg.sim.attempt_slack = slack;
+            }
             match eval::evaluate(
                 learner.as_ref(),
                 &cfg,
@@ -406,6 +411,7 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
                     prior_map: plan.prior_map,
                     runs: eval_runs,
                     minutes: eval_minutes,
+                    attempt_slack: None,
                 })
             })
             .collect()
@@ -1090,6 +1096,7 @@ mod tests {
             prior_map: false,
             runs: 5,
             minutes: 5.0,
+            attempt_slack: None,
         };
         assert_eq!(t.start_set().as_deref(), Some("crowd8"));
         let o = eval_options(&t).unwrap();

@@ -467,11 +467,23 @@ pub fn replace(cfg: &AgentConfig, s: &Sensed<'_>, chosen: u8, prev: u8) -> Optio
     sh.advised = s.advised;
     let sc = Scene::new(s.pose, s.ranges, cfg.world.max_range, s.neighbours, s.now);
     let sc = match s.known {
-        Some(k) if cfg.shield.map => sc.with_known(k),
+        Some(k) if cfg.shield.map && !stale_under_body(cfg, k, s.pose) => sc.with_known(k),
         _ => sc,
     };
     let a = sh.choose(&sc, chosen, prev);
     (a != chosen).then_some(a)
+}
+
+/// True when the remembered obstacles put one under the robot's own body: nearer its centre than
+/// the collision range less one map cell (a cell may reach up to one cell beyond the obstacle it
+/// holds), which no real obstacle can be without a collision. Such a cell is stale: the spot of a
+/// neighbour that has left, which the robot's own beams cannot clear while it stands on it (they
+/// start inside it). Every arc would then read as blocked, and the fallback that keeps the most
+/// clearance drives away from the phantom, into whatever real wall is there.
+fn stale_under_body(cfg: &AgentConfig, known: &dyn KnownObstacles, pose: Pose2) -> bool {
+    let body = cfg.world.collision_range - cfg.map.cell_m;
+    // NaN (a garbage pose or config) compares false: the memory is kept.
+    body > 0.0 && known.distance((pose.x, pose.y), body) < body
 }
 
 #[cfg(test)]
@@ -605,6 +617,47 @@ mod tests {
                 f32::INFINITY
             }
         }
+    }
+
+    /// A remembered obstacle at one point (a stale cell where a neighbour stood).
+    struct PointAt(f32, f32);
+
+    impl KnownObstacles for PointAt {
+        fn distance(&self, p: (f32, f32), reach_m: f32) -> f32 {
+            let d = hypot(self.0 - p.0, self.1 - p.1);
+            if d <= reach_m {
+                d
+            } else {
+                f32::INFINITY
+            }
+        }
+    }
+
+    #[test]
+    fn a_remembered_cell_under_the_body_is_stale_and_the_scan_decides() {
+        let n = Neighbours::new();
+        // A wall 0.25 m ahead on the scan; a stale cell 0.035 m behind the robot's centre. Read
+        // as real, it blocks every arc, and the fallback drives away from it, toward the wall.
+        let wall = wall_ahead(0.25);
+        let phantom = PointAt(-0.035, 0.0);
+        let a = replace(&on(), &sensed(&ORIGIN, &wall, &n, 1, Some(&phantom)), 2, 2);
+        let scan_alone = replace(&on(), &sensed(&ORIGIN, &wall, &n, 1, None), 2, 2);
+        assert_eq!(a, scan_alone);
+        assert!(matches!(a, Some(ROTATE_LEFT | ROTATE_RIGHT)), "{a:?}");
+        // Read as real, the cell makes the shield drive on toward the wall (a Table I action).
+        let sh = Shield::of(&on()).unwrap();
+        let sc = Scene::new(ORIGIN, &wall, 3.5, &n, 1).with_known(&phantom);
+        assert!(sh.choose(&sc, 2, 2) < N_ACTIONS as u8);
+        // A cell 0.11 m from the centre may hold a real wall 0.185 m away: it counts.
+        let near = PointAt(-0.11, 0.0);
+        assert!(!stale_under_body(&on(), &near, ORIGIN));
+        assert!(stale_under_body(&on(), &phantom, ORIGIN));
+        // Garbage never panics and keeps the memory.
+        let nan = Pose2 {
+            x: f32::NAN,
+            ..ORIGIN
+        };
+        assert!(!stale_under_body(&on(), &phantom, nan));
     }
 
     #[test]

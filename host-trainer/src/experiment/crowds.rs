@@ -996,6 +996,7 @@ mod tests {
                 runs: 1,
                 minutes: 1000.0 / 240.0,
             }],
+            attempt_slack: 1.0,
             tests,
             ..Default::default()
         }
@@ -1047,7 +1048,10 @@ mod tests {
             "{md}"
         );
         assert!(md.contains("| 16 | 1 | 4.166"), "{md}");
-        assert!(md.contains("gets its full-speed time") || md.contains("with no slack"));
+        assert!(
+            md.contains("that path's time at full speed, with no slack: the 64-robot circle"),
+            "{md}"
+        );
         let slack = CrowdsResults {
             attempt_slack: 2.0,
             ..synthetic()

@@ -180,6 +180,33 @@ fn same_attempt_limit(r: &CrowdsResults, plan: &CrowdsPlan, path: &Path) -> anyh
     Ok(())
 }
 
+/// Refuses to add tests to a `results.json` whose tests of some robot count ran with other runs
+/// or minutes than `protocol` gives that count (another plan, or `--quick` against a full run):
+/// a cell's seeds would not be comparable.
+fn same_protocol(r: &CrowdsResults, protocol: &[ProtocolSpec], path: &Path) -> anyhow::Result<()> {
+    for old in &r.protocol {
+        if !r.tests.iter().any(|t| t.robots == old.robots) {
+            continue;
+        }
+        let new = protocol.iter().find(|p| p.robots == old.robots);
+        if new != Some(old) {
+            bail!(
+                "{}: its tests of {} robots ran with {} run(s) of {} minutes, now {}; results of \
+                 two protocols would mix: use a new --out",
+                path.display(),
+                old.robots,
+                old.runs,
+                old.minutes,
+                new.map_or("no protocol for that count".to_string(), |p| format!(
+                    "{} run(s) of {} minutes",
+                    p.runs, p.minutes
+                ))
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Writes the scenario `kind` with `n` robots and seed `seed` under `dir` (once) and names it as
 /// a test map.
 fn scenario_map(dir: &Path, kind: &str, n: usize, seed: u64) -> anyhow::Result<MapSpec> {
@@ -217,6 +244,19 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
     let out = settings.out.clone();
     let mut results: CrowdsResults = load_results(&settings.results_path)?;
     same_attempt_limit(&results, &plan, &settings.results_path)?;
+    let protocol: Vec<ProtocolSpec> = if opts.quick {
+        plan.protocol
+            .iter()
+            .map(|p| ProtocolSpec {
+                runs: 1,
+                minutes: plan.quick_minutes,
+                ..p.clone()
+            })
+            .collect()
+    } else {
+        plan.protocol.clone()
+    };
+    same_protocol(&results, &protocol, &settings.results_path)?;
     results.attempt_slack = plan.attempt_slack;
     results.plan = plan.name.clone();
     results.title = plan.title.clone();
@@ -245,18 +285,7 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
         .find(|b| b.driver == "orca")
         .map(|b| b.name.clone());
     results.scenarios = plan.scenarios.clone();
-    results.protocol = if opts.quick {
-        plan.protocol
-            .iter()
-            .map(|p| ProtocolSpec {
-                runs: 1,
-                minutes: plan.quick_minutes,
-                ..p.clone()
-            })
-            .collect()
-    } else {
-        plan.protocol.clone()
-    };
+    results.protocol = protocol;
     let save = |r: &CrowdsResults| write_outputs(&out, r);
     // The checkpoints: trained here, or an earlier transfer experiment's.
     let runs_dir = match &opts.trained {
@@ -1107,6 +1136,23 @@ mod tests {
         );
         done.attempt_slack = 2.0;
         assert!(same_attempt_limit(&done, &plan, Path::new("r")).is_ok());
+        // Nor tests of another protocol for a robot count that has tests.
+        assert!(same_protocol(&done, &done.protocol, Path::new("r")).is_ok());
+        let mut more = done.protocol.clone();
+        more[0].runs = 2;
+        let e = same_protocol(&done, &more, Path::new("out/results.json")).unwrap_err();
+        assert!(
+            e.to_string().contains(&format!(
+                "out/results.json: its tests of {} robots ran with {} run(s) of {} minutes, now 2 run(s)",
+                done.protocol[0].robots, done.protocol[0].runs, done.protocol[0].minutes
+            )),
+            "{e}"
+        );
+        let e = same_protocol(&done, &[], Path::new("r")).unwrap_err();
+        assert!(
+            e.to_string().contains("now no protocol for that count"),
+            "{e}"
+        );
         done.tests.clear();
         done.attempt_slack = 1.0;
         assert!(same_attempt_limit(&done, &plan, Path::new("r")).is_ok());

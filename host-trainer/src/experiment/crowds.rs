@@ -649,6 +649,10 @@ fn goals(s: &mut String, r: &CrowdsResults) {
     if let Some(orca) = r.reference.as_deref() {
         let mut short = Vec::new();
         let mut cells = 0;
+        // Over the cells short on time: how many by mostly longer paths, and the speed ratios.
+        let (mut slow, mut longer, mut speeds) = (0, 0, Vec::new());
+        // Over the cells short on success: failed attempts (collisions, step limits) of each.
+        let (mut fails, mut ofails) = ((0, 0), (0, 0));
         for sc in &scens {
             for n in robot_counts(r) {
                 let (Some(su), Some(osu)) = (
@@ -664,16 +668,54 @@ fn goals(s: &mut String, r: &CrowdsResults) {
                 );
                 let mut why = Vec::new();
                 if su + 1e-9 < osu {
+                    let (f, of) = (failures(r, sc, n, main), failures(r, sc, n, orca));
+                    fails = (fails.0 + f.0, fails.1 + f.1);
+                    ofails = (ofails.0 + of.0, ofails.1 + of.1);
+                    let theirs = timeout_note(r, sc, n, orca);
                     why.push(format!(
-                        "success {:.1}% < {orca}'s {:.1}%{}",
+                        "success {:.1}% < {orca}'s {:.1}%{}{}",
                         100.0 * su,
                         100.0 * osu,
-                        timeout_note(r, sc, n, main)
+                        timeout_note(r, sc, n, main),
+                        if theirs.is_empty() {
+                            String::new()
+                        } else {
+                            format!(", {orca}'s{theirs}")
+                        }
                     ));
                 }
                 match (tt, ott) {
                     (Some(t), Some(o)) if t > 1.2 * o => {
-                        why.push(format!("time-to-goal {t:.1} s > 1.2 x {orca}'s {o:.1} s"))
+                        let split = time_split(
+                            t,
+                            o,
+                            med(sc, n, main, Metric::PathLength),
+                            med(sc, n, orca, Metric::PathLength),
+                        );
+                        let note = match split {
+                            Some(x) => {
+                                slow += 1;
+                                longer += usize::from(x.longer());
+                                speeds.push(x.speed / x.ref_speed);
+                                format!(
+                                    " (paths {:.1} m vs {:.1} m, {:.2} x; {:.3} vs {:.3} m/s: {})",
+                                    x.path,
+                                    x.ref_path,
+                                    x.path / x.ref_path,
+                                    x.speed,
+                                    x.ref_speed,
+                                    if x.longer() {
+                                        "mostly longer paths"
+                                    } else {
+                                        "mostly slower along the path"
+                                    }
+                                )
+                            }
+                            None => String::new(),
+                        };
+                        why.push(format!(
+                            "time-to-goal {t:.1} s > 1.2 x {orca}'s {o:.1} s{note}"
+                        ))
                     }
                     (None, Some(_)) => why.push("no goal reached".into()),
                     _ => {}
@@ -692,18 +734,77 @@ fn goals(s: &mut String, r: &CrowdsResults) {
             if short.is_empty() { "" } else { ":" },
             short.join("\n")
         );
+        if slow > 0 {
+            let lo = speeds.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = speeds.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let _ = writeln!(
+                s,
+                "  - Why the time: in {longer} of the {slow} cells short on time the longer paths \
+                 explain most of the gap ({main}'s speed along its paths {lo:.2}-{hi:.2} x \
+                 {orca}'s). A robot that gives way in Phase 3 takes the action farthest from the \
+                 nearest obstacle or robot, not the one toward its goal, and every Table I action \
+                 drives at 0.12-0.15 m/s, so each yield is a detour; {orca} takes the velocity \
+                 nearest the one toward its goal outside the velocity obstacles."
+            );
+        }
+        if fails.0 + fails.1 + ofails.0 + ofails.1 > 0 {
+            let _ = writeln!(
+                s,
+                "  - Why the success: in the cells short on success {main}'s failed attempts are \
+                 {} collisions and {} step limits, {orca}'s {} collisions and {} step limits. A \
+                 collision ends the attempt and the robot restarts at its start pose, which also \
+                 clears the bottleneck; a robot that does not collide waits in it until its step \
+                 limit (docs/agent-core.md, \"Stand-offs in crowds\").",
+                fails.0, fails.1, ofails.0, ofails.1
+            );
+        }
     }
     let _ = writeln!(s);
 }
 
-/// ", failed attempts: C collisions, T step limits" for a cell (why it falls short).
-fn timeout_note(r: &CrowdsResults, scen: &str, n: usize, method: &str) -> String {
-    let tests: Vec<&TestRecord> = cell(r, scen, n, method)
+/// A time-to-goal against the reference's, split into path and speed (time = path / speed).
+struct TimeSplit {
+    time: f64,
+    ref_time: f64,
+    path: f64,
+    ref_path: f64,
+    speed: f64,
+    ref_speed: f64,
+}
+
+impl TimeSplit {
+    /// True when log(path / reference path) is at least half of log(time / reference time): the
+    /// paths are longer (detours) more than the robots slower along them (waiting, turning in
+    /// place).
+    fn longer(&self) -> bool {
+        (self.path / self.ref_path).ln() >= 0.5 * (self.time / self.ref_time).ln()
+    }
+}
+
+/// The split of a mean time-to-goal `t` above the reference's `o`; `None` without both paths.
+fn time_split(t: f64, o: f64, path: Option<f64>, ref_path: Option<f64>) -> Option<TimeSplit> {
+    let (p, op) = (path?, ref_path?);
+    (p > 0.0 && op > 0.0 && t > o && o > 0.0).then(|| TimeSplit {
+        time: t,
+        ref_time: o,
+        path: p,
+        ref_path: op,
+        speed: p / t,
+        ref_speed: op / o,
+    })
+}
+
+/// Failed attempts of a cell over its seeds: (collisions, step limits).
+fn failures(r: &CrowdsResults, scen: &str, n: usize, method: &str) -> (u64, u64) {
+    cell(r, scen, n, method)
         .into_iter()
         .filter(|t| t.error.is_none())
-        .collect();
-    let c: u64 = tests.iter().map(|t| t.collisions).sum();
-    let to: u64 = tests.iter().map(|t| t.timeouts).sum();
+        .fold((0, 0), |(c, to), t| (c + t.collisions, to + t.timeouts))
+}
+
+/// ", failed attempts: C collisions, T step limits" for a cell (why it falls short).
+fn timeout_note(r: &CrowdsResults, scen: &str, n: usize, method: &str) -> String {
+    let (c, to) = failures(r, scen, n, method);
     if c + to == 0 {
         String::new()
     } else {
@@ -998,6 +1099,9 @@ mod tests {
                 let mut o = test("orca", seed, "circle", n, Some(0.95));
                 o.driver = "orca".into();
                 o.mean_time_to_goal_s = Some(20.0);
+                if n == 64 {
+                    o.mean_path_m = Some(2.5);
+                }
                 tests.push(o);
                 let mut st = test("stapp", seed, "circle", n, None);
                 st.networks = Some(4);
@@ -1073,7 +1177,27 @@ mod tests {
             "{md}"
         );
         assert!(
-            md.contains("success 94.0% < orca's 95.0% (failed attempts over seeds: 12 collisions, 0 step limits); time-to-goal 30.0 s > 1.2 x orca's 20.0 s"),
+            md.contains("  - circle, 16 robots: success 94.0% < orca's 95.0% (failed attempts over seeds: \
+                12 collisions, 0 step limits), orca's (failed attempts over seeds: 12 collisions, 0 step \
+                limits); time-to-goal 30.0 s > 1.2 x orca's 20.0 s (paths 4.0 m vs 4.0 m, 1.00 x; 0.133 \
+                vs 0.200 m/s: mostly slower along the path)\n"),
+            "{md}"
+        );
+        // The 64-robot cell: ORCA's paths 2.5 m, the time gap is the longer path.
+        assert!(
+            md.contains("(paths 4.0 m vs 2.5 m, 1.60 x; 0.133 vs 0.125 m/s: mostly longer paths)"),
+            "{md}"
+        );
+        assert!(
+            md.contains(
+                "  - Why the time: in 1 of the 2 cells short on time the longer paths \
+                explain most of the gap (cma-sa-cc's speed along its paths 0.67-1.07 x orca's)."
+            ),
+            "{md}"
+        );
+        assert!(
+            md.contains("  - Why the success: in the cells short on success cma-sa-cc's failed \
+                attempts are 12 collisions and 0 step limits, orca's 24 collisions and 0 step limits."),
             "{md}"
         );
         assert!(md.contains("| 16 | 1 | 4.166"), "{md}");

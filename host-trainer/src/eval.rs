@@ -43,6 +43,7 @@ use crate::config::{CheckpointChoice, ExperimentConfig};
 use crate::learner::{make_learner, Learner};
 use crate::metrics::{Outcome, Tally};
 use crate::run_dir::{parse_key, RunDir};
+use anyhow::Context;
 use serde::Serialize;
 use shared::{AuthKey, ALL_ROBOTS, OBS_DIM};
 use sim_host::episode::{AttemptLimit, LimitFrom};
@@ -77,6 +78,52 @@ pub struct EvalOptions {
     pub driver: EvalDriver,
     /// How long an attempt may take; `None`: the run's `sim.attempt_limit`.
     pub attempt_limit: Option<AttemptLimit>,
+    /// Pictures of the first run (`eval --snapshot`); `None`: none.
+    pub snapshots: Option<Snapshots>,
+}
+
+/// Pictures of the first run of a test: the map, the robots, their goals and lidar rays
+/// (`sim_host::render`) after each of `steps` steps, as `dir/step-<k>.png`. What the robots do
+/// in a crowd or on a user's map is easier seen than read from the counters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Snapshots {
+    pub steps: Vec<u32>,
+    pub dir: PathBuf,
+}
+
+/// Largest side of a snapshot, px.
+const SNAPSHOT_PX: usize = 800;
+
+impl Snapshots {
+    /// Every step within a run of `steps` steps (0 = the start, `steps` = the end).
+    fn check(&self, steps: u32) -> anyhow::Result<()> {
+        if let Some(k) = self.steps.iter().find(|k| **k > steps) {
+            anyhow::bail!(
+                "--snapshot {k}: beyond the run's {steps} steps (accepted: 0 to {steps}; a step is \
+                 0.25 s, --minutes sets the run's length)"
+            );
+        }
+        std::fs::create_dir_all(&self.dir)
+            .with_context(|| format!("--snapshot-dir {}: cannot create", self.dir.display()))
+    }
+
+    /// Writes the picture after `k` steps when `k` is one of the steps asked for.
+    fn take(
+        &self,
+        k: u32,
+        map: &sim_host::map::Map,
+        world: &sim_host::world::World,
+    ) -> anyhow::Result<()> {
+        if !self.steps.contains(&k) {
+            return Ok(());
+        }
+        let path = self.dir.join(format!("step-{k}.png"));
+        sim_host::render::draw(map, Some(world), SNAPSHOT_PX)
+            .save_png(&path)
+            .with_context(|| format!("{}: cannot write", path.display()))?;
+        eprintln!("snapshot: {}", path.display());
+        Ok(())
+    }
 }
 
 /// What drives the robots in a test.
@@ -431,6 +478,9 @@ pub fn evaluate(
         sim_cfg.start_set = String::new();
     }
     let steps = (opts.minutes * 60.0 / STEP_S).round().max(1.0) as u32;
+    if let Some(snap) = &opts.snapshots {
+        snap.check(steps)?;
+    }
     let run_id = 0xE7A1;
     let key = AuthKey::new([0x5A; 32]);
     let mut agent = cfg.agent;
@@ -504,7 +554,11 @@ pub fn evaluate(
         let mut time_to_goal = 0u64;
         // World step at which each robot's current attempt began.
         let mut attempt_start = vec![0u64; n];
+        let snapshots = opts.snapshots.as_ref().filter(|_| k == 0);
         for t in 0..steps {
+            if let Some(snap) = snapshots {
+                snap.take(t, &map, sim.world())?;
+            }
             // What each robot senses now is the frame it acts on in this step.
             let sensed: Vec<_> = (0..n).map(|i| sim.world().sensed(i)).collect();
             let out = if t == 0 {
@@ -610,6 +664,9 @@ pub fn evaluate(
             .iter()
             .filter(|t| t.3 < cfg.sim.episode_steps)
             .count() as u64;
+        if let Some(snap) = snapshots {
+            snap.take(steps, &map, sim.world())?;
+        }
         let finished = team.attempts.saturating_sub(cut);
         let uncut = ratio(team.successes as f64, finished as f64);
         let lazy = ratio(*goals.iter().min().unwrap_or(&0) as f64, total as f64);
@@ -914,6 +971,7 @@ mod tests {
             driver: EvalDriver::Policy,
             attempt_limit: None,
             prior_map: None,
+            snapshots: None,
         };
         let e = evaluate(learner.as_ref(), &cfg, &opts, None)
             .unwrap_err()
@@ -955,6 +1013,7 @@ mod tests {
             driver: "orca".parse().unwrap(),
             attempt_limit: None,
             prior_map: Some(false),
+            snapshots: None,
         };
         let r = evaluate(learner.as_ref(), &cfg, &opts, None).unwrap();
         assert_eq!(r.driver, EvalDriver::Orca);
@@ -972,6 +1031,67 @@ mod tests {
         };
         let r = evaluate(learner.as_ref(), &cfg, &short, None).unwrap();
         assert_eq!((r.goals, r.mean_time_to_goal_s), (0, None));
+    }
+
+    #[test]
+    fn snapshots_picture_the_first_run_at_the_steps_asked() {
+        let dir = tempfile::tempdir().unwrap();
+        let map = dir.path().join("circle.toml");
+        let text = sim_host::scenario::generate(sim_host::scenario::Kind::Circle, 4, 1).unwrap();
+        std::fs::write(&map, text).unwrap();
+        let cfg = ExperimentConfig::parse(
+            "t.toml",
+            "[learner]\nhidden = [8]\nbatch = 4\nmemory = 16\n[robots]\ncount = 4\n",
+            &[],
+        )
+        .unwrap();
+        let learner = make_learner(&cfg.learner, cfg.robots.count, 1).unwrap();
+        let pics = dir.path().join("pics");
+        let opts = EvalOptions {
+            map,
+            start_set: Some("crowd".into()),
+            runs: 2,
+            minutes: 0.05, // 12 steps
+            seed: None,
+            limit_from: LimitFrom::Attempt,
+            agents: None,
+            driver: EvalDriver::Orca,
+            attempt_limit: None,
+            prior_map: Some(false),
+            snapshots: Some(Snapshots {
+                steps: vec![0, 12],
+                dir: pics.clone(),
+            }),
+        };
+        evaluate(learner.as_ref(), &cfg, &opts, None).unwrap();
+        let mut names: Vec<String> = std::fs::read_dir(&pics)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        assert_eq!(names, ["step-0.png", "step-12.png"]);
+        let (a, b) = (
+            std::fs::read(pics.join("step-0.png")).unwrap(),
+            std::fs::read(pics.join("step-12.png")).unwrap(),
+        );
+        assert!(a.starts_with(b"\x89PNG\r\n\x1a\n") && b.starts_with(b"\x89PNG"));
+        assert_ne!(a, b, "the robots moved in 12 steps");
+        // A step beyond the run is refused before anything runs, saying what is accepted.
+        let late = EvalOptions {
+            snapshots: Some(Snapshots {
+                steps: vec![5, 13],
+                dir: dir.path().join("late"),
+            }),
+            ..opts
+        };
+        let e = evaluate(learner.as_ref(), &cfg, &late, None)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("--snapshot 13: beyond the run's 12 steps (accepted: 0 to 12"),
+            "{e}"
+        );
+        assert!(!dir.path().join("late").exists());
     }
 
     #[test]

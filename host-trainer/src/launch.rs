@@ -270,6 +270,7 @@ pub fn train(
             driver: crate::eval::EvalDriver::Policy,
             attempt_limit: None,
             prior_map: None,
+            snapshots: None,
         };
         eprintln!(
             "evaluating: {} runs of {} steps ...",

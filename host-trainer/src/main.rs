@@ -134,6 +134,13 @@ enum Cmd {
         /// (repeatable), e.g. `--set agent.shield.pass_straight=true`; the learned weights stay.
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
+        /// Pictures of the first run after these steps, comma-separated (0 = the start; a step
+        /// is 0.25 s): the map, the robots, their goals and lidar rays, as `step-<k>.png`.
+        #[arg(long, value_delimiter = ',', value_name = "STEPS")]
+        snapshot: Vec<u32>,
+        /// Where `--snapshot` writes its pictures (created when missing).
+        #[arg(long, default_value = "snapshots")]
+        snapshot_dir: PathBuf,
     },
     /// Learner throughput: updates_per_s for each learner at the default batch.
     Bench {
@@ -316,6 +323,8 @@ fn main() -> ExitCode {
             json,
             plot,
             sets,
+            snapshot,
+            snapshot_dir,
         } => {
             let opts = host_trainer::eval::EvalOptions {
                 map,
@@ -328,6 +337,10 @@ fn main() -> ExitCode {
                 driver,
                 attempt_limit,
                 prior_map,
+                snapshots: (!snapshot.is_empty()).then_some(host_trainer::eval::Snapshots {
+                    steps: snapshot,
+                    dir: snapshot_dir,
+                }),
             };
             host_trainer::eval::eval_command(
                 &checkpoint,

@@ -841,6 +841,7 @@ impl Trainer {
                 driver: crate::eval::EvalDriver::Policy,
                 attempt_limit: None,
                 prior_map: None,
+                snapshots: None,
             };
             let r = crate::eval::evaluate(
                 self.learner.as_ref(),

@@ -239,6 +239,7 @@ pub fn eval_options(t: &TestSpec) -> Result<EvalOptions, String> {
         driver,
         attempt_limit: None,
         prior_map: Some(t.prior_map),
+        snapshots: None,
     })
 }
 

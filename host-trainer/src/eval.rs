@@ -987,12 +987,10 @@ mod tests {
         assert!(r.policy_accepted);
     }
 
-    #[test]
-    fn orca_driver_reports_time_to_goal_and_path_length() {
-        // Four robots cross a circle with ORCA: every goal's time and path are counted, and
-        // they agree with the bodies' speed (0.12-0.15 m/s, less when giving way).
-        let dir = tempfile::tempdir().unwrap();
-        let map = dir.path().join("circle.toml");
+    /// Four robots of the `circle` scenario under `dir`, driven by ORCA for one run of
+    /// `minutes`: a test with goals and no trained policy.
+    fn orca_circle(dir: &Path, minutes: f64) -> (ExperimentConfig, Box<dyn Learner>, EvalOptions) {
+        let map = dir.join("circle.toml");
         let text = sim_host::scenario::generate(sim_host::scenario::Kind::Circle, 4, 1).unwrap();
         std::fs::write(&map, text).unwrap();
         let cfg = ExperimentConfig::parse(
@@ -1006,7 +1004,7 @@ mod tests {
             map,
             start_set: Some("crowd".into()),
             runs: 1,
-            minutes: 1.5,
+            minutes,
             seed: None,
             limit_from: LimitFrom::Attempt,
             agents: None,
@@ -1015,6 +1013,15 @@ mod tests {
             prior_map: Some(false),
             snapshots: None,
         };
+        (cfg, learner, opts)
+    }
+
+    #[test]
+    fn orca_driver_reports_time_to_goal_and_path_length() {
+        // Four robots cross a circle with ORCA: every goal's time and path are counted, and
+        // they agree with the bodies' speed (0.12-0.15 m/s, less when giving way).
+        let dir = tempfile::tempdir().unwrap();
+        let (cfg, learner, opts) = orca_circle(dir.path(), 1.5);
         let r = evaluate(learner.as_ref(), &cfg, &opts, None).unwrap();
         assert_eq!(r.driver, EvalDriver::Orca);
         assert!(r.goals >= 4, "{} goals", r.goals);
@@ -1036,32 +1043,15 @@ mod tests {
     #[test]
     fn snapshots_picture_the_first_run_at_the_steps_asked() {
         let dir = tempfile::tempdir().unwrap();
-        let map = dir.path().join("circle.toml");
-        let text = sim_host::scenario::generate(sim_host::scenario::Kind::Circle, 4, 1).unwrap();
-        std::fs::write(&map, text).unwrap();
-        let cfg = ExperimentConfig::parse(
-            "t.toml",
-            "[learner]\nhidden = [8]\nbatch = 4\nmemory = 16\n[robots]\ncount = 4\n",
-            &[],
-        )
-        .unwrap();
-        let learner = make_learner(&cfg.learner, cfg.robots.count, 1).unwrap();
+        let (cfg, learner, opts) = orca_circle(dir.path(), 0.05); // 12 steps
         let pics = dir.path().join("pics");
         let opts = EvalOptions {
-            map,
-            start_set: Some("crowd".into()),
             runs: 2,
-            minutes: 0.05, // 12 steps
-            seed: None,
-            limit_from: LimitFrom::Attempt,
-            agents: None,
-            driver: EvalDriver::Orca,
-            attempt_limit: None,
-            prior_map: Some(false),
             snapshots: Some(Snapshots {
                 steps: vec![0, 12],
                 dir: pics.clone(),
             }),
+            ..opts
         };
         evaluate(learner.as_ref(), &cfg, &opts, None).unwrap();
         let mut names: Vec<String> = std::fs::read_dir(&pics)

@@ -812,6 +812,31 @@ fn timeout_note(r: &CrowdsResults, scen: &str, n: usize, method: &str) -> String
     }
 }
 
+/// How many tests of more than one run had the same team success in every run: with fixed starts
+/// and goals, deterministic robots and no sensor noise the runs of a test repeat each other unless
+/// a reset draws a pose, so the spread in the tables is the seeds' (the policies, and the scene in
+/// the hall and the warehouse). Empty without such tests.
+fn repeats_note(r: &CrowdsResults) -> String {
+    let multi: Vec<&TestRecord> = r
+        .tests
+        .iter()
+        .filter(|t| t.error.is_none() && t.team_success_per_run.len() > 1)
+        .collect();
+    if multi.is_empty() {
+        return String::new();
+    }
+    let same = multi
+        .iter()
+        .filter(|t| t.team_success_per_run.windows(2).all(|w| w[0] == w[1]))
+        .count();
+    format!(
+        ": {same} of the {} tests of more than one run had the same team success in every run, \
+         so the spread in the tables is the seeds' (the policies, and the scene in the hall and \
+         the warehouse)",
+        multi.len()
+    )
+}
+
 /// The markdown report. `figs`: file names of written figures.
 pub fn render_report(r: &CrowdsResults, figs: &[String]) -> String {
     let mut s = String::new();
@@ -864,7 +889,9 @@ pub fn render_report(r: &CrowdsResults, figs: &[String]) -> String {
          {limit}; the robots know the map), with runs and minutes per robot count chosen to fit \
          the whole test phase into about 40 minutes of one core. Starts and goals of a scenario \
          are fixed per robot (each robot shuttles between its goal and its start); runs differ \
-         by their seed (the run's seed + 1000 + run index, as in `eval`).\n"
+         by their seed (the run's seed + 1000 + run index, as in `eval`), which draws only the \
+         pose of a robot reset while another stands on its start{}.\n",
+        repeats_note(r)
     );
     let _ = writeln!(s, "| robots | runs | minutes per run | steps per run |");
     let _ = writeln!(s, "|---|---|---|---|");
@@ -1095,6 +1122,13 @@ mod tests {
                 );
                 // 4 collisions in 1000 x 16 robot-steps = 0.25 per 1,000.
                 c.collisions = if n == 16 { 4 } else { 0 };
+                // Seed 1's 64-robot test: two runs, the same success in both.
+                if seed == 1 && n == 64 {
+                    c.team_success_per_run = vec![0.92, 0.92];
+                }
+                if seed == 2 && n == 64 {
+                    c.team_success_per_run = vec![0.9, 0.98];
+                }
                 tests.push(c);
                 let mut o = test("orca", seed, "circle", n, Some(0.95));
                 o.driver = "orca".into();
@@ -1201,6 +1235,10 @@ mod tests {
             "{md}"
         );
         assert!(md.contains("| 16 | 1 | 4.166"), "{md}");
+        assert!(
+            md.contains("another stands on its start: 1 of the 2 tests of more than one run had the same team success in every run"),
+            "{md}"
+        );
         assert!(
             md.contains("that path's time at full speed, with no slack: the 64-robot circle"),
             "{md}"

@@ -671,12 +671,12 @@ fn goals(s: &mut String, r: &CrowdsResults) {
                     let (f, of) = (failures(r, sc, n, main), failures(r, sc, n, orca));
                     fails = (fails.0 + f.0, fails.1 + f.1);
                     ofails = (ofails.0 + of.0, ofails.1 + of.1);
-                    let theirs = timeout_note(r, sc, n, orca);
+                    let theirs = failure_note(of);
                     why.push(format!(
                         "success {:.1}% < {orca}'s {:.1}%{}{}",
                         100.0 * su,
                         100.0 * osu,
-                        timeout_note(r, sc, n, main),
+                        failure_note(f),
                         if theirs.is_empty() {
                             String::new()
                         } else {
@@ -696,20 +696,8 @@ fn goals(s: &mut String, r: &CrowdsResults) {
                             Some(x) => {
                                 slow += 1;
                                 longer += usize::from(x.longer());
-                                speeds.push(x.speed / x.ref_speed);
-                                format!(
-                                    " (paths {:.1} m vs {:.1} m, {:.2} x; {:.3} vs {:.3} m/s: {})",
-                                    x.path,
-                                    x.ref_path,
-                                    x.path / x.ref_path,
-                                    x.speed,
-                                    x.ref_speed,
-                                    if x.longer() {
-                                        "mostly longer paths"
-                                    } else {
-                                        "mostly slower along the path"
-                                    }
-                                )
+                                speeds.push(x.speed() / x.ref_speed());
+                                x.note()
                             }
                             None => String::new(),
                         };
@@ -768,11 +756,34 @@ struct TimeSplit {
     ref_time: f64,
     path: f64,
     ref_path: f64,
-    speed: f64,
-    ref_speed: f64,
 }
 
 impl TimeSplit {
+    fn speed(&self) -> f64 {
+        self.path / self.time
+    }
+
+    fn ref_speed(&self) -> f64 {
+        self.ref_path / self.ref_time
+    }
+
+    /// " (paths P m vs Q m, R x; S vs T m/s: what explains most of the gap)".
+    fn note(&self) -> String {
+        format!(
+            " (paths {:.1} m vs {:.1} m, {:.2} x; {:.3} vs {:.3} m/s: {})",
+            self.path,
+            self.ref_path,
+            self.path / self.ref_path,
+            self.speed(),
+            self.ref_speed(),
+            if self.longer() {
+                "mostly longer paths"
+            } else {
+                "mostly slower along the path"
+            }
+        )
+    }
+
     /// True when log(path / reference path) is at least half of log(time / reference time): the
     /// paths are longer (detours) more than the robots slower along them (waiting, turning in
     /// place).
@@ -784,13 +795,11 @@ impl TimeSplit {
 /// The split of a mean time-to-goal `t` above the reference's `o`; `None` without both paths.
 fn time_split(t: f64, o: f64, path: Option<f64>, ref_path: Option<f64>) -> Option<TimeSplit> {
     let (p, op) = (path?, ref_path?);
-    (p > 0.0 && op > 0.0 && t > o && o > 0.0).then(|| TimeSplit {
+    (p > 0.0 && op > 0.0 && t > o && o > 0.0).then_some(TimeSplit {
         time: t,
         ref_time: o,
         path: p,
         ref_path: op,
-        speed: p / t,
-        ref_speed: op / o,
     })
 }
 
@@ -804,7 +813,11 @@ fn failures(r: &CrowdsResults, scen: &str, n: usize, method: &str) -> (u64, u64)
 
 /// ", failed attempts: C collisions, T step limits" for a cell (why it falls short).
 fn timeout_note(r: &CrowdsResults, scen: &str, n: usize, method: &str) -> String {
-    let (c, to) = failures(r, scen, n, method);
+    failure_note(failures(r, scen, n, method))
+}
+
+/// The note of failed attempts `(collisions, step limits)`; empty when there are none.
+fn failure_note((c, to): (u64, u64)) -> String {
     if c + to == 0 {
         String::new()
     } else {

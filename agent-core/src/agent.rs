@@ -881,6 +881,13 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
         if !cfg.collision.on {
             return;
         }
+        let grid = &self.advice.global.grid;
+        let (cell_m, reach, grow) = (
+            cfg.map.cell_m,
+            cfg.collision.passage_reach,
+            cfg.collision.passage_grow,
+        );
+        let in_passage = move |p: (f32, f32)| grid.in_passage(p, cell_m, reach, grow);
         let s = Situation {
             pose: frame.pose,
             prev_action: self.prev_action,
@@ -899,6 +906,11 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
                 cfg.collision.yield_from
             } else {
                 YieldFrom::All
+            },
+            passage: if reach > 0 && grid.is_known() {
+                Some(&in_passage)
+            } else {
+                None
             },
         };
         let v = collision_controller::verdict(&s);

@@ -11,6 +11,7 @@
 //! Memory: `16 * C` bytes of bits (one `u128` per row, so `C <= 128`; [`MAX_SIDE`]).
 
 use crate::astar::Grid;
+use crate::map_patch::MapPatch;
 use shared::{Cell, MapTile};
 
 /// Largest side the bit rows hold.
@@ -107,6 +108,30 @@ impl<const C: usize> CoarseGrid<C> {
             (x0 + x1 + 1) as f32 * 0.5 * cell_m,
             (y0 + y1 + 1) as f32 * 0.5 * cell_m,
         ))
+    }
+
+    /// Whether world point `p` is in a passage of the known map: a free coarse cell with
+    /// blocked coarse cells on both sides (left and right, or below and above), each within
+    /// `reach` cells, or within `grow` cells (a square ring) of such a cell. False before the
+    /// first tile, with `reach = 0`, or for a point off the grid or not a number.
+    pub fn in_passage(&self, p: (f32, f32), cell_m: f32, reach: u8, grow: u8) -> bool {
+        if !self.is_known() || reach == 0 {
+            return false;
+        }
+        let Some((x, y)) = MapPatch::<1>::global(p, cell_m).and_then(|m| self.local_of(m)) else {
+            return false;
+        };
+        let (x, y, r, g) = (x as i32, y as i32, reach as i32, grow as i32);
+        let blocked =
+            |cx: i32, cy: i32| cx >= 0 && cy >= 0 && self.is_blocked(cx as usize, cy as usize);
+        let side =
+            |cx: i32, cy: i32, sx: i32, sy: i32| (1..=r).any(|j| blocked(cx + sx * j, cy + sy * j));
+        let narrow = |cx: i32, cy: i32| {
+            !blocked(cx, cy)
+                && ((side(cx, cy, 1, 0) && side(cx, cy, -1, 0))
+                    || (side(cx, cy, 0, 1) && side(cx, cy, 0, -1)))
+        };
+        (-g..=g).any(|dy| (-g..=g).any(|dx| narrow(x + dx, y + dy)))
     }
 
     fn put(&mut self, x: usize, y: usize, v: bool) {
@@ -277,6 +302,47 @@ pub(crate) mod tests {
         g.on_tile(&tile(200, 0, 8, 8, |_, _| true), 4);
         assert!(g.dropped > before);
         assert_eq!(g.origin(), Some((0, 0)));
+    }
+
+    #[test]
+    fn a_door_is_a_passage_and_the_open_room_is_not() {
+        let mut g = CoarseGrid::<16>::new();
+        let cell_m = 0.075;
+        // Not known yet: no passage anywhere.
+        assert!(!g.in_passage((1.95, 1.95), cell_m, 2, 1));
+        // A wall along map column 24 (coarse column 6) with a 0.9 m door in map rows 20..=31
+        // (coarse rows 5..=7 free; rows 4 and 8 blocked).
+        let wall = |x: usize, y: usize| x == 24 && !(20..=31).contains(&y);
+        for (ox, oy) in [(0i16, 0i16), (32, 0), (0, 32), (32, 32)] {
+            g.on_tile(
+                &tile(ox, oy, 32, 32, |x, y| {
+                    wall(x + ox as usize, y + oy as usize)
+                }),
+                4,
+            );
+        }
+        let at = |c: (usize, usize)| g.centre(c, cell_m).unwrap();
+        // The door's middle cell: walls 2 cells below and above.
+        assert!(g.in_passage(at((6, 6)), cell_m, 2, 0));
+        assert!(!g.in_passage(at((6, 6)), cell_m, 1, 0));
+        // Its edge cell has a wall 1 cell below but 3 above: in the passage only as its mouth.
+        assert!(!g.in_passage(at((6, 5)), cell_m, 2, 0));
+        assert!(g.in_passage(at((6, 5)), cell_m, 2, 1));
+        assert!(g.in_passage(at((7, 6)), cell_m, 2, 1));
+        // The open room, and the wall itself.
+        assert!(!g.in_passage(at((2, 6)), cell_m, 2, 1));
+        assert!(!g.in_passage(at((6, 2)), cell_m, 2, 0));
+        // Off the grid, not a number, or switched off.
+        for p in [
+            (f32::NAN, 1.0),
+            (1.0, f32::INFINITY),
+            (-50.0, 1.0),
+            (1.0e9, 1.0e9),
+        ] {
+            assert!(!g.in_passage(p, cell_m, 2, 1), "{p:?}");
+        }
+        assert!(!g.in_passage(at((6, 6)), cell_m, 0, 1));
+        assert!(!g.in_passage(at((6, 6)), 0.0, 2, 1));
     }
 
     #[test]

@@ -32,6 +32,11 @@
 //!   to alone and leaves walls and the other robots to the safety shield. With the paper's point
 //!   set a robot in a doorway keeps away from the nearest point, often a door post, and so moves
 //!   to the middle of the door it should clear.
+//! - [`Situation::passage`]: a robot in a passage of the known map (a door) has priority over a
+//!   robot outside one; between two robots both in or both out the tags decide. The door is a
+//!   one-lane queue: with the tags alone the robot in it yields to a robot of lower id outside
+//!   and blocks it for both sides. Both robots judge from positions on the same map, so no wire
+//!   field is needed.
 //! - [`Verdict`] says besides the decision whether the robot met a conflict on either side (it
 //!   yields, or a neighbour yields to it): the stand-off rule (`crate::standoff`) counts them.
 
@@ -131,6 +136,9 @@ pub struct Situation<'a> {
     pub closing_only: bool,
     /// The point set of a yielding robot's kNN scoring (`YieldFrom::All`: the paper).
     pub yield_from: YieldFrom,
+    /// Passage priority (`CollisionConfig::passage_reach`; `None`: the paper): whether a world
+    /// point is in a passage of the known map.
+    pub passage: Option<&'a dyn Fn((f32, f32)) -> bool>,
 }
 
 /// A decision and the conflicts seen on either side.
@@ -164,9 +172,23 @@ fn conflicting(s: &Situation<'_>, own: (f32, f32), n: &Neighbour) -> bool {
         && (!s.closing_only || dist_sq(own, n.pred) < dist_sq((s.pose.x, s.pose.y), n.pos))
 }
 
+/// True when this robot gives way to `n`. With passage priority a robot in a passage has
+/// priority over one outside; otherwise, and between two robots both in or both out, the tags
+/// decide ([`yields_to`]). Both robots judge from positions on the same known map (their own
+/// pose, the other's broadcast position), so they agree up to the forecast's age.
+fn gives_way(s: &Situation<'_>, n: &Neighbour) -> bool {
+    if let Some(in_passage) = s.passage {
+        let (mine, theirs) = (in_passage((s.pose.x, s.pose.y)), in_passage(n.pos));
+        if mine != theirs {
+            return theirs;
+        }
+    }
+    yields_to(s.tag.0, s.me, n.priority, n.robot)
+}
+
 /// True when `n` is a neighbour this robot yields to and is in conflict with.
 fn in_conflict(s: &Situation<'_>, own: (f32, f32), n: &Neighbour) -> bool {
-    yields_to(s.tag.0, s.me, n.priority, n.robot) && conflicting(s, own, n)
+    gives_way(s, n) && conflicting(s, own, n)
 }
 
 /// The Phase 3 decision.
@@ -188,7 +210,7 @@ pub fn verdict(s: &Situation<'_>) -> Verdict {
     let own = (own.x, own.y);
     for n in s.neighbours.iter() {
         if conflicting(s, own, n) {
-            if yields_to(s.tag.0, s.me, n.priority, n.robot) {
+            if gives_way(s, n) {
                 v.conflict = true;
             } else {
                 v.held = true;
@@ -375,6 +397,7 @@ mod tests {
             neighbours: n,
             guard: WallGuard::OFF,
             closing_only: false,
+            passage: None,
             yield_from: YieldFrom::All,
         }
     }
@@ -418,6 +441,36 @@ mod tests {
         let mut n = Neighbours::new();
         hear(&mut n, 0, (2.0, 0.0), (1.97, 0.0), true);
         assert_eq!(decide(&sit(&ranges, &n, 1, true)), Decision::Keep); // beyond 0.8 m
+    }
+
+    #[test]
+    fn a_robot_in_a_passage_has_priority_over_one_outside() {
+        let ranges = [3.5f32; N_BEAMS];
+        // The passage: x >= 0.3 (the neighbour's side).
+        let door = |p: (f32, f32)| p.0 >= 0.3;
+        // Robot 1 at the origin, neighbour 5 in the passage 0.6 m ahead: by ids robot 1 keeps
+        // its way; with passage priority it gives way.
+        let mut n = Neighbours::new();
+        hear(&mut n, 5, (0.6, 0.0), (0.57, 0.0), true);
+        let mut s = sit(&ranges, &n, 1, true);
+        assert_eq!(decide(&s), Decision::Keep);
+        s.passage = Some(&door);
+        let v = verdict(&s);
+        assert!(v.conflict && !v.held && matches!(v.decision, Decision::Override(_)));
+        // Seen from the neighbour (in the passage), robot 1 outside yields to it: exactly one
+        // of the two gives way.
+        let mut n1 = Neighbours::new();
+        hear(&mut n1, 1, (0.0, 0.0), (0.03, 0.0), true);
+        let mut s5 = sit(&ranges, &n1, 5, true);
+        s5.pose.x = 0.6;
+        s5.pose.yaw = core::f32::consts::PI;
+        s5.passage = Some(&door);
+        let v5 = verdict(&s5);
+        assert!(!v5.conflict && v5.held && v5.decision == Decision::Keep);
+        // Both in the passage: the tags and ids decide again (robot 1 keeps its way).
+        let everywhere = |_: (f32, f32)| true;
+        s.passage = Some(&everywhere);
+        assert_eq!(decide(&s), Decision::Keep);
     }
 
     #[test]

@@ -1085,6 +1085,58 @@ mod tests {
     }
 
     #[test]
+    fn passage_priority_lets_more_of_the_advisors_doorway_swap_through() {
+        // Eight robots swap rooms through the 1 m door of `sim-host scenario`, driven by the
+        // shielded advisor of configs/general.toml on the known map, one 5-minute run; the same
+        // with a robot in the door having priority over robots outside it
+        // (`collision.passage_reach`, docs/agent-core.md "Stand-offs in crowds").
+        let dir = tempfile::tempdir().unwrap();
+        let map = dir.path().join("doorway.toml");
+        let text = sim_host::scenario::generate(sim_host::scenario::Kind::Doorway, 8, 1).unwrap();
+        std::fs::write(&map, text).unwrap();
+        let general = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/general.toml");
+        let test = |sets: &[&str]| {
+            let mut all = vec!["run.validate_maps=[]".to_string(), "robots.count=8".into()];
+            all.extend(sets.iter().map(|s| s.to_string()));
+            let cfg = ExperimentConfig::load(&general, &all).unwrap();
+            let learner = make_learner(&cfg.learner, cfg.robots.count, 1).unwrap();
+            let opts = EvalOptions {
+                map: map.clone(),
+                start_set: Some("crowd".into()),
+                runs: 1,
+                minutes: 5.0,
+                seed: Some(1),
+                limit_from: LimitFrom::Attempt,
+                agents: None,
+                driver: EvalDriver::Advice,
+                attempt_limit: None,
+                prior_map: Some(true),
+                snapshots: None,
+            };
+            evaluate(learner.as_ref(), &cfg, &opts, None).unwrap()
+        };
+        let off = test(&[]);
+        let on = test(&["agent.collision.passage_reach=2"]);
+        eprintln!(
+            "off: {} goals, {} timeouts, {:?}; on: {} goals, {} timeouts, {:?}",
+            off.goals,
+            off.timeouts,
+            off.median_team_success,
+            on.goals,
+            on.timeouts,
+            on.median_team_success
+        );
+        // Measured: 23 goals and 6 step limits (79.3 %) without, 27 and 3 (90.0 %) with it.
+        assert_eq!((off.collisions, on.collisions), (0, 0));
+        assert!(on.goals > off.goals && on.timeouts < off.timeouts);
+        assert!(
+            on.median_team_success >= Some(0.85),
+            "{:?}",
+            on.median_team_success
+        );
+    }
+
+    #[test]
     fn min_beam_and_its_bearing() {
         let mut r = [3.5f32; shared::N_BEAMS];
         r[3] = 0.4; // 45 degrees left

@@ -48,6 +48,18 @@ pub struct CollisionConfig {
     /// the 0.16 m across a sharpest-turn circle, so a robot circling or turning on the spot while
     /// it waits makes none).
     pub standoff_progress_m: f32,
+    /// Passage priority: a robot in a passage of the known map has priority over a robot
+    /// outside one (Phase 3's pairwise rule; between two robots both in or both out the tags
+    /// decide). A passage is a free coarse cell (`MapConfig::global_cell_cells`, 0.3 m) with
+    /// blocked coarse cells on both sides within this many cells (2: a gap of up to 3 free coarse
+    /// cells, 0.9-1.2 m as the walls fall on the grid: a door),
+    /// or within `passage_grow` cells of one. Needs the known map and global planning
+    /// (`AdviceConfig::global_plan`: its coarse grid). 0 = off: the paper's rule. Deviation,
+    /// docs/agent-core.md ("Stand-offs in crowds").
+    pub passage_reach: u8,
+    /// Coarse cells around a passage cell that count as in the passage (1: the robot keeps its
+    /// priority in the door's mouth).
+    pub passage_grow: u8,
 }
 
 /// The point set a yielding robot's kNN scoring keeps away from (Phase 3).
@@ -86,5 +98,7 @@ impl CollisionConfig {
         yield_from: YieldFrom::All,
         standoff_steps: 0,
         standoff_progress_m: 0.3,
+        passage_reach: 0,
+        passage_grow: 1,
     };
 }

@@ -908,7 +908,10 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
                 YieldFrom::All
             },
             passage: if reach > 0 && grid.is_known() {
-                Some(&in_passage)
+                Some(collision_controller::Passage {
+                    here: in_passage((frame.pose.x, frame.pose.y)),
+                    at: &in_passage,
+                })
             } else {
                 None
             },

@@ -136,9 +136,17 @@ pub struct Situation<'a> {
     pub closing_only: bool,
     /// The point set of a yielding robot's kNN scoring (`YieldFrom::All`: the paper).
     pub yield_from: YieldFrom,
-    /// Passage priority (`CollisionConfig::passage_reach`; `None`: the paper): whether a world
-    /// point is in a passage of the known map.
-    pub passage: Option<&'a dyn Fn((f32, f32)) -> bool>,
+    /// Passage priority (`CollisionConfig::passage_reach`; `None`: the paper).
+    pub passage: Option<Passage<'a>>,
+}
+
+/// Passage priority's view of the known map for one decision.
+#[derive(Clone, Copy)]
+pub struct Passage<'a> {
+    /// Whether this robot (its current position) is in a passage, judged once per decision.
+    pub here: bool,
+    /// Whether a world point is in a passage of the known map.
+    pub at: &'a dyn Fn((f32, f32)) -> bool,
 }
 
 /// A decision and the conflicts seen on either side.
@@ -177,9 +185,9 @@ fn conflicting(s: &Situation<'_>, own: (f32, f32), n: &Neighbour) -> bool {
 /// decide ([`yields_to`]). Both robots judge from positions on the same known map (their own
 /// pose, the other's broadcast position), so they agree up to the forecast's age.
 fn gives_way(s: &Situation<'_>, n: &Neighbour) -> bool {
-    if let Some(in_passage) = s.passage {
-        let (mine, theirs) = (in_passage((s.pose.x, s.pose.y)), in_passage(n.pos));
-        if mine != theirs {
+    if let Some(p) = s.passage {
+        let theirs = (p.at)(n.pos);
+        if p.here != theirs {
             return theirs;
         }
     }
@@ -188,7 +196,7 @@ fn gives_way(s: &Situation<'_>, n: &Neighbour) -> bool {
 
 /// True when `n` is a neighbour this robot yields to and is in conflict with.
 fn in_conflict(s: &Situation<'_>, own: (f32, f32), n: &Neighbour) -> bool {
-    gives_way(s, n) && conflicting(s, own, n)
+    conflicting(s, own, n) && gives_way(s, n)
 }
 
 /// The Phase 3 decision.
@@ -454,7 +462,10 @@ mod tests {
         hear(&mut n, 5, (0.6, 0.0), (0.57, 0.0), true);
         let mut s = sit(&ranges, &n, 1, true);
         assert_eq!(decide(&s), Decision::Keep);
-        s.passage = Some(&door);
+        s.passage = Some(Passage {
+            here: door((s.pose.x, s.pose.y)),
+            at: &door,
+        });
         let v = verdict(&s);
         assert!(v.conflict && !v.held && matches!(v.decision, Decision::Override(_)));
         // Seen from the neighbour (in the passage), robot 1 outside yields to it: exactly one
@@ -464,12 +475,18 @@ mod tests {
         let mut s5 = sit(&ranges, &n1, 5, true);
         s5.pose.x = 0.6;
         s5.pose.yaw = core::f32::consts::PI;
-        s5.passage = Some(&door);
+        s5.passage = Some(Passage {
+            here: door((s5.pose.x, s5.pose.y)),
+            at: &door,
+        });
         let v5 = verdict(&s5);
         assert!(!v5.conflict && v5.held && v5.decision == Decision::Keep);
         // Both in the passage: the tags and ids decide again (robot 1 keeps its way).
         let everywhere = |_: (f32, f32)| true;
-        s.passage = Some(&everywhere);
+        s.passage = Some(Passage {
+            here: true,
+            at: &everywhere,
+        });
         assert_eq!(decide(&s), Decision::Keep);
     }
 

@@ -319,6 +319,11 @@ pub struct EvalResult {
     pub median_team_success: Option<f64>,
     /// `null` for a run in which no attempt finished.
     pub team_success_per_run: Vec<Option<f64>>,
+    /// Mean over the runs with data, and its standard error (sample standard deviation / sqrt
+    /// of the runs with data; `null` with fewer than two): what a difference between two
+    /// configurations is judged against. `null`: no attempt finished in any run.
+    pub mean_team_success: Option<f64>,
+    pub team_success_stderr: Option<f64>,
     /// Success rate of each robot, pooled over the runs (`null`: none of its attempts finished).
     pub per_agent_success: Vec<Option<f64>>,
     pub collisions: u64,
@@ -365,6 +370,12 @@ pub struct EvalResult {
     pub policy_accepted: bool,
     /// The checkpoint tested (`eval --checkpoint`; `None` in-process).
     pub checkpoint: Option<String>,
+    /// The tested checkpoint's env step (its `state.json`; `None` in-process or unreadable).
+    pub checkpoint_env_step: Option<u64>,
+    /// Whether the checkpoint's run had finished training (`RunDir::finished`): `false` when
+    /// it was still training (or stopped before its end), so a later test may find a newer
+    /// checkpoint; `None` in-process or without the run's `summary.json`.
+    pub run_finished: Option<bool>,
     /// Values of the run's config changed for this test (`eval --set`).
     pub sets: Vec<String>,
     pub per_run: Vec<RunResult>,
@@ -374,6 +385,22 @@ pub struct EvalResult {
 fn median(v: &[Option<f64>]) -> Option<f64> {
     let s: Vec<f64> = v.iter().flatten().copied().collect();
     median_of(&s)
+}
+
+/// The mean of the values with data and its standard error (`None` with fewer than two
+/// values); `None` when there are none.
+pub fn mean_and_stderr(v: &[Option<f64>]) -> Option<(f64, Option<f64>)> {
+    let s: Vec<f64> = v.iter().flatten().copied().collect();
+    if s.is_empty() {
+        return None;
+    }
+    let n = s.len() as f64;
+    let mean = s.iter().sum::<f64>() / n;
+    let se = (s.len() > 1).then(|| {
+        let var = s.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / (n - 1.0);
+        (var / n).sqrt()
+    });
+    Some((mean, se))
 }
 
 /// The median of `v` (the mean of the two middle values for an even count); `None` when empty.
@@ -714,6 +741,8 @@ pub fn evaluate(
         runs: opts.runs,
         steps_per_run: steps,
         median_team_success: median(&team_rates),
+        mean_team_success: mean_and_stderr(&team_rates).map(|m| m.0),
+        team_success_stderr: mean_and_stderr(&team_rates).and_then(|m| m.1),
         team_success_per_run: team_rates,
         per_agent_success: pooled.iter().map(success).collect(),
         collisions: pooled.iter().map(|t| t.collisions).sum(),
@@ -759,6 +788,8 @@ pub fn evaluate(
         ),
         policy_accepted: accepted,
         checkpoint: None,
+        checkpoint_env_step: None,
+        run_finished: None,
         sets: Vec::new(),
         per_run,
     })
@@ -798,6 +829,14 @@ pub fn locate_test_checkpoint(
     }
 }
 
+/// The env step of the checkpoint in `dir` (its `state.json`), `None` when unreadable.
+fn checkpoint_env_step(dir: &Path) -> Option<u64> {
+    let bytes = std::fs::read(dir.join("state.json")).ok()?;
+    serde_json::from_slice::<crate::run_dir::TrainerState>(&bytes)
+        .ok()
+        .map(|s| s.env_step)
+}
+
 /// A checkpoint's learner and calibration set, as `evaluate` takes them.
 pub fn load_checkpoint(
     cfg: &ExperimentConfig,
@@ -829,6 +868,17 @@ pub fn eval_command(
 ) -> anyhow::Result<EvalResult> {
     let (run, dir) = locate_test_checkpoint(checkpoint, choice)?;
     let cfg = ExperimentConfig::load(&run.config(), sets)?;
+    let env_step = checkpoint_env_step(&dir);
+    let finished = run.finished();
+    if finished == Some(false) {
+        eprintln!(
+            "note: {} has no stop reason in its summary.json: its training is still going (or \
+             was stopped before its end), so this tests the checkpoint as it is now ({}); a \
+             later test may find a newer one",
+            run.root.display(),
+            env_step.map_or("env step unknown".into(), |s| format!("env step {s}"))
+        );
+    }
     let (learner, calib) = load_checkpoint(&cfg, &dir)?;
     let _ = parse_key; // the eval uses its own run id and key: robots here are fresh.
     let mut r = evaluate(
@@ -838,6 +888,8 @@ pub fn eval_command(
         calib.as_ref().map(|c| c.samples()),
     )?;
     r.checkpoint = Some(dir.display().to_string());
+    r.checkpoint_env_step = env_step;
+    r.run_finished = finished;
     r.sets = sets.to_vec();
     if let Some(p) = plot {
         crate::plots::eval_box(p, &r.box_plot_runs(), &cfg.run.name)?;
@@ -890,7 +942,15 @@ pub fn print_result(r: &EvalResult, json: bool) -> anyhow::Result<()> {
             r.limit_from.name()
         );
         if let Some(c) = &r.checkpoint {
-            println!("checkpoint {c}");
+            let step = r
+                .checkpoint_env_step
+                .map_or(String::new(), |s| format!(" (env step {s})"));
+            let open = if r.run_finished == Some(false) {
+                ", of a run without a stop reason (still training, or stopped before its end)"
+            } else {
+                ""
+            };
+            println!("checkpoint {c}{step}{open}");
         }
         if !r.sets.is_empty() {
             println!("config changed for this test: {}", r.sets.join(" "));
@@ -899,6 +959,14 @@ pub fn print_result(r: &EvalResult, json: bool) -> anyhow::Result<()> {
             "median_team_success {}  (per run {})",
             pct(r.median_team_success),
             list(&r.team_success_per_run)
+        );
+        println!(
+            "mean_team_success {}  standard error {}",
+            pct(r.mean_team_success),
+            r.team_success_stderr.map_or_else(
+                || "no data (fewer than two runs with data)".into(),
+                |e| format!("{:.1} points", 100.0 * e)
+            )
         );
         println!(
             "median_team_success_uncut {}  (attempts cut by the episode limit after a goal \
@@ -931,6 +999,18 @@ pub fn print_result(r: &EvalResult, json: bool) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn mean_and_standard_error_of_the_runs_with_data() {
+        // 0.2, 0.4, 0.6: mean 0.4, sample variance 0.04, standard error sqrt(0.04 / 3).
+        let (m, se) = mean_and_stderr(&[Some(0.2), None, Some(0.6), Some(0.4)]).unwrap();
+        assert!((m - 0.4).abs() < 1e-12, "{m}");
+        let se = se.unwrap();
+        assert!((se - (0.04f64 / 3.0).sqrt()).abs() < 1e-12, "{se}");
+        // One run with data: a mean, no error; none: no data.
+        assert_eq!(mean_and_stderr(&[None, Some(0.5)]), Some((0.5, None)));
+        assert_eq!(mean_and_stderr(&[None]), None);
+    }
 
     #[test]
     fn median_of_odd_and_even_and_no_data() {

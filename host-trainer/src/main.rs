@@ -99,7 +99,8 @@ enum Cmd {
         runs: u32,
         #[arg(long, default_value_t = 5.0)]
         minutes: f64,
-        /// Seed of the goal draws (default: the run's seed + 1000).
+        /// Seed of run 0's draws; run k uses seed + k, so two tests whose seeds differ by less
+        /// than --runs share runs (default: the run's seed + 1000).
         #[arg(long)]
         seed: Option<u64>,
         /// What the 500-step limit counts from: `attempt` (each goal attempt; the paper's tests

@@ -152,6 +152,16 @@ impl RunDir {
         self.root.join(BEST_CHECKPOINT)
     }
 
+    /// Whether the run's training ended: `Some(true)` when `summary.json` names a stop reason,
+    /// `Some(false)` when it has none (the trainer writes it without one at every checkpoint, so
+    /// the training is still going or was stopped before its end), `None` without a readable
+    /// `summary.json` (a checkpoint directory copied on its own, a run that wrote none yet).
+    pub fn finished(&self) -> Option<bool> {
+        let bytes = std::fs::read(self.summary()).ok()?;
+        let v: serde_json::Value = serde_json::from_slice(&bytes).ok()?;
+        Some(!v.get("stop_reason")?.is_null())
+    }
+
     /// Whether a complete checkpoint exists.
     pub fn has_checkpoint(&self) -> bool {
         self.checkpoint().join("state.json").is_file()
@@ -264,6 +274,24 @@ pub fn parse_key(s: &str) -> anyhow::Result<shared::AuthKey> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_run_is_finished_when_its_summary_names_a_stop_reason() {
+        let base = tempfile::tempdir().unwrap();
+        let run = RunDir::create(base.path(), "r1").unwrap();
+        assert_eq!(run.finished(), None, "no summary.json yet");
+        // What the trainer writes at a checkpoint, and at the end.
+        write_atomic(&run.summary(), br#"{"stop_reason": null, "env_steps": 10}"#).unwrap();
+        assert_eq!(run.finished(), Some(false));
+        write_atomic(&run.summary(), br#"{"stop_reason": "budget"}"#).unwrap();
+        assert_eq!(run.finished(), Some(true));
+        write_atomic(&run.summary(), b"{\"stop_reason\": ").unwrap();
+        assert_eq!(
+            run.finished(),
+            None,
+            "a summary that does not parse says nothing"
+        );
+    }
 
     #[test]
     fn checkpoint_swaps_whole_directories() {

@@ -114,6 +114,43 @@ fn crowds_trains_tests_reuses_a_training_and_resumes() {
     ok(&o);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("0 of 5 test items to run"), "{err}");
+    // 4. Independent runs: the noise level and run seeds reach the tests and the report, and a
+    // folder of noise-free tests is not added to.
+    let noisy = dir.path().join("crowds-noisy.toml");
+    let text = std::fs::read_to_string(plan).unwrap().replace(
+        "quick_minutes = 0.05\n",
+        "quick_minutes = 0.05\nlidar_noise_std = 0.01\nindependent_runs = true\n",
+    );
+    std::fs::write(&noisy, text).unwrap();
+    let noisy = noisy.to_str().unwrap();
+    let out3 = dir.path().join("out3");
+    let with_noise = ["experiment", noisy, "--seeds", "1", "--trained"];
+    ok(&host_trainer(
+        &with_noise,
+        &[&out, Path::new("--out"), &out3],
+    ));
+    let r3 = json(&out3.join("results.json"));
+    assert_eq!(
+        (
+            r3["lidar_noise_std"].as_f64(),
+            r3["independent_runs"].as_bool()
+        ),
+        (Some(0.01), Some(true)),
+        "{r3}"
+    );
+    assert_eq!(r3["tests"].as_array().unwrap().len(), 10, "{r3}");
+    let md = std::fs::read_to_string(out3.join("report.md")).unwrap();
+    assert!(
+        md.contains("no two seeds share a run") && md.contains("(standard deviation 0.01 m)"),
+        "{md}"
+    );
+    let o = host_trainer(&with_noise, &[&out, Path::new("--out"), &out2]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("lidar_noise_std 0, the plan says 0.01"),
+        "{err}"
+    );
     // A folder without runs/ is refused, saying what is expected.
     let o = host_trainer(&reuse, &[dir.path(), Path::new("--out"), &out2]);
     assert!(!o.status.success());

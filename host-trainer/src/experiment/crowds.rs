@@ -70,6 +70,16 @@ pub struct CrowdsPlan {
     /// `attempt_slack` times the path's full-speed time instead of 500 steps.
     #[serde(default = "paper_slack")]
     pub attempt_slack: f32,
+    /// `sim.lidar.noise_std` of every test (m; default 0, the paper's noise-free lidar). On the
+    /// fixed scenes the robots are deterministic, so without noise the runs of a test differ
+    /// only where a reset draws a pose.
+    #[serde(default)]
+    pub lidar_noise_std: f32,
+    /// Give every seed its own runs: seed k's tests use eval seeds 1001 + (k - 1) x runs + run
+    /// index, so no two seeds share a run (default false: the run's seed + 1000 + run index, as
+    /// `eval`, where seeds 1-3 of one driver on a fixed scene share runs).
+    #[serde(default)]
+    pub independent_runs: bool,
     pub protocol: Vec<ProtocolSpec>,
     #[serde(default)]
     pub baseline: Vec<BaselineSpec>,
@@ -106,6 +116,11 @@ pub struct CrowdsResults {
     /// The plan's `attempt_slack`, which every test ran with.
     #[serde(default = "paper_slack")]
     pub attempt_slack: f32,
+    /// The plan's `lidar_noise_std` and `independent_runs`, which every test ran with.
+    #[serde(default)]
+    pub lidar_noise_std: f32,
+    #[serde(default)]
+    pub independent_runs: bool,
     /// Runs trained by this experiment (empty with `--trained`).
     pub runs: Vec<RunRecord>,
     pub tests: Vec<TestRecord>,
@@ -148,6 +163,12 @@ pub fn load_plan(kind: &str) -> anyhow::Result<CrowdsPlan> {
             plan.attempt_slack
         );
     }
+    if !(plan.lidar_noise_std.is_finite() && (0.0..=1.0).contains(&plan.lidar_noise_std)) {
+        bail!(
+            "{at}: field lidar_noise_std: {}; expected metres in 0..=1 (0: noise-free, the paper's)",
+            plan.lidar_noise_std
+        );
+    }
     if plan.quick_minutes.is_nan() || plan.quick_minutes <= 0.0 {
         bail!(
             "{at}: field quick_minutes: {}; expected minutes > 0",
@@ -166,15 +187,43 @@ pub fn load_plan(kind: &str) -> anyhow::Result<CrowdsPlan> {
     Ok(plan)
 }
 
-/// Refuses to add tests to a `results.json` whose tests ran with another attempt limit.
-fn same_attempt_limit(r: &CrowdsResults, plan: &CrowdsPlan, path: &Path) -> anyhow::Result<()> {
-    if !r.tests.is_empty() && r.attempt_slack != plan.attempt_slack {
+/// Seed of run 0 of seed `seed`'s tests with `independent_runs`: 1001 + (seed - 1) x runs, so
+/// the runs of seeds 1, 2, ... follow each other without overlap (seed 1's are `eval`'s default).
+fn independent_seed(seed: u64, runs: u32) -> u64 {
+    1001 + seed.saturating_sub(1) * u64::from(runs)
+}
+
+/// Refuses to add tests to a `results.json` whose tests ran with another attempt limit, lidar
+/// noise or run seeds.
+fn same_test_settings(r: &CrowdsResults, plan: &CrowdsPlan, path: &Path) -> anyhow::Result<()> {
+    if r.tests.is_empty() {
+        return Ok(());
+    }
+    let mixed = [
+        (
+            "attempt_slack",
+            r.attempt_slack != plan.attempt_slack,
+            format!("{}", r.attempt_slack),
+            format!("{}", plan.attempt_slack),
+        ),
+        (
+            "lidar_noise_std",
+            r.lidar_noise_std != plan.lidar_noise_std,
+            format!("{}", r.lidar_noise_std),
+            format!("{}", plan.lidar_noise_std),
+        ),
+        (
+            "independent_runs",
+            r.independent_runs != plan.independent_runs,
+            format!("{}", r.independent_runs),
+            format!("{}", plan.independent_runs),
+        ),
+    ];
+    if let Some((key, _, was, now)) = mixed.iter().find(|m| m.1) {
         bail!(
-            "{}: its tests ran with attempt_slack {}, the plan says {}; results of two attempt \
-             limits would mix: use a new --out",
+            "{}: its tests ran with {key} {was}, the plan says {now}; results of two test \
+             protocols would mix: use a new --out",
             path.display(),
-            r.attempt_slack,
-            plan.attempt_slack
         );
     }
     Ok(())
@@ -243,7 +292,7 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
     let seeds = settings.seeds;
     let out = settings.out.clone();
     let mut results: CrowdsResults = load_results(&settings.results_path)?;
-    same_attempt_limit(&results, &plan, &settings.results_path)?;
+    same_test_settings(&results, &plan, &settings.results_path)?;
     let protocol: Vec<ProtocolSpec> = if opts.quick {
         plan.protocol
             .iter()
@@ -258,6 +307,8 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
     };
     same_protocol(&results, &protocol, &settings.results_path)?;
     results.attempt_slack = plan.attempt_slack;
+    results.lidar_noise_std = plan.lidar_noise_std;
+    results.independent_runs = plan.independent_runs;
     results.plan = plan.name.clone();
     results.title = plan.title.clone();
     results.quick = opts.quick;
@@ -371,6 +422,10 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
                             runs: p.runs,
                             minutes: p.minutes,
                             attempt_slack: Some(plan.attempt_slack),
+                            lidar_noise_std: Some(plan.lidar_noise_std),
+                            seed: plan
+                                .independent_runs
+                                .then(|| independent_seed(seed, p.runs)),
                         })
                     })
                     .collect()
@@ -850,6 +905,32 @@ fn repeats_note(r: &CrowdsResults) -> String {
     )
 }
 
+/// What makes the runs of a test differ, and how often they did not.
+fn runs_note(r: &CrowdsResults) -> String {
+    let seeds = if r.independent_runs {
+        "runs differ by their seed (seed k's tests use 1001 + (k - 1) x runs + run index: no two \
+         seeds share a run)"
+    } else {
+        "runs differ by their seed (the run's seed + 1000 + run index, as in `eval`: seeds 1-3 \
+         share runs, so for one driver on a fixed scene the seeds' spread is largely that of the \
+         same runs)"
+    };
+    if r.lidar_noise_std > 0.0 {
+        format!(
+            "{seeds}, which draws the lidar noise (standard deviation {} m) and the pose of a \
+             robot reset while another stands on its start{}",
+            r.lidar_noise_std,
+            repeats_note(r)
+        )
+    } else {
+        format!(
+            "{seeds}, which draws only the pose of a robot reset while another stands on its \
+             start (the lidar is noise-free){}",
+            repeats_note(r)
+        )
+    }
+}
+
 /// The markdown report. `figs`: file names of written figures.
 pub fn render_report(r: &CrowdsResults, figs: &[String]) -> String {
     let mut s = String::new();
@@ -901,10 +982,8 @@ pub fn render_report(r: &CrowdsResults, figs: &[String]) -> String {
          runs, each goal attempt limited to 500 steps of 0.25 s counted from its assignment; \
          {limit}; the robots know the map), with runs and minutes per robot count chosen to fit \
          the whole test phase into about 40 minutes of one core. Starts and goals of a scenario \
-         are fixed per robot (each robot shuttles between its goal and its start); runs differ \
-         by their seed (the run's seed + 1000 + run index, as in `eval`), which draws only the \
-         pose of a robot reset while another stands on its start{}.\n",
-        repeats_note(r)
+         are fixed per robot (each robot shuttles between its goal and its start); {}.\n",
+        runs_note(r)
     );
     let _ = writeln!(s, "| robots | runs | minutes per run | steps per run |");
     let _ = writeln!(s, "|---|---|---|---|");
@@ -1249,7 +1328,7 @@ mod tests {
         );
         assert!(md.contains("| 16 | 1 | 4.166"), "{md}");
         assert!(
-            md.contains("another stands on its start: 1 of the 2 tests of more than one run had the same team success in every run"),
+            md.contains("another stands on its start (the lidar is noise-free): 1 of the 2 tests of more than one run had the same team success in every run"),
             "{md}"
         );
         assert!(
@@ -1304,13 +1383,35 @@ mod tests {
         // Tests of another attempt limit are not added to.
         let mut done = synthetic();
         done.attempt_slack = 1.0;
-        let e = same_attempt_limit(&done, &plan, Path::new("out/results.json")).unwrap_err();
+        let e = same_test_settings(&done, &plan, Path::new("out/results.json")).unwrap_err();
         assert!(
             e.to_string().contains("attempt_slack 1, the plan says 2"),
             "{e}"
         );
         done.attempt_slack = 2.0;
-        assert!(same_attempt_limit(&done, &plan, Path::new("r")).is_ok());
+        assert!(same_test_settings(&done, &plan, Path::new("r")).is_ok());
+        // Nor tests of another lidar noise or other run seeds.
+        assert_eq!((plan.lidar_noise_std, plan.independent_runs), (0.0, false));
+        let noisy = CrowdsResults {
+            lidar_noise_std: 0.01,
+            ..done.clone()
+        };
+        let e = same_test_settings(&noisy, &plan, Path::new("r")).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("lidar_noise_std 0.01, the plan says 0"),
+            "{e}"
+        );
+        let own = CrowdsResults {
+            independent_runs: true,
+            ..done.clone()
+        };
+        let e = same_test_settings(&own, &plan, Path::new("r")).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("independent_runs true, the plan says false"),
+            "{e}"
+        );
         // Nor tests of another protocol for a robot count that has tests.
         assert!(same_protocol(&done, &done.protocol, Path::new("r")).is_ok());
         let mut more = done.protocol.clone();
@@ -1330,7 +1431,7 @@ mod tests {
         );
         done.tests.clear();
         done.attempt_slack = 1.0;
-        assert!(same_attempt_limit(&done, &plan, Path::new("r")).is_ok());
+        assert!(same_test_settings(&done, &plan, Path::new("r")).is_ok());
         assert!(learners::find("cma-sa-cc").is_some());
         // Every scenario and robot count generates, with the start set the tests use.
         let dir = tempfile::tempdir().unwrap();
@@ -1376,7 +1477,40 @@ mod tests {
             e.contains("field attempt_slack: 0.5; expected a number >= 1"),
             "{e}"
         );
+        let e = write(&format!(
+            "{base}lidar_noise_std = -0.1\nscenarios = [\"hall\"]\n[[protocol]]\nrobots = 4\nruns = 1\nminutes = 1.0\n"
+        ));
+        assert!(
+            e.contains("field lidar_noise_std: -0.1; expected metres in 0..=1"),
+            "{e}"
+        );
         let e = write(&format!("{base}scenarios = [\"hall\"]\nprotocl = 1\n"));
         assert!(e.contains("unknown field") && e.contains("protocl"), "{e}");
+    }
+
+    #[test]
+    fn independent_runs_give_every_seed_its_own_runs_and_the_report_says_how_runs_differ() {
+        // Seed 1 keeps eval's default (its run seed 1 + 1000); the seeds' runs do not overlap.
+        assert_eq!(independent_seed(1, 5), 1001);
+        let runs =
+            |k: u64| (independent_seed(k, 5)..independent_seed(k, 5) + 5).collect::<Vec<_>>();
+        assert_eq!(runs(2), [1006, 1007, 1008, 1009, 1010]);
+        assert!(runs(3)
+            .iter()
+            .all(|x| !runs(2).contains(x) && !runs(1).contains(x)));
+        let md = render_report(&synthetic(), &[]);
+        assert!(md.contains("seeds 1-3 share runs"), "{md}");
+        assert!(md.contains("(the lidar is noise-free)"), "{md}");
+        let own = CrowdsResults {
+            independent_runs: true,
+            lidar_noise_std: 0.01,
+            ..synthetic()
+        };
+        let md = render_report(&own, &[]);
+        assert!(md.contains("no two seeds share a run"), "{md}");
+        assert!(
+            md.contains("draws the lidar noise (standard deviation 0.01 m)"),
+            "{md}"
+        );
     }
 }

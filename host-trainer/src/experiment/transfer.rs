@@ -96,6 +96,10 @@ pub struct TestSpec {
     pub minutes: f64,
     /// `sim.attempt_slack` of this test (docs/sim.md, "Attempt limit"); `None`: the run's config.
     pub attempt_slack: Option<f32>,
+    /// `sim.lidar.noise_std` of this test (m); `None`: the run's config.
+    pub lidar_noise_std: Option<f32>,
+    /// Seed of run 0 (run k uses seed + k, as `eval --seed`); `None`: the run's seed + 1000.
+    pub seed: Option<u64>,
 }
 
 impl TestSpec {
@@ -233,7 +237,7 @@ pub fn eval_options(t: &TestSpec) -> Result<EvalOptions, String> {
         start_set: t.start_set(),
         runs: t.runs,
         minutes: t.minutes,
-        seed: None,
+        seed: t.seed,
         limit_from: LimitFrom::Attempt,
         agents: None,
         driver,
@@ -328,6 +332,9 @@ pub(super) fn test_checkpoint(
             if let Some(slack) = t.attempt_slack {
                 cfg.sim.attempt_slack = slack;
             }
+            if let Some(noise) = t.lidar_noise_std {
+                cfg.sim.lidar.noise_std = noise;
+            }
             match eval::evaluate(
                 learner.as_ref(),
                 &cfg,
@@ -413,6 +420,8 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
                     runs: eval_runs,
                     minutes: eval_minutes,
                     attempt_slack: None,
+                    lidar_noise_std: None,
+                    seed: None,
                 })
             })
             .collect()
@@ -1098,6 +1107,8 @@ mod tests {
             runs: 5,
             minutes: 5.0,
             attempt_slack: None,
+            lidar_noise_std: None,
+            seed: None,
         };
         assert_eq!(t.start_set().as_deref(), Some("crowd8"));
         let o = eval_options(&t).unwrap();
@@ -1125,5 +1136,10 @@ mod tests {
             ..t
         };
         assert_eq!(eval_options(&prior).unwrap().prior_map, Some(true));
+        let seeded = TestSpec {
+            seed: Some(1006),
+            ..prior
+        };
+        assert_eq!(eval_options(&seeded).unwrap().seed, Some(1006));
     }
 }

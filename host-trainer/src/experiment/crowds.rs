@@ -199,27 +199,25 @@ fn same_test_settings(r: &CrowdsResults, plan: &CrowdsPlan, path: &Path) -> anyh
     if r.tests.is_empty() {
         return Ok(());
     }
-    let mixed = [
+    // (key, the folder's value, the plan's): the first that differs.
+    let settings = [
         (
             "attempt_slack",
-            r.attempt_slack != plan.attempt_slack,
-            format!("{}", r.attempt_slack),
-            format!("{}", plan.attempt_slack),
+            r.attempt_slack.to_string(),
+            plan.attempt_slack.to_string(),
         ),
         (
             "lidar_noise_std",
-            r.lidar_noise_std != plan.lidar_noise_std,
-            format!("{}", r.lidar_noise_std),
-            format!("{}", plan.lidar_noise_std),
+            r.lidar_noise_std.to_string(),
+            plan.lidar_noise_std.to_string(),
         ),
         (
             "independent_runs",
-            r.independent_runs != plan.independent_runs,
-            format!("{}", r.independent_runs),
-            format!("{}", plan.independent_runs),
+            r.independent_runs.to_string(),
+            plan.independent_runs.to_string(),
         ),
     ];
-    if let Some((key, _, was, now)) = mixed.iter().find(|m| m.1) {
+    if let Some((key, was, now)) = settings.iter().find(|(_, was, now)| was != now) {
         bail!(
             "{}: its tests ran with {key} {was}, the plan says {now}; results of two test \
              protocols would mix: use a new --out",
@@ -1396,22 +1394,17 @@ mod tests {
             lidar_noise_std: 0.01,
             ..done.clone()
         };
-        let e = same_test_settings(&noisy, &plan, Path::new("r")).unwrap_err();
-        assert!(
-            e.to_string()
-                .contains("lidar_noise_std 0.01, the plan says 0"),
-            "{e}"
-        );
         let own = CrowdsResults {
             independent_runs: true,
             ..done.clone()
         };
-        let e = same_test_settings(&own, &plan, Path::new("r")).unwrap_err();
-        assert!(
-            e.to_string()
-                .contains("independent_runs true, the plan says false"),
-            "{e}"
-        );
+        for (r, says) in [
+            (noisy, "lidar_noise_std 0.01, the plan says 0"),
+            (own, "independent_runs true, the plan says false"),
+        ] {
+            let e = same_test_settings(&r, &plan, Path::new("r")).unwrap_err();
+            assert!(e.to_string().contains(says), "{e}");
+        }
         // Nor tests of another protocol for a robot count that has tests.
         assert!(same_protocol(&done, &done.protocol, Path::new("r")).is_ok());
         let mut more = done.protocol.clone();

@@ -888,6 +888,11 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             cfg.collision.passage_grow,
         );
         let in_passage = move |p: (f32, f32)| grid.in_passage(p, cell_m, reach, grow);
+        let (narrow_reach, narrow_grow) = (
+            cfg.collision.closing_only_reach,
+            cfg.collision.closing_only_grow,
+        );
+        let in_narrow = move |p: (f32, f32)| grid.in_passage(p, cell_m, narrow_reach, narrow_grow);
         let s = Situation {
             pose: frame.pose,
             prev_action: self.prev_action,
@@ -911,6 +916,14 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
                 Some(collision_controller::Passage {
                     here: in_passage((frame.pose.x, frame.pose.y)),
                     at: &in_passage,
+                })
+            } else {
+                None
+            },
+            narrow: if cfg.collision.closing_only && narrow_reach > 0 && grid.is_known() {
+                Some(collision_controller::Passage {
+                    here: in_narrow((frame.pose.x, frame.pose.y)),
+                    at: &in_narrow,
                 })
             } else {
                 None

@@ -27,7 +27,9 @@
 //!
 //! # Crowds (deviations, off in the paper; docs/agent-core.md, "Stand-offs in crowds")
 //! - [`Situation::closing_only`]: a neighbour it yields to triggers the rule only when the two
-//!   close in (predicted positions nearer each other than the current ones).
+//!   close in (predicted positions nearer each other than the current ones); with
+//!   [`Situation::narrow`] only where neither robot is between walls of the known map, since in
+//!   a bottleneck giving way early keeps the way clear.
 //! - [`YieldFrom::Yielded`]: a yielding robot scores the actions against the neighbours it yields
 //!   to alone and leaves walls and the other robots to the safety shield. With the paper's point
 //!   set a robot in a doorway keeps away from the nearest point, often a door post, and so moves
@@ -138,6 +140,9 @@ pub struct Situation<'a> {
     pub yield_from: YieldFrom,
     /// Passage priority (`CollisionConfig::passage_reach`; `None`: the paper).
     pub passage: Option<Passage<'a>>,
+    /// Where `closing_only` does not apply (`CollisionConfig::closing_only_reach`): between walls
+    /// of the known map, judged for both robots; `None`: everywhere it applies.
+    pub narrow: Option<Passage<'a>>,
 }
 
 /// Passage priority's view of the known map for one decision.
@@ -177,7 +182,9 @@ fn dist(a: (f32, f32), b: (f32, f32)) -> f32 {
 fn conflicting(s: &Situation<'_>, own: (f32, f32), n: &Neighbour) -> bool {
     // NaN compares false: a neighbour whose distances are not numbers is no conflict.
     dist(own, n.pred) <= s.safe_distance
-        && (!s.closing_only || dist_sq(own, n.pred) < dist_sq((s.pose.x, s.pose.y), n.pos))
+        && (!s.closing_only
+            || s.narrow.is_some_and(|w| w.here || (w.at)(n.pos))
+            || dist_sq(own, n.pred) < dist_sq((s.pose.x, s.pose.y), n.pos))
 }
 
 /// True when this robot gives way to `n`. With passage priority a robot in a passage has
@@ -406,6 +413,7 @@ mod tests {
             guard: WallGuard::OFF,
             closing_only: false,
             passage: None,
+            narrow: None,
             yield_from: YieldFrom::All,
         }
     }
@@ -587,6 +595,35 @@ mod tests {
         s.neighbours = &m;
         let v = verdict(&s);
         assert!(!v.conflict && v.held && v.decision == Decision::Keep);
+    }
+
+    #[test]
+    fn closing_only_keeps_the_papers_test_in_narrow_places() {
+        let ranges = [3.5f32; N_BEAMS];
+        // Robot 0 ahead at 0.6 m, driving away: no conflict under closing_only in the open.
+        let mut n = Neighbours::new();
+        hear(&mut n, 0, (0.6, 0.0), (0.63, 0.0), true);
+        let open = |_: (f32, f32)| false;
+        let mut s = sit(&ranges, &n, 1, true);
+        s.closing_only = true;
+        s.narrow = Some(Passage {
+            here: false,
+            at: &open,
+        });
+        assert_eq!(decide(&s), Decision::Keep);
+        // This robot in a narrow place: the paper's test, so it gives way.
+        s.narrow = Some(Passage {
+            here: true,
+            at: &open,
+        });
+        assert!(matches!(decide(&s), Decision::Override(_)));
+        // The neighbour in one (x > 0.3): the same, so both robots of the pair judge alike.
+        let ahead = |p: (f32, f32)| p.0 > 0.3;
+        s.narrow = Some(Passage {
+            here: false,
+            at: &ahead,
+        });
+        assert!(matches!(decide(&s), Decision::Override(_)));
     }
 
     #[test]

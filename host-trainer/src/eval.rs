@@ -1164,48 +1164,49 @@ mod tests {
         assert!(!dir.path().join("late").exists());
     }
 
+    /// One 5-minute run of `n` robots on the crowd scenario `kind` (seed 1), driven by the
+    /// shielded advisor of configs/general.toml on the known map, with `sets` changed.
+    fn advisor_crowd(kind: sim_host::scenario::Kind, n: usize, sets: &[&str]) -> EvalResult {
+        let dir = tempfile::tempdir().unwrap();
+        let map = dir.path().join("scene.toml");
+        std::fs::write(&map, sim_host::scenario::generate(kind, n, 1).unwrap()).unwrap();
+        let general = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/general.toml");
+        let mut all = vec![
+            "run.validate_maps=[]".to_string(),
+            format!("robots.count={n}"),
+        ];
+        all.extend(sets.iter().map(|s| s.to_string()));
+        let cfg = ExperimentConfig::load(&general, &all).unwrap();
+        let learner = make_learner(&cfg.learner, cfg.robots.count, 1).unwrap();
+        let opts = EvalOptions {
+            map,
+            start_set: Some("crowd".into()),
+            runs: 1,
+            minutes: 5.0,
+            seed: Some(1),
+            limit_from: LimitFrom::Attempt,
+            agents: None,
+            driver: EvalDriver::Advice,
+            attempt_limit: None,
+            prior_map: Some(true),
+            snapshots: None,
+        };
+        let r = evaluate(learner.as_ref(), &cfg, &opts, None).unwrap();
+        eprintln!(
+            "{kind:?} {n} {sets:?}: {} goals, {} timeouts, {} collisions",
+            r.goals, r.timeouts, r.collisions
+        );
+        r
+    }
+
     #[test]
     fn passage_priority_lets_more_of_the_advisors_doorway_swap_through() {
-        // Eight robots swap rooms through the 1 m door of `sim-host scenario`, driven by the
-        // shielded advisor of configs/general.toml on the known map, one 5-minute run; the same
-        // with a robot in the door having priority over robots outside it
-        // (`collision.passage_reach`, docs/agent-core.md "Stand-offs in crowds").
-        let dir = tempfile::tempdir().unwrap();
-        let map = dir.path().join("doorway.toml");
-        let text = sim_host::scenario::generate(sim_host::scenario::Kind::Doorway, 8, 1).unwrap();
-        std::fs::write(&map, text).unwrap();
-        let general = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/general.toml");
-        let test = |sets: &[&str]| {
-            let mut all = vec!["run.validate_maps=[]".to_string(), "robots.count=8".into()];
-            all.extend(sets.iter().map(|s| s.to_string()));
-            let cfg = ExperimentConfig::load(&general, &all).unwrap();
-            let learner = make_learner(&cfg.learner, cfg.robots.count, 1).unwrap();
-            let opts = EvalOptions {
-                map: map.clone(),
-                start_set: Some("crowd".into()),
-                runs: 1,
-                minutes: 5.0,
-                seed: Some(1),
-                limit_from: LimitFrom::Attempt,
-                agents: None,
-                driver: EvalDriver::Advice,
-                attempt_limit: None,
-                prior_map: Some(true),
-                snapshots: None,
-            };
-            evaluate(learner.as_ref(), &cfg, &opts, None).unwrap()
-        };
-        let off = test(&[]);
-        let on = test(&["agent.collision.passage_reach=2"]);
-        eprintln!(
-            "off: {} goals, {} timeouts, {:?}; on: {} goals, {} timeouts, {:?}",
-            off.goals,
-            off.timeouts,
-            off.median_team_success,
-            on.goals,
-            on.timeouts,
-            on.median_team_success
-        );
+        // Eight robots swap rooms through the 1 m door; the same with a robot in the door having
+        // priority over robots outside it (`collision.passage_reach`, docs/agent-core.md
+        // "Stand-offs in crowds").
+        let door = sim_host::scenario::Kind::Doorway;
+        let off = advisor_crowd(door, 8, &[]);
+        let on = advisor_crowd(door, 8, &["agent.collision.passage_reach=2"]);
         // Measured: 23 goals and 6 step limits (79.3 %) without, 27 and 3 (90.0 %) with it.
         assert_eq!((off.collisions, on.collisions), (0, 0));
         assert!(on.goals > off.goals && on.timeouts < off.timeouts);
@@ -1214,6 +1215,31 @@ mod tests {
             "{:?}",
             on.median_team_success
         );
+    }
+
+    #[test]
+    fn closing_only_in_the_open_keeps_the_papers_test_in_the_corridor() {
+        // `collision.closing_only` with `closing_only_reach = 4`: the 2 m corridor is narrow
+        // everywhere, so its run is the paper's rule exactly; the circle's open room has no narrow
+        // place, so its run is closing_only's exactly (docs/agent-core.md, "Stand-offs in crowds").
+        use sim_host::scenario::Kind;
+        let only = "agent.collision.closing_only=true";
+        let open = [only, "agent.collision.closing_only_reach=4"];
+        let key = |r: &EvalResult| (r.goals, r.timeouts, r.collisions);
+        let paper = advisor_crowd(Kind::Corridor, 16, &[]);
+        let everywhere = advisor_crowd(Kind::Corridor, 16, &[only]);
+        let in_the_open = advisor_crowd(Kind::Corridor, 16, &open);
+        // Measured: 16 goals and 25 step limits with the paper's rule and in the open, 13 and 27
+        // with closing_only everywhere.
+        assert_eq!(key(&in_the_open), key(&paper));
+        assert_ne!(key(&everywhere), key(&paper));
+        let paper = advisor_crowd(Kind::Circle, 16, &[]);
+        let everywhere = advisor_crowd(Kind::Circle, 16, &[only]);
+        let in_the_open = advisor_crowd(Kind::Circle, 16, &open);
+        // Measured: 50 goals and 6 step limits with the paper's rule, 55 and 2 with either.
+        assert_eq!(key(&in_the_open), key(&everywhere));
+        assert!(everywhere.goals > paper.goals && everywhere.timeouts < paper.timeouts);
+        assert_eq!(everywhere.collisions, 0);
     }
 
     #[test]

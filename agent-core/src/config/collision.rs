@@ -60,6 +60,18 @@ pub struct CollisionConfig {
     /// Coarse cells around a passage cell that count as in the passage (1: the robot keeps its
     /// priority in the door's mouth).
     pub passage_grow: u8,
+    /// `closing_only` in the open only: a place of the known map with blocked coarse cells on
+    /// both sides within this many cells (as `passage_reach`; 4: a free width of up to 7 coarse
+    /// cells, about 2 m), or within `closing_only_grow` cells of one, is narrow, and for a pair of
+    /// which either robot is in a narrow place the paper's test applies. 0 = `closing_only`
+    /// everywhere. In the open, a neighbour driving away or alongside cannot reach the robot;
+    /// in a bottleneck, giving way to it early keeps the way clear. Needs the known map and
+    /// global planning (`AdviceConfig::global_plan`: its coarse grid). Deviation, docs/agent-core.md
+    /// ("Stand-offs in crowds").
+    pub closing_only_reach: u8,
+    /// Coarse cells around a narrow cell that count as narrow (3: about 1 m, a door's mouth and
+    /// the robots queueing at it).
+    pub closing_only_grow: u8,
 }
 
 /// The point set a yielding robot's kNN scoring keeps away from (Phase 3).
@@ -100,5 +112,7 @@ impl CollisionConfig {
         standoff_progress_m: 0.3,
         passage_reach: 0,
         passage_grow: 1,
+        closing_only_reach: 0,
+        closing_only_grow: 3,
     };
 }

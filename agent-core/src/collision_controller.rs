@@ -145,7 +145,8 @@ pub struct Situation<'a> {
     pub narrow: Option<Passage<'a>>,
 }
 
-/// Passage priority's view of the known map for one decision.
+/// A view of the known map's passages (or narrow places) for one decision: passage priority's
+/// and `closing_only`'s in the open.
 #[derive(Clone, Copy)]
 pub struct Passage<'a> {
     /// Whether this robot (its current position) is in a passage, judged once per decision.
@@ -183,8 +184,9 @@ fn conflicting(s: &Situation<'_>, own: (f32, f32), n: &Neighbour) -> bool {
     // NaN compares false: a neighbour whose distances are not numbers is no conflict.
     dist(own, n.pred) <= s.safe_distance
         && (!s.closing_only
-            || s.narrow.is_some_and(|w| w.here || (w.at)(n.pos))
-            || dist_sq(own, n.pred) < dist_sq((s.pose.x, s.pose.y), n.pos))
+            || dist_sq(own, n.pred) < dist_sq((s.pose.x, s.pose.y), n.pos)
+            // Not closing in: still a conflict in a narrow place (the map only looked up here).
+            || s.narrow.is_some_and(|w| w.here || (w.at)(n.pos)))
 }
 
 /// True when this robot gives way to `n`. With passage priority a robot in a passage has
@@ -278,15 +280,20 @@ pub fn best_action(s: &Situation<'_>) -> u8 {
 fn yielded_best(s: &Situation<'_>, at: impl Fn(u8) -> Pose2) -> u8 {
     let own = at(s.chosen);
     let own = (own.x, own.y);
-    let mut best = (s.chosen, f32::NEG_INFINITY);
-    for a in 0..N_ACTIONS as u8 {
-        let q = at(a);
-        let mut d2 = f32::INFINITY;
-        for n in s.neighbours.iter().filter(|n| in_conflict(s, own, n)) {
+    let q: [Pose2; N_ACTIONS] = core::array::from_fn(|a| at(a as u8));
+    // Each action's squared distance to the nearest such position; which neighbours are in
+    // conflict does not depend on the action, so each is judged once.
+    let mut d2 = [f32::INFINITY; N_ACTIONS];
+    for n in s.neighbours.iter().filter(|n| in_conflict(s, own, n)) {
+        for (d, q) in d2.iter_mut().zip(&q) {
             for p in [n.pos, n.pred] {
-                d2 = crate::fmath::min(d2, dist_sq((q.x, q.y), p));
+                *d = crate::fmath::min(*d, dist_sq((q.x, q.y), p));
             }
         }
+    }
+    let mut best = (s.chosen, f32::NEG_INFINITY);
+    for (a, d2) in d2.into_iter().enumerate() {
+        let a = a as u8;
         if d2.is_finite() && d2 > best.1 {
             best = (a, d2);
         }

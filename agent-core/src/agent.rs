@@ -812,7 +812,9 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
                 .advise(&cfg, &pose, &frame.ranges, frame.goal, &preds[..np]);
         }
         match cfg.driver {
-            Driver::ScriptedGoToGoal | Driver::Orca => go_to_goal(&pose, frame.goal),
+            Driver::ScriptedGoToGoal | Driver::Orca | Driver::OrcaUnicycle => {
+                go_to_goal(&pose, frame.goal)
+            }
             _ => policy_action.unwrap_or_else(|| {
                 heading_action(
                     heading_error(&pose, frame.goal),
@@ -843,7 +845,7 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
                 None => (advised, ActionSource::NoPolicyAdvice),
             },
             Driver::Advice => (advised, ActionSource::Advice),
-            Driver::ScriptedGoToGoal | Driver::Orca => {
+            Driver::ScriptedGoToGoal | Driver::Orca | Driver::OrcaUnicycle => {
                 (go_to_goal(&frame.pose, frame.goal), ActionSource::Scripted)
             }
             Driver::Random => (

@@ -40,6 +40,9 @@ pub enum Driver {
     /// baseline, not robot firmware: the host (sim-host `orca`) replaces the action with ORCA's;
     /// agent-core itself drives as `ScriptedGoToGoal` (what a robot running this firmware alone does).
     Orca,
+    /// The ORCA baseline with a continuous unicycle command (speed 0-0.15 m/s, turn rate up to
+    /// 1.5 rad/s, stopping included) instead of the nearest Table I action; host-side as `Orca`.
+    OrcaUnicycle,
     /// A uniformly random action every step, from the exploration RNG (seeded by `seed`): the
     /// chance baseline of `host-trainer eval --driver random`.
     Random,

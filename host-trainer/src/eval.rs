@@ -137,8 +137,13 @@ pub enum EvalDriver {
     Advice,
     /// A uniformly random action every step (the robots' exploration RNG, seeded by the run).
     Random,
-    /// The ORCA baseline, computed by the sim for every robot (no policy, no advisor).
+    /// The ORCA baseline, computed by the sim for every robot (no policy, no advisor), on the
+    /// five Table I actions.
     Orca,
+    /// The same ORCA with continuous unicycle commands (stopping included) within the body's
+    /// speed and turn-rate limits (docs/sim.md, "ORCA baseline").
+    #[serde(rename = "orca-unicycle")]
+    OrcaUnicycle,
 }
 
 impl EvalDriver {
@@ -149,6 +154,7 @@ impl EvalDriver {
             EvalDriver::Advice => "advice",
             EvalDriver::Random => "random",
             EvalDriver::Orca => "orca",
+            EvalDriver::OrcaUnicycle => "orca-unicycle",
         }
     }
 
@@ -158,6 +164,7 @@ impl EvalDriver {
             EvalDriver::Advice => agent_core::Driver::Advice,
             EvalDriver::Random => agent_core::Driver::Random,
             EvalDriver::Orca => agent_core::Driver::Orca,
+            EvalDriver::OrcaUnicycle => agent_core::Driver::OrcaUnicycle,
         }
     }
 }
@@ -170,13 +177,15 @@ impl core::str::FromStr for EvalDriver {
             EvalDriver::Advice,
             EvalDriver::Random,
             EvalDriver::Orca,
+            EvalDriver::OrcaUnicycle,
         ]
         .into_iter()
         .find(|d| d.name() == s)
         .ok_or_else(|| {
             format!(
                 "{s:?}: `policy` (the learned policy), `advice` (its advisor alone), `random` (a \
-                 uniformly random action) or `orca` (the ORCA baseline) accepted"
+                 uniformly random action), `orca` (the ORCA baseline on the five actions) or \
+                 `orca-unicycle` (ORCA with continuous unicycle commands) accepted"
             )
         })
     }
@@ -518,7 +527,7 @@ pub fn evaluate(
     agent.driver = opts.driver.agent_driver();
     let prior = opts.prior_map.unwrap_or(cfg.map.prior);
     agent.advice.global_plan = prior || (opts.prior_map.is_none() && cfg.agent.advice.global_plan);
-    if opts.driver == EvalDriver::Orca {
+    if matches!(opts.driver, EvalDriver::Orca | EvalDriver::OrcaUnicycle) {
         // The sim replaces every action with ORCA's: the robot's own advisor, collision
         // controller and shield would only cost time and name themselves as the source of
         // actions they did not choose.
@@ -1029,6 +1038,15 @@ mod tests {
         assert!("chance".parse::<EvalDriver>().is_err());
         assert_eq!("random".parse::<EvalDriver>(), Ok(EvalDriver::Random));
         assert_eq!("orca".parse::<EvalDriver>(), Ok(EvalDriver::Orca));
+        assert_eq!(
+            "orca-unicycle".parse::<EvalDriver>(),
+            Ok(EvalDriver::OrcaUnicycle)
+        );
+        // The command line and results.json spell it alike.
+        assert_eq!(
+            serde_json::to_string(&EvalDriver::OrcaUnicycle).unwrap(),
+            "\"orca-unicycle\""
+        );
     }
 
     #[test]
@@ -1114,10 +1132,19 @@ mod tests {
         // No goal: no data, never 0 s.
         let short = EvalOptions {
             minutes: 0.05,
-            ..opts
+            ..opts.clone()
         };
         let r = evaluate(learner.as_ref(), &cfg, &short, None).unwrap();
         assert_eq!((r.goals, r.mean_time_to_goal_s), (0, None));
+        // The same test on unicycle commands: its own driver, no collision, every robot across.
+        let uni = EvalOptions {
+            driver: EvalDriver::OrcaUnicycle,
+            ..opts
+        };
+        let r = evaluate(learner.as_ref(), &cfg, &uni, None).unwrap();
+        assert_eq!(r.driver, EvalDriver::OrcaUnicycle);
+        assert_eq!(r.collisions, 0);
+        assert!(r.goals >= 4, "{} goals", r.goals);
     }
 
     #[test]

@@ -2,7 +2,7 @@
 //!
 //! - `train --config PATH [--budget-minutes M] [--resume] [--name N]`: trains, evaluates, writes the report;
 //! - `eval --checkpoint DIR --map PATH [--start-set K] --runs 5 --minutes 5 [--agents N]
-//!   [--driver policy|advice|random|orca] [--attempt-limit fixed|path] [--use-checkpoint best|last]
+//!   [--driver policy|advice|random|orca|orca-unicycle] [--attempt-limit fixed|path] [--use-checkpoint best|last]
 //!   [--json]`: the paper's test protocol;
 //! - `bench [--json]`: learner update throughput;
 //! - `bench-transport [--json]`: shared-memory transport latency and throughput;
@@ -112,8 +112,9 @@ enum Cmd {
         #[arg(long)]
         agents: Option<usize>,
         /// What drives the robots: `policy` (the learned policy), `advice` (its self-advice
-        /// alone), `random` (a uniformly random action every step) or `orca` (the ORCA
-        /// baseline, computed by the sim); same goals and seeds.
+        /// alone), `random` (a uniformly random action every step), `orca` (the ORCA
+        /// baseline, computed by the sim, on the five actions) or `orca-unicycle` (the same
+        /// ORCA with continuous unicycle commands, stopping included); same goals and seeds.
         #[arg(long, default_value = "policy")]
         driver: host_trainer::eval::EvalDriver,
         /// Step limit of each goal attempt: `fixed` (500 steps, the paper's) or `path` (scaled

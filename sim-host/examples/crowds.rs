@@ -1,7 +1,7 @@
 //! Crowd scenarios under one driver: per scenario and robot count, collisions, robots that reached
 //! their goal, and the step by which the last one did (docs/sim.md, "Crowd scenarios").
 //!
-//! `cargo run --release -p sim-host --example crowds -- [orca|scripted-cc|advice] [MAX_STEPS] [SEEDS]`
+//! `cargo run --release -p sim-host --example crowds -- [orca|orca-unicycle|scripted-cc|advice] [MAX_STEPS] [SEEDS]`
 //! (`scripted-cc`: agent-core's go-to-goal driver with the Phase 3 collision controller.)
 use agent_core::{AdviceConfig, AgentConfig, Driver, ExploreConfig};
 use sim_host::scenario::{self, Kind};
@@ -14,8 +14,12 @@ fn main() {
     let max_steps: u64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(2000);
     let seeds: u64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(1);
     let agent = match which {
-        "orca" => AgentConfig {
-            driver: Driver::Orca,
+        "orca" | "orca-unicycle" => AgentConfig {
+            driver: if which == "orca" {
+                Driver::Orca
+            } else {
+                Driver::OrcaUnicycle
+            },
             advice: AdviceConfig::OFF,
             ..AgentConfig::default()
         },
@@ -29,7 +33,7 @@ fn main() {
             ..AgentConfig::default()
         },
         other => {
-            eprintln!("unknown driver {other:?}: orca, scripted-cc or advice");
+            eprintln!("unknown driver {other:?}: orca, orca-unicycle, scripted-cc or advice");
             std::process::exit(2);
         }
     };

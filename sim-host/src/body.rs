@@ -42,6 +42,16 @@ pub fn action_velocity(a: u8) -> (f32, f32) {
     shared::actions::velocity(a)
 }
 
+/// The fastest action's speed, m/s (Table I, action 2): the body's speed limit.
+pub fn max_speed() -> f32 {
+    ACTIONS.iter().map(|a| a.0).fold(0.0, f32::max)
+}
+
+/// The sharpest turn rate, rad/s (Table I, actions 0 and 4): the body's turn-rate limit.
+pub fn max_turn_rate() -> f32 {
+    ACTIONS.iter().map(|a| a.1.abs()).fold(0.0, f32::max)
+}
+
 /// Exact unicycle motion: constant (v, w) for `dt` seconds from `p`.
 ///
 /// x' = x + v/w (sin(th + w dt) - sin th), y' = y - v/w (cos(th + w dt) - cos th),

@@ -71,8 +71,10 @@ enum DriverArg {
     Scripted,
     Advice,
     Policy,
-    /// The host-side ORCA baseline.
+    /// The host-side ORCA baseline on the five actions.
     Orca,
+    /// The host-side ORCA baseline with continuous unicycle commands.
+    OrcaUnicycle,
 }
 
 #[derive(Subcommand)]
@@ -258,6 +260,7 @@ fn run(cli: Cli) -> Result<()> {
                 DriverArg::Advice => Some(agent_core::Driver::Advice),
                 DriverArg::Policy => Some(agent_core::Driver::Policy),
                 DriverArg::Orca => Some(agent_core::Driver::Orca),
+                DriverArg::OrcaUnicycle => Some(agent_core::Driver::OrcaUnicycle),
             };
             let img = match drv {
                 None => {

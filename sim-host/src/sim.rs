@@ -18,7 +18,7 @@ use crate::frames::FrameBatch;
 use crate::generate::WorldSchedule;
 use crate::geometry::v2;
 use crate::map::Map;
-use crate::orca::{Orca, OrcaParams};
+use crate::orca::{Orca, OrcaCommand, OrcaParams, Tracking};
 use crate::radio::Radio;
 use crate::rng::Rng;
 use crate::world::{stream, Event, World, WorldError};
@@ -88,9 +88,12 @@ pub struct Sim {
     run_id: u64,
     seed: u64,
     worlds: Option<Worlds>,
-    /// The host-side ORCA baseline, when the agents' driver is `Driver::Orca`.
+    /// The host-side ORCA baseline, when the agents' driver is `Driver::Orca` or
+    /// `Driver::OrcaUnicycle`.
     orca: Option<Box<Orca>>,
-    orca_actions: Vec<u8>,
+    orca_commands: Vec<OrcaCommand>,
+    /// The bodies' (v, w) this step, when ORCA drives them.
+    velocities: Vec<(f32, f32)>,
     /// Frames all robots rejected so far (`DropCounters::rejected`).
     rejected: u64,
     /// The step it started at ([`Sim::start_at`]).
@@ -153,11 +156,16 @@ impl Sim {
                 Box::new(Agent::new(c, Box::new(PolicyStorage::new())))
             })
             .collect();
-        let orca = (agent.driver == Driver::Orca)
-            .then(|| Box::new(Orca::new(map, &world, OrcaParams::default())));
+        let tracking = match agent.driver {
+            Driver::Orca => Some(Tracking::NearestAction),
+            Driver::OrcaUnicycle => Some(Tracking::Unicycle),
+            _ => None,
+        };
+        let orca = tracking.map(|t| Box::new(Orca::new(map, &world, OrcaParams::of(t), t)));
         Ok(Sim {
             orca,
-            orca_actions: vec![2; n],
+            orca_commands: vec![OrcaCommand::default(); n],
+            velocities: vec![(0.0, 0.0); n],
             radio: Radio::new(&cfg.radio, n, Rng::stream(seed, stream::RADIO, 0)),
             world,
             agents,
@@ -250,7 +258,7 @@ impl Sim {
         } = &mut self.radio;
         let mut inbox: Vec<&[u8]> = Vec::with_capacity(cloud.len() + 8);
         if let Some(o) = &mut self.orca {
-            o.actions(&self.world, &mut self.orca_actions);
+            o.commands(&self.world, &mut self.orca_commands);
         }
         for i in 0..self.agents.len() {
             let frame = frame_of(&self.world, i);
@@ -260,7 +268,9 @@ impl Sim {
             let mut res = self.agents[i].step(&frame, &inbox, &mut self.outbox);
             if self.orca.is_some() {
                 // The host-side baseline replaces the agent's action (docs/sim.md, "ORCA").
-                res.action = self.orca_actions[i];
+                let c = self.orca_commands[i];
+                res.action = c.action;
+                self.velocities[i] = (c.v, c.w);
             }
             self.actions[i] = res.action;
             self.rejected = self
@@ -287,7 +297,12 @@ impl Sim {
         }
         // Positions at send time are those the frames were built from (before moving).
         self.radio.end_step(t, self.world.index());
-        self.world.step(&self.actions, &mut out.events);
+        if self.orca.is_some() {
+            self.world
+                .step_velocities(&self.velocities, &mut out.events);
+        } else {
+            self.world.step(&self.actions, &mut out.events);
+        }
         out.step = self.world.time();
     }
 

@@ -312,9 +312,33 @@ impl World {
     /// Advances every robot by one control period; `actions[i]` is robot i's
     /// action (missing or invalid: drive straight). Appends what happened to `events`.
     pub fn step(&mut self, actions: &[u8], events: &mut Vec<Event>) {
+        self.advance(
+            |i| body::action_velocity(actions.get(i).copied().unwrap_or(shared::actions::STRAIGHT)),
+            events,
+        );
+    }
+
+    /// As [`World::step`] for bodies driven by continuous unicycle commands: `velocities[i]` is
+    /// robot i's (v m/s, w rad/s), held to the body's limits (0 <= v <= the fastest action's
+    /// speed, |w| <= the sharpest turn: a body that cannot reverse); missing or not a number:
+    /// drive straight, as an unknown action does.
+    pub fn step_velocities(&mut self, velocities: &[(f32, f32)], events: &mut Vec<Event>) {
+        let (vmax, wmax) = (body::max_speed(), body::max_turn_rate());
+        self.advance(
+            |i| match velocities.get(i) {
+                Some(&(v, w)) if v.is_finite() && w.is_finite() => {
+                    (v.clamp(0.0, vmax), w.clamp(-wmax, wmax))
+                }
+                _ => body::action_velocity(shared::actions::STRAIGHT),
+            },
+            events,
+        );
+    }
+
+    fn advance(&mut self, velocity: impl Fn(usize) -> (f32, f32), events: &mut Vec<Event>) {
         self.t += 1;
         for (i, r) in self.robots.iter_mut().enumerate() {
-            let (v, w) = body::action_velocity(actions.get(i).copied().unwrap_or(2));
+            let (v, w) = velocity(i);
             r.pose = body::integrate(r.pose, v, w, CONTROL_PERIOD);
             r.ep_steps += 1;
             r.local_step = r.local_step.wrapping_add(1);

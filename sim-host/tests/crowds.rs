@@ -1,6 +1,6 @@
 //! Crowd scenarios (`sim_host::scenario`) driven by the host-side ORCA baseline
-//! (`agent_core::Driver::Orca`, `sim_host::orca`) and by the shielded advisor: collisions and
-//! arrivals.
+//! (`agent_core::Driver::Orca` and `OrcaUnicycle`, `sim_host::orca`) and by the shielded advisor:
+//! collisions and arrivals.
 
 use agent_core::{AdviceConfig, AgentConfig, CollisionConfig, Driver, ExploreConfig, ShieldConfig};
 use sim_host::scenario::{self, Kind};
@@ -82,6 +82,49 @@ fn orca_swaps_4_robots_through_a_doorway_without_collisions() {
         o.first_goal.iter().all(|g| g.is_some_and(|s| s <= 200)),
         "{o:?}"
     );
+}
+
+fn orca_unicycle() -> AgentConfig {
+    AgentConfig {
+        driver: Driver::OrcaUnicycle,
+        ..orca()
+    }
+}
+
+#[test]
+fn orca_on_unicycle_commands_crosses_circles_and_the_doorway_without_collisions() {
+    // Four robots facing each other across the centre: without the right bias of the preferred
+    // velocity they stop there for good (measured over seeds 1-3 with the five actions' margin:
+    // none arrived within 2,000 steps); keeping right, they pass one another.
+    let o = run(Kind::Circle, 4, 1, &orca_unicycle(), 1500);
+    eprintln!("circle 4 {o:?}");
+    assert_eq!(o.collisions, 0, "{o:?}");
+    // Measured: every robot there by step 103 (on the five actions: 115).
+    assert!(
+        o.first_goal.iter().all(|g| g.is_some_and(|s| s <= 150)),
+        "{o:?}"
+    );
+    let o = run(Kind::Circle, 8, 1, &orca_unicycle(), 1500);
+    eprintln!("circle 8 {o:?}");
+    assert_eq!(o.collisions, 0, "{o:?}");
+    // Measured: every robot there by step 108 (on the five actions: 126).
+    assert!(
+        o.first_goal.iter().all(|g| g.is_some_and(|s| s <= 160)),
+        "{o:?}"
+    );
+    // Eight robots swapping through the 1 m door, where the five actions collide (measured
+    // there: 16 collisions over seeds 1-3): none, all through, more slowly (measured: by step
+    // 724; on the five actions by 291).
+    let o = run(Kind::Doorway, 8, 1, &orca_unicycle(), 1500);
+    eprintln!("doorway 8 {o:?}");
+    assert_eq!(o.collisions, 0, "{o:?}");
+    assert!(
+        o.first_goal.iter().all(|g| g.is_some_and(|s| s <= 900)),
+        "{o:?}"
+    );
+    let a = run(Kind::Hall, 8, 5, &orca_unicycle(), 300);
+    let b = run(Kind::Hall, 8, 5, &orca_unicycle(), 300);
+    assert_eq!(format!("{a:?}"), format!("{b:?}"), "deterministic per seed");
 }
 
 #[test]

@@ -469,3 +469,29 @@ fn path_attempt_limit_keeps_500_steps_on_a_short_straight_path() {
     assert_eq!(slack(2.0), 500);
     assert!((600..700).contains(&slack(3.0)), "{}", slack(3.0));
 }
+
+#[test]
+fn continuous_commands_are_held_to_the_bodys_limits() {
+    // Robot 0 of env1 at (2, 1.8) facing -x; one step per command from the start pose.
+    let m = env("env1.toml");
+    let after = |cmd: (f32, f32)| {
+        let mut w = World::new(&m, &SimConfig::default(), 2, 1).unwrap();
+        w.step_velocities(&[cmd, (0.0, 0.0)], &mut Vec::new());
+        let p = w.sensed(0).pose;
+        (p.x, p.y, p.yaw)
+    };
+    let actions = |a: u8| {
+        let mut w = World::new(&m, &SimConfig::default(), 2, 1).unwrap();
+        w.step(&[a, 2], &mut Vec::new());
+        let p = w.sensed(0).pose;
+        (p.x, p.y, p.yaw)
+    };
+    // Within the limits a command is a Table I action's arc when it equals one.
+    assert_eq!(after((0.12, 1.5)), actions(0));
+    // Faster than 0.15 m/s or sharper than 1.5 rad/s: the limits; backwards: standing still.
+    assert_eq!(after((1.0, 9.0)), after((0.15, 1.5)));
+    assert_eq!(after((-0.1, 0.0)), (2.0, 1.8, after((0.0, 0.0)).2));
+    // Not a number: straight on, as an unknown action.
+    assert_eq!(after((f32::NAN, 0.0)), actions(2));
+    assert_eq!(after((0.1, f32::INFINITY)), actions(2));
+}

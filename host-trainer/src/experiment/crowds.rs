@@ -6,7 +6,7 @@
 //! `configs/experiments/transfer.toml`: its variants, train config, budget and seeds), so the two
 //! experiments test the same policies; `--trained DIR` tests the runs an earlier `experiment
 //! transfer` wrote to `DIR/runs/` instead of training again. Every trained checkpoint, and every
-//! `[[baseline]]` driver (ORCA, the advisor alone) with the first variant's checkpoint of the same
+//! `[[baseline]]` driver (ORCA on the five actions or on unicycle commands, the advisor alone) with the first variant's checkpoint of the same
 //! seed for its config, is tested on every scenario with every robot count of `[[protocol]]`
 //! (runs x minutes per robot count; the policy frozen and quantised, as `eval`). The scenario of
 //! test seed `k` is generated with seed `k` (it moves the random starts and goals of `hall` and
@@ -176,9 +176,13 @@ pub fn load_plan(kind: &str) -> anyhow::Result<CrowdsPlan> {
         );
     }
     for b in &plan.baseline {
-        if !matches!(b.driver.as_str(), "advice" | "orca" | "random") {
+        let untrained = b
+            .driver
+            .parse::<host_trainer::eval::EvalDriver>()
+            .is_ok_and(|d| d != host_trainer::eval::EvalDriver::Policy);
+        if !untrained {
             bail!(
-                "{at}: baseline {}: driver {:?}; accepted: advice, orca, random",
+                "{at}: baseline {}: driver {:?}; accepted: advice, orca, orca-unicycle, random",
                 b.name,
                 b.driver
             );
@@ -502,6 +506,35 @@ pub fn run(opts: &Options) -> anyhow::Result<()> {
     write_outputs(&out, &results)?;
     eprintln!("report: {}", out.join("report.md").display());
     Ok(())
+}
+
+/// The report's sentence on the untrained drivers among the methods, in column order.
+fn baselines_sentence(r: &CrowdsResults) -> String {
+    let words = |driver: &str| match driver {
+        "orca" => "the sim's host-side ORCA on the five actions",
+        "orca-unicycle" => {
+            "the same ORCA on continuous unicycle commands within the body's speed and turn-rate \
+             limits, stopping included"
+        }
+        "advice" => "the self-advice action with the collision controller, as configured",
+        "random" => "a uniformly random action every step",
+        _ => "an untrained driver",
+    };
+    let named: Vec<String> = r
+        .methods
+        .iter()
+        .filter_map(|m| {
+            let t = r.tests.iter().find(|t| &t.method == m)?;
+            (t.driver != "policy").then(|| format!("{m} ({})", words(&t.driver)))
+        })
+        .collect();
+    if named.is_empty() {
+        return "No baselines without training.".into();
+    }
+    format!(
+        "Baselines without training: {}; each uses the first variant's config and the same seeds.",
+        named.join(", ")
+    )
 }
 
 fn show_pct(v: Option<f64>) -> String {
@@ -947,17 +980,15 @@ pub fn render_report(r: &CrowdsResults, figs: &[String]) -> String {
     let _ = writeln!(
         s,
         "Plan `{}`{}: {trained}, on the generated worlds of `{}` with {} robots; {} seed(s)), \
-         tested on the crowd scenarios of `sim-host scenario` with 4 to 64 robots. Baselines \
-         without training: ORCA (the sim's host-side ORCA on the five actions) and the advisor \
-         alone (the self-advice action with the collision controller, as configured); both use \
-         the first variant's config and the same seeds. The scenario of seed k is generated with \
-         seed k (it moves the random starts and goals of hall and warehouse; circle, doorway and \
-         corridor are fixed scenes).\n",
+         tested on the crowd scenarios of `sim-host scenario` with 4 to 64 robots. {} The \
+         scenario of seed k is generated with seed k (it moves the random starts and goals of \
+         hall and warehouse; circle, doorway and corridor are fixed scenes).\n",
         r.plan,
         if r.quick { " (--quick)" } else { "" },
         r.train_config,
         r.trained_robots,
         r.seeds,
+        baselines_sentence(r),
     );
     let limit = if r.attempt_slack > 1.0 {
         let beyond = 18.75 / f64::from(r.attempt_slack);
@@ -1262,6 +1293,17 @@ mod tests {
     #[test]
     fn report_shows_cells_cannot_run_no_data_and_goals() {
         let md = render_report(&synthetic(), &[]);
+        // The untrained drivers are named from the tests, the trained methods are not.
+        assert!(
+            md.contains(
+                "Baselines without training: orca (the sim's host-side ORCA on the five \
+                 actions); each uses"
+            ),
+            "{md}"
+        );
+        let mut none = synthetic();
+        none.tests.retain(|t| t.driver == "policy");
+        assert!(render_report(&none, &[]).contains("No baselines without training."));
         // Seeds 92, 94, 96%: median 94%.
         assert!(
             md.contains(
@@ -1376,7 +1418,7 @@ mod tests {
         assert_eq!(ns, [4, 8, 16, 32, 64]);
         assert_eq!(plan.scenarios.len(), Kind::ALL.len());
         let drivers: Vec<&str> = plan.baseline.iter().map(|b| b.driver.as_str()).collect();
-        assert_eq!(drivers, ["orca", "advice"]);
+        assert_eq!(drivers, ["orca", "orca-unicycle", "advice"]);
         assert_eq!(plan.attempt_slack, 2.0);
         // Tests of another attempt limit are not added to.
         let mut done = synthetic();
@@ -1462,7 +1504,10 @@ mod tests {
             "{base}scenarios = [\"hall\"]\n[[protocol]]\nrobots = 4\nruns = 1\nminutes = 1.0\n\
              [[baseline]]\nname = \"b\"\ndriver = \"rvo\"\n"
         ));
-        assert!(e.contains("accepted: advice, orca, random"), "{e}");
+        assert!(
+            e.contains("accepted: advice, orca, orca-unicycle, random"),
+            "{e}"
+        );
         let e = write(&format!(
             "{base}attempt_slack = 0.5\nscenarios = [\"hall\"]\n[[protocol]]\nrobots = 4\nruns = 1\nminutes = 1.0\n"
         ));

@@ -23,9 +23,10 @@
 //! What drives ([`EvalDriver`]): the learned policy, its own advisor alone (the self-advice
 //! action a^j, `agent_core::Driver::Advice`), chance (a uniformly random action every step,
 //! `agent_core::Driver::Random`) or the host-side ORCA baseline (`agent_core::Driver::Orca`: the
-//! sim replaces every robot's action with ORCA's, docs/sim.md); the collision controller acts on
-//! the first three drivers' actions as configured, and goals and seeds are the same, so all four
-//! compare one to one.
+//! sim replaces every robot's action with ORCA's, docs/sim.md; `OrcaUnicycle`: the same ORCA
+//! driving continuous unicycle commands); the collision controller acts on the first three
+//! drivers' actions as configured, and goals and seeds are the same, so all of them compare one
+//! to one.
 //! [`EvalOptions::agents`] tests any number of robots with the shared policy (a per-robot
 //! learner, STAPP, has one policy per trained robot: at most that many).
 //!

@@ -93,35 +93,27 @@ fn orca_unicycle() -> AgentConfig {
 
 #[test]
 fn orca_on_unicycle_commands_crosses_circles_and_the_doorway_without_collisions() {
+    // Seed 1, no collision, every robot at its goal by step `by`.
+    let all_there_by = |kind, n, by| {
+        let o = run(kind, n, 1, &orca_unicycle(), 1500);
+        eprintln!("{kind:?} {n} {o:?}");
+        assert_eq!(o.collisions, 0, "{o:?}");
+        assert!(
+            o.first_goal.iter().all(|g| g.is_some_and(|s| s <= by)),
+            "{o:?}"
+        );
+    };
     // Four robots facing each other across the centre: without the right bias of the preferred
     // velocity they stop there for good (measured over seeds 1-3 with the five actions' margin:
-    // none arrived within 2,000 steps); keeping right, they pass one another.
-    let o = run(Kind::Circle, 4, 1, &orca_unicycle(), 1500);
-    eprintln!("circle 4 {o:?}");
-    assert_eq!(o.collisions, 0, "{o:?}");
-    // Measured: every robot there by step 103 (on the five actions: 115).
-    assert!(
-        o.first_goal.iter().all(|g| g.is_some_and(|s| s <= 150)),
-        "{o:?}"
-    );
-    let o = run(Kind::Circle, 8, 1, &orca_unicycle(), 1500);
-    eprintln!("circle 8 {o:?}");
-    assert_eq!(o.collisions, 0, "{o:?}");
-    // Measured: every robot there by step 108 (on the five actions: 126).
-    assert!(
-        o.first_goal.iter().all(|g| g.is_some_and(|s| s <= 160)),
-        "{o:?}"
-    );
+    // none arrived within 2,000 steps); keeping right, they pass one another. Measured: every
+    // robot there by step 103 (on the five actions: 115).
+    all_there_by(Kind::Circle, 4, 150);
+    // Measured: by step 108 (on the five actions: 126).
+    all_there_by(Kind::Circle, 8, 160);
     // Eight robots swapping through the 1 m door, where the five actions collide (measured
     // there: 16 collisions over seeds 1-3): none, all through, more slowly (measured: by step
     // 724; on the five actions by 291).
-    let o = run(Kind::Doorway, 8, 1, &orca_unicycle(), 1500);
-    eprintln!("doorway 8 {o:?}");
-    assert_eq!(o.collisions, 0, "{o:?}");
-    assert!(
-        o.first_goal.iter().all(|g| g.is_some_and(|s| s <= 900)),
-        "{o:?}"
-    );
+    all_there_by(Kind::Doorway, 8, 900);
     let a = run(Kind::Hall, 8, 5, &orca_unicycle(), 300);
     let b = run(Kind::Hall, 8, 5, &orca_unicycle(), 300);
     assert_eq!(format!("{a:?}"), format!("{b:?}"), "deterministic per seed");

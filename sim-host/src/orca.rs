@@ -68,7 +68,7 @@ impl OrcaParams {
     /// scenes (docs/sim.md, "ORCA baseline"); without the bias four robots crossing a circle stop
     /// at its centre for good, and with the five actions' margin the robots hold each other off
     /// so far that half the 16-robot doorway's attempts run out waiting. The five actions never
-    /// stop: they keep no bias, so `Orca` drives as it always did.
+    /// stop: they keep the defaults, no bias.
     pub fn of(tracking: Tracking) -> OrcaParams {
         match tracking {
             Tracking::NearestAction => OrcaParams::default(),

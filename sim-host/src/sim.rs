@@ -92,8 +92,6 @@ pub struct Sim {
     /// `Driver::OrcaUnicycle`.
     orca: Option<Box<Orca>>,
     orca_commands: Vec<OrcaCommand>,
-    /// The bodies' (v, w) this step, when ORCA drives them.
-    velocities: Vec<(f32, f32)>,
     /// Frames all robots rejected so far (`DropCounters::rejected`).
     rejected: u64,
     /// The step it started at ([`Sim::start_at`]).
@@ -165,7 +163,6 @@ impl Sim {
         Ok(Sim {
             orca,
             orca_commands: vec![OrcaCommand::default(); n],
-            velocities: vec![(0.0, 0.0); n],
             radio: Radio::new(&cfg.radio, n, Rng::stream(seed, stream::RADIO, 0)),
             world,
             agents,
@@ -268,9 +265,7 @@ impl Sim {
             let mut res = self.agents[i].step(&frame, &inbox, &mut self.outbox);
             if self.orca.is_some() {
                 // The host-side baseline replaces the agent's action (docs/sim.md, "ORCA").
-                let c = self.orca_commands[i];
-                res.action = c.action;
-                self.velocities[i] = (c.v, c.w);
+                res.action = self.orca_commands[i].action;
             }
             self.actions[i] = res.action;
             self.rejected = self
@@ -298,8 +293,9 @@ impl Sim {
         // Positions at send time are those the frames were built from (before moving).
         self.radio.end_step(t, self.world.index());
         if self.orca.is_some() {
+            let cmds = &self.orca_commands;
             self.world
-                .step_velocities(&self.velocities, &mut out.events);
+                .step_velocities(|i| cmds.get(i).map(|c| (c.v, c.w)), &mut out.events);
         } else {
             self.world.step(&self.actions, &mut out.events);
         }

@@ -318,15 +318,19 @@ impl World {
         );
     }
 
-    /// As [`World::step`] for bodies driven by continuous unicycle commands: `velocities[i]` is
+    /// As [`World::step`] for bodies driven by continuous unicycle commands: `velocity(i)` is
     /// robot i's (v m/s, w rad/s), held to the body's limits (0 <= v <= the fastest action's
-    /// speed, |w| <= the sharpest turn: a body that cannot reverse); missing or not a number:
+    /// speed, |w| <= the sharpest turn: a body that cannot reverse); `None` or not a number:
     /// drive straight, as an unknown action does.
-    pub fn step_velocities(&mut self, velocities: &[(f32, f32)], events: &mut Vec<Event>) {
+    pub fn step_velocities(
+        &mut self,
+        velocity: impl Fn(usize) -> Option<(f32, f32)>,
+        events: &mut Vec<Event>,
+    ) {
         let (vmax, wmax) = (body::max_speed(), body::max_turn_rate());
         self.advance(
-            |i| match velocities.get(i) {
-                Some(&(v, w)) if v.is_finite() && w.is_finite() => {
+            |i| match velocity(i) {
+                Some((v, w)) if v.is_finite() && w.is_finite() => {
                     (v.clamp(0.0, vmax), w.clamp(-wmax, wmax))
                 }
                 _ => body::action_velocity(shared::actions::STRAIGHT),

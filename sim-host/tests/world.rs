@@ -476,7 +476,7 @@ fn continuous_commands_are_held_to_the_bodys_limits() {
     let m = env("env1.toml");
     let after = |cmd: (f32, f32)| {
         let mut w = World::new(&m, &SimConfig::default(), 2, 1).unwrap();
-        w.step_velocities(&[cmd, (0.0, 0.0)], &mut Vec::new());
+        w.step_velocities(|i| [cmd, (0.0, 0.0)].get(i).copied(), &mut Vec::new());
         let p = w.sensed(0).pose;
         (p.x, p.y, p.yaw)
     };

@@ -1422,6 +1422,7 @@ mod tests {
         assert_eq!(plan.attempt_slack, 2.0);
         // Tests of another attempt limit are not added to.
         let mut done = synthetic();
+        (done.lidar_noise_std, done.independent_runs) = (0.01, true);
         done.attempt_slack = 1.0;
         let e = same_test_settings(&done, &plan, Path::new("out/results.json")).unwrap_err();
         assert!(
@@ -1430,19 +1431,20 @@ mod tests {
         );
         done.attempt_slack = 2.0;
         assert!(same_test_settings(&done, &plan, Path::new("r")).is_ok());
-        // Nor tests of another lidar noise or other run seeds.
-        assert_eq!((plan.lidar_noise_std, plan.independent_runs), (0.0, false));
-        let noisy = CrowdsResults {
-            lidar_noise_std: 0.01,
+        // Nor tests of another lidar noise or other run seeds: the shipped plan's tests are
+        // independent samples (1 cm of lidar noise, no run shared between seeds).
+        assert_eq!((plan.lidar_noise_std, plan.independent_runs), (0.01, true));
+        let quiet = CrowdsResults {
+            lidar_noise_std: 0.0,
             ..done.clone()
         };
-        let own = CrowdsResults {
-            independent_runs: true,
+        let shared_runs = CrowdsResults {
+            independent_runs: false,
             ..done.clone()
         };
         for (r, says) in [
-            (noisy, "lidar_noise_std 0.01, the plan says 0"),
-            (own, "independent_runs true, the plan says false"),
+            (quiet, "lidar_noise_std 0, the plan says 0.01"),
+            (shared_runs, "independent_runs false, the plan says true"),
         ] {
             let e = same_test_settings(&r, &plan, Path::new("r")).unwrap_err();
             assert!(e.to_string().contains(says), "{e}");

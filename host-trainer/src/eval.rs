@@ -47,7 +47,7 @@ use crate::run_dir::{parse_key, RunDir};
 use anyhow::Context;
 use serde::Serialize;
 use shared::{AuthKey, ALL_ROBOTS, OBS_DIM};
-use sim_host::episode::{AttemptLimit, LimitFrom};
+use sim_host::episode::{AttemptLimit, Attempts, LimitFrom};
 use sim_host::world::EventKind;
 use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
@@ -296,11 +296,17 @@ pub struct RunResult {
     /// Every collision of this run (in the JSON once, as `EvalResult::collision_log`).
     #[serde(skip)]
     pub collision_log: Vec<CollisionRecord>,
+    /// Robot steps in the world (every robot's every step, less those of robots that have left:
+    /// `sim.attempts = once`): the denominator of the step shares.
+    pub robot_steps: u64,
     /// Robot steps in which the collision controller was triggered.
     pub cc_steps: u64,
     /// Robot steps that executed self-advice because the policy was stuck
     /// (`agent.advice.stuck_steps`).
     pub stuck_advice_steps: u64,
+    /// Robot steps by who chose the executed action (see [`EvalResult::action_sources`]).
+    #[serde(skip)]
+    pub action_sources: BTreeMap<String, u64>,
     /// Team success when the attempts cut by the episode limit after a goal are not counted
     /// (see [`EvalResult::median_team_success_uncut`]).
     pub team_success_uncut: Option<f64>,
@@ -319,6 +325,8 @@ pub struct EvalResult {
     pub limit_from: LimitFrom,
     /// How long an attempt could take: `fixed` (500 steps) or `path` (scaled with the path).
     pub attempt_limit: AttemptLimit,
+    /// How many attempts a robot made: `repeat` (goal after goal) or `once` (`sim.attempts`).
+    pub attempts: Attempts,
     /// What drove the robots: `policy`, `advice` or `random`.
     pub driver: EvalDriver,
     /// Robots in the test.
@@ -354,6 +362,10 @@ pub struct EvalResult {
     /// (`agent.advice.stuck_steps`; 0 with other drivers or the switch off). The rest of a
     /// policy test's steps are the policy's, the shield's and the collision controller's.
     pub stuck_advice_step_share: f64,
+    /// Robot steps by who chose the executed action: `policy`, `collision_controller`,
+    /// `shield`, `stuck_advice`, ... (with the ORCA drivers the agent's own choice, which the sim
+    /// replaces). Robots that have left the world (`sim.attempts = once`) are not counted.
+    pub action_sources: BTreeMap<String, u64>,
     /// Timeouts whose attempt began after a goal in the same episode: the 500-step episode limit
     /// (paper Sec. IV-A) cut an attempt of a robot that was reaching goals, rather than a robot
     /// stuck for a whole episode. They count as failures like every timeout. Always 0 with
@@ -587,6 +599,8 @@ pub fn evaluate(
         let mut collision_log = Vec::new();
         let mut cc_steps = 0u64;
         let mut stuck_advice_steps = 0u64;
+        let mut sources = BTreeMap::new();
+        let mut robot_steps = 0u64;
         let mut timeout_at = Vec::new();
         let mut time_to_goal = 0u64;
         // World step at which each robot's current attempt began.
@@ -598,6 +612,7 @@ pub fn evaluate(
             }
             // What each robot senses now is the frame it acts on in this step.
             let sensed: Vec<_> = (0..n).map(|i| sim.world().sensed(i)).collect();
+            let present: Vec<bool> = sim.world().robots().iter().map(|r| !r.left).collect();
             let out = if t == 0 {
                 sim.step(&frames)
             } else {
@@ -607,6 +622,13 @@ pub fn evaluate(
                 let Some(res) = sim.last_results().get(i).copied().flatten() else {
                     continue;
                 };
+                if !present[i] {
+                    continue;
+                }
+                robot_steps += 1;
+                *sources
+                    .entry(source_name(res.source).to_string())
+                    .or_insert(0) += 1;
                 cc_steps += res.cc_triggered as u64;
                 stuck_advice_steps += (res.source == agent_core::ActionSource::StuckAdvice) as u64;
                 let (mb, deg) = min_beam(&s.ranges);
@@ -718,8 +740,10 @@ pub fn evaluate(
             path_length_sum: path_success,
             time_to_goal_steps_sum: time_to_goal,
             collision_log,
+            robot_steps,
             cc_steps,
             stuck_advice_steps,
+            action_sources: sources,
             timeout_at,
             team_success_uncut: uncut,
         });
@@ -737,6 +761,7 @@ pub fn evaluate(
     let goals: u64 = pooled.iter().map(|t| t.successes).sum();
     let min_goals = pooled.iter().map(|t| t.successes).min().unwrap_or(0);
     let path_sum: f64 = per_run.iter().map(|r| r.path_length_sum).sum();
+    let robot_steps_all: u64 = per_run.iter().map(|r| r.robot_steps).sum();
     let log: Vec<CollisionRecord> = per_run
         .iter()
         .flat_map(|r| r.collision_log.iter().cloned())
@@ -746,6 +771,7 @@ pub fn evaluate(
         start_set: sim_cfg.start_set.clone(),
         limit_from: opts.limit_from,
         attempt_limit: sim_cfg.attempt_limit,
+        attempts: sim_cfg.attempts,
         driver: opts.driver,
         agents: n,
         runs: opts.runs,
@@ -762,15 +788,21 @@ pub fn evaluate(
         collision_log: log,
         timeouts: pooled.iter().map(|t| t.timeouts).sum(),
         cc_step_share: per_run.iter().map(|r| r.cc_steps).sum::<u64>() as f64
-            / (per_run.len() as f64 * steps as f64 * n as f64).max(1.0),
+            / (robot_steps_all as f64).max(1.0),
         stuck_advice_step_share: per_run.iter().map(|r| r.stuck_advice_steps).sum::<u64>() as f64
-            / (per_run.len() as f64 * steps as f64 * n as f64).max(1.0),
+            / (robot_steps_all as f64).max(1.0),
         median_team_success_uncut: median(
             &per_run
                 .iter()
                 .map(|r| r.team_success_uncut)
                 .collect::<Vec<_>>(),
         ),
+        action_sources: per_run.iter().fold(BTreeMap::new(), |mut m, r| {
+            for (k, v) in &r.action_sources {
+                *m.entry(k.clone()).or_insert(0) += v;
+            }
+            m
+        }),
         timeouts_after_goal: per_run
             .iter()
             .flat_map(|r| r.timeout_at.iter())
@@ -938,7 +970,7 @@ pub fn print_result(r: &EvalResult, json: bool) -> anyhow::Result<()> {
         };
         println!(
             "map {} (start set {:?}), {} robots driven by {}, {} runs of {} steps, attempt limit \
-             {} per {}",
+             {} per {}{}",
             r.map,
             r.start_set,
             r.agents,
@@ -949,7 +981,11 @@ pub fn print_result(r: &EvalResult, json: bool) -> anyhow::Result<()> {
                 AttemptLimit::Fixed => "500 steps (fixed)",
                 AttemptLimit::Path => "scaled with the path beyond 18.75 m (path)",
             },
-            r.limit_from.name()
+            r.limit_from.name(),
+            match r.attempts {
+                Attempts::Repeat => "",
+                Attempts::Once => ", one attempt per robot (sim.attempts = once)",
+            }
         );
         if let Some(c) = &r.checkpoint {
             let step = r
@@ -1002,6 +1038,7 @@ pub fn print_result(r: &EvalResult, json: bool) -> anyhow::Result<()> {
             100.0 * r.cc_step_share,
             100.0 * r.stuck_advice_step_share
         );
+        println!("robot steps by action source {:?}", r.action_sources);
     }
     Ok(())
 }
@@ -1113,6 +1150,37 @@ mod tests {
             snapshots: None,
         };
         (cfg, learner, opts)
+    }
+
+    #[test]
+    fn with_one_attempt_each_robot_ends_one_attempt_and_leaves() {
+        // ORCA crosses the 4-robot circle in about 30 s; in 1.5 minutes with goal after goal
+        // the robots make several attempts each, with `sim.attempts = once` exactly one.
+        let dir = tempfile::tempdir().unwrap();
+        let (mut cfg, learner, opts) = orca_circle(dir.path(), 1.5);
+        let repeat = evaluate(learner.as_ref(), &cfg, &opts, None).unwrap();
+        cfg.sim.attempts = Attempts::Once;
+        let once = evaluate(learner.as_ref(), &cfg, &opts, None).unwrap();
+        assert_eq!(
+            (repeat.attempts, once.attempts),
+            (Attempts::Repeat, Attempts::Once)
+        );
+        assert!(
+            repeat.per_run[0].team.attempts > 4,
+            "{:?}",
+            repeat.per_run[0].team
+        );
+        assert!(repeat.per_run[0].per_agent.iter().all(|t| t.attempts >= 2));
+        assert!(once.per_run[0].per_agent.iter().all(|t| t.attempts == 1));
+        assert_eq!(once.goals, 4);
+        // The step shares count the robots in the world only: every robot's every step with
+        // goal after goal, far fewer once they have left; both by action source too.
+        let all = 4 * u64::from(repeat.steps_per_run);
+        assert_eq!(repeat.per_run[0].robot_steps, all);
+        let present = once.per_run[0].robot_steps;
+        assert!(present < all / 2, "{present} of {all}");
+        assert_eq!(once.action_sources.values().sum::<u64>(), present);
+        assert_eq!(repeat.action_sources.values().sum::<u64>(), all);
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! `SimConfig`: every number of the world, with its source. Embedded as the
 //! `[sim]` section of an experiment TOML (unknown keys are errors).
 
-use crate::episode::{AttemptLimit, LimitFrom, ResetRule};
+use crate::episode::{AttemptLimit, Attempts, LimitFrom, ResetRule};
 use crate::lidar::LidarConfig;
 use crate::radio::RadioConfig;
 use agent_core::WorldConfig;
@@ -23,6 +23,9 @@ pub struct SimConfig {
     /// take where that exceeds `episode_steps` (1.0, the default: the full-speed time itself beyond
     /// 18.75 m; 2.0: twice it beyond 9.375 m). Deviation switch, see [`AttemptLimit::steps`].
     pub attempt_slack: f32,
+    /// How many goal attempts a robot makes: `repeat` (goal after goal, paper Sec. V-B) or `once`
+    /// (one, then the robot leaves the world: a test mode, see [`Attempts`]).
+    pub attempts: Attempts,
     /// A goal is reached when the robot's centre is closer than this (docs/paper-facts.md#episodes: 0.3 m).
     pub goal_radius: f32,
     /// Collision when a wall or another robot's body is within this of the centre
@@ -50,6 +53,7 @@ impl Default for SimConfig {
             limit_from: LimitFrom::Episode,
             attempt_limit: AttemptLimit::Fixed,
             attempt_slack: 1.0,
+            attempts: Attempts::Repeat,
             goal_radius: 0.3,
             collision_distance: 0.18,
             start_set: String::new(),

@@ -27,6 +27,35 @@ pub enum ResetRule {
     Team,
 }
 
+/// How many goal attempts a robot makes (`sim.attempts`).
+///
+/// The paper's tests (Sec. V-B) are continuous: a robot that reaches its goal gets the next one
+/// and drives on, so in a swap scene the robots that arrive first drive back against those still on
+/// their way. `Once` (deviation, a test mode; docs/sim.md, "One attempt per robot") measures a flow
+/// on its own: each robot makes one attempt, and when it ends (goal, collision or step limit) the
+/// robot leaves the world, as if it drove off through a hatch: it stands still far outside the map,
+/// where no robot, beam or radio reaches it, and makes no further attempt. Episode resets
+/// ([`ResetRule`]) do not apply to it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Attempts {
+    /// Goal after goal for as long as the run lasts (the paper's tests; training).
+    #[default]
+    Repeat,
+    /// One attempt per robot, after which it leaves the world.
+    Once,
+}
+
+impl Attempts {
+    /// The config / command-line spelling (as serde writes it).
+    pub fn name(self) -> &'static str {
+        match self {
+            Attempts::Repeat => "repeat",
+            Attempts::Once => "once",
+        }
+    }
+}
+
 /// What the `sim.episode_steps` limit counts from.
 ///
 /// The paper (Sec. IV-A) ends a training episode after 500 steps, goals or not. Its tests

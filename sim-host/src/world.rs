@@ -13,7 +13,7 @@
 use crate::body::{self, Pose, CONTROL_PERIOD};
 use crate::collision::{contact, Contact};
 use crate::config::SimConfig;
-use crate::episode::{AttemptLimit, GoalPicker, LimitFrom, ResetRule};
+use crate::episode::{AttemptLimit, Attempts, GoalPicker, LimitFrom, ResetRule};
 use crate::free_space::FreeSpace;
 use crate::geometry::{v2, Vec2};
 use crate::lidar::{self, StaticScene};
@@ -97,6 +97,9 @@ pub struct Robot {
     pub collided: bool,
     pub goal_reached: bool,
     pub episode_start: bool,
+    /// Its one attempt has ended and it has left the world (`sim.attempts = once`): it stands
+    /// still at its parking spot far outside the map and takes part in nothing.
+    pub left: bool,
 }
 
 /// Everything a robot can sense this step (the fields of agent-core's SensorFrame).
@@ -123,6 +126,10 @@ pub struct World {
     spawn_rng: Rng,
     offsets: [(f32, f32); N_BEAMS],
     terminal: Vec<bool>,
+    /// Where robot 0 parks when it leaves the world (`sim.attempts = once`); robot i parks
+    /// `park_gap` m beyond robot i - 1.
+    park: Vec2,
+    park_gap: f32,
     t: u64,
 }
 
@@ -188,8 +195,13 @@ impl World {
             spawn_rng: Rng::stream(seed, stream::SPAWN, 0),
             offsets: lidar::beam_offsets(),
             terminal: vec![false; n],
+            park: Vec2::default(),
+            park_gap: 0.0,
             t: 0,
         };
+        // Beyond every lidar and radio range from the map and from one another.
+        w.park_gap = cfg.lidar.range + cfg.radio.range + 1.0;
+        w.park = map.bounds.1 + v2(w.park_gap, w.park_gap);
         for i in 0..n {
             let home = match starts.get(i) {
                 Some(p) => *p,
@@ -227,6 +239,7 @@ impl World {
                 collided: false,
                 goal_reached: false,
                 episode_start: true,
+                left: false,
             };
             r.goal = draw_goal(&w.free, &w.allowed, cfg.goal_radius, &mut r);
             r.limit = step_limit(&w.cfg, &w.free, &r);
@@ -342,17 +355,25 @@ impl World {
     fn advance(&mut self, velocity: impl Fn(usize) -> (f32, f32), events: &mut Vec<Event>) {
         self.t += 1;
         for (i, r) in self.robots.iter_mut().enumerate() {
+            r.collided = false;
+            r.goal_reached = false;
+            r.episode_start = false;
+            if r.left {
+                continue;
+            }
             let (v, w) = velocity(i);
             r.pose = body::integrate(r.pose, v, w, CONTROL_PERIOD);
             r.ep_steps += 1;
             r.local_step = r.local_step.wrapping_add(1);
-            r.collided = false;
-            r.goal_reached = false;
-            r.episode_start = false;
         }
         self.reindex();
         let mut any_end = false;
+        let once = self.cfg.attempts == Attempts::Once;
         for i in 0..self.robots.len() {
+            self.terminal[i] = false;
+            if self.robots[i].left {
+                continue;
+            }
             let p = v2(self.robots[i].pose.x, self.robots[i].pose.y);
             let touched = contact(
                 p,
@@ -381,14 +402,19 @@ impl World {
             } else if p.dist(self.robots[i].goal) < self.cfg.goal_radius {
                 let r = &mut self.robots[i];
                 r.goal_reached = true;
-                r.goal = draw_goal(&self.free, &self.allowed, self.cfg.goal_radius, r);
-                if self.cfg.limit_from == LimitFrom::Attempt {
-                    r.ep_steps = 0;
-                    r.limit = step_limit(&self.cfg, &self.free, r);
+                if once {
+                    // Its one attempt is over: it leaves below, with the goal it reached.
+                    end = true;
+                } else {
+                    r.goal = draw_goal(&self.free, &self.allowed, self.cfg.goal_radius, r);
+                    if self.cfg.limit_from == LimitFrom::Attempt {
+                        r.ep_steps = 0;
+                        r.limit = step_limit(&self.cfg, &self.free, r);
+                    }
                 }
                 events.push(ev(EventKind::Goal));
             }
-            if !hit && self.robots[i].ep_steps >= self.robots[i].limit {
+            if !end && self.robots[i].ep_steps >= self.robots[i].limit {
                 events.push(ev(EventKind::Timeout));
                 end = true;
             }
@@ -396,15 +422,30 @@ impl World {
             any_end |= end;
         }
         if any_end {
-            let team = self.cfg.reset == ResetRule::Team;
+            let team = self.cfg.reset == ResetRule::Team && !once;
             for i in 0..self.robots.len() {
-                if team || self.terminal[i] {
+                if once && self.terminal[i] {
+                    self.leave(i);
+                } else if team || self.terminal[i] {
                     self.reset(i);
                 }
             }
             self.reindex();
         }
         self.scan_all();
+    }
+
+    /// Robot i leaves the world (`sim.attempts = once`): it parks far outside the map, where no
+    /// robot, beam or radio frame of the map reaches it, and stands still there.
+    fn leave(&mut self, i: usize) {
+        let r = &mut self.robots[i];
+        r.left = true;
+        r.pose = Pose::new(self.park.x + self.park_gap * i as f32, self.park.y, 0.0);
+    }
+
+    /// Whether every robot has left the world (`sim.attempts = once`: every attempt has ended).
+    pub fn all_left(&self) -> bool {
+        self.robots.iter().all(|r| r.left)
     }
 
     /// Moves every robot into `map` (a world change, see `generate::schedule`): the world is

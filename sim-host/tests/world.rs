@@ -1,5 +1,5 @@
 //! The world without agents: determinism, episodes, placement of many robots.
-use sim_host::episode::{LimitFrom, ResetRule};
+use sim_host::episode::{Attempts, LimitFrom, ResetRule};
 use sim_host::geometry::v2;
 use sim_host::world::{pattern_action, EventKind, World};
 use sim_host::{map, SimConfig};
@@ -494,4 +494,80 @@ fn continuous_commands_are_held_to_the_bodys_limits() {
     // Not a number: straight on, as an unknown action.
     assert_eq!(after((f32::NAN, 0.0)), actions(2));
     assert_eq!(after((0.1, f32::INFINITY)), actions(2));
+}
+
+/// A 6 x 2 m room: robot 0 starts within its goal radius, robot 1 faces it from 2 m.
+const HATCH: &str = r#"
+name = "hatch"
+[[segment]]
+from = [0.0, 0.0]
+to = [6.0, 0.0]
+[[segment]]
+from = [6.0, 0.0]
+to = [6.0, 2.0]
+[[segment]]
+from = [6.0, 2.0]
+to = [0.0, 2.0]
+[[segment]]
+from = [0.0, 2.0]
+to = [0.0, 0.0]
+[[start_set]]
+name = "two"
+poses = [[1.0, 1.0, 0.0], [3.0, 1.0, 3.14159265]]
+goals = [[1.2, 1.0], [5.0, 1.0]]
+"#;
+
+#[test]
+fn with_one_attempt_a_robot_leaves_the_world_when_its_attempt_ends() {
+    let m = map::toml_format::parse(std::path::Path::new("hatch.toml"), HATCH).unwrap();
+    let cfg = SimConfig {
+        attempts: Attempts::Once,
+        limit_from: LimitFrom::Attempt,
+        episode_steps: 30,
+        ..SimConfig::default()
+    };
+    let mut w = World::new(&m, &cfg, 2, 1).unwrap();
+    // Robot 1's forward beam ends on robot 0's body (2 m minus its 0.105 m radius).
+    assert!(
+        (w.robots()[1].ranges[0] - 1.895).abs() < 0.02,
+        "{}",
+        w.robots()[1].ranges[0]
+    );
+    let mut ev = Vec::new();
+    // Robot 0 turns on the spot (action 0 turns), robot 1 turns its back to the wall behind it.
+    w.step(&[0, 0], &mut ev);
+    assert_eq!(ev.len(), 1, "{ev:?}");
+    assert_eq!((ev[0].robot, ev[0].kind), (0, EventKind::Goal));
+    let gone = w.robots()[0].pose;
+    assert!(w.robots()[0].left && !w.robots()[1].left);
+    assert!(gone.x > 6.0 + cfg.lidar.range + cfg.radio.range, "{gone:?}");
+    // Robot 1 no longer sees it: its beams end on the walls, none short of them.
+    let (x, y, yaw) = (
+        w.robots()[1].pose.x,
+        w.robots()[1].pose.y,
+        w.robots()[1].pose.yaw,
+    );
+    assert!(
+        w.robots()[1].ranges[0] > 1.9,
+        "robot 1 at ({x}, {y}, {yaw}) still sees something at {}",
+        w.robots()[1].ranges[0]
+    );
+    // Robot 1 keeps turning on the spot: its attempt runs out after 30 steps and it leaves too,
+    // with no reset, no further attempt of either and no event after that.
+    for _ in 0..100 {
+        w.step(&[0, 0], &mut ev);
+    }
+    let kinds: Vec<_> = ev.iter().map(|e| (e.robot, e.kind, e.step)).collect();
+    assert_eq!(
+        kinds,
+        [(0, EventKind::Goal, 1), (1, EventKind::Timeout, 30)],
+        "{ev:?}"
+    );
+    assert!(w.all_left());
+    assert_eq!(w.robots()[0].pose, gone, "a robot that left stands still");
+    assert_eq!(w.robots()[1].episode, 0, "no reset");
+    // The two parking spots are out of each other's lidar and radio range.
+    let (a, b) = (&w.robots()[0].pose, &w.robots()[1].pose);
+    assert!(v2(a.x, a.y).dist(v2(b.x, b.y)) > cfg.lidar.range + cfg.radio.range);
+    assert!(w.robots()[1].ranges.iter().all(|&r| r == cfg.lidar.range));
 }

@@ -50,6 +50,7 @@ pub fn resolve_config(
     resume: bool,
 ) -> anyhow::Result<(ExperimentConfig, RunDir)> {
     let cfg = ExperimentConfig::load(config, sets)?;
+    trains(&cfg, config)?;
     let run = RunDir::create(&cfg.run.runs_dir, &cfg.run.name)?;
     if resume {
         anyhow::ensure!(
@@ -58,6 +59,7 @@ pub fn resolve_config(
             run.root.display()
         );
         let mut saved = ExperimentConfig::load(&run.config(), sets)?;
+        trains(&saved, &run.config())?;
         // The saved map path is already resolved.
         saved.run.runs_dir = cfg.run.runs_dir.clone();
         return Ok((saved, run));
@@ -69,6 +71,18 @@ pub fn resolve_config(
         );
     }
     Ok((cfg, run))
+}
+
+/// Refuses settings that are test modes only: with `sim.attempts = once` every robot leaves the
+/// world after one attempt, and the rest of the run would train on nothing.
+fn trains(cfg: &ExperimentConfig, file: &Path) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        cfg.sim.attempts == sim_host::episode::Attempts::Repeat,
+        "{}: sim.attempts = \"once\" is a test mode (`eval --set sim.attempts=once`); training \
+         accepts \"repeat\" only (the default)",
+        file.display()
+    );
+    Ok(())
 }
 
 /// `host-trainer train`.

@@ -168,6 +168,26 @@ fn bad_configs_are_refused_with_the_field_named() {
     assert!(make_learner(&LearnerConfig::default(), 0, 1).is_err());
 }
 
+#[test]
+fn training_refuses_the_one_attempt_test_mode() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("once.toml");
+    std::fs::write(&file, "[sim]\nattempts = \"once\"\n").unwrap();
+    let runs = format!(
+        "run.runs_dir={:?}",
+        dir.path().join("runs").display().to_string()
+    );
+    let e = host_trainer::launch::resolve_config(&file, &[runs.clone()], false)
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+    assert!(e.contains("sim.attempts") && e.contains("repeat"), "{e:?}");
+    assert!(e.contains("once.toml"), "{e:?}");
+    // The same file with the default trains.
+    std::fs::write(&file, "[sim]\nattempts = \"repeat\"\n").unwrap();
+    assert!(host_trainer::launch::resolve_config(&file, &[runs], false).is_ok());
+}
+
 /// Whatever arrives (robot ids out of range, duplicated or missing robots, step gaps, any flags,
 /// NaN anywhere), `observe` and `train_step` neither panic nor store a non-finite sample.
 #[test]

@@ -46,16 +46,6 @@ pub enum Attempts {
     Once,
 }
 
-impl Attempts {
-    /// The config / command-line spelling (as serde writes it).
-    pub fn name(self) -> &'static str {
-        match self {
-            Attempts::Repeat => "repeat",
-            Attempts::Once => "once",
-        }
-    }
-}
-
 /// What the `sim.episode_steps` limit counts from.
 ///
 /// The paper (Sec. IV-A) ends a training episode after 500 steps, goals or not. Its tests

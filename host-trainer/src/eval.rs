@@ -716,6 +716,11 @@ pub fn evaluate(
             if t == 0 && opts.driver == EvalDriver::Policy {
                 accepted &= sim.agents().iter().all(|a| a.policy_version() > 0);
             }
+            if snapshots.is_none() && sim.world().all_left() {
+                // `sim.attempts = once` and every attempt has ended: the rest of the window is
+                // an empty world.
+                break;
+            }
         }
         let goals: Vec<u64> = per_agent.iter().map(|t| t.successes).collect();
         let total: u64 = goals.iter().sum();

@@ -930,6 +930,8 @@ impl<P: BorrowMut<PolicyStorage<B>>, const B: usize, const S: usize, const C: us
             } else {
                 None
             },
+            goal: self.goal,
+            keep_right: cfg.collision.keep_right,
         };
         let v = collision_controller::verdict(&s);
         let goal_m = goal_distance(&frame.pose, self.goal);

@@ -143,6 +143,10 @@ pub struct Situation<'a> {
     /// Where `closing_only` does not apply (`CollisionConfig::closing_only_reach`): between walls
     /// of the known map, judged for both robots; `None`: everywhere it applies.
     pub narrow: Option<Passage<'a>>,
+    /// The robot's current goal (world frame): what "right" means for `keep_right`.
+    pub goal: (f32, f32),
+    /// Keep right when giving way (`CollisionConfig::keep_right`; 0: the paper's score).
+    pub keep_right: f32,
 }
 
 /// A view of the known map's passages (or narrow places) for one decision: passage priority's
@@ -260,7 +264,12 @@ pub fn guard_wall(s: &Situation<'_>) -> Option<u8> {
         return None;
     }
     // Phase 3's kNN score over the hit points and the neighbours, at the guard's prediction.
-    Some(knn_best(s, hits, |a| predict(s.pose, a, a, g.horizon_s)))
+    Some(knn_best(
+        s,
+        hits,
+        |a| predict(s.pose, a, a, g.horizon_s),
+        |_| 0.0,
+    ))
 }
 
 /// kNN (k = 1) scoring of every action: distance from its predicted position to the nearest point of
@@ -271,7 +280,26 @@ pub fn best_action(s: &Situation<'_>) -> u8 {
         return yielded_best(s, at);
     }
     let (hits, n) = hit_points(s);
-    knn_best(s, &hits[..n], at)
+    let pos = (s.pose.x, s.pose.y);
+    match keep_right_axis(s) {
+        Some((right, k)) => knn_best(s, &hits[..n], at, |q| {
+            k * ((q.0 - pos.0) * right.0 + (q.1 - pos.1) * right.1)
+        }),
+        None => knn_best(s, &hits[..n], at, |_| 0.0),
+    }
+}
+
+/// `CollisionConfig::keep_right`: the unit vector to the right of the line from the robot to its
+/// goal and the weight; `None` when off, or when the weight or the goal's direction is not a
+/// number (garbage keeps the paper's score).
+fn keep_right_axis(s: &Situation<'_>) -> Option<((f32, f32), f32)> {
+    let k = s.keep_right;
+    if !(k.is_finite() && k != 0.0) {
+        return None;
+    }
+    let (gx, gy) = (s.goal.0 - s.pose.x, s.goal.1 - s.pose.y);
+    let l = hypot(gx, gy);
+    (l.is_finite() && l > 1e-3).then(|| ((gy / l, -gx / l), k))
 }
 
 /// [`YieldFrom::Yielded`]: the action whose predicted position (`at(action)`) is farthest from
@@ -302,12 +330,18 @@ fn yielded_best(s: &Situation<'_>, at: impl Fn(u8) -> Pose2) -> u8 {
 }
 
 /// The action whose predicted pose (`at(action)`) is farthest from the nearest point of the set
-/// (hit points and neighbours); `s.chosen` when no score is finite, the lowest index on ties.
-fn knn_best(s: &Situation<'_>, hits: &[(f32, f32)], at: impl Fn(u8) -> Pose2) -> u8 {
+/// (hit points and neighbours), plus `bias` of its predicted position; `s.chosen` when no score
+/// is finite, the lowest index on ties.
+fn knn_best(
+    s: &Situation<'_>,
+    hits: &[(f32, f32)],
+    at: impl Fn(u8) -> Pose2,
+    bias: impl Fn((f32, f32)) -> f32,
+) -> u8 {
     let mut best = (s.chosen, f32::NEG_INFINITY);
     for a in 0..N_ACTIONS as u8 {
         let q = at(a);
-        let score = nearest(s, hits, (q.x, q.y));
+        let score = nearest(s, hits, (q.x, q.y)) + bias((q.x, q.y));
         if score > best.1 {
             best = (a, score);
         }
@@ -422,7 +456,44 @@ mod tests {
             passage: None,
             narrow: None,
             yield_from: YieldFrom::All,
+            goal: (5.0, 0.0),
+            keep_right: 0.0,
         }
+    }
+
+    #[test]
+    fn keep_right_gives_way_to_the_right_of_the_line_to_the_goal() {
+        // A neighbour of priority head-on: the scores of mirrored turns tie, and the paper's
+        // choice (lowest index) turns left. Keeping right turns right of the line to the goal,
+        // whatever the heading; garbage keeps the paper's choice.
+        let ranges = [3.5f32; N_BEAMS];
+        let mut n = Neighbours::new();
+        hear(&mut n, 0, (0.6, 0.0), (0.57, 0.0), true);
+        let with = |keep_right: f32, goal: (f32, f32)| {
+            let s = Situation {
+                keep_right,
+                goal,
+                ..sit(&ranges, &n, 1, true)
+            };
+            match decide(&s) {
+                Decision::Override(a) => a,
+                Decision::Keep => panic!("should trigger"),
+            }
+        };
+        let left = |a: u8| a < 2;
+        let right = |a: u8| a > 2 && a < N_ACTIONS as u8;
+        assert!(left(with(0.0, (5.0, 0.0))));
+        assert!(right(with(1.0, (5.0, 0.0))), "{}", with(1.0, (5.0, 0.0)));
+        // The goal behind it: right of that line is the robot's left.
+        assert!(left(with(1.0, (-5.0, 0.0))));
+        assert_eq!(with(f32::NAN, (5.0, 0.0)), with(0.0, (5.0, 0.0)));
+        assert_eq!(with(f32::INFINITY, (5.0, 0.0)), with(0.0, (5.0, 0.0)));
+        assert_eq!(with(1.0, (f32::NAN, 0.0)), with(0.0, (5.0, 0.0)));
+        assert_eq!(
+            with(1.0, (0.0, 0.0)),
+            with(0.0, (5.0, 0.0)),
+            "at the goal: no line"
+        );
     }
 
     #[test]

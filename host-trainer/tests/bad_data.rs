@@ -177,7 +177,7 @@ fn training_refuses_the_one_attempt_test_mode() {
         "run.runs_dir={:?}",
         dir.path().join("runs").display().to_string()
     );
-    let e = host_trainer::launch::resolve_config(&file, &[runs.clone()], false)
+    let e = host_trainer::launch::resolve_config(&file, std::slice::from_ref(&runs), false)
         .err()
         .map(|e| e.to_string())
         .unwrap_or_default();

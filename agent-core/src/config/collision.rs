@@ -72,6 +72,13 @@ pub struct CollisionConfig {
     /// Coarse cells around a narrow cell that count as narrow (3: about 1 m, a door's mouth and
     /// the robots queueing at it).
     pub closing_only_grow: u8,
+    /// Keep right when giving way: a yielding robot's kNN score of an action (the distance of
+    /// its predicted position to the nearest point) gains this many times the action's predicted
+    /// displacement to the right of the line from the robot to its goal. Robots that meet then
+    /// give way to the same side, each to its own right: crowds crossing in the open circle round
+    /// one another instead of waiting face to face, and two flows in a corridor form lanes. 0 =
+    /// off: the paper's score. Deviation, docs/agent-core.md ("Stand-offs in crowds").
+    pub keep_right: f32,
 }
 
 /// The point set a yielding robot's kNN scoring keeps away from (Phase 3).
@@ -114,5 +121,6 @@ impl CollisionConfig {
         passage_grow: 1,
         closing_only_reach: 0,
         closing_only_grow: 3,
+        keep_right: 0.0,
     };
 }

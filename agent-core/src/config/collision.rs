@@ -77,7 +77,9 @@ pub struct CollisionConfig {
     /// displacement to the right of the line from the robot to its goal. Robots that meet then
     /// give way to the same side, each to its own right: crowds crossing in the open circle round
     /// one another instead of waiting face to face, and two flows in a corridor form lanes. 0 =
-    /// off: the paper's score. Deviation, docs/agent-core.md ("Stand-offs in crowds").
+    /// off: the paper's score; negative: keep left (for fleets that drive on the left). It acts on
+    /// the paper's point set (`yield_from = All`). Deviation, docs/agent-core.md ("Stand-offs in
+    /// crowds").
     pub keep_right: f32,
 }
 

@@ -486,6 +486,8 @@ mod tests {
         assert!(right(with(1.0, (5.0, 0.0))), "{}", with(1.0, (5.0, 0.0)));
         // The goal behind it: right of that line is the robot's left.
         assert!(left(with(1.0, (-5.0, 0.0))));
+        // A negative weight keeps left of the line: with the goal behind, the robot's right.
+        assert!(right(with(-1.0, (-5.0, 0.0))));
         assert_eq!(with(f32::NAN, (5.0, 0.0)), with(0.0, (5.0, 0.0)));
         assert_eq!(with(f32::INFINITY, (5.0, 0.0)), with(0.0, (5.0, 0.0)));
         assert_eq!(with(1.0, (f32::NAN, 0.0)), with(0.0, (5.0, 0.0)));

@@ -281,12 +281,12 @@ pub fn best_action(s: &Situation<'_>) -> u8 {
     }
     let (hits, n) = hit_points(s);
     let pos = (s.pose.x, s.pose.y);
-    match keep_right_axis(s) {
-        Some((right, k)) => knn_best(s, &hits[..n], at, |q| {
-            k * ((q.0 - pos.0) * right.0 + (q.1 - pos.1) * right.1)
-        }),
-        None => knn_best(s, &hits[..n], at, |_| 0.0),
-    }
+    let right = keep_right_axis(s);
+    knn_best(s, &hits[..n], at, |q| {
+        right.map_or(0.0, |((rx, ry), k)| {
+            k * ((q.0 - pos.0) * rx + (q.1 - pos.1) * ry)
+        })
+    })
 }
 
 /// `CollisionConfig::keep_right`: the unit vector to the right of the line from the robot to its

@@ -126,10 +126,8 @@ pub struct World {
     spawn_rng: Rng,
     offsets: [(f32, f32); N_BEAMS],
     terminal: Vec<bool>,
-    /// Where robot 0 parks when it leaves the world (`sim.attempts = once`); robot i parks
-    /// `park_gap` m beyond robot i - 1.
+    /// Where robot 0 parks when it leaves the world (`sim.attempts = once`; [`World::leave`]).
     park: Vec2,
-    park_gap: f32,
     t: u64,
 }
 
@@ -196,12 +194,10 @@ impl World {
             offsets: lidar::beam_offsets(),
             terminal: vec![false; n],
             park: Vec2::default(),
-            park_gap: 0.0,
             t: 0,
         };
-        // Beyond every lidar and radio range from the map and from one another.
-        w.park_gap = cfg.lidar.range + cfg.radio.range + 1.0;
-        w.park = map.bounds.1 + v2(w.park_gap, w.park_gap);
+        let gap = w.park_gap();
+        w.park = map.bounds.1 + v2(gap, gap);
         for i in 0..n {
             let home = match starts.get(i) {
                 Some(p) => *p,
@@ -438,9 +434,16 @@ impl World {
     /// Robot i leaves the world (`sim.attempts = once`): it parks far outside the map, where no
     /// robot, beam or radio frame of the map reaches it, and stands still there.
     fn leave(&mut self, i: usize) {
+        let x = self.park.x + self.park_gap() * i as f32;
         let r = &mut self.robots[i];
         r.left = true;
-        r.pose = Pose::new(self.park.x + self.park_gap * i as f32, self.park.y, 0.0);
+        r.pose = Pose::new(x, self.park.y, 0.0);
+    }
+
+    /// Parked robots stand this far beyond the map's corner and from one another: beyond every
+    /// lidar and radio range.
+    fn park_gap(&self) -> f32 {
+        self.cfg.lidar.range + self.cfg.radio.range + 1.0
     }
 
     /// Whether every robot has left the world (`sim.attempts = once`: every attempt has ended).
